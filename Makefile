@@ -1,0 +1,31 @@
+# Two commands for a fresh clone: `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test install lint bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip >/dev/null
+	$(PY) -m pip install -e ".[dev]"
+	$(PY) -c "import torchrl._torchrl" || (echo "torchrl's compiled extension does not load: torch and torchrl versions do not match" && exit 1)
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl demo --out results/demo
+
+test: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q tests
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check bearingrl tests benchmarks experiments
+
+bench: $(STAMP)
+	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl bench env
+
+clean:
+	rm -rf $(VENV) results runs .pytest_cache

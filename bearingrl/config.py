@@ -1,0 +1,272 @@
+"""Typed configuration: ``EnvConfig`` and the YAML / dotted-override machinery.
+
+Every config is a dataclass. ``from_dict`` builds one (recursively for nested dataclasses)
+and rejects unknown keys with the list of valid ones; ``validate()`` raises ``ValueError``
+naming the field and its allowed range. Both happen before any tensor is allocated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+
+def _fail(cls_name: str, name: str, allowed: str, value: Any) -> None:
+    raise ValueError(f"{cls_name}.{name} must be {allowed}, got {value!r}")
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass
+class EnvConfig:
+    """Parameters of the radiolocation world, sensor, filter and reward (SPEC sections 2-6).
+
+    Units are in the names; angles are in degrees here (radians inside the simulator).
+    """
+
+    # World
+    domain_size_m: float = 200.0  # L: the domain is [0, L] x [0, L]
+    dt_s: float = 1.0  # one environment step
+    horizon: int = 100  # steps per episode (truncation)
+    seeker_speed_mps: float = 5.0
+    max_turn_deg: float | None = None  # per step; None = unlimited
+    target_speed_mps: float = 1.7
+    seeker_start: list[float] | None = None  # [n, e, h_deg]; None = centre, heading uniform
+    target_start: list[float] | None = None  # [n, e, vn, ve]; None = uniform in [0.1L, 0.9L]^2
+    # Sensor
+    sensor: str = "bearing"  # "bearing" | "front_back"
+    sigma_deg: float = 5.0  # true bearing noise
+    filter_sigma_deg: float | None = None  # filter's assumed noise; None = sigma_deg
+    p_correct: float = 0.9  # front_back sensor
+    # Particle filter
+    n_particles: int = 2000
+    target_speed_max_mps: float | None = None  # prior speed range; None = 1.25 * target_speed_mps
+    pos_noise_m: float = 1.0  # process noise std per step on position
+    vel_noise_mps: float = 0.05  # process noise std per step on velocity
+    ess_fraction: float | None = None  # resample only when ESS < fraction * N; None = every step
+    inject_fraction: float = 0.0  # share of particles redrawn from the prior after each update
+    bins: int = 50  # m: the entropy histogram is m x m
+    obs_bins: int = 25  # m_obs: the "belief" observation is m_obs x m_obs
+    # Reward
+    safe_distance_m: float = 15.0  # d
+    lambda_entropy: float = 1.0  # l1
+    lambda_tracking: float = 1.0  # l2
+    lambda_collision: float = 1.0  # l3
+    # Actions
+    action_space: str = "discrete"  # "discrete" | "continuous"
+    n_headings: int = 24  # discrete: n_headings headings + the null action
+    # Implementation
+    backend: str = "eager"
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid field and its allowed range."""
+        c = "EnvConfig"
+
+        def positive(name: str, upper: float | None = None, upper_name: str = "") -> None:
+            v = getattr(self, name)
+            if not _is_number(v) or v <= 0 or (upper is not None and v > upper):
+                rng = "a finite number > 0" if upper is None else f"in (0, {upper}]{upper_name}"
+                _fail(c, name, rng, v)
+
+        def integer(name: str, low: int, high: int) -> None:
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high:
+                _fail(c, name, f"an integer in [{low}, {high}]", v)
+
+        def non_negative(name: str, upper: float) -> None:
+            v = getattr(self, name)
+            if not _is_number(v) or not 0 <= v <= upper:
+                _fail(c, name, f"in [0, {upper}]", v)
+
+        positive("domain_size_m", 1e6)
+        positive("dt_s", 100.0)
+        integer("horizon", 1, 1_000_000)
+        positive("seeker_speed_mps", 1e4)
+        if self.max_turn_deg is not None:
+            positive("max_turn_deg", 180.0)
+        non_negative("target_speed_mps", 1e4)
+        if self.sensor not in ("bearing", "front_back"):
+            _fail(c, "sensor", "one of ['bearing', 'front_back']", self.sensor)
+        positive("sigma_deg", 90.0)
+        if self.filter_sigma_deg is not None:
+            positive("filter_sigma_deg", 90.0)
+        if not _is_number(self.p_correct) or not 0.5 < self.p_correct < 1.0:
+            _fail(c, "p_correct", "in (0.5, 1)", self.p_correct)
+        integer("n_particles", 1, 10_000_000)
+        if self.target_speed_max_mps is not None:
+            v = self.target_speed_max_mps
+            if not _is_number(v) or v < self.target_speed_mps or v > 1e4:
+                _fail(c, "target_speed_max_mps", f"in [target_speed_mps={self.target_speed_mps}, 1e4]", v)
+        non_negative("pos_noise_m", self.domain_size_m)
+        non_negative("vel_noise_mps", 1e4)
+        if self.ess_fraction is not None:
+            positive("ess_fraction", 1.0)
+        if not _is_number(self.inject_fraction) or not 0 <= self.inject_fraction < 1:
+            _fail(c, "inject_fraction", "in [0, 1)", self.inject_fraction)
+        integer("bins", 2, 1000)
+        integer("obs_bins", 2, 256)
+        if self.obs_bins > self.bins:
+            _fail(c, "obs_bins", f"an integer in [2, bins={self.bins}]", self.obs_bins)
+        v = self.safe_distance_m
+        if not _is_number(v) or not 0 < v < self.domain_size_m:
+            _fail(c, "safe_distance_m", f"in (0, domain_size_m={self.domain_size_m})", v)
+        for name in ("lambda_entropy", "lambda_tracking", "lambda_collision"):
+            if not _is_number(getattr(self, name)):
+                _fail(c, name, "a finite number", getattr(self, name))
+        if self.action_space not in ("discrete", "continuous"):
+            _fail(c, "action_space", "one of ['discrete', 'continuous']", self.action_space)
+        integer("n_headings", 1, 3600)
+        if self.backend not in ("eager",):
+            _fail(c, "backend", "one of ['eager']", self.backend)
+        self._validate_starts()
+
+    def _validate_starts(self) -> None:
+        size = self.domain_size_m
+        for name, length in (("seeker_start", 3), ("target_start", 4)):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if not isinstance(v, (list, tuple)) or len(v) != length or not all(_is_number(x) for x in v):
+                _fail("EnvConfig", name, f"None or a list of {length} finite numbers", v)
+            if not (0 <= v[0] <= size and 0 <= v[1] <= size):
+                _fail("EnvConfig", name, f"a position inside [0, {size}]^2", v)
+
+    @property
+    def n_actions(self) -> int:
+        """Discrete actions: ``n_headings`` headings plus the null action."""
+        return self.n_headings + 1
+
+
+# --------------------------------------------------------------------------- dict / YAML
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _dataclass_of(tp: Any) -> type | None:
+    if dataclasses.is_dataclass(tp):
+        return tp
+    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+        for arg in typing.get_args(tp):
+            if dataclasses.is_dataclass(arg):
+                return arg
+    return None
+
+
+def _coerce(tp: Any, value: Any, where: str) -> Any:
+    """Light type coercion for values from YAML: ints for float fields, lists for tuples."""
+    if value is None:
+        return None
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if (isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union) and float in typing.get_args(tp):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+    return value
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
+    """Build dataclass ``cls`` from a (nested) dict; unknown keys raise ``ValueError``."""
+    data = dict(data or {})
+    prefix = where or cls.__name__
+    if not isinstance(data, dict):
+        raise ValueError(f"{prefix} must be a mapping, got {data!r}")
+    hints = _field_types(cls)
+    valid = [f.name for f in dataclasses.fields(cls) if f.init]
+    unknown = sorted(set(data) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {prefix}; valid keys: {valid}")
+    kwargs = {}
+    for name, value in data.items():
+        sub = _dataclass_of(hints[name])
+        if sub is not None and isinstance(value, dict):
+            kwargs[name] = from_dict(sub, value, f"{prefix}.{name}")
+        else:
+            kwargs[name] = _coerce(hints[name], value, f"{prefix}.{name}")
+    try:
+        return cls(**kwargs)
+    except TypeError as err:  # e.g. a missing required field
+        raise ValueError(f"{prefix}: {err}") from None
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict of a dataclass config (YAML-safe)."""
+    return dataclasses.asdict(cfg)
+
+
+def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:
+    """``["env.sigma_deg=3", "seed=1"]`` -> nested dict with YAML-parsed values."""
+    out: dict[str, Any] = {}
+    for item in overrides or []:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like key.sub=value")
+        key, raw = item.split("=", 1)
+        value = yaml.safe_load(raw) if raw != "" else None
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"override {item!r} conflicts with another override")
+        node[parts[-1]] = value
+    return out
+
+
+def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """Recursive dict merge; ``extra`` wins."""
+    out = dict(base)
+    for k, v in extra.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
+    """Load a dataclass config from YAML (optional) with dotted ``key=value`` overrides."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        text = Path(path).read_text()
+        loaded = yaml.safe_load(text) or {}
+        if not isinstance(loaded, dict):
+            raise ValueError(f"{path}: the top level must be a mapping")
+        data = loaded
+    data = deep_merge(data, parse_overrides(overrides))
+    return from_dict(cls, data)
+
+
+def save_config(cfg: Any, path: str | Path) -> None:
+    """Write a config as YAML (atomically)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    tmp.replace(path)
+
+
+__all__ = [
+    "EnvConfig",
+    "from_dict",
+    "to_dict",
+    "load_config",
+    "save_config",
+    "parse_overrides",
+    "deep_merge",
+    "field",
+]

@@ -1,0 +1,264 @@
+"""The belief-MDP as a batched TorchRL environment.
+
+Observation keys: ``"belief"`` ``[*B, m_obs, m_obs]`` (normalised particle histogram,
+row = north bin, column = east bin) and ``"seeker"`` ``[*B, 4]`` = ``[n/L, e/L, sin h, cos h]``.
+Every step also writes the reward terms ``("reward_terms", "entropy" | "tracking" |
+"collision")`` (each in [0, 1]) and the metrics ``("info", "tracking_error")`` (m),
+``("info", "near_collision")`` (bool, true target within d), ``("info", "entropy_norm")``.
+With ``emit_state=True`` the privileged ``("state", "particles")`` ``[*B, N, 4]``,
+``("state", "weights")`` ``[*B, N]``, ``("state", "target")`` ``[*B, 4]`` and
+``("state", "seeker")`` ``[*B, 3]`` (n, e, h rad) are added.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounded
+from bearingrl.config import EnvConfig
+from bearingrl.sim import BeliefSummary, SimState, make_simulator
+
+
+def discrete_directions(n_headings: int) -> torch.Tensor:
+    """Unit velocity table ``[n_headings + 1, 2]`` in (n, e): heading ``k * 360 / n`` degrees
+    east of north for action ``k < n``, and the null action (zeros) last."""
+    angles = torch.arange(n_headings, dtype=torch.float64) * (2.0 * math.pi / n_headings)
+    table = torch.stack((torch.cos(angles), torch.sin(angles)), dim=-1)
+    return torch.cat((table, torch.zeros(1, 2, dtype=torch.float64))).to(torch.float32)
+
+
+class RadiolocationEnv(EnvBase):
+    """Bearing-only radiolocation with a particle-filter belief, batched over ``batch_size``.
+
+    Args:
+        config: the world, sensor, filter and reward parameters.
+        batch_size: ``[]`` or ``[B]``; every environment is simulated independently.
+        device: where all tensors live.
+        seed: seeds the env's own ``torch.Generator``; ``None`` draws one from torch's RNG.
+        emit_state: also output the privileged particles, weights, target and raw seeker pose.
+        validate_actions: check every action's shape, finiteness and range (clear errors).
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        config: EnvConfig | None = None,
+        batch_size: Sequence[int] | torch.Size = (),
+        device: torch.device | str = "cpu",
+        seed: int | None = 0,
+        emit_state: bool = False,
+        validate_actions: bool = True,
+    ):
+        config = config if config is not None else EnvConfig()
+        if not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
+        config.validate()
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) > 1:
+            raise ValueError(f"batch_size must be [] or [B], got {list(batch_size)}")
+        if len(batch_size) == 1 and batch_size[0] < 1:
+            raise ValueError(f"batch_size must be [] or [B] with B >= 1, got {list(batch_size)}")
+        super().__init__(device=device, batch_size=batch_size)
+        self.config = config
+        self.simulator = make_simulator(config)
+        self.emit_state = emit_state
+        self.validate_actions = validate_actions
+        self._n_envs = batch_size.numel() if len(batch_size) else 1
+        self._rng = torch.Generator(device=self.device)
+        self._directions = discrete_directions(config.n_headings).to(self.device)
+        self._lambdas = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
+        self._state: SimState | None = None
+        self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
+        self._make_specs()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+
+    def _make_specs(self) -> None:
+        bs, cfg, dev = self.batch_size, self.config, self.device
+        unit = dict(dtype=torch.float32, device=dev)
+        flag = dict(dtype=torch.bool, device=dev)
+        obs = Composite(
+            belief=Bounded(0.0, 1.0, shape=(*bs, cfg.obs_bins, cfg.obs_bins), **unit),
+            seeker=Bounded(-1.0, 1.0, shape=(*bs, 4), **unit),
+            reward_terms=Composite(
+                entropy=Bounded(0.0, 1.0, shape=(*bs, 1), **unit),
+                tracking=Bounded(0.0, 1.0, shape=(*bs, 1), **unit),
+                collision=Bounded(0.0, 1.0, shape=(*bs, 1), **unit),
+                shape=bs,
+                device=dev,
+            ),
+            info=Composite(
+                tracking_error=Unbounded(shape=(*bs, 1), **unit),
+                near_collision=Categorical(2, shape=(*bs, 1), **flag),
+                entropy_norm=Bounded(0.0, 1.0, shape=(*bs, 1), **unit),
+                shape=bs,
+                device=dev,
+            ),
+            shape=bs,
+            device=dev,
+        )
+        if self.emit_state:
+            n = cfg.n_particles
+            obs["state"] = Composite(
+                particles=Unbounded(shape=(*bs, n, 4), **unit),
+                weights=Bounded(0.0, 1.0, shape=(*bs, n), **unit),
+                target=Unbounded(shape=(*bs, 4), **unit),
+                seeker=Unbounded(shape=(*bs, 3), **unit),
+                shape=bs,
+                device=dev,
+            )
+        self.observation_spec = obs
+        if cfg.action_space == "discrete":
+            self.action_spec = Categorical(cfg.n_actions, shape=bs, dtype=torch.int64, device=dev)
+        else:
+            self.action_spec = Bounded(-1.0, 1.0, shape=(*bs, 2), **unit)
+        self.reward_spec = Unbounded(shape=(*bs, 1), **unit)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*bs, 1), **flag),
+            terminated=Categorical(2, shape=(*bs, 1), **flag),
+            truncated=Categorical(2, shape=(*bs, 1), **flag),
+            shape=bs,
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ seeding
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._rng.manual_seed(int(seed))
+
+    @property
+    def generator(self) -> torch.Generator:
+        """The env's own random number generator (all sim randomness comes from it)."""
+        return self._rng
+
+    # ------------------------------------------------------------------ state access
+
+    @property
+    def sim_state(self) -> SimState:
+        """The current simulator state (privileged: particles and the true target)."""
+        if self._state is None:
+            raise RuntimeError("RadiolocationEnv: call reset() before reading the state")
+        return self._state
+
+    @property
+    def step_counts(self) -> torch.Tensor:
+        """Steps taken in the current episode of every env, ``int64 [n_envs]``."""
+        return self._steps
+
+    # ------------------------------------------------------------------ actions
+
+    def action_to_velocity(self, action: torch.Tensor) -> torch.Tensor:
+        """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s)."""
+        speed = self.config.seeker_speed_mps
+        if self.config.action_space == "discrete":
+            return self._directions[action] * speed
+        scale = torch.linalg.vector_norm(action, dim=-1, keepdim=True).clamp(min=1.0)
+        return action * (speed / scale)
+
+    def _check_action(self, action: torch.Tensor) -> torch.Tensor:
+        bs = self.batch_size
+        if self.config.action_space == "discrete":
+            if action.dtype.is_floating_point or action.dtype == torch.bool:
+                raise ValueError(f"action must be an integer tensor of shape {list(bs)}, got dtype {action.dtype}")
+            if action.shape == (*bs, 1):
+                action = action.squeeze(-1)
+            if action.shape != bs:
+                raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
+            n = self.config.n_actions
+            if self.validate_actions and bool(((action < 0) | (action >= n)).any()):
+                bad = action[(action < 0) | (action >= n)].flatten()[0].item()
+                raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+            return action.reshape(self._n_envs).long()
+        if action.shape != (*bs, 2):
+            raise ValueError(f"action must have shape {[*bs, 2]}, got {list(action.shape)}")
+        if not action.dtype.is_floating_point:
+            action = action.float()
+        if self.validate_actions and not bool(torch.isfinite(action).all()):
+            raise ValueError("action must be finite (got NaN or inf)")
+        return action.reshape(self._n_envs, 2)
+
+    # ------------------------------------------------------------------ reset / step
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self._n_envs
+        fresh = self.simulator.initial_state(n, self._rng, self.device)
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(n)
+        if self._state is None or mask is None:
+            self._state = fresh
+            self._steps.zero_()
+        else:
+            self._state = self._state.where(mask, fresh)
+            self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
+        summary = self.simulator.summarise(self._state)
+        out = self._observation(summary)
+        false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
+        out["done"] = false
+        out["terminated"] = false.clone()
+        out["truncated"] = false.clone()
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._state is None:
+            raise RuntimeError("RadiolocationEnv: call reset() before step()")
+        action = self._check_action(tensordict.get("action"))
+        velocity = self.action_to_velocity(action)
+        self._state, _ = self.simulator.step(self._state, velocity, self._rng)
+        self._steps = self._steps + 1
+        summary = self.simulator.summarise(self._state)
+        out = self._observation(summary)
+        terms = out["reward_terms"]
+        l1, l2, l3 = self._lambdas
+        out["reward"] = l1 * terms["entropy"] + l2 * terms["tracking"] + l3 * terms["collision"]
+        truncated = (self._steps >= self.config.horizon).reshape(*self.batch_size, 1)
+        out["done"] = truncated
+        out["terminated"] = torch.zeros_like(truncated)
+        out["truncated"] = truncated.clone()
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _observation(self, summary: BeliefSummary) -> dict:
+        bs = self.batch_size
+        st = self._state
+        size = self.config.domain_size_m
+        h = st.seeker[:, 2]
+        seeker_obs = torch.stack((st.seeker[:, 0] / size, st.seeker[:, 1] / size, torch.sin(h), torch.cos(h)), -1)
+        entropy, tracking, collision = summary.reward_terms(size)
+        col = (*bs, 1)
+        out = {
+            "belief": summary.belief.reshape(*bs, *summary.belief.shape[1:]),
+            "seeker": seeker_obs.reshape(*bs, 4),
+            "reward_terms": {
+                "entropy": entropy.reshape(col),
+                "tracking": tracking.reshape(col),
+                "collision": collision.reshape(col),
+            },
+            "info": {
+                "tracking_error": summary.tracking_error_m.reshape(col),
+                "near_collision": summary.near_collision.reshape(col),
+                "entropy_norm": summary.entropy_norm.reshape(col),
+            },
+        }
+        if self.emit_state:
+            n = self.config.n_particles
+            weights = (
+                torch.full((self._n_envs, n), 1.0 / n, device=self.device)
+                if st.logw is None
+                else torch.softmax(st.logw, -1)
+            )
+            out["state"] = {
+                "particles": st.particles.permute(1, 2, 0).reshape(*bs, n, 4),
+                "weights": weights.reshape(*bs, n),
+                "target": st.target.reshape(*bs, 4),
+                "seeker": st.seeker.reshape(*bs, 3),
+            }
+        return out

@@ -1,0 +1,1 @@
+"""Evaluation: the fixed evaluation set, metrics, tables, figures and animations."""

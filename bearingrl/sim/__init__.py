@@ -1,0 +1,25 @@
+"""Pure-torch simulator: geometry, world, sensors, particle filter, belief summaries.
+
+Nothing here imports torchrl. Shapes: seeker ``[B, 3]``, target ``[B, 4]``, particles
+``[4, B, N]`` (structure of arrays). The angle convention lives in ``geometry``.
+"""
+
+from bearingrl.sim.factory import make_simulator, sim_params_from_config
+from bearingrl.sim.filter import FilterParams
+from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
+from bearingrl.sim.simulator import BeliefSummary, SimParams, SimState, Simulator, StepNoise, sim_step, summarise
+
+__all__ = [
+    "BearingSensor",
+    "BeliefSummary",
+    "FilterParams",
+    "FrontBackSensor",
+    "SimParams",
+    "SimState",
+    "Simulator",
+    "StepNoise",
+    "make_simulator",
+    "sim_params_from_config",
+    "sim_step",
+    "summarise",
+]

@@ -1,0 +1,90 @@
+"""Belief summaries of a batched particle set.
+
+Particles are structure-of-arrays ``[4, B, N]`` (n, e, vn, ve). Optional weights are
+``[B, N]``, normalised to sum to one per row; ``None`` means uniform (the state right
+after resampling), which takes the cheaper unweighted path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def normalised_weights(logw: torch.Tensor) -> torch.Tensor:
+    """Softmax of log-weights ``[B, N]`` along particles; finite for any finite input."""
+    return torch.softmax(logw, dim=-1)
+
+
+def effective_sample_size(weights: torch.Tensor | None, n_particles: int) -> torch.Tensor:
+    """ESS ``1 / sum w_i^2`` per row ``[B]``; ``N`` for uniform weights."""
+    if weights is None:
+        raise ValueError("effective_sample_size needs explicit weights; uniform weights give ESS = N")
+    return 1.0 / weights.square().sum(-1)
+
+
+def belief_mean(particles: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean state ``[B, 4]`` (the estimate)."""
+    if weights is None:
+        return particles.mean(-1).transpose(0, 1)
+    return (particles * weights).sum(-1).transpose(0, 1)
+
+
+def belief_covariance(particles: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """Covariance ``[B, 4, 4]`` of the particle set (population form, weights sum to one)."""
+    n = particles.shape[-1]
+    w = torch.full(particles.shape[1:], 1.0 / n, dtype=particles.dtype, device=particles.device) if weights is None else weights
+    mean = (particles * w).sum(-1, keepdim=True)
+    centred = (particles - mean).permute(1, 0, 2)  # [B, 4, N]
+    return torch.einsum("bin,bjn,bn->bij", centred, centred, w)
+
+
+def histogram(
+    particles: torch.Tensor, domain_size_m: float, bins: int, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Normalised histogram ``[B, bins, bins]`` of particle positions over the domain.
+
+    Cell ``[b, i, j]`` holds the mass with north bin ``i`` and east bin ``j`` (``i = 0`` is
+    the southern edge). Positions on the far wall fall into the last bin.
+    """
+    _, batch, n = particles.shape
+    scale = bins / domain_size_m
+    row = (particles[0] * scale).to(torch.int64).clamp_(0, bins - 1)
+    col = (particles[1] * scale).to(torch.int64).clamp_(0, bins - 1)
+    offset = torch.arange(batch, device=particles.device).unsqueeze(-1) * (bins * bins)
+    flat = (row * bins + col + offset).view(-1)
+    if weights is None:
+        counts = torch.bincount(flat, minlength=batch * bins * bins).to(particles.dtype) / n
+    else:
+        counts = torch.bincount(flat, weights=weights.reshape(-1), minlength=batch * bins * bins).to(particles.dtype)
+    return counts.view(batch, bins, bins)
+
+
+def pool_histogram(hist: torch.Tensor, out_bins: int) -> torch.Tensor:
+    """Sum-pool a ``[B, m, m]`` histogram to ``[B, out_bins, out_bins]`` (``m % out_bins == 0``)."""
+    batch, m, _ = hist.shape
+    k = m // out_bins
+    return hist.view(batch, out_bins, k, out_bins, k).sum((2, 4))
+
+
+def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
+    """``H_n = 1 - H(b) / log M`` per row ``[B]`` for a normalised ``[B, m, m]`` histogram.
+
+    0 for a uniform histogram, 1 for all mass in one bin; clamped to [0, 1] against rounding.
+    """
+    p = hist.flatten(1)
+    h = -torch.special.xlogy(p, p).sum(-1)
+    return (1.0 - h / math.log(p.shape[-1])).clamp_(0.0, 1.0)
+
+
+def collision_fraction(
+    particles: torch.Tensor, seeker: torch.Tensor, safe_distance_m: float, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Fraction (probability mass) of particles within ``safe_distance_m`` of the seeker ``[B]``."""
+    dn = particles[0] - seeker[:, 0:1]
+    de = particles[1] - seeker[:, 1:2]
+    inside = (dn * dn + de * de) < safe_distance_m**2
+    if weights is None:
+        return inside.to(particles.dtype).mean(-1)
+    return (inside * weights).sum(-1)

@@ -1,0 +1,106 @@
+"""Sensors: what the seeker measures, and the likelihood the filter uses.
+
+A sensor has ``draw_noise(shape, generator)``, ``measure(seeker, target, noise)``,
+``sample(seeker, target, generator)`` and ``log_likelihood(z, seeker, particles)``.
+Shapes broadcast over any leading dims ``S``: ``z [*S]``, ``seeker [*S, 3]``,
+``target [*S, 4]`` (or at least ``[*S, 2]``), ``particles [4, *S, N]`` (structure of
+arrays: n, e, vn, ve). ``log_likelihood`` returns ``[*S, N]`` up to an additive constant
+per row (the filter normalises). Adding a sensor touches neither the filter nor the env.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import torch
+
+from bearingrl.sim.geometry import bearing, wrap_to_2pi, wrap_to_pi
+
+
+class Sensor(Protocol):
+    """The interface every sensor implements."""
+
+    def draw_noise(self, shape: tuple[int, ...], generator: torch.Generator | None, device) -> torch.Tensor: ...
+
+    def measure(self, seeker: torch.Tensor, target: torch.Tensor, noise: torch.Tensor) -> torch.Tensor: ...
+
+    def sample(self, seeker: torch.Tensor, target: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor: ...
+
+    def log_likelihood(self, z: torch.Tensor, seeker: torch.Tensor, particles: torch.Tensor) -> torch.Tensor: ...
+
+
+class BearingSensor:
+    """Relative bearing ``z ~ N(beta - h, sigma^2)`` wrapped to [0, 2 pi) (radians).
+
+    The likelihood is the Gaussian of the wrapped difference ``wrap(z - (beta_i - h))``
+    with ``filter_sigma_rad`` (which may differ from the true sigma, for model mismatch
+    studies). For sigma up to 90 degrees the neglected wrap-around terms of the wrapped
+    normal are below exp(-2 pi^2 / sigma^2) ~ 3e-4 relative, so one term is kept.
+    """
+
+    def __init__(self, sigma_rad: float, filter_sigma_rad: float | None = None):
+        self.sigma_rad = float(sigma_rad)
+        self.filter_sigma_rad = float(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
+        self._half_inv_var = 0.5 / self.filter_sigma_rad**2
+
+    def draw_noise(self, shape, generator, device="cpu") -> torch.Tensor:
+        return torch.randn(shape, generator=generator, device=device)
+
+    def measure(self, seeker: torch.Tensor, target: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        beta = bearing(seeker[..., 0], seeker[..., 1], target[..., 0], target[..., 1])
+        return wrap_to_2pi(beta - seeker[..., 2] + self.sigma_rad * noise)
+
+    def sample(self, seeker, target, generator) -> torch.Tensor:
+        return self.measure(seeker, target, self.draw_noise(seeker.shape[:-1], generator, seeker.device))
+
+    def log_likelihood(self, z: torch.Tensor, seeker: torch.Tensor, particles: torch.Tensor) -> torch.Tensor:
+        pred = bearing(seeker[..., 0, None], seeker[..., 1, None], particles[0], particles[1])
+        diff = wrap_to_pi((z + seeker[..., 2])[..., None] - pred)
+        return diff.square_().mul_(-self._half_inv_var)
+
+
+class FrontBackSensor:
+    """A noisy boolean: 1.0 when the target is in the front half-plane of the heading.
+
+    Correct with probability ``p_correct``. The front half-plane is
+    ``cos(beta - h) > 0``, i.e. the target's offset has a positive component along the
+    heading. ``z`` is returned as a float tensor of 0.0 / 1.0.
+    """
+
+    def __init__(self, p_correct: float, filter_p_correct: float | None = None):
+        self.p_correct = float(p_correct)
+        p = float(filter_p_correct if filter_p_correct is not None else p_correct)
+        self._log_right = math.log(p)
+        self._log_wrong = math.log1p(-p) if p < 1.0 else -1e30
+
+    @staticmethod
+    def _in_front(seeker_n, seeker_e, seeker_h, n, e) -> torch.Tensor:
+        return ((n - seeker_n) * torch.cos(seeker_h) + (e - seeker_e) * torch.sin(seeker_h)) > 0.0
+
+    def draw_noise(self, shape, generator, device="cpu") -> torch.Tensor:
+        return torch.rand(shape, generator=generator, device=device)
+
+    def measure(self, seeker, target, noise) -> torch.Tensor:
+        front = self._in_front(seeker[..., 0], seeker[..., 1], seeker[..., 2], target[..., 0], target[..., 1])
+        flip = noise >= self.p_correct
+        return (front ^ flip).to(seeker.dtype)
+
+    def sample(self, seeker, target, generator) -> torch.Tensor:
+        return self.measure(seeker, target, self.draw_noise(seeker.shape[:-1], generator, seeker.device))
+
+    def log_likelihood(self, z, seeker, particles) -> torch.Tensor:
+        front = self._in_front(
+            seeker[..., 0, None], seeker[..., 1, None], seeker[..., 2, None], particles[0], particles[1]
+        )
+        agree = front == (z[..., None] > 0.5)
+        return torch.where(agree, self._log_right, self._log_wrong).to(particles.dtype)
+
+
+def make_sensor(name: str, sigma_rad: float, filter_sigma_rad: float | None, p_correct: float) -> Sensor:
+    """Build a sensor by its config name."""
+    if name == "bearing":
+        return BearingSensor(sigma_rad, filter_sigma_rad)
+    if name == "front_back":
+        return FrontBackSensor(p_correct)
+    raise ValueError(f"sensor must be one of ['bearing', 'front_back'], got {name!r}")

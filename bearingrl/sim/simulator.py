@@ -1,0 +1,177 @@
+"""One batched simulator step: seeker and target move, the sensor measures, the filter
+updates, and the belief is summarised into reward terms and metrics.
+
+``sim_step`` is the pure reference: all randomness comes in through ``StepNoise``.
+``Simulator`` owns the parameters and draws the noise from a ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import torch
+
+from bearingrl.sim import belief as B
+from bearingrl.sim.filter import FilterNoise, FilterParams, draw_filter_noise, filter_update, predict, sample_prior
+from bearingrl.sim.sensors import Sensor
+from bearingrl.sim.world import sample_seeker_start, sample_target_start, seeker_step, target_step
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Everything the simulator needs, in SI units and radians (resolved from ``EnvConfig``)."""
+
+    filter: FilterParams
+    seeker_speed_mps: float = 5.0
+    max_turn_rad: float | None = None
+    target_speed_mps: float = 1.7
+    bins: int = 50
+    obs_bins: int = 25
+    safe_distance_m: float = 15.0
+    seeker_start: tuple[float, float, float] | None = None  # (n, e, h_rad)
+    target_start: tuple[float, float, float, float] | None = None
+
+    @property
+    def domain_size_m(self) -> float:
+        return self.filter.domain_size_m
+
+    @property
+    def dt_s(self) -> float:
+        return self.filter.dt_s
+
+
+@dataclass
+class SimState:
+    """The batched world and belief.
+
+    ``seeker [B, 3]`` (n, e, h rad), ``target [B, 4]`` (n, e, vn, ve),
+    ``particles [4, B, N]``, ``logw [B, N]`` or None (uniform).
+    """
+
+    seeker: torch.Tensor
+    target: torch.Tensor
+    particles: torch.Tensor
+    logw: torch.Tensor | None = None
+
+    def where(self, mask: torch.Tensor, other: "SimState") -> "SimState":
+        """Rows where ``mask [B]`` is true come from ``other``, the rest from ``self``."""
+        logw = None
+        if self.logw is not None or other.logw is not None:
+            zeros = torch.zeros_like(self.particles[0])
+            mine = self.logw if self.logw is not None else zeros
+            theirs = other.logw if other.logw is not None else zeros
+            logw = torch.where(mask[:, None], theirs, mine)
+        return SimState(
+            seeker=torch.where(mask[:, None], other.seeker, self.seeker),
+            target=torch.where(mask[:, None], other.target, self.target),
+            particles=torch.where(mask[None, :, None], other.particles, self.particles),
+            logw=logw,
+        )
+
+
+@dataclass
+class BeliefSummary:
+    """Per-env outputs of a step, all ``[B]`` unless stated.
+
+    ``entropy_norm`` is H_n, ``tracking_error_m`` is ``|E[b] - theta|`` (privileged),
+    ``collision_fraction`` the belief mass within ``d`` of the seeker, ``near_collision``
+    whether the *true* target is within ``d``, ``mean [B, 4]``, ``belief [B, m_obs, m_obs]``.
+    """
+
+    entropy_norm: torch.Tensor
+    tracking_error_m: torch.Tensor
+    collision_fraction: torch.Tensor
+    near_collision: torch.Tensor
+    mean: torch.Tensor
+    belief: torch.Tensor
+
+    def reward_terms(self, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The three terms of eq. 10, each in [0, 1]: entropy, tracking, collision."""
+        tracking = (1.0 - self.tracking_error_m / (domain_size_m * math.sqrt(2.0))).clamp(0.0, 1.0)
+        return self.entropy_norm, tracking, 1.0 - self.collision_fraction
+
+
+@dataclass
+class StepNoise:
+    """Random inputs of one simulator step: ``observation [B]`` and the filter's noise."""
+
+    observation: torch.Tensor
+    filter: FilterNoise
+
+
+def summarise(state: SimState, params: SimParams) -> BeliefSummary:
+    """Belief summaries and metrics of a state (weighted when log-weights are carried)."""
+    w = None if state.logw is None else B.normalised_weights(state.logw)
+    hist = B.histogram(state.particles, params.domain_size_m, params.bins, w)
+    if params.bins % params.obs_bins == 0:
+        obs = B.pool_histogram(hist, params.obs_bins)
+    else:
+        obs = B.histogram(state.particles, params.domain_size_m, params.obs_bins, w)
+    mean = B.belief_mean(state.particles, w)
+    err = torch.linalg.vector_norm(mean[:, :2] - state.target[:, :2], dim=-1)
+    true_d2 = (state.target[:, :2] - state.seeker[:, :2]).square().sum(-1)
+    return BeliefSummary(
+        entropy_norm=B.entropy_norm(hist),
+        tracking_error_m=err,
+        collision_fraction=B.collision_fraction(state.particles, state.seeker, params.safe_distance_m, w),
+        near_collision=true_d2 < params.safe_distance_m**2,
+        mean=mean,
+        belief=obs,
+    )
+
+
+def sim_step(
+    state: SimState, velocity_ne: torch.Tensor, noise: StepNoise, params: SimParams, sensor: Sensor
+) -> tuple[SimState, torch.Tensor]:
+    """Advance every environment by one ``dt``. Returns the new state and the measurement ``z [B]``.
+
+    Order: the seeker moves with ``velocity_ne [B, 2]`` (m/s), the target moves, the sensor
+    measures from the new seeker to the new target, the filter predicts, weights, resamples.
+    """
+    seeker = seeker_step(state.seeker, velocity_ne, params.dt_s, params.domain_size_m, params.max_turn_rad)
+    target = target_step(state.target, params.dt_s, params.domain_size_m)
+    z = sensor.measure(seeker, target, noise.observation)
+    predicted = predict(state.particles, noise.filter.process, params.filter)
+    loglik = sensor.log_likelihood(z, seeker, predicted)
+    particles, logw = filter_update(predicted, state.logw, loglik, noise.filter, params.filter)
+    return SimState(seeker, target, particles, logw), z
+
+
+class Simulator:
+    """Batched simulator with its parameters and sensor; draws noise from a generator."""
+
+    def __init__(self, params: SimParams, sensor: Sensor):
+        self.params = params
+        self.sensor = sensor
+
+    def draw_noise(self, batch: int, generator: torch.Generator | None, device) -> StepNoise:
+        obs = self.sensor.draw_noise((batch,), generator, device)
+        return StepNoise(obs, draw_filter_noise(batch, self.params.filter, generator, device))
+
+    def initial_state(self, batch: int, generator: torch.Generator | None, device) -> SimState:
+        """A fresh batch: seeker and target starts (fixed or random) and prior particles."""
+        p = self.params
+        if p.seeker_start is None:
+            seeker = sample_seeker_start(batch, p.domain_size_m, generator, device)
+        else:
+            seeker = torch.tensor(p.seeker_start, dtype=torch.float32, device=device).expand(batch, 3).clone()
+        if p.target_start is None:
+            target = sample_target_start(batch, p.domain_size_m, p.target_speed_mps, generator, device)
+        else:
+            target = torch.tensor(p.target_start, dtype=torch.float32, device=device).expand(batch, 4).clone()
+        particles = sample_prior(batch, p.filter, generator, device)
+        logw = None if p.filter.ess_fraction is None else torch.zeros(batch, p.filter.n_particles, device=device)
+        return SimState(seeker, target, particles, logw)
+
+    def step(
+        self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
+    ) -> tuple[SimState, torch.Tensor]:
+        noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
+        return sim_step(state, velocity_ne, noise, self.params, self.sensor)
+
+    def summarise(self, state: SimState) -> BeliefSummary:
+        return summarise(state, self.params)
+
+    def with_params(self, **changes) -> "Simulator":
+        return Simulator(replace(self.params, **changes), self.sensor)

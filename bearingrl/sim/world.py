@@ -1,0 +1,104 @@
+"""World dynamics: the seeker's first-order motion and the constant-velocity target.
+
+Shapes: seeker ``[B, 3]`` = ``(n, e, h)`` with ``h`` in radians east of north;
+target ``[B, 4]`` = ``(n, e, vn, ve)`` in metres and metres per second.
+All functions are pure: random numbers are inputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from bearingrl.sim.geometry import TWO_PI, direction_to_ne, ne_to_direction, wrap_to_pi
+
+
+def reflect_in_domain(
+    pos: torch.Tensor, vel: torch.Tensor, domain_size_m: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reflect positions that left ``[0, L]`` back inside and flip their velocity component.
+
+    Works elementwise on any shape (one coordinate at a time). A position beyond a wall
+    by ``x`` ends ``x`` inside it; the normal velocity component changes sign. Positions
+    more than ``L`` outside (impossible with sane step sizes) are clamped.
+    """
+    low = pos < 0.0
+    high = pos > domain_size_m
+    pos = torch.where(low, -pos, torch.where(high, 2.0 * domain_size_m - pos, pos))
+    vel = torch.where(low | high, -vel, vel)
+    return pos.clamp(0.0, domain_size_m), vel
+
+
+def target_step(target: torch.Tensor, dt_s: float, domain_size_m: float) -> torch.Tensor:
+    """Constant-velocity step of the target, reflecting at the walls. ``[B, 4] -> [B, 4]``."""
+    n = target[..., 0] + target[..., 2] * dt_s
+    e = target[..., 1] + target[..., 3] * dt_s
+    n, vn = reflect_in_domain(n, target[..., 2], domain_size_m)
+    e, ve = reflect_in_domain(e, target[..., 3], domain_size_m)
+    return torch.stack((n, e, vn, ve), dim=-1)
+
+
+def seeker_step(
+    seeker: torch.Tensor,
+    velocity_ne: torch.Tensor,
+    dt_s: float,
+    domain_size_m: float,
+    max_turn_rad: float | None = None,
+) -> torch.Tensor:
+    """Move the seeker with commanded velocity ``[B, 2]`` (m/s, ``(n, e)``) for ``dt_s``.
+
+    The heading follows the direction of travel and stays put when the commanded speed is
+    zero (the null action). With ``max_turn_rad`` the heading turns at most that much per
+    step and the seeker travels along the new heading at the commanded speed. The seeker
+    stops at the walls (its position is clamped to the domain). ``[B, 3] -> [B, 3]``.
+    """
+    speed = torch.linalg.vector_norm(velocity_ne, dim=-1)
+    moving = speed > 0.0
+    desired = ne_to_direction(velocity_ne[..., 0], velocity_ne[..., 1])
+    heading = seeker[..., 2]
+    if max_turn_rad is None:
+        new_heading = torch.where(moving, desired, heading)
+        step_n = velocity_ne[..., 0] * dt_s
+        step_e = velocity_ne[..., 1] * dt_s
+    else:
+        turn = wrap_to_pi(desired - heading).clamp(-max_turn_rad, max_turn_rad)
+        new_heading = torch.where(moving, heading + turn, heading)
+        dir_n, dir_e = direction_to_ne(new_heading)
+        step_n = dir_n * speed * dt_s
+        step_e = dir_e * speed * dt_s
+    n = (seeker[..., 0] + step_n).clamp(0.0, domain_size_m)
+    e = (seeker[..., 1] + step_e).clamp(0.0, domain_size_m)
+    new_heading = torch.remainder(new_heading, TWO_PI)
+    return torch.stack((n, e, new_heading), dim=-1)
+
+
+def sample_target_start(
+    batch: int,
+    domain_size_m: float,
+    speed_mps: float,
+    generator: torch.Generator | None,
+    device: torch.device | str = "cpu",
+) -> torch.Tensor:
+    """Default target start ``[B, 4]``: position uniform in ``[0.1 L, 0.9 L]^2``,
+    direction uniform, speed ``speed_mps``."""
+    u = torch.rand(batch, 3, generator=generator, device=device)
+    n = domain_size_m * (0.1 + 0.8 * u[:, 0])
+    e = domain_size_m * (0.1 + 0.8 * u[:, 1])
+    direction = u[:, 2] * TWO_PI
+    dn, de = direction_to_ne(direction)
+    return torch.stack((n, e, speed_mps * dn, speed_mps * de), dim=-1)
+
+
+def sample_seeker_start(
+    batch: int, domain_size_m: float, generator: torch.Generator | None, device: torch.device | str = "cpu"
+) -> torch.Tensor:
+    """Default seeker start ``[B, 3]``: the domain centre, heading uniform."""
+    heading = torch.rand(batch, generator=generator, device=device) * TWO_PI
+    centre = torch.full((batch,), domain_size_m / 2.0, device=device)
+    return torch.stack((centre, centre, heading), dim=-1)
+
+
+def heading_from_deg(h_deg: float) -> float:
+    """Config degrees to the internal [0, 2 pi) radians."""
+    return math.radians(h_deg) % TWO_PI
