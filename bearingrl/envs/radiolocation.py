@@ -213,9 +213,8 @@ class RadiolocationEnv(EnvBase):
             raise RuntimeError("RadiolocationEnv: call reset() before step()")
         action = self._check_action(tensordict.get("action"))
         velocity = self.action_to_velocity(action)
-        self._state, _ = self.simulator.step(self._state, velocity, self._rng)
+        self._state, _, summary = self.simulator.step_and_summarise(self._state, velocity, self._rng)
         self._steps = self._steps + 1
-        summary = self.simulator.summarise(self._state)
         out = self._observation(summary)
         terms = out["reward_terms"]
         l1, l2, l3 = self._lambdas

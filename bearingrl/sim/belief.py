@@ -40,6 +40,14 @@ def belief_covariance(particles: torch.Tensor, weights: torch.Tensor | None = No
     return torch.einsum("bin,bjn,bn->bij", centred, centred, w)
 
 
+def bin_index(particles: torch.Tensor, domain_size_m: float, bins: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """North and east bin of every particle, ``int64 [B, N]`` each, in ``[0, bins)``."""
+    scale = bins / domain_size_m
+    row = (particles[0] * scale).to(torch.int64).clamp_(0, bins - 1)
+    col = (particles[1] * scale).to(torch.int64).clamp_(0, bins - 1)
+    return row, col
+
+
 def histogram(
     particles: torch.Tensor, domain_size_m: float, bins: int, weights: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -49,23 +57,18 @@ def histogram(
     the southern edge). Positions on the far wall fall into the last bin.
     """
     _, batch, n = particles.shape
-    scale = bins / domain_size_m
-    row = (particles[0] * scale).to(torch.int64).clamp_(0, bins - 1)
-    col = (particles[1] * scale).to(torch.int64).clamp_(0, bins - 1)
-    offset = torch.arange(batch, device=particles.device).unsqueeze(-1) * (bins * bins)
-    flat = (row * bins + col + offset).view(-1)
-    if weights is None:
-        counts = torch.bincount(flat, minlength=batch * bins * bins).to(particles.dtype) / n
-    else:
-        counts = torch.bincount(flat, weights=weights.reshape(-1), minlength=batch * bins * bins).to(particles.dtype)
-    return counts.view(batch, bins, bins)
+    row, col = bin_index(particles, domain_size_m, bins)
+    flat = row.mul_(bins).add_(col)
+    mass = torch.full_like(particles[0], 1.0 / n) if weights is None else weights
+    hist = torch.zeros(batch, bins * bins, dtype=particles.dtype, device=particles.device)
+    return hist.scatter_add_(1, flat, mass).view(batch, bins, bins)
 
 
 def pool_histogram(hist: torch.Tensor, out_bins: int) -> torch.Tensor:
     """Sum-pool a ``[B, m, m]`` histogram to ``[B, out_bins, out_bins]`` (``m % out_bins == 0``)."""
     batch, m, _ = hist.shape
     k = m // out_bins
-    return hist.view(batch, out_bins, k, out_bins, k).sum((2, 4))
+    return hist.view(batch, m, out_bins, k).sum(-1).view(batch, out_bins, k, out_bins).sum(2)
 
 
 def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
@@ -74,8 +77,8 @@ def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
     0 for a uniform histogram, 1 for all mass in one bin; clamped to [0, 1] against rounding.
     """
     p = hist.flatten(1)
-    h = -torch.special.xlogy(p, p).sum(-1)
-    return (1.0 - h / math.log(p.shape[-1])).clamp_(0.0, 1.0)
+    h = torch.special.xlogy(p, p).sum(-1)  # = -H
+    return h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
 
 
 def collision_fraction(
@@ -84,7 +87,7 @@ def collision_fraction(
     """Fraction (probability mass) of particles within ``safe_distance_m`` of the seeker ``[B]``."""
     dn = particles[0] - seeker[:, 0:1]
     de = particles[1] - seeker[:, 1:2]
-    inside = (dn * dn + de * de) < safe_distance_m**2
+    inside = dn.square_().addcmul_(de, de).lt_(safe_distance_m**2)
     if weights is None:
-        return inside.to(particles.dtype).mean(-1)
-    return (inside * weights).sum(-1)
+        return inside.mean(-1)
+    return inside.mul_(weights).sum(-1)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from bearingrl.sim.geometry import TWO_PI, direction_to_ne
+from bearingrl.sim.world import reflect_in_domain
 
 LOG_WEIGHT_FLOOR = -1e30
 
@@ -46,25 +47,18 @@ def sample_prior(batch: int, params: FilterParams, generator: torch.Generator | 
     return prior_from_uniforms(u, params)
 
 
-def _reflect(pos: torch.Tensor, vel: torch.Tensor, size: float) -> tuple[torch.Tensor, torch.Tensor]:
-    outside = (pos < 0.0) | (pos > size)
-    # size - |size - |x|| folds [-size, 2 size] back into [0, size].
-    pos = (size - (size - pos.abs()).abs()).clamp_(0.0, size)
-    return pos, torch.where(outside, -vel, vel)
-
-
 def predict(particles: torch.Tensor, noise: torch.Tensor, params: FilterParams) -> torch.Tensor:
     """Constant-velocity prediction with Gaussian process noise, reflecting at the walls.
 
     ``noise`` is standard normal ``[4, B, N]``: position noise ``pos_noise_m`` (m per step)
-    on n, e and velocity noise ``vel_noise_mps`` (m/s per step) on vn, ve.
+    on n, e and velocity noise ``vel_noise_mps`` (m/s per step) on vn, ve. The position
+    moves with the old velocity: ``x' = x + v dt + q_p eps``, ``v' = v + q_v eps``.
+    Returns a new tensor; the input is not modified.
     """
-    dt = params.dt_s
-    vel = particles[2:4] + params.vel_noise_mps * noise[2:4]
-    pos = particles[0:2] + dt * particles[2:4] + params.pos_noise_m * noise[0:2]
-    n, vn = _reflect(pos[0], vel[0], params.domain_size_m)
-    e, ve = _reflect(pos[1], vel[1], params.domain_size_m)
-    return torch.stack((n, e, vn, ve))
+    pos = torch.add(particles[0:2], particles[2:4], alpha=params.dt_s).add_(noise[0:2], alpha=params.pos_noise_m)
+    vel = torch.add(particles[2:4], noise[2:4], alpha=params.vel_noise_mps)
+    pos, vel = reflect_in_domain(pos, vel, params.domain_size_m)
+    return torch.cat((pos, vel))
 
 
 def stabilise_log_weights(logw: torch.Tensor) -> torch.Tensor:
@@ -73,7 +67,7 @@ def stabilise_log_weights(logw: torch.Tensor) -> torch.Tensor:
     Never NaN for finite or ``-inf`` inputs, never all-zero weights after ``exp``.
     """
     logw = logw.clamp(min=LOG_WEIGHT_FLOOR)
-    return logw - logw.amax(-1, keepdim=True)
+    return logw.sub_(logw.amax(-1, keepdim=True))
 
 
 def stratified_resample_indices(weights: torch.Tensor, uniforms: torch.Tensor) -> torch.Tensor:
@@ -85,20 +79,19 @@ def stratified_resample_indices(weights: torch.Tensor, uniforms: torch.Tensor) -
     ``int64 [B, N]`` ancestor indices in non-decreasing order.
 
     How: the number of points below a CDF value ``c`` is ``k + [U[k] < N c - k]`` with
-    ``k = floor(N c)``; scattering those counts and taking a cumulative sum gives, for every
-    point, the number of particles whose CDF lies at or below it, which is its ancestor.
+    ``k = floor(N c)``; counting, for every number of points, how many particles have that
+    many points below them, and taking a cumulative sum, gives every point the number of
+    particles whose CDF lies at or below it: its ancestor.
     """
     batch, n = weights.shape
-    cdf = torch.cumsum(weights, dim=-1)
-    scaled = cdf * (n / cdf[:, -1:])
-    k = scaled.floor()
-    k_idx = k.to(torch.int64).clamp_(max=n - 1)
-    below = k_idx + (torch.gather(uniforms, 1, k_idx) < (scaled - k)).to(torch.int64)
-    below = torch.where(k >= n, n, below).clamp_(max=n)
+    scaled = torch.cumsum(weights, dim=-1)
+    scaled.mul_(n / scaled[:, -1:])
+    k = scaled.to(torch.int64).clamp_(max=n - 1)  # floor, as scaled >= 0
+    below = torch.gather(uniforms, 1, k).lt_(scaled.sub_(k)).to(torch.int64).add_(k)  # in [0, n]
     hits = torch.zeros(batch, n + 1, dtype=torch.int64, device=weights.device)
-    # The last particle takes whatever the others leave, so its count is not scattered.
-    hits.scatter_add_(1, below[:, : n - 1], torch.ones_like(below[:, : n - 1]))
-    return torch.cumsum(hits[:, :n], dim=-1)
+    hits.scatter_add_(1, below, torch.ones_like(below))
+    # The last particle's own count (n, up to rounding) lands in column n and is dropped.
+    return torch.cumsum(hits[:, :n], dim=-1).clamp_(max=n - 1)
 
 
 def gather_particles(particles: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
@@ -145,7 +138,7 @@ def filter_update(
     ``ess_fraction * N`` are resampled; the others keep their weights.
     """
     new_logw = stabilise_log_weights(loglik if logw is None else logw + loglik)
-    weights = new_logw.exp()
+    weights = new_logw.exp() if params.ess_fraction is not None else new_logw.exp_()
     indices = stratified_resample_indices(weights, noise.resample)
     resampled = gather_particles(particles, indices)
     if params.ess_fraction is None:

@@ -55,9 +55,18 @@ class BearingSensor:
         return self.measure(seeker, target, self.draw_noise(seeker.shape[:-1], generator, seeker.device))
 
     def log_likelihood(self, z: torch.Tensor, seeker: torch.Tensor, particles: torch.Tensor) -> torch.Tensor:
-        pred = bearing(seeker[..., 0, None], seeker[..., 1, None], particles[0], particles[1])
-        diff = wrap_to_pi((z + seeker[..., 2])[..., None] - pred)
-        return diff.square_().mul_(-self._half_inv_var)
+        # The wrapped difference between the measured absolute bearing z + h and each
+        # particle's bearing is atan2 of the cross and dot products of their directions:
+        # one atan2, no explicit wrap.
+        absolute = z + seeker[..., 2]
+        cz = torch.cos(absolute)[..., None]
+        sz = torch.sin(absolute)[..., None]
+        dn = particles[0] - seeker[..., 0, None]
+        de = particles[1] - seeker[..., 1, None]
+        cross = de * cz
+        cross.addcmul_(dn, sz, value=-1.0)
+        dot = dn.mul_(cz).addcmul_(de, sz)
+        return torch.atan2(cross, dot).square_().mul_(-self._half_inv_var)
 
 
 class FrontBackSensor:

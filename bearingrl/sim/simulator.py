@@ -7,6 +7,7 @@ updates, and the belief is summarised into reward terms and metrics.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -103,18 +104,19 @@ class StepNoise:
 def summarise(state: SimState, params: SimParams) -> BeliefSummary:
     """Belief summaries and metrics of a state (weighted when log-weights are carried)."""
     w = None if state.logw is None else B.normalised_weights(state.logw)
-    hist = B.histogram(state.particles, params.domain_size_m, params.bins, w)
+    particles, seeker = state.particles, state.seeker
+    hist = B.histogram(particles, params.domain_size_m, params.bins, w)
     if params.bins % params.obs_bins == 0:
         obs = B.pool_histogram(hist, params.obs_bins)
     else:
-        obs = B.histogram(state.particles, params.domain_size_m, params.obs_bins, w)
-    mean = B.belief_mean(state.particles, w)
+        obs = B.histogram(particles, params.domain_size_m, params.obs_bins, w)
+    mean = B.belief_mean(particles, w)
     err = torch.linalg.vector_norm(mean[:, :2] - state.target[:, :2], dim=-1)
-    true_d2 = (state.target[:, :2] - state.seeker[:, :2]).square().sum(-1)
+    true_d2 = (state.target[:, :2] - seeker[:, :2]).square_().sum(-1)
     return BeliefSummary(
         entropy_norm=B.entropy_norm(hist),
         tracking_error_m=err,
-        collision_fraction=B.collision_fraction(state.particles, state.seeker, params.safe_distance_m, w),
+        collision_fraction=B.collision_fraction(particles, seeker, params.safe_distance_m, w),
         near_collision=true_d2 < params.safe_distance_m**2,
         mean=mean,
         belief=obs,
@@ -138,12 +140,34 @@ def sim_step(
     return SimState(seeker, target, particles, logw), z
 
 
-class Simulator:
-    """Batched simulator with its parameters and sensor; draws noise from a generator."""
+def step_and_summarise(
+    state: SimState, velocity_ne: torch.Tensor, noise: StepNoise, params: SimParams, sensor: Sensor
+) -> tuple[SimState, torch.Tensor, BeliefSummary]:
+    """``sim_step`` followed by ``summarise`` of the new state (the env's whole step)."""
+    new_state, z = sim_step(state, velocity_ne, noise, params, sensor)
+    return new_state, z, summarise(new_state, params)
 
-    def __init__(self, params: SimParams, sensor: Sensor):
+
+BACKENDS = ("eager", "compiled")
+
+
+class Simulator:
+    """Batched simulator with its parameters and sensor; draws noise from a generator.
+
+    ``backend="eager"`` (the default and the reference) runs the pure functions as they are.
+    ``backend="compiled"`` runs the same functions through ``torch.compile`` (one graph for
+    the step and the summary; random numbers are drawn outside the graph, where torch's
+    generator is several times faster on CPU). It compiles once per batch shape on first use
+    (seconds; inductor caches the result on disk for later processes).
+    """
+
+    def __init__(self, params: SimParams, sensor: Sensor, backend: str = "eager"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
         self.params = params
         self.sensor = sensor
+        self.backend = backend
+        self._compiled = None
 
     def draw_noise(self, batch: int, generator: torch.Generator | None, device) -> StepNoise:
         obs = self.sensor.draw_noise((batch,), generator, device)
@@ -167,11 +191,28 @@ class Simulator:
     def step(
         self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
     ) -> tuple[SimState, torch.Tensor]:
+        """One step of every env; returns the new state and the measurements ``z [B]``."""
         noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
         return sim_step(state, velocity_ne, noise, self.params, self.sensor)
 
+    def step_and_summarise(
+        self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
+    ) -> tuple[SimState, torch.Tensor, BeliefSummary]:
+        """One step and the summary of the new state, on the configured backend."""
+        noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
+        if self.backend == "eager":
+            return step_and_summarise(state, velocity_ne, noise, self.params, self.sensor)
+        if self._compiled is None:
+            self._compiled = torch.compile(
+                functools.partial(step_and_summarise, params=self.params, sensor=self.sensor),
+                fullgraph=True,
+                dynamic=False,
+            )
+        return self._compiled(state, velocity_ne, noise)
+
     def summarise(self, state: SimState) -> BeliefSummary:
+        """Belief summaries and metrics of ``state``."""
         return summarise(state, self.params)
 
     def with_params(self, **changes) -> "Simulator":
-        return Simulator(replace(self.params, **changes), self.sensor)
+        return Simulator(replace(self.params, **changes), self.sensor, self.backend)

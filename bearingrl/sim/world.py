@@ -11,32 +11,28 @@ import math
 
 import torch
 
-from bearingrl.sim.geometry import TWO_PI, direction_to_ne, ne_to_direction, wrap_to_pi
+from bearingrl.sim.geometry import TWO_PI, direction_to_ne, wrap_to_pi
 
 
 def reflect_in_domain(
     pos: torch.Tensor, vel: torch.Tensor, domain_size_m: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Reflect positions that left ``[0, L]`` back inside and flip their velocity component.
+    """Fold positions that left ``[0, L]`` back inside and flip their velocity component.
 
-    Works elementwise on any shape (one coordinate at a time). A position beyond a wall
-    by ``x`` ends ``x`` inside it; the normal velocity component changes sign. Positions
-    more than ``L`` outside (impossible with sane step sizes) are clamped.
+    Elementwise on any shape (``pos`` and ``vel`` of the same shape, one coordinate per
+    element). A position beyond a wall by ``x`` ends ``x`` inside it and the normal velocity
+    component changes sign: ``L - |L - |x||`` folds ``[-L, 2L]`` into ``[0, L]``; a clamp
+    catches anything further out (impossible with sane step sizes). Returns new tensors.
     """
-    low = pos < 0.0
-    high = pos > domain_size_m
-    pos = torch.where(low, -pos, torch.where(high, 2.0 * domain_size_m - pos, pos))
-    vel = torch.where(low | high, -vel, vel)
-    return pos.clamp(0.0, domain_size_m), vel
+    folded = pos.abs().sub_(domain_size_m).abs_().neg_().add_(domain_size_m).clamp_(0.0, domain_size_m)
+    return folded, torch.where(folded != pos, vel.neg(), vel)
 
 
 def target_step(target: torch.Tensor, dt_s: float, domain_size_m: float) -> torch.Tensor:
     """Constant-velocity step of the target, reflecting at the walls. ``[B, 4] -> [B, 4]``."""
-    n = target[..., 0] + target[..., 2] * dt_s
-    e = target[..., 1] + target[..., 3] * dt_s
-    n, vn = reflect_in_domain(n, target[..., 2], domain_size_m)
-    e, ve = reflect_in_domain(e, target[..., 3], domain_size_m)
-    return torch.stack((n, e, vn, ve), dim=-1)
+    vel = target[:, 2:4]
+    pos, vel = reflect_in_domain(torch.add(target[:, 0:2], vel, alpha=dt_s), vel, domain_size_m)
+    return torch.cat((pos, vel), dim=-1)
 
 
 def seeker_step(
@@ -52,25 +48,22 @@ def seeker_step(
     zero (the null action). With ``max_turn_rad`` the heading turns at most that much per
     step and the seeker travels along the new heading at the commanded speed. The seeker
     stops at the walls (its position is clamped to the domain). ``[B, 3] -> [B, 3]``.
+    Headings are returned in [0, 2 pi).
     """
-    speed = torch.linalg.vector_norm(velocity_ne, dim=-1)
-    moving = speed > 0.0
-    desired = ne_to_direction(velocity_ne[..., 0], velocity_ne[..., 1])
-    heading = seeker[..., 2]
+    moving = velocity_ne.abs().amax(-1) > 0.0
+    desired = torch.atan2(velocity_ne[:, 1], velocity_ne[:, 0])
+    heading = seeker[:, 2]
     if max_turn_rad is None:
         new_heading = torch.where(moving, desired, heading)
-        step_n = velocity_ne[..., 0] * dt_s
-        step_e = velocity_ne[..., 1] * dt_s
+        pos = torch.add(seeker[:, 0:2], velocity_ne, alpha=dt_s)
     else:
-        turn = wrap_to_pi(desired - heading).clamp(-max_turn_rad, max_turn_rad)
+        turn = wrap_to_pi(desired - heading).clamp_(-max_turn_rad, max_turn_rad)
         new_heading = torch.where(moving, heading + turn, heading)
-        dir_n, dir_e = direction_to_ne(new_heading)
-        step_n = dir_n * speed * dt_s
-        step_e = dir_e * speed * dt_s
-    n = (seeker[..., 0] + step_n).clamp(0.0, domain_size_m)
-    e = (seeker[..., 1] + step_e).clamp(0.0, domain_size_m)
-    new_heading = torch.remainder(new_heading, TWO_PI)
-    return torch.stack((n, e, new_heading), dim=-1)
+        speed = torch.linalg.vector_norm(velocity_ne, dim=-1, keepdim=True)
+        direction = torch.stack(direction_to_ne(new_heading), dim=-1)
+        pos = torch.addcmul(seeker[:, 0:2], direction, speed, value=dt_s)
+    pos = pos.clamp_(0.0, domain_size_m)
+    return torch.cat((pos, torch.remainder(new_heading, TWO_PI).unsqueeze(-1)), dim=-1)
 
 
 def sample_target_start(

@@ -1,0 +1,24 @@
+"""DQN, DDPG and TD3 built from TorchRL parts; only what differs between them lives here."""
+
+from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, AlgorithmConfig
+from bearingrl.algorithms.ddpg import DDPG, DDPGConfig
+from bearingrl.algorithms.dqn import DQN, DQNConfig
+from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
+from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
+from bearingrl.algorithms.td3 import TD3, TD3Config
+
+__all__ = [
+    "ALGORITHMS",
+    "ActorCriticConfig",
+    "Algorithm",
+    "AlgorithmConfig",
+    "DDPG",
+    "DDPGConfig",
+    "DQN",
+    "DQNConfig",
+    "ModelConfig",
+    "ObservationLayout",
+    "TD3",
+    "TD3Config",
+    "get_algorithm",
+]

@@ -1,0 +1,259 @@
+"""The small interface every off-policy algorithm implements, and the parts they share.
+
+An ``Algorithm`` owns its networks (built from the env's specs), its TorchRL loss, its target
+updater, its exploration module and its optimisers (one per parameter group). The training
+loop only calls ``collection_policy``, ``exploration_step(frames)``, ``update(batch)``,
+``exploration_level`` and ``state_dict`` / ``load_state_dict``; ``policy`` is the
+deterministic policy used for evaluation and saved for ``bearingrl evaluate``.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
+
+from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
+
+TARGET_UPDATES = ("soft", "hard")
+LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+NOISE_TYPES = ("gaussian", "ou")
+
+
+def _check(cls: str, name: str, ok: bool, allowed: str, value: Any) -> None:
+    if not ok:
+        raise ValueError(f"{cls}.{name} must be {allowed}, got {value!r}")
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@dataclass
+class AlgorithmConfig:
+    """Hyper-parameters every algorithm has. Subclasses add their own fields."""
+
+    gamma: float = 0.99
+    loss_function: str = "l2"
+    target_update: str = "soft"  # "soft" (Polyak, tau per update) | "hard" (copy every interval updates)
+    tau: float = 0.005
+    hard_update_interval: int = 50  # in gradient updates
+    grad_clip_norm: float | None = None
+    weight_decay: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        c = type(self).__name__
+        _check(c, "gamma", _num(self.gamma) and 0 <= self.gamma < 1, "in [0, 1)", self.gamma)
+        _check(c, "loss_function", self.loss_function in LOSS_FUNCTIONS, f"one of {list(LOSS_FUNCTIONS)}", self.loss_function)
+        _check(c, "target_update", self.target_update in TARGET_UPDATES, f"one of {list(TARGET_UPDATES)}", self.target_update)
+        _check(c, "tau", _num(self.tau) and 0 < self.tau <= 1, "in (0, 1]", self.tau)
+        iv = self.hard_update_interval
+        _check(c, "hard_update_interval", isinstance(iv, int) and not isinstance(iv, bool) and iv >= 1, "an integer >= 1", iv)
+        g = self.grad_clip_norm
+        _check(c, "grad_clip_norm", g is None or (_num(g) and g > 0), "null or a number > 0", g)
+        _check(c, "weight_decay", _num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0", self.weight_decay)
+
+
+@dataclass
+class ActorCriticConfig(AlgorithmConfig):
+    """Shared by DDPG and TD3. Noise levels are fractions of the action half-range."""
+
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    noise: str = "gaussian"  # "gaussian" (AdditiveGaussianModule) | "ou" (Ornstein-Uhlenbeck)
+    noise_std: float = 0.1  # exploration noise std (OU: its sigma), times the action half-range
+    noise_scale_init: float = 1.0  # the noise is multiplied by a factor annealed linearly
+    noise_scale_end: float = 1.0  #   from init to end over noise_annealing_frames
+    noise_annealing_frames: int = 100_000
+    ou_theta: float = 0.15
+
+    def validate(self) -> None:
+        super().validate()
+        c = type(self).__name__
+        for name in ("actor_lr", "critic_lr", "noise_std", "ou_theta"):
+            v = getattr(self, name)
+            _check(c, name, _num(v) and v > 0, "a number > 0", v)
+        _check(c, "noise", self.noise in NOISE_TYPES, f"one of {list(NOISE_TYPES)}", self.noise)
+        for name in ("noise_scale_init", "noise_scale_end"):
+            v = getattr(self, name)
+            _check(c, name, _num(v) and v >= 0, "a number >= 0", v)
+        n = self.noise_annealing_frames
+        _check(c, "noise_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n)
+
+
+def action_half_range(action_spec) -> float:
+    """Mean half-width of a bounded continuous action spec (the unit of the noise settings)."""
+    return float(((action_spec.space.high - action_spec.space.low) / 2).mean())
+
+
+def make_target_updater(loss, cfg: AlgorithmConfig):
+    from torchrl.objectives import HardUpdate, SoftUpdate
+
+    if cfg.target_update == "hard":
+        return HardUpdate(loss, value_network_update_interval=cfg.hard_update_interval)
+    return SoftUpdate(loss, tau=cfg.tau)
+
+
+def make_continuous_exploration(cfg: ActorCriticConfig, action_spec) -> nn.Module:
+    """Gaussian or OU exploration noise, its scale annealed linearly in frames."""
+    from torchrl.modules import AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
+
+    std = cfg.noise_std * action_half_range(action_spec)
+    if cfg.noise == "ou":
+        return OrnsteinUhlenbeckProcessModule(
+            spec=action_spec,
+            eps_init=cfg.noise_scale_init,
+            eps_end=cfg.noise_scale_end,
+            annealing_num_steps=cfg.noise_annealing_frames,
+            theta=cfg.ou_theta,
+            sigma=std,
+            safe=False,
+        )
+    return AdditiveGaussianModule(
+        spec=action_spec,
+        sigma_init=cfg.noise_scale_init,
+        sigma_end=cfg.noise_scale_end,
+        annealing_num_steps=cfg.noise_annealing_frames,
+        std=std,
+    )
+
+
+class Algorithm(ABC):
+    """One off-policy algorithm: networks, loss, target updater, exploration, optimisers.
+
+    Args:
+        cfg: the algorithm's hyper-parameters (``config_class``).
+        model_cfg: network shapes.
+        layout: the observation keys and shapes the networks read.
+        action_spec: the env's *unbatched* action spec.
+        device: where the networks live.
+    """
+
+    name: ClassVar[str]
+    config_class: ClassVar[type[AlgorithmConfig]]
+    action_kinds: ClassVar[tuple[str, ...]]  # "discrete" and/or "continuous"
+
+    def __init__(self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"):
+        kind = action_kind(action_spec)
+        if kind not in self.action_kinds:
+            raise ValueError(f"{self.name} needs a {' or '.join(self.action_kinds)} action space; the env's is {kind}")
+        self.cfg = cfg
+        self.model_cfg = model_cfg
+        self.layout = layout
+        self.action_spec = action_spec
+        self.device = torch.device(device)
+        self.policy: TensorDictModuleBase = self.make_policy().to(self.device)
+        self.exploration: nn.Module = self.make_exploration().to(self.device)
+        self.loss = self.make_loss().to(self.device)
+        self.loss.make_value_estimator(gamma=cfg.gamma)
+        self.target_updater = make_target_updater(self.loss, cfg)
+        self.optimizers = {
+            group: torch.optim.Adam(list(params), lr=lr, weight_decay=cfg.weight_decay)
+            for group, (params, lr) in self.parameter_groups().items()
+        }
+        self.num_updates = 0
+        self._collection_policy = TensorDictSequential(self.policy, self.exploration)
+
+    # ------------------------------------------------------------------ what differs
+
+    @abstractmethod
+    def make_policy(self) -> TensorDictModuleBase:
+        """The deterministic policy writing ``"action"``."""
+
+    @abstractmethod
+    def make_exploration(self) -> nn.Module:
+        """The exploration module placed after the policy during collection."""
+
+    @abstractmethod
+    def make_loss(self):
+        """The TorchRL loss module (it owns the target parameters)."""
+
+    @abstractmethod
+    def parameter_groups(self) -> dict[str, tuple[Iterable[torch.Tensor], float]]:
+        """``{group: (parameters, learning rate)}``; one optimiser per group."""
+
+    @abstractmethod
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One gradient update on a replay sample; returns scalar metrics (losses).
+
+        Writes ``"td_error"`` into ``batch`` for prioritized replay.
+        """
+
+    @property
+    @abstractmethod
+    def exploration_level(self) -> float:
+        """The current epsilon or effective noise std (fraction of the action half-range)."""
+
+    # ------------------------------------------------------------------ shared
+
+    @property
+    def collection_policy(self) -> TensorDictSequential:
+        """``policy`` followed by the exploration module (what the collector runs)."""
+        return self._collection_policy
+
+    def exploration_step(self, frames: int) -> None:
+        """Anneal the exploration by ``frames`` collected frames."""
+        self.exploration.step(frames)
+
+    def _optimise(self, loss: torch.Tensor, groups: Iterable[str]) -> None:
+        groups = list(groups)
+        for g in groups:
+            self.optimizers[g].zero_grad(set_to_none=True)
+        loss.backward()
+        for g in groups:
+            opt = self.optimizers[g]
+            if self.cfg.grad_clip_norm is not None:
+                params = [p for pg in opt.param_groups for p in pg["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip_norm)
+            opt.step()
+
+    def state_dict(self) -> dict[str, Any]:
+        """Parameters and targets (through the loss), optimisers, exploration and counters."""
+        return {
+            "loss": self.loss.state_dict(),
+            "exploration": self.exploration.state_dict(),
+            "optimizers": {k: opt.state_dict() for k, opt in self.optimizers.items()},
+            "num_updates": self.num_updates,
+            "target_updater_counter": getattr(self.target_updater, "counter", None),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.exploration.load_state_dict(state["exploration"])
+        for k, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][k])
+        self.num_updates = int(state["num_updates"])
+        if state.get("target_updater_counter") is not None:
+            self.target_updater.counter = state["target_updater_counter"]
+
+
+def action_kind(action_spec) -> str:
+    """``"discrete"`` for categorical / one-hot specs, else ``"continuous"``."""
+    from bearingrl._compat import Categorical, OneHot
+
+    return "discrete" if isinstance(action_spec, (Categorical, OneHot)) else "continuous"
+
+
+def detach_metrics(td: TensorDictBase | dict, keys: Iterable[str]) -> dict[str, float]:
+    return {k: float(td[k].detach().mean()) for k in keys if k in td.keys()}
+
+
+__all__ = [
+    "ActorCriticConfig",
+    "Algorithm",
+    "AlgorithmConfig",
+    "action_half_range",
+    "action_kind",
+    "make_continuous_exploration",
+    "make_target_updater",
+]

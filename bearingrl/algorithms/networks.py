@@ -1,0 +1,183 @@
+"""Networks built from an env's observation spec: Q-networks, deterministic actors, critics.
+
+Every network reads an optional *grid* key (the belief histogram ``[*, m, m]``, or
+``[*, K, m, m]`` with frame stacking) and any number of flat *vector* keys (``[*, D_i]``,
+e.g. the seeker pose and belief features, or gymnasium's ``"observation"``). The grid goes
+through an encoder (an MLP on the flattened grid, or a small CNN), the result is joined with
+the vectors (and the action, for critics) and an MLP head produces the output.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+GRID_ENCODERS = ("mlp", "cnn")
+
+
+def _positive_ints(values, name: str) -> None:
+    if not isinstance(values, list) or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values):
+        raise ValueError(f"ModelConfig.{name} must be a list of positive integers, got {values!r}")
+
+
+@dataclass
+class ModelConfig:
+    """Network shapes. The grid encoder applies only to tasks with a belief grid."""
+
+    grid_encoder: str = "cnn"  # "mlp" (flattened grid) | "cnn"
+    grid_hidden: list[int] = field(default_factory=lambda: [256])  # MLP encoder layers
+    cnn_channels: list[int] = field(default_factory=lambda: [16, 32])  # one 3x3 conv (stride 2) each
+    embedding_dim: int = 128  # size of the grid embedding
+    hidden: list[int] = field(default_factory=lambda: [256, 256])  # head layers
+    activation: str = "relu"
+    extra_keys: list[str] = field(default_factory=list)  # more flat observation keys to read
+
+    def __post_init__(self) -> None:
+        if self.grid_encoder not in GRID_ENCODERS:
+            raise ValueError(f"ModelConfig.grid_encoder must be one of {list(GRID_ENCODERS)}, got {self.grid_encoder!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"ModelConfig.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
+        _positive_ints(self.grid_hidden, "grid_hidden")
+        _positive_ints(self.cnn_channels, "cnn_channels")
+        _positive_ints(self.hidden, "hidden")
+        if not isinstance(self.embedding_dim, int) or self.embedding_dim < 1:
+            raise ValueError(f"ModelConfig.embedding_dim must be a positive integer, got {self.embedding_dim!r}")
+        if not isinstance(self.extra_keys, list) or not all(isinstance(k, str) for k in self.extra_keys):
+            raise ValueError(f"ModelConfig.extra_keys must be a list of key names, got {self.extra_keys!r}")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Which keys a network reads and their per-sample shapes (from the unbatched spec)."""
+
+    grid_key: str | None
+    grid_shape: tuple[int, ...] | None  # (m, m) or (K, m, m)
+    vector_keys: tuple[str, ...]
+    vector_dims: tuple[int, ...]
+
+    @property
+    def in_keys(self) -> list[str]:
+        return ([self.grid_key] if self.grid_key else []) + list(self.vector_keys)
+
+    @classmethod
+    def from_spec(cls, observation_spec, grid_key: str | None, vector_keys: list[str]) -> ObservationLayout:
+        """``observation_spec`` is the env's *unbatched* observation spec."""
+        missing = [k for k in ([grid_key] if grid_key else []) + list(vector_keys) if k not in observation_spec.keys(True)]
+        if missing:
+            raise ValueError(f"observation keys {missing} not in the env's spec; it has {list(observation_spec.keys(True, True))}")
+        grid_shape = tuple(observation_spec[grid_key].shape) if grid_key else None
+        dims = []
+        for key in vector_keys:
+            shape = observation_spec[key].shape
+            if len(shape) != 1:
+                raise ValueError(f"vector observation {key!r} must be flat ([D]), its spec shape is {list(shape)}")
+            dims.append(int(shape[0]))
+        return cls(grid_key, grid_shape, tuple(vector_keys), tuple(dims))
+
+
+def mlp(in_features: int, hidden: list[int], out_features: int, activation: type[nn.Module]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    width = in_features
+    for h in hidden:
+        layers += [nn.Linear(width, h), activation()]
+        width = h
+    layers.append(nn.Linear(width, out_features))
+    return nn.Sequential(*layers)
+
+
+class GridEncoder(nn.Module):
+    """``[S, C, m, m] -> [S, embedding_dim]``: an MLP on the flattened grid or a small CNN."""
+
+    def __init__(self, grid_shape: tuple[int, ...], cfg: ModelConfig):
+        super().__init__()
+        channels, m1, m2 = (1, *grid_shape) if len(grid_shape) == 2 else grid_shape
+        act = ACTIVATIONS[cfg.activation]
+        if cfg.grid_encoder == "mlp":
+            self.body = nn.Sequential(nn.Flatten(), mlp(channels * m1 * m2, cfg.grid_hidden, cfg.embedding_dim, act), act())
+        else:
+            convs: list[nn.Module] = []
+            width = channels
+            for c in cfg.cnn_channels:
+                convs += [nn.Conv2d(width, c, kernel_size=3, stride=2, padding=1), act()]
+                width = c
+            convs.append(nn.Flatten())
+            with torch.no_grad():
+                flat = nn.Sequential(*convs)(torch.zeros(1, channels, m1, m2)).shape[-1]
+            self.body = nn.Sequential(*convs, nn.Linear(flat, cfg.embedding_dim), act())
+        self.in_shape = (channels, m1, m2)
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        return self.body(grid.reshape(-1, *self.in_shape))
+
+
+class ObservationNet(nn.Module):
+    """The network for all three algorithms: ``forward(grid?, *vectors, action?) -> [*, out]``.
+
+    Inputs arrive in ``layout.in_keys`` order, followed by the action for critics
+    (``action_dim > 0``). Leading batch dims are arbitrary and shared by all inputs.
+    """
+
+    def __init__(self, layout: ObservationLayout, out_features: int, cfg: ModelConfig, action_dim: int = 0):
+        super().__init__()
+        act = ACTIVATIONS[cfg.activation]
+        self.has_grid = layout.grid_shape is not None
+        self.grid_ndim = len(layout.grid_shape) if self.has_grid else 0
+        self.encoder = GridEncoder(layout.grid_shape, cfg) if self.has_grid else None
+        width = (cfg.embedding_dim if self.has_grid else 0) + sum(layout.vector_dims) + action_dim
+        self.head = mlp(width, cfg.hidden, out_features, act)
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        parts = list(inputs)
+        if self.has_grid:
+            grid = parts.pop(0)
+            lead = grid.shape[: grid.dim() - self.grid_ndim]
+            parts.insert(0, self.encoder(grid).reshape(*lead, -1))
+        else:
+            lead = parts[0].shape[:-1]
+        x = torch.cat([p.reshape(*lead, -1).to(torch.float32) for p in parts], dim=-1)
+        return self.head(x)
+
+
+def make_qvalue_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig):
+    """A ``QValueActor`` writing ``"action_value"`` and the greedy ``"action"`` (categorical)."""
+    from torchrl.modules import QValueActor
+
+    n_actions = int(action_spec.space.n)
+    net = ObservationNet(layout, n_actions, cfg)
+    return QValueActor(net, in_keys=layout.in_keys, spec=action_spec, action_space="categorical")
+
+
+def make_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig):
+    """Deterministic actor: ``ObservationNet`` then ``TanhModule`` onto the action bounds."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.modules import TanhModule
+
+    net = ObservationNet(layout, int(action_spec.shape[-1]), cfg)
+    return TensorDictSequential(
+        TensorDictModule(net, in_keys=layout.in_keys, out_keys=["param"]),
+        TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
+    )
+
+
+def make_critic(layout: ObservationLayout, action_spec, cfg: ModelConfig):
+    """State-action critic writing ``"state_action_value"``."""
+    from torchrl.modules import ValueOperator
+
+    net = ObservationNet(layout, 1, cfg, action_dim=int(action_spec.shape[-1]))
+    return ValueOperator(net, in_keys=[*layout.in_keys, "action"])
+
+
+__all__ = [
+    "ACTIVATIONS",
+    "GridEncoder",
+    "ModelConfig",
+    "ObservationLayout",
+    "ObservationNet",
+    "make_actor",
+    "make_critic",
+    "make_qvalue_actor",
+    "mlp",
+]

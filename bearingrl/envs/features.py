@@ -1,0 +1,239 @@
+"""Observation features for the radiolocation env, as TorchRL transforms selected by a config.
+
+- ``BeliefMeanCovariance`` writes ``"belief_features"`` ``[*B, 11]``: the belief mean, spread and
+  the mean's offset in the seeker's frame, all scaled to O(1) (see ``FEATURE_NAMES``).
+- ``EgocentricBelief`` writes ``"belief_ego"`` ``[*B, m_obs, m_obs]``: the belief histogram
+  resampled in the seeker's frame (row axis = forward, column axis = right, the seeker at the
+  centre), so the same picture means the same manoeuvre wherever the seeker is.
+- Frame stacking (``frame_stack = K > 1``) uses torchrl's ``CatFrames``: the grid becomes
+  ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
+
+``make_observation_transform(features, env_config)`` builds the stack and
+``observation_keys(features)`` says which keys a network reads. Angles follow SPEC section 1:
+headings east of north, positions (n, e).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTransform
+
+from bearingrl._compat import Unbounded
+from bearingrl.config import EnvConfig
+
+FEATURE_NAMES = (
+    "mean_n/L",
+    "mean_e/L",
+    "mean_vn/v",
+    "mean_ve/v",
+    "std_n/L",
+    "std_e/L",
+    "corr_ne",
+    "std_vn/v",
+    "std_ve/v",
+    "offset_forward/L",
+    "offset_right/L",
+)
+
+
+@dataclass
+class FeaturesConfig:
+    """Which observation features the agent sees (radiolocation tasks only).
+
+    ``mean_cov`` adds ``"belief_features"``; ``egocentric`` makes the network read
+    ``"belief_ego"`` instead of ``"belief"``; ``frame_stack`` stacks the last K observations.
+    """
+
+    mean_cov: bool = False
+    egocentric: bool = False
+    frame_stack: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("mean_cov", "egocentric"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"FeaturesConfig.{name} must be true or false, got {getattr(self, name)!r}")
+        k = self.frame_stack
+        if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= 16:
+            raise ValueError(f"FeaturesConfig.frame_stack must be an integer in [1, 16], got {k!r}")
+
+
+def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
+    """``(grid_key, vector_keys)`` a network reads for these features."""
+    grid = "belief_ego" if features.egocentric else "belief"
+    vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
+    return grid, vectors
+
+
+def mean_cov_features(
+    particles: torch.Tensor, weights: torch.Tensor | None, seeker_obs: torch.Tensor, domain_size_m: float, speed_ref: float
+) -> torch.Tensor:
+    """The 11 ``FEATURE_NAMES`` from particles ``[S, N, 4]`` (weights ``[S, N]`` or None) and the
+    ``"seeker"`` observation ``[S, 4]`` = ``[n/L, e/L, sin h, cos h]``. Returns ``[S, 11]``."""
+    n = particles.shape[-2]
+    w = torch.full(particles.shape[:-1], 1.0 / n, dtype=particles.dtype, device=particles.device) if weights is None else weights
+    mean = (particles * w.unsqueeze(-1)).sum(-2)  # [S, 4]
+    centred = particles - mean.unsqueeze(-2)
+    var = (centred.square() * w.unsqueeze(-1)).sum(-2)  # [S, 4]
+    std = var.clamp_min(0.0).sqrt()
+    cov_ne = (centred[..., 0] * centred[..., 1] * w).sum(-1)
+    corr = cov_ne / (std[..., 0] * std[..., 1]).clamp_min(1e-6)
+    size = domain_size_m
+    rel_n = mean[..., 0] / size - seeker_obs[..., 0]
+    rel_e = mean[..., 1] / size - seeker_obs[..., 1]
+    sin_h, cos_h = seeker_obs[..., 2], seeker_obs[..., 3]
+    forward = rel_n * cos_h + rel_e * sin_h
+    right = -rel_n * sin_h + rel_e * cos_h
+    return torch.stack(
+        (
+            mean[..., 0] / size,
+            mean[..., 1] / size,
+            mean[..., 2] / speed_ref,
+            mean[..., 3] / speed_ref,
+            std[..., 0] / size,
+            std[..., 1] / size,
+            corr.clamp(-1.0, 1.0),
+            std[..., 2] / speed_ref,
+            std[..., 3] / speed_ref,
+            forward,
+            right,
+        ),
+        dim=-1,
+    )
+
+
+class BeliefMeanCovariance(Transform):
+    """Adds ``"belief_features"`` ``[*B, 11]`` (``FEATURE_NAMES``) computed from the particles.
+
+    The particles come from ``("state", "particles")`` when the env emits them, otherwise from
+    the base ``RadiolocationEnv``'s current ``sim_state``; the belief is not privileged (the
+    true target is never read).
+    """
+
+    def __init__(self, env_config: EnvConfig, out_key: str = "belief_features"):
+        super().__init__(in_keys=["seeker"], out_keys=[out_key])
+        self.domain_size_m = float(env_config.domain_size_m)
+        vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
+        self.speed_ref = max(float(vmax), 0.1)
+
+    def _particles(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
+        if ("state", "particles") in td.keys(True):
+            particles = td.get(("state", "particles"))
+            weights = td.get(("state", "weights"), None)
+            return particles.reshape(-1, *particles.shape[-2:]), None if weights is None else weights.reshape(-1, weights.shape[-1])
+        parent = self.parent
+        base = getattr(parent, "base_env", parent)
+        state = getattr(base, "sim_state", None) if base is not None else None
+        if state is None:
+            raise RuntimeError("BeliefMeanCovariance needs a RadiolocationEnv below it (or ('state', 'particles') keys)")
+        particles = state.particles.permute(1, 2, 0)  # [B, N, 4]
+        weights = None if state.logw is None else torch.softmax(state.logw, -1)
+        return particles, weights
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        seeker = next_tensordict.get("seeker")
+        particles, weights = self._particles(next_tensordict)
+        feats = mean_cov_features(particles, weights, seeker.reshape(-1, 4), self.domain_size_m, self.speed_ref)
+        next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], len(FEATURE_NAMES)))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        seeker = observation_spec["seeker"]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*seeker.shape[:-1], len(FEATURE_NAMES)), dtype=torch.float32, device=seeker.device
+        )
+        return observation_spec
+
+
+def egocentric_grid(seeker_obs: torch.Tensor, out_bins: int, extent: float) -> torch.Tensor:
+    """Sampling grid ``[S, m, m, 2]`` for ``grid_sample`` (x = east, y = north, in [-1, 1]).
+
+    Output row ``i`` is the forward offset, column ``j`` the rightward offset, both spanning
+    ``[-extent, extent] * L`` around the seeker (``extent = 1`` shows the whole domain from
+    anywhere). ``seeker_obs [S, 4]`` is ``[n/L, e/L, sin h, cos h]``.
+    """
+    steps = (torch.arange(out_bins, dtype=seeker_obs.dtype, device=seeker_obs.device) + 0.5) / out_bins
+    offsets = (2.0 * steps - 1.0) * extent  # in units of L
+    fwd = offsets.view(1, -1, 1)  # rows
+    right = offsets.view(1, 1, -1)  # columns
+    n0, e0 = seeker_obs[:, 0].view(-1, 1, 1), seeker_obs[:, 1].view(-1, 1, 1)
+    sin_h, cos_h = seeker_obs[:, 2].view(-1, 1, 1), seeker_obs[:, 3].view(-1, 1, 1)
+    # forward unit = (cos h, sin h) in (n, e); right unit = (-sin h, cos h)
+    north = n0 + fwd * cos_h - right * sin_h
+    east = e0 + fwd * sin_h + right * cos_h
+    return torch.stack((2.0 * east - 1.0, 2.0 * north - 1.0), dim=-1)
+
+
+class EgocentricBelief(Transform):
+    """Adds ``"belief_ego"``: ``"belief"`` resampled (bilinear) in the seeker's frame and
+    renormalised to sum to one; cells outside the domain are empty."""
+
+    def __init__(self, out_bins: int, extent: float = 1.0, out_key: str = "belief_ego"):
+        super().__init__(in_keys=["belief", "seeker"], out_keys=[out_key])
+        self.out_bins = int(out_bins)
+        self.extent = float(extent)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        belief = next_tensordict.get("belief")
+        seeker = next_tensordict.get("seeker")
+        lead = belief.shape[:-2]
+        grid = egocentric_grid(seeker.reshape(-1, 4), self.out_bins, self.extent)
+        img = belief.reshape(-1, 1, *belief.shape[-2:])
+        ego = F.grid_sample(img, grid, mode="bilinear", padding_mode="zeros", align_corners=False).squeeze(1)
+        mass = ego.sum((-2, -1), keepdim=True)
+        ego = torch.where(mass > 0, ego / mass.clamp_min(1e-12), ego)
+        next_tensordict.set(self.out_keys[0], ego.reshape(*lead, self.out_bins, self.out_bins))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        belief = observation_spec["belief"]
+        observation_spec[self.out_keys[0]] = belief.__class__(
+            low=0.0, high=1.0, shape=(*belief.shape[:-2], self.out_bins, self.out_bins), dtype=belief.dtype, device=belief.device
+        )
+        return observation_spec
+
+
+def frame_stack_transforms(grid_key: str | None, vector_keys: list[str], k: int) -> list:
+    """``CatFrames`` stacking the last ``k`` observations (the grid gets a channel dim first)."""
+    if k <= 1:
+        return []
+    out = []
+    if grid_key is not None:
+        out += [UnsqueezeTransform(-3, in_keys=[grid_key]), CatFrames(N=k, dim=-3, in_keys=[grid_key])]
+    if vector_keys:
+        out.append(CatFrames(N=k, dim=-1, in_keys=list(vector_keys)))
+    return out
+
+
+def make_observation_transform(features: FeaturesConfig, env_config: EnvConfig):
+    """The observation-feature transforms, as one ``Compose`` (empty when no feature is on)."""
+    parts = []
+    if features.mean_cov:
+        parts.append(BeliefMeanCovariance(env_config))
+    if features.egocentric:
+        parts.append(EgocentricBelief(env_config.obs_bins))
+    grid, vectors = observation_keys(features)
+    parts += frame_stack_transforms(grid, vectors, features.frame_stack)
+    return Compose(*parts)
+
+
+__all__ = [
+    "FEATURE_NAMES",
+    "BeliefMeanCovariance",
+    "EgocentricBelief",
+    "FeaturesConfig",
+    "egocentric_grid",
+    "frame_stack_transforms",
+    "make_observation_transform",
+    "mean_cov_features",
+    "observation_keys",
+]

@@ -1,0 +1,39 @@
+"""Planners that are not learned, with the TensorDict interface of a learned policy.
+
+``RandomPolicy`` and ``GreedyPolicy`` read the env's TensorDict and write ``"action"``, so a
+torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
+``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
+"""
+
+from __future__ import annotations
+
+import inspect
+
+from bearingrl.config import EnvConfig
+from bearingrl.policies.greedy import GreedyPolicy
+from bearingrl.policies.random_policy import RandomPolicy
+
+PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy}
+# Which planners read the privileged ("state", ...) keys (the env needs emit_state=True).
+NEEDS_STATE = {"random": False, "greedy": True}
+# Short parameter names accepted in specs like "greedy:K=4".
+ALIASES = {"greedy": {"K": "samples"}}
+
+
+def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
+    """The planner called ``name`` for an env with ``config``; unknown names or parameters
+    raise ``ValueError`` listing the valid ones."""
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r}; valid planners: {list(PLANNERS)}")
+    cls = PLANNERS[name]
+    aliases = ALIASES.get(name, {})
+    params = {aliases.get(k, k): v for k, v in params.items()}
+    valid = [p for p in inspect.signature(cls).parameters if p not in ("config", "seed", "device")]
+    unknown = sorted(set(params) - set(valid))
+    if unknown:
+        shown = valid + list(aliases)
+        raise ValueError(f"planner {name!r}: unknown parameter(s) {unknown}; valid parameters: {shown}")
+    return cls(config, seed=seed, **params)
+
+
+__all__ = ["GreedyPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]

@@ -1,0 +1,228 @@
+"""The greedy planner: one-step lookahead over the discrete headings (SPEC section 7).
+
+For every env ``b`` and every discrete action ``a`` (``n_headings`` headings and the null
+action, 25 by default), the planner estimates the expected eq. 10 reward of the next step,
+
+    R(a) = E[ l1 H_n(b'_a) + l2 E_n(b'_a) + l3 C(b'_a) ],
+
+where ``b'_a`` is the belief after taking ``a`` and filtering the next bearing, and picks the
+argmax (the first one on ties). Everything is batched as ``[B, A, K, N]`` (envs x actions x
+Monte Carlo samples x particles): no copy of the env, no Python loop over actions.
+
+How one decision is made, from the current particles and weights (``("state", ...)`` keys of
+``RadiolocationEnv(emit_state=True)``):
+
+1. **Predict** the particles one step with the filter's own motion model
+   (``sim.filter.predict``, fresh process noise). The prediction does not depend on the action,
+   so it is shared by all branches.
+2. **Move** a copy of the seeker pose per action (``sim.world.seeker_step``).
+3. **Sample K next bearings** per (env, action) from the predicted belief: draw ``K``
+   hypothetical targets from the predicted particles (by weight) and measure them with the
+   filter's sensor model (``sensor.measure`` with ``filter_sigma_deg``: the planner does not
+   know the true noise when the two differ). The same K targets and noise draws are used
+   for every action (common random numbers), so actions are compared on the same hypotheses.
+4. **Update without resampling**: weight the shared predicted particles by the sensor's
+   likelihood (``sensor.log_likelihood``, broadcast over ``[B, A, K]``) and normalise. The
+   branch statistics are weighted statistics of the predicted particles; stratified resampling,
+   as the env does, would only add noise to them.
+5. **Score** each branch:
+
+   - ``H_n``: the weighted ``bins x bins`` histogram and ``sim.belief.entropy_norm``;
+   - ``C``: one minus the posterior mass within ``d`` of the moved seeker;
+   - ``E_n``, the tracking term. In the env it is **privileged** (it uses the true target);
+     the planner does not know the target, so it uses the *posterior expected* tracking term
+     ``1 - E_{theta ~ b'}|E[b'] - theta| / (L sqrt 2)``: the weighted mean distance of the
+     particles from the posterior mean. By the tower rule its average over the sampled bearings
+     estimates ``E_{theta, z}[1 - |E[b'_z] - theta| / (L sqrt 2)]`` with ``theta`` drawn from the
+     predicted belief -- the Bayesian expectation of the env's term -- with less variance than
+     scoring the sampled hypothetical target alone. Nothing the planner computes reads the true
+     target.
+
+The lambdas default to the env config's (eq. 10 as the env computes it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from bearingrl.config import EnvConfig
+from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.sim import belief as belief_fns
+from bearingrl.sim import make_simulator
+from bearingrl.sim.filter import predict
+from bearingrl.sim.sensors import make_sensor
+from bearingrl.sim.world import seeker_step
+
+STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
+
+
+class GreedyPolicy(TensorDictModuleBase):
+    """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward.
+
+    Args:
+        config: the env's config (world, sensor, filter, reward lambdas, ``n_headings``).
+        samples: K, Monte Carlo bearings per (env, action).
+        seed: seeds the planner's own generator (the env's noise stream is not touched).
+        lambdas: ``(l1, l2, l3)``; default: the config's.
+        max_branch_elements: at most this many ``env x action x sample x particle`` elements are
+            held at once; larger batches are planned in chunks of envs (bounds memory).
+
+    Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
+    ``("state", "seeker") [*B, 3]`` (``RadiolocationEnv(..., emit_state=True)``) and writes
+    ``"action"``: ``int64 [*B]`` for a discrete env; for a continuous env, the chosen heading's
+    unit vector ``[*B, 2]`` in (n, e) (zeros for the null action).
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig | None = None,
+        samples: int = 4,
+        seed: int = 0,
+        lambdas: tuple[float, float, float] | None = None,
+        max_branch_elements: int = 1 << 22,
+        device: torch.device | str = "cpu",
+    ):
+        super().__init__()
+        self.config = config if config is not None else EnvConfig()
+        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+            raise ValueError(f"GreedyPolicy.samples (K) must be an integer >= 1, got {samples!r}")
+        self.samples = samples
+        self.in_keys = list(STATE_KEYS)
+        self.out_keys = ["action"]
+        self.device = torch.device(device)
+        cfg = self.config
+        self.params = make_simulator(cfg).params
+        # The planner's sensor model is the filter's: with model mismatch (filter_sigma_deg set)
+        # it must not know the true noise either.
+        model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
+        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, cfg.p_correct)
+        self.lambdas = tuple(float(x) for x in lambdas) if lambdas is not None else (
+            cfg.lambda_entropy,
+            cfg.lambda_tracking,
+            cfg.lambda_collision,
+        )
+        self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
+        self.velocities = self.unit_directions * cfg.seeker_speed_mps
+        self.max_branch_elements = int(max_branch_elements)
+        self.generator = torch.Generator(device=self.device)
+        self.set_seed(seed)
+
+    @property
+    def n_actions(self) -> int:
+        return self.velocities.shape[0]
+
+    def set_seed(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed))
+
+    # ------------------------------------------------------------------ planning
+
+    def expected_rewards(self, particles: torch.Tensor, weights: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """Monte Carlo estimate of the next step's expected eq. 10 reward per action.
+
+        ``particles [B, N, 4]``, ``weights [B, N]`` (sum to one), ``seeker [B, 3]`` -> ``[B, A]``.
+        """
+        batch, n = weights.shape
+        per_env = self.n_actions * self.samples * n
+        chunk = max(1, self.max_branch_elements // per_env)
+        if batch <= chunk:
+            return self._expected_rewards(particles, weights, seeker)
+        parts = [
+            self._expected_rewards(particles[i : i + chunk], weights[i : i + chunk], seeker[i : i + chunk])
+            for i in range(0, batch, chunk)
+        ]
+        return torch.cat(parts)
+
+    def _expected_rewards(self, particles, weights, seeker) -> torch.Tensor:
+        p, gen = self.params, self.generator
+        batch, n = weights.shape
+        a, k = self.n_actions, self.samples
+        size = p.domain_size_m
+
+        # 1. Predict: [4, B, N], shared by every action.
+        prior = particles.permute(2, 0, 1)
+        noise = torch.randn(prior.shape, generator=gen, device=prior.device)
+        predicted = predict(prior, noise, p.filter)
+
+        # 2. One moved seeker per action: [B, A, 3].
+        seekers = seeker_step(
+            seeker.repeat_interleave(a, dim=0),
+            self.velocities.repeat(batch, 1),
+            p.dt_s,
+            size,
+            p.max_turn_rad,
+        ).view(batch, a, 3)
+
+        # 3. K hypothetical targets from the predicted belief and their bearings: z [B, A, K].
+        ancestors = torch.multinomial(weights, k, replacement=True, generator=gen)  # [B, K]
+        targets = torch.gather(predicted, 2, ancestors[None].expand(4, batch, k))  # [4, B, K]
+        obs_noise = self.sensor.draw_noise((batch, 1, k), gen, prior.device)
+        branch_seekers = seekers[:, :, None, :].expand(batch, a, k, 3)
+        z = self.sensor.measure(branch_seekers, targets.permute(1, 2, 0)[:, None], obs_noise)
+
+        # 4. Posterior weights per branch, no resampling: [B, A, K, N].
+        loglik = self.sensor.log_likelihood(z, branch_seekers, predicted[:, :, None, None, :])
+        uniform = bool((weights == weights[:, :1]).all())
+        if not uniform:
+            loglik = loglik + weights.clamp_min(1e-38).log()[:, None, None, :]
+        post = belief_fns.normalised_weights(loglik).view(batch, a * k, n)
+
+        # 5. Branch statistics.
+        entropy = belief_fns.entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
+        pos = predicted[:2].permute(1, 2, 0)  # [B, N, 2]
+        mean = torch.bmm(post, pos)  # [B, A*K, 2]
+        dn = predicted[0][:, None, :] - mean[..., 0:1]
+        de = predicted[1][:, None, :] - mean[..., 1:2]
+        expected_error = (post * torch.sqrt(dn * dn + de * de)).sum(-1).view(batch, a, k)
+        tracking = (1.0 - expected_error / (size * math.sqrt(2.0))).clamp(0.0, 1.0)
+        sn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, A, N]
+        se = predicted[1][:, None, :] - seekers[..., 1:2]
+        inside = ((sn * sn + se * se) < p.safe_distance_m**2).to(post.dtype)
+        near_mass = torch.bmm(post.view(batch * a, k, n), inside.view(batch * a, n, 1)).view(batch, a, k)
+
+        l1, l2, l3 = self.lambdas
+        reward = l1 * entropy + l2 * tracking + l3 * (1.0 - near_mass)
+        return reward.mean(-1)
+
+    def _branch_histograms(self, predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
+        """Weighted ``bins x bins`` histograms ``[B * branches, bins, bins]`` of the shared
+        predicted particles ``[4, B, N]`` under per-branch weights ``post [B, branches, N]``.
+
+        Binned by ``sim.belief.bin_index`` like ``sim.belief.histogram`` (tested equal); the
+        bin of each particle is computed once, not once per branch.
+        """
+        batch, branches, n = post.shape
+        bins = self.params.bins
+        row, col = belief_fns.bin_index(predicted, self.params.domain_size_m, bins)
+        cells = bins * bins
+        offsets = torch.arange(batch * branches, device=post.device).view(batch, branches, 1) * cells
+        flat = ((row * bins + col)[:, None, :] + offsets).view(-1)
+        counts = torch.bincount(flat, weights=post.reshape(-1), minlength=batch * branches * cells)
+        return counts.to(post.dtype).view(batch * branches, bins, bins)
+
+    # ------------------------------------------------------------------ module interface
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        try:
+            particles, weights, seeker = (tensordict.get(key) for key in STATE_KEYS)
+        except KeyError:
+            raise KeyError(
+                "GreedyPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
+                f"so the TensorDict holds {list(STATE_KEYS)}"
+            ) from None
+        batch_shape = weights.shape[:-1]
+        n = weights.shape[-1]
+        rewards = self.expected_rewards(particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3))
+        index = rewards.argmax(-1).reshape(batch_shape)
+        if self.config.action_space == "discrete":
+            action = index
+        else:
+            action = self.unit_directions[index]
+        tensordict.set("action", action)
+        return tensordict
+
+    def __repr__(self) -> str:
+        return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions})"
