@@ -1,8 +1,8 @@
-"""``bearingrl demo``: a short rollout for newcomers.
+"""``bearingrl demo`` (what ``make demo`` runs): compare the random and greedy planners.
 
-Runs a random policy on the default world, prints the tracking error every few steps, and
-writes one PNG of the particles, the seeker and target tracks. (Later issues extend the demo
-to a comparison of planners.)
+Evaluates both on the same 32 seeded episodes of the default world (evaluation set v1, a
+smaller sample), writes the table and figures, renders one greedy episode as a GIF, and prints
+where everything is. About a minute on one core of a small machine.
 """
 
 from __future__ import annotations
@@ -12,9 +12,11 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.strip().splitlines()[0]
     parser.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
-    parser.add_argument("--seed", type=int, default=0, help="episode seed (default: 0)")
-    parser.add_argument("--steps", type=int, default=100, help="steps to run (default: 100, one episode)")
+    parser.add_argument("--episodes", type=int, default=32, help="episodes per policy (default: 32)")
+    parser.add_argument("--policies", default="random,greedy", help="policy specs (default: random,greedy)")
+    parser.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
 
 
@@ -22,14 +24,37 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    from bearingrl.evaluation.episode_plot import plot_episode_snapshots, record_random_episode
+    from bearingrl.evaluation.compare import run_comparison
+    from bearingrl.evaluation.eval_set import load_eval_set
+    from bearingrl.evaluation.policy_spec import parse_policy_list
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    episode = record_random_episode(seed=args.seed, steps=args.steps)
-    print(f"random policy, default world, seed {args.seed}: tracking error |E[b] - theta| by step")
-    for t in range(0, len(episode["tracking_error"]), 10):
-        print(f"  step {t + 1:4d}  error {episode['tracking_error'][t]:7.2f} m  H_n {episode['entropy_norm'][t]:.3f}")
-    png = plot_episode_snapshots(episode, out / "random_episode.png")
-    print(f"figure: {png}")
-    return 0
+    eval_set = load_eval_set("v1").with_overrides(episodes=args.episodes, chunk_size=args.episodes)
+    print(
+        f"Comparing {args.policies} on {eval_set.episodes} episodes of the default world "
+        f"(200 m, {eval_set.env.n_particles} particles, {eval_set.env.horizon} steps); the same episodes for every policy."
+    )
+    comparison = run_comparison(
+        parse_policy_list(args.policies),
+        eval_set,
+        out,
+        latency_batches=(1, 64),
+        command=f"bearingrl demo --out {args.out} --episodes {args.episodes}",
+    )
+    table = comparison.files.get("table.md")
+    if table is not None:
+        print()
+        print(Path(table).read_text().split("\n\n", 3)[-1].split("## ")[0].strip())
+        print()
+    if not args.no_gif and not comparison.failures:
+        from bearingrl.evaluation.episode_plot import render_gif
+        from bearingrl.evaluation.evaluate import record_episode
+
+        episode = record_episode("greedy", eval_set.env, seed=0)
+        comparison.files["greedy_episode.gif"] = render_gif(episode, out / "greedy_episode.gif", every=2)
+    print(f"table:   {table}  (CSV: {comparison.files.get('table.csv')})")
+    for name, path in comparison.files.items():
+        if name.endswith((".png", ".gif")):
+            print(f"figure:  {path}")
+    print("Next: `bearingrl compare --policies random,greedy --episodes 100 --out results/` for the full table.")
+    return 1 if comparison.failures else 0

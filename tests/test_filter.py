@@ -145,7 +145,7 @@ def reference_step(cfg: EnvConfig, seeker, target, particles, logw, velocity, no
         out["particles"].append(new_particles)
         out["weights"].append(weights)
         out["resampled"].append(redo)
-    return out, (None if cfg.ess_fraction is None and True else None)
+    return out
 
 
 REFERENCE_CASES = {
@@ -197,7 +197,7 @@ def test_batched_step_matches_a_per_particle_reference_fed_the_same_noise(case):
             ),
         )
         state, z = sim_step(state, velocity, noise, params, sensor)
-        ref, _ = reference_step(
+        ref = reference_step(
             cfg,
             ref_seeker,
             ref_target,

@@ -156,3 +156,19 @@ def test_collision_term_is_0_when_all_particles_are_on_the_seeker_and_1_when_non
     nxt = env.step(TensorDict({"action": null}, batch_size=[2]))["next"]
     torch.testing.assert_close(nxt["reward_terms", "collision"][:, 0], torch.tensor([0.0, 1.0]))
     torch.testing.assert_close(nxt["reward_terms", "entropy"][:, 0], torch.tensor([1.0, 1.0]))
+
+
+@pytest.mark.parametrize("n_particles", [2000, 20000])
+@pytest.mark.parametrize("ess_fraction", [None, 0.5], ids=["unweighted", "weighted"])
+def test_a_collapsed_belief_stays_inside_its_spec_bounds(n_particles, ess_fraction):
+    """All particles in one bin: the belief cell must be <= 1 exactly (the observation spec is
+    Bounded(0, 1) and ``is_in`` compares without tolerance), not 1 + float32 rounding."""
+    cfg = EnvConfig(n_particles=n_particles, ess_fraction=ess_fraction, pos_noise_m=0.0, vel_noise_mps=0.0)
+    env = RadiolocationEnv(cfg, batch_size=[1], seed=0)
+    env.reset()
+    state = env.sim_state
+    state.particles[0], state.particles[1], state.particles[2:] = 50.0, 50.0, 0.0
+    nxt = env.step(TensorDict({"action": torch.tensor([cfg.n_headings])}, batch_size=[1]))["next"]
+    assert nxt["belief"].max().item() == pytest.approx(1.0, abs=1e-3)
+    assert bool(env.observation_spec["belief"].is_in(nxt["belief"])), nxt["belief"].max().item() - 1.0
+    assert bool(env.observation_spec.is_in(nxt.select(*env.observation_spec.keys(True, True))))

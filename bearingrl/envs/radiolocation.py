@@ -234,7 +234,8 @@ class RadiolocationEnv(EnvBase):
         entropy, tracking, collision = summary.reward_terms(size)
         col = (*bs, 1)
         out = {
-            "belief": summary.belief.reshape(*bs, *summary.belief.shape[1:]),
+            # float32 sums of many small masses can exceed 1 by rounding; the spec is Bounded(0, 1)
+            "belief": summary.belief.clamp(max=1.0).reshape(*bs, *summary.belief.shape[1:]),
             "seeker": seeker_obs.reshape(*bs, 4),
             "reward_terms": {
                 "entropy": entropy.reshape(col),

@@ -31,13 +31,13 @@ TERM_KEYS = tuple(("reward_terms", name) for name in TERM_NAMES)
 
 def read_terms(td: TensorDictBase, who: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(H_n, E_n, C)``, each ``[*B, 1]``, from a TensorDict holding the ``reward_terms`` keys."""
-    try:
-        return tuple(td.get(key) for key in TERM_KEYS)  # type: ignore[return-value]
-    except KeyError:
+    terms = tuple(td.get(key, None) for key in TERM_KEYS)
+    if any(t is None for t in terms):
         raise KeyError(
             f"{who} needs the keys {list(TERM_KEYS)}, written by RadiolocationEnv at reset and step; "
             f"the TensorDict has {sorted(str(k) for k in td.keys(True, True))}"
-        ) from None
+        )
+    return terms  # type: ignore[return-value]
 
 
 def _declare_reward(reward_spec: Composite) -> Composite:

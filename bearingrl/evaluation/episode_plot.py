@@ -1,4 +1,11 @@
-"""Record one episode with its particles and draw progression snapshots (seed figs. 1 and 3)."""
+"""Episode figures: progression snapshots (like the seed's figures 1 and 3) and animated GIFs.
+
+An *episode* is a dict with ``"config"`` (``EnvConfig``) and ``"frames"``: one per state
+(reset, then after every step), each ``{"particles": [N, 4], "seeker": [3], "target": [4]}``
+as numpy arrays (``bearingrl.evaluation.evaluate.record_episode`` makes one). Axes are east
+(x) and north (y) in metres, so north is up as on a map. Colours are Okabe-Ito (colour-blind
+safe), and seeker and target also differ by marker and line style.
+"""
 
 from __future__ import annotations
 
@@ -6,83 +13,130 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 # Okabe-Ito, colour-blind safe.
 COLOURS = {"seeker": "#0072B2", "target": "#D55E00", "particles": "#009E73", "estimate": "#CC79A7"}
 
 
-def record_random_episode(seed: int = 0, steps: int = 100, config=None) -> dict[str, Any]:
-    """Run a uniformly random discrete policy on one env and keep every step's state."""
-    from bearingrl.config import EnvConfig
-    from bearingrl.envs import RadiolocationEnv
-
-    cfg = config if config is not None else EnvConfig()
-    env = RadiolocationEnv(cfg, batch_size=(), seed=seed, emit_state=True)
-    gen = torch.Generator().manual_seed(seed + 1)
-    td = env.reset()
-    frames = [_frame(td)]
-    errors, entropies = [], []
-    for _ in range(min(steps, cfg.horizon)):
-        if cfg.action_space == "discrete":
-            action = torch.randint(cfg.n_actions, (), generator=gen)
-        else:
-            action = torch.rand(2, generator=gen) * 2 - 1
-        td = env.step(td.set("action", action))["next"]
-        frames.append(_frame(td))
-        errors.append(float(td["info", "tracking_error"]))
-        entropies.append(float(td["info", "entropy_norm"]))
-    return {"config": cfg, "frames": frames, "tracking_error": errors, "entropy_norm": entropies}
-
-
-def _frame(td) -> dict[str, np.ndarray]:
-    return {
-        "particles": td["state", "particles"].numpy().copy(),
-        "seeker": td["state", "seeker"].numpy().copy(),
-        "target": td["state", "target"].numpy().copy(),
-    }
-
-
-def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: list[int] | None = None) -> Path:
-    """Four panels: particles, seeker and target tracks so far, the safe-distance circle.
-
-    Axes are east (x) and north (y) in metres, so north is up as on a map.
-    """
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def record_random_episode(seed: int = 0, steps: int = 100, config=None) -> dict[str, Any]:
+    """One episode of the random policy (kept for callers of the first demo)."""
+    from bearingrl.evaluation.evaluate import record_episode
+
+    return record_episode("random", config, seed=seed, steps=steps)
+
+
+def default_times(episode: dict[str, Any]) -> list[int]:
+    """Four time points: the start, one and two thirds, the end."""
+    last = len(episode["frames"]) - 1
+    return sorted({0, last // 3, 2 * last // 3, last})
+
+
+def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> None:
+    """Particles at state ``t``, the seeker and target tracks up to it, the estimate, and the
+    safe-distance circle around the seeker."""
+    plt = _pyplot()
     cfg = episode["config"]
     frames = episode["frames"]
-    last = len(frames) - 1
-    times = times or sorted({0, last // 3, 2 * last // 3, last})
-    fig, axes = plt.subplots(1, len(times), figsize=(4 * len(times), 4.2), squeeze=False)
-    seeker_track = np.stack([f["seeker"][:2] for f in frames])
-    target_track = np.stack([f["target"][:2] for f in frames])
-    for ax, t in zip(axes[0], times):
-        f = frames[t]
-        ax.scatter(f["particles"][:, 1], f["particles"][:, 0], s=1, alpha=0.3, color=COLOURS["particles"], label="particles")
-        ax.plot(seeker_track[: t + 1, 1], seeker_track[: t + 1, 0], color=COLOURS["seeker"], lw=1.5, label="seeker")
-        ax.plot(target_track[: t + 1, 1], target_track[: t + 1, 0], color=COLOURS["target"], lw=1.5, ls="--", label="target")
-        ax.plot(f["seeker"][1], f["seeker"][0], "o", color=COLOURS["seeker"])
-        ax.plot(f["target"][1], f["target"][0], "*", color=COLOURS["target"], ms=10)
-        mean = f["particles"][:, :2].mean(0)
-        ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label="estimate")
-        circle = plt.Circle((f["seeker"][1], f["seeker"][0]), cfg.safe_distance_m, fill=False, color=COLOURS["seeker"], ls=":")
-        ax.add_patch(circle)
-        ax.set_xlim(0, cfg.domain_size_m)
-        ax.set_ylim(0, cfg.domain_size_m)
-        ax.set_aspect("equal")
-        ax.set_title(f"step {t}")
-        ax.set_xlabel("east (m)")
-    axes[0][0].set_ylabel("north (m)")
-    axes[0][0].legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
+    f = frames[t]
+    seeker_track = np.stack([fr["seeker"][:2] for fr in frames[: t + 1]])
+    target_track = np.stack([fr["target"][:2] for fr in frames[: t + 1]])
+    ax.scatter(f["particles"][:, 1], f["particles"][:, 0], s=1, alpha=0.3, color=COLOURS["particles"], label="particles", rasterized=True)
+    ax.plot(seeker_track[:, 1], seeker_track[:, 0], color=COLOURS["seeker"], lw=1.5, label="seeker")
+    ax.plot(target_track[:, 1], target_track[:, 0], color=COLOURS["target"], lw=1.5, ls="--", label="target")
+    ax.plot(f["seeker"][1], f["seeker"][0], "o", color=COLOURS["seeker"])
+    ax.plot(f["target"][1], f["target"][0], "*", color=COLOURS["target"], ms=10)
+    mean = f["particles"][:, :2].mean(0)
+    ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label="estimate")
+    circle = plt.Circle((f["seeker"][1], f["seeker"][0]), cfg.safe_distance_m, fill=False, color=COLOURS["seeker"], ls=":")
+    ax.add_patch(circle)
+    ax.set_xlim(0, cfg.domain_size_m)
+    ax.set_ylim(0, cfg.domain_size_m)
+    ax.set_aspect("equal")
+    ax.set_title(f"step {t}")
+    if legend:
+        ax.legend(loc="upper left", fontsize=7)
+
+
+def _save(fig, path: str | Path, dpi: int = 110) -> Path:
+    plt = _pyplot()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: list[int] | None = None) -> Path:
+    """One row of panels at ``times`` (default: 4 time points)."""
+    return plot_progressions([episode], path, times)
+
+
+def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: list[int] | None = None) -> Path:
+    """One row per episode (e.g. one per policy, same seed), one column per time point."""
+    plt = _pyplot()
+    times = times or default_times(episodes[0])
+    rows, cols = len(episodes), len(times)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows), squeeze=False)
+    for r, episode in enumerate(episodes):
+        for c, t in enumerate(times):
+            draw_snapshot(axes[r][c], episode, min(t, len(episode["frames"]) - 1), legend=(r == 0 and c == 0))
+            axes[r][c].set_xlabel("east (m)")
+        label = episode.get("label")
+        axes[r][0].set_ylabel(f"{label}\nnorth (m)" if label else "north (m)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: int = 1, dpi: int = 80) -> Path:
+    """An animated GIF of the episode (matplotlib's PillowWriter; no ffmpeg needed)."""
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    frames = list(range(0, len(episode["frames"]), max(1, every)))
+    if frames[-1] != len(episode["frames"]) - 1:
+        frames.append(len(episode["frames"]) - 1)
+    fig, ax = plt.subplots(figsize=(5, 5.2))
+    label = episode.get("label", "")
+    errors = episode.get("tracking_error")
+
+    def draw(t: int):
+        ax.clear()
+        draw_snapshot(ax, episode, t, legend=True)
+        title = f"{label}  step {t}" if label else f"step {t}"
+        if errors and t > 0:
+            title += f"  error {errors[t - 1]:.1f} m"
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        return ()
+
+    animation = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+__all__ = [
+    "COLOURS",
+    "default_times",
+    "draw_snapshot",
+    "plot_episode_snapshots",
+    "plot_progressions",
+    "record_random_episode",
+    "render_gif",
+]

@@ -60,6 +60,15 @@ from bearingrl.sim.world import seeker_step
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
 
 
+def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
+    """``sim.belief.entropy_norm`` (``H_n = 1 - H / log M`` per row of ``[R, m, m]``), computed
+    as ``p log max(p, tiny)`` instead of ``xlogy``: the same numbers to float rounding (tested),
+    and 2-3x faster on the 25 x K branch histograms, where it is the largest single cost."""
+    p = hist.flatten(1)
+    neg_h = p.clamp_min(1e-30).log_().mul_(p).sum(-1)
+    return neg_h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
+
+
 class GreedyPolicy(TensorDictModuleBase):
     """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward.
 
@@ -124,67 +133,67 @@ class GreedyPolicy(TensorDictModuleBase):
         """Monte Carlo estimate of the next step's expected eq. 10 reward per action.
 
         ``particles [B, N, 4]``, ``weights [B, N]`` (sum to one), ``seeker [B, 3]`` -> ``[B, A]``.
+        All random numbers are drawn for the whole batch first, so the result does not depend
+        on how the batch is chunked (``max_branch_elements``).
         """
+        gen, device = self.generator, weights.device
         batch, n = weights.shape
-        per_env = self.n_actions * self.samples * n
-        chunk = max(1, self.max_branch_elements // per_env)
-        if batch <= chunk:
-            return self._expected_rewards(particles, weights, seeker)
+        k = self.samples
+        uniform = bool((weights == weights[:, :1]).all())  # the default: resampled every step
+        process_noise = torch.randn((4, batch, n), generator=gen, device=device)
+        if uniform:
+            ancestors = torch.randint(n, (batch, k), generator=gen, device=device)
+        else:
+            ancestors = torch.multinomial(weights, k, replacement=True, generator=gen)
+        obs_noise = self.sensor.draw_noise((batch, 1, k), gen, device)
+        chunk = max(1, self.max_branch_elements // (self.n_actions * k * n))
         parts = [
-            self._expected_rewards(particles[i : i + chunk], weights[i : i + chunk], seeker[i : i + chunk])
+            self._expected_rewards(
+                particles[i : i + chunk].permute(2, 0, 1).contiguous(),
+                None if uniform else weights[i : i + chunk],
+                seeker[i : i + chunk],
+                process_noise[:, i : i + chunk],
+                ancestors[i : i + chunk],
+                obs_noise[i : i + chunk],
+            )
             for i in range(0, batch, chunk)
         ]
-        return torch.cat(parts)
+        return parts[0] if len(parts) == 1 else torch.cat(parts)
 
-    def _expected_rewards(self, particles, weights, seeker) -> torch.Tensor:
-        p, gen = self.params, self.generator
-        batch, n = weights.shape
+    def _expected_rewards(self, prior, weights, seeker, process_noise, ancestors, obs_noise) -> torch.Tensor:
+        """One chunk: ``prior [4, B, N]``, ``weights [B, N]`` or None (uniform), ``seeker [B, 3]``,
+        and the chunk's random draws. Returns ``[B, A]``."""
+        p = self.params
+        _, batch, n = prior.shape
         a, k = self.n_actions, self.samples
         size = p.domain_size_m
 
         # 1. Predict: [4, B, N], shared by every action.
-        prior = particles.permute(2, 0, 1)
-        noise = torch.randn(prior.shape, generator=gen, device=prior.device)
-        predicted = predict(prior, noise, p.filter)
+        predicted = predict(prior, process_noise, p.filter)
 
         # 2. One moved seeker per action: [B, A, 3].
         seekers = seeker_step(
-            seeker.repeat_interleave(a, dim=0),
-            self.velocities.repeat(batch, 1),
-            p.dt_s,
-            size,
-            p.max_turn_rad,
+            seeker.repeat_interleave(a, dim=0), self.velocities.repeat(batch, 1), p.dt_s, size, p.max_turn_rad
         ).view(batch, a, 3)
 
         # 3. K hypothetical targets from the predicted belief and their bearings: z [B, A, K].
-        ancestors = torch.multinomial(weights, k, replacement=True, generator=gen)  # [B, K]
-        targets = torch.gather(predicted, 2, ancestors[None].expand(4, batch, k))  # [4, B, K]
-        obs_noise = self.sensor.draw_noise((batch, 1, k), gen, prior.device)
+        targets = torch.gather(predicted, 2, ancestors[None].expand(4, batch, k)).permute(1, 2, 0)  # [B, K, 4]
         branch_seekers = seekers[:, :, None, :].expand(batch, a, k, 3)
-        z = self.sensor.measure(branch_seekers, targets.permute(1, 2, 0)[:, None], obs_noise)
+        z = self.sensor.measure(branch_seekers, targets[:, None], obs_noise)
 
-        # 4. Posterior weights per branch, no resampling: [B, A, K, N].
+        # 4. Posterior weights per branch, no resampling: [B, A*K, N].
         loglik = self.sensor.log_likelihood(z, branch_seekers, predicted[:, :, None, None, :])
-        uniform = bool((weights == weights[:, :1]).all())
-        if not uniform:
+        if weights is not None:
             loglik = loglik + weights.clamp_min(1e-38).log()[:, None, None, :]
         post = belief_fns.normalised_weights(loglik).view(batch, a * k, n)
 
-        # 5. Branch statistics.
-        entropy = belief_fns.entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
-        pos = predicted[:2].permute(1, 2, 0)  # [B, N, 2]
-        mean = torch.bmm(post, pos)  # [B, A*K, 2]
-        dn = predicted[0][:, None, :] - mean[..., 0:1]
-        de = predicted[1][:, None, :] - mean[..., 1:2]
-        expected_error = (post * torch.sqrt(dn * dn + de * de)).sum(-1).view(batch, a, k)
-        tracking = (1.0 - expected_error / (size * math.sqrt(2.0))).clamp(0.0, 1.0)
-        sn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, A, N]
-        se = predicted[1][:, None, :] - seekers[..., 1:2]
-        inside = ((sn * sn + se * se) < p.safe_distance_m**2).to(post.dtype)
-        near_mass = torch.bmm(post.view(batch * a, k, n), inside.view(batch * a, n, 1)).view(batch, a, k)
+        # 5. Branch statistics, each [B, A, K].
+        entropy = entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
+        tracking = 1.0 - self._expected_error(predicted, post).view(batch, a, k) / (size * math.sqrt(2.0))
+        near_mass = self._near_mass(predicted, seekers, post.view(batch * a, k, n)).view(batch, a, k)
 
         l1, l2, l3 = self.lambdas
-        reward = l1 * entropy + l2 * tracking + l3 * (1.0 - near_mass)
+        reward = l1 * entropy + l2 * tracking.clamp_(0.0, 1.0) + l3 * (1.0 - near_mass)
         return reward.mean(-1)
 
     def _branch_histograms(self, predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
@@ -197,22 +206,42 @@ class GreedyPolicy(TensorDictModuleBase):
         batch, branches, n = post.shape
         bins = self.params.bins
         row, col = belief_fns.bin_index(predicted, self.params.domain_size_m, bins)
-        cells = bins * bins
-        offsets = torch.arange(batch * branches, device=post.device).view(batch, branches, 1) * cells
-        flat = ((row * bins + col)[:, None, :] + offsets).view(-1)
-        counts = torch.bincount(flat, weights=post.reshape(-1), minlength=batch * branches * cells)
-        return counts.to(post.dtype).view(batch * branches, bins, bins)
+        cell = row.mul_(bins).add_(col)[:, None, :].expand(batch, branches, n)
+        hist = torch.zeros(batch, branches, bins * bins, dtype=post.dtype, device=post.device)
+        return hist.scatter_add_(2, cell, post).view(batch * branches, bins, bins)
+
+    @staticmethod
+    def _expected_error(predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
+        """Posterior expected distance ``E_w |x_i - E_w[x]|`` (m) per branch, ``[B, branches]``.
+
+        Positions are centred on the predicted mean first, so float32 keeps centimetres.
+        """
+        pos = predicted[:2]
+        centred = pos - pos.mean(-1, keepdim=True)  # [2, B, N]
+        mean = torch.bmm(post, centred.permute(1, 2, 0))  # [B, branches, 2]
+        dn = centred[0][:, None, :] - mean[..., 0:1]
+        de = centred[1][:, None, :] - mean[..., 1:2]
+        dist = dn.square_().addcmul_(de, de).sqrt_()
+        return dist.mul_(post).sum(-1)
+
+    def _near_mass(self, predicted: torch.Tensor, seekers: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
+        """Posterior mass within ``d`` of each action's moved seeker: ``post [B*A, K, N]`` -> ``[B*A, K]``."""
+        batch, a, _ = seekers.shape
+        dn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, A, N]
+        de = predicted[1][:, None, :] - seekers[..., 1:2]
+        inside = dn.square_().addcmul_(de, de).lt_(self.params.safe_distance_m**2)
+        return torch.bmm(post, inside.view(batch * a, -1, 1)).squeeze(-1)
 
     # ------------------------------------------------------------------ module interface
 
+    @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        try:
-            particles, weights, seeker = (tensordict.get(key) for key in STATE_KEYS)
-        except KeyError:
+        particles, weights, seeker = (tensordict.get(key, None) for key in STATE_KEYS)
+        if particles is None or weights is None or seeker is None:
             raise KeyError(
                 "GreedyPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
                 f"so the TensorDict holds {list(STATE_KEYS)}"
-            ) from None
+            )
         batch_shape = weights.shape[:-1]
         n = weights.shape[-1]
         rewards = self.expected_rewards(particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3))

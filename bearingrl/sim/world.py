@@ -24,8 +24,11 @@ def reflect_in_domain(
     component changes sign: ``L - |L - |x||`` folds ``[-L, 2L]`` into ``[0, L]``; a clamp
     catches anything further out (impossible with sane step sizes). Returns new tensors.
     """
+    # Decide "outside" on the unfolded position: in floating point L - (L - x) != x for most
+    # interior x, so comparing the fold with the input would flip interior velocities.
+    outside = (pos < 0.0) | (pos > domain_size_m)
     folded = pos.abs().sub_(domain_size_m).abs_().neg_().add_(domain_size_m).clamp_(0.0, domain_size_m)
-    return folded, torch.where(folded != pos, vel.neg(), vel)
+    return torch.where(outside, folded, pos), torch.where(outside, vel.neg(), vel)
 
 
 def target_step(target: torch.Tensor, dt_s: float, domain_size_m: float) -> torch.Tensor:

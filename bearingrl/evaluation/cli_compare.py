@@ -1,0 +1,60 @@
+"""``bearingrl compare``: evaluate several policies on the same episodes; write tables and figures.
+
+Example: ``bearingrl compare --policies random,greedy --episodes 100 --out results/``.
+Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons)
+or a checkpoint path. Exit status 1 if a policy failed (the others' results are written).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from bearingrl.evaluation.cli_common import add_eval_set_arguments, command_line, eval_set_from_args, set_threads
+
+
+def _batches(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.strip().splitlines()[0]
+    parser.add_argument("--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)")
+    parser.add_argument("--out", default="results", help="output folder (default: results)")
+    add_eval_set_arguments(parser)
+    parser.add_argument(
+        "--latency-batches",
+        type=_batches,
+        default=[1, 64],
+        metavar="B,B",
+        help="batch sizes for the decision-latency measurement; '' to skip (default: 1,64)",
+    )
+    parser.add_argument("--no-figures", action="store_true", help="write tables only")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    from bearingrl.evaluation.compare import run_comparison
+    from bearingrl.evaluation.policy_spec import parse_policy_list
+
+    eval_set = eval_set_from_args(args)
+    specs = parse_policy_list(args.policies)
+    comparison = run_comparison(
+        specs,
+        eval_set,
+        args.out,
+        latency_batches=args.latency_batches,
+        figures=not args.no_figures,
+        progress=not args.no_progress,
+        command=command_line(),
+    )
+    print(f"table: {comparison.files.get('table.md')}  (CSV: {comparison.files.get('table.csv')})")
+    figures = [str(p) for name, p in comparison.files.items() if name.endswith(".png")]
+    if figures:
+        print("figures: " + ", ".join(figures))
+    if comparison.failures:
+        print(f"{len(comparison.failures)} policy(ies) failed:")
+        for f in comparison.failures:
+            print(f"  {f}")
+        return 1
+    return 0

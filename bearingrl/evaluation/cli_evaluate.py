@@ -1,0 +1,63 @@
+"""``bearingrl evaluate``: evaluate one policy on the fixed evaluation set; write JSON and CSV.
+
+Example: ``bearingrl evaluate --policy greedy:K=4 --episodes 100 --out results/greedy``.
+Writes ``<slug>.json`` (summary with 95% CIs, seeds, config, latency), ``episodes.csv``
+(per-episode metrics) and ``table.csv`` / ``table.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bearingrl.evaluation.cli_common import add_eval_set_arguments, command_line, eval_set_from_args, set_threads
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.strip().splitlines()[0]
+    parser.add_argument("--policy", required=True, help="policy spec: random, greedy, greedy:K=16, or a checkpoint path")
+    parser.add_argument("--out", default=None, help="output folder (default: results/eval/<policy>)")
+    add_eval_set_arguments(parser)
+    parser.add_argument("--latency-batches", default="1,64", help="batch sizes for decision latency; '' to skip (default: 1,64)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    from bearingrl.evaluation import report
+    from bearingrl.evaluation.evaluate import evaluate, measure_latency
+    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec, prepare_policy
+
+    eval_set = eval_set_from_args(args)
+    spec = parse_policy_spec(args.policy)
+    out = Path(args.out) if args.out else Path("results") / "eval" / spec.slug
+    batches = [int(x) for x in args.latency_batches.split(",") if x.strip()]
+    try:
+        prepared = prepare_policy(spec, eval_set.env)
+        result = evaluate(
+            prepared,
+            eval_set.env,
+            eval_set.episodes,
+            eval_set.seed,
+            chunk_size=eval_set.chunk_size,
+            burn_in_steps=eval_set.burn_in_steps,
+            confidence_threshold=eval_set.confidence_threshold,
+            record_episode=False,
+            progress=not args.no_progress,
+        )
+        for b in batches:
+            result.latency[str(b)] = measure_latency(prepared, eval_set.env, b, decisions=20 if b == 1 else 5, seed=eval_set.seed)
+    except PolicyError as err:
+        print(f"error: {err}")
+        return 1
+    meta = {"eval_set": eval_set.name, "episodes": eval_set.episodes, "seed": eval_set.seed,
+            "chunk_size": eval_set.chunk_size, "burn_in_steps": eval_set.burn_in_steps, "command": command_line()}
+    paths = [
+        report.write_result_json(result, out / f"{result.slug}.json"),
+        report.write_episodes_csv([result], out / "episodes.csv"),
+        report.write_table_csv([result], out / "table.csv"),
+        report.write_table_md([result], out / "table.md", meta, latency_batches=batches),
+    ]
+    print(report.markdown_table([result], batches))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0

@@ -1,0 +1,48 @@
+"""``bearingrl render``: one episode of a policy as an animated GIF (Pillow; no ffmpeg).
+
+Example: ``bearingrl render --policy greedy --seed 3 --out ep.gif``. The episode uses the
+evaluation set's world with env seed ``--seed`` (B = 1); ``--png`` also writes the
+4-panel progression figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from bearingrl.evaluation.cli_common import add_threads_argument, set_threads
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.strip().splitlines()[0]
+    parser.add_argument("--policy", default="greedy", help="policy spec: random, greedy, greedy:K=16, or a checkpoint path (default: greedy)")
+    parser.add_argument("--seed", type=int, default=0, help="env seed of the episode (default: 0)")
+    parser.add_argument("--out", default="episode.gif", help="GIF path (default: episode.gif)")
+    parser.add_argument("--eval-set", default="v1", help="evaluation set whose world is used (default: v1)")
+    parser.add_argument("--set", dest="env_overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="change an EnvConfig field, e.g. --set horizon=50 (repeatable)")
+    parser.add_argument("--steps", type=int, default=None, help="steps to render (default: the horizon)")
+    parser.add_argument("--fps", type=int, default=8, help="frames per second (default: 8)")
+    parser.add_argument("--every", type=int, default=1, help="render every k-th step (default: 1)")
+    parser.add_argument("--png", default=None, help="also write the progression panel to this PNG")
+    add_threads_argument(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    from bearingrl.config import parse_overrides
+    from bearingrl.evaluation.episode_plot import plot_episode_snapshots, render_gif
+    from bearingrl.evaluation.eval_set import load_eval_set
+    from bearingrl.evaluation.evaluate import record_episode
+    from bearingrl.evaluation.policy_spec import PolicyError
+
+    eval_set = load_eval_set(args.eval_set, parse_overrides(args.env_overrides))
+    try:
+        episode = record_episode(args.policy, eval_set.env, seed=args.seed, steps=args.steps)
+    except PolicyError as err:
+        print(f"error: {err}")
+        return 1
+    path = render_gif(episode, args.out, fps=args.fps, every=args.every)
+    print(f"animation: {path} ({len(episode['frames'])} states; final tracking error {episode['tracking_error'][-1]:.1f} m)")
+    if args.png:
+        print(f"figure: {plot_episode_snapshots(episode, args.png)}")
+    return 0

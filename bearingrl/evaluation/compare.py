@@ -1,0 +1,121 @@
+"""Evaluate several policies on one evaluation set and write the report, policy by policy.
+
+After every policy the tables are rewritten with all the results so far, so a policy that
+fails (or a run that is interrupted) loses nothing that was already computed. A failing
+policy is reported by name and the others still run.
+
+Output folder: ``table.md``, ``table.csv`` (bit-identical for the same seed), ``episodes.csv``,
+``latency.csv``, ``policies/<policy>.json`` and the figures ``episodes.png``,
+``time_series.png``, ``tradeoff.png``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bearingrl.evaluation.eval_set import EvalSet
+from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
+from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
+from bearingrl.evaluation import report
+
+
+@dataclass
+class Comparison:
+    """What ``run_comparison`` produced."""
+
+    results: list[EvaluationResult] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def _meta(eval_set: EvalSet, command: str | None) -> dict:
+    return {
+        "eval_set": eval_set.name,
+        "episodes": eval_set.episodes,
+        "seed": eval_set.seed,
+        "chunk_size": eval_set.chunk_size,
+        "burn_in_steps": eval_set.burn_in_steps,
+        "command": command,
+    }
+
+
+def write_tables(out: Path, comparison: Comparison, eval_set: EvalSet, command: str | None,
+                 latency_batches: Sequence[int], figures: Sequence[Path] = ()) -> None:
+    results = comparison.results
+    files = comparison.files
+    files["table.csv"] = report.write_table_csv(results, out / "table.csv")
+    files["episodes.csv"] = report.write_episodes_csv(results, out / "episodes.csv")
+    if latency_batches:
+        files["latency.csv"] = report.write_latency_csv(results, out / "latency.csv")
+    files["table.md"] = report.write_table_md(
+        results, out / "table.md", _meta(eval_set, command), comparison.failures, [str(f) for f in figures], latency_batches
+    )
+
+
+def write_figures(out: Path, results: Sequence[EvaluationResult], eval_set: EvalSet) -> list[Path]:
+    from bearingrl.evaluation.episode_plot import plot_progressions
+    from bearingrl.evaluation.figures import plot_time_series, plot_tradeoff
+
+    paths = []
+    episodes = [r.episode for r in results if r.episode is not None]
+    if episodes:
+        paths.append(plot_progressions(episodes, out / "episodes.png"))
+    paths.append(plot_time_series(results, out / "time_series.png", eval_set.burn_in_steps))
+    paths.append(plot_tradeoff(results, out / "tradeoff.png"))
+    return paths
+
+
+def run_comparison(
+    specs: Sequence[str | PolicySpec],
+    eval_set: EvalSet,
+    out: str | Path,
+    *,
+    latency_batches: Sequence[int] = (1, 64),
+    figures: bool = True,
+    progress: bool = True,
+    command: str | None = None,
+    log: Callable[[str], None] = print,
+) -> Comparison:
+    """Evaluate every policy in ``specs`` on ``eval_set`` and write the report into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    comparison = Comparison()
+    for spec in specs:
+        label = spec.label if isinstance(spec, PolicySpec) else str(spec)
+        try:
+            prepared = prepare_policy(spec, eval_set.env)
+            result = evaluate(
+                prepared,
+                eval_set.env,
+                eval_set.episodes,
+                eval_set.seed,
+                chunk_size=eval_set.chunk_size,
+                burn_in_steps=eval_set.burn_in_steps,
+                confidence_threshold=eval_set.confidence_threshold,
+                progress=progress,
+            )
+            for batch in latency_batches:
+                result.latency[str(batch)] = measure_latency(
+                    prepared, eval_set.env, batch, decisions=20 if batch == 1 else 5, seed=eval_set.seed
+                )
+        except PolicyError as err:
+            comparison.failures.append(str(err))
+            log(f"error: {err}")
+            write_tables(out, comparison, eval_set, command, latency_batches)
+            continue
+        comparison.results.append(result)
+        s = result.summary["tracking_error_burn_in_m"]
+        log(f"{result.label}: tracking error after burn-in {s.value:.2f} m [{s.low:.2f}, {s.high:.2f}] ({result.wall_s:.1f} s)")
+        comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(result, out / "policies" / f"{result.slug}.json")
+        write_tables(out, comparison, eval_set, command, latency_batches)
+    if figures and comparison.results:
+        paths = write_figures(out, comparison.results, eval_set)
+        for p in paths:
+            comparison.files[p.name] = p
+        write_tables(out, comparison, eval_set, command, latency_batches, paths)
+    return comparison
+
+
+__all__ = ["Comparison", "run_comparison", "write_figures", "write_tables"]

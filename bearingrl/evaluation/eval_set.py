@@ -1,0 +1,89 @@
+"""The fixed evaluation set: a scenario (``EnvConfig``), a seed, and how episodes are batched.
+
+``load_eval_set("v1")`` reads ``bearingrl/data/eval_set_v1.yaml`` (a name) or any YAML path.
+``chunk_seeds(seed, episodes, chunk_size)`` derives one seed per batched env with numpy's
+``SeedSequence``, so chunks never share a stream and nearby base seeds do not overlap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from bearingrl.config import EnvConfig, from_dict, to_dict
+
+
+@dataclass
+class EvalSet:
+    """A versioned evaluation set (see ``bearingrl/data/eval_set_v1.yaml``)."""
+
+    name: str = "v1"
+    description: str = ""
+    seed: int = 20240601
+    episodes: int = 100
+    chunk_size: int = 50
+    burn_in_steps: int = 20
+    confidence_threshold: float = 0.5
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("seed", "episodes", "chunk_size", "burn_in_steps"):
+            v = getattr(self, name)
+            low = 0 if name in ("seed", "burn_in_steps") else 1
+            if not isinstance(v, int) or isinstance(v, bool) or v < low:
+                raise ValueError(f"EvalSet.{name} must be an integer >= {low}, got {v!r}")
+        if not 0.0 < float(self.confidence_threshold) <= 1.0:
+            raise ValueError(f"EvalSet.confidence_threshold must be in (0, 1], got {self.confidence_threshold!r}")
+
+    def with_overrides(self, **changes: Any) -> "EvalSet":
+        """A copy with some fields replaced (``None`` values are ignored)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["env"] = to_dict(self.env)
+        return out
+
+
+def chunk_seeds(seed: int, episodes: int, chunk_size: int) -> list[tuple[int, int]]:
+    """``[(env_seed, n_episodes), ...]``: the batched envs that make up ``episodes`` episodes."""
+    n_chunks = -(-episodes // chunk_size)
+    children = np.random.SeedSequence(seed).spawn(n_chunks)
+    sizes = [min(chunk_size, episodes - c * chunk_size) for c in range(n_chunks)]
+    return [(int(child.generate_state(1, dtype=np.uint32)[0]), size) for child, size in zip(children, sizes)]
+
+
+def eval_set_path(name_or_path: str | Path) -> Path:
+    """The YAML file of a packaged eval set name (``"v1"``) or a path."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    packaged = resources.files("bearingrl") / "data" / f"eval_set_{name_or_path}.yaml"
+    if not packaged.is_file():
+        available = sorted(p.name for p in (resources.files("bearingrl") / "data").iterdir() if p.name.startswith("eval_set_"))
+        raise ValueError(f"unknown evaluation set {str(name_or_path)!r}; packaged sets: {available}, or give a YAML path")
+    return Path(str(packaged))
+
+
+def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any] | None = None) -> EvalSet:
+    """Load an eval set; ``env_overrides`` (``EnvConfig`` fields) change its scenario."""
+    path = eval_set_path(name_or_path)
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: the top level must be a mapping")
+    env = dict(data.pop("env", None) or {})
+    env.update(env_overrides or {})
+    valid = [f.name for f in dataclasses.fields(EvalSet) if f.name != "env"]
+    unknown = sorted(set(data) - set(valid))
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {unknown}; valid keys: {valid + ['env']}")
+    return EvalSet(**data, env=from_dict(EnvConfig, env, "EvalSet.env"))
+
+
+__all__ = ["EvalSet", "chunk_seeds", "eval_set_path", "load_eval_set"]

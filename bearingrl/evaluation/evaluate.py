@@ -1,0 +1,285 @@
+"""Run a policy on the fixed evaluation episodes and measure it (SPEC section 8).
+
+``evaluate(policy, env_config, episodes, seed)`` simulates the episodes in batched
+``RadiolocationEnv``s of ``chunk_size`` episodes (chunk seeds from ``chunk_seeds``). The env
+draws all its randomness from its own generator and independently of the actions, so every
+policy sees the same initial seeker and target and the same sensor and filter noise stream;
+policies draw from their own generators. Metrics come from the ``("reward_terms", ...)`` and
+``("info", ...)`` keys of every step, never from the policy's reward, so a policy trained on a
+shaped reward is scored on the seed's eq. 10 objective.
+
+Same inputs, same machine, same thread count -> bit-identical per-episode metrics.
+Decision latency is measured separately (``measure_latency``): it is not deterministic.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from bearingrl.config import EnvConfig
+from bearingrl.evaluation.eval_set import chunk_seeds
+from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
+from bearingrl.evaluation.policy_spec import PolicyError, PreparedPolicy, PolicySpec, prepare_policy
+
+DEFAULT_SEED = 20240601
+
+
+@dataclass
+class EvaluationResult:
+    """Everything one policy's evaluation produced.
+
+    ``per_episode``: metric name -> ``[E]``; ``summary``: metric name -> ``Estimate``;
+    ``records``: the per-step ``StepRecords`` ``[E, T]``; ``episode``: the recorded first
+    episode (frames for figures) or None; ``latency``: filled by ``measure_latency``.
+    """
+
+    label: str
+    slug: str
+    description: str
+    env_config: EnvConfig
+    seeds: list[tuple[int, int]]
+    per_episode: dict[str, np.ndarray]
+    summary: dict[str, Estimate]
+    records: StepRecords
+    episode: dict[str, Any] | None = None
+    latency: dict[str, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+# --------------------------------------------------------------------------- acting
+
+
+def check_action(label: str, td, config: EnvConfig, batch_shape: torch.Size) -> None:
+    """Raise ``PolicyError`` naming the policy unless ``td["action"]`` is valid for the env."""
+    action = td.get("action", None) if hasattr(td, "get") else None
+    if action is None:
+        raise PolicyError(label, "wrote no 'action' into the TensorDict")
+    if not isinstance(action, torch.Tensor):
+        raise PolicyError(label, f"'action' must be a tensor, got {type(action).__name__}")
+    if config.action_space == "discrete":
+        if action.dtype.is_floating_point or action.dtype.is_complex or action.dtype == torch.bool:
+            raise PolicyError(label, f"discrete 'action' must be an integer tensor, got dtype {action.dtype}")
+        if tuple(action.shape) not in (tuple(batch_shape), (*batch_shape, 1)):
+            raise PolicyError(label, f"'action' must have shape {list(batch_shape)}, got {list(action.shape)}")
+        bad = (action < 0) | (action >= config.n_actions)
+        if bool(bad.any()):
+            value = int(action[bad].flatten()[0])
+            raise PolicyError(label, f"returned action {value}, outside [0, {config.n_actions - 1}]")
+    else:
+        if not action.dtype.is_floating_point:
+            raise PolicyError(label, f"continuous 'action' must be a float tensor, got dtype {action.dtype}")
+        if tuple(action.shape) != (*batch_shape, 2):
+            raise PolicyError(label, f"'action' must have shape {[*batch_shape, 2]}, got {list(action.shape)}")
+        if not bool(torch.isfinite(action).all()):
+            raise PolicyError(label, "returned a non-finite action (NaN or inf)")
+
+
+def act(label: str, module, td, config: EnvConfig):
+    """Call the policy on ``td`` and validate its action; every failure is a ``PolicyError``."""
+    try:
+        out = module(td)
+    except PolicyError:
+        raise
+    except Exception as err:
+        raise PolicyError(label, f"raised {type(err).__name__}: {err}") from err
+    out = td if out is None else out
+    check_action(label, out, config, td.batch_size)
+    return out
+
+
+# --------------------------------------------------------------------------- envs
+
+
+def make_eval_env(prepared: PreparedPolicy, batch: int, seed: int):
+    """The env a policy is evaluated in: a base ``RadiolocationEnv`` (emitting the state keys if
+    the policy reads them) under the policy's transform, if any. Returns ``(env, base_env)``."""
+    from bearingrl.envs import RadiolocationEnv
+
+    base = RadiolocationEnv(prepared.env_config, batch_size=[batch], seed=seed, emit_state=prepared.needs_state)
+    if prepared.make_transform is None:
+        return base, base
+    from torchrl.envs import TransformedEnv
+
+    return TransformedEnv(base, prepared.make_transform()), base
+
+
+def _frame(base, row: int) -> dict[str, np.ndarray]:
+    state = base.sim_state
+    return {
+        "particles": state.particles[:, row, :].T.numpy().copy(),  # [N, 4]
+        "seeker": state.seeker[row].numpy().copy(),
+        "target": state.target[row].numpy().copy(),
+    }
+
+
+_RECORD_KEYS = {
+    "entropy": ("reward_terms", "entropy"),
+    "tracking": ("reward_terms", "tracking"),
+    "collision": ("reward_terms", "collision"),
+    "tracking_error_m": ("info", "tracking_error"),
+    "near_collision": ("info", "near_collision"),
+    "entropy_norm": ("info", "entropy_norm"),
+}
+
+
+def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=None):
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    env, base = make_eval_env(prepared, batch, seed)
+    config = prepared.env_config
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in _RECORD_KEYS}
+    frames = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        if record_episode:
+            frames.append(_frame(base, 0))
+        for _ in range(config.horizon if steps is None else min(steps, config.horizon)):
+            td = act(prepared.label, module, td, config)
+            td = env.step(td)
+            nxt = td.get("next")
+            for name, key in _RECORD_KEYS.items():
+                rows[name].append(nxt.get(key).reshape(batch).numpy().copy())
+            if record_episode:
+                frames.append(_frame(base, 0))
+            td = step_mdp(td)
+            if progress is not None:
+                progress.update(batch)
+    records = StepRecords(**{k: np.stack(v, axis=1) for k, v in rows.items()})
+    return records, frames
+
+
+def evaluate(
+    policy: str | PolicySpec | PreparedPolicy | Any,
+    env_config: EnvConfig | None = None,
+    episodes: int = 100,
+    seed: int = DEFAULT_SEED,
+    *,
+    chunk_size: int = 50,
+    burn_in_steps: int = 20,
+    confidence_threshold: float = 0.5,
+    record_episode: bool = True,
+    progress: bool = False,
+) -> EvaluationResult:
+    """Evaluate one policy on ``episodes`` seeded episodes; see the module docstring.
+
+    ``policy`` is a spec (``"random"``, ``"greedy:K=4"``, a checkpoint path), a ``PolicySpec``,
+    a ``PreparedPolicy`` or a TensorDict module writing ``"action"``. Raises ``PolicyError``
+    (naming the policy) if the policy raises or returns an invalid action.
+    """
+    env_config = env_config if env_config is not None else EnvConfig()
+    prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
+    seeds = chunk_seeds(seed, episodes, chunk_size)
+    module = prepared.make_module(seed)
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm.auto import tqdm
+
+        # In a log file (not a terminal) a bar line every 30 s, not every 0.1 s.
+        interval = 0.1 if sys.stderr.isatty() else 30.0
+        bar = tqdm(
+            total=episodes * prepared.env_config.horizon,
+            desc=prepared.label,
+            unit="env-step",
+            leave=False,
+            mininterval=interval,
+        )
+    start = time.perf_counter()
+    parts, episode = [], None
+    try:
+        for index, (env_seed, size) in enumerate(seeds):
+            records, frames = _run_chunk(prepared, module, size, env_seed, record_episode and index == 0, bar)
+            parts.append(records)
+            if frames:
+                episode = {"config": prepared.env_config, "frames": frames, "label": prepared.label}
+    finally:
+        if bar is not None:
+            bar.close()
+    records = StepRecords.concatenate(parts)
+    per_episode = episode_metrics(records, burn_in_steps, confidence_threshold)
+    if episode is not None:
+        episode["tracking_error"] = records.tracking_error_m[0].tolist()
+        episode["entropy_norm"] = records.entropy_norm[0].tolist()
+    return EvaluationResult(
+        label=prepared.label,
+        slug=prepared.slug,
+        description=prepared.description,
+        env_config=prepared.env_config,
+        seeds=seeds,
+        per_episode=per_episode,
+        summary=aggregate(per_episode),
+        records=records,
+        episode=episode,
+        wall_s=time.perf_counter() - start,
+    )
+
+
+def record_episode(
+    policy: str | PolicySpec | PreparedPolicy | Any,
+    env_config: EnvConfig | None = None,
+    seed: int = 0,
+    steps: int | None = None,
+) -> dict[str, Any]:
+    """Run one episode (env seed ``seed``, B = 1) and keep every state for figures and GIFs:
+    ``{"config", "label", "frames", "tracking_error", "entropy_norm"}`` (see ``episode_plot``).
+    The policy's own generator is seeded with ``seed`` too."""
+    env_config = env_config if env_config is not None else EnvConfig()
+    prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
+    records, frames = _run_chunk(prepared, prepared.make_module(seed), 1, seed, True, None, steps)
+    return {
+        "config": prepared.env_config,
+        "label": prepared.label,
+        "frames": frames,
+        "tracking_error": records.tracking_error_m[0].tolist(),
+        "entropy_norm": records.entropy_norm[0].tolist(),
+    }
+
+
+# --------------------------------------------------------------------------- latency
+
+
+def measure_latency(
+    policy: str | PolicySpec | PreparedPolicy | Any,
+    env_config: EnvConfig | None = None,
+    batch_size: int = 1,
+    decisions: int = 20,
+    warmup: int = 3,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Wall time of the policy's decisions on a ``batch_size`` env (the env steps between
+    decisions are not timed): ``{"ms_per_call", "ms_per_env", "batch_size", "decisions"}``,
+    medians over ``decisions`` calls after ``warmup``."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    env_config = env_config if env_config is not None else EnvConfig()
+    prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
+    module = prepared.make_module(seed)
+    env, _ = make_eval_env(prepared, batch_size, seed)
+    times = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        for i in range(warmup + decisions):
+            start = time.perf_counter()
+            td = act(prepared.label, module, td, prepared.env_config)
+            elapsed = time.perf_counter() - start
+            if i >= warmup:
+                times.append(elapsed)
+            td = step_mdp(env.step(td))
+            if bool(td.get("done", torch.zeros(1, dtype=torch.bool)).any()):
+                td = env.reset()
+    per_call = float(np.median(times)) * 1e3
+    return {
+        "batch_size": batch_size,
+        "decisions": decisions,
+        "ms_per_call": per_call,
+        "ms_per_env": per_call / batch_size,
+    }
+
+
+__all__ = ["EvaluationResult", "act", "check_action", "evaluate", "make_eval_env", "measure_latency", "record_episode"]

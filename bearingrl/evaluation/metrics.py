@@ -1,0 +1,280 @@
+"""Per-episode metrics and their aggregation with 95% confidence intervals (SPEC section 8).
+
+Pure numpy (float64), no torch: the evaluator hands over per-step records ``[E, T]`` of the
+states *after* steps ``1..T`` (the reset state is not a step), and everything here is a
+deterministic function of them, so the same records give bit-identical tables.
+
+Intervals:
+- means: Student t, ``mean +- t_{0.975, n-1} s / sqrt(n)``;
+- shares (a yes/no per episode): Wilson score interval;
+- the median time to confidence: distribution-free, from order statistics (binomial ranks).
+  Episodes that never reach confidence are censored at the horizon; since every censoring
+  time is the same (the horizon, beyond every observed time) they are ranked as ``+inf``,
+  which makes the empirical median equal to the Kaplan-Meier median. When fewer than half the
+  episodes reach confidence the median is ``inf`` (reported as "> horizon").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+
+Z_975 = NormalDist().inv_cdf(0.975)
+
+
+# --------------------------------------------------------------------------- distributions
+
+
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the regularised incomplete beta function (modified Lentz)."""
+    tiny, eps = 1e-300, 1e-15
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 1000):
+        m2 = 2 * m
+        for num in (m * (b - m) * x / ((qam + m2) * (a + m2)), -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))):
+            d = 1.0 + num * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + num / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < eps:
+            break
+    return h
+
+
+def incomplete_beta(a: float, b: float, x: float) -> float:
+    """Regularised incomplete beta ``I_x(a, b)`` for ``a, b > 0``, ``x`` in [0, 1]."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    log_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    if x < (a + 1.0) / (a + b + 2.0):
+        return math.exp(log_front) * _betacf(a, b, x) / a
+    return 1.0 - math.exp(log_front) * _betacf(b, a, 1.0 - x) / b
+
+
+def student_t_cdf(t: float, df: float) -> float:
+    """CDF of Student's t with ``df`` degrees of freedom."""
+    tail = 0.5 * incomplete_beta(0.5 * df, 0.5, df / (df + t * t))
+    return 1.0 - tail if t >= 0 else tail
+
+
+def student_t_quantile(p: float, df: float) -> float:
+    """Quantile of Student's t (bisection on the CDF; |error| < 1e-10)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if p < 0.5:
+        return -student_t_quantile(1.0 - p, df)
+    lo, hi = 0.0, 1.0
+    while student_t_cdf(hi, df) < p:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if student_t_cdf(mid, df) < p:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-12:
+            break
+    return 0.5 * (lo + hi)
+
+
+def binomial_cdf(k: int, n: int, p: float = 0.5) -> float:
+    """``P(X <= k)`` for ``X ~ Binomial(n, p)``."""
+    if k < 0:
+        return 0.0
+    return float(sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i) for i in range(0, min(k, n) + 1)))
+
+
+# --------------------------------------------------------------------------- intervals
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with a 95% interval (NaN where undefined) over ``n`` episodes."""
+
+    value: float
+    low: float
+    high: float
+    n: int
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.value, self.low, self.high)
+
+
+def mean_ci(values, confidence: float = 0.95, low: float = -math.inf, high: float = math.inf) -> Estimate:
+    """Mean with a Student-t interval; NaN values are dropped. The interval is clipped to
+    ``[low, high]``, the range the metric can take (e.g. 0 for a distance or a fraction)."""
+    x = np.asarray(values, dtype=np.float64)
+    x = x[~np.isnan(x)]
+    n = int(x.size)
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    mean = float(x.mean())
+    if n == 1:
+        return Estimate(mean, math.nan, math.nan, 1)
+    half = student_t_quantile(0.5 + confidence / 2.0, n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
+    return Estimate(mean, max(low, mean - half), min(high, mean + half), n)
+
+
+def wilson_ci(successes: int, n: int) -> Estimate:
+    """A share with its Wilson score 95% interval."""
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    p = successes / n
+    z2 = Z_975 * Z_975
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = Z_975 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return Estimate(p, max(0.0, centre - half), min(1.0, centre + half), n)
+
+
+def median_ci_censored(times, confidence: float = 0.95) -> Estimate:
+    """Median of event times where censored episodes are ``inf`` (or NaN, treated alike).
+
+    The interval is ``[X_(l), X_(n-l+1)]`` with ``l`` the largest rank such that
+    ``P(Binomial(n, 1/2) <= l - 1) <= (1 - confidence) / 2``; its coverage is at least
+    ``confidence`` for any continuous distribution. Bounds can be ``inf`` (censored).
+    """
+    x = np.asarray(times, dtype=np.float64)
+    x = np.where(np.isnan(x), np.inf, x)
+    n = int(x.size)
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    x = np.sort(x)
+    if n % 2:
+        median = float(x[n // 2])
+    else:
+        a, b = float(x[n // 2 - 1]), float(x[n // 2])
+        median = math.inf if math.isinf(b) else 0.5 * (a + b)
+    alpha = (1.0 - confidence) / 2.0
+    rank = 0
+    while binomial_cdf(rank, n) <= alpha:  # P(B <= rank) <= alpha  ->  l = rank + 1 is allowed
+        rank += 1
+    if rank == 0:
+        return Estimate(median, math.nan, math.nan, n)
+    return Estimate(median, float(x[rank - 1]), float(x[n - rank]), n)
+
+
+# --------------------------------------------------------------------------- episodes
+
+
+@dataclass
+class StepRecords:
+    """Per-step records of ``E`` episodes over ``T`` steps (the states after steps 1..T).
+
+    ``entropy``, ``tracking``, ``collision``: the eq. 10 terms ``[E, T]`` in [0, 1];
+    ``tracking_error_m``: ``|E[b] - theta|`` ``[E, T]``; ``near_collision``: true target
+    within ``d``, bool ``[E, T]``; ``entropy_norm``: ``H_n`` ``[E, T]``.
+    """
+
+    entropy: np.ndarray
+    tracking: np.ndarray
+    collision: np.ndarray
+    tracking_error_m: np.ndarray
+    near_collision: np.ndarray
+    entropy_norm: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return self.tracking_error_m.shape[1]
+
+    @staticmethod
+    def concatenate(parts: list["StepRecords"]) -> "StepRecords":
+        names = StepRecords.__dataclass_fields__
+        return StepRecords(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
+
+
+EPISODE_METRICS = (
+    "return_eq10",
+    "tracking_error_burn_in_m",
+    "tracking_error_all_m",
+    "tracking_error_final_m",
+    "near_collision_step_fraction",
+    "any_near_collision",
+    "time_to_confidence_steps",
+    "reached_confidence",
+)
+
+
+def episode_metrics(
+    records: StepRecords, burn_in_steps: int = 20, confidence_threshold: float = 0.5
+) -> dict[str, np.ndarray]:
+    """Per-episode metrics ``[E]`` each (names in ``EPISODE_METRICS``).
+
+    - ``return_eq10``: sum over steps of ``H_n + E_n + C`` (lambdas 1, 1, 1: the seed's
+      objective, whatever reward trained the policy);
+    - ``tracking_error_burn_in_m``: mean error over steps ``burn_in_steps + 1 .. T`` (NaN if
+      ``T <= burn_in_steps``); ``..._all_m`` over all steps; ``..._final_m`` at step ``T``;
+    - ``near_collision_step_fraction``: share of steps with the true target within ``d``;
+      ``any_near_collision``: at least one such step;
+    - ``time_to_confidence_steps``: the first step with ``H_n >= confidence_threshold``
+      (``inf`` if never: censored at the horizon); ``reached_confidence``.
+    """
+    err = records.tracking_error_m.astype(np.float64)
+    steps = records.steps
+    terms = records.entropy.astype(np.float64) + records.tracking.astype(np.float64) + records.collision.astype(np.float64)
+    near = records.near_collision.astype(bool)
+    confident = records.entropy_norm.astype(np.float64) >= confidence_threshold
+    reached = confident.any(axis=1)
+    first = np.where(reached, confident.argmax(axis=1) + 1.0, np.inf)
+    after = err[:, burn_in_steps:].mean(axis=1) if steps > burn_in_steps else np.full(err.shape[0], np.nan)
+    return {
+        "return_eq10": terms.sum(axis=1),
+        "tracking_error_burn_in_m": after,
+        "tracking_error_all_m": err.mean(axis=1),
+        "tracking_error_final_m": err[:, -1],
+        "near_collision_step_fraction": near.mean(axis=1),
+        "any_near_collision": near.any(axis=1),
+        "time_to_confidence_steps": first,
+        "reached_confidence": reached,
+    }
+
+
+def aggregate(per_episode: dict[str, np.ndarray]) -> dict[str, Estimate]:
+    """Aggregate per-episode metrics: means with t intervals (clipped to the metric's range),
+    shares with Wilson intervals, the censored median time to confidence with its
+    order-statistic interval."""
+    out: dict[str, Estimate] = {"return_eq10": mean_ci(per_episode["return_eq10"])}
+    for name in ("tracking_error_burn_in_m", "tracking_error_all_m", "tracking_error_final_m"):
+        out[name] = mean_ci(per_episode[name], low=0.0)
+    out["near_collision_step_fraction"] = mean_ci(per_episode["near_collision_step_fraction"], low=0.0, high=1.0)
+    for name in ("any_near_collision", "reached_confidence"):
+        flags = np.asarray(per_episode[name], dtype=bool)
+        out[name] = wilson_ci(int(flags.sum()), int(flags.size))
+    out["time_to_confidence_steps"] = median_ci_censored(per_episode["time_to_confidence_steps"])
+    return out
+
+
+def per_step_mean_ci(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over episodes of ``[E, T]`` per step, with the t interval: three ``[T]`` arrays."""
+    x = np.asarray(values, dtype=np.float64)
+    n = x.shape[0]
+    mean = x.mean(axis=0)
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    half = student_t_quantile(0.975, n - 1) * x.std(axis=0, ddof=1) / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+__all__ = [
+    "EPISODE_METRICS",
+    "Estimate",
+    "StepRecords",
+    "aggregate",
+    "binomial_cdf",
+    "episode_metrics",
+    "incomplete_beta",
+    "mean_ci",
+    "median_ci_censored",
+    "per_step_mean_ci",
+    "student_t_cdf",
+    "student_t_quantile",
+    "wilson_ci",
+]

@@ -1,0 +1,184 @@
+"""Policy specs: ``"random"``, ``"greedy"``, ``"greedy:K=4"``, ``"greedy:K=16:seed=3"`` or a
+checkpoint path, turned into what the evaluator runs.
+
+A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
+an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
+loaded with ``bearingrl.training.checkpoint.load_policy`` (the issue 4 contract).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bearingrl.config import EnvConfig
+
+CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
+# Fields of the policy's own training config that define its interface (what it observes and
+# how it acts), taken over when a checkpoint is evaluated; everything else is the eval world.
+INTERFACE_FIELDS = ("action_space", "n_headings", "obs_bins")
+
+
+class PolicyError(RuntimeError):
+    """A policy failed: it raised, returned no or an invalid action, or could not be loaded."""
+
+    def __init__(self, label: str, message: str):
+        super().__init__(f"policy {label!r}: {message}")
+        self.label = label
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed spec: ``kind`` is ``"planner"`` or ``"checkpoint"``."""
+
+    text: str
+    kind: str
+    name: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return self.text
+
+    @property
+    def slug(self) -> str:
+        """A file-name-safe version of the label."""
+        keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in self.text)
+        return keep.strip("_.") or "policy"
+
+
+def _is_checkpoint(text: str) -> bool:
+    return "/" in text or text.endswith(CHECKPOINT_SUFFIXES) or Path(text).exists()
+
+
+def parse_policy_spec(text: str) -> PolicySpec:
+    """Parse one spec (see the module docstring); ``ValueError`` on malformed parameters."""
+    text = text.strip()
+    if not text:
+        raise ValueError("empty policy spec")
+    if _is_checkpoint(text):
+        return PolicySpec(text=text, kind="checkpoint", name=text)
+    name, *items = text.split(":")
+    params: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"policy spec {text!r}: parameter {item!r} must look like key=value")
+        key, raw = item.split("=", 1)
+        params[key.strip()] = yaml.safe_load(raw)
+    return PolicySpec(text=text, kind="planner", name=name.strip(), params=params)
+
+
+def parse_policy_list(text: str) -> list[PolicySpec]:
+    """``"random,greedy,greedy:K=16"`` -> specs (labels must be unique)."""
+    specs = [parse_policy_spec(part) for part in text.split(",") if part.strip()]
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"policy labels must be unique, got {labels}")
+    if not specs:
+        raise ValueError("no policy given")
+    return specs
+
+
+@dataclass
+class PreparedPolicy:
+    """What the evaluator needs to run a policy.
+
+    ``make_module(seed)`` builds a fresh module (planners get their own seeded generator);
+    ``make_transform()`` a fresh transform to put over the base env (or ``None``);
+    ``env_config`` the evaluation world adapted to the policy's interface;
+    ``needs_state`` whether the env must emit the privileged ``("state", ...)`` keys.
+    """
+
+    label: str
+    slug: str
+    make_module: Callable[[int], Any]
+    env_config: EnvConfig
+    needs_state: bool = False
+    make_transform: Callable[[], Any] | None = None
+    description: str = ""
+
+
+def _load_checkpoint(spec: PolicySpec):
+    try:
+        from bearingrl.training.checkpoint import load_policy
+    except ImportError as err:
+        raise PolicyError(
+            spec.label,
+            "evaluating a checkpoint needs bearingrl.training.checkpoint.load_policy (issue 4), "
+            f"which could not be imported ({err})",
+        ) from err
+    try:
+        return load_policy(spec.name)
+    except Exception as err:  # a broken or missing checkpoint
+        raise PolicyError(spec.label, f"could not load the checkpoint: {type(err).__name__}: {err}") from err
+
+
+def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> PreparedPolicy:
+    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; it
+    needs the state keys if one of its ``in_keys`` starts with ``"state"``)."""
+    if isinstance(policy, str):
+        policy = parse_policy_spec(policy)
+    if not isinstance(policy, PolicySpec):
+        module = policy
+        in_keys = [k if isinstance(k, tuple) else (k,) for k in getattr(module, "in_keys", [])]
+        label = type(module).__name__
+        return PreparedPolicy(
+            label=label,
+            slug=label,
+            make_module=lambda seed: module,
+            env_config=env_config,
+            needs_state=any(k[0] == "state" for k in in_keys),
+            description=repr(module),
+        )
+    if policy.kind == "planner":
+        from bearingrl.policies import NEEDS_STATE, make_planner
+
+        params = dict(policy.params)
+        seed_offset = int(params.pop("seed", 0))
+        try:
+            make_planner(policy.name, env_config, 0, **params)  # fail early on bad names or params
+        except ValueError as err:
+            raise PolicyError(policy.label, str(err)) from None
+
+        def make_module(seed: int, _name=policy.name, _params=params, _offset=seed_offset):
+            return make_planner(_name, env_config, seed + _offset, **_params)
+
+        return PreparedPolicy(
+            label=policy.label,
+            slug=policy.slug,
+            make_module=make_module,
+            env_config=env_config,
+            needs_state=NEEDS_STATE[policy.name],
+            description=repr(make_module(0)),
+        )
+    loaded = _load_checkpoint(policy)
+    own = getattr(loaded, "env_config", None)
+    config = env_config
+    if own is not None:
+        config = replace(env_config, **{k: getattr(own, k) for k in INTERFACE_FIELDS})
+        config.validate()
+    name = getattr(loaded, "name", None) or Path(policy.name).stem
+    return PreparedPolicy(
+        label=policy.label,
+        slug=policy.slug,
+        make_module=lambda seed: loaded.policy,
+        env_config=config,
+        needs_state=False,
+        make_transform=loaded.make_transform,
+        description=f"checkpoint {name}",
+    )
+
+
+__all__ = [
+    "INTERFACE_FIELDS",
+    "PolicyError",
+    "PolicySpec",
+    "PreparedPolicy",
+    "parse_policy_list",
+    "parse_policy_spec",
+    "prepare_policy",
+]

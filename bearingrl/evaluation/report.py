@@ -1,0 +1,192 @@
+"""Tables and result files: ``table.csv`` (deterministic), ``table.md``, ``episodes.csv``,
+``latency.csv`` and one JSON per policy.
+
+``table.csv`` holds only quantities that are deterministic functions of the seeded episodes,
+formatted with a fixed precision, so the same seed gives a bit-identical file. Decision
+latency is wall time and lives in ``latency.csv`` (and in ``table.md``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bearingrl.config import to_dict
+from bearingrl.evaluation.evaluate import EvaluationResult
+from bearingrl.evaluation.metrics import EPISODE_METRICS
+
+# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
+COLUMNS = (
+    ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
+    ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
+    ("tracking_error_all_m", "tracking_error_all_m", "tracking error, all steps (m)", 1.0, "{:.2f}"),
+    ("tracking_error_final_m", "tracking_error_final_m", "tracking error, last step (m)", 1.0, "{:.2f}"),
+    ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
+    ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
+    ("time_to_confidence_steps", "time_to_confidence_median_steps", "median steps to H_n >= 0.5", 1.0, "{:.1f}"),
+    ("reached_confidence", "reached_confidence", "reached H_n >= 0.5 (%)", 100.0, "{:.0f}"),
+)
+
+
+def fmt(x: float) -> str:
+    """Fixed-precision float for CSV (6 significant digits; ``inf``, ``nan`` spelled out)."""
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.6g}"
+
+
+def _atomic_write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, str]]:
+    rows = []
+    for r in results:
+        row = {"policy": r.label, "episodes": str(len(r.per_episode["return_eq10"]))}
+        for key, stem, *_ in COLUMNS:
+            est = r.summary[key]
+            row[stem] = fmt(est.value)
+            row[f"{stem}_ci_low"] = fmt(est.low)
+            row[f"{stem}_ci_high"] = fmt(est.high)
+        rows.append(row)
+    return rows
+
+
+def _csv_text(rows: list[dict[str, Any]], header: list[str]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def write_table_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
+    header = ["policy", "episodes"]
+    for _, stem, *_ in COLUMNS:
+        header += [stem, f"{stem}_ci_low", f"{stem}_ci_high"]
+    return _atomic_write(Path(path), _csv_text(table_rows(results), header))
+
+
+def write_episodes_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
+    """One row per (policy, episode): every per-episode metric."""
+    header = ["policy", "episode", *EPISODE_METRICS]
+    rows = []
+    for r in results:
+        n = len(r.per_episode["return_eq10"])
+        for i in range(n):
+            row = {"policy": r.label, "episode": str(i)}
+            for name in EPISODE_METRICS:
+                value = r.per_episode[name][i]
+                row[name] = str(bool(value)).lower() if value.dtype == bool else fmt(value)
+            rows.append(row)
+    return _atomic_write(Path(path), _csv_text(rows, header))
+
+
+def write_latency_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
+    header = ["policy", "batch_size", "decisions", "ms_per_call", "ms_per_env"]
+    rows = []
+    for r in results:
+        for entry in r.latency.values():
+            rows.append({"policy": r.label, **{k: fmt(entry[k]) if isinstance(entry[k], float) else entry[k] for k in header[1:]}})
+    return _atomic_write(Path(path), _csv_text(rows, header))
+
+
+def _md_cell(est, scale: float, pattern: str, horizon: int | None = None) -> str:
+    def one(x: float) -> str:
+        if math.isnan(x):
+            return "n/a"
+        if math.isinf(x):
+            return f"> {horizon}" if horizon is not None else "inf"
+        return pattern.format(x * scale)
+
+    if math.isnan(est.low):
+        return one(est.value)
+    return f"{one(est.value)} [{one(est.low)}, {one(est.high)}]"
+
+
+def markdown_table(results: Sequence[EvaluationResult], latency_batches: Sequence[int] = ()) -> str:
+    headers = ["policy", "episodes"] + [c[2] for c in COLUMNS]
+    headers += [f"ms/decision (B={b})" if b == 1 else f"ms/env (B={b})" for b in latency_batches]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for r in results:
+        horizon = r.env_config.horizon
+        cells = [r.label, str(len(r.per_episode["return_eq10"]))]
+        for key, _, _, scale, pattern in COLUMNS:
+            cells.append(_md_cell(r.summary[key], scale, pattern, horizon))
+        for b in latency_batches:
+            entry = r.latency.get(str(b))
+            cells.append("n/a" if entry is None else (f"{entry['ms_per_call']:.2f}" if b == 1 else f"{entry['ms_per_env']:.3f}"))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table_md(
+    results: Sequence[EvaluationResult],
+    path: str | Path,
+    meta: dict[str, Any],
+    failures: Sequence[str] = (),
+    figures: Sequence[str] = (),
+    latency_batches: Sequence[int] = (),
+) -> Path:
+    lines = [
+        f"# Policy comparison on evaluation set {meta.get('eval_set', '?')}",
+        "",
+        f"`{meta.get('command', '')}`" if meta.get("command") else "",
+        "",
+        f"{meta.get('episodes', '?')} episodes, seed {meta.get('seed', '?')}, chunk size {meta.get('chunk_size', '?')}, "
+        f"burn-in {meta.get('burn_in_steps', '?')} steps. Mean [95% CI] over episodes (Student t for means, "
+        "Wilson for shares, order statistics for the median; episodes that never reach H_n >= 0.5 are censored "
+        "at the horizon). The return is eq. 10 with lambdas 1, 1, 1 computed from the reward terms, "
+        "whatever reward trained the policy. Latency is wall time on this machine (not deterministic).",
+        "",
+        markdown_table(results, latency_batches),
+    ]
+    if failures:
+        lines += ["## Failed policies", ""] + [f"- {f}" for f in failures] + [""]
+    if figures:
+        lines += ["## Figures", ""] + [f"- [{Path(f).name}]({Path(f).name})" for f in figures] + [""]
+    return _atomic_write(Path(path), "\n".join(lines))
+
+
+def result_json(result: EvaluationResult) -> dict[str, Any]:
+    return {
+        "policy": result.label,
+        "description": result.description,
+        "episodes": len(result.per_episode["return_eq10"]),
+        "chunk_seeds": [list(s) for s in result.seeds],
+        "env": to_dict(result.env_config),
+        "summary": {k: {"value": v.value, "ci_low": v.low, "ci_high": v.high, "n": v.n} for k, v in result.summary.items()},
+        "latency": result.latency,
+        "wall_s": result.wall_s,
+    }
+
+
+def write_result_json(result: EvaluationResult, path: str | Path) -> Path:
+    text = json.dumps(result_json(result), indent=2, allow_nan=True)
+    return _atomic_write(Path(path), text + "\n")
+
+
+__all__ = [
+    "COLUMNS",
+    "fmt",
+    "markdown_table",
+    "result_json",
+    "table_rows",
+    "write_episodes_csv",
+    "write_latency_csv",
+    "write_result_json",
+    "write_table_csv",
+    "write_table_md",
+]

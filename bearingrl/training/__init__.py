@@ -1,0 +1,27 @@
+"""The off-policy training loop shared by DQN, DDPG and TD3: factories, logging, checkpoints.
+
+``OffPolicyTrainer(load_train_config("td3", "configs/td3.yaml")).run()`` trains; ``--resume``
+continues from ``bearingrl.training.checkpoint``; ``load_policy(path)`` loads a trained policy
+for evaluation. Heavy modules are imported on first use.
+"""
+
+from __future__ import annotations
+
+
+def __getattr__(name: str):
+    if name == "OffPolicyTrainer":
+        from bearingrl.training.trainer import OffPolicyTrainer
+
+        return OffPolicyTrainer
+    if name == "load_policy":
+        from bearingrl.training.checkpoint import load_policy
+
+        return load_policy
+    if name == "load_train_config":
+        from bearingrl.training.config import load_train_config
+
+        return load_train_config
+    raise AttributeError(f"module 'bearingrl.training' has no attribute {name!r}")
+
+
+__all__ = ["OffPolicyTrainer", "load_policy", "load_train_config"]

@@ -1,0 +1,108 @@
+"""``bearingrl train {dqn,ddpg,td3} --config PATH key=value ... [--resume PATH] [--wandb MODE]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+ALGORITHMS = ("dqn", "ddpg", "td3")
+
+
+def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:
+    if algorithm:
+        parser.add_argument("algorithm", choices=ALGORITHMS, help="which learner to train")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="key=value",
+        help="dotted overrides, e.g. collector.total_frames=20000 env.n_particles=500 algo.tau=0.01",
+    )
+    # nargs="+" so that overrides may also follow the path: --config PATH key=value ...
+    parser.add_argument(
+        "--config",
+        nargs="+",
+        metavar=("PATH", "key=value"),
+        help=f"YAML config, then optional overrides (default: {default_config or 'the built-in defaults'})",
+    )
+    parser.add_argument(
+        "--resume",
+        nargs="+",
+        metavar=("PATH", "key=value"),
+        help="continue a run from a checkpoint file or a run directory (its saved config is used; "
+        "overrides apply on top, e.g. collector.total_frames=400000)",
+    )
+    parser.add_argument(
+        "--wandb", choices=("offline", "online", "disabled"), help="wandb mode (default: logger.wandb_mode, offline)"
+    )
+    parser.add_argument("--check", action="store_true", help="validate the config, print it and exit")
+    parser.set_defaults(_default_config=default_config)
+
+
+def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]:
+    """(config path, resume path, all overrides) from the three places overrides may appear."""
+    overrides = list(args.overrides or [])
+    config = resume = None
+    if args.config:
+        config, overrides = args.config[0], overrides + args.config[1:]
+    if args.resume:
+        resume, overrides = args.resume[0], overrides + args.resume[1:]
+    if config is None and resume is None:
+        config = getattr(args, "_default_config", None)
+    return config, resume, overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    from bearingrl.training.config import config_to_dict, load_train_config
+
+    config, resume, overrides = _split(args)
+    try:
+        if resume:
+            from bearingrl.training.checkpoint import load_checkpoint
+            from bearingrl.training.trainer import resumed_config
+
+            saved = load_checkpoint(resume)
+            if saved["algorithm"] != args.algorithm:
+                raise ValueError(f"{resume} is a {saved['algorithm']} run, not {args.algorithm}")
+            if args.config:
+                print(f"note: --resume uses the checkpoint's config; ignoring --config {config}", file=sys.stderr)
+            cfg = resumed_config(saved["config"], overrides)
+        else:
+            cfg = load_train_config(args.algorithm, config, overrides)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"bearingrl train: {err}", file=sys.stderr)
+        return 2
+    if args.check:
+        import yaml
+
+        print(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+        return 0
+    import torch
+
+    from bearingrl.training.trainer import OffPolicyTrainer
+
+    torch.set_num_threads(cfg.threads)
+    if resume:
+        trainer = OffPolicyTrainer(resume=resume, overrides=overrides, wandb_mode=args.wandb)
+    else:
+        trainer = OffPolicyTrainer(cfg, wandb_mode=args.wandb)
+    print(f"run directory: {trainer.run_dir}", file=sys.stderr)
+    try:
+        summary = trainer.run()
+    except KeyboardInterrupt:  # a half-done iteration is not saved: resume from the last checkpoint
+        print(f"\ninterrupted; continue from the last checkpoint with --resume {trainer.run_dir}", file=sys.stderr)
+        return 130
+    finally:
+        trainer.close()
+    last = {k: round(v, 3) for k, v in summary["last_eval"].items() if isinstance(v, float)}
+    print(json.dumps({"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}))
+    return 0
+
+
+def main_for(algorithm: str, argv: list[str] | None = None, default_config: str | None = None) -> int:
+    """Entry point of the thin ``experiments/<algorithm>.py`` scripts."""
+    parser = argparse.ArgumentParser(prog=f"experiments/{algorithm}.py", description=f"train {algorithm.upper()}")
+    add_arguments(parser, algorithm=False, default_config=default_config)
+    args = parser.parse_args(argv)
+    args.algorithm = algorithm
+    return run(args)

@@ -1,0 +1,95 @@
+"""Run logging through torchrl's loggers: CSV and wandb (offline by default), one call site.
+
+Metric names are ``group/name`` (``train/``, ``eval/``, ``loss/``, ``time/``); every value is
+logged at ``step = frames collected``. torchrl's ``WandbLogger`` gives each group its own step
+key (``eval/step`` ...), and ``PANELS`` below adds summaries so the run page opens with the
+useful charts (listed in ``docs/dashboards.md``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+# (metric, summary) pairs; the order is the order of the panels in docs/dashboards.md
+PANELS: tuple[tuple[str, str], ...] = (
+    ("eval/return_raw", "max"),
+    ("eval/return", "max"),
+    ("eval/tracking_error_m", "min"),
+    ("eval/tracking_error_after_burn_in_m", "min"),
+    ("eval/near_collision_rate", "min"),
+    ("eval/entropy_norm_final", "max"),
+    ("train/episode_return_raw", "max"),
+    ("train/episode_return", "max"),
+    ("train/episode_tracking_error_m", "min"),
+    ("train/episode_near_collision_rate", "min"),
+    ("train/entropy_norm", "last"),
+    ("train/exploration", "last"),
+    ("loss/loss_value", "last"),
+    ("loss/loss_actor", "last"),
+    ("time/fps", "mean"),
+)
+
+
+class RunLogger:
+    """CSV (``<run_dir>/csv/scalars/<group>/<name>.csv``) and/or wandb (``<run_dir>/wandb``).
+
+    The full resolved config goes to wandb at ``init`` (offline runs keep only the initial
+    config) and, flattened (``flat``), to the CSV logger's hparams text.
+    """
+
+    def __init__(
+        self,
+        run_dir: Path,
+        name: str,
+        config: dict[str, Any],
+        flat: dict[str, Any] | None = None,
+        csv: bool = True,
+        wandb_mode: str = "offline",
+        project: str = "bearingrl",
+        group: str | None = None,
+        wandb_id: str | None = None,
+    ):
+        self.loggers = []
+        self.wandb = None
+        if csv:
+            from torchrl.record.loggers import CSVLogger
+
+            self.csv = CSVLogger(exp_name="csv", log_dir=str(run_dir))
+            self.csv.log_hparams(flat if flat is not None else config)
+            self.loggers.append(self.csv)
+        if wandb_mode != "disabled":
+            from torchrl.record.loggers import WandbLogger
+
+            self.wandb = WandbLogger(
+                exp_name=name,
+                offline=wandb_mode == "offline",
+                save_dir=str(run_dir),
+                project=project,
+                group=group,
+                id=wandb_id,
+                config=config,
+                log_env_packages=False,
+            )
+            self._define_panels()
+            self.loggers.append(self.wandb)
+
+    @property
+    def wandb_id(self) -> str | None:
+        return None if self.wandb is None else self.wandb.experiment.id
+
+    def _define_panels(self) -> None:
+        run = self.wandb.experiment
+        for metric, summary in PANELS:
+            group = metric.split("/")[0]
+            run.define_metric(f"{group}/step")
+            run.define_metric(metric, step_metric=f"{group}/step", summary=summary)
+
+    def log(self, metrics: dict[str, float], step: int) -> None:
+        for logger in self.loggers:
+            logger.log_metrics(metrics, step=step)
+
+    def close(self) -> None:
+        if self.wandb is not None:
+            self.wandb.experiment.finish()
+            self.wandb = None

@@ -1,0 +1,41 @@
+# TD3 on gymnasium Pendulum-v1: the same code as on the radiolocation env (SPEC section 7 sanity).
+# Target: mean deterministic evaluation return above -250 within 10k frames.
+algorithm: td3
+seed: 0
+threads: 1
+run_dir: runs/sanity
+task:
+  name: Pendulum-v1
+  num_envs: 1
+model:
+  hidden: [256, 256]
+  activation: relu
+collector:
+  total_frames: 10000
+  frames_per_batch: 200
+  init_random_frames: 1000
+buffer:
+  size: 100000
+  batch_size: 256
+update:
+  utd_ratio: 1.0
+algo:
+  gamma: 0.99
+  loss_function: l2
+  target_update: soft
+  tau: 0.005
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  noise: gaussian
+  noise_std: 0.1        # x the action half-range 2 = 0.2 absolute
+  policy_delay: 2
+  policy_noise: 0.1     # = 0.2 absolute
+  noise_clip: 0.25      # = 0.5 absolute
+eval:
+  interval_frames: 1000
+  episodes: 5
+  max_steps: 200
+checkpoint:
+  interval_frames: 0
+logger:
+  wandb_mode: disabled

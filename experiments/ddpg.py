@@ -1,0 +1,21 @@
+"""Train DDPG on the radiolocation env (same as `bearingrl train ddpg`).
+
+    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config configs/ddpg.yaml] [key=value ...] [--resume RUN_DIR] [--wandb online]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from bearingrl.training.cli import main_for
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ddpg.yaml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    return main_for("ddpg", argv, default_config=str(CONFIG))
+
+
+if __name__ == "__main__":  # torchrl uses the spawn start method: keep the guard
+    sys.exit(main())

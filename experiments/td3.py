@@ -1,0 +1,21 @@
+"""Train TD3 on the radiolocation env (same as `bearingrl train td3`).
+
+    OMP_NUM_THREADS=1 python experiments/td3.py [--config configs/td3.yaml] [key=value ...] [--resume RUN_DIR] [--wandb online]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from bearingrl.training.cli import main_for
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "td3.yaml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    return main_for("td3", argv, default_config=str(CONFIG))
+
+
+if __name__ == "__main__":  # torchrl uses the spawn start method: keep the guard
+    sys.exit(main())

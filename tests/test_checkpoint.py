@@ -1,0 +1,156 @@
+"""Checkpoints: exact round trip, exact resume, atomic files, and the ``load_policy`` contract."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from bearingrl import EnvConfig, RadiolocationEnv
+from bearingrl.training import checkpoint as ckpt
+from bearingrl.training.trainer import OffPolicyTrainer
+from train_utils import gym_config, radio_config, run_iterations
+
+
+def _tensors_equal(a, b) -> bool:
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.shape == b.shape and torch.equal(a, b)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_tensors_equal(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_tensors_equal(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_round_trip_restores_parameters_optimisers_and_counters_exactly(tmp_path):
+    trainer = OffPolicyTrainer(radio_config("td3", tmp_path, "algo.noise=ou"))
+    run_iterations(trainer, 3)
+    path = trainer.save_checkpoint()
+    saved_algo = trainer.algo.state_dict()
+    saved_counters = trainer.counters
+    saved_buffer = trainer.buffer.storage.get(torch.arange(len(trainer.buffer))).exclude("index")
+    trainer.close()
+
+    resumed = OffPolicyTrainer(resume=path)
+    try:
+        state = resumed.algo.state_dict()
+        assert _tensors_equal(state["loss"], saved_algo["loss"])  # parameters and target parameters
+        assert _tensors_equal(state["optimizers"], saved_algo["optimizers"])
+        assert _tensors_equal(state["exploration"], saved_algo["exploration"])  # annealed noise scale
+        assert state["num_updates"] == saved_algo["num_updates"] > 0
+        assert resumed.counters.frames == saved_counters.frames == 96
+        assert resumed.counters.iterations == 3 and resumed.counters.evals == saved_counters.evals
+        assert resumed.collector._frames == 96
+        assert len(resumed.buffer) == 96
+        restored = resumed.buffer.storage.get(torch.arange(96)).exclude("index")
+        assert (restored == saved_buffer).all()
+        assert resumed.resumed_exactly
+        assert resumed.run_dir == trainer.run_dir
+    finally:
+        resumed.close()
+
+
+@pytest.mark.parametrize(
+    "algo, extra",
+    [("dqn", ()), ("ddpg", ("algo.noise=ou", "task.features.frame_stack=2")), ("td3", ("buffer.prioritized=true",))],
+    ids=["dqn", "ddpg-ou-framestack", "td3-prioritized"],
+)
+def test_a_resumed_run_produces_the_same_next_losses_as_an_uninterrupted_one(algo, extra, tmp_path):
+    straight = OffPolicyTrainer(radio_config(algo, tmp_path, *extra, name="straight"))
+    expected = run_iterations(straight, 4)[2:]
+    straight.close()
+
+    killed = OffPolicyTrainer(radio_config(algo, tmp_path, *extra, name="killed"))
+    run_iterations(killed, 2)
+    path = killed.save_checkpoint()
+    killed.close()
+    del killed  # as if the process died here
+
+    resumed = OffPolicyTrainer(resume=path)
+    try:
+        got = run_iterations(resumed, 2)
+    finally:
+        resumed.close()
+    for want, have in zip(expected, got):
+        keys = [k for k in want if k.startswith(("loss/", "train/", "eval/")) and k != "train/buffer_size"]
+        assert any(k.startswith("loss/") for k in keys)
+        assert {k: want[k] for k in keys} == {k: have.get(k) for k in keys}
+
+
+def test_gym_runs_resume_with_fresh_episodes(tmp_path):
+    trainer = OffPolicyTrainer(gym_config("td3", tmp_path))
+    run_iterations(trainer, 2)
+    path = trainer.save_checkpoint()
+    trainer.close()
+    resumed = OffPolicyTrainer(resume=path)
+    try:
+        assert not resumed.resumed_exactly
+        assert run_iterations(resumed, 1)[0]["loss/loss_value"] > 0
+        assert resumed.frames == 96
+    finally:
+        resumed.close()
+
+
+def test_saves_are_atomic_and_old_checkpoints_pruned(tmp_path):
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "checkpoint.keep=2"))
+    try:
+        for _ in range(3):
+            run_iterations(trainer, 1)
+            trainer.save_checkpoint()
+    finally:
+        trainer.close()
+    folder = trainer.run_dir / ckpt.CHECKPOINT_DIR
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == [
+        "ckpt_0000000064.buffer.pt",
+        "ckpt_0000000064.pt",
+        "ckpt_0000000096.buffer.pt",
+        "ckpt_0000000096.pt",
+    ]  # nothing temporary left, the oldest pruned
+    assert ckpt.resolve_checkpoint(trainer.run_dir).name == "ckpt_0000000096.pt"
+    data = ckpt.load_checkpoint(trainer.run_dir)  # weights_only: tensors and containers only
+    assert data["config"]["algorithm"] == "dqn" and data["counters"]["frames"] == 96
+    assert (trainer.run_dir / "config.yaml").is_file()
+
+
+def test_a_failed_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    target = tmp_path / "ckpt_0000000001.pt"
+    ckpt.atomic_save({"format": 1, "v": torch.ones(2)}, target)
+
+    def broken(obj, f, *a, **k):
+        open(f, "wb").write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(OSError):
+        ckpt.atomic_save({"format": 1, "v": torch.zeros(2)}, target)
+    monkeypatch.undo()
+    assert torch.equal(torch.load(target, weights_only=True)["v"], torch.ones(2))
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt_0000000001.pt"]
+
+
+@pytest.mark.parametrize("algo", ["dqn", "td3"])
+def test_load_policy_gives_a_deterministic_policy_for_the_evaluator(algo, tmp_path):
+    cfg = radio_config(algo, tmp_path, "task.features.mean_cov=true", "task.features.egocentric=true")
+    trainer = OffPolicyTrainer(cfg)
+    run_iterations(trainer, 2)
+    trainer.save_checkpoint()
+    trained = trainer.algo.policy
+    trainer.close()
+
+    loaded = ckpt.load_policy(trainer.run_dir)
+    assert isinstance(loaded.env_config, EnvConfig) and loaded.env_config == cfg.env
+    assert isinstance(loaded.name, str) and algo in loaded.name
+    assert loaded.frames == 64
+    env = TransformedEnv(RadiolocationEnv(loaded.env_config, batch_size=[3], seed=5), loaded.make_transform())
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        a1 = loaded.policy(td.clone())["action"]
+        a2 = loaded.policy(td.clone())["action"]
+        rollout = env.rollout(4, loaded.policy)
+    assert torch.equal(a1, a2)
+    assert rollout["action"].shape[:2] == (3, 4)
+    assert _tensors_equal(dict(loaded.policy.state_dict()), dict(trained.state_dict()))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.equal(trained(td.clone())["action"], a1)

@@ -1,0 +1,57 @@
+"""Tiny training configs shared by the algorithm, training and checkpoint tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bearingrl.training.config import TrainConfig, load_train_config
+
+# 200 particles, 4 envs, 10-step episodes, small networks: a collector batch costs milliseconds.
+RADIO = [
+    "env.n_particles=200",
+    "env.bins=20",
+    "env.obs_bins=10",
+    "env.horizon=10",
+    "task.num_envs=4",
+    "collector.frames_per_batch=32",
+    "collector.total_frames=100000",
+    "collector.init_random_frames=32",
+    "buffer.size=2000",
+    "buffer.batch_size=16",
+    "update.utd_ratio=0.5",
+    "eval.episodes=2",
+    "eval.interval_frames=64",
+    "checkpoint.interval_frames=0",
+    "model.hidden=[32]",
+    "model.embedding_dim=16",
+    "model.cnn_channels=[4]",
+    "model.grid_hidden=[32]",
+    "logger.wandb_mode=disabled",
+    "logger.progress_bar=false",
+]
+GYM = {
+    "dqn": ["task.name=CartPole-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
+    "ddpg": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
+    "td3": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
+}
+ACTION_SPACE = {"dqn": "discrete", "ddpg": "continuous", "td3": "continuous"}
+
+
+def radio_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
+    return load_train_config(
+        algo, None, [*RADIO, f"env.action_space={ACTION_SPACE[algo]}", f"run_dir={run_dir}", f"name={name}", *extra]
+    )
+
+
+def gym_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
+    base = [o for o in RADIO if not o.startswith(("env.", "task.num_envs", "eval.episodes"))]
+    return load_train_config(algo, None, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra])
+
+
+def run_iterations(trainer, n: int) -> list[dict[str, float]]:
+    """Metrics of ``n`` more collector iterations, one dict each."""
+    out = []
+    for _ in range(n):
+        trainer.run(max_iterations=1)
+        out.append(dict(trainer.last_metrics))
+    return out
