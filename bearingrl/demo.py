@@ -32,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
     eval_set = load_eval_set("v1").with_overrides(episodes=args.episodes, chunk_size=args.episodes)
     print(
         f"Comparing {args.policies} on {eval_set.episodes} episodes of the default world "
-        f"(200 m, {eval_set.env.n_particles} particles, {eval_set.env.horizon} steps); the same episodes for every policy."
+        f"(200 m, {eval_set.env.n_particles} particles, {eval_set.env.horizon} steps), "
+        "the same episodes for every policy."
     )
     comparison = run_comparison(
         parse_policy_list(args.policies),

@@ -31,7 +31,9 @@ def run_one(algo: str, seed: int, out: Path, threads: int) -> dict:
     path, env_name, reached, _ = TASKS[algo]
     name = f"{algo}_{env_name.split('-')[0].lower()}_s{seed}"
     cfg = load_train_config(
-        algo, ROOT / path, [f"seed={seed}", f"threads={threads}", f"name={name}", f"run_dir={out / 'runs'}", "logger.progress_bar=false"]
+        algo,
+        ROOT / path,
+        [f"seed={seed}", f"threads={threads}", f"name={name}", f"run_dir={out / 'runs'}", "logger.progress_bar=false"],
     )
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -63,15 +65,26 @@ def run_one(algo: str, seed: int, out: Path, threads: int) -> dict:
 
 
 def table(results: list[dict]) -> str:
-    lines = [
-        "| algorithm | env | seed | threshold | reached | frames to threshold | eval return at stop | wall s | of which eval s | CPU s | load (1 min) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+    columns = [
+        "algorithm",
+        "env",
+        "seed",
+        "threshold",
+        "reached",
+        "frames to threshold",
+        "eval return at stop",
+        "wall s",
+        "of which eval s",
+        "CPU s",
+        "load (1 min)",
     ]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in results:
         thr = TASKS[r["algorithm"]][3]
         lines.append(
             f"| {r['algorithm'].upper()} | {r['env']} | {r['seed']} | {thr} | {'yes' if r['reached'] else 'no'} | "
-            f"{r['frames']:,} | {r['eval_return']:.1f} | {r['wall_s']:.0f} | {r['eval_s']:.0f} | {r['cpu_s']:.0f} | {r['load_avg_1min']:.1f} |"
+            f"{r['frames']:,} | {r['eval_return']:.1f} | {r['wall_s']:.0f} | {r['eval_s']:.0f} | {r['cpu_s']:.0f} | "
+            f"{r['load_avg_1min']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 

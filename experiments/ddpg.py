@@ -1,6 +1,6 @@
 """Train DDPG on the radiolocation env (same as `bearingrl train ddpg`).
 
-    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config configs/ddpg.yaml] [key=value ...] [--resume RUN_DIR] [--wandb online]
+    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config configs/ddpg.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations

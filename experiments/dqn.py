@@ -1,6 +1,6 @@
 """Train DQN on the radiolocation env (same as `bearingrl train dqn`).
 
-    OMP_NUM_THREADS=1 python experiments/dqn.py [--config configs/dqn.yaml] [key=value ...] [--resume RUN_DIR] [--wandb online]
+    OMP_NUM_THREADS=1 python experiments/dqn.py [--config configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations

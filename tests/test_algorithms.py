@@ -9,6 +9,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
+from train_utils import ACTION_SPACE, gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.algorithms import ALGORITHMS, DQN, TD3, DQNConfig, ModelConfig, ObservationLayout, TD3Config
@@ -22,7 +23,6 @@ from bearingrl.envs.features import (
     observation_keys,
 )
 from bearingrl.training.trainer import OffPolicyTrainer
-from train_utils import ACTION_SPACE, gym_config, radio_config, run_iterations
 
 SMALL_ENV = dict(n_particles=200, bins=20, obs_bins=10, horizon=10)
 
@@ -131,7 +131,12 @@ def test_dqn_target_computed_by_hand_equals_torchrl_loss(double_dqn):
     env = _env("discrete")
     layout = ObservationLayout.from_spec(env.observation_spec_unbatched, "belief", ["seeker"])
     gamma = 0.9
-    algo = DQN(DQNConfig(gamma=gamma, double_dqn=double_dqn), ModelConfig(hidden=[16], embedding_dim=8), layout, env.action_spec_unbatched)
+    algo = DQN(
+        DQNConfig(gamma=gamma, double_dqn=double_dqn),
+        ModelConfig(hidden=[16], embedding_dim=8),
+        layout,
+        env.action_spec_unbatched,
+    )
     batch = _batch(env, algo.collection_policy)
     batch["next", "terminated"][:3] = True  # the bootstrap must stop at termination
     batch["next", "truncated"][3:6] = True  # ... but not at a time limit
@@ -199,7 +204,9 @@ def test_td3_updates_the_actor_every_policy_delay_updates():
 def test_feature_transforms_pass_check_env_specs():
     cfg = EnvConfig(**SMALL_ENV)
     feats = FeaturesConfig(mean_cov=True, egocentric=True, frame_stack=2)
-    env = TransformedEnv(RadiolocationEnv(cfg, batch_size=[3], seed=0), Compose(InitTracker(), make_observation_transform(feats, cfg)))
+    env = TransformedEnv(
+        RadiolocationEnv(cfg, batch_size=[3], seed=0), Compose(InitTracker(), make_observation_transform(feats, cfg))
+    )
     check_env_specs(env, seed=0)
     td = env.rollout(3)
     assert td["belief_ego"].shape == (3, 3, 2, 10, 10)
@@ -231,7 +238,9 @@ def test_egocentric_histogram_puts_the_heading_up(sin_h, cos_h, row, col):
     heading east, to the right when heading north. Output cells are 0.2 L wide over [-L, L]."""
     belief = torch.zeros(1, 10, 10)
     belief[0, 5, 8] = 1.0  # centred 0.05 L north and 0.35 L east of the domain centre
-    out = EgocentricBelief(10)._call(TensorDict({"belief": belief, "seeker": torch.tensor([[0.5, 0.5, sin_h, cos_h]])}, [1]))
+    out = EgocentricBelief(10)._call(
+        TensorDict({"belief": belief, "seeker": torch.tensor([[0.5, 0.5, sin_h, cos_h]])}, [1])
+    )
     ego = out["belief_ego"][0]
     assert float(ego.sum()) == pytest.approx(1.0)
     assert divmod(int(ego.argmax()), 10) == (row, col)

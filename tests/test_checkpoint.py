@@ -6,11 +6,11 @@ import pytest
 import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from train_utils import gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.trainer import OffPolicyTrainer
-from train_utils import gym_config, radio_config, run_iterations
 
 
 def _tensors_equal(a, b) -> bool:

@@ -40,7 +40,13 @@ def _env(batch=(3,), seed=0, config=SMALL):
 
 def _terms(h, e, c, shape=(2, 1)):
     return TensorDict(
-        {"reward_terms": {"entropy": torch.full(shape, h), "tracking": torch.full(shape, e), "collision": torch.full(shape, c)}},
+        {
+            "reward_terms": {
+                "entropy": torch.full(shape, h),
+                "tracking": torch.full(shape, e),
+                "collision": torch.full(shape, c),
+            }
+        },
         batch_size=shape[:-1],
     )
 
@@ -107,7 +113,9 @@ def test_potential_shaping_matches_hand_computed_numbers_and_zeroes_terminal_pot
 
 def test_potential_shaping_reads_phi_of_the_current_state_after_a_partial_reset():
     gamma = 0.9
-    env = TransformedEnv(_env(batch=(2,)), Compose(KeepRawReward(), PotentialShaping(LinearPotential(1.0, 0.0, 1.0), gamma)))
+    env = TransformedEnv(
+        _env(batch=(2,)), Compose(KeepRawReward(), PotentialShaping(LinearPotential(1.0, 0.0, 1.0), gamma))
+    )
     phi = LinearPotential(1.0, 0.0, 1.0)
     td = env.reset()
     for _ in range(3):
@@ -149,7 +157,9 @@ def _rollout(env, steps=5):
 
 
 def test_weighted_reward_with_the_env_lambdas_is_the_identity():
-    cfg = EnvConfig(n_particles=200, bins=20, obs_bins=10, lambda_entropy=0.5, lambda_tracking=2.0, lambda_collision=1.5)
+    cfg = EnvConfig(
+        n_particles=200, bins=20, obs_bins=10, lambda_entropy=0.5, lambda_tracking=2.0, lambda_collision=1.5
+    )
     base, _ = _rollout(_env(config=cfg))
     shaped, _ = _rollout(TransformedEnv(_env(config=cfg), WeightedReward(0.5, 2.0, 1.5)))
     assert torch.allclose(base, shaped, atol=1e-6)
@@ -157,7 +167,11 @@ def test_weighted_reward_with_the_env_lambdas_is_the_identity():
 
 @pytest.mark.parametrize(
     "transform",
-    [make_reward_transform("none"), PotentialShaping(LinearPotential(0.0, 0.0, 0.0), gamma=0.9), make_reward_transform("potential", phi=[0, 0, 0])],
+    [
+        make_reward_transform("none"),
+        PotentialShaping(LinearPotential(0.0, 0.0, 0.0), gamma=0.9),
+        make_reward_transform("potential", phi=[0, 0, 0]),
+    ],
     ids=["none", "potential-zero-phi", "potential-factory-zero-phi"],
 )
 def test_zero_weight_shaping_is_the_identity(transform):

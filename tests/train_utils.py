@@ -45,7 +45,9 @@ def radio_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> Tr
 
 def gym_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
     base = [o for o in RADIO if not o.startswith(("env.", "task.num_envs", "eval.episodes"))]
-    return load_train_config(algo, None, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra])
+    return load_train_config(
+        algo, None, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra]
+    )
 
 
 def run_iterations(trainer, n: int) -> list[dict[str, float]]:

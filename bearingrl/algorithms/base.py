@@ -54,14 +54,34 @@ class AlgorithmConfig:
     def validate(self) -> None:
         c = type(self).__name__
         _check(c, "gamma", _num(self.gamma) and 0 <= self.gamma < 1, "in [0, 1)", self.gamma)
-        _check(c, "loss_function", self.loss_function in LOSS_FUNCTIONS, f"one of {list(LOSS_FUNCTIONS)}", self.loss_function)
-        _check(c, "target_update", self.target_update in TARGET_UPDATES, f"one of {list(TARGET_UPDATES)}", self.target_update)
+        _check(
+            c,
+            "loss_function",
+            self.loss_function in LOSS_FUNCTIONS,
+            f"one of {list(LOSS_FUNCTIONS)}",
+            self.loss_function,
+        )
+        _check(
+            c,
+            "target_update",
+            self.target_update in TARGET_UPDATES,
+            f"one of {list(TARGET_UPDATES)}",
+            self.target_update,
+        )
         _check(c, "tau", _num(self.tau) and 0 < self.tau <= 1, "in (0, 1]", self.tau)
         iv = self.hard_update_interval
-        _check(c, "hard_update_interval", isinstance(iv, int) and not isinstance(iv, bool) and iv >= 1, "an integer >= 1", iv)
+        _check(
+            c,
+            "hard_update_interval",
+            isinstance(iv, int) and not isinstance(iv, bool) and iv >= 1,
+            "an integer >= 1",
+            iv,
+        )
         g = self.grad_clip_norm
         _check(c, "grad_clip_norm", g is None or (_num(g) and g > 0), "null or a number > 0", g)
-        _check(c, "weight_decay", _num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0", self.weight_decay)
+        _check(
+            c, "weight_decay", _num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0", self.weight_decay
+        )
 
 
 @dataclass
@@ -88,7 +108,9 @@ class ActorCriticConfig(AlgorithmConfig):
             v = getattr(self, name)
             _check(c, name, _num(v) and v >= 0, "a number >= 0", v)
         n = self.noise_annealing_frames
-        _check(c, "noise_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n)
+        _check(
+            c, "noise_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
+        )
 
 
 def action_half_range(action_spec) -> float:
@@ -143,7 +165,9 @@ class Algorithm(ABC):
     config_class: ClassVar[type[AlgorithmConfig]]
     action_kinds: ClassVar[tuple[str, ...]]  # "discrete" and/or "continuous"
 
-    def __init__(self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"):
+    def __init__(
+        self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"
+    ):
         kind = action_kind(action_spec)
         if kind not in self.action_kinds:
             raise ValueError(f"{self.name} needs a {' or '.join(self.action_kinds)} action space; the env's is {kind}")

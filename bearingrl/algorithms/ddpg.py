@@ -37,7 +37,9 @@ class DDPG(Algorithm):
         from torchrl.objectives import DDPGLoss
 
         self.critic = make_critic(self.layout, self.action_spec, self.model_cfg).to(self.device)
-        return DDPGLoss(self.policy, self.critic, loss_function=self.cfg.loss_function, delay_actor=True, delay_value=True)
+        return DDPGLoss(
+            self.policy, self.critic, loss_function=self.cfg.loss_function, delay_actor=True, delay_value=True
+        )
 
     def parameter_groups(self):
         return {

@@ -30,7 +30,9 @@ class DQNConfig(AlgorithmConfig):
             v = getattr(self, name)
             _check(c, name, _num(v) and 0 <= v <= 1, "in [0, 1]", v)
         n = self.eps_annealing_frames
-        _check(c, "eps_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n)
+        _check(
+            c, "eps_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
+        )
 
 
 class DQN(Algorithm):
@@ -48,12 +50,16 @@ class DQN(Algorithm):
         from torchrl.modules import EGreedyModule
 
         c = self.cfg
-        return EGreedyModule(self.action_spec, eps_init=c.eps_init, eps_end=c.eps_end, annealing_num_steps=c.eps_annealing_frames)
+        return EGreedyModule(
+            self.action_spec, eps_init=c.eps_init, eps_end=c.eps_end, annealing_num_steps=c.eps_annealing_frames
+        )
 
     def make_loss(self):
         from torchrl.objectives import DQNLoss
 
-        return DQNLoss(self.policy, loss_function=self.cfg.loss_function, delay_value=True, double_dqn=self.cfg.double_dqn)
+        return DQNLoss(
+            self.policy, loss_function=self.cfg.loss_function, delay_value=True, double_dqn=self.cfg.double_dqn
+        )
 
     def parameter_groups(self):
         return {"value": (self.loss.value_network_params.values(True, True), self.cfg.lr)}

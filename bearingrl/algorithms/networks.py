@@ -19,7 +19,9 @@ GRID_ENCODERS = ("mlp", "cnn")
 
 
 def _positive_ints(values, name: str) -> None:
-    if not isinstance(values, list) or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values):
+    if not isinstance(values, list) or not all(
+        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values
+    ):
         raise ValueError(f"ModelConfig.{name} must be a list of positive integers, got {values!r}")
 
 
@@ -37,7 +39,9 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.grid_encoder not in GRID_ENCODERS:
-            raise ValueError(f"ModelConfig.grid_encoder must be one of {list(GRID_ENCODERS)}, got {self.grid_encoder!r}")
+            raise ValueError(
+                f"ModelConfig.grid_encoder must be one of {list(GRID_ENCODERS)}, got {self.grid_encoder!r}"
+            )
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"ModelConfig.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
         _positive_ints(self.grid_hidden, "grid_hidden")
@@ -65,9 +69,13 @@ class ObservationLayout:
     @classmethod
     def from_spec(cls, observation_spec, grid_key: str | None, vector_keys: list[str]) -> ObservationLayout:
         """``observation_spec`` is the env's *unbatched* observation spec."""
-        missing = [k for k in ([grid_key] if grid_key else []) + list(vector_keys) if k not in observation_spec.keys(True)]
+        missing = [
+            k for k in ([grid_key] if grid_key else []) + list(vector_keys) if k not in observation_spec.keys(True)
+        ]
         if missing:
-            raise ValueError(f"observation keys {missing} not in the env's spec; it has {list(observation_spec.keys(True, True))}")
+            raise ValueError(
+                f"observation keys {missing} not in the env's spec; it has {list(observation_spec.keys(True, True))}"
+            )
         grid_shape = tuple(observation_spec[grid_key].shape) if grid_key else None
         dims = []
         for key in vector_keys:
@@ -96,7 +104,9 @@ class GridEncoder(nn.Module):
         channels, m1, m2 = (1, *grid_shape) if len(grid_shape) == 2 else grid_shape
         act = ACTIVATIONS[cfg.activation]
         if cfg.grid_encoder == "mlp":
-            self.body = nn.Sequential(nn.Flatten(), mlp(channels * m1 * m2, cfg.grid_hidden, cfg.embedding_dim, act), act())
+            self.body = nn.Sequential(
+                nn.Flatten(), mlp(channels * m1 * m2, cfg.grid_hidden, cfg.embedding_dim, act), act()
+            )
         else:
             convs: list[nn.Module] = []
             width = channels

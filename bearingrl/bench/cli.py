@@ -16,6 +16,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "env-steps/s and particle-updates/s: TorchRL env, bare sim step, naive per-env loop",
     ),
     "backends": ("bearingrl.bench.backends", "simulator backends head to head (eager vs compiled)"),
+    "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
 }
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 
 PATHS = ("torchrl_env", "bare_sim", "naive_loop")
-FULL = dict(batch="1,16,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
+FULL = dict(batch="1,16,64,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(batch="1,16", particles="1000", threads="1", reps=3, warmup=2, min_time=0.02)
 N_ACTION_SEQUENCE = 16  # distinct pre-drawn actions, cycled
 
@@ -44,7 +44,8 @@ class Row:
     threads: int
     batch: int
     particles: int
-    step_s: float  # median seconds per step (all B envs)
+    step_s: float  # median wall-clock seconds per step (all B envs)
+    cpu_s: float = math.nan  # median process CPU seconds per step (all threads)
     speedup: float | None = None  # naive_loop step time / this step time
 
     @property
@@ -149,11 +150,13 @@ def _steps_per_rep(step: Callable[[], None], min_rep_s: float) -> int:
     return max(1, math.ceil(min_rep_s / max(one, 1e-7)))
 
 
-def _timed(step: Callable[[], None], inner: int) -> float:
-    t0 = time.perf_counter()
+def _timed(step: Callable[[], None], inner: int) -> tuple[float, float]:
+    """Mean wall-clock and process-CPU seconds per step over ``inner`` steps. On a shared
+    machine the CPU time is the less disturbed of the two (it stops while descheduled)."""
+    c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(inner):
         step()
-    return (time.perf_counter() - t0) / inner
+    return (time.perf_counter() - t0) / inner, (time.process_time() - c0) / inner
 
 
 def measure_cell(
@@ -175,13 +178,23 @@ def measure_cell(
             for _ in range(warmup):
                 step()
         inner = {p: _steps_per_rep(s, min_rep_s) for p, s in steps.items()}
-        samples: dict[str, list[float]] = {p: [] for p in paths}
+        samples: dict[str, list[tuple[float, float]]] = {p: [] for p in paths}
         for _ in range(reps):
             for p, step in steps.items():
                 samples[p].append(_timed(step, inner[p]))
     finally:
         torch.set_num_threads(previous)
-    rows = [Row(p, threads, batch, particles, statistics.median(samples[p])) for p in paths]
+    rows = [
+        Row(
+            p,
+            threads,
+            batch,
+            particles,
+            statistics.median(w for w, _ in samples[p]),
+            statistics.median(c for _, c in samples[p]),
+        )
+        for p in paths
+    ]
     naive = next((r for r in rows if r.path == "naive_loop"), None)
     if naive is not None:
         for r in rows:
@@ -264,15 +277,18 @@ def format_markdown(rows: Sequence[Row], settings: dict[str, object], info: dict
         "round-robin over the paths",
         "- Paths: `torchrl_env` = `RadiolocationEnv.step` on a preallocated TensorDict; `bare_sim` = "
         "`Simulator.step` + `Simulator.summarise`; `naive_loop` = a Python loop over B separate B = 1 simulators. "
-        "Speed-up = naive-loop step time / this path's step time (same threads, B, N).",
+        "Speed-up = naive-loop step time / this path's step time (same threads, B, N). Rates use wall-clock "
+        "time; CPU ms/step is the process CPU time per step (all threads), which a busy shared machine "
+        "disturbs less.",
         "",
-        "| threads | B | N | path | ms/step | env-steps/s | M particle-updates/s | speed-up vs naive loop |",
-        "|---:|---:|---:|---|---:|---:|---:|---:|",
+        "| threads | B | N | path | ms/step | CPU ms/step | env-steps/s | M particle-updates/s "
+        "| speed-up vs naive loop |",
+        "|---:|---:|---:|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         speedup = "" if r.speedup is None else f"{r.speedup:.1f}x"
         lines.append(
-            f"| {r.threads} | {r.batch} | {r.particles} | {r.path} | {r.step_s * 1e3:.3f} | "
+            f"| {r.threads} | {r.batch} | {r.particles} | {r.path} | {r.step_s * 1e3:.3f} | {r.cpu_s * 1e3:.3f} | "
             f"{r.env_steps_per_s:,.0f} | {r.particle_updates_per_s / 1e6:.2f} | {speedup} |"
         )
     return "\n".join(lines) + "\n"

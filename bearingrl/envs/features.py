@@ -69,12 +69,20 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
 
 
 def mean_cov_features(
-    particles: torch.Tensor, weights: torch.Tensor | None, seeker_obs: torch.Tensor, domain_size_m: float, speed_ref: float
+    particles: torch.Tensor,
+    weights: torch.Tensor | None,
+    seeker_obs: torch.Tensor,
+    domain_size_m: float,
+    speed_ref: float,
 ) -> torch.Tensor:
     """The 11 ``FEATURE_NAMES`` from particles ``[S, N, 4]`` (weights ``[S, N]`` or None) and the
     ``"seeker"`` observation ``[S, 4]`` = ``[n/L, e/L, sin h, cos h]``. Returns ``[S, 11]``."""
     n = particles.shape[-2]
-    w = torch.full(particles.shape[:-1], 1.0 / n, dtype=particles.dtype, device=particles.device) if weights is None else weights
+    w = (
+        torch.full(particles.shape[:-1], 1.0 / n, dtype=particles.dtype, device=particles.device)
+        if weights is None
+        else weights
+    )
     mean = (particles * w.unsqueeze(-1)).sum(-2)  # [S, 4]
     centred = particles - mean.unsqueeze(-2)
     var = (centred.square() * w.unsqueeze(-1)).sum(-2)  # [S, 4]
@@ -123,12 +131,16 @@ class BeliefMeanCovariance(Transform):
         if ("state", "particles") in td.keys(True):
             particles = td.get(("state", "particles"))
             weights = td.get(("state", "weights"), None)
-            return particles.reshape(-1, *particles.shape[-2:]), None if weights is None else weights.reshape(-1, weights.shape[-1])
+            return particles.reshape(-1, *particles.shape[-2:]), None if weights is None else weights.reshape(
+                -1, weights.shape[-1]
+            )
         parent = self.parent
         base = getattr(parent, "base_env", parent)
         state = getattr(base, "sim_state", None) if base is not None else None
         if state is None:
-            raise RuntimeError("BeliefMeanCovariance needs a RadiolocationEnv below it (or ('state', 'particles') keys)")
+            raise RuntimeError(
+                "BeliefMeanCovariance needs a RadiolocationEnv below it (or ('state', 'particles') keys)"
+            )
         particles = state.particles.permute(1, 2, 0)  # [B, N, 4]
         weights = None if state.logw is None else torch.softmax(state.logw, -1)
         return particles, weights
@@ -197,7 +209,11 @@ class EgocentricBelief(Transform):
     def transform_observation_spec(self, observation_spec):
         belief = observation_spec["belief"]
         observation_spec[self.out_keys[0]] = belief.__class__(
-            low=0.0, high=1.0, shape=(*belief.shape[:-2], self.out_bins, self.out_bins), dtype=belief.dtype, device=belief.device
+            low=0.0,
+            high=1.0,
+            shape=(*belief.shape[:-2], self.out_bins, self.out_bins),
+            dtype=belief.dtype,
+            device=belief.device,
         )
         return observation_spec
 

@@ -12,10 +12,16 @@ from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 
 def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("evaluation set")
-    g.add_argument("--eval-set", default="v1", help="packaged set name (bearingrl/data/eval_set_NAME.yaml) or a YAML path (default: v1)")
+    g.add_argument(
+        "--eval-set",
+        default="v1",
+        help="packaged set name (bearingrl/data/eval_set_NAME.yaml) or a YAML path (default: v1)",
+    )
     g.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the set's, 100 for v1)")
     g.add_argument("--seed", type=int, default=None, help="base seed of the episodes (default: the set's)")
-    g.add_argument("--chunk-size", type=int, default=None, help="episodes per batched env (default: the set's, 50 for v1)")
+    g.add_argument(
+        "--chunk-size", type=int, default=None, help="episodes per batched env (default: the set's, 50 for v1)"
+    )
     g.add_argument(
         "--set",
         dest="env_overrides",
@@ -28,7 +34,9 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_threads_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1; fastest on small shared CPUs)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (default: 1; fastest on small shared CPUs)"
+    )
 
 
 def eval_set_from_args(args: argparse.Namespace) -> EvalSet:

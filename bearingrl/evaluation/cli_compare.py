@@ -18,7 +18,9 @@ def _batches(text: str) -> list[int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.strip().splitlines()[0]
-    parser.add_argument("--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)")
+    parser.add_argument(
+        "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"
+    )
     parser.add_argument("--out", default="results", help="output folder (default: results)")
     add_eval_set_arguments(parser)
     parser.add_argument(

@@ -15,10 +15,14 @@ from bearingrl.evaluation.cli_common import add_eval_set_arguments, command_line
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.strip().splitlines()[0]
-    parser.add_argument("--policy", required=True, help="policy spec: random, greedy, greedy:K=16, or a checkpoint path")
+    parser.add_argument(
+        "--policy", required=True, help="policy spec: random, greedy, greedy:K=16, or a checkpoint path"
+    )
     parser.add_argument("--out", default=None, help="output folder (default: results/eval/<policy>)")
     add_eval_set_arguments(parser)
-    parser.add_argument("--latency-batches", default="1,64", help="batch sizes for decision latency; '' to skip (default: 1,64)")
+    parser.add_argument(
+        "--latency-batches", default="1,64", help="batch sizes for decision latency; '' to skip (default: 1,64)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -46,12 +50,20 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
         for b in batches:
-            result.latency[str(b)] = measure_latency(prepared, eval_set.env, b, decisions=20 if b == 1 else 5, seed=eval_set.seed)
+            result.latency[str(b)] = measure_latency(
+                prepared, eval_set.env, b, decisions=20 if b == 1 else 5, seed=eval_set.seed
+            )
     except PolicyError as err:
         print(f"error: {err}")
         return 1
-    meta = {"eval_set": eval_set.name, "episodes": eval_set.episodes, "seed": eval_set.seed,
-            "chunk_size": eval_set.chunk_size, "burn_in_steps": eval_set.burn_in_steps, "command": command_line()}
+    meta = {
+        "eval_set": eval_set.name,
+        "episodes": eval_set.episodes,
+        "seed": eval_set.seed,
+        "chunk_size": eval_set.chunk_size,
+        "burn_in_steps": eval_set.burn_in_steps,
+        "command": command_line(),
+    }
     paths = [
         report.write_result_json(result, out / f"{result.slug}.json"),
         report.write_episodes_csv([result], out / "episodes.csv"),

@@ -14,12 +14,22 @@ from bearingrl.evaluation.cli_common import add_threads_argument, set_threads
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.strip().splitlines()[0]
-    parser.add_argument("--policy", default="greedy", help="policy spec: random, greedy, greedy:K=16, or a checkpoint path (default: greedy)")
+    parser.add_argument(
+        "--policy",
+        default="greedy",
+        help="policy spec: random, greedy, greedy:K=16, or a checkpoint path (default: greedy)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="env seed of the episode (default: 0)")
     parser.add_argument("--out", default="episode.gif", help="GIF path (default: episode.gif)")
     parser.add_argument("--eval-set", default="v1", help="evaluation set whose world is used (default: v1)")
-    parser.add_argument("--set", dest="env_overrides", action="append", default=[], metavar="FIELD=VALUE",
-                        help="change an EnvConfig field, e.g. --set horizon=50 (repeatable)")
+    parser.add_argument(
+        "--set",
+        dest="env_overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change an EnvConfig field, e.g. --set horizon=50 (repeatable)",
+    )
     parser.add_argument("--steps", type=int, default=None, help="steps to render (default: the horizon)")
     parser.add_argument("--fps", type=int, default=8, help="frames per second (default: 8)")
     parser.add_argument("--every", type=int, default=1, help="render every k-th step (default: 1)")
@@ -42,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {err}")
         return 1
     path = render_gif(episode, args.out, fps=args.fps, every=args.every)
-    print(f"animation: {path} ({len(episode['frames'])} states; final tracking error {episode['tracking_error'][-1]:.1f} m)")
+    final = episode["tracking_error"][-1]
+    print(f"animation: {path} ({len(episode['frames'])} states; final tracking error {final:.1f} m)")
     if args.png:
         print(f"figure: {plot_episode_snapshots(episode, args.png)}")
     return 0

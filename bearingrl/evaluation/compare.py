@@ -15,10 +15,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
 from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
-from bearingrl.evaluation import report
 
 
 @dataclass
@@ -41,8 +41,14 @@ def _meta(eval_set: EvalSet, command: str | None) -> dict:
     }
 
 
-def write_tables(out: Path, comparison: Comparison, eval_set: EvalSet, command: str | None,
-                 latency_batches: Sequence[int], figures: Sequence[Path] = ()) -> None:
+def write_tables(
+    out: Path,
+    comparison: Comparison,
+    eval_set: EvalSet,
+    command: str | None,
+    latency_batches: Sequence[int],
+    figures: Sequence[Path] = (),
+) -> None:
     results = comparison.results
     files = comparison.files
     files["table.csv"] = report.write_table_csv(results, out / "table.csv")
@@ -50,7 +56,12 @@ def write_tables(out: Path, comparison: Comparison, eval_set: EvalSet, command: 
     if latency_batches:
         files["latency.csv"] = report.write_latency_csv(results, out / "latency.csv")
     files["table.md"] = report.write_table_md(
-        results, out / "table.md", _meta(eval_set, command), comparison.failures, [str(f) for f in figures], latency_batches
+        results,
+        out / "table.md",
+        _meta(eval_set, command),
+        comparison.failures,
+        [str(f) for f in figures],
+        latency_batches,
     )
 
 
@@ -83,7 +94,6 @@ def run_comparison(
     out.mkdir(parents=True, exist_ok=True)
     comparison = Comparison()
     for spec in specs:
-        label = spec.label if isinstance(spec, PolicySpec) else str(spec)
         try:
             prepared = prepare_policy(spec, eval_set.env)
             result = evaluate(
@@ -107,8 +117,13 @@ def run_comparison(
             continue
         comparison.results.append(result)
         s = result.summary["tracking_error_burn_in_m"]
-        log(f"{result.label}: tracking error after burn-in {s.value:.2f} m [{s.low:.2f}, {s.high:.2f}] ({result.wall_s:.1f} s)")
-        comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(result, out / "policies" / f"{result.slug}.json")
+        log(
+            f"{result.label}: tracking error after burn-in {s.value:.2f} m [{s.low:.2f}, {s.high:.2f}]"
+            f" ({result.wall_s:.1f} s)"
+        )
+        comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(
+            result, out / "policies" / f"{result.slug}.json"
+        )
         write_tables(out, comparison, eval_set, command, latency_batches)
     if figures and comparison.results:
         paths = write_figures(out, comparison.results, eval_set)

@@ -49,14 +49,24 @@ def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> 
     f = frames[t]
     seeker_track = np.stack([fr["seeker"][:2] for fr in frames[: t + 1]])
     target_track = np.stack([fr["target"][:2] for fr in frames[: t + 1]])
-    ax.scatter(f["particles"][:, 1], f["particles"][:, 0], s=1, alpha=0.3, color=COLOURS["particles"], label="particles", rasterized=True)
+    ax.scatter(
+        f["particles"][:, 1],
+        f["particles"][:, 0],
+        s=1,
+        alpha=0.3,
+        color=COLOURS["particles"],
+        label="particles",
+        rasterized=True,
+    )
     ax.plot(seeker_track[:, 1], seeker_track[:, 0], color=COLOURS["seeker"], lw=1.5, label="seeker")
     ax.plot(target_track[:, 1], target_track[:, 0], color=COLOURS["target"], lw=1.5, ls="--", label="target")
     ax.plot(f["seeker"][1], f["seeker"][0], "o", color=COLOURS["seeker"])
     ax.plot(f["target"][1], f["target"][0], "*", color=COLOURS["target"], ms=10)
     mean = f["particles"][:, :2].mean(0)
     ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label="estimate")
-    circle = plt.Circle((f["seeker"][1], f["seeker"][0]), cfg.safe_distance_m, fill=False, color=COLOURS["seeker"], ls=":")
+    circle = plt.Circle(
+        (f["seeker"][1], f["seeker"][0]), cfg.safe_distance_m, fill=False, color=COLOURS["seeker"], ls=":"
+    )
     ax.add_patch(circle)
     ax.set_xlim(0, cfg.domain_size_m)
     ax.set_ylim(0, cfg.domain_size_m)

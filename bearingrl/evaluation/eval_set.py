@@ -41,7 +41,7 @@ class EvalSet:
         if not 0.0 < float(self.confidence_threshold) <= 1.0:
             raise ValueError(f"EvalSet.confidence_threshold must be in (0, 1], got {self.confidence_threshold!r}")
 
-    def with_overrides(self, **changes: Any) -> "EvalSet":
+    def with_overrides(self, **changes: Any) -> EvalSet:
         """A copy with some fields replaced (``None`` values are ignored)."""
         return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
 
@@ -66,8 +66,12 @@ def eval_set_path(name_or_path: str | Path) -> Path:
         return path
     packaged = resources.files("bearingrl") / "data" / f"eval_set_{name_or_path}.yaml"
     if not packaged.is_file():
-        available = sorted(p.name for p in (resources.files("bearingrl") / "data").iterdir() if p.name.startswith("eval_set_"))
-        raise ValueError(f"unknown evaluation set {str(name_or_path)!r}; packaged sets: {available}, or give a YAML path")
+        available = sorted(
+            p.name for p in (resources.files("bearingrl") / "data").iterdir() if p.name.startswith("eval_set_")
+        )
+        raise ValueError(
+            f"unknown evaluation set {str(name_or_path)!r}; packaged sets: {available}, or give a YAML path"
+        )
     return Path(str(packaged))
 
 

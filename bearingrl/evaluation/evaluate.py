@@ -24,7 +24,7 @@ import torch
 from bearingrl.config import EnvConfig
 from bearingrl.evaluation.eval_set import chunk_seeds
 from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
-from bearingrl.evaluation.policy_spec import PolicyError, PreparedPolicy, PolicySpec, prepare_policy
+from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
 
 DEFAULT_SEED = 20240601
 

@@ -65,8 +65,18 @@ def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, referen
     fig, ax = plt.subplots(figsize=(6, 4.5))
     if reference:
         for j, (name, (err, near)) in enumerate(PRECURSOR_REFERENCE.items()):
-            ax.plot(near, err, MARKERS[j % len(MARKERS)], mfc="none", mec="grey", ms=8, label="precursor report (SPEC 8)" if j == 0 else None)
-            ax.annotate(f"{name} (precursor)", (near, err), textcoords="offset points", xytext=(5, 4), fontsize=7, color="grey")
+            ax.plot(
+                near,
+                err,
+                MARKERS[j % len(MARKERS)],
+                mfc="none",
+                mec="grey",
+                ms=8,
+                label="precursor report (SPEC 8)" if j == 0 else None,
+            )
+            ax.annotate(
+                f"{name} (precursor)", (near, err), textcoords="offset points", xytext=(5, 4), fontsize=7, color="grey"
+            )
     for i, r in enumerate(results):
         s = style(i)
         err = r.summary["tracking_error_burn_in_m"]

@@ -132,7 +132,9 @@ def wilson_ci(successes: int, n: int) -> Estimate:
     z2 = Z_975 * Z_975
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = Z_975 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return Estimate(p, max(0.0, centre - half), min(1.0, centre + half), n)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends, not 1e-17
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return Estimate(p, low, high, n)
 
 
 def median_ci_censored(times, confidence: float = 0.95) -> Estimate:
@@ -186,7 +188,7 @@ class StepRecords:
         return self.tracking_error_m.shape[1]
 
     @staticmethod
-    def concatenate(parts: list["StepRecords"]) -> "StepRecords":
+    def concatenate(parts: list[StepRecords]) -> StepRecords:
         names = StepRecords.__dataclass_fields__
         return StepRecords(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
 
@@ -219,7 +221,9 @@ def episode_metrics(
     """
     err = records.tracking_error_m.astype(np.float64)
     steps = records.steps
-    terms = records.entropy.astype(np.float64) + records.tracking.astype(np.float64) + records.collision.astype(np.float64)
+    terms = (
+        records.entropy.astype(np.float64) + records.tracking.astype(np.float64) + records.collision.astype(np.float64)
+    )
     near = records.near_collision.astype(bool)
     confident = records.entropy_norm.astype(np.float64) >= confidence_threshold
     reached = confident.any(axis=1)

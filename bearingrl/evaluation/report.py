@@ -99,7 +99,12 @@ def write_latency_csv(results: Sequence[EvaluationResult], path: str | Path) -> 
     rows = []
     for r in results:
         for entry in r.latency.values():
-            rows.append({"policy": r.label, **{k: fmt(entry[k]) if isinstance(entry[k], float) else entry[k] for k in header[1:]}})
+            rows.append(
+                {
+                    "policy": r.label,
+                    **{k: fmt(entry[k]) if isinstance(entry[k], float) else entry[k] for k in header[1:]},
+                }
+            )
     return _atomic_write(Path(path), _csv_text(rows, header))
 
 
@@ -127,7 +132,9 @@ def markdown_table(results: Sequence[EvaluationResult], latency_batches: Sequenc
             cells.append(_md_cell(r.summary[key], scale, pattern, horizon))
         for b in latency_batches:
             entry = r.latency.get(str(b))
-            cells.append("n/a" if entry is None else (f"{entry['ms_per_call']:.2f}" if b == 1 else f"{entry['ms_per_env']:.3f}"))
+            cells.append(
+                "n/a" if entry is None else (f"{entry['ms_per_call']:.2f}" if b == 1 else f"{entry['ms_per_env']:.3f}")
+            )
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -145,8 +152,9 @@ def write_table_md(
         "",
         f"`{meta.get('command', '')}`" if meta.get("command") else "",
         "",
-        f"{meta.get('episodes', '?')} episodes, seed {meta.get('seed', '?')}, chunk size {meta.get('chunk_size', '?')}, "
-        f"burn-in {meta.get('burn_in_steps', '?')} steps. Mean [95% CI] over episodes (Student t for means, "
+        f"{meta.get('episodes', '?')} episodes, seed {meta.get('seed', '?')}, "
+        f"chunk size {meta.get('chunk_size', '?')}, burn-in {meta.get('burn_in_steps', '?')} steps. "
+        "Mean [95% CI] over episodes (Student t for means, "
         "Wilson for shares, order statistics for the median; episodes that never reach H_n >= 0.5 are censored "
         "at the horizon). The return is eq. 10 with lambdas 1, 1, 1 computed from the reward terms, "
         "whatever reward trained the policy. Latency is wall time on this machine (not deterministic).",
@@ -167,7 +175,9 @@ def result_json(result: EvaluationResult) -> dict[str, Any]:
         "episodes": len(result.per_episode["return_eq10"]),
         "chunk_seeds": [list(s) for s in result.seeds],
         "env": to_dict(result.env_config),
-        "summary": {k: {"value": v.value, "ci_low": v.low, "ci_high": v.high, "n": v.n} for k, v in result.summary.items()},
+        "summary": {
+            k: {"value": v.value, "ci_low": v.low, "ci_high": v.high, "n": v.n} for k, v in result.summary.items()
+        },
         "latency": result.latency,
         "wall_s": result.wall_s,
     }

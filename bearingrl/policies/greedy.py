@@ -92,7 +92,7 @@ class GreedyPolicy(TensorDictModuleBase):
         samples: int = 4,
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
-        max_branch_elements: int = 1 << 22,
+        max_branch_elements: int = 1 << 20,
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -109,10 +109,14 @@ class GreedyPolicy(TensorDictModuleBase):
         # it must not know the true noise either.
         model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
         self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, cfg.p_correct)
-        self.lambdas = tuple(float(x) for x in lambdas) if lambdas is not None else (
-            cfg.lambda_entropy,
-            cfg.lambda_tracking,
-            cfg.lambda_collision,
+        self.lambdas = (
+            tuple(float(x) for x in lambdas)
+            if lambdas is not None
+            else (
+                cfg.lambda_entropy,
+                cfg.lambda_tracking,
+                cfg.lambda_collision,
+            )
         )
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps

@@ -64,6 +64,9 @@ SENSOR_FRONT_BACK = 1
 _CACHE = os.environ.get("BEARINGRL_NUMBA_CACHE", "1") != "0"
 _FAST = dict(fastmath=True, error_model="numpy", cache=_CACHE)
 _STRICT = dict(error_model="numpy", cache=_CACHE)
+# Helpers used inside the particle loops are inlined by numba itself: LLVM's inliner leaves
+# the larger ones as calls, and a call stops the loop from vectorising.
+_INLINE = dict(_FAST, inline="always")
 
 _I32 = ir.IntType(32)
 _I64 = ir.IntType(64)
@@ -89,11 +92,12 @@ def _mix32(b: ir.IRBuilder, x):
 
 
 def _hash_ir(b: ir.IRBuilder, i, s, k0, k1):
-    """32-bit hash of counter ``10 i + s`` keyed by ``(k0, k1)``: Weyl step, mix, key, mix."""
+    """32-bit hash of counter ``10 i + s`` keyed by ``(k0, k1)``: a keyed Weyl step, one
+    finaliser round, the second key word xor-ed in. (The per-env keys are themselves
+    SplitMix64 outputs; a second round costs 40% more and changed none of the statistics.)"""
     c = b.add(b.mul(b.trunc(i, _I32), _i32(N_STREAMS)), b.trunc(s, _I32))
     x = b.add(b.mul(c, _i32(0x9E3779B9)), k0)
-    x = _mix32(b, x)
-    return _mix32(b, b.xor(x, k1))
+    return b.xor(_mix32(b, x), k1)
 
 
 @intrinsic
@@ -168,6 +172,19 @@ def _pow2(typingctx, n):
     return sig, codegen
 
 
+@intrinsic
+def _fmax(typingctx, a, b):
+    """``llvm.maxnum`` with fast-math flags: the form of a max that LLVM vectorises as a reduction."""
+    sig = types.float32(types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(_F32, [_F32, _F32])
+        fn = builder.module.declare_intrinsic("llvm.maxnum", [_F32], fnty)
+        return builder.call(fn, args, fastmath=("fast",))
+
+    return sig, codegen
+
+
 f32 = np.float32
 _ZERO, _HALF, _ONE, _TWO = f32(0.0), f32(0.5), f32(1.0), f32(2.0)
 _SQRT2 = f32(math.sqrt(2.0))
@@ -194,9 +211,14 @@ _AT0, _AT1, _AT2, _AT3, _AT4, _AT5 = (
     f32(-0.060332417488098145),
 )
 _INV = tuple(f32(1.0 / k) for k in range(1, 10))
+# sin(t) = t * p(t^2) and cos(t) = q(t^2) on |t| <= pi/4, fitted the same way (max errors
+# 6e-9 and 5.5e-8).
+_SN0, _SN1, _SN2, _SN3 = f32(1.0), f32(-0.16666650772094727), f32(0.008332036435604095), f32(-0.0001950396253960207)
+_CS0, _CS1, _CS2, _CS3 = f32(1.0), f32(-0.4999985694885254), f32(0.04165502265095711), f32(-0.0013585843844339252)
+_EXP_CUT = f32(-40.0)  # weights below e^-40 relative to the largest are set to 0 (no denormals)
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def fast_log(x):
     """Natural log of a positive normal float32 (|error| < 1e-6 absolute)."""
     m, e = _split_float(x)
@@ -209,7 +231,7 @@ def fast_log(x):
     return e * _LN2 + _TWO * s * (_ONE + p)
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def fast_exp(x):
     """``exp`` of a float32 ``x <= 0`` (relative error ~1e-7); 0 below -87."""
     xc = max(x, _EXP_MIN)
@@ -221,16 +243,14 @@ def fast_exp(x):
     return y if x >= _EXP_MIN else _ZERO
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def fast_sincos_2pi(u):
-    """``(cos 2 pi u, sin 2 pi u)`` for float32 ``u`` in [0, 1) (|error| < 3e-7)."""
+    """``(cos 2 pi u, sin 2 pi u)`` for float32 ``u`` in [0, 1) (|error| < 1e-7)."""
     q = np.floor(u * f32(4.0) + _HALF)  # quadrant 0..4 (4 = 0)
     t = (u - q * f32(0.25)) * _TWO_PI  # |t| <= pi / 4
     t2 = t * t
-    s = t * (_ONE - t2 * _INV[1] * _INV[2] * (_ONE - t2 * _INV[3] * _INV[4] * (
-        _ONE - t2 * _INV[5] * _INV[6] * (_ONE - t2 * _INV[7] * _INV[8]))))
-    c = _ONE - t2 * _HALF * (_ONE - t2 * _INV[2] * _INV[3] * (_ONE - t2 * _INV[4] * _INV[5] * (
-        _ONE - t2 * _INV[6] * _INV[7] * (_ONE - t2 * _INV[7] * _INV[8] * f32(56.0 / 90.0)))))
+    s = t * (_SN0 + t2 * (_SN1 + t2 * (_SN2 + t2 * _SN3)))
+    c = _CS0 + t2 * (_CS1 + t2 * (_CS2 + t2 * _CS3))
     odd = (q == f32(1.0)) | (q == f32(3.0))
     cos_neg = f32((q == f32(1.0)) | (q == f32(2.0)))
     sin_neg = f32((q == f32(2.0)) | (q == f32(3.0)))
@@ -239,16 +259,16 @@ def fast_sincos_2pi(u):
     return cs * (_ONE - _TWO * cos_neg), sn * (_ONE - _TWO * sin_neg)
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def fast_abs_atan2(y, x):
     """``|atan2(y, x)|`` in [0, pi] for float32 inputs (|error| ~3e-7); 0 at the origin."""
     ax = abs(x)
     ay = abs(y)
     hi = max(ax, ay)
     lo = min(ax, ay)
-    a = lo / max(hi, _TINY)  # in [0, 1]
-    big = a > _TAN_PI_8
-    t = (a - _ONE) / (a + _ONE) if big else a
+    big = lo > _TAN_PI_8 * hi
+    # t = a or (a - 1) / (a + 1) with a = lo / hi in [0, 1]: one division either way.
+    t = (lo - hi if big else lo) / max(lo + hi if big else hi, _TINY)
     off = _QUARTER_PI if big else _ZERO
     t2 = t * t
     g = _AT0 + t2 * (_AT1 + t2 * (_AT2 + t2 * (_AT3 + t2 * (_AT4 + t2 * _AT5))))
@@ -257,7 +277,7 @@ def fast_abs_atan2(y, x):
     return _PI - r if x < _ZERO else r
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def _normals(i, k0, k1):
     """The four standard normals (process noise) of particle ``i``: two Box-Muller pairs."""
     r0 = np.sqrt(f32(-2.0) * fast_log(_uniform_open(i, 0, k0, k1)))
@@ -267,14 +287,14 @@ def _normals(i, k0, k1):
     return r0 * c0, r0 * s0, r1 * c1, r1 * s1
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def _obs_normal(k0, k1):
     r = np.sqrt(f32(-2.0) * fast_log(_uniform_open(OBS_INDEX, 0, k0, k1)))
     c, _ = fast_sincos_2pi(_uniform(OBS_INDEX, 1, k0, k1))
     return r * c
 
 
-@njit(**_FAST)
+@njit(**_INLINE)
 def _fold(x, size):
     """Fold a coordinate that left [0, size] back inside (``world.reflect_in_domain``)."""
     return min(max(size - abs(abs(x) - size), _ZERO), size)
@@ -337,8 +357,8 @@ def _measure(sensor, sn, se, h, tn, te, noise, fp):
 
 
 @njit(**_FAST)
-def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, u):
-    """Pass A: predict into ``q [4, N]``, log-weights into ``lw``, uniforms into ``u``; returns the max."""
+def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw):
+    """Pass A: predict into ``q [4, N]``, log-weights into ``lw``; returns their maximum."""
     dt, size, qp, qv, c_a, c_b = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
     n = q.shape[1]
     p0, p1, p2, p3 = particles[0, b], particles[1, b], particles[2, b], particles[3, b]
@@ -375,8 +395,7 @@ def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, s
             w = logw_in[b, i] + w
         w = max(w, _FLOOR)
         lw[i] = w
-        best = max(best, w)
-        u[i] = _uniform(i, 4, k0, k1)
+        best = _fmax(best, w)
     return best
 
 
@@ -386,7 +405,10 @@ def _pass_exp(lw, best, w):
     s1 = _ZERO
     s2 = _ZERO
     for i in range(lw.shape[0]):
-        x = fast_exp(lw[i] - best)
+        d = lw[i] - best
+        # Below e^-40 a weight is under float32 resolution of any CDF it joins; cutting it
+        # there keeps x * x out of the denormals (which cost ~100 cycles each on x86).
+        x = fast_exp(d) if d > _EXP_CUT else _ZERO
         w[i] = x
         s1 += x
         s2 += x * x
@@ -418,32 +440,62 @@ def _inject(i, k0, k1, fp, out, b, j):
 
 
 @njit(**_STRICT)
-def _pass_resample(b, cdf, u, q, out, k0, k1, fp, inject, sn, se, counts, ocounts, ip):
-    """Pass D: two-pointer stratified merge fused with gather, injection and unweighted stats.
+def _pass_ancestors(cdf, k0, k1, below, anc):
+    """Pass D1: stratified resampling without binary search (``filter.stratified_resample_indices``).
 
-    Returns ``(sum n, sum e, sum vn, sum ve, collisions)``. ``counts`` gets the
-    ``bins x bins`` histogram, ``ocounts`` the ``obs_bins`` one when it is not a pooling.
+    Point ``j`` sits at ``(j + u_j) / N`` of the normalised CDF. ``below[k]`` counts the points
+    below particle ``k``'s scaled CDF ``s_k``: ``floor(s_k) + [u_floor(s_k) < s_k - floor(s_k)]``
+    (vectorised: the uniform is hashed, not gathered; strict arithmetic, so the comparisons
+    are the eager ones). The ancestor of
+    point ``j`` is the number of particles with at most ``j`` points below them: a histogram
+    of ``below`` and its running sum, both branch-free.
     """
     n = cdf.shape[0]
     factor = f32(n) / cdf[n - 1]
-    bins, obins, separate = ip[0], ip[1], ip[2]
-    bscale, oscale, d2 = fp[8], fp[9], fp[12]
-    s0 = s1 = s2 = s3 = 0.0
-    hits = 0
-    k = 0
+    last = n - 1
+    for k in range(n):
+        scaled = cdf[k] * factor
+        floor_k = min(int(scaled), last)
+        below[k] = floor_k + (_uniform(floor_k, 4, k0, k1) < scaled - f32(floor_k))
+    anc[:] = 0
+    for k in range(n):
+        c = below[k]
+        if c < n:
+            anc[c] += 1
+    acc = 0
     for j in range(n):
-        # Point j sits at (j + u_j) / n of the CDF; its ancestor is the first particle whose
-        # scaled CDF exceeds it. Compared as u_j < scaled - j: exact, as in the eager resampler.
-        uj = u[j]
-        fj = f32(j)
-        while k < n - 1 and not (uj < f32(cdf[k] * factor) - fj):
-            k += 1
+        acc += anc[j]
+        anc[j] = min(acc, last)
+
+
+@njit(**_FAST)
+def _pass_gather(b, anc, q, out):
+    """Pass D2: ``out[:, b, j] = q[:, anc[j]]``."""
+    for j in range(anc.shape[0]):
+        k = anc[j]
         out[0, b, j] = q[0, k]
         out[1, b, j] = q[1, k]
         out[2, b, j] = q[2, k]
         out[3, b, j] = q[3, k]
-        if inject:
-            _inject(j, k0, k1, fp, out, b, j)
+
+
+@njit(**_STRICT)
+def _pass_inject(b, k0, k1, fp, out):
+    """Replace the particles selected by stream 5 with prior draws (streams 6..9)."""
+    for j in range(out.shape[2]):
+        _inject(j, k0, k1, fp, out, b, j)
+
+
+@njit(**_FAST)
+def _pass_stats(b, out, sn, se, fp, ip, cell, ocell):
+    """Pass D3: sums of the particles, collision count and histogram cell of each particle
+    (``cell``, ``ocell`` for a separate observation histogram). Returns the five sums."""
+    n = out.shape[2]
+    bins, obins, separate = ip[0], ip[1], ip[2]
+    bscale, oscale, d2 = fp[8], fp[9], fp[12]
+    s0 = s1 = s2 = s3 = _ZERO
+    hits = 0
+    for j in range(n):
         a0, a1 = out[0, b, j], out[1, b, j]
         s0 += a0
         s1 += a1
@@ -451,15 +503,38 @@ def _pass_resample(b, cdf, u, q, out, k0, k1, fp, inject, sn, se, counts, ocount
         s3 += out[3, b, j]
         dn = a0 - sn
         de = a1 - se
-        hits += dn * dn + de * de < d2
-        r = min(max(int(a0 * bscale), 0), bins - 1)
-        c = min(max(int(a1 * bscale), 0), bins - 1)
-        counts[r * bins + c] += 1
+        hits += np.int32(dn * dn + de * de < d2)
+        r = min(max(np.int32(a0 * bscale), np.int32(0)), np.int32(bins - 1))
+        c = min(max(np.int32(a1 * bscale), np.int32(0)), np.int32(bins - 1))
+        cell[j] = r * np.int32(bins) + c
         if separate:
-            r = min(max(int(a0 * oscale), 0), obins - 1)
-            c = min(max(int(a1 * oscale), 0), obins - 1)
-            ocounts[r * obins + c] += 1
+            r = min(max(np.int32(a0 * oscale), np.int32(0)), np.int32(obins - 1))
+            c = min(max(np.int32(a1 * oscale), np.int32(0)), np.int32(obins - 1))
+            ocell[j] = r * np.int32(obins) + c
     return s0, s1, s2, s3, hits
+
+
+@njit(**_STRICT)
+def _count_cells(cell, counts):
+    """Histogram of ``cell`` into ``counts [4, M]`` (four interleaved copies, so that runs of
+    one cell do not chain every increment through the same memory word); returns nothing."""
+    n = cell.shape[0]
+    m = n - n % 4
+    for j in range(0, m, 4):
+        counts[0, cell[j]] += 1
+        counts[1, cell[j + 1]] += 1
+        counts[2, cell[j + 2]] += 1
+        counts[3, cell[j + 3]] += 1
+    for j in range(m, n):
+        counts[0, cell[j]] += 1
+
+
+@njit(**_STRICT)
+def _fold_counts(counts4, counts):
+    """``counts = counts4.sum(0)``; zeroes ``counts4``."""
+    for c in range(counts.shape[0]):
+        counts[c] = counts4[0, c] + counts4[1, c] + counts4[2, c] + counts4[3, c]
+        counts4[0, c] = counts4[1, c] = counts4[2, c] = counts4[3, c] = 0
 
 
 @njit(**_STRICT)
@@ -532,7 +607,12 @@ def _step_kernel(
     q = np.empty((4, n), dtype=np.float32)
     lw = np.empty(n, dtype=np.float32)
     w = np.empty(n, dtype=np.float32)
-    u = np.empty(n, dtype=np.float32)
+    below = np.empty(n, dtype=np.int64)
+    anc = np.empty(n + 1, dtype=np.int64)
+    cell = np.empty(n, dtype=np.int32)
+    ocell = np.empty(n if separate else 1, dtype=np.int32)
+    counts4 = np.zeros((4, bins * bins), dtype=np.int64)
+    ocounts4 = np.zeros((4, obins * obins if separate else 1), dtype=np.int64)
     counts = np.zeros(bins * bins, dtype=np.int64)
     ocounts = np.zeros(obins * obins if separate else 1, dtype=np.int64)
     hist = np.zeros(bins * bins if ess else 1, dtype=np.float64)
@@ -550,7 +630,7 @@ def _step_kernel(
         z_out[b] = z
         dtn, dte = tn - sn, te - se
         near[b] = dtn * dtn + dte * dte < fp[12]
-        best = _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, u)
+        best = _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw)
         s1, s2 = _pass_exp(lw, best, w)
         redo = True
         if ess:
@@ -560,7 +640,16 @@ def _step_kernel(
                 belief[b, c, d] = 0.0
         if redo:
             _pass_cumsum(w)
-            m0, m1, m2, m3, hits = _pass_resample(b, w, u, q, out, k0, k1, fp, inject, sn, se, counts, ocounts, ip)
+            _pass_ancestors(w, k0, k1, below, anc)
+            _pass_gather(b, anc, q, out)
+            if inject:
+                _pass_inject(b, k0, k1, fp, out)
+            m0, m1, m2, m3, hits = _pass_stats(b, out, sn, se, fp, ip, cell, ocell)
+            _count_cells(cell, counts4)
+            _fold_counts(counts4, counts)
+            if separate:
+                _count_cells(ocell, ocounts4)
+                _fold_counts(ocounts4, ocounts)
             acc = 0.0
             for c in range(bins * bins):
                 acc += clogc[counts[c]]

@@ -147,7 +147,12 @@ def capture_rng() -> dict[str, Any]:
     kind, keys, pos, has_gauss, cached = np.random.get_state()
     return {
         "torch": torch.get_rng_state(),
-        "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)},
+        "numpy": {
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached": float(cached),
+        },
         "python": random.getstate(),
     }
 
@@ -248,7 +253,9 @@ def build_policy(cfg, device: str = "cpu"):
     if cfg.task.is_radiolocation:
         from bearingrl.envs.radiolocation import RadiolocationEnv
 
-        env = TransformedEnv(RadiolocationEnv(cfg.env, batch_size=[1], seed=0), observation_transform(cfg.env, cfg.task.features))
+        env = TransformedEnv(
+            RadiolocationEnv(cfg.env, batch_size=[1], seed=0), observation_transform(cfg.env, cfg.task.features)
+        )
     else:
         env = make_env(cfg, seed=0, num_envs=1)
     algo = make_algorithm(cfg, env)
@@ -266,7 +273,9 @@ def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
     policy.load_state_dict(data["policy"])
     policy.eval()
     name = f"{cfg.algorithm}:{data.get('run_name', Path(data['path']).stem)}"
-    return LoadedPolicy(policy=policy, env_config=cfg.env, name=name, config=cfg, frames=int(data["counters"]["frames"]))
+    return LoadedPolicy(
+        policy=policy, env_config=cfg.env, name=name, config=cfg, frames=int(data["counters"]["frames"])
+    )
 
 
 __all__ = [

@@ -95,7 +95,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         trainer.close()
     last = {k: round(v, 3) for k, v in summary["last_eval"].items() if isinstance(v, float)}
-    print(json.dumps({"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}))
+    print(
+        json.dumps(
+            {"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}
+        )
+    )
     return 0
 
 

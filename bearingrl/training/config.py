@@ -205,6 +205,7 @@ class TD3TrainConfig(TrainConfig):
 
 
 TRAIN_CONFIGS: dict[str, type[TrainConfig]] = {"dqn": DQNTrainConfig, "ddpg": DDPGTrainConfig, "td3": TD3TrainConfig}
+ACTION_SPACES = {"dqn": "discrete", "ddpg": "continuous", "td3": "continuous"}
 
 
 def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
@@ -216,12 +217,17 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
     if given != algorithm:
         raise ValueError(f"this config is for algorithm {given!r}, not {algorithm!r}")
     data["algorithm"] = algorithm
+    env = data.get("env")
+    if env is None or isinstance(env, dict):  # the action space follows the algorithm unless given
+        data["env"] = {"action_space": ACTION_SPACES[algorithm], **(env or {})}
     cfg = from_dict(TRAIN_CONFIGS[algorithm], data, where=f"{algorithm} config")
     check_compatible(cfg)
     return cfg
 
 
-def load_train_config(algorithm: str, path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
+def load_train_config(
+    algorithm: str, path: str | Path | None = None, overrides: list[str] | None = None
+) -> TrainConfig:
     """YAML file (optional) + dotted ``key=value`` overrides -> a validated ``TrainConfig``."""
     data: dict[str, Any] = {}
     if path is not None:
@@ -236,7 +242,7 @@ def load_train_config(algorithm: str, path: str | Path | None = None, overrides:
 def check_compatible(cfg: TrainConfig) -> None:
     """Cross-section checks that need no env (the action space against the algorithm)."""
     if cfg.task.is_radiolocation:
-        needed = "discrete" if cfg.algorithm == "dqn" else "continuous"
+        needed = ACTION_SPACES[cfg.algorithm]
         if cfg.env.action_space != needed:
             raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
     elif cfg.task.features != FeaturesConfig():

@@ -10,7 +10,6 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-
 EPISODE_TOTALS = {
     "return": "eval/return",
     "return_raw": "eval/return_raw",

@@ -174,7 +174,11 @@ class OffPolicyTrainer:
         self.buffer.extend(data.select(*self._buffer_keys, strict=False).reshape(-1))
         t0 = time.perf_counter()
         losses: dict[str, list[float]] = {}
-        start = cfg.collector.learning_starts if cfg.collector.learning_starts is not None else cfg.collector.init_random_frames
+        start = (
+            cfg.collector.learning_starts
+            if cfg.collector.learning_starts is not None
+            else cfg.collector.init_random_frames
+        )
         if self.frames >= start and len(self.buffer) >= cfg.buffer.batch_size:
             self.counters.update_credit += n * cfg.update.utd_ratio
             n_updates = int(self.counters.update_credit)
@@ -198,7 +202,9 @@ class OffPolicyTrainer:
         t0 = time.perf_counter()
         e = self.cfg.eval
         max_steps = self.cfg.env.horizon if self.cfg.task.is_radiolocation else e.max_steps
-        metrics = evaluate_policy(self.algo.policy, self.eval_env, self.eval_seed, e.episodes, max_steps, e.burn_in_steps)
+        metrics = evaluate_policy(
+            self.algo.policy, self.eval_env, self.eval_seed, e.episodes, max_steps, e.burn_in_steps
+        )
         metrics["time/eval_s"] = time.perf_counter() - t0
         self.counters.eval_s += metrics["time/eval_s"]
         raw = metrics.get("eval/return_raw", metrics["eval/return"])

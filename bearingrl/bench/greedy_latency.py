@@ -1,0 +1,150 @@
+"""Greedy planner latency (issue 3): milliseconds per decision for K samples and N particles.
+
+Each cell times ``GreedyPolicy.__call__`` on the TensorDict of a ``B``-env
+``RadiolocationEnv(emit_state=True)`` a few steps into an episode (so the belief is no longer
+the prior). Next to it, in the same process and round-robin with it, one env step at the same
+``N`` and ``B`` is timed: on a shared machine absolute times move with the load, the ratio
+"decision / env step" much less. A cell is the median over repetitions of the mean call time
+of a repetition (each at least ``min_time`` seconds), after warm-up calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+
+import torch
+
+FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
+QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
+
+
+def _ints(text: str) -> list[int]:
+    return [int(x) for x in str(text).split(",") if x.strip()]
+
+
+def make_cell(samples: int, particles: int, batch: int, seed: int = 0) -> tuple[Callable[[], None], Callable[[], None]]:
+    """``(decide, env_step)`` closures for one cell."""
+    from bearingrl.config import EnvConfig
+    from bearingrl.envs import RadiolocationEnv
+    from bearingrl.policies import GreedyPolicy
+
+    cfg = EnvConfig(n_particles=particles, horizon=1_000_000)
+    env = RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    for _ in range(5):
+        td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
+    policy = GreedyPolicy(cfg, samples=samples, seed=seed)
+    actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
+    step_td = td.clone().set("action", actions)
+
+    def decide() -> None:
+        policy(td)
+
+    def env_step() -> None:
+        env.step(step_td)
+
+    return decide, env_step
+
+
+def _time(fn: Callable[[], None], min_time: float) -> float:
+    calls, start = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_time:
+            return elapsed / calls
+
+
+def run_benchmark(samples, particles, batch, reps=5, warmup=3, min_time=0.2, progress=None) -> list[dict]:
+    cells = {(k, n, b): make_cell(k, n, b) for b in batch for n in particles for k in samples}
+    for decide, env_step in cells.values():
+        for _ in range(warmup):
+            decide()
+            env_step()
+    times = {key: ([], []) for key in cells}
+    for rep in range(reps):
+        for key, (decide, env_step) in cells.items():
+            times[key][0].append(_time(decide, min_time))
+            times[key][1].append(_time(env_step, min_time))
+        if progress:
+            progress(f"repetition {rep + 1}/{reps} done")
+    rows = []
+    for (k, n, b), (decisions, steps) in times.items():
+        d, s = statistics.median(decisions), statistics.median(steps)
+        rows.append({"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "ms_per_env_step": 1e3 * s, "ratio": d / s})
+    return rows
+
+
+def markdown(rows: list[dict], info: dict[str, str]) -> str:
+    lines = [
+        f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
+        f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
+        "",
+        "| K | N | B | ms / decision | ms / env step | decision / env step |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        times = (f"{r['ms_per_decision']:.3f}", f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}")
+        cells = (r["K"], r["N"], r["B"], *times)
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true", help="a one-cell smoke run (K 1, N 1000)")
+    parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default {FULL['samples']})")
+    parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default {FULL['particles']})")
+    parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default {FULL['batch']})")
+    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default {FULL['reps']})")
+    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default {FULL['warmup']})")
+    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bearingrl.bench.env_throughput import machine_info
+
+    base = QUICK if args.quick else FULL
+    torch.set_num_threads(args.threads)
+    load_start = machine_info()["load"]
+    rows = run_benchmark(
+        args.samples or _ints(base["samples"]),
+        args.particles or _ints(base["particles"]),
+        args.batch or _ints(base["batch"]),
+        reps=args.reps or base["reps"],
+        warmup=args.warmup if args.warmup is not None else base["warmup"],
+        min_time=args.min_time or base["min_time"],
+        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+    )
+    info = machine_info()
+    info.update(
+        when=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        threads=str(torch.get_num_threads()),
+        load_start=load_start,
+        load_end=info["load"],
+    )
+    text = markdown(rows, info)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="greedy_latency", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""``bearingrl compare | evaluate | render``: files, bit-identical tables, failing policies."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bearingrl import cli
+from bearingrl.policies import NEEDS_STATE, PLANNERS, RandomPolicy
+
+SMALL = ["--set", "n_particles=200", "--set", "bins=20", "--set", "obs_bins=10", "--set", "horizon=22"]
+
+
+def _compare(out, policies="random,greedy:K=1", extra=()):
+    argv = [
+        "compare",
+        "--policies",
+        policies,
+        "--episodes",
+        "3",
+        "--chunk-size",
+        "2",
+        "--out",
+        str(out),
+        "--latency-batches",
+        "1",
+        "--no-progress",
+        *SMALL,
+        *extra,
+    ]
+    return cli.main(argv)
+
+
+def test_compare_writes_tables_and_figures_and_the_csv_is_bit_identical(tmp_path):
+    assert _compare(tmp_path / "a") == 0
+    for name in (
+        "table.md",
+        "table.csv",
+        "episodes.csv",
+        "latency.csv",
+        "episodes.png",
+        "time_series.png",
+        "tradeoff.png",
+    ):
+        assert (tmp_path / "a" / name).stat().st_size > 0, name
+    assert (tmp_path / "a" / "policies" / "greedy_K_1.json").exists()
+    assert _compare(tmp_path / "b", extra=["--no-figures"]) == 0
+    assert (tmp_path / "a" / "table.csv").read_bytes() == (tmp_path / "b" / "table.csv").read_bytes()
+    assert (tmp_path / "a" / "episodes.csv").read_bytes() == (tmp_path / "b" / "episodes.csv").read_bytes()
+    rows = (tmp_path / "a" / "table.csv").read_text().splitlines()
+    assert rows[0].startswith("policy,episodes,return_eq10,") and [r.split(",")[0] for r in rows[1:]] == [
+        "random",
+        "greedy:K=1",
+    ]
+
+
+class Broken(RandomPolicy):
+    def forward(self, td):
+        raise ValueError("the broken planner always fails")
+
+
+def test_a_failing_policy_is_named_and_the_others_results_are_kept(tmp_path, monkeypatch):
+    monkeypatch.setitem(PLANNERS, "broken", Broken)
+    monkeypatch.setitem(NEEDS_STATE, "broken", False)
+    assert _compare(tmp_path, policies="random,broken,greedy:K=1", extra=["--no-figures"]) == 1
+    rows = [r.split(",")[0] for r in (tmp_path / "table.csv").read_text().splitlines()[1:]]
+    assert rows == ["random", "greedy:K=1"]
+    md = (tmp_path / "table.md").read_text()
+    assert "policy 'broken': raised ValueError: the broken planner always fails" in md
+
+
+def test_evaluate_writes_json_and_csv(tmp_path):
+    argv = [
+        "evaluate",
+        "--policy",
+        "random",
+        "--episodes",
+        "2",
+        "--out",
+        str(tmp_path),
+        "--latency-batches",
+        "",
+        "--no-progress",
+        *SMALL,
+    ]
+    assert cli.main(argv) == 0
+    summary = json.loads((tmp_path / "random.json").read_text())
+    assert summary["episodes"] == 2 and "tracking_error_burn_in_m" in summary["summary"]
+    assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 3
+
+
+def test_render_writes_an_animated_gif(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "ep.gif"
+    argv = ["render", "--policy", "greedy:K=1", "--seed", "3", "--out", str(out), "--steps", "4", *SMALL]
+    assert cli.main(argv) == 0
+    with Image.open(out) as gif:
+        assert gif.n_frames == 5
+
+
+@pytest.mark.parametrize("command", ["compare", "evaluate", "render", "demo"])
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([command, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: bearingrl " + command in capsys.readouterr().out

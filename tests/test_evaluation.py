@@ -1,0 +1,197 @@
+"""Evaluation: metrics on hand-made trajectories, intervals on known samples, the harness."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+from bearingrl import EnvConfig
+from bearingrl.evaluation.eval_set import chunk_seeds, load_eval_set
+from bearingrl.evaluation.evaluate import evaluate, measure_latency, record_episode
+from bearingrl.evaluation.metrics import (
+    StepRecords,
+    aggregate,
+    binomial_cdf,
+    episode_metrics,
+    mean_ci,
+    median_ci_censored,
+    student_t_quantile,
+    wilson_ci,
+)
+from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec
+
+SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=25)
+
+
+def _records(err, near=None, entropy_norm=None, terms=(0.5, 0.25, 1.0)):
+    err = np.asarray(err, dtype=np.float64)
+    shape = err.shape
+    return StepRecords(
+        entropy=np.full(shape, terms[0]),
+        tracking=np.full(shape, terms[1]),
+        collision=np.full(shape, terms[2]),
+        tracking_error_m=err,
+        near_collision=np.zeros(shape, bool) if near is None else np.asarray(near, bool),
+        entropy_norm=np.zeros(shape) if entropy_norm is None else np.asarray(entropy_norm, dtype=np.float64),
+    )
+
+
+# ----------------------------------------------------------------------------- metrics, by hand
+
+
+def test_tracking_error_burn_in_excludes_exactly_the_first_steps():
+    err = np.arange(1.0, 31.0)[None]  # the error at step t is t, 30 steps
+    m = episode_metrics(_records(err), burn_in_steps=20)
+    assert m["tracking_error_burn_in_m"][0] == pytest.approx(np.mean(np.arange(21.0, 31.0)))  # 25.5
+    assert m["tracking_error_all_m"][0] == pytest.approx(15.5)
+    assert m["tracking_error_final_m"][0] == 30.0
+    assert math.isnan(episode_metrics(_records(err[:, :20]), burn_in_steps=20)["tracking_error_burn_in_m"][0])
+
+
+def test_return_sums_the_eq10_terms_with_unit_lambdas():
+    m = episode_metrics(_records(np.zeros((2, 10)), terms=(0.5, 0.25, 1.0)))
+    assert np.allclose(m["return_eq10"], 17.5)
+
+
+def test_near_collision_fraction_and_share():
+    near = np.zeros((3, 10), bool)
+    near[0, [2, 5]] = True
+    near[2, 9] = True
+    m = episode_metrics(_records(np.zeros((3, 10)), near=near))
+    assert np.allclose(m["near_collision_step_fraction"], [0.2, 0.0, 0.1])
+    assert list(m["any_near_collision"]) == [True, False, True]
+    assert aggregate(m)["any_near_collision"].value == pytest.approx(2 / 3)
+
+
+def test_time_to_confidence_is_the_first_step_and_censored_when_never_reached():
+    h = np.zeros((4, 10))
+    h[0, 3:] = 0.6  # first >= 0.5 at step 4
+    h[1, 0] = 0.5  # at step 1 (>= counts)
+    h[1, 1:] = 0.2
+    h[2, 7] = 0.9  # step 8
+    # row 3 never
+    m = episode_metrics(_records(np.zeros((4, 10)), entropy_norm=h), confidence_threshold=0.5)
+    assert list(m["time_to_confidence_steps"]) == [4.0, 1.0, 8.0, math.inf]
+    assert list(m["reached_confidence"]) == [True, True, True, False]
+    summary = aggregate(m)
+    assert summary["time_to_confidence_steps"].value == 6.0  # (4 + 8) / 2 of [1, 4, 8, inf]
+    assert summary["reached_confidence"].value == 0.75
+
+
+def test_median_time_is_censored_when_fewer_than_half_reach_confidence():
+    est = median_ci_censored([3.0, math.inf, math.inf, 5.0, math.inf])
+    assert math.isinf(est.value)
+
+
+# ----------------------------------------------------------------------------- intervals on known samples
+
+
+def test_t_interval_on_a_known_sample():
+    est = mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    # mean 3, s = sqrt(2.5), t_{0.975, 4} = 2.776445: half width 1.963243
+    assert est.value == 3.0
+    assert est.low == pytest.approx(3.0 - 1.963243, abs=1e-6)
+    assert est.high == pytest.approx(3.0 + 1.963243, abs=1e-6)
+    assert mean_ci([-1.0, 0.0, 1.0], low=0.0).low == 0.0  # clipped to the metric's range
+
+
+@pytest.mark.parametrize(("df", "quantile"), [(1, 12.706205), (4, 2.776445), (10, 2.228139), (99, 1.984217)])
+def test_student_t_quantiles_match_tables(df, quantile):
+    assert student_t_quantile(0.975, df) == pytest.approx(quantile, abs=1e-6)
+
+
+def test_wilson_interval_on_a_known_share():
+    est = wilson_ci(5, 100)
+    assert (est.low, est.high) == (pytest.approx(0.021544, abs=1e-6), pytest.approx(0.111750, abs=1e-6))
+    assert wilson_ci(0, 10).low == 0.0 and wilson_ci(10, 10).high == 1.0
+
+
+def test_median_interval_uses_binomial_ranks():
+    est = median_ci_censored(np.arange(1.0, 101.0))
+    # n = 100: P(B <= 39) = 0.0176 <= 0.025 < P(B <= 40), so ranks 40 and 61.
+    assert binomial_cdf(39, 100) <= 0.025 < binomial_cdf(40, 100)
+    assert (est.value, est.low, est.high) == (50.5, 40.0, 61.0)
+
+
+# ----------------------------------------------------------------------------- evaluation set and specs
+
+
+def test_packaged_eval_set_is_the_default_world():
+    s = load_eval_set("v1")
+    assert (s.episodes, s.burn_in_steps, s.env) == (100, 20, EnvConfig())
+    seeds = chunk_seeds(s.seed, 5, 2)
+    assert [b for _, b in seeds] == [2, 2, 1] and len({sd for sd, _ in seeds}) == 3
+    with pytest.raises(ValueError, match="packaged sets"):
+        load_eval_set("v999")
+
+
+def test_policy_specs_parse():
+    spec = parse_policy_spec("greedy:K=4:seed=2")
+    assert (spec.kind, spec.name, spec.params) == ("planner", "greedy", {"K": 4, "seed": 2})
+    assert parse_policy_spec("runs/dqn/checkpoint.pt").kind == "checkpoint"
+    assert [s.label for s in parse_policy_list("random, greedy")] == ["random", "greedy"]
+    with pytest.raises(ValueError, match="unique"):
+        parse_policy_list("random,random")
+
+
+# ----------------------------------------------------------------------------- the harness
+
+
+def test_same_seed_gives_identical_metrics_and_every_policy_sees_the_same_episodes():
+    a = evaluate("random", SMALL, episodes=3, seed=7, chunk_size=2)
+    b = evaluate("random", SMALL, episodes=3, seed=7, chunk_size=2)
+    for name in a.per_episode:
+        assert np.array_equal(a.per_episode[name], b.per_episode[name])
+    g = evaluate("greedy:K=1", SMALL, episodes=3, seed=7, chunk_size=2)
+    # The target does not react to the seeker: the same seed gives the same target track.
+    ta = np.stack([f["target"] for f in a.episode["frames"]])
+    tg = np.stack([f["target"] for f in g.episode["frames"]])
+    assert np.array_equal(ta, tg)
+    assert not np.array_equal(a.per_episode["tracking_error_all_m"], g.per_episode["tracking_error_all_m"])
+    assert a.records.tracking_error_m.shape == (3, SMALL.horizon)
+
+
+class Raising(TensorDictModuleBase):
+    in_keys, out_keys = ["seeker"], ["action"]
+
+    def forward(self, td):
+        raise RuntimeError("boom")
+
+
+class OutOfRange(TensorDictModuleBase):
+    in_keys, out_keys = ["seeker"], ["action"]
+
+    def forward(self, td):
+        return td.set("action", torch.full(td.batch_size, 99, dtype=torch.int64))
+
+
+def test_a_raising_policy_gives_an_error_naming_it():
+    with pytest.raises(PolicyError, match=r"policy 'Raising': raised RuntimeError: boom"):
+        evaluate(Raising(), SMALL, episodes=2, seed=0)
+
+
+def test_an_invalid_action_gives_an_error_naming_the_policy():
+    with pytest.raises(PolicyError, match=r"policy 'OutOfRange': returned action 99, outside \[0, 24\]"):
+        evaluate(OutOfRange(), SMALL, episodes=2, seed=0)
+
+
+def test_a_missing_checkpoint_gives_an_error_naming_the_policy(tmp_path):
+    missing = str(tmp_path / "nothing.pt")
+    with pytest.raises(PolicyError, match="nothing.pt"):
+        evaluate(missing, SMALL, episodes=1, seed=0)
+
+
+def test_unknown_planner_parameters_are_a_policy_error():
+    with pytest.raises(PolicyError, match="valid parameters"):
+        evaluate("greedy:depth=3", SMALL, episodes=1, seed=0)
+
+
+def test_latency_and_recorded_episodes():
+    lat = measure_latency("random", SMALL, batch_size=4, decisions=3, warmup=1)
+    assert lat["batch_size"] == 4 and lat["ms_per_env"] == pytest.approx(lat["ms_per_call"] / 4)
+    ep = record_episode("random", SMALL, seed=3, steps=5)
+    assert len(ep["frames"]) == 6 and ep["frames"][0]["particles"].shape == (200, 4)

@@ -1,0 +1,106 @@
+"""Training configs: the shipped YAML files load, and bad configs fail before anything is built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bearingrl.cli import main as bearingrl_main
+from bearingrl.training import factory
+from bearingrl.training.config import (
+    TRAIN_CONFIGS,
+    config_from_saved,
+    config_to_dict,
+    load_train_config,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = [
+    ("dqn", "configs/dqn.yaml"),
+    ("ddpg", "configs/ddpg.yaml"),
+    ("td3", "configs/td3.yaml"),
+    ("dqn", "configs/sanity/dqn_cartpole.yaml"),
+    ("ddpg", "configs/sanity/ddpg_pendulum.yaml"),
+    ("td3", "configs/sanity/td3_pendulum.yaml"),
+]
+
+
+@pytest.mark.parametrize("algo, path", SHIPPED, ids=[p for _, p in SHIPPED])
+def test_shipped_configs_load_and_round_trip(algo, path):
+    cfg = load_train_config(algo, ROOT / path)
+    assert cfg.algorithm == algo and cfg.threads == 1
+    assert config_from_saved(config_to_dict(cfg)) == cfg
+
+
+@pytest.mark.parametrize("algo, space", [("dqn", "discrete"), ("ddpg", "continuous"), ("td3", "continuous")])
+def test_without_a_file_the_defaults_apply_and_the_action_space_follows_the_algorithm(algo, space):
+    cfg = load_train_config(algo, None, ["env.n_particles=500"])
+    assert cfg.env.action_space == space and cfg.env.n_particles == 500
+    assert cfg.threads == 1 and cfg.logger.wandb_mode == "offline" and cfg.buffer.prioritized is False
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("bogus=1", r"unknown key\(s\) \['bogus'\] in dqn config; valid keys: \['algorithm', 'seed'"),
+        ("algo.epsilon=0.1", r"unknown key\(s\) \['epsilon'\] in dqn config.algo; valid keys: .*'eps_init'"),
+        ("env.n_particle=10", r"in dqn config.env; valid keys: .*'n_particles'"),
+        ("task.features.stack=2", r"valid keys: \['mean_cov', 'egocentric', 'frame_stack'\]"),
+    ],
+)
+def test_an_unknown_key_fails_with_the_valid_keys(override, message):
+    with pytest.raises(ValueError, match=message):
+        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("algo.gamma=1.5", "DQNConfig.gamma"),
+        ("buffer.batch_size=0", "BufferConfig.batch_size"),
+        ("update.utd_ratio=-1", "UpdateConfig.utd_ratio"),
+        ("env.n_particles=0", "EnvConfig.n_particles"),
+        ("model.grid_encoder=transformer", "ModelConfig.grid_encoder"),
+        ("task.features.frame_stack=0", "FeaturesConfig.frame_stack"),
+        ("logger.wandb_mode=cloud", "LoggerConfig.wandb_mode"),
+        ("buffer.batch_size=200000", "BufferConfig.batch_size"),
+        ("env.action_space=continuous", "env.action_space"),
+    ],
+)
+def test_an_invalid_value_names_the_field(override, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+
+
+def test_a_config_for_another_algorithm_is_refused():
+    with pytest.raises(ValueError, match="for algorithm 'td3', not 'ddpg'"):
+        load_train_config("ddpg", ROOT / "configs/td3.yaml")
+
+
+def test_an_invalid_config_fails_before_any_training_starts(tmp_path, monkeypatch, capsys):
+    def no_training(*args, **kwargs):
+        raise AssertionError("the trainer must not be built for an invalid config")
+
+    monkeypatch.setattr("bearingrl.training.trainer.OffPolicyTrainer.__init__", no_training)
+    code = bearingrl_main(
+        ["train", "td3", "--config", str(ROOT / "configs/td3.yaml"), "algo.policy_delay=0", f"run_dir={tmp_path}"]
+    )
+    assert code == 2
+    assert "TD3Config.policy_delay must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # no run directory, no logs
+
+
+def test_prioritized_replay_without_the_compiled_extension_explains_itself(monkeypatch):
+    monkeypatch.setattr("bearingrl._compat.has_prioritized_replay", lambda: False)
+    cfg = load_train_config("dqn", None, ["buffer.prioritized=true"])
+    with pytest.raises(RuntimeError, match="compiled extension"):
+        factory.make_replay_buffer(cfg)
+
+
+def test_every_algorithm_has_a_config_class():
+    from bearingrl.algorithms import ALGORITHMS
+
+    assert set(TRAIN_CONFIGS) == set(ALGORITHMS)
+    for name, cls in TRAIN_CONFIGS.items():
+        assert cls().algorithm == name

@@ -1,0 +1,251 @@
+"""The shared training loop: logging (CSV, wandb offline), evaluation, episode sums, CLI, a short run."""
+
+from __future__ import annotations
+
+import glob
+import json
+import struct
+import time
+
+import pytest
+import torch
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+from train_utils import radio_config, run_iterations
+
+from bearingrl import EnvConfig, RadiolocationEnv
+from bearingrl.cli import main as bearingrl_main
+from bearingrl.training.episodes import RADIOLOCATION_SUMS, EpisodeSums
+from bearingrl.training.loggers import PANELS
+from bearingrl.training.trainer import OffPolicyTrainer
+
+LOGGED = [
+    "train/episode_return_raw",  # the seed's objective (eq. 10), whatever the shaping
+    "train/episode_return",
+    "train/episode_return_entropy",
+    "train/episode_return_tracking",
+    "train/episode_return_collision",
+    "train/episode_tracking_error_m",
+    "train/episode_near_collision_rate",
+    "train/term_entropy",
+    "train/tracking_error_m",
+    "train/near_collision_rate",
+    "train/entropy_norm",
+    "train/exploration",
+    "loss/loss_value",
+    "loss/loss_actor",
+    "time/fps",
+    "eval/return_raw",
+    "eval/tracking_error_m",
+    "eval/tracking_error_after_burn_in_m",
+    "eval/near_collision_rate",
+    "eval/entropy_norm_final",
+]
+
+
+def _wandb_records(path: str) -> list[bytes]:
+    """The records of a wandb ``run-*.wandb`` file (a LevelDB-style log of 32 kB blocks)."""
+    data = open(path, "rb").read()
+    assert data[:4] == b":W&B"
+    pos, partial, out = 7, b"", []
+    while pos + 7 <= len(data):
+        space = 32768 - pos % 32768
+        if space < 7:
+            pos += space
+            continue
+        _, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
+        chunk = data[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        if kind == 0:  # zero padding up to the end of the block
+            pos += space - 7 - length
+        elif kind == 1:
+            out.append(chunk)
+        elif kind == 2:
+            partial = chunk
+        elif kind == 3:
+            partial += chunk
+        elif kind == 4:
+            out.append(partial + chunk)
+    return out
+
+
+def test_wandb_offline_and_csv_contain_the_logged_keys_and_the_full_config(tmp_path, monkeypatch):
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    monkeypatch.setenv("WANDB_MODE", "offline")  # restored after the test (torchrl's logger sets it)
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    cfg = radio_config(
+        "td3",
+        tmp_path,
+        "logger.wandb_mode=offline",
+        "collector.total_frames=96",
+        "task.reward=weighted",
+        "task.reward_params={l1: 2.0}",
+    )
+    trainer = OffPolicyTrainer(cfg)
+    trainer.run()
+    trainer.close()
+    run_dir = trainer.run_dir
+
+    for key in LOGGED:
+        rows = (run_dir / "csv" / "scalars" / f"{key}.csv").read_text().splitlines()
+        assert rows and all(len(r.split(",")) == 2 for r in rows), key
+    assert "algo.policy_delay: 2" in (run_dir / "csv" / "texts" / "hparams0.txt").read_text()
+
+    (wandb_file,) = glob.glob(str(run_dir / "wandb" / "offline-run-*" / "run-*.wandb"))
+    history, config, summaries = set(), {}, {}
+    for raw in _wandb_records(wandb_file):
+        rec = pb.Record()
+        rec.ParseFromString(raw)
+        kind = rec.WhichOneof("record_type")
+        if kind == "history":
+            history |= {item.key or "/".join(item.nested_key) for item in rec.history.item}
+        elif kind in ("run", "config"):
+            updates = rec.run.config.update if kind == "run" else rec.config.update
+            config.update({item.key: json.loads(item.value_json) for item in updates})
+        elif kind == "metric" and rec.metric.name:
+            summaries.setdefault(rec.metric.name, set()).update(
+                s for s in ("max", "min", "last", "mean") if getattr(rec.metric.summary, s)
+            )
+    assert set(LOGGED) <= history
+    assert config["algo"]["policy_delay"] == 2 and config["env"]["n_particles"] == 200  # the full config at init
+    assert config["task"]["reward_params"] == {"l1": 2.0}
+    for metric, summary in PANELS:
+        assert summary in summaries.get(metric, set()), metric
+
+
+def test_the_raw_objective_is_logged_beside_a_shaped_reward(tmp_path):
+    cfg = radio_config("dqn", tmp_path, "task.reward=weighted", "task.reward_params={l1: 3.0, l2: 0.0, l3: 0.0}")
+    trainer = OffPolicyTrainer(cfg)
+    try:
+        metrics = run_iterations(trainer, 3)[-1]  # 10-step episodes end inside the third batch
+        ev = trainer.evaluate()
+    finally:
+        trainer.close()
+    assert metrics["train/episode_return"] == pytest.approx(3.0 * metrics["train/episode_return_entropy"], rel=1e-5)
+    raw = sum(metrics[f"train/episode_return_{t}"] for t in ("entropy", "tracking", "collision"))
+    assert metrics["train/episode_return_raw"] == pytest.approx(raw, rel=1e-5)
+    assert ev["eval/return"] == pytest.approx(3.0 * ev["eval/return_entropy"], rel=1e-5)
+
+
+def test_evaluation_is_deterministic_and_leaves_training_randomness_alone(tmp_path):
+    trainer = OffPolicyTrainer(radio_config("td3", tmp_path))
+    try:
+        run_iterations(trainer, 2)
+        rng = torch.get_rng_state()
+        first, second = trainer.evaluate(), trainer.evaluate()
+        assert torch.equal(rng, torch.get_rng_state())
+    finally:
+        trainer.close()
+    first.pop("time/eval_s"), second.pop("time/eval_s")
+    assert first == second
+    assert first["eval/episode_length"] == 10
+
+
+def test_episode_sums_survive_partial_resets():
+    """Episodes of different lengths in one batched env: each total is the sum of its own steps."""
+    env = TransformedEnv(
+        RadiolocationEnv(EnvConfig(n_particles=100, bins=20, obs_bins=10, horizon=5), batch_size=[2], seed=0),
+        Compose(InitTracker(), EpisodeSums({"return": "reward", "tracking_error_m": ("info", "tracking_error")})),
+    )
+    td = env.reset()
+    td["_reset"] = torch.tensor([[False], [True]])
+    env.reset(td)  # restart env 1 only: no effect on env 0's sums
+    rollout = env.rollout(12, break_when_any_done=False)
+    reward = rollout["next", "reward"].squeeze(-1)
+    done = rollout["next", "done"].squeeze(-1)
+    total = rollout["next", "episode", "return"].squeeze(-1)
+    length = rollout["next", "episode", "length"].squeeze(-1)
+    for b in range(2):
+        start = 0
+        for t in torch.nonzero(done[b]).flatten().tolist():
+            assert total[b, t] == pytest.approx(float(reward[b, start : t + 1].sum()), rel=1e-5)
+            assert length[b, t] == t + 1 - start
+            start = t + 1
+    assert set(RADIOLOCATION_SUMS) >= {"return", "return_raw", "tracking_error_m", "near_collision"}
+
+
+def test_bearingrl_train_cli_trains_and_resumes(tmp_path, capsys):
+    common = [
+        "env.n_particles=100",
+        "env.bins=20",
+        "env.obs_bins=10",
+        "env.horizon=10",
+        "task.num_envs=4",
+        "collector.frames_per_batch=32",
+        "collector.init_random_frames=32",
+        "buffer.size=500",
+        "buffer.batch_size=16",
+        "update.utd_ratio=0.25",
+        "eval.episodes=2",
+        "eval.interval_frames=64",
+        "model.hidden=[16]",
+        "model.embedding_dim=8",
+        "model.cnn_channels=[4]",
+        "logger.progress_bar=false",
+        f"run_dir={tmp_path}",
+        "name=cli",
+    ]
+    assert (
+        bearingrl_main(
+            [
+                "train",
+                "dqn",
+                "--config",
+                "configs/dqn.yaml",
+                *common,
+                "collector.total_frames=64",
+                "checkpoint.interval_frames=32",
+                "--wandb",
+                "disabled",
+            ]
+        )
+        == 0
+    )
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["frames"] == 64 and "eval/tracking_error_m" in out
+    assert (
+        bearingrl_main(
+            ["train", "dqn", "--resume", str(tmp_path / "cli"), "collector.total_frames=128", "--wandb", "disabled"]
+        )
+        == 0
+    )
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["frames"] == 128
+    evals = (tmp_path / "cli" / "csv" / "scalars" / "eval" / "return.csv").read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in evals] == [64, 128]
+
+
+def test_a_short_radiolocation_training_run_finishes_in_under_two_minutes(tmp_path):
+    """3072 frames of TD3 on the default world (2000 particles, 25 x 25 belief, CNN encoder)."""
+    overrides = [
+        "task.num_envs=16",
+        "collector.frames_per_batch=256",
+        "collector.total_frames=3072",
+        "collector.init_random_frames=512",
+        "buffer.size=4096",
+        "buffer.batch_size=32",
+        "update.utd_ratio=0.03125",
+        "eval.episodes=4",
+        "eval.interval_frames=1536",
+        "checkpoint.interval_frames=1536",
+        "logger.wandb_mode=disabled",
+        "logger.progress_bar=false",
+        f"run_dir={tmp_path}",
+        "name=short",
+    ]
+    from bearingrl.training.config import load_train_config
+
+    cfg = load_train_config("td3", "configs/td3.yaml", overrides)
+    start = time.perf_counter()
+    trainer = OffPolicyTrainer(cfg)
+    try:
+        summary = trainer.run()
+    finally:
+        trainer.close()
+    elapsed = time.perf_counter() - start
+    assert summary["frames"] == 3072
+    assert elapsed < 120, f"{elapsed:.0f} s"
+    last = summary["last_eval"]
+    assert 0 <= last["eval/near_collision_rate"] <= 1 and last["eval/tracking_error_m"] > 0
+    assert [e[0] for e in summary["evals"]] == [1536, 3072]
+    assert trainer.algo.num_updates == 11 * 8  # from the batch that reaches 512 frames on, 256 / 32 each
