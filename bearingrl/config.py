@@ -68,6 +68,7 @@ class EnvConfig:
     n_headings: int = 24  # discrete: n_headings headings + the null action
     # Implementation
     backend: str = "eager"  # "eager" (reference) | "compiled" (torch.compile; compiles once per batch shape)
+    # | "fused" (numba kernel, CPU; falls back to "compiled" where it cannot run)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -130,8 +131,8 @@ class EnvConfig:
         if self.action_space not in ("discrete", "continuous"):
             _fail(c, "action_space", "one of ['discrete', 'continuous']", self.action_space)
         integer("n_headings", 1, 3600)
-        if self.backend not in ("eager", "compiled"):
-            _fail(c, "backend", "one of ['eager', 'compiled']", self.backend)
+        if self.backend not in ("eager", "compiled", "fused"):
+            _fail(c, "backend", "one of ['eager', 'compiled', 'fused']", self.backend)
         self._validate_starts()
 
     def _validate_starts(self) -> None:

@@ -195,3 +195,20 @@ def test_latency_and_recorded_episodes():
     assert lat["batch_size"] == 4 and lat["ms_per_env"] == pytest.approx(lat["ms_per_call"] / 4)
     ep = record_episode("random", SMALL, seed=3, steps=5)
     assert len(ep["frames"]) == 6 and ep["frames"][0]["particles"].shape == (200, 4)
+
+
+@pytest.mark.parametrize("algo", ["dqn", "td3"])
+def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
+    train_utils = pytest.importorskip("train_utils", reason="needs the issue 4 training package")
+    from bearingrl.training.trainer import OffPolicyTrainer
+
+    trainer = OffPolicyTrainer(train_utils.radio_config(algo, tmp_path, "task.features.mean_cov=true"))
+    train_utils.run_iterations(trainer, 1)
+    trainer.save_checkpoint()
+    trainer.close()
+    result = evaluate(str(trainer.run_dir), SMALL, episodes=2, seed=1)
+    # The world is the evaluation set's; the action interface is the policy's own.
+    assert result.env_config.action_space == train_utils.ACTION_SPACE[algo]
+    assert result.env_config.horizon == SMALL.horizon
+    assert result.records.tracking_error_m.shape == (2, SMALL.horizon)
+    assert algo in result.description

@@ -210,3 +210,13 @@ def test_greedy_runs_on_every_world_variant(changes):
         td = env.step(policy(td))["next"]
     rewards = policy.expected_rewards(td["state", "particles"], td["state", "weights"], td["state", "seeker"])
     assert rewards.shape == (2, cfg.n_actions) and bool(torch.isfinite(rewards).all())
+
+
+@pytest.mark.slow
+def test_compiled_greedy_gives_the_eager_numbers():
+    env = RadiolocationEnv(SMALL, batch_size=[2], seed=0, emit_state=True)
+    td = env.reset()
+    args = (td["state", "particles"], td["state", "weights"], td["state", "seeker"])
+    eager = GreedyPolicy(SMALL, samples=2, seed=3).expected_rewards(*args)
+    compiled = GreedyPolicy(SMALL, samples=2, seed=3, compile=True).expected_rewards(*args)
+    assert torch.allclose(eager, compiled, atol=1e-5)

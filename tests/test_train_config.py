@@ -66,6 +66,7 @@ def test_an_unknown_key_fails_with_the_valid_keys(override, message):
         ("logger.wandb_mode=cloud", "LoggerConfig.wandb_mode"),
         ("buffer.batch_size=200000", "BufferConfig.batch_size"),
         ("env.action_space=continuous", "env.action_space"),
+        ("collector.frames_per_batch=1000", "CollectorConfig.frames_per_batch must be a multiple of task.num_envs=16"),
     ],
 )
 def test_an_invalid_value_names_the_field(override, field):

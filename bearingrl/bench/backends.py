@@ -1,18 +1,22 @@
-"""Simulator backends head to head (issue 5): eager vs compiled, and the TorchRL wrapper's cost.
+"""Simulator backends head to head (issue 5): eager, compiled and fused, and the TorchRL wrapper's cost.
 
 All numbers of one table come from one process, round-robin, so ratios compare like with
 like on a shared machine. Each cell is the median over repetitions of the mean step time.
+The bare step advances its own state (as the env does), from the state right after reset.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
 from pathlib import Path
 
 import torch
+
+ALL_BACKENDS = ("eager", "compiled", "fused")
 
 
 def _machine() -> str:
@@ -24,64 +28,70 @@ def _machine() -> str:
                 break
     except OSError:
         pass
-    import os
-
     return f"{cpu}, {os.cpu_count()} logical cores, torch {torch.__version__}, threads {torch.get_num_threads()}"
 
 
-def _time(fn, reps: int, inner: int) -> float:
-    for _ in range(3):
+def _load() -> str:
+    try:
+        return "loadavg " + " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "loadavg unknown"
+
+
+def _time(fn, inner: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(inner):
         fn()
-    samples = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        samples.append((time.perf_counter() - t0) / inner)
-    return statistics.median(samples)
+    return (time.perf_counter() - t0) / inner
 
 
-def bench_backends(batches, particles, reps: int = 5, device: str = "cpu") -> list[dict]:
-    """Rows of ``{B, N, backend, compile_s, step_ms, env_steps_s, mpu_s}`` plus env overhead."""
+def _contenders(b: int, n: int, backend: str, device: str):
+    """(first call s, bare step fn, env step fn) for one backend and shape."""
     from bearingrl import EnvConfig, RadiolocationEnv
 
+    env = RadiolocationEnv(EnvConfig(n_particles=n, backend=backend), batch_size=[b], device=device, seed=0)
+    td = env.reset()
+    td["action"] = torch.zeros(b, dtype=torch.int64, device=device)
+    sim, gen = env.simulator, torch.Generator(device=device).manual_seed(0)
+    velocity = env.action_to_velocity(td["action"])
+    box = [env.sim_state]
+    t0 = time.perf_counter()
+    box[0] = sim.step_and_summarise(box[0], velocity, gen)[0]
+    first_call_s = time.perf_counter() - t0
+
+    def bare():
+        box[0] = sim.step_and_summarise(box[0], velocity, gen)[0]
+
+    def wrapped():
+        env.step(td)
+
+    for _ in range(3):
+        bare()
+        wrapped()
+    return first_call_s, bare, wrapped
+
+
+def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=ALL_BACKENDS) -> list[dict]:
+    """Rows of ``{B, N, backend, first_call_s, step_ms, env_step_ms, env_steps_s, mpu_s, wrapper_overhead}``."""
     rows = []
     for n in particles:
         for b in batches:
-            inner = max(3, min(200, int(2e6 // (b * n))))
-            timings = {}
-            for backend in ("eager", "compiled"):
-                env = RadiolocationEnv(EnvConfig(n_particles=n, backend=backend), batch_size=[b], device=device, seed=0)
-                td = env.reset()
-                td["action"] = torch.zeros(b, dtype=torch.int64, device=device)
-                sim, gen = env.simulator, torch.Generator(device=device).manual_seed(0)
-                state = env.sim_state
-                velocity = torch.zeros(b, 2, device=device)
-                t0 = time.perf_counter()
-                sim.step_and_summarise(state, velocity, gen)
-                compile_s = time.perf_counter() - t0
-
-                def bare(sim=sim, state=state, velocity=velocity, gen=gen):
-                    sim.step_and_summarise(state, velocity, gen)
-
-                def wrapped(env=env, td=td):
-                    env.step(td)
-
-                timings[backend] = (compile_s, bare, wrapped)
-            measured = {}
+            inner = max(3, min(300, int(1e6 // (b * n))))
+            contenders = {name: _contenders(b, n, name, device) for name in backends}
+            measured: dict[tuple[str, str], list[float]] = {}
             for _ in range(reps):  # round-robin so noise hits every variant alike
-                for backend, (_, bare, wrapped) in timings.items():
-                    measured.setdefault((backend, "bare"), []).append(_time(bare, 1, inner))
-                    measured.setdefault((backend, "env"), []).append(_time(wrapped, 1, inner))
-            for backend, (compile_s, _, _) in timings.items():
-                step = statistics.median(measured[(backend, "bare")])
-                env_step = statistics.median(measured[(backend, "env")])
+                for name, (_, bare, wrapped) in contenders.items():
+                    measured.setdefault((name, "bare"), []).append(_time(bare, inner))
+                    measured.setdefault((name, "env"), []).append(_time(wrapped, inner))
+            for name, (first_call_s, _, _) in contenders.items():
+                step = statistics.median(measured[(name, "bare")])
+                env_step = statistics.median(measured[(name, "env")])
                 rows.append(
                     dict(
                         B=b,
                         N=n,
-                        backend=backend,
-                        first_call_s=compile_s,
+                        backend=name,
+                        first_call_s=first_call_s,
                         step_ms=step * 1e3,
                         env_step_ms=env_step * 1e3,
                         env_steps_s=b / step,
@@ -99,18 +109,46 @@ def format_table(rows: list[dict]) -> str:
     ]
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     for r in rows:
-        ratio = eager[(r["B"], r["N"])]["step_ms"] / r["step_ms"]
+        base = eager.get((r["B"], r["N"]))
+        ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
         lines.append(
             f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {r['step_ms']:.3f} | "
-            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio:.2f}x | {r['env_step_ms']:.3f} | "
+            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {r['env_step_ms']:.3f} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )
     return "\n".join(lines)
 
 
+def check_targets(rows: list[dict]) -> list[str]:
+    """Issue 5's targets for the fused backend, each as a line with the measured number."""
+    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
+    out = []
+    for r in rows:
+        if r["backend"] != "fused":
+            continue
+        key = (r["B"], r["N"])
+        if r["B"] >= 16 and r["N"] in (2000, 5000):
+            ok = r["mpu_s"] >= 30.0
+            out.append(f"B={r['B']} N={r['N']}: {r['mpu_s']:.1f} M p-u/s (target >= 30): {'met' if ok else 'NOT met'}")
+            if key in eager:
+                ratio = eager[key]["step_ms"] / r["step_ms"]
+                out.append(f"B={r['B']} N={r['N']}: {ratio:.2f}x eager (target >= 3x): {'met' if ratio >= 3 else 'NOT met'}")
+        if key == (1, 2000):
+            ok = r["env_steps_s"] >= 6000
+            out.append(f"B=1 N=2000: {r['env_steps_s']:,.0f} env-steps/s (target >= 6,000): {'met' if ok else 'NOT met'}")
+        if key == (64, 2000):
+            ok = r["wrapper_overhead"] <= 0.30
+            out.append(
+                f"B=64 N=2000: TorchRL env {100 * r['wrapper_overhead']:+.0f}% vs bare (target <= +30%): "
+                f"{'met' if ok else 'NOT met'}"
+            )
+    return out
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", default="1,16,64,256", help="comma-separated batch sizes")
+    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes")
     parser.add_argument("--particles", default="2000,5000", help="comma-separated particle counts")
+    parser.add_argument("--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends")
     parser.add_argument("--reps", type=int, default=5, help="repetitions per cell (median)")
     parser.add_argument("--device", default="cpu")
 
@@ -119,8 +157,13 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(getattr(args, "threads", 1) or 1)
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
-    rows = bench_backends(batches, particles, args.reps, args.device)
-    text = f"Machine: {_machine()}\n\n" + format_table(rows)
+    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(ALL_BACKENDS)).split(","))
+    before = _load()
+    rows = bench_backends(batches, particles, args.reps, args.device, backends)
+    text = f"Machine: {_machine()}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
+    targets = check_targets(rows)
+    if targets:
+        text += "\n\nTargets (fused):\n" + "\n".join(f"- {line}" for line in targets)
     print(text)
     out = getattr(args, "out", None)
     if out:

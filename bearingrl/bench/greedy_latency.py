@@ -5,7 +5,8 @@ Each cell times ``GreedyPolicy.__call__`` on the TensorDict of a ``B``-env
 the prior). Next to it, in the same process and round-robin with it, one env step at the same
 ``N`` and ``B`` is timed: on a shared machine absolute times move with the load, the ratio
 "decision / env step" much less. A cell is the median over repetitions of the mean call time
-of a repetition (each at least ``min_time`` seconds), after warm-up calls.
+of a repetition (each at least ``min_time`` seconds), after warm-up calls. ``--compile`` adds
+the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed).
 """
 
 from __future__ import annotations
@@ -28,8 +29,10 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in str(text).split(",") if x.strip()]
 
 
-def make_cell(samples: int, particles: int, batch: int, seed: int = 0) -> tuple[Callable[[], None], Callable[[], None]]:
-    """``(decide, env_step)`` closures for one cell."""
+def make_cell(
+    samples: int, particles: int, batch: int, seed: int = 0, compile: bool = False
+) -> tuple[Callable[[], None], ...]:
+    """``(decide, env_step)`` closures for one cell, plus ``decide_compiled`` with ``compile``."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
@@ -41,6 +44,7 @@ def make_cell(samples: int, particles: int, batch: int, seed: int = 0) -> tuple[
     for _ in range(5):
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
     policy = GreedyPolicy(cfg, samples=samples, seed=seed)
+    compiled = GreedyPolicy(cfg, samples=samples, seed=seed, compile=True) if compile else None
     actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
     step_td = td.clone().set("action", actions)
 
@@ -50,7 +54,13 @@ def make_cell(samples: int, particles: int, batch: int, seed: int = 0) -> tuple[
     def env_step() -> None:
         env.step(step_td)
 
-    return decide, env_step
+    if compiled is None:
+        return decide, env_step
+
+    def decide_compiled() -> None:
+        compiled(td)
+
+    return decide, env_step, decide_compiled
 
 
 def _time(fn: Callable[[], None], min_time: float) -> float:
@@ -63,37 +73,45 @@ def _time(fn: Callable[[], None], min_time: float) -> float:
             return elapsed / calls
 
 
-def run_benchmark(samples, particles, batch, reps=5, warmup=3, min_time=0.2, progress=None) -> list[dict]:
-    cells = {(k, n, b): make_cell(k, n, b) for b in batch for n in particles for k in samples}
-    for decide, env_step in cells.values():
+def run_benchmark(
+    samples, particles, batch, reps=5, warmup=3, min_time=0.2, compile=False, progress=None
+) -> list[dict]:
+    cells = {(k, n, b): make_cell(k, n, b, compile=compile) for b in batch for n in particles for k in samples}
+    for fns in cells.values():
         for _ in range(warmup):
-            decide()
-            env_step()
-    times = {key: ([], []) for key in cells}
+            for fn in fns:
+                fn()
+    times = {key: tuple([] for _ in fns) for key, fns in cells.items()}
     for rep in range(reps):
-        for key, (decide, env_step) in cells.items():
-            times[key][0].append(_time(decide, min_time))
-            times[key][1].append(_time(env_step, min_time))
+        for key, fns in cells.items():
+            for fn, out in zip(fns, times[key]):
+                out.append(_time(fn, min_time))
         if progress:
             progress(f"repetition {rep + 1}/{reps} done")
     rows = []
-    for (k, n, b), (decisions, steps) in times.items():
-        d, s = statistics.median(decisions), statistics.median(steps)
-        rows.append({"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "ms_per_env_step": 1e3 * s, "ratio": d / s})
+    for (k, n, b), measured in times.items():
+        d, s = statistics.median(measured[0]), statistics.median(measured[1])
+        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "ms_per_env_step": 1e3 * s, "ratio": d / s}
+        if compile:
+            row["ms_per_decision_compiled"] = 1e3 * statistics.median(measured[2])
+        rows.append(row)
     return rows
 
 
 def markdown(rows: list[dict], info: dict[str, str]) -> str:
+    compiled = bool(rows) and "ms_per_decision_compiled" in rows[0]
+    header = ["K", "N", "B", "ms / decision", "ms / env step", "decision / env step"]
+    header += ["ms / decision, compiled"] if compiled else []
     lines = [
         f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
         f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
         "",
-        "| K | N | B | ms / decision | ms / env step | decision / env step |",
-        "|---|---|---|---|---|---|",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
     ]
     for r in rows:
-        times = (f"{r['ms_per_decision']:.3f}", f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}")
-        cells = (r["K"], r["N"], r["B"], *times)
+        cells = [r["K"], r["N"], r["B"], f"{r['ms_per_decision']:.3f}", f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
+        cells += [f"{r['ms_per_decision_compiled']:.3f}"] if compiled else []
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -107,6 +125,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default {FULL['warmup']})")
     parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True) (compiles per cell)")
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
 
 
@@ -123,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         reps=args.reps or base["reps"],
         warmup=args.warmup if args.warmup is not None else base["warmup"],
         min_time=args.min_time or base["min_time"],
+        compile=args.compile,
         progress=lambda msg: print(msg, file=sys.stderr, flush=True),
     )
     info = machine_info()

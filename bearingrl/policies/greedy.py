@@ -79,6 +79,9 @@ class GreedyPolicy(TensorDictModuleBase):
         lambdas: ``(l1, l2, l3)``; default: the config's.
         max_branch_elements: at most this many ``env x action x sample x particle`` elements are
             held at once; larger batches are planned in chunks of envs (bounds memory).
+        compile: run the deterministic part of a decision through ``torch.compile`` (random
+            numbers are drawn outside it). Same numbers to float rounding, 2-4x faster on CPU,
+            but the first decision for every new chunk shape compiles (10-30 s).
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` (``RadiolocationEnv(..., emit_state=True)``) and writes
@@ -93,6 +96,7 @@ class GreedyPolicy(TensorDictModuleBase):
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
         max_branch_elements: int = 1 << 20,
+        compile: bool = False,
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -121,6 +125,8 @@ class GreedyPolicy(TensorDictModuleBase):
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.max_branch_elements = int(max_branch_elements)
+        self.compiled = bool(compile)
+        self._plan_chunk = torch.compile(self._expected_rewards, dynamic=False) if compile else self._expected_rewards
         self.generator = torch.Generator(device=self.device)
         self.set_seed(seed)
 
@@ -152,7 +158,7 @@ class GreedyPolicy(TensorDictModuleBase):
         obs_noise = self.sensor.draw_noise((batch, 1, k), gen, device)
         chunk = max(1, self.max_branch_elements // (self.n_actions * k * n))
         parts = [
-            self._expected_rewards(
+            self._plan_chunk(
                 particles[i : i + chunk].permute(2, 0, 1).contiguous(),
                 None if uniform else weights[i : i + chunk],
                 seeker[i : i + chunk],
@@ -258,4 +264,5 @@ class GreedyPolicy(TensorDictModuleBase):
         return tensordict
 
     def __repr__(self) -> str:
-        return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions})"
+        compiled = ", compiled" if self.compiled else ""
+        return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions}{compiled})"

@@ -59,9 +59,13 @@ def histogram(
     _, batch, n = particles.shape
     row, col = bin_index(particles, domain_size_m, bins)
     flat = row.mul_(bins).add_(col)
-    mass = torch.full_like(particles[0], 1.0 / n) if weights is None else weights
+    if weights is None:
+        # Integer counts, then one division: exact sums (float masses of 1/N drift from 1).
+        counts = torch.zeros(batch, bins * bins, dtype=torch.int32, device=particles.device)
+        counts.scatter_add_(1, flat, torch.ones_like(flat, dtype=torch.int32))
+        return counts.to(particles.dtype).div_(n).view(batch, bins, bins)
     hist = torch.zeros(batch, bins * bins, dtype=particles.dtype, device=particles.device)
-    return hist.scatter_add_(1, flat, mass).view(batch, bins, bins)
+    return hist.scatter_add_(1, flat, weights).view(batch, bins, bins)
 
 
 def pool_histogram(hist: torch.Tensor, out_bins: int) -> torch.Tensor:

@@ -216,6 +216,7 @@ _INV = tuple(f32(1.0 / k) for k in range(1, 10))
 _SN0, _SN1, _SN2, _SN3 = f32(1.0), f32(-0.16666650772094727), f32(0.008332036435604095), f32(-0.0001950396253960207)
 _CS0, _CS1, _CS2, _CS3 = f32(1.0), f32(-0.4999985694885254), f32(0.04165502265095711), f32(-0.0013585843844339252)
 _EXP_CUT = f32(-40.0)  # weights below e^-40 relative to the largest are set to 0 (no denormals)
+_RESHIFT = f32(-5.0)  # below this maximum log-weight, exp is redone with the shift
 
 
 @njit(**_INLINE)
@@ -357,8 +358,14 @@ def _measure(sensor, sn, se, h, tn, te, noise, fp):
 
 
 @njit(**_FAST)
-def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw):
-    """Pass A: predict into ``q [4, N]``, log-weights into ``lw``; returns their maximum."""
+def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, wts):
+    """Pass A: predict into ``q [4, N]``, log-weights into ``lw`` and ``exp(lw)`` into ``wts``.
+
+    Every log-weight is at most 0 (log-likelihoods of both sensors are, and carried
+    log-weights are stabilised), so ``exp(lw)`` needs no shift unless the maximum is far
+    below 0, where the caller redoes the exponentials with it (``_pass_exp``).
+    Returns ``(max lw, sum wts, sum wts^2)``.
+    """
     dt, size, qp, qv, c_a, c_b = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
     n = q.shape[1]
     p0, p1, p2, p3 = particles[0, b], particles[1, b], particles[2, b], particles[3, b]
@@ -367,6 +374,8 @@ def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, s
     ch, shh = np.cos(h), np.sin(h)
     front_z = z > _HALF
     best = _FLOOR
+    s1 = _ZERO
+    s2 = _ZERO
     for i in range(n):
         e0, e1, e2, e3 = _normals(i, k0, k1)
         xn = (p0[i] + dt * p2[i]) + qp * e0
@@ -396,12 +405,17 @@ def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, s
         w = max(w, _FLOOR)
         lw[i] = w
         best = _fmax(best, w)
-    return best
+        x = fast_exp(w) if w > _EXP_CUT else _ZERO
+        wts[i] = x
+        s1 += x
+        s2 += x * x
+    return best, s1, s2
 
 
 @njit(**_FAST)
 def _pass_exp(lw, best, w):
-    """Pass B: ``w = exp(lw - best)``; returns ``(sum w, sum w^2)``."""
+    """Pass B (only when ``max lw`` is far below 0): ``w = exp(lw - best)``; returns
+    ``(sum w, sum w^2)``."""
     s1 = _ZERO
     s2 = _ZERO
     for i in range(lw.shape[0]):
@@ -440,15 +454,79 @@ def _inject(i, k0, k1, fp, out, b, j):
 
 
 @njit(**_STRICT)
+def _pass_ancestors(cdf, k0, k1, below, cnt):
+    """Pass D1: stratified resampling without binary search (``filter.stratified_resample_indices``).
+
+    Point ``j`` sits at ``(j + u_j) / N`` of the normalised CDF. ``below[k]`` counts the points
+    below particle ``k``'s scaled CDF ``s_k``: ``floor(s_k) + [u_floor(s_k) < s_k - floor(s_k)]``
+    (vectorised: the uniform is hashed, not gathered; strict arithmetic, so the comparisons
+    are the eager ones). The ancestor of point ``j`` is the number of particles with at most
+    ``j`` points below them: here the histogram ``cnt [2, N + 1]`` of ``below`` (two
+    interleaved copies, so that long runs of one value do not chain every increment through
+    one memory word); ``_pass_gather`` takes its running sum.
+    """
+    n = cdf.shape[0]
+    factor = f32(n) / cdf[n - 1]
+    last = np.int32(n - 1)
+    for k in range(n):
+        scaled = cdf[k] * factor
+        floor_k = min(np.int32(scaled), last)
+        below[k] = floor_k + np.int32(_uniform(floor_k, 4, k0, k1) < scaled - f32(floor_k))
+    half = n // 2
+    for k in range(half):
+        cnt[0, below[2 * k]] += 1
+        cnt[1, below[2 * k + 1]] += 1
+    if n % 2:
+        cnt[0, below[n - 1]] += 1
+
+
+@njit(**_STRICT)
+def _pass_gather(b, cnt, q, out):
+    """Pass D2: ancestors as the running sum of ``cnt`` (clamped to ``N - 1``), gathered:
+    ``out[:, b, j] = q[:, ancestor_j]``. Zeroes ``cnt``."""
+    n = out.shape[2]
+    last = n - 1
+    acc = 0
+    for j in range(n):
+        acc += cnt[0, j] + cnt[1, j]
+        cnt[0, j] = 0
+        cnt[1, j] = 0
+        k = min(acc, last)
+        out[0, b, j] = q[0, k]
+        out[1, b, j] = q[1, k]
+        out[2, b, j] = q[2, k]
+        out[3, b, j] = q[3, k]
+    cnt[0, n] = 0
+    cnt[1, n] = 0
+
+
+@njit(**_STRICT)
+def _inject(i, k0, k1, fp, out, b, j):
+    """Overwrite ``out[:, b, j]`` with a prior draw if particle ``i`` is selected for injection."""
+    if _uniform(i, 5, k0, k1) < fp[11]:
+        size = fp[1]
+        c, s = fast_sincos_2pi(_uniform(i, 8, k0, k1))
+        speed = _uniform(i, 9, k0, k1) * fp[10]
+        out[0, b, j] = _uniform(i, 6, k0, k1) * size
+        out[1, b, j] = _uniform(i, 7, k0, k1) * size
+        out[2, b, j] = speed * c
+        out[3, b, j] = speed * s
+        return True
+    return False
+
+
+@njit(**_STRICT)
 def _pass_ancestors(cdf, k0, k1, below, anc):
     """Pass D1: stratified resampling without binary search (``filter.stratified_resample_indices``).
 
     Point ``j`` sits at ``(j + u_j) / N`` of the normalised CDF. ``below[k]`` counts the points
     below particle ``k``'s scaled CDF ``s_k``: ``floor(s_k) + [u_floor(s_k) < s_k - floor(s_k)]``
     (vectorised: the uniform is hashed, not gathered; strict arithmetic, so the comparisons
-    are the eager ones). The ancestor of
-    point ``j`` is the number of particles with at most ``j`` points below them: a histogram
-    of ``below`` and its running sum, both branch-free.
+    are the eager ones). The ancestor of point ``j`` is the number of particles with at most
+    ``j`` points below them: a histogram of ``below`` (two interleaved copies, so that long
+    runs of one value do not chain every increment through one memory word) and its running
+    sum. ``anc [2, N + 1]`` must be zero on entry and is zero on return; ``below`` holds the
+    ancestors on return.
     """
     n = cdf.shape[0]
     factor = f32(n) / cdf[n - 1]
@@ -457,26 +535,46 @@ def _pass_ancestors(cdf, k0, k1, below, anc):
         scaled = cdf[k] * factor
         floor_k = min(int(scaled), last)
         below[k] = floor_k + (_uniform(floor_k, 4, k0, k1) < scaled - f32(floor_k))
-    anc[:] = 0
-    for k in range(n):
-        c = below[k]
-        if c < n:
-            anc[c] += 1
+    half = n // 2
+    for k in range(half):
+        anc[0, below[2 * k]] += 1
+        anc[1, below[2 * k + 1]] += 1
+    if n % 2:
+        anc[0, below[n - 1]] += 1
     acc = 0
     for j in range(n):
-        acc += anc[j]
-        anc[j] = min(acc, last)
+        acc += anc[0, j] + anc[1, j]
+        below[j] = min(acc, last)
+        anc[0, j] = 0
+        anc[1, j] = 0
+    anc[0, n] = 0
+    anc[1, n] = 0
 
 
 @njit(**_FAST)
 def _pass_gather(b, anc, q, out):
     """Pass D2: ``out[:, b, j] = q[:, anc[j]]``."""
-    for j in range(anc.shape[0]):
+    for j in range(out.shape[2]):
         k = anc[j]
         out[0, b, j] = q[0, k]
         out[1, b, j] = q[1, k]
         out[2, b, j] = q[2, k]
         out[3, b, j] = q[3, k]
+
+
+@njit(**_STRICT)
+def _inject(i, k0, k1, fp, out, b, j):
+    """Overwrite ``out[:, b, j]`` with a prior draw if particle ``i`` is selected for injection."""
+    if _uniform(i, 5, k0, k1) < fp[11]:
+        size = fp[1]
+        c, s = fast_sincos_2pi(_uniform(i, 8, k0, k1))
+        speed = _uniform(i, 9, k0, k1) * fp[10]
+        out[0, b, j] = _uniform(i, 6, k0, k1) * size
+        out[1, b, j] = _uniform(i, 7, k0, k1) * size
+        out[2, b, j] = speed * c
+        out[3, b, j] = speed * s
+        return True
+    return False
 
 
 @njit(**_STRICT)
@@ -487,12 +585,13 @@ def _pass_inject(b, k0, k1, fp, out):
 
 
 @njit(**_FAST)
-def _pass_stats(b, out, sn, se, fp, ip, cell, ocell):
-    """Pass D3: sums of the particles, collision count and histogram cell of each particle
-    (``cell``, ``ocell`` for a separate observation histogram). Returns the five sums."""
+def _pass_stats(b, out, sn, se, fp, ip, cells):
+    """Pass D3: sums of the particles, the collision count, and the histogram cell of every
+    particle (``cells[0]``; ``cells[1]`` for a separate observation histogram)."""
     n = out.shape[2]
-    bins, obins, separate = ip[0], ip[1], ip[2]
+    bins, obins, separate = np.int32(ip[0]), np.int32(ip[1]), ip[2]
     bscale, oscale, d2 = fp[8], fp[9], fp[12]
+    zero = np.int32(0)
     s0 = s1 = s2 = s3 = _ZERO
     hits = 0
     for j in range(n):
@@ -504,43 +603,80 @@ def _pass_stats(b, out, sn, se, fp, ip, cell, ocell):
         dn = a0 - sn
         de = a1 - se
         hits += np.int32(dn * dn + de * de < d2)
-        r = min(max(np.int32(a0 * bscale), np.int32(0)), np.int32(bins - 1))
-        c = min(max(np.int32(a1 * bscale), np.int32(0)), np.int32(bins - 1))
-        cell[j] = r * np.int32(bins) + c
+        r = min(max(np.int32(a0 * bscale), zero), bins - np.int32(1))
+        c = min(max(np.int32(a1 * bscale), zero), bins - np.int32(1))
+        cells[0, j] = r * bins + c
         if separate:
-            r = min(max(np.int32(a0 * oscale), np.int32(0)), np.int32(obins - 1))
-            c = min(max(np.int32(a1 * oscale), np.int32(0)), np.int32(obins - 1))
-            ocell[j] = r * np.int32(obins) + c
+            r = min(max(np.int32(a0 * oscale), zero), obins - np.int32(1))
+            c = min(max(np.int32(a1 * oscale), zero), obins - np.int32(1))
+            cells[1, j] = r * obins + c
     return s0, s1, s2, s3, hits
 
 
 @njit(**_STRICT)
-def _count_cells(cell, counts):
-    """Histogram of ``cell`` into ``counts [4, M]`` (four interleaved copies, so that runs of
-    one cell do not chain every increment through the same memory word); returns nothing."""
-    n = cell.shape[0]
+def _count_cells(cells, row, counts):
+    """Histogram of ``cells[row]`` into ``counts [4, M]`` (four interleaved copies, for the
+    same reason as in ``_pass_ancestors``)."""
+    n = cells.shape[1]
     m = n - n % 4
     for j in range(0, m, 4):
-        counts[0, cell[j]] += 1
-        counts[1, cell[j + 1]] += 1
-        counts[2, cell[j + 2]] += 1
-        counts[3, cell[j + 3]] += 1
+        counts[0, cells[row, j]] += 1
+        counts[1, cells[row, j + 1]] += 1
+        counts[2, cells[row, j + 2]] += 1
+        counts[3, cells[row, j + 3]] += 1
     for j in range(m, n):
-        counts[0, cell[j]] += 1
+        counts[0, cells[row, j]] += 1
+
+
+@njit(**_FAST)
+def _fold_counts(counts, total):
+    """``total = counts.sum(0)`` (zeroing ``counts``); returns ``sum c log c`` over cells."""
+    acc = _ZERO
+    for c in range(counts.shape[1]):
+        v = counts[0, c] + counts[1, c] + counts[2, c] + counts[3, c]
+        counts[0, c] = 0
+        counts[1, c] = 0
+        counts[2, c] = 0
+        counts[3, c] = 0
+        total[c] = v
+        fv = f32(v)
+        acc += fv * fast_log(max(fv, _ONE))  # 0 for empty and single cells
+    return acc
 
 
 @njit(**_STRICT)
-def _fold_counts(counts4, counts):
-    """``counts = counts4.sum(0)``; zeroes ``counts4``."""
-    for c in range(counts.shape[0]):
-        counts[c] = counts4[0, c] + counts4[1, c] + counts4[2, c] + counts4[3, c]
-        counts4[0, c] = counts4[1, c] = counts4[2, c] = counts4[3, c] = 0
+def _pool(total, bins, obins, scale, belief, b):
+    """``belief[b] = scale *`` the ``bins^2`` histogram ``total`` sum-pooled to ``obins^2``."""
+    k = bins // obins
+    for r in range(obins):
+        for c in range(obins):
+            belief[b, r, c] = 0.0
+    for r in range(bins):
+        rr = r // k
+        for cc in range(obins):
+            acc = total[r * bins + cc * k]
+            for c in range(cc * k + 1, cc * k + k):
+                acc += total[r * bins + c]
+            belief[b, rr, cc] += acc * scale
 
 
 @njit(**_STRICT)
-def _weighted_stats(b, out, w, sn, se, fp, ip, hist, ohist):
-    """Weighted statistics of ``out[:, b]`` with normalised weights ``w``: histograms into
-    ``hist`` / ``ohist`` (float64), returns ``(means..., collision mass)``."""
+def _summarise_counts(counts, ocounts, total, separate, bins, obins, inv_n, belief, b):
+    """``sum c log c`` of the ``bins^2`` counts; the ``obins^2`` belief (pooled from them or
+    from ``ocounts``). Zeroes the counts."""
+    acc = _fold_counts(counts, total)
+    if separate:
+        _fold_counts(ocounts, total)
+        _pool(total, obins, obins, inv_n, belief, b)
+    else:
+        _pool(total, bins, obins, inv_n, belief, b)
+    return acc
+
+
+@njit(**_STRICT)
+def _weighted_stats(b, out, w, sn, se, fp, ip, hist):
+    """Statistics of ``out[:, b]`` under normalised weights ``w``: histograms into
+    ``hist[0]`` (and ``hist[1]`` when separate), returns ``(means..., collision mass)``."""
     n = w.shape[0]
     bins, obins, separate = ip[0], ip[1], ip[2]
     bscale, oscale, d2 = fp[8], fp[9], fp[12]
@@ -558,65 +694,92 @@ def _weighted_stats(b, out, w, sn, se, fp, ip, hist, ohist):
             coll += wj
         r = min(max(int(a0 * bscale), 0), bins - 1)
         c = min(max(int(a1 * bscale), 0), bins - 1)
-        hist[r * bins + c] += wj
+        hist[0, r * bins + c] += wj
         if separate:
             r = min(max(int(a0 * oscale), 0), obins - 1)
             c = min(max(int(a1 * oscale), 0), obins - 1)
-            ohist[r * obins + c] += wj
+            hist[1, r * obins + c] += wj
     return s0, s1, s2, s3, coll
 
 
 @njit(**_FAST)
-def _entropy_weighted(hist, inv_log_m):
-    """``H_n`` of a normalised float histogram (vectorised ``p log p``); zeroes ``hist``."""
+def _entropy_weighted(hist, m):
+    """``sum p log p`` over the first ``m`` cells of ``hist`` (vectorised)."""
     acc = _ZERO
-    for c in range(hist.shape[0]):
+    for c in range(m):
         p = f32(hist[c])
         acc += p * fast_log(max(p, _TINY)) if p > _ZERO else _ZERO
-    return min(max(_ONE + acc * inv_log_m, _ZERO), _ONE)
+    return acc
 
 
 @njit(**_STRICT)
-def _pool(counts, scale, bins, obins, belief, b):
-    """Add ``counts * scale`` into ``belief[b]`` (sum-pooling ``bins`` to ``obins``)."""
-    k = bins // obins
-    for r in range(bins):
-        for c in range(bins):
-            v = counts[r * bins + c]
-            if v != 0:
-                belief[b, r // k, c // k] += v * scale
+def _summarise_weighted(hist, separate, bins, obins, belief, b):
+    """The belief from the weighted histogram(s) ``hist``, which are zeroed."""
+    if not separate:
+        k = bins // obins
+        for rr in range(obins):
+            for cc in range(obins):
+                total = 0.0
+                for r in range(rr * k, rr * k + k):
+                    for c in range(cc * k, cc * k + k):
+                        total += hist[0, r * bins + c]
+                belief[b, rr, cc] = total
+    else:
+        for r in range(obins):
+            for c in range(obins):
+                belief[b, r, c] = hist[1, r * obins + c]
+    hist[:] = 0.0
 
 
 @njit(**_STRICT)
-def _unpool(counts, scale, obins, belief, b):
-    for r in range(obins):
-        for c in range(obins):
-            belief[b, r, c] = counts[r * obins + c] * scale
+def _keep_predicted(b, q, lw, best, shift, w, s1, inject, k0, k1, fp, out, logw_out):
+    """ESS above threshold: keep the predicted particles and their stabilised log-weights
+    ``lw - best``; injected particles carry the average weight (eager: ``logsumexp - log N``
+    of the stabilised log-weights). ``w = exp(lw - shift)`` sums to ``s1``. Leaves the
+    normalised weights in ``w``."""
+    n = w.shape[0]
+    mean_w = s1 / n
+    log_mean_w = math.log(mean_w) + shift - best
+    total = 0.0
+    for j in range(n):
+        out[0, b, j] = q[0, j]
+        out[1, b, j] = q[1, j]
+        out[2, b, j] = q[2, j]
+        out[3, b, j] = q[3, j]
+        logw_out[b, j] = lw[j] - best
+        if inject and _inject(j, k0, k1, fp, out, b, j):
+            w[j] = mean_w
+            logw_out[b, j] = log_mean_w
+        total += w[j]
+    scale = f32(1.0 / total)
+    for j in range(n):
+        w[j] = w[j] * scale
 
 
 @njit(**_STRICT)
 def _step_kernel(
-    particles, logw_in, carry, seeker, target, vel, key, fp, ip, clogc,
-    out, logw_out, seeker_out, target_out, z_out, stats, near, belief,
+    particles, logw_in, carry, seeker, target, vel, key_arr, fp, ip,
+    fscratch, iscratch, cells, counts, ocounts, hist,
+    out, logw_out, seeker_out, target_out, z_out, ecm, mean, near, belief,
 ):
-    """The whole step for every env. ``stats [B, 7]``: entropy_norm, tracking error,
-    collision fraction, mean (4). ``logw_out`` is written when ``ess`` is on (``ip[4]``)."""
+    """The whole step for every env.
+
+    Scratch (kept zero where stated, reused across calls): ``fscratch [6, N]`` (predicted
+    particles, log-weights, weights/CDF), ``iscratch [4, max(N + 1, bins^2)]`` int32 (below;
+    two rows of counts, zero; a histogram), ``cells [2, N]``, ``counts [4, bins^2]`` and ``ocounts [4, obins^2]`` (zero),
+    ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
+    collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[4]`` (ESS) is set.
+    """
     n_env = particles.shape[1]
     n = particles.shape[2]
     bins, obins, separate, sensor, ess, inject = ip[0], ip[1], ip[2], ip[3], ip[4], ip[5]
-    q = np.empty((4, n), dtype=np.float32)
-    lw = np.empty(n, dtype=np.float32)
-    w = np.empty(n, dtype=np.float32)
-    below = np.empty(n, dtype=np.int64)
-    anc = np.empty(n + 1, dtype=np.int64)
-    cell = np.empty(n, dtype=np.int32)
-    ocell = np.empty(n if separate else 1, dtype=np.int32)
-    counts4 = np.zeros((4, bins * bins), dtype=np.int64)
-    ocounts4 = np.zeros((4, obins * obins if separate else 1), dtype=np.int64)
-    counts = np.zeros(bins * bins, dtype=np.int64)
-    ocounts = np.zeros(obins * obins if separate else 1, dtype=np.int64)
-    hist = np.zeros(bins * bins if ess else 1, dtype=np.float64)
-    ohist = np.zeros(obins * obins if (ess and separate) else 1, dtype=np.float64)
+    key = np.uint64(key_arr[0])
+    q = fscratch[0:4]
+    lw = fscratch[4]
+    w = fscratch[5]
+    below = iscratch[0]
+    cnt = iscratch[1:3]
+    total = iscratch[3]
     inv_n = 1.0 / n
     log_n = math.log(n)
     inv_log_m = fp[13]
@@ -630,75 +793,38 @@ def _step_kernel(
         z_out[b] = z
         dtn, dte = tn - sn, te - se
         near[b] = dtn * dtn + dte * dte < fp[12]
-        best = _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw)
-        s1, s2 = _pass_exp(lw, best, w)
-        redo = True
-        if ess:
-            redo = s1 * s1 / s2 < fp[14]  # ESS = (sum w)^2 / sum w^2
-        for c in range(obins):
-            for d in range(obins):
-                belief[b, c, d] = 0.0
-        if redo:
+        best, s1, s2 = _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, w)
+        shift = _ZERO
+        if best < _RESHIFT:
+            s1, s2 = _pass_exp(lw, best, w)
+            shift = best
+        if not ess or s1 * s1 / s2 < fp[14]:  # ESS = (sum w)^2 / sum w^2
             _pass_cumsum(w)
-            _pass_ancestors(w, k0, k1, below, anc)
-            _pass_gather(b, anc, q, out)
+            _pass_ancestors(w, k0, k1, below, cnt)
+            _pass_gather(b, cnt, q, out)
             if inject:
                 _pass_inject(b, k0, k1, fp, out)
-            m0, m1, m2, m3, hits = _pass_stats(b, out, sn, se, fp, ip, cell, ocell)
-            _count_cells(cell, counts4)
-            _fold_counts(counts4, counts)
+            m0, m1, m2, m3, hits = _pass_stats(b, out, sn, se, fp, ip, cells)
+            _count_cells(cells, 0, counts)
             if separate:
-                _count_cells(ocell, ocounts4)
-                _fold_counts(ocounts4, ocounts)
-            acc = 0.0
-            for c in range(bins * bins):
-                acc += clogc[counts[c]]
-            stats[b, 0] = min(max(1.0 - (log_n - acc * inv_n) * inv_log_m, 0.0), 1.0)
-            stats[b, 2] = hits * inv_n
-            if separate:
-                _unpool(ocounts, inv_n, obins, belief, b)
-                ocounts[:] = 0
-            else:
-                _pool(counts, inv_n, bins, obins, belief, b)
-            counts[:] = 0
+                _count_cells(cells, 1, ocounts)
+            acc = _summarise_counts(counts, ocounts, total, separate, bins, obins, inv_n, belief, b)
+            ecm[0, b] = min(max(1.0 - (log_n - acc * inv_n) * inv_log_m, 0.0), 1.0)
+            ecm[2, b] = hits * inv_n
+            m0, m1, m2, m3 = m0 * inv_n, m1 * inv_n, m2 * inv_n, m3 * inv_n
             if ess:
                 logw_out[b, :] = 0.0
         else:
-            # Keep the predicted particles and their weights; injected particles carry the
-            # average weight S / N (eager: logsumexp(logw) - log N with max(logw) = 0).
-            total = 0.0
-            mean_w = s1 / n
-            log_mean_w = math.log(mean_w)
-            for j in range(n):
-                out[0, b, j] = q[0, j]
-                out[1, b, j] = q[1, j]
-                out[2, b, j] = q[2, j]
-                out[3, b, j] = q[3, j]
-                logw_out[b, j] = lw[j] - best
-                if inject and _inject(j, k0, k1, fp, out, b, j):
-                    w[j] = mean_w
-                    logw_out[b, j] = log_mean_w
-                total += w[j]
-            scale = 1.0 / total
-            for j in range(n):
-                w[j] = w[j] * scale
-            m0, m1, m2, m3, coll = _weighted_stats(b, out, w, sn, se, fp, ip, hist, ohist)
-            stats[b, 0] = _entropy_weighted(hist, inv_log_m)
-            stats[b, 2] = coll
-            if separate:
-                _unpool(ohist, 1.0, obins, belief, b)
-                ohist[:] = 0.0
-            else:
-                _pool(hist, 1.0, bins, obins, belief, b)
-            hist[:] = 0.0
-            inv_n_w = 1.0
-            m0, m1, m2, m3 = m0 * inv_n_w, m1 * inv_n_w, m2 * inv_n_w, m3 * inv_n_w
-        if redo:
-            m0, m1, m2, m3 = m0 * inv_n, m1 * inv_n, m2 * inv_n, m3 * inv_n
-        stats[b, 3], stats[b, 4], stats[b, 5], stats[b, 6] = m0, m1, m2, m3
-        en = f32(stats[b, 3]) - tn
-        ee = f32(stats[b, 4]) - te
-        stats[b, 1] = np.sqrt(en * en + ee * ee)
+            _keep_predicted(b, q, lw, best, shift, w, s1, inject, k0, k1, fp, out, logw_out)
+            m0, m1, m2, m3, coll = _weighted_stats(b, out, w, sn, se, fp, ip, hist)
+            plogp = _entropy_weighted(hist[0], bins * bins)
+            ecm[0, b] = min(max(1.0 + plogp * inv_log_m, 0.0), 1.0)
+            ecm[2, b] = coll
+            _summarise_weighted(hist, separate, bins, obins, belief, b)
+        mean[b, 0], mean[b, 1], mean[b, 2], mean[b, 3] = m0, m1, m2, m3
+        en = mean[b, 0] - tn
+        ee = mean[b, 1] - te
+        ecm[1, b] = np.sqrt(en * en + ee * ee)
 
 
 @njit(**_FAST)
@@ -726,8 +852,8 @@ def _noise_kernel(key, n, sensor, process, resample, inject, obs):
 
 
 def draw_step_key(generator: torch.Generator | None) -> int:
-    """One 63-bit step key from ``generator`` (the only draw the fused step makes)."""
-    return int(torch.randint(0, 2**63 - 1, (1,), generator=generator, dtype=torch.int64).item())
+    """One 63-bit step key from ``generator``, drawn as ``FusedStep`` draws it."""
+    return int(torch.empty(1, dtype=torch.int64).random_(generator=generator).item())
 
 
 def _sensor_code(sensor) -> int | None:
@@ -762,16 +888,33 @@ def materialise_noise(key: int, batch: int, params, sensor) -> StepNoise:
     return StepNoise(obs, FilterNoise(process, resample, inject if with_inject else None))
 
 
-def _clogc_table(n: int) -> np.ndarray:
-    c = np.arange(n + 1, dtype=np.float64)
-    return c * np.log(np.maximum(c, 1.0))
+_NP = "_fused_numpy"  # attribute under which a tensor made here keeps its numpy view
+
+
+def _as_numpy(t: torch.Tensor) -> np.ndarray:
+    """The numpy view of a CPU tensor (cached on tensors this module created: ``.numpy()``
+    costs several microseconds per call on this torch build)."""
+    view = getattr(t, _NP, None)
+    if view is not None:
+        return view
+    if t.dtype != torch.float32:
+        t = t.to(torch.float32)
+    return t.detach().numpy()
+
+
+def _tensor(a: np.ndarray) -> torch.Tensor:
+    t = torch.from_numpy(a)
+    setattr(t, _NP, a)
+    return t
 
 
 class FusedStep:
     """The fused ``step_and_summarise`` for one ``SimParams`` and sensor (CPU, float32).
 
-    ``__call__(state, velocity_ne, key)`` returns ``(SimState, z, BeliefSummary)`` like
-    ``simulator.step_and_summarise`` given ``materialise_noise(key, ...)``.
+    ``__call__(state, velocity_ne, generator)`` draws one step key from ``generator`` and
+    returns ``(SimState, z, BeliefSummary)``, equal (to float tolerance) to the eager
+    ``step_and_summarise`` fed ``materialise_noise(key, ...)``. ``step_with_key`` takes the
+    key directly. Owns scratch buffers: one instance serves one thread at a time.
     """
 
     def __init__(self, params, sensor):
@@ -783,50 +926,66 @@ class FusedStep:
             c_a, c_b, c_m = sensor._half_inv_var, 0.0, sensor.sigma_rad
         else:
             c_a, c_b, c_m = sensor._log_right, sensor._log_wrong, sensor.p_correct
-        separate = params.bins % params.obs_bins != 0
+        n, bins, obins = fp.n_particles, params.bins, params.obs_bins
+        separate = bins % obins != 0
         self.params = params
-        self.n = fp.n_particles
+        self.n = n
         self.ess = fp.ess_fraction is not None
         self.fp = np.array(
             [
                 fp.dt_s, fp.domain_size_m, fp.pos_noise_m, fp.vel_noise_mps, c_a, c_b, c_m,
                 -1.0 if params.max_turn_rad is None else params.max_turn_rad,
-                params.bins / fp.domain_size_m, params.obs_bins / fp.domain_size_m, fp.speed_max_mps,
-                fp.inject_fraction, params.safe_distance_m**2, 1.0 / math.log(params.bins**2),
-                (fp.ess_fraction or 0.0) * fp.n_particles,
+                bins / fp.domain_size_m, obins / fp.domain_size_m, fp.speed_max_mps,
+                fp.inject_fraction, params.safe_distance_m**2, 1.0 / math.log(bins**2),
+                (fp.ess_fraction or 0.0) * n,
             ],
             dtype=np.float32,
         )
-        self.ip = np.array(
-            [params.bins, params.obs_bins, separate, code, self.ess, fp.inject_fraction > 0.0], dtype=np.int64
-        )
-        self.clogc = _clogc_table(self.n)
+        self.ip = np.array([bins, obins, separate, code, self.ess, fp.inject_fraction > 0.0], dtype=np.int64)
+        self._fscratch = np.empty((6, n), dtype=np.float32)
+        self._iscratch = np.zeros((4, max(n + 1, bins * bins)), dtype=np.int32)
+        self._cells = np.empty((2, n), dtype=np.int32)
+        self._counts = np.zeros((4, bins * bins), dtype=np.int32)
+        self._ocounts = np.zeros((4, obins * obins if separate else 1), dtype=np.int32)
+        self._hist = np.zeros((2, max(bins * bins, obins * obins) if self.ess else 1), dtype=np.float64)
         self._dummy = np.zeros((1, 1), dtype=np.float32)
+        self._key = torch.empty(1, dtype=torch.int64)
+        self._key_np = self._key.numpy()
 
-    def __call__(self, state, velocity_ne: torch.Tensor, key: int):
-        particles = state.particles.contiguous()
-        batch = particles.shape[1]
+    def __call__(self, state, velocity_ne: torch.Tensor, generator: torch.Generator | None):
+        self._key.random_(generator=generator)
+        return self._run(state, velocity_ne, self._key_np)
+
+    def step_with_key(self, state, velocity_ne: torch.Tensor, key: int):
+        """The step with an explicit key (as ``materialise_noise`` takes it)."""
+        return self._run(state, velocity_ne, np.array([key], dtype=np.int64))
+
+    def _run(self, state, velocity_ne, key_np):
+        particles = _as_numpy(state.particles)
+        batch, n = particles.shape[1], particles.shape[2]
+        if n != self.n:
+            raise ValueError(f"FusedStep was built for {self.n} particles, got {n}")
         obins = self.params.obs_bins
-        out = torch.empty_like(particles)
-        seeker = torch.empty(batch, 3)
-        target = torch.empty(batch, 4)
-        z = torch.empty(batch)
-        stats = torch.empty(batch, 7)
-        near = torch.empty(batch, dtype=torch.bool)
-        belief = torch.empty(batch, obins, obins)
+        out = np.empty((4, batch, n), dtype=np.float32)
+        seeker = np.empty((batch, 3), dtype=np.float32)
+        target = np.empty((batch, 4), dtype=np.float32)
+        z = np.empty(batch, dtype=np.float32)
+        ecm = np.empty((3, batch), dtype=np.float32)
+        mean = np.empty((batch, 4), dtype=np.float32)
+        near = np.empty(batch, dtype=np.bool_)
+        belief = np.empty((batch, obins, obins), dtype=np.float32)
         carry = state.logw is not None
-        logw_in = state.logw.contiguous().numpy() if carry else self._dummy
-        logw = torch.empty(batch, self.n) if self.ess else None
+        logw = np.empty((batch, n), dtype=np.float32) if self.ess else self._dummy
         _step_kernel(
-            particles.numpy(), logw_in, carry,
-            state.seeker.contiguous().numpy(), state.target.contiguous().numpy(),
-            velocity_ne.to(torch.float32).contiguous().numpy(), np.uint64(key),
-            self.fp, self.ip, self.clogc,
-            out.numpy(), self._dummy if logw is None else logw.numpy(),
-            seeker.numpy(), target.numpy(), z.numpy(), stats.numpy(), near.numpy(), belief.numpy(),
+            particles, _as_numpy(state.logw) if carry else self._dummy, carry,
+            _as_numpy(state.seeker), _as_numpy(state.target), _as_numpy(velocity_ne), key_np,
+            self.fp, self.ip,
+            self._fscratch, self._iscratch, self._cells, self._counts, self._ocounts, self._hist,
+            out, logw, seeker, target, z, ecm, mean, near, belief,
         )
         summary = BeliefSummary(
-            entropy_norm=stats[:, 0], tracking_error_m=stats[:, 1], collision_fraction=stats[:, 2],
-            near_collision=near, mean=stats[:, 3:7], belief=belief,
+            entropy_norm=_tensor(ecm[0]), tracking_error_m=_tensor(ecm[1]), collision_fraction=_tensor(ecm[2]),
+            near_collision=torch.from_numpy(near), mean=_tensor(mean), belief=_tensor(belief),
         )
-        return SimState(seeker, target, out, logw), z, summary
+        new_state = SimState(_tensor(seeker), _tensor(target), _tensor(out), _tensor(logw) if self.ess else None)
+        return new_state, _tensor(z), summary

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass, replace
 
 import torch
@@ -148,7 +149,7 @@ def step_and_summarise(
     return new_state, z, summarise(new_state, params)
 
 
-BACKENDS = ("eager", "compiled")
+BACKENDS = ("eager", "compiled", "fused")
 
 
 class Simulator:
@@ -159,6 +160,10 @@ class Simulator:
     the step and the summary; random numbers are drawn outside the graph, where torch's
     generator is several times faster on CPU). It compiles once per batch shape on first use
     (seconds; inductor caches the result on disk for later processes).
+    ``backend="fused"`` runs one numba kernel per step (``bearingrl.sim.fused``; CPU only,
+    random numbers from a counter-based generator keyed by one draw from ``generator``).
+    Where it cannot run (numba missing, a CUDA device, a sensor it does not know) it warns
+    once and falls back to ``"compiled"``.
     """
 
     def __init__(self, params: SimParams, sensor: Sensor, backend: str = "eager"):
@@ -168,6 +173,7 @@ class Simulator:
         self.sensor = sensor
         self.backend = backend
         self._compiled = None
+        self._fused = None  # FusedStep, or the reason it cannot run (str)
 
     def draw_noise(self, batch: int, generator: torch.Generator | None, device) -> StepNoise:
         obs = self.sensor.draw_noise((batch,), generator, device)
@@ -199,6 +205,10 @@ class Simulator:
         self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
     ) -> tuple[SimState, torch.Tensor, BeliefSummary]:
         """One step and the summary of the new state, on the configured backend."""
+        if self.backend == "fused":
+            fused = self._fused_step(state.particles.device)
+            if fused is not None:
+                return fused(state, velocity_ne, generator)
         noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
         if self.backend == "eager":
             return step_and_summarise(state, velocity_ne, noise, self.params, self.sensor)
@@ -209,6 +219,26 @@ class Simulator:
                 dynamic=False,
             )
         return self._compiled(state, velocity_ne, noise)
+
+    def _fused_step(self, device):
+        """The fused kernel, or ``None`` (warning once) where it cannot run on ``device``."""
+        if self._fused is None:
+            try:
+                from bearingrl.sim import fused
+            except ImportError as err:
+                self._fused = f"numba is not importable ({err})"
+            else:
+                reason = fused.unsupported_reason(self.params, self.sensor, "cpu")
+                self._fused = reason if reason is not None else fused.FusedStep(self.params, self.sensor)
+        reason = self._fused if isinstance(self._fused, str) else None
+        if reason is None and torch.device(device).type != "cpu":
+            reason = f"the fused kernels are CPU-only (numba), got device {device}"
+        if reason is None:
+            return self._fused
+        if not getattr(self, "_fused_warned", False):
+            warnings.warn(f"backend='fused' falls back to 'compiled': {reason}", RuntimeWarning, stacklevel=3)
+            self._fused_warned = True
+        return None
 
     def summarise(self, state: SimState) -> BeliefSummary:
         """Belief summaries and metrics of ``state``."""

@@ -184,6 +184,9 @@ class TrainConfig:
             _fail("TrainConfig.name", "null or a non-empty name without '/'", self.name)
         if self.buffer.batch_size > self.buffer.size:
             _fail("BufferConfig.batch_size", f"at most buffer.size={self.buffer.size}", self.buffer.batch_size)
+        b = self.task.num_envs
+        if self.collector.frames_per_batch % b:
+            _fail("CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", self.collector.frames_per_batch)
 
 
 @dataclass

@@ -37,7 +37,7 @@ def evaluate_policy(policy, env, seed: int, episodes: int, max_steps: int, burn_
     env.set_seed(seed)
     rollouts = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        if env.batch_size.numel() > 1 or len(env.batch_size) == 1:
+        if len(env.batch_size) >= 1:
             rollouts.append(env.rollout(max_steps, policy, break_when_any_done=False, auto_cast_to_device=True))
         else:
             for _ in range(episodes):

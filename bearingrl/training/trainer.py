@@ -95,6 +95,7 @@ class OffPolicyTrainer:
         self.counters = Counters(next_eval=cfg.eval.interval_frames, next_checkpoint=cfg.checkpoint.interval_frames)
         self._buffer_keys = self._transition_keys()
         self._iterator = None
+        self._saved_at: int | None = None
         self.resumed_exactly = False
         if state is not None:
             self._restore(state)
@@ -158,7 +159,8 @@ class OffPolicyTrainer:
             if finished:
                 if not self.counters.last_eval or self.counters.last_eval.get("frames") != self.frames:
                     self.logger.log(self.evaluate(), step=self.frames)
-                self.save_checkpoint()
+                if self._saved_at != self.frames:
+                    self.save_checkpoint()
         finally:
             if bar is not None:
                 bar.close()
@@ -239,6 +241,7 @@ class OffPolicyTrainer:
         }
         ckpt.atomic_save(payload, path)
         ckpt.prune_checkpoints(self.run_dir, self.cfg.checkpoint.keep)
+        self._saved_at = self.frames
         return path
 
     def _restore(self, state: dict[str, Any]) -> None:
