@@ -122,7 +122,7 @@ def test_median_interval_uses_binomial_ranks():
 
 def test_packaged_eval_set_is_the_default_world():
     s = load_eval_set("v1")
-    assert (s.episodes, s.burn_in_steps, s.env) == (100, 20, EnvConfig())
+    assert (s.episodes, s.burn_in_steps, s.env) == (100, 20, EnvConfig(backend="eager"))
     seeds = chunk_seeds(s.seed, 5, 2)
     assert [b for _, b in seeds] == [2, 2, 1] and len({sd for sd, _ in seeds}) == 3
     with pytest.raises(ValueError, match="packaged sets"):

@@ -104,7 +104,8 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
 
 def format_table(rows: list[dict]) -> str:
     lines = [
-        "| B | N | backend | first call (s) | bare step (ms) | env-steps/s | M particle-updates/s | vs eager | TorchRL env step (ms) | wrapper overhead |",
+        "| B | N | backend | first call (s) | bare step (ms) | env-steps/s | M particle-updates/s | vs eager "
+        "| TorchRL env step (ms) | wrapper overhead |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
@@ -129,13 +130,16 @@ def check_targets(rows: list[dict]) -> list[str]:
         key = (r["B"], r["N"])
         if r["B"] >= 16 and r["N"] in (2000, 5000):
             ok = r["mpu_s"] >= 30.0
-            out.append(f"B={r['B']} N={r['N']}: {r['mpu_s']:.1f} M p-u/s (target >= 30): {'met' if ok else 'NOT met'}")
+            verdict = "met" if ok else "NOT met"
+            out.append(f"B={r['B']} N={r['N']}: {r['mpu_s']:.1f} M p-u/s (target >= 30): {verdict}")
             if key in eager:
                 ratio = eager[key]["step_ms"] / r["step_ms"]
-                out.append(f"B={r['B']} N={r['N']}: {ratio:.2f}x eager (target >= 3x): {'met' if ratio >= 3 else 'NOT met'}")
+                verdict = "met" if ratio >= 3 else "NOT met"
+                out.append(f"B={r['B']} N={r['N']}: {ratio:.2f}x eager (target >= 3x): {verdict}")
         if key == (1, 2000):
             ok = r["env_steps_s"] >= 6000
-            out.append(f"B=1 N=2000: {r['env_steps_s']:,.0f} env-steps/s (target >= 6,000): {'met' if ok else 'NOT met'}")
+            verdict = "met" if ok else "NOT met"
+            out.append(f"B=1 N=2000: {r['env_steps_s']:,.0f} env-steps/s (target >= 6,000): {verdict}")
         if key == (64, 2000):
             ok = r["wrapper_overhead"] <= 0.30
             out.append(

@@ -63,14 +63,15 @@ def make_cell(
     return decide, env_step, decide_compiled
 
 
-def _time(fn: Callable[[], None], min_time: float) -> float:
-    calls, start = 0, time.perf_counter()
+def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
+    """Mean wall and process-CPU seconds per call over at least ``min_time`` seconds."""
+    calls, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while True:
         fn()
         calls += 1
         elapsed = time.perf_counter() - start
         if elapsed >= min_time:
-            return elapsed / calls
+            return elapsed / calls, (time.process_time() - cpu_start) / calls
 
 
 def run_benchmark(
@@ -88,20 +89,25 @@ def run_benchmark(
                 out.append(_time(fn, min_time))
         if progress:
             progress(f"repetition {rep + 1}/{reps} done")
+    def median(pairs, i):
+        return statistics.median(p[i] for p in pairs)
+
     rows = []
     for (k, n, b), measured in times.items():
-        d, s = statistics.median(measured[0]), statistics.median(measured[1])
-        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "ms_per_env_step": 1e3 * s, "ratio": d / s}
+        d, s = median(measured[0], 0), median(measured[1], 0)
+        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "cpu_ms_per_decision": 1e3 * median(measured[0], 1)}
+        row.update(ms_per_env_step=1e3 * s, ratio=d / s)
         if compile:
-            row["ms_per_decision_compiled"] = 1e3 * statistics.median(measured[2])
+            row["ms_per_decision_compiled"] = 1e3 * median(measured[2], 0)
+            row["cpu_ms_per_decision_compiled"] = 1e3 * median(measured[2], 1)
         rows.append(row)
     return rows
 
 
 def markdown(rows: list[dict], info: dict[str, str]) -> str:
     compiled = bool(rows) and "ms_per_decision_compiled" in rows[0]
-    header = ["K", "N", "B", "ms / decision", "ms / env step", "decision / env step"]
-    header += ["ms / decision, compiled"] if compiled else []
+    header = ["K", "N", "B", "ms / decision", "CPU ms / decision", "ms / env step", "decision / env step"]
+    header += ["ms / decision, compiled", "CPU ms / decision, compiled"] if compiled else []
     lines = [
         f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
         f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
@@ -110,8 +116,10 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
         "|" + "---|" * len(header),
     ]
     for r in rows:
-        cells = [r["K"], r["N"], r["B"], f"{r['ms_per_decision']:.3f}", f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
-        cells += [f"{r['ms_per_decision_compiled']:.3f}"] if compiled else []
+        cells = [r["K"], r["N"], r["B"], f"{r['ms_per_decision']:.3f}", f"{r['cpu_ms_per_decision']:.3f}"]
+        cells += [f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
+        if compiled:
+            cells += [f"{r['ms_per_decision_compiled']:.3f}", f"{r['cpu_ms_per_decision_compiled']:.3f}"]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -125,7 +133,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default {FULL['warmup']})")
     parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True) (compiles per cell)")
+    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True)")
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
 
 

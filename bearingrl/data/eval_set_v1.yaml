@@ -15,4 +15,7 @@ episodes: 100
 chunk_size: 50
 burn_in_steps: 20
 confidence_threshold: 0.5
-env: {}  # EnvConfig fields; {} = the defaults
+# EnvConfig fields (the rest are the defaults). The backend is pinned: other backends draw
+# their noise differently, so they would give other episodes.
+env:
+  backend: eager

@@ -27,7 +27,8 @@ How one decision is made, from the current particles and weights (``("state", ..
    as the env does, would only add noise to them.
 5. **Score** each branch:
 
-   - ``H_n``: the weighted ``bins x bins`` histogram and ``sim.belief.entropy_norm``;
+   - ``H_n``: of the weighted ``bins x bins`` histogram (binned by ``sim.belief.bin_index``;
+     the formula of ``sim.belief.entropy_norm``, evaluated faster, tested equal);
    - ``C``: one minus the posterior mass within ``d`` of the moved seeker;
    - ``E_n``, the tracking term. In the env it is **privileged** (it uses the true target);
      the planner does not know the target, so it uses the *posterior expected* tracking term

@@ -42,9 +42,9 @@ import os
 
 import numpy as np
 import torch
+from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
-from llvmlite import ir
 
 from bearingrl.sim.filter import FilterNoise
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
@@ -359,14 +359,14 @@ def _measure(sensor, sn, se, h, tn, te, noise, fp):
 
 @njit(**_FAST)
 def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, wts):
-    """Pass A: predict into ``q [4, N]``, log-weights into ``lw`` and ``exp(lw)`` into ``wts``.
-
-    Every log-weight is at most 0 (log-likelihoods of both sensors are, and carried
-    log-weights are stabilised), so ``exp(lw)`` needs no shift unless the maximum is far
-    below 0, where the caller redoes the exponentials with it (``_pass_exp``).
+    """Pass A: predict into ``q [4, N]``, log-weights into ``lw`` and ``exp(lw - bound)`` into
+    ``wts``, where ``bound = fp[16]`` is the sensor's largest log-likelihood (0 for the
+    bearing, ``log p_correct`` for front_back; carried log-weights are stabilised to at most
+    0). So no second pass is needed for the shift unless the maximum is far below the bound,
+    where the caller redoes the exponentials with it (``_pass_exp``).
     Returns ``(max lw, sum wts, sum wts^2)``.
     """
-    dt, size, qp, qv, c_a, c_b = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    dt, size, qp, qv, c_a, c_b, bound = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[16]
     n = q.shape[1]
     p0, p1, p2, p3 = particles[0, b], particles[1, b], particles[2, b], particles[3, b]
     absolute = z + h
@@ -405,7 +405,8 @@ def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, s
         w = max(w, _FLOOR)
         lw[i] = w
         best = _fmax(best, w)
-        x = fast_exp(w) if w > _EXP_CUT else _ZERO
+        d = w - bound
+        x = fast_exp(d) if d > _EXP_CUT else _ZERO
         wts[i] = x
         s1 += x
         s2 += x * x
@@ -436,21 +437,6 @@ def _pass_cumsum(w):
     for i in range(w.shape[0]):
         acc += w[i]
         w[i] = acc
-
-
-@njit(**_STRICT)
-def _inject(i, k0, k1, fp, out, b, j):
-    """Overwrite ``out[:, b, j]`` with a prior draw if particle ``i`` is selected for injection."""
-    if _uniform(i, 5, k0, k1) < fp[11]:
-        size = fp[1]
-        c, s = fast_sincos_2pi(_uniform(i, 8, k0, k1))
-        speed = _uniform(i, 9, k0, k1) * fp[10]
-        out[0, b, j] = _uniform(i, 6, k0, k1) * size
-        out[1, b, j] = _uniform(i, 7, k0, k1) * size
-        out[2, b, j] = speed * c
-        out[3, b, j] = speed * s
-        return True
-    return False
 
 
 @njit(**_STRICT)
@@ -516,68 +502,6 @@ def _inject(i, k0, k1, fp, out, b, j):
 
 
 @njit(**_STRICT)
-def _pass_ancestors(cdf, k0, k1, below, anc):
-    """Pass D1: stratified resampling without binary search (``filter.stratified_resample_indices``).
-
-    Point ``j`` sits at ``(j + u_j) / N`` of the normalised CDF. ``below[k]`` counts the points
-    below particle ``k``'s scaled CDF ``s_k``: ``floor(s_k) + [u_floor(s_k) < s_k - floor(s_k)]``
-    (vectorised: the uniform is hashed, not gathered; strict arithmetic, so the comparisons
-    are the eager ones). The ancestor of point ``j`` is the number of particles with at most
-    ``j`` points below them: a histogram of ``below`` (two interleaved copies, so that long
-    runs of one value do not chain every increment through one memory word) and its running
-    sum. ``anc [2, N + 1]`` must be zero on entry and is zero on return; ``below`` holds the
-    ancestors on return.
-    """
-    n = cdf.shape[0]
-    factor = f32(n) / cdf[n - 1]
-    last = n - 1
-    for k in range(n):
-        scaled = cdf[k] * factor
-        floor_k = min(int(scaled), last)
-        below[k] = floor_k + (_uniform(floor_k, 4, k0, k1) < scaled - f32(floor_k))
-    half = n // 2
-    for k in range(half):
-        anc[0, below[2 * k]] += 1
-        anc[1, below[2 * k + 1]] += 1
-    if n % 2:
-        anc[0, below[n - 1]] += 1
-    acc = 0
-    for j in range(n):
-        acc += anc[0, j] + anc[1, j]
-        below[j] = min(acc, last)
-        anc[0, j] = 0
-        anc[1, j] = 0
-    anc[0, n] = 0
-    anc[1, n] = 0
-
-
-@njit(**_FAST)
-def _pass_gather(b, anc, q, out):
-    """Pass D2: ``out[:, b, j] = q[:, anc[j]]``."""
-    for j in range(out.shape[2]):
-        k = anc[j]
-        out[0, b, j] = q[0, k]
-        out[1, b, j] = q[1, k]
-        out[2, b, j] = q[2, k]
-        out[3, b, j] = q[3, k]
-
-
-@njit(**_STRICT)
-def _inject(i, k0, k1, fp, out, b, j):
-    """Overwrite ``out[:, b, j]`` with a prior draw if particle ``i`` is selected for injection."""
-    if _uniform(i, 5, k0, k1) < fp[11]:
-        size = fp[1]
-        c, s = fast_sincos_2pi(_uniform(i, 8, k0, k1))
-        speed = _uniform(i, 9, k0, k1) * fp[10]
-        out[0, b, j] = _uniform(i, 6, k0, k1) * size
-        out[1, b, j] = _uniform(i, 7, k0, k1) * size
-        out[2, b, j] = speed * c
-        out[3, b, j] = speed * s
-        return True
-    return False
-
-
-@njit(**_STRICT)
 def _pass_inject(b, k0, k1, fp, out):
     """Replace the particles selected by stream 5 with prior draws (streams 6..9)."""
     for j in range(out.shape[2]):
@@ -586,11 +510,12 @@ def _pass_inject(b, k0, k1, fp, out):
 
 @njit(**_FAST)
 def _pass_stats(b, out, sn, se, fp, ip, cells):
-    """Pass D3: sums of the particles, the collision count, and the histogram cell of every
-    particle (``cells[0]``; ``cells[1]`` for a separate observation histogram)."""
+    """Pass D3: sums of the particles, the collision count, and the histogram cells of every
+    particle: ``cells[0]`` in the ``bins^2`` grid, ``cells[1]`` in the ``obins^2`` one (the
+    pooled cell ``(row // k, col // k)``, or its own binning when ``bins % obins != 0``)."""
     n = out.shape[2]
     bins, obins, separate = np.int32(ip[0]), np.int32(ip[1]), ip[2]
-    bscale, oscale, d2 = fp[8], fp[9], fp[12]
+    bscale, oscale, d2, inv_k = fp[8], fp[9], fp[12], fp[15]
     zero = np.int32(0)
     s0 = s1 = s2 = s3 = _ZERO
     hits = 0
@@ -609,68 +534,52 @@ def _pass_stats(b, out, sn, se, fp, ip, cells):
         if separate:
             r = min(max(np.int32(a0 * oscale), zero), obins - np.int32(1))
             c = min(max(np.int32(a1 * oscale), zero), obins - np.int32(1))
-            cells[1, j] = r * obins + c
+        else:
+            # floor((r + 1/2) / k) = r // k exactly, without an integer division
+            r = np.int32((f32(r) + _HALF) * inv_k)
+            c = np.int32((f32(c) + _HALF) * inv_k)
+        cells[1, j] = r * obins + c
     return s0, s1, s2, s3, hits
 
 
 @njit(**_STRICT)
-def _count_cells(cells, row, counts):
-    """Histogram of ``cells[row]`` into ``counts [4, M]`` (four interleaved copies, for the
-    same reason as in ``_pass_ancestors``)."""
+def _count_cells(cells, counts, ocounts):
+    """Histograms of ``cells[0]`` and ``cells[1]`` added into ``counts [2, M]`` and
+    ``ocounts [2, Mo]``: even and odd particles into separate rows, because copies of one
+    ancestor sit side by side and would otherwise chain every increment through one word."""
     n = cells.shape[1]
-    m = n - n % 4
-    for j in range(0, m, 4):
-        counts[0, cells[row, j]] += 1
-        counts[1, cells[row, j + 1]] += 1
-        counts[2, cells[row, j + 2]] += 1
-        counts[3, cells[row, j + 3]] += 1
-    for j in range(m, n):
-        counts[0, cells[row, j]] += 1
+    for j in range(0, n - 1, 2):
+        counts[0, cells[0, j]] += 1
+        ocounts[0, cells[1, j]] += 1
+        counts[1, cells[0, j + 1]] += 1
+        ocounts[1, cells[1, j + 1]] += 1
+    if n % 2:
+        counts[0, cells[0, n - 1]] += 1
+        ocounts[0, cells[1, n - 1]] += 1
 
 
 @njit(**_FAST)
-def _fold_counts(counts, total):
-    """``total = counts.sum(0)`` (zeroing ``counts``); returns ``sum c log c`` over cells."""
+def _entropy_counts(counts):
+    """``sum c log c`` over the cells of ``counts [2, M]`` (vectorised); zeroes ``counts``."""
     acc = _ZERO
     for c in range(counts.shape[1]):
-        v = counts[0, c] + counts[1, c] + counts[2, c] + counts[3, c]
+        fv = f32(counts[0, c] + counts[1, c])
         counts[0, c] = 0
         counts[1, c] = 0
-        counts[2, c] = 0
-        counts[3, c] = 0
-        total[c] = v
-        fv = f32(v)
         acc += fv * fast_log(max(fv, _ONE))  # 0 for empty and single cells
     return acc
 
 
-@njit(**_STRICT)
-def _pool(total, bins, obins, scale, belief, b):
-    """``belief[b] = scale *`` the ``bins^2`` histogram ``total`` sum-pooled to ``obins^2``."""
-    k = bins // obins
+@njit(**_FAST)
+def _belief_from_counts(ocounts, scale, belief, b):
+    """``belief[b] = scale * ocounts.sum(0)`` (as ``obins x obins``); zeroes ``ocounts``."""
+    obins = belief.shape[1]
     for r in range(obins):
         for c in range(obins):
-            belief[b, r, c] = 0.0
-    for r in range(bins):
-        rr = r // k
-        for cc in range(obins):
-            acc = total[r * bins + cc * k]
-            for c in range(cc * k + 1, cc * k + k):
-                acc += total[r * bins + c]
-            belief[b, rr, cc] += acc * scale
-
-
-@njit(**_STRICT)
-def _summarise_counts(counts, ocounts, total, separate, bins, obins, inv_n, belief, b):
-    """``sum c log c`` of the ``bins^2`` counts; the ``obins^2`` belief (pooled from them or
-    from ``ocounts``). Zeroes the counts."""
-    acc = _fold_counts(counts, total)
-    if separate:
-        _fold_counts(ocounts, total)
-        _pool(total, obins, obins, inv_n, belief, b)
-    else:
-        _pool(total, bins, obins, inv_n, belief, b)
-    return acc
+            i = r * obins + c
+            belief[b, r, c] = f32(ocounts[0, i] + ocounts[1, i]) * scale
+            ocounts[0, i] = 0
+            ocounts[1, i] = 0
 
 
 @njit(**_STRICT)
@@ -765,8 +674,8 @@ def _step_kernel(
     """The whole step for every env.
 
     Scratch (kept zero where stated, reused across calls): ``fscratch [6, N]`` (predicted
-    particles, log-weights, weights/CDF), ``iscratch [4, max(N + 1, bins^2)]`` int32 (below;
-    two rows of counts, zero; a histogram), ``cells [2, N]``, ``counts [4, bins^2]`` and ``ocounts [4, obins^2]`` (zero),
+    particles, log-weights, weights/CDF), ``iscratch [3, N + 1]`` int32 (below; two rows of
+    counts, zero), ``cells [2, N]``, ``counts [2, bins^2]`` and ``ocounts [2, obins^2]`` (zero),
     ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
     collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[4]`` (ESS) is set.
     """
@@ -779,7 +688,6 @@ def _step_kernel(
     w = fscratch[5]
     below = iscratch[0]
     cnt = iscratch[1:3]
-    total = iscratch[3]
     inv_n = 1.0 / n
     log_n = math.log(n)
     inv_log_m = fp[13]
@@ -794,8 +702,8 @@ def _step_kernel(
         dtn, dte = tn - sn, te - se
         near[b] = dtn * dtn + dte * dte < fp[12]
         best, s1, s2 = _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se, h, z, q, lw, w)
-        shift = _ZERO
-        if best < _RESHIFT:
+        shift = fp[16]
+        if best < shift + _RESHIFT:
             s1, s2 = _pass_exp(lw, best, w)
             shift = best
         if not ess or s1 * s1 / s2 < fp[14]:  # ESS = (sum w)^2 / sum w^2
@@ -805,10 +713,9 @@ def _step_kernel(
             if inject:
                 _pass_inject(b, k0, k1, fp, out)
             m0, m1, m2, m3, hits = _pass_stats(b, out, sn, se, fp, ip, cells)
-            _count_cells(cells, 0, counts)
-            if separate:
-                _count_cells(cells, 1, ocounts)
-            acc = _summarise_counts(counts, ocounts, total, separate, bins, obins, inv_n, belief, b)
+            _count_cells(cells, counts, ocounts)
+            acc = _entropy_counts(counts)
+            _belief_from_counts(ocounts, f32(inv_n), belief, b)
             ecm[0, b] = min(max(1.0 - (log_n - acc * inv_n) * inv_log_m, 0.0), 1.0)
             ecm[2, b] = hits * inv_n
             m0, m1, m2, m3 = m0 * inv_n, m1 * inv_n, m2 * inv_n, m3 * inv_n
@@ -899,7 +806,9 @@ def _as_numpy(t: torch.Tensor) -> np.ndarray:
         return view
     if t.dtype != torch.float32:
         t = t.to(torch.float32)
-    return t.detach().numpy()
+    view = t.detach().numpy()
+    # One memory layout only: every other layout would compile the kernel once more.
+    return view if view.flags.c_contiguous else np.ascontiguousarray(view)
 
 
 def _tensor(a: np.ndarray) -> torch.Tensor:
@@ -937,16 +846,16 @@ class FusedStep:
                 -1.0 if params.max_turn_rad is None else params.max_turn_rad,
                 bins / fp.domain_size_m, obins / fp.domain_size_m, fp.speed_max_mps,
                 fp.inject_fraction, params.safe_distance_m**2, 1.0 / math.log(bins**2),
-                (fp.ess_fraction or 0.0) * n,
+                (fp.ess_fraction or 0.0) * n, 1.0 / (bins // obins), c_a if code == SENSOR_FRONT_BACK else 0.0,
             ],
             dtype=np.float32,
         )
         self.ip = np.array([bins, obins, separate, code, self.ess, fp.inject_fraction > 0.0], dtype=np.int64)
         self._fscratch = np.empty((6, n), dtype=np.float32)
-        self._iscratch = np.zeros((4, max(n + 1, bins * bins)), dtype=np.int32)
+        self._iscratch = np.zeros((3, n + 1), dtype=np.int32)
         self._cells = np.empty((2, n), dtype=np.int32)
-        self._counts = np.zeros((4, bins * bins), dtype=np.int32)
-        self._ocounts = np.zeros((4, obins * obins if separate else 1), dtype=np.int32)
+        self._counts = np.zeros((2, bins * bins), dtype=np.int32)
+        self._ocounts = np.zeros((2, obins * obins), dtype=np.int32)
         self._hist = np.zeros((2, max(bins * bins, obins * obins) if self.ess else 1), dtype=np.float64)
         self._dummy = np.zeros((1, 1), dtype=np.float32)
         self._key = torch.empty(1, dtype=torch.int64)
