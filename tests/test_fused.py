@@ -225,7 +225,8 @@ def test_fast_math_is_accurate_to_a_few_float32_ulps():
     out = np.empty((5, n), dtype=np.float32)
     _eval_fast_math(x_pos, x_neg, u, y, x, out)
     f64 = np.float64
-    assert np.abs(out[0] - np.log(x_pos.astype(f64))).max() < 2e-6
+    log_ref = np.log(x_pos.astype(f64))
+    assert (np.abs(out[0] - log_ref) / (1.0 + np.abs(log_ref))).max() < 3e-7  # a few ulps of the result
     assert (np.abs(out[1] - np.exp(x_neg.astype(f64))) / np.exp(x_neg.astype(f64))).max() < 5e-7
     assert np.abs(out[2] - np.cos(2 * np.pi * u.astype(f64))).max() < 5e-7
     assert np.abs(out[3] - np.sin(2 * np.pi * u.astype(f64))).max() < 5e-7

@@ -38,11 +38,12 @@ def _load() -> str:
         return "loadavg unknown"
 
 
-def _time(fn, inner: int) -> float:
-    t0 = time.perf_counter()
+def _time(fn, inner: int) -> tuple[float, float]:
+    """Mean wall and process-CPU seconds per call over ``inner`` calls."""
+    c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(inner):
         fn()
-    return (time.perf_counter() - t0) / inner
+    return (time.perf_counter() - t0) / inner, (time.process_time() - c0) / inner
 
 
 def _contenders(b: int, n: int, backend: str, device: str):
@@ -76,16 +77,17 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
     rows = []
     for n in particles:
         for b in batches:
-            inner = max(3, min(300, int(1e6 // (b * n))))
+            inner = max(3, min(300, int(2e6 // (b * n))))
             contenders = {name: _contenders(b, n, name, device) for name in backends}
-            measured: dict[tuple[str, str], list[float]] = {}
+            measured: dict[tuple[str, str], list[tuple[float, float]]] = {}
             for _ in range(reps):  # round-robin so noise hits every variant alike
                 for name, (_, bare, wrapped) in contenders.items():
                     measured.setdefault((name, "bare"), []).append(_time(bare, inner))
                     measured.setdefault((name, "env"), []).append(_time(wrapped, inner))
             for name, (first_call_s, _, _) in contenders.items():
-                step = statistics.median(measured[(name, "bare")])
-                env_step = statistics.median(measured[(name, "env")])
+                step = statistics.median(t for t, _ in measured[(name, "bare")])
+                step_cpu = statistics.median(c for _, c in measured[(name, "bare")])
+                env_step = statistics.median(t for t, _ in measured[(name, "env")])
                 rows.append(
                     dict(
                         B=b,
@@ -93,6 +95,7 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
                         backend=name,
                         first_call_s=first_call_s,
                         step_ms=step * 1e3,
+                        step_cpu_ms=step_cpu * 1e3,
                         env_step_ms=env_step * 1e3,
                         env_steps_s=b / step,
                         mpu_s=b * n / step / 1e6,
@@ -104,9 +107,9 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
 
 def format_table(rows: list[dict]) -> str:
     lines = [
-        "| B | N | backend | first call (s) | bare step (ms) | env-steps/s | M particle-updates/s | vs eager "
-        "| TorchRL env step (ms) | wrapper overhead |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| B | N | backend | first call (s) | bare step (ms) | bare step, CPU (ms) | env-steps/s "
+        "| M particle-updates/s | vs eager | TorchRL env step (ms) | wrapper overhead |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     for r in rows:
@@ -114,6 +117,7 @@ def format_table(rows: list[dict]) -> str:
         ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
         lines.append(
             f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {r['step_ms']:.3f} | "
+            f"{r['step_cpu_ms']:.3f} | "
             f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {r['env_step_ms']:.3f} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )
@@ -153,7 +157,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes")
     parser.add_argument("--particles", default="2000,5000", help="comma-separated particle counts")
     parser.add_argument("--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends")
-    parser.add_argument("--reps", type=int, default=5, help="repetitions per cell (median)")
+    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell (median)")
     parser.add_argument("--device", default="cpu")
 
 

@@ -1,38 +1,48 @@
-"""The "fused" CPU backend: one numba kernel per step, same model as the eager reference.
+"""The "fused" CPU backend: one numba kernel per step, the same model as the eager reference.
 
-Per environment (a serial loop over ``B``; all scratch stays in cache) the kernel runs
+Per environment (a serial loop over ``B``, so all scratch stays in L1/L2) the kernel runs
 
-1. the world step (seeker, target, measurement; scalar code);
-2. **pass A**, vectorised: counter-based random numbers, Box-Muller normals, prediction with
-   reflection, the log-likelihood, carried log-weights, the running maximum, the resampling
-   uniforms;
-3. **pass B**, vectorised: ``exp`` of the stabilised log-weights (and their sums for the ESS);
-4. **pass C**: the cumulative sum (accumulated in float64, as torch's CPU cumsum does);
-5. **pass D**: stratified resampling as a two-pointer merge of the sorted points against the
-   CDF (no binary search), fused with the gather, prior injection, the histogram (integer
-   counts), the mean and the collision count; then the entropy from a ``c log c`` table on
-   the counts and the pooled belief observation.
+1. the world step: seeker, target, measurement (scalar code);
+2. **pass A**, vectorised (AVX2, 8 particles per instruction): counter-based random numbers,
+   Box-Muller normals, prediction with reflection, the log-likelihood, carried log-weights,
+   the running maximum and ``exp`` of the log-weights shifted by the sensor's largest
+   log-likelihood (a second ``exp`` pass with the true maximum runs only when that maximum
+   is far below the bound), with the sums the ESS needs;
+3. **pass C**: the cumulative sum, accumulated in float64 as torch's CPU cumsum does;
+4. **pass D**: stratified resampling without binary search. The stratified points are sorted,
+   so the ancestors are a merge of the points against the CDF; it is done branch-free:
+   the number of points below every particle's CDF value (vectorised, the same comparisons
+   as ``filter.stratified_resample_indices``), its histogram, and a running sum fused with
+   the gather. Then prior injection, the sums for the mean, the collision count and every
+   particle's histogram cell (vectorised), integer counts, ``sum c log c`` for the entropy
+   and the belief observation, all without a pass over ``[B, bins^2]`` tensors.
+
+With ``ess_fraction`` the rows whose ESS stays above the threshold keep their predicted
+particles and weights and get weighted statistics instead (scalar code).
 
 No ``exp``/``log``/``atan2``/``sin``/``cos`` from libm inside the particle loops: numba cannot
 vectorise libm calls, so the passes use small polynomial versions written here (accurate to a
-few float32 ulps; tested against numpy in ``tests/test_fused.py``). They vectorise to AVX2.
+few float32 ulps; tested against numpy in ``tests/test_fused.py``).
 
-Random numbers come from a counter-based generator: every number is a keyed hash of
+Random numbers come from a counter-based generator: every number is a keyed 32-bit hash of
 ``(particle index, stream)``, keyed by a per-env key mixed from ``(step key, env index)``
 with SplitMix64's finaliser. The step key is one 63-bit integer drawn from the env's
-``torch.Generator`` (``draw_step_key``), so ``set_seed`` reproduces runs exactly.
-``materialise_noise`` writes out the very normals and uniforms the kernel uses as a
-``StepNoise``, so the eager ``sim_step`` can be fed them (that is how agreement is tested).
-The resampling uniforms of the fused backend are the same in distribution as the eager ones,
-but not the same numbers: a fused run and an eager run with the same seed differ.
+``torch.Generator`` per step, so ``set_seed`` reproduces runs exactly, and an env's numbers
+do not depend on the batch around it. ``materialise_noise`` writes out the very normals and
+uniforms the kernel uses as a ``StepNoise``, so the eager ``sim_step`` can be fed them (that
+is how agreement is tested). They are the same in distribution as torch's, not the same
+numbers: a fused run and an eager run with the same seed differ.
 
 Streams per particle ``i``: 0..3 the process noise (n, e, vn, ve), 4 the resampling uniform,
 5 the injection selector, 6..9 the injected prior draw. The observation noise of env ``b``
 uses the reserved particle index ``OBS_INDEX``.
 
 numba is imported here only; ``Simulator`` imports this module when ``backend="fused"`` is
-asked for, and the kernels compile on their first call (a few seconds, then cached on disk
-by numba for later processes). Nothing compiles at import.
+first stepped, and the kernels compile on their first call (about 15 s, then cached on disk
+by numba next to this file: under a second in later processes). Nothing compiles at import.
+Supported: the bearing and front_back sensors, ``ess_fraction``, ``inject_fraction``,
+``max_turn_deg``, any ``bins``/``obs_bins``, float32 on CPU. Elsewhere ``Simulator`` warns
+and falls back to the compiled backend.
 """
 
 from __future__ import annotations
@@ -215,6 +225,14 @@ _INV = tuple(f32(1.0 / k) for k in range(1, 10))
 # 6e-9 and 5.5e-8).
 _SN0, _SN1, _SN2, _SN3 = f32(1.0), f32(-0.16666650772094727), f32(0.008332036435604095), f32(-0.0001950396253960207)
 _CS0, _CS1, _CS2, _CS3 = f32(1.0), f32(-0.4999985694885254), f32(0.04165502265095711), f32(-0.0013585843844339252)
+# log(1 + x) = x * g(x) on [sqrt(1/2) - 1, sqrt(2) - 1], g of degree 7, fitted like the others
+# (max error 6e-8): no division, unlike the atanh series.
+_LG = (
+    f32(0.9999999403953552), f32(-0.5000036358833313), f32(0.33335113525390625), f32(-0.24970071017742157),
+    f32(0.19898565113544464), f32(-0.17247013747692108), f32(0.1623418927192688), f32(-0.10134056955575943),
+)
+_LG7 = _LG[7]
+_LG_REST = (_LG[6], _LG[5], _LG[4], _LG[3], _LG[2], _LG[1], _LG[0])
 _EXP_CUT = f32(-40.0)  # weights below e^-40 relative to the largest are set to 0 (no denormals)
 _RESHIFT = f32(-5.0)  # below this maximum log-weight, exp is redone with the shift
 
@@ -226,10 +244,11 @@ def fast_log(x):
     big = f32(m > _SQRT2)
     m = m * (_ONE - _HALF * big)
     e = e + big
-    s = (m - _ONE) / (m + _ONE)  # |s| <= 0.1716
-    s2 = s * s
-    p = s2 * (_INV[2] + s2 * (_INV[4] + s2 * (_INV[6] + s2 * _INV[8])))
-    return e * _LN2 + _TWO * s * (_ONE + p)
+    x = m - _ONE  # in [sqrt(1/2) - 1, sqrt(2) - 1]
+    g = _LG7
+    for c in _LG_REST:
+        g = g * x + c
+    return e * _LN2 + x * g
 
 
 @njit(**_INLINE)
@@ -544,42 +563,31 @@ def _pass_stats(b, out, sn, se, fp, ip, cells):
 
 @njit(**_STRICT)
 def _count_cells(cells, counts, ocounts):
-    """Histograms of ``cells[0]`` and ``cells[1]`` added into ``counts [2, M]`` and
-    ``ocounts [2, Mo]``: even and odd particles into separate rows, because copies of one
-    ancestor sit side by side and would otherwise chain every increment through one word."""
-    n = cells.shape[1]
-    for j in range(0, n - 1, 2):
-        counts[0, cells[0, j]] += 1
-        ocounts[0, cells[1, j]] += 1
-        counts[1, cells[0, j + 1]] += 1
-        ocounts[1, cells[1, j + 1]] += 1
-    if n % 2:
-        counts[0, cells[0, n - 1]] += 1
-        ocounts[0, cells[1, n - 1]] += 1
+    """Histograms of ``cells[0]`` and ``cells[1]`` (added into ``counts``, ``ocounts``)."""
+    for j in range(cells.shape[1]):
+        counts[cells[0, j]] += 1
+        ocounts[cells[1, j]] += 1
 
 
 @njit(**_FAST)
 def _entropy_counts(counts):
-    """``sum c log c`` over the cells of ``counts [2, M]`` (vectorised); zeroes ``counts``."""
+    """``sum c log c`` over the cells (vectorised); zeroes ``counts``."""
     acc = _ZERO
-    for c in range(counts.shape[1]):
-        fv = f32(counts[0, c] + counts[1, c])
-        counts[0, c] = 0
-        counts[1, c] = 0
+    for c in range(counts.shape[0]):
+        fv = f32(counts[c])
+        counts[c] = 0
         acc += fv * fast_log(max(fv, _ONE))  # 0 for empty and single cells
     return acc
 
 
 @njit(**_FAST)
 def _belief_from_counts(ocounts, scale, belief, b):
-    """``belief[b] = scale * ocounts.sum(0)`` (as ``obins x obins``); zeroes ``ocounts``."""
+    """``belief[b] = scale * ocounts`` (as ``obins x obins``); zeroes ``ocounts``."""
     obins = belief.shape[1]
     for r in range(obins):
         for c in range(obins):
-            i = r * obins + c
-            belief[b, r, c] = f32(ocounts[0, i] + ocounts[1, i]) * scale
-            ocounts[0, i] = 0
-            ocounts[1, i] = 0
+            belief[b, r, c] = f32(ocounts[r * obins + c]) * scale
+            ocounts[r * obins + c] = 0
 
 
 @njit(**_STRICT)
@@ -675,7 +683,7 @@ def _step_kernel(
 
     Scratch (kept zero where stated, reused across calls): ``fscratch [6, N]`` (predicted
     particles, log-weights, weights/CDF), ``iscratch [3, N + 1]`` int32 (below; two rows of
-    counts, zero), ``cells [2, N]``, ``counts [2, bins^2]`` and ``ocounts [2, obins^2]`` (zero),
+    counts, zero), ``cells [2, N]``, ``counts [bins^2]`` and ``ocounts [obins^2]`` (zero),
     ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
     collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[4]`` (ESS) is set.
     """
@@ -854,8 +862,8 @@ class FusedStep:
         self._fscratch = np.empty((6, n), dtype=np.float32)
         self._iscratch = np.zeros((3, n + 1), dtype=np.int32)
         self._cells = np.empty((2, n), dtype=np.int32)
-        self._counts = np.zeros((2, bins * bins), dtype=np.int32)
-        self._ocounts = np.zeros((2, obins * obins), dtype=np.int32)
+        self._counts = np.zeros(bins * bins, dtype=np.int32)
+        self._ocounts = np.zeros(obins * obins, dtype=np.int32)
         self._hist = np.zeros((2, max(bins * bins, obins * obins) if self.ess else 1), dtype=np.float64)
         self._dummy = np.zeros((1, 1), dtype=np.float32)
         self._key = torch.empty(1, dtype=torch.int64)
