@@ -263,3 +263,23 @@ def test_fused_config_value_is_accepted():
     assert EnvConfig(backend="fused").backend == "fused"
     with pytest.raises(ValueError, match="'eager', 'compiled', 'fused'"):
         EnvConfig(backend="numba")
+
+
+def test_fused_step_reads_the_state_it_is_given():
+    """In-place edits of a state, and copies of it, are seen by the next step."""
+    import copy
+
+    sim = make_simulator(EnvConfig(n_particles=200, backend="fused"))
+    gen = torch.Generator().manual_seed(0)
+    state = sim.initial_state(2, gen, "cpu")
+    velocity = torch.zeros(2, 2)
+    state, _, _ = sim.step_and_summarise(state, velocity, gen)
+    edited = copy.deepcopy(state)
+    edited.particles[0:2] = 50.0  # every particle at (50, 50), at rest
+    edited.particles[2:4] = 0.0
+    _, _, summary = sim.step_and_summarise(edited, velocity, gen)
+    assert (summary.mean[:, :2] - 50.0).abs().max() < 5.0  # 1 m process noise, then selection
+    state.particles[0:2] = 150.0
+    state.particles[2:4] = 0.0
+    _, _, summary = sim.step_and_summarise(state, velocity, gen)
+    assert (summary.mean[:, :2] - 150.0).abs().max() < 5.0

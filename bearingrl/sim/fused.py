@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import os
+import weakref
 
 import numpy as np
 import torch
@@ -803,26 +804,13 @@ def materialise_noise(key: int, batch: int, params, sensor) -> StepNoise:
     return StepNoise(obs, FilterNoise(process, resample, inject if with_inject else None))
 
 
-_NP = "_fused_numpy"  # attribute under which a tensor made here keeps its numpy view
-
-
 def _as_numpy(t: torch.Tensor) -> np.ndarray:
-    """The numpy view of a CPU tensor (cached on tensors this module created: ``.numpy()``
-    costs several microseconds per call on this torch build)."""
-    view = getattr(t, _NP, None)
-    if view is not None:
-        return view
+    """A C-contiguous float32 numpy view (or copy) of a CPU tensor."""
     if t.dtype != torch.float32:
         t = t.to(torch.float32)
     view = t.detach().numpy()
     # One memory layout only: every other layout would compile the kernel once more.
     return view if view.flags.c_contiguous else np.ascontiguousarray(view)
-
-
-def _tensor(a: np.ndarray) -> torch.Tensor:
-    t = torch.from_numpy(a)
-    setattr(t, _NP, a)
-    return t
 
 
 class FusedStep:
@@ -868,6 +856,10 @@ class FusedStep:
         self._dummy = np.zeros((1, 1), dtype=np.float32)
         self._key = torch.empty(1, dtype=torch.int64)
         self._key_np = self._key.numpy()
+        # The numpy arrays behind the state tensors of the last step, by tensor id (checked
+        # with a weak reference): ``.numpy()`` costs several microseconds per call on this
+        # torch build, a fifth of the whole step at B = 1.
+        self._views: dict[int, tuple[weakref.ref, np.ndarray]] = {}
 
     def __call__(self, state, velocity_ne: torch.Tensor, generator: torch.Generator | None):
         self._key.random_(generator=generator)
@@ -877,8 +869,19 @@ class FusedStep:
         """The step with an explicit key (as ``materialise_noise`` takes it)."""
         return self._run(state, velocity_ne, np.array([key], dtype=np.int64))
 
+    def _numpy(self, t: torch.Tensor) -> np.ndarray:
+        entry = self._views.get(id(t))
+        if entry is not None and entry[0]() is t:
+            return entry[1]
+        return _as_numpy(t)
+
+    def _state_tensor(self, a: np.ndarray, views: dict) -> torch.Tensor:
+        t = torch.from_numpy(a)
+        views[id(t)] = (weakref.ref(t), a)
+        return t
+
     def _run(self, state, velocity_ne, key_np):
-        particles = _as_numpy(state.particles)
+        particles = self._numpy(state.particles)
         batch, n = particles.shape[1], particles.shape[2]
         if n != self.n:
             raise ValueError(f"FusedStep was built for {self.n} particles, got {n}")
@@ -894,15 +897,23 @@ class FusedStep:
         carry = state.logw is not None
         logw = np.empty((batch, n), dtype=np.float32) if self.ess else self._dummy
         _step_kernel(
-            particles, _as_numpy(state.logw) if carry else self._dummy, carry,
-            _as_numpy(state.seeker), _as_numpy(state.target), _as_numpy(velocity_ne), key_np,
+            particles, self._numpy(state.logw) if carry else self._dummy, carry,
+            self._numpy(state.seeker), self._numpy(state.target), _as_numpy(velocity_ne), key_np,
             self.fp, self.ip,
             self._fscratch, self._iscratch, self._cells, self._counts, self._ocounts, self._hist,
             out, logw, seeker, target, z, ecm, mean, near, belief,
         )
+        tensor = torch.from_numpy
         summary = BeliefSummary(
-            entropy_norm=_tensor(ecm[0]), tracking_error_m=_tensor(ecm[1]), collision_fraction=_tensor(ecm[2]),
-            near_collision=torch.from_numpy(near), mean=_tensor(mean), belief=_tensor(belief),
+            entropy_norm=tensor(ecm[0]), tracking_error_m=tensor(ecm[1]), collision_fraction=tensor(ecm[2]),
+            near_collision=tensor(near), mean=tensor(mean), belief=tensor(belief),
         )
-        new_state = SimState(_tensor(seeker), _tensor(target), _tensor(out), _tensor(logw) if self.ess else None)
-        return new_state, _tensor(z), summary
+        views: dict = {}
+        new_state = SimState(
+            self._state_tensor(seeker, views),
+            self._state_tensor(target, views),
+            self._state_tensor(out, views),
+            self._state_tensor(logw, views) if self.ess else None,
+        )
+        self._views = views
+        return new_state, tensor(z), summary
