@@ -72,6 +72,7 @@ class RadiolocationEnv(EnvBase):
         self._rng = torch.Generator(device=self.device)
         self._directions = discrete_directions(config.n_headings).to(self.device)
         self._lambdas = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
+        self._inv_size = 1.0 / config.domain_size_m
         self._state: SimState | None = None
         self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
         self._make_specs()
@@ -215,39 +216,43 @@ class RadiolocationEnv(EnvBase):
         velocity = self.action_to_velocity(action)
         self._state, _, summary = self.simulator.step_and_summarise(self._state, velocity, self._rng)
         self._steps = self._steps + 1
-        out = self._observation(summary)
-        terms = out["reward_terms"]
-        l1, l2, l3 = self._lambdas
-        out["reward"] = l1 * terms["entropy"] + l2 * terms["tracking"] + l3 * terms["collision"]
-        truncated = (self._steps >= self.config.horizon).reshape(*self.batch_size, 1)
+        out = self._observation(summary, with_reward=True)
+        truncated = self._column(self._steps >= self.config.horizon)
         out["done"] = truncated
         out["terminated"] = torch.zeros_like(truncated)
         out["truncated"] = truncated.clone()
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
-    def _observation(self, summary: BeliefSummary) -> dict:
+    def _column(self, per_env: torch.Tensor) -> torch.Tensor:
+        """``[n_envs]`` -> ``[*batch_size, 1]``."""
+        return per_env.view(*self.batch_size, 1)
+
+    def _observation(self, summary: BeliefSummary, with_reward: bool = False) -> dict:
         bs = self.batch_size
         st = self._state
-        size = self.config.domain_size_m
-        h = st.seeker[:, 2]
-        seeker_obs = torch.stack((st.seeker[:, 0] / size, st.seeker[:, 1] / size, torch.sin(h), torch.cos(h)), -1)
-        entropy, tracking, collision = summary.reward_terms(size)
-        col = (*bs, 1)
+        h = st.seeker[:, 2:3]
+        seeker_obs = torch.cat((st.seeker[:, 0:2] * self._inv_size, torch.sin(h), torch.cos(h)), -1)
+        entropy, tracking, collision = summary.reward_terms(self.config.domain_size_m)
+        columns = [entropy, tracking, collision, summary.tracking_error_m, summary.entropy_norm]
+        if with_reward:
+            l1, l2, l3 = self._lambdas
+            reward = entropy if l1 == 1.0 else entropy * l1
+            columns.append(torch.add(torch.add(reward, tracking, alpha=l2), collision, alpha=l3))
+        # One [*B, k] tensor; every scalar key is a column of it (fewer ops per step).
+        table = torch.stack(columns, -1).view(*bs, len(columns))
         out = {
-            # float32 sums of many small masses can exceed 1 by rounding; the spec is Bounded(0, 1)
-            "belief": summary.belief.clamp(max=1.0).reshape(*bs, *summary.belief.shape[1:]),
-            "seeker": seeker_obs.reshape(*bs, 4),
-            "reward_terms": {
-                "entropy": entropy.reshape(col),
-                "tracking": tracking.reshape(col),
-                "collision": collision.reshape(col),
-            },
+            # float32 sums of masses can exceed 1 by an ulp; the spec is Bounded(0, 1)
+            "belief": summary.belief.clamp(max=1.0).view(*bs, *summary.belief.shape[1:]),
+            "seeker": seeker_obs.view(*bs, 4),
+            "reward_terms": {"entropy": table[..., 0:1], "tracking": table[..., 1:2], "collision": table[..., 2:3]},
             "info": {
-                "tracking_error": summary.tracking_error_m.reshape(col),
-                "near_collision": summary.near_collision.reshape(col),
-                "entropy_norm": summary.entropy_norm.reshape(col),
+                "tracking_error": table[..., 3:4],
+                "near_collision": self._column(summary.near_collision),
+                "entropy_norm": table[..., 4:5],
             },
         }
+        if with_reward:
+            out["reward"] = table[..., 5:6]
         if self.emit_state:
             n = self.config.n_particles
             weights = (
