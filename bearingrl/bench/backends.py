@@ -8,8 +8,6 @@ The bare step advances its own state (as the env does), from the state right aft
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -20,15 +18,10 @@ ALL_BACKENDS = ("eager", "compiled", "fused")
 
 
 def _machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical cores, torch {torch.__version__}, threads {torch.get_num_threads()}"
+    from bearingrl.bench.env_throughput import machine_info
+
+    info = machine_info()
+    return f"{info['cpu']}, {info['cores']}; {info['software']}; threads {torch.get_num_threads()}"
 
 
 def _load() -> str:

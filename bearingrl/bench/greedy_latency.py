@@ -6,7 +6,9 @@ the prior). Next to it, in the same process and round-robin with it, one env ste
 ``N`` and ``B`` is timed: on a shared machine absolute times move with the load, the ratio
 "decision / env step" much less. A cell is the median over repetitions of the mean call time
 of a repetition (each at least ``min_time`` seconds), after warm-up calls. ``--compile`` adds
-the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed).
+the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed);
+``--fused`` the ``GreedyPolicy(backend="fused")`` time (the numba kernel, compiled or loaded
+from numba's disk cache during warm-up) and its speed-up over the eager decision.
 """
 
 from __future__ import annotations
@@ -30,9 +32,10 @@ def _ints(text: str) -> list[int]:
 
 
 def make_cell(
-    samples: int, particles: int, batch: int, seed: int = 0, compile: bool = False
+    samples: int, particles: int, batch: int, seed: int = 0, compile: bool = False, fused: bool = False
 ) -> tuple[Callable[[], None], ...]:
-    """``(decide, env_step)`` closures for one cell, plus ``decide_compiled`` with ``compile``."""
+    """``(decide, env_step)`` closures for one cell, then ``decide_compiled`` with ``compile``
+    and ``decide_fused`` with ``fused`` (in that order)."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
@@ -45,6 +48,7 @@ def make_cell(
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
     policy = GreedyPolicy(cfg, samples=samples, seed=seed)
     compiled = GreedyPolicy(cfg, samples=samples, seed=seed, compile=True) if compile else None
+    fast = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused") if fused else None
     actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
     step_td = td.clone().set("action", actions)
 
@@ -54,13 +58,20 @@ def make_cell(
     def env_step() -> None:
         env.step(step_td)
 
-    if compiled is None:
-        return decide, env_step
+    fns = [decide, env_step]
+    if compiled is not None:
 
-    def decide_compiled() -> None:
-        compiled(td)
+        def decide_compiled() -> None:
+            compiled(td)
 
-    return decide, env_step, decide_compiled
+        fns.append(decide_compiled)
+    if fast is not None:
+
+        def decide_fused() -> None:
+            fast(td)
+
+        fns.append(decide_fused)
+    return tuple(fns)
 
 
 def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
@@ -75,9 +86,11 @@ def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
 
 
 def run_benchmark(
-    samples, particles, batch, reps=5, warmup=3, min_time=0.2, compile=False, progress=None
+    samples, particles, batch, reps=5, warmup=3, min_time=0.2, compile=False, progress=None, fused=False
 ) -> list[dict]:
-    cells = {(k, n, b): make_cell(k, n, b, compile=compile) for b in batch for n in particles for k in samples}
+    cells = {
+        (k, n, b): make_cell(k, n, b, compile=compile, fused=fused) for b in batch for n in particles for k in samples
+    }
     for fns in cells.values():
         for _ in range(warmup):
             for fn in fns:
@@ -100,14 +113,21 @@ def run_benchmark(
         if compile:
             row["ms_per_decision_compiled"] = 1e3 * median(measured[2], 0)
             row["cpu_ms_per_decision_compiled"] = 1e3 * median(measured[2], 1)
+        if fused:
+            f = median(measured[-1], 0)
+            row["ms_per_decision_fused"] = 1e3 * f
+            row["cpu_ms_per_decision_fused"] = 1e3 * median(measured[-1], 1)
+            row["fused_speedup"] = d / f
         rows.append(row)
     return rows
 
 
 def markdown(rows: list[dict], info: dict[str, str]) -> str:
     compiled = bool(rows) and "ms_per_decision_compiled" in rows[0]
+    fused = bool(rows) and "ms_per_decision_fused" in rows[0]
     header = ["K", "N", "B", "ms / decision", "CPU ms / decision", "ms / env step", "decision / env step"]
     header += ["ms / decision, compiled", "CPU ms / decision, compiled"] if compiled else []
+    header += ["ms / decision, fused", "CPU ms / decision, fused", "fused vs eager"] if fused else []
     lines = [
         f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
         f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
@@ -120,6 +140,9 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
         cells += [f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
         if compiled:
             cells += [f"{r['ms_per_decision_compiled']:.3f}", f"{r['cpu_ms_per_decision_compiled']:.3f}"]
+        if fused:
+            cells += [f"{r['ms_per_decision_fused']:.3f}", f"{r['cpu_ms_per_decision_fused']:.3f}"]
+            cells.append(f"{r['fused_speedup']:.1f}x")
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -134,6 +157,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True)")
+    parser.add_argument(
+        "--fused",
+        action="store_true",
+        help='also time GreedyPolicy(backend="fused") (the numba kernel) and its speed-up over eager',
+    )
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
 
 
@@ -151,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
         warmup=args.warmup if args.warmup is not None else base["warmup"],
         min_time=args.min_time or base["min_time"],
         compile=args.compile,
+        fused=args.fused,
         progress=lambda msg: print(msg, file=sys.stderr, flush=True),
     )
     info = machine_info()

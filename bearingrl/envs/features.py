@@ -230,8 +230,8 @@ def frame_stack_transforms(grid_key: str | None, vector_keys: list[str], k: int)
     return out
 
 
-def make_observation_transform(features: FeaturesConfig, env_config: EnvConfig):
-    """The observation-feature transforms, as one ``Compose`` (empty when no feature is on)."""
+def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> list:
+    """The observation-feature transforms, in order (empty when no feature is on)."""
     parts = []
     if features.mean_cov:
         parts.append(BeliefMeanCovariance(env_config))
@@ -239,7 +239,12 @@ def make_observation_transform(features: FeaturesConfig, env_config: EnvConfig):
         parts.append(EgocentricBelief(env_config.obs_bins))
     grid, vectors = observation_keys(features)
     parts += frame_stack_transforms(grid, vectors, features.frame_stack)
-    return Compose(*parts)
+    return parts
+
+
+def make_observation_transform(features: FeaturesConfig, env_config: EnvConfig) -> Compose:
+    """``observation_transforms`` as one ``Compose`` (empty when no feature is on)."""
+    return Compose(*observation_transforms(features, env_config))
 
 
 __all__ = [
@@ -252,4 +257,5 @@ __all__ = [
     "make_observation_transform",
     "mean_cov_features",
     "observation_keys",
+    "observation_transforms",
 ]

@@ -45,6 +45,7 @@ The lambdas default to the env config's (eq. 10 as the env computes it).
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from tensordict import TensorDictBase
@@ -59,6 +60,7 @@ from bearingrl.sim.sensors import make_sensor
 from bearingrl.sim.world import seeker_step
 
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
+BACKENDS = ("eager", "compiled", "fused")
 
 
 def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
@@ -83,6 +85,12 @@ class GreedyPolicy(TensorDictModuleBase):
         compile: run the deterministic part of a decision through ``torch.compile`` (random
             numbers are drawn outside it). Same numbers to float rounding, 2-4x faster on CPU,
             but the first decision for every new chunk shape compiles (10-30 s).
+            ``compile=True`` is ``backend="compiled"``.
+        backend: ``"eager"`` (the default and the reference), ``"compiled"`` (as ``compile``)
+            or ``"fused"``: one numba kernel per decision (``bearingrl.policies.greedy_fused``;
+            CPU, bearing and front_back sensors), fed the same random numbers as the eager
+            path, so the same expected rewards to float rounding. Without numba (or on a
+            device it does not support) it warns once and runs eager.
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` (``RadiolocationEnv(..., emit_state=True)``) and writes
@@ -99,6 +107,7 @@ class GreedyPolicy(TensorDictModuleBase):
         max_branch_elements: int = 1 << 20,
         compile: bool = False,
         device: torch.device | str = "cpu",
+        backend: str = "eager",
     ):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
@@ -126,10 +135,32 @@ class GreedyPolicy(TensorDictModuleBase):
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.max_branch_elements = int(max_branch_elements)
-        self.compiled = bool(compile)
-        self._plan_chunk = torch.compile(self._expected_rewards, dynamic=False) if compile else self._expected_rewards
+        if backend not in BACKENDS:
+            raise ValueError(f"GreedyPolicy.backend must be one of {list(BACKENDS)}, got {backend!r}")
+        if compile and backend == "fused":
+            raise ValueError("GreedyPolicy: compile=True is backend='compiled'; it cannot be combined with 'fused'")
+        self.backend = "compiled" if compile else backend
+        self.compiled = self.backend == "compiled"
+        self._plan_chunk = (
+            torch.compile(self._expected_rewards, dynamic=False) if self.compiled else self._expected_rewards
+        )
+        self._fused = self._make_fused() if self.backend == "fused" else None
         self.generator = torch.Generator(device=self.device)
         self.set_seed(seed)
+
+    def _make_fused(self):
+        """The fused planner, or ``None`` after a one-time warning where it cannot run."""
+        reason = None
+        try:
+            from bearingrl.policies import greedy_fused
+        except ImportError as err:
+            reason = f"numba is not importable ({err})"
+        else:
+            reason = greedy_fused.unsupported(self.params, self.sensor, self.device)
+            if reason is None:
+                return greedy_fused.FusedPlanner(self.params, self.sensor, self.velocities, self.lambdas)
+        warnings.warn(f"GreedyPolicy(backend='fused') falls back to 'eager': {reason}", RuntimeWarning, stacklevel=3)
+        return None
 
     @property
     def n_actions(self) -> int:
@@ -150,13 +181,18 @@ class GreedyPolicy(TensorDictModuleBase):
         gen, device = self.generator, weights.device
         batch, n = weights.shape
         k = self.samples
-        uniform = bool((weights == weights[:, :1]).all())  # the default: resampled every step
+        if self._fused is not None:
+            uniform = self._fused.uniform(weights)
+        else:
+            uniform = bool((weights == weights[:, :1]).all())  # the default: resampled every step
         process_noise = torch.randn((4, batch, n), generator=gen, device=device)
         if uniform:
             ancestors = torch.randint(n, (batch, k), generator=gen, device=device)
         else:
             ancestors = torch.multinomial(weights, k, replacement=True, generator=gen)
         obs_noise = self.sensor.draw_noise((batch, 1, k), gen, device)
+        if self._fused is not None:
+            return self._fused(particles, None if uniform else weights, seeker, process_noise, ancestors, obs_noise)
         chunk = max(1, self.max_branch_elements // (self.n_actions * k * n))
         parts = [
             self._plan_chunk(
@@ -265,5 +301,7 @@ class GreedyPolicy(TensorDictModuleBase):
         return tensordict
 
     def __repr__(self) -> str:
-        compiled = ", compiled" if self.compiled else ""
-        return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions}{compiled})"
+        backend = "" if self.backend == "eager" else f", {self.backend}"
+        if self.backend == "fused" and self._fused is None:
+            backend = ", fused->eager"
+        return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions}{backend})"

@@ -10,7 +10,7 @@ from bearingrl.algorithms.base import Algorithm
 from bearingrl.algorithms.networks import ObservationLayout
 from bearingrl.algorithms.registry import get_algorithm
 from bearingrl.config import EnvConfig
-from bearingrl.envs.features import FeaturesConfig, make_observation_transform, observation_keys
+from bearingrl.envs.features import FeaturesConfig, make_observation_transform, observation_keys, observation_transforms
 from bearingrl.training.config import TrainConfig
 from bearingrl.training.episodes import GYM_SUMS, RADIOLOCATION_SUMS, EpisodeSums
 
@@ -44,7 +44,7 @@ def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):
 
         base = RadiolocationEnv(cfg.env, batch_size=[b], device=cfg.device, seed=seed)
         parts = [InitTracker(), *reward_transforms(cfg.task.reward, cfg.task.reward_params)]
-        parts += list(observation_transform(cfg.env, cfg.task.features))
+        parts += observation_transforms(cfg.task.features, cfg.env)
         parts.append(EpisodeSums(RADIOLOCATION_SUMS))
         return TransformedEnv(base, Compose(*parts))
     if b == 1:

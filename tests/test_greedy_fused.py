@@ -1,0 +1,165 @@
+"""The fused greedy planner (``GreedyPolicy(backend="fused")``): the eager planner's numbers,
+its decisions, its interface, and the fallback without numba.
+
+Tolerance: expected rewards agree to ``ATOL = 1e-5`` absolute (a reward is
+``l1 H_n + l2 E_n + l3 (1 - C)``, of order 1). Both paths work in float32 from the same
+random numbers; they differ only by the order of the float32 sums over N particles
+(relative rounding ~1e-7 per term, ~1e-6 accumulated at N = 2000), by the polynomial
+``atan2``/``exp``/``log`` of ``bearingrl.sim.fused`` (a few float32 ulps) and by weights below
+``e^-40`` of the largest being set to 0 (a relative change below 1e-17). Measured: at most
+about 1e-6, so ``ATOL`` leaves a 10x margin and still catches any modelling difference
+(a wrong bin, a dropped particle or a wrong seeker move changes a reward by far more).
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+
+import pytest
+import torch
+from torchrl.collectors import Collector
+
+from bearingrl import EnvConfig
+from bearingrl.envs import RadiolocationEnv
+from bearingrl.policies import GreedyPolicy, make_planner
+
+pytest.importorskip("numba")
+
+ATOL = 1e-5
+SMALL = EnvConfig(n_particles=300, bins=20, obs_bins=10, horizon=8)
+
+
+def _situation(cfg: EnvConfig, batch: int, seed: int, steps: int = 4):
+    """The greedy's inputs ``(particles, weights, seeker)`` a few random steps into an episode."""
+    env = RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    for _ in range(steps):
+        td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
+    return td["state", "particles"], td["state", "weights"], td["state", "seeker"]
+
+
+def _both(cfg, args, samples=2, seed=0, **kw):
+    eager = GreedyPolicy(cfg, samples=samples, seed=seed, **kw).expected_rewards(*args)
+    fused_policy = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", **kw)
+    assert fused_policy._fused is not None
+    return eager, fused_policy.expected_rewards(*args)
+
+
+VARIANTS = {
+    "default": {},
+    "front_back": {"sensor": "front_back"},
+    "max-turn": {"max_turn_deg": 30.0},
+    "model-mismatch": {"filter_sigma_deg": 8.0},
+    "bins-50": {"bins": 50, "obs_bins": 25},
+}
+
+
+@pytest.mark.parametrize("changes", VARIANTS.values(), ids=VARIANTS.keys())
+def test_fused_expected_rewards_equal_the_eager_ones(changes):
+    cfg = EnvConfig(n_particles=300, bins=changes.pop("bins", 20), obs_bins=changes.pop("obs_bins", 10), **changes)
+    for seed, samples in ((0, 1), (1, 3)):
+        eager, fused = _both(cfg, _situation(cfg, 3, seed), samples=samples, seed=seed + 10)
+        assert fused.shape == eager.shape == (3, cfg.n_actions) and fused.dtype == torch.float32
+        assert torch.allclose(eager, fused, atol=ATOL, rtol=0.0), float((eager - fused).abs().max())
+
+
+def test_fused_uses_the_weights_of_weighted_particles():
+    cfg = EnvConfig(n_particles=300, bins=20, obs_bins=10, ess_fraction=0.5)
+    particles, _, seeker = _situation(cfg, 2, seed=3)
+    weights = torch.rand(2, 300, generator=torch.Generator().manual_seed(0)) ** 4
+    weights[1, :50] = 0.0  # zero weights: the eager path's clamp before the log
+    weights = weights / weights.sum(-1, keepdim=True)
+    eager, fused = _both(cfg, (particles, weights, seeker), samples=3)
+    assert torch.allclose(eager, fused, atol=ATOL, rtol=0.0)
+    uniform = torch.full_like(weights, 1.0 / 300)
+    assert not torch.allclose(fused, _both(cfg, (particles, uniform, seeker), samples=3)[1], atol=1e-3)
+
+
+def test_fused_lambdas_and_chunking_match_eager():
+    args = _situation(SMALL, 3, seed=2)
+    eager, fused = _both(SMALL, args, samples=2, lambdas=(0.3, 1.0, 2.0), max_branch_elements=1)
+    assert torch.allclose(eager, fused, atol=ATOL, rtol=0.0)
+
+
+def test_fused_and_eager_choose_the_same_actions_on_seeded_situations():
+    """48 situations (6 seeds x 8 envs, default bins, N = 1000, K = 1 and 4): the same argmax,
+    except where the eager top two are closer than the tolerance (a tie at float rounding)."""
+    cfg = EnvConfig(n_particles=1000)
+    compared = ties = 0
+    for seed in range(6):
+        args = _situation(cfg, 8, seed, steps=3 + seed)
+        for samples in (1, 4):
+            eager, fused = _both(cfg, args, samples=samples, seed=seed)
+            top2 = eager.topk(2, dim=-1).values
+            tie = (top2[:, 0] - top2[:, 1]) < 2 * ATOL
+            same = eager.argmax(-1) == fused.argmax(-1)
+            assert bool((same | tie).all()), (seed, samples, eager.argmax(-1), fused.argmax(-1))
+            compared += int((~tie).sum())
+            ties += int(tie.sum())
+    assert compared >= 90 and ties <= 6
+
+
+def test_fused_policy_runs_under_a_collector_and_writes_the_eager_actions():
+    env = RadiolocationEnv(SMALL, batch_size=[2], seed=0, emit_state=True)
+    policy = make_planner("greedy", SMALL, seed=0, samples=2, backend="fused")
+    collector = Collector(env, policy, frames_per_batch=2 * SMALL.horizon, total_frames=2 * SMALL.horizon)
+    for batch in collector:
+        actions = batch["action"]
+        assert actions.shape == (2, SMALL.horizon) and actions.dtype == torch.int64
+        assert int(actions.min()) >= 0 and int(actions.max()) <= SMALL.n_headings
+    collector.shutdown()
+    # Step for step, the same decisions as the eager planner on the same episode.
+    envs = [RadiolocationEnv(SMALL, batch_size=[2], seed=4, emit_state=True) for _ in range(2)]
+    planners = [GreedyPolicy(SMALL, samples=2, seed=1), GreedyPolicy(SMALL, samples=2, seed=1, backend="fused")]
+    tds = [e.reset() for e in envs]
+    for _ in range(SMALL.horizon):
+        tds = [p(td) for p, td in zip(planners, tds)]
+        assert torch.equal(tds[0]["action"], tds[1]["action"])
+        tds = [e.step(td)["next"] for e, td in zip(envs, tds)]
+
+
+def test_fused_policy_in_the_evaluator_and_a_continuous_env():
+    from bearingrl.evaluation.evaluate import evaluate
+
+    cfg = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=6)
+    eager = evaluate("greedy:K=1", cfg, episodes=2, seed=5, chunk_size=2)
+    fused = evaluate("greedy:K=1:backend=fused", cfg, episodes=2, seed=5, chunk_size=2)
+    assert "fused" in fused.description
+    for name in eager.per_episode:
+        a, b = torch.as_tensor(eager.per_episode[name]), torch.as_tensor(fused.per_episode[name])
+        assert torch.allclose(a, b, equal_nan=True), name
+    cont = EnvConfig(n_particles=200, bins=20, obs_bins=10, action_space="continuous")
+    env = RadiolocationEnv(cont, batch_size=[2], seed=0, emit_state=True)
+    td = GreedyPolicy(cont, samples=1, backend="fused")(env.reset())
+    assert td["action"].shape == (2, 2)
+    env.step(td)
+
+
+def test_backend_option_checks_and_compile_maps_to_compiled():
+    assert GreedyPolicy(SMALL).backend == "eager"
+    compiled = GreedyPolicy(SMALL, compile=True)  # torch.compile is lazy: nothing compiles here
+    assert compiled.backend == "compiled" and compiled.compiled and "compiled" in repr(compiled)
+    assert "fused" in repr(GreedyPolicy(SMALL, backend="fused"))
+    with pytest.raises(ValueError, match="backend"):
+        GreedyPolicy(SMALL, backend="numba")
+    with pytest.raises(ValueError, match="fused"):
+        GreedyPolicy(SMALL, backend="fused", compile=True)
+
+
+def test_fused_falls_back_to_eager_with_one_warning_without_numba(monkeypatch):
+    import bearingrl.policies as policies_pkg
+
+    monkeypatch.delattr(policies_pkg, "greedy_fused", raising=False)
+    monkeypatch.setitem(sys.modules, "bearingrl.policies.greedy_fused", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        policy = GreedyPolicy(SMALL, samples=2, seed=0, backend="fused")
+        args = _situation(SMALL, 2, seed=0)
+        rewards = policy.expected_rewards(*args)
+        policy.expected_rewards(*args)
+    falls_back = [w for w in caught if issubclass(w.category, RuntimeWarning) and "falls back" in str(w.message)]
+    assert len(falls_back) == 1 and "numba is not importable" in str(falls_back[0].message)
+    assert policy._fused is None and "fused->eager" in repr(policy)
+    assert torch.equal(rewards, GreedyPolicy(SMALL, samples=2, seed=0).expected_rewards(*args))
