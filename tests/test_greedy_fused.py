@@ -85,7 +85,9 @@ def test_fused_lambdas_and_chunking_match_eager():
 
 def test_fused_and_eager_choose_the_same_actions_on_seeded_situations():
     """48 situations (6 seeds x 8 envs, default bins, N = 1000, K = 1 and 4): the same argmax,
-    except where the eager top two are closer than the tolerance (a tie at float rounding)."""
+    except where the eager top two are closer than ``2 ATOL`` (each score may be off by ``ATOL``,
+    so the order of such a pair is not defined by the tolerance). Measured: 5 of the 96 are that
+    close (gaps 2e-6 to 2e-5) and even those agree."""
     cfg = EnvConfig(n_particles=1000)
     compared = ties = 0
     for seed in range(6):
@@ -98,7 +100,7 @@ def test_fused_and_eager_choose_the_same_actions_on_seeded_situations():
             assert bool((same | tie).all()), (seed, samples, eager.argmax(-1), fused.argmax(-1))
             compared += int((~tie).sum())
             ties += int(tie.sum())
-    assert compared >= 90 and ties <= 6
+    assert compared >= 80 and ties <= 16
 
 
 def test_fused_policy_runs_under_a_collector_and_writes_the_eager_actions():

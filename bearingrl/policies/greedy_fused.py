@@ -10,22 +10,26 @@ So the two give the same per-action expected rewards to float rounding and the s
 Per env (a serial loop over ``B``; all scratch is ``O(N)`` and stays in L1/L2):
 
 1. **predict** the particles with the given process noise (reflection at the walls as
-   ``world.reflect_in_domain``), centre the positions on their mean, and give every particle
-   a *compact* histogram slot: the index of its ``bins x bins`` cell among the cells the
-   predicted particles occupy (at most ``min(N, bins^2)``; the branches share the particles,
-   so this is done once, not once per branch);
+   ``world.reflect_in_domain``), centre the positions on their mean, take the K hypothetical
+   targets (``ancestors``), and sort the particles by ``bins x bins`` histogram cell (a
+   counting sort over the cells they occupy, at most ``min(N, bins^2)``). The branches share
+   the particles, so this is done once per env, and every branch's histogram becomes a sum
+   over contiguous runs instead of a scatter;
 2. move one seeker per action (``fused._world_step``, the env's seeker step) and measure the
    K hypothetical targets from it (``fused._measure``);
-3. per branch ``(a, k)``, four passes over the particles: (i)a vectorised, the
+3. per branch ``(a, k)``, five passes over the (sorted) particles: (i)a vectorised, the
    log-weights (``fused.fast_abs_atan2`` for the bearing likelihood) and their maximum;
    (i)b vectorised, ``exp`` of the log-weights less the maximum (``fused.fast_exp``: the
    softmax) and the sums of the weights, of the weighted centred positions and of the
    weights inside ``d`` of the moved seeker (two passes, not one: one iteration of the fused
-   loop is a dependency chain too long for the CPU to overlap iterations); (ii) the weighted
-   histogram into the compact slots (a scatter) and ``sum p log p`` over them (vectorised,
+   loop is a dependency chain too long for the CPU to overlap iterations); (ii) the run sums
+   (the weighted histogram) and ``sum p log p`` over the occupied cells (vectorised,
    ``fused.fast_log``); (iii) vectorised, the posterior expected distance from the posterior
    mean. The score is ``l1 H_n + l2 clamp(1 - err / (L sqrt 2), 0, 1) + l3 (1 - near)``,
    averaged over k.
+
+The sums run in another order than torch's (and over the sorted particles), so the results
+agree with the eager path to float32 rounding, not bit for bit.
 
 No libm ``exp``/``log``/``atan2`` in the particle loops (numba cannot vectorise those): the
 polynomials of ``bearingrl.sim.fused`` are imported, not copied. The kernel compiles on its
@@ -106,27 +110,57 @@ def _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
             lp[i] = fast_log(max(weights[b, i], _W_FLOOR))
 
 
+@njit(**_FAST)
+def _cells(q, bins, scale, cell):
+    """The ``belief.bin_index`` cell ``row * bins + col`` of every predicted particle (vectorised)."""
+    last = np.int32(bins - 1)
+    zero = np.int32(0)
+    for i in range(q.shape[1]):
+        r = min(max(np.int32(q[0, i] * scale), zero), last)
+        c = min(max(np.int32(q[1, i] * scale), zero), last)
+        cell[i] = r * np.int32(bins) + c
+
+
 @njit(**_STRICT)
-def _slots(q, bins, scale, cellslot, slot):
-    """Compact histogram slot of every particle (``belief.bin_index`` cells, renumbered in
-    order of first occurrence). ``cellslot [bins^2]`` is -1 on entry and on exit.
-    Returns the number of occupied cells."""
+def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen_s, lp_s):
+    """Counting sort of the particles by histogram cell: ``pos_s``, ``cen_s [2, N]`` and
+    ``lp_s [N]`` are the positions, centred positions and log prior weights in cell order,
+    so that every branch's histogram is a sum over contiguous runs (no scatter). Cells are
+    numbered in order of first occurrence (``occupied`` holds them); run ``c`` is
+    ``start[c]:start[c + 1]``. ``cellslot [bins^2]`` is -1 on entry and on exit; ``cell`` is
+    overwritten with the slots. Returns the number of occupied cells."""
     n = q.shape[1]
     used = 0
     for i in range(n):
-        r = min(max(int(q[0, i] * scale), 0), bins - 1)
-        c = min(max(int(q[1, i] * scale), 0), bins - 1)
-        cell = r * bins + c
-        s = cellslot[cell]
+        s = cellslot[cell[i]]
         if s < 0:
             s = used
-            cellslot[cell] = s
+            cellslot[cell[i]] = s
+            occupied[s] = cell[i]
+            start[s] = 0
             used += 1
-        slot[i] = s
-    for i in range(n):  # reset the occupied cells only
-        r = min(max(int(q[0, i] * scale), 0), bins - 1)
-        c = min(max(int(q[1, i] * scale), 0), bins - 1)
-        cellslot[r * bins + c] = -1
+        start[s] += 1
+        cell[i] = s
+    acc = 0
+    for c in range(used):
+        count = start[c]
+        start[c] = acc
+        acc += count
+        cellslot[occupied[c]] = -1
+    start[used] = n
+    for i in range(n):  # start[c] is the cursor of run c while filling ...
+        c = cell[i]
+        j = start[c]
+        start[c] = j + 1
+        pos_s[0, j] = q[0, i]
+        pos_s[1, j] = q[1, i]
+        cen_s[0, j] = cen[0, i]
+        cen_s[1, j] = cen[1, i]
+        if has_w:
+            lp_s[j] = lp[i]
+    for c in range(used - 1, 0, -1):  # ... and ends as the start of run c + 1
+        start[c] = start[c - 1]
+    start[0] = 0
     return used
 
 
@@ -179,27 +213,22 @@ def _pass_weights(lw, best, cen, q, sn, se, d2, w):
     return s, sm0, sm1, sin_
 
 
-@njit(**_STRICT)
-def _scatter(w, slot, hist):
-    """Pass (ii)a: the branch's weighted histogram into the compact slots, in two interleaved
-    copies ``hist [2, N]`` (neighbouring particles often share a cell: one copy would chain
-    every increment through one memory word)."""
-    n = slot.shape[0]
-    for k in range(n // 2):
-        hist[0, slot[2 * k]] += w[2 * k]
-        hist[1, slot[2 * k + 1]] += w[2 * k + 1]
-    if n % 2:
-        hist[0, slot[n - 1]] += w[n - 1]
+@njit(**_FAST)
+def _run_sums(w, start, used, hist):
+    """Pass (ii)a: the branch's histogram, ``hist[c] = sum w[start[c]:start[c + 1]]``."""
+    for c in range(used):
+        h = _ZERO
+        for i in range(start[c], start[c + 1]):
+            h += w[i]
+        hist[c] = h
 
 
 @njit(**_FAST)
 def _plogp(hist, used, inv_s):
-    """Pass (ii)b: ``sum p log max(p, tiny)`` of the normalised histogram; zeroes it."""
+    """Pass (ii)b: ``sum p log max(p, tiny)`` of the normalised histogram (vectorised)."""
     acc = _ZERO
     for c in range(used):
-        p = (hist[0, c] + hist[1, c]) * inv_s
-        hist[0, c] = _ZERO
-        hist[1, c] = _ZERO
+        p = hist[c] * inv_s
         acc += p * fast_log(max(p, _TINY))
     return acc
 
@@ -229,15 +258,16 @@ def _pass_error(cen, w, m0, m1):
 @njit(**_STRICT)
 def _greedy_kernel(
     prior, weights, has_w, seeker, noise, ancestors, obs_noise, velocities, fp, ip, lam,
-    q, cen, lp, w, slot, hist, cellslot, seek_in, seek_out, tgt_in, tgt_out, out,
+    q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out,
 ):
     """Expected reward ``out [B, A]`` of every action for every env (see the module docstring).
 
     ``prior [4, B, N]``, ``weights [B, N]`` (read only when ``has_w``), ``seeker [B, 3]``,
     ``noise [4, B, N]``, ``ancestors [B, K]`` int64, ``obs_noise [B, K]``, ``velocities [A, 2]``;
     ``fp``/``ip`` as ``FusedStep``'s; ``lam`` the lambdas. Scratch: ``q [4, N]``, ``cen [2, N]``,
-    ``lp [N]``, ``w [2, N]``, ``slot [N]`` int32, ``hist [2, N]`` (zero), ``cellslot [bins^2]``
-    int32 (-1), ``seek_in``/``seek_out [A, 3]``, ``tgt_in``/``tgt_out [A, 4]``.
+    ``lp [N]``, ``w [2, N]``, ``srt [5, N]`` (the sorted particles), ``islot [3, N + 1]`` int32,
+    ``hist [N]``, ``cellslot [bins^2]`` int32 (-1), ``targets [K, 2]``, ``seek_in``/``seek_out
+    [A, 3]``, ``tgt_in``/``tgt_out [A, 4]``.
     """
     n_env = prior.shape[1]
     a_n = velocities.shape[0]
@@ -246,10 +276,16 @@ def _greedy_kernel(
     size, c_a, c_b, bscale, d2, inv_log_m = fp[1], fp[4], fp[5], fp[8], fp[12], fp[13]
     inv_diag = 1.0 / (size * math.sqrt(2.0))
     l1, l2, l3 = lam[0], lam[1], lam[2]
+    cell, occupied, start = islot[0], islot[1], islot[2]
+    pos_s, cen_s, lp_s = srt[0:2], srt[2:4], srt[4]
     for b in range(n_env):
         m0, m1 = _predict(b, prior, noise, fp, q)
         _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp)
-        used = _slots(q, bins, bscale, cellslot, slot)
+        for k in range(k_n):  # the hypothetical targets, before the particles are reordered
+            j = ancestors[b, k]
+            targets[k, 0], targets[k, 1] = q[0, j], q[1, j]
+        _cells(q, bins, bscale, cell)
+        used = _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen_s, lp_s)
         for a in range(a_n):
             seek_in[a, 0], seek_in[a, 1], seek_in[a, 2] = seeker[b, 0], seeker[b, 1], seeker[b, 2]
             _world_step(a, seek_in, tgt_in, velocities, fp, seek_out, tgt_out)
@@ -257,15 +293,14 @@ def _greedy_kernel(
             sn, se, h = seek_out[a, 0], seek_out[a, 1], seek_out[a, 2]
             total = 0.0
             for k in range(k_n):
-                j = ancestors[b, k]
-                z = _measure(sensor, sn, se, h, q[0, j], q[1, j], obs_noise[b, k], fp)
-                best = _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, w[1])
-                s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen, q, sn, se, d2, w[0])
+                z = _measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
+                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1])
+                s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
-                _scatter(w[0], slot, hist)
+                _run_sums(w[0], start, used, hist)
                 plogp = _plogp(hist, used, inv_s)
                 entropy = min(max(1.0 + plogp * inv_log_m, 0.0), 1.0)
-                err = _pass_error(cen, w[0], sm0 * inv_s, sm1 * inv_s) * inv_s
+                err = _pass_error(cen_s, w[0], sm0 * inv_s, sm1 * inv_s) * inv_s
                 tracking = min(max(1.0 - err * inv_diag, 0.0), 1.0)
                 near = sin_ * inv_s
                 total += l1 * entropy + l2 * tracking + l3 * (1.0 - near)
@@ -309,9 +344,15 @@ class FusedPlanner:
             self._cen = np.empty((2, n), dtype=np.float32)
             self._lp = np.empty(n, dtype=np.float32)
             self._w = np.empty((2, n), dtype=np.float32)
-            self._slot = np.empty(n, dtype=np.int32)
-            self._hist = np.zeros((2, n), dtype=np.float32)
+            self._srt = np.empty((5, n), dtype=np.float32)
+            self._islot = np.empty((3, n + 1), dtype=np.int32)
+            self._hist = np.empty(n, dtype=np.float32)
             self._n = n
+
+    def _targets(self, k: int) -> np.ndarray:
+        if getattr(self, "_tg", None) is None or self._tg.shape[0] != k:
+            self._tg = np.empty((k, 2), dtype=np.float32)
+        return self._tg
 
     def uniform(self, weights: torch.Tensor) -> bool:
         """Whether every row of ``weights [B, N]`` is constant (the eager test, without torch ops)."""
@@ -330,7 +371,8 @@ class FusedPlanner:
             _as_numpy(prior), self._dummy_w if weights is None else _as_numpy(weights), weights is not None,
             _as_numpy(seeker), _as_numpy(process_noise), anc, _as_numpy(obs_noise.reshape(batch, -1)),
             self.velocities, self.fp, self.ip, self.lam,
-            self._q, self._cen, self._lp, self._w, self._slot, self._hist, self._cellslot,
+            self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
+            self._targets(ancestors.shape[1]),
             self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], out,
         )
         return torch.from_numpy(out)
