@@ -15,7 +15,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "bearingrl.bench.env_throughput",
         "env-steps/s and particle-updates/s: TorchRL env, bare sim step, naive per-env loop",
     ),
-    "backends": ("bearingrl.bench.backends", "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost"),
+    "backends": (
+        "bearingrl.bench.backends",
+        "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost",
+    ),
     "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
 }
 

@@ -34,7 +34,9 @@ def belief_mean(particles: torch.Tensor, weights: torch.Tensor | None = None) ->
 def belief_covariance(particles: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Covariance ``[B, 4, 4]`` of the particle set (population form, weights sum to one)."""
     n = particles.shape[-1]
-    w = torch.full(particles.shape[1:], 1.0 / n, dtype=particles.dtype, device=particles.device) if weights is None else weights
+    if weights is None:
+        weights = torch.full(particles.shape[1:], 1.0 / n, dtype=particles.dtype, device=particles.device)
+    w = weights
     mean = (particles * w).sum(-1, keepdim=True)
     centred = (particles - mean).permute(1, 0, 2)  # [B, 4, N]
     return torch.einsum("bin,bjn,bn->bij", centred, centred, w)

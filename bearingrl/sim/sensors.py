@@ -15,7 +15,7 @@ from typing import Protocol
 
 import torch
 
-from bearingrl.sim.geometry import bearing, wrap_to_2pi, wrap_to_pi
+from bearingrl.sim.geometry import bearing, wrap_to_2pi
 
 
 class Sensor(Protocol):

@@ -56,7 +56,7 @@ class SimState:
     particles: torch.Tensor
     logw: torch.Tensor | None = None
 
-    def where(self, mask: torch.Tensor, other: "SimState") -> "SimState":
+    def where(self, mask: torch.Tensor, other: SimState) -> SimState:
         """Rows where ``mask [B]`` is true come from ``other``, the rest from ``self``."""
         logw = None
         if self.logw is not None or other.logw is not None:
@@ -244,5 +244,5 @@ class Simulator:
         """Belief summaries and metrics of ``state``."""
         return summarise(state, self.params)
 
-    def with_params(self, **changes) -> "Simulator":
+    def with_params(self, **changes) -> Simulator:
         return Simulator(replace(self.params, **changes), self.sensor, self.backend)

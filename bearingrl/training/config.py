@@ -186,7 +186,9 @@ class TrainConfig:
             _fail("BufferConfig.batch_size", f"at most buffer.size={self.buffer.size}", self.buffer.batch_size)
         b = self.task.num_envs
         if self.collector.frames_per_batch % b:
-            _fail("CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", self.collector.frames_per_batch)
+            _fail(
+                "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", self.collector.frames_per_batch
+            )
 
 
 @dataclass
