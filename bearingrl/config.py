@@ -48,7 +48,8 @@ class EnvConfig:
     sensor: str = "bearing"  # "bearing" | "front_back"
     sigma_deg: float = 5.0  # true bearing noise
     filter_sigma_deg: float | None = None  # filter's assumed noise; None = sigma_deg
-    p_correct: float = 0.9  # front_back sensor
+    p_correct: float = 0.9  # front_back sensor: probability the boolean is right
+    filter_p_correct: float | None = None  # filter's assumed p_correct; None = p_correct
     # Particle filter
     n_particles: int = 2000
     target_speed_max_mps: float | None = None  # prior speed range; None = 1.25 * target_speed_mps
@@ -107,6 +108,10 @@ class EnvConfig:
             positive("filter_sigma_deg", 90.0)
         if not _is_number(self.p_correct) or not 0.5 < self.p_correct < 1.0:
             _fail(c, "p_correct", "in (0.5, 1)", self.p_correct)
+        if self.filter_p_correct is not None:
+            v = self.filter_p_correct
+            if not _is_number(v) or not 0.5 < v < 1.0:
+                _fail(c, "filter_p_correct", "None or in (0.5, 1)", v)
         integer("n_particles", 1, 10_000_000)
         if self.target_speed_max_mps is not None:
             v = self.target_speed_max_mps

@@ -28,6 +28,7 @@ INVALID_FIELDS = [
     ("sigma_deg", [0.0, -5.0, 91.0, NAN]),
     ("filter_sigma_deg", [0.0, -1.0, 100.0]),
     ("p_correct", [0.5, 1.0, 0.2, 1.5, NAN]),
+    ("filter_p_correct", [0.5, 1.0, -0.1, NAN, "0.9"]),
     ("n_particles", [0, -1, 2.5, True, 10**9]),
     ("target_speed_max_mps", [1.0, -1.0, NAN]),  # 1.0 < target_speed_mps = 1.7
     ("pos_noise_m", [-0.1, NAN, 1e9]),
@@ -222,6 +223,7 @@ VALID_ISH = {  # mostly valid values; interplay (e.g. safe_distance_m vs domain_
     "sigma_deg": st.floats(0.01, 90.0),
     "filter_sigma_deg": st.one_of(st.none(), st.floats(0.01, 90.0)),
     "p_correct": st.floats(0.5, 1.0, exclude_min=True, exclude_max=True),
+    "filter_p_correct": st.one_of(st.none(), st.floats(0.5, 1.0, exclude_min=True, exclude_max=True)),
     "n_particles": st.integers(1, 300),
     "target_speed_max_mps": st.one_of(st.none(), st.floats(0.0, 1e4)),
     "pos_noise_m": st.floats(0.0, 100.0),

@@ -104,3 +104,20 @@ def test_make_sensor_builds_by_name_and_rejects_unknown_names():
     assert isinstance(make_sensor("front_back", 0.1, None, 0.9), FrontBackSensor)
     with pytest.raises(ValueError, match="sensor"):
         make_sensor("sonar", 0.1, None, 0.9)
+
+
+def test_front_back_filter_uses_its_own_assumed_accuracy():
+    """With ``filter_p_correct`` the likelihood uses the filter's p, the samples the true one."""
+    import math
+
+    from bearingrl.config import EnvConfig
+    from bearingrl.sim import make_simulator
+
+    sim = make_simulator(EnvConfig(sensor="front_back", p_correct=0.9, filter_p_correct=0.7))
+    assert sim.sensor.p_correct == 0.9
+    seeker = torch.tensor([[100.0, 100.0, 0.0]])
+    particles = torch.tensor([[[150.0, 50.0]], [[100.0, 100.0]], [[0.0, 0.0]], [[0.0, 0.0]]])  # ahead, behind
+    ll = sim.sensor.log_likelihood(torch.tensor([1.0]), seeker, particles)
+    assert torch.allclose(ll, torch.tensor([[math.log(0.7), math.log(0.3)]]))
+    with pytest.raises(ValueError, match="filter_p_correct"):
+        EnvConfig(filter_p_correct=1.5)

@@ -122,7 +122,8 @@ class GreedyPolicy(TensorDictModuleBase):
         # The planner's sensor model is the filter's: with model mismatch (filter_sigma_deg set)
         # it must not know the true noise either.
         model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
-        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, cfg.p_correct)
+        model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
+        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
         self.lambdas = (
             tuple(float(x) for x in lambdas)
             if lambdas is not None

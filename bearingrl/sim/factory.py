@@ -44,5 +44,5 @@ def sim_params_from_config(cfg: EnvConfig) -> SimParams:
 def make_simulator(cfg: EnvConfig) -> Simulator:
     """The simulator an ``EnvConfig`` describes."""
     filter_sigma = None if cfg.filter_sigma_deg is None else math.radians(cfg.filter_sigma_deg)
-    sensor = make_sensor(cfg.sensor, math.radians(cfg.sigma_deg), filter_sigma, cfg.p_correct)
+    sensor = make_sensor(cfg.sensor, math.radians(cfg.sigma_deg), filter_sigma, cfg.p_correct, cfg.filter_p_correct)
     return Simulator(sim_params_from_config(cfg), sensor, backend=cfg.backend)

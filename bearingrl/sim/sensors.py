@@ -106,10 +106,16 @@ class FrontBackSensor:
         return torch.where(agree, self._log_right, self._log_wrong).to(particles.dtype)
 
 
-def make_sensor(name: str, sigma_rad: float, filter_sigma_rad: float | None, p_correct: float) -> Sensor:
+def make_sensor(
+    name: str,
+    sigma_rad: float,
+    filter_sigma_rad: float | None,
+    p_correct: float,
+    filter_p_correct: float | None = None,
+) -> Sensor:
     """Build a sensor by its config name."""
     if name == "bearing":
         return BearingSensor(sigma_rad, filter_sigma_rad)
     if name == "front_back":
-        return FrontBackSensor(p_correct)
+        return FrontBackSensor(p_correct, filter_p_correct)
     raise ValueError(f"sensor must be one of ['bearing', 'front_back'], got {name!r}")
