@@ -150,6 +150,38 @@ class RadiolocationEnv(EnvBase):
             raise RuntimeError("RadiolocationEnv: call reset() before reading the state")
         return self._state
 
+    def get_runtime_state(self) -> dict:
+        """A copy of everything an episode in progress needs to continue exactly: the simulator
+        state, the step counts and the generator state (for checkpoints)."""
+        st = self.sim_state
+        return {
+            "seeker": st.seeker.clone(),
+            "target": st.target.clone(),
+            "particles": st.particles.clone(),
+            "logw": None if st.logw is None else st.logw.clone(),
+            "steps": self._steps.clone(),
+            "generator": self._rng.get_state(),
+        }
+
+    def set_runtime_state(self, state: dict) -> None:
+        """Restore what ``get_runtime_state`` returned (shapes must match this env)."""
+        n, particles = self._n_envs, state["particles"]
+        if tuple(particles.shape) != (4, n, self.config.n_particles):
+            raise ValueError(
+                f"runtime state has particles of shape {list(particles.shape)}, "
+                f"this env needs {[4, n, self.config.n_particles]}"
+            )
+        dev = self.device
+        logw = state.get("logw")
+        self._state = SimState(
+            state["seeker"].to(dev).clone(),
+            state["target"].to(dev).clone(),
+            particles.to(dev).clone(),
+            None if logw is None else logw.to(dev).clone(),
+        )
+        self._steps = state["steps"].to(dev).clone()
+        self._rng.set_state(state["generator"])
+
     @property
     def step_counts(self) -> torch.Tensor:
         """Steps taken in the current episode of every env, ``int64 [n_envs]``."""

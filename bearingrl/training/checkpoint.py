@@ -186,33 +186,19 @@ def capture_env_runtime(env, collector) -> dict[str, Any] | None:
     step data; ``None`` for envs whose state cannot be read back (gymnasium)."""
     base = _radiolocation_base(env)
     carrier = getattr(collector, "_carrier", None)  # torchrl 0.15: the data of the next step
-    if base is None or carrier is None or base._state is None:
+    if base is None or carrier is None or base._state is None:  # not reset yet: nothing to keep
         return None
-    s = base.sim_state
-    return {
-        "seeker": s.seeker.clone(),
-        "target": s.target.clone(),
-        "particles": s.particles.clone(),
-        "logw": None if s.logw is None else s.logw.clone(),
-        "steps": base.step_counts.clone(),
-        "generator": base.generator.get_state(),
-        "carrier": carrier.exclude("collector").to_dict(),
-    }
+    return {**base.get_runtime_state(), "carrier": carrier.exclude("collector").to_dict()}
 
 
 def restore_env_runtime(env, collector, state: dict[str, Any] | None) -> bool:
     """Put back what ``capture_env_runtime`` saved; returns False (episodes restart) if it can't."""
     from tensordict import TensorDict
 
-    from bearingrl.sim import SimState
-
     base = _radiolocation_base(env)
     if state is None or base is None or getattr(collector, "_carrier", None) is None:
         return False
-    # RadiolocationEnv has no public state setter; these two attributes are its episode state.
-    base._state = SimState(state["seeker"], state["target"], state["particles"], state["logw"])
-    base._steps = state["steps"].clone()
-    base.generator.set_state(state["generator"])
+    base.set_runtime_state(state)
     carrier = TensorDict(state["carrier"], batch_size=collector._carrier.batch_size, device=collector._carrier.device)
     collector._carrier.update(carrier)
     return True
