@@ -106,7 +106,10 @@ def test_fused_and_eager_choose_the_same_actions_on_seeded_situations():
 def test_fused_policy_runs_under_a_collector_and_writes_the_eager_actions():
     env = RadiolocationEnv(SMALL, batch_size=[2], seed=0, emit_state=True)
     policy = make_planner("greedy", SMALL, seed=0, samples=2, backend="fused")
-    collector = Collector(env, policy, frames_per_batch=2 * SMALL.horizon, total_frames=2 * SMALL.horizon)
+    frames = 2 * SMALL.horizon
+    collector = Collector(
+        env, policy, frames_per_batch=frames, total_frames=frames, auto_register_policy_transforms=False
+    )
     for batch in collector:
         actions = batch["action"]
         assert actions.shape == (2, SMALL.horizon) and actions.dtype == torch.int64

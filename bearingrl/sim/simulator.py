@@ -197,7 +197,8 @@ class Simulator:
     def step(
         self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
     ) -> tuple[SimState, torch.Tensor]:
-        """One step of every env; returns the new state and the measurements ``z [B]``."""
+        """One step of every env on the eager reference path, whatever the backend; returns the
+        new state and the measurements ``z [B]``. The env uses ``step_and_summarise``."""
         noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
         return sim_step(state, velocity_ne, noise, self.params, self.sensor)
 
