@@ -71,8 +71,10 @@ class RadiolocationEnv(EnvBase):
         self._n_envs = batch_size.numel() if len(batch_size) else 1
         self._rng = torch.Generator(device=self.device)
         self._directions = discrete_directions(config.n_headings).to(self.device)
+        self._velocities = self._directions * config.seeker_speed_mps  # [n_actions, 2] m/s
         self._lambdas = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
-        self._inv_size = 1.0 / config.domain_size_m
+        # A tensor operand, not a Python float: each float operand costs a dtype conversion.
+        self._position_scale = torch.full((2,), 1.0 / config.domain_size_m, device=self.device)
         self._state: SimState | None = None
         self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
         self._make_specs()
@@ -191,9 +193,9 @@ class RadiolocationEnv(EnvBase):
 
     def action_to_velocity(self, action: torch.Tensor) -> torch.Tensor:
         """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s)."""
-        speed = self.config.seeker_speed_mps
         if self.config.action_space == "discrete":
-            return self._directions[action] * speed
+            return self._velocities[action]
+        speed = self.config.seeker_speed_mps
         scale = torch.linalg.vector_norm(action, dim=-1, keepdim=True).clamp(min=1.0)
         return action * (speed / scale)
 
@@ -207,9 +209,11 @@ class RadiolocationEnv(EnvBase):
             if action.shape != bs:
                 raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
             n = self.config.n_actions
-            if self.validate_actions and bool(((action < 0) | (action >= n)).any()):
-                bad = action[(action < 0) | (action >= n)].flatten()[0].item()
-                raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+            if self.validate_actions:
+                low, high = (int(x) for x in torch.aminmax(action))
+                if low < 0 or high >= n:
+                    bad = low if low < 0 else high
+                    raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
             return action.reshape(self._n_envs).long()
         if action.shape != (*bs, 2):
             raise ValueError(f"action must have shape {[*bs, 2]}, got {list(action.shape)}")
@@ -263,7 +267,7 @@ class RadiolocationEnv(EnvBase):
         bs = self.batch_size
         st = self._state
         h = st.seeker[:, 2:3]
-        seeker_obs = torch.cat((st.seeker[:, 0:2] * self._inv_size, torch.sin(h), torch.cos(h)), -1)
+        seeker_obs = torch.cat((st.seeker[:, 0:2] * self._position_scale, torch.sin(h), torch.cos(h)), -1)
         entropy, tracking, collision = summary.reward_terms(self.config.domain_size_m)
         columns = [entropy, tracking, collision, summary.tracking_error_m, summary.entropy_norm]
         if with_reward:

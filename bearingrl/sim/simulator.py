@@ -90,7 +90,7 @@ class BeliefSummary:
 
     def reward_terms(self, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The three terms of eq. 10, each in [0, 1]: entropy, tracking, collision."""
-        tracking = (1.0 - self.tracking_error_m / (domain_size_m * math.sqrt(2.0))).clamp(0.0, 1.0)
+        tracking = torch.add(1.0, self.tracking_error_m, alpha=-1.0 / (domain_size_m * math.sqrt(2.0))).clamp_(0.0, 1.0)
         return self.entropy_norm, tracking, 1.0 - self.collision_fraction
 
 
