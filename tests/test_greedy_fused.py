@@ -58,6 +58,7 @@ VARIANTS = {
 
 @pytest.mark.parametrize("changes", VARIANTS.values(), ids=VARIANTS.keys())
 def test_fused_expected_rewards_equal_the_eager_ones(changes):
+    changes = dict(changes)  # the parameter dicts are shared with the counter-RNG test
     cfg = EnvConfig(n_particles=300, bins=changes.pop("bins", 20), obs_bins=changes.pop("obs_bins", 10), **changes)
     for seed, samples in ((0, 1), (1, 3)):
         eager, fused = _both(cfg, _situation(cfg, 3, seed), samples=samples, seed=seed + 10)
@@ -168,3 +169,93 @@ def test_fused_falls_back_to_eager_with_one_warning_without_numba(monkeypatch):
     assert len(falls_back) == 1 and "numba is not importable" in str(falls_back[0].message)
     assert policy._fused is None and "fused->eager" in repr(policy)
     assert torch.equal(rewards, GreedyPolicy(SMALL, samples=2, seed=0).expected_rewards(*args))
+
+
+# ---------------------------------------------------------------- rng="counter" (issue 5)
+
+
+def _counter_vs_eager(cfg, args, samples, seed=0):
+    """The counter-RNG fused rewards of one decision and the eager ``_expected_rewards`` fed the
+    random numbers it drew (``FusedPlanner.counter_draws`` of its key)."""
+    particles, weights, seeker = args
+    fused = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter")
+    got = fused.expected_rewards(particles, weights, seeker)
+    w, noise, anc, obs = fused._fused.counter_draws(fused._fused.last_key, weights, samples)
+    eager = GreedyPolicy(cfg, samples=samples, seed=seed)
+    with torch.no_grad():
+        want = eager._expected_rewards(particles.permute(2, 0, 1).contiguous(), w, seeker, noise, anc, obs)
+    return want, got, (w, noise, anc, obs)
+
+
+@pytest.mark.parametrize("changes", VARIANTS.values(), ids=VARIANTS.keys())
+def test_counter_rng_rewards_equal_the_eager_ones_fed_the_same_draws(changes):
+    changes = dict(changes)
+    cfg = EnvConfig(n_particles=300, bins=changes.pop("bins", 20), obs_bins=changes.pop("obs_bins", 10), **changes)
+    for seed, samples in ((0, 1), (1, 3)):
+        want, got, _ = _counter_vs_eager(cfg, _situation(cfg, 3, seed), samples, seed=seed + 10)
+        assert got.shape == want.shape == (3, cfg.n_actions)
+        assert torch.allclose(want, got, atol=ATOL, rtol=0.0), float((want - got).abs().max())
+
+
+def test_counter_rng_with_weighted_particles_and_at_n_2000():
+    cfg = EnvConfig(n_particles=300, bins=20, obs_bins=10, ess_fraction=0.5)
+    particles, _, seeker = _situation(cfg, 2, seed=3)
+    weights = torch.rand(2, 300, generator=torch.Generator().manual_seed(0)) ** 4
+    weights[1, :50] = 0.0
+    weights = weights / weights.sum(-1, keepdim=True)
+    want, got, (w, _, anc, _) = _counter_vs_eager(cfg, (particles, weights, seeker), samples=8)
+    assert w is weights and int(anc[1].min()) >= 50  # by weight: never a zero-weight particle
+    assert torch.allclose(want, got, atol=ATOL, rtol=0.0)
+    big = EnvConfig(n_particles=2000)
+    want, got, _ = _counter_vs_eager(big, _situation(big, 2, seed=1), samples=1)
+    assert torch.allclose(want, got, atol=ATOL, rtol=0.0), float((want - got).abs().max())
+
+
+def test_counter_rng_draws_have_the_right_distributions():
+    policy = GreedyPolicy(SMALL, samples=1, backend="fused", fused_rng="counter")
+    weights = torch.zeros(1, 300)
+    weights[0, :3] = torch.tensor([0.5, 0.3, 0.2])
+    uniform = torch.full((1, 300), 1.0 / 300)
+    picks, obs, noise, uni = [], [], [], []
+    for key in range(400):
+        _, z, a, o = policy._fused.counter_draws(key, weights, 8)
+        picks.append(a.flatten())
+        obs.append(o.flatten())
+        noise.append(z.flatten())
+        uni.append(policy._fused.counter_draws(key, uniform, 8)[2].flatten())
+    freq = torch.bincount(torch.cat(picks), minlength=300).float() / 3200
+    assert torch.allclose(freq[:3], torch.tensor([0.5, 0.3, 0.2]), atol=0.03) and float(freq[3:].sum()) == 0.0
+    uni = torch.cat(uni)
+    assert int(uni.min()) >= 0 and int(uni.max()) < 300 and uni.unique().numel() > 280
+    for x in (torch.cat(obs), torch.cat(noise)):
+        assert abs(float(x.mean())) < 0.06 and abs(float(x.std()) - 1.0) < 0.05
+
+
+def test_counter_rng_is_seeded_reseedable_and_differs_from_the_torch_stream():
+    cfg = EnvConfig(n_particles=300, bins=20, obs_bins=10)
+    args = _situation(cfg, 2, seed=0)
+    a = GreedyPolicy(cfg, samples=2, seed=3, backend="fused", fused_rng="counter")
+    b = GreedyPolicy(cfg, samples=2, seed=3, backend="fused", fused_rng="counter")
+    first = [a.expected_rewards(*args) for _ in range(70)]  # more than one block of 64 keys
+    assert all(torch.equal(x, b.expected_rewards(*args)) for x in first)
+    a.set_seed(3)
+    assert torch.equal(first[0], a.expected_rewards(*args))
+    torch_rng = GreedyPolicy(cfg, samples=2, seed=3, backend="fused").expected_rewards(*args)
+    assert not torch.equal(first[0], torch_rng)
+    with pytest.raises(ValueError, match="fused_rng"):
+        GreedyPolicy(cfg, fused_rng="counter")
+    with pytest.raises(ValueError, match="fused_rng"):
+        GreedyPolicy(cfg, backend="fused", fused_rng="philox")
+
+
+def test_fused_sees_in_place_changes_of_the_same_tensordict():
+    """The fused planner caches the numpy views of the tensors it is given; planning again on
+    the same TensorDict after an in-place change must see the change."""
+    env = RadiolocationEnv(SMALL, batch_size=[2], seed=0, emit_state=True)
+    td = env.reset()
+    eager, fused = GreedyPolicy(SMALL, samples=2, seed=1), GreedyPolicy(SMALL, samples=2, seed=1, backend="fused")
+    for shift in (0.0, 30.0, -45.0):
+        td["state", "particles"][..., 0].add_(shift).clamp_(0.0, SMALL.domain_size_m)
+        td["state", "seeker"][..., 1].add_(shift).clamp_(0.0, SMALL.domain_size_m)
+        args = td["state", "particles"], td["state", "weights"], td["state", "seeker"]
+        assert torch.allclose(eager.expected_rewards(*args), fused.expected_rewards(*args), atol=ATOL, rtol=0.0)

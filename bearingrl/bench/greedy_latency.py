@@ -8,7 +8,9 @@ the prior). Next to it, in the same process and round-robin with it, one env ste
 of a repetition (each at least ``min_time`` seconds), after warm-up calls. ``--compile`` adds
 the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed);
 ``--fused`` the ``GreedyPolicy(backend="fused")`` time (the numba kernel, compiled or loaded
-from numba's disk cache during warm-up) and its speed-up over the eager decision.
+from numba's disk cache during warm-up) and its speed-up over the eager decision, and the
+``GreedyPolicy(backend="fused", fused_rng="counter")`` time (the kernel draws its own random
+numbers; not the eager planner's draws, the same quantity).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ def make_cell(
     samples: int, particles: int, batch: int, seed: int = 0, compile: bool = False, fused: bool = False
 ) -> tuple[Callable[[], None], ...]:
     """``(decide, env_step)`` closures for one cell, then ``decide_compiled`` with ``compile``
-    and ``decide_fused`` with ``fused`` (in that order)."""
+    and ``decide_fused``, ``decide_fused_counter`` with ``fused`` (in that order)."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
@@ -49,6 +51,7 @@ def make_cell(
     policy = GreedyPolicy(cfg, samples=samples, seed=seed)
     compiled = GreedyPolicy(cfg, samples=samples, seed=seed, compile=True) if compile else None
     fast = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused") if fused else None
+    counter = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter") if fused else None
     actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
     step_td = td.clone().set("action", actions)
 
@@ -70,8 +73,45 @@ def make_cell(
         def decide_fused() -> None:
             fast(td)
 
-        fns.append(decide_fused)
+        def decide_fused_counter() -> None:
+            counter(td)
+
+        fns += [decide_fused, decide_fused_counter]
     return tuple(fns)
+
+
+def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0) -> dict:
+    """Milliseconds per decision inside a rollout (``--rollout``): ``env.step`` then
+    ``policy(td)`` on the fresh TensorDict of every step, as in a collector, timing only the
+    policy call (median over ``reps`` rollouts of ``steps`` decisions, round-robin over the
+    planners, after 20 untimed steps each). Unlike the main table, every decision sees new
+    tensors just written by the env step (no cached views, caches shared with the env)."""
+    from bearingrl.config import EnvConfig
+    from bearingrl.envs import RadiolocationEnv
+    from bearingrl.policies import GreedyPolicy
+
+    cfg = EnvConfig(n_particles=particles, horizon=1_000_000)
+    planners = {
+        "eager": GreedyPolicy(cfg, samples=samples, seed=seed),
+        "fused": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused"),
+        "fused counter RNG": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter"),
+    }
+    envs = {name: RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True) for name in planners}
+    tds = {name: env.reset() for name, env in envs.items()}
+    out: dict[str, list[float]] = {name: [] for name in planners}
+    for rep in range(reps + 1):
+        for name, policy in planners.items():
+            td, env, total = tds[name], envs[name], 0.0
+            n = 20 if rep == 0 else max(1, steps // 10 if name == "eager" else steps)
+            for _ in range(n):
+                start = time.perf_counter()
+                td = policy(td)
+                total += time.perf_counter() - start
+                td = env.step(td)["next"]
+            tds[name] = td
+            if rep:
+                out[name].append(1e3 * total / n)
+    return {name: statistics.median(v) for name, v in out.items()}
 
 
 def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
@@ -114,10 +154,13 @@ def run_benchmark(
             row["ms_per_decision_compiled"] = 1e3 * median(measured[2], 0)
             row["cpu_ms_per_decision_compiled"] = 1e3 * median(measured[2], 1)
         if fused:
-            f = median(measured[-1], 0)
+            f, c = median(measured[-2], 0), median(measured[-1], 0)
             row["ms_per_decision_fused"] = 1e3 * f
-            row["cpu_ms_per_decision_fused"] = 1e3 * median(measured[-1], 1)
+            row["cpu_ms_per_decision_fused"] = 1e3 * median(measured[-2], 1)
             row["fused_speedup"] = d / f
+            row["ms_per_decision_fused_counter"] = 1e3 * c
+            row["cpu_ms_per_decision_fused_counter"] = 1e3 * median(measured[-1], 1)
+            row["fused_counter_speedup"] = d / c
         rows.append(row)
     return rows
 
@@ -128,6 +171,7 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
     header = ["K", "N", "B", "ms / decision", "CPU ms / decision", "ms / env step", "decision / env step"]
     header += ["ms / decision, compiled", "CPU ms / decision, compiled"] if compiled else []
     header += ["ms / decision, fused", "CPU ms / decision, fused", "fused vs eager"] if fused else []
+    header += ["ms / decision, fused counter RNG", "CPU ms, fused counter RNG", "counter vs eager"] if fused else []
     lines = [
         f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
         f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
@@ -143,6 +187,8 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
         if fused:
             cells += [f"{r['ms_per_decision_fused']:.3f}", f"{r['cpu_ms_per_decision_fused']:.3f}"]
             cells.append(f"{r['fused_speedup']:.1f}x")
+            cells += [f"{r['ms_per_decision_fused_counter']:.3f}", f"{r['cpu_ms_per_decision_fused_counter']:.3f}"]
+            cells.append(f"{r['fused_counter_speedup']:.1f}x")
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -160,7 +206,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fused",
         action="store_true",
-        help='also time GreedyPolicy(backend="fused") (the numba kernel) and its speed-up over eager',
+        help='also time GreedyPolicy(backend="fused") (the numba kernel) and its speed-up over eager, '
+        'with the eager-compatible and the counter RNG',
+    )
+    parser.add_argument(
+        "--rollout",
+        action="store_true",
+        help="also time eager / fused / fused counter-RNG decisions inside a rollout (fresh TensorDicts)",
     )
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
 
@@ -190,6 +242,13 @@ def run(args: argparse.Namespace) -> int:
         load_end=info["load"],
     )
     text = markdown(rows, info)
+    if args.rollout:
+        lines = ["", "Inside a rollout (ms per decision, `env.step` between decisions; see `rollout_latency`):", ""]
+        lines += ["| K | N | B | eager | fused | fused counter RNG |", "|---|---|---|---|---|---|"]
+        for r in rows:
+            t = rollout_latency(r["K"], r["N"], r["B"])
+            lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(f"{v:.3f}" for v in t.values()) + " |")
+        text += "\n".join(lines) + "\n"
     print(text)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

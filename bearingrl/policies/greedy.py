@@ -91,6 +91,10 @@ class GreedyPolicy(TensorDictModuleBase):
             CPU, bearing and front_back sensors), fed the same random numbers as the eager
             path, so the same expected rewards to float rounding. Without numba (or on a
             device it does not support) it warns once and runs eager.
+        fused_rng: with ``backend="fused"``: ``"torch"`` (the default: the eager planner's
+            random numbers, the same decisions one for one) or ``"counter"`` (the process noise
+            drawn inside the kernel by ``sim.fused``'s counter-based RNG from one key drawn from
+            the generator: faster, the same quantity, but not the eager planner's draws).
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` (``RadiolocationEnv(..., emit_state=True)``) and writes
@@ -108,6 +112,7 @@ class GreedyPolicy(TensorDictModuleBase):
         compile: bool = False,
         device: torch.device | str = "cpu",
         backend: str = "eager",
+        fused_rng: str = "torch",
     ):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
@@ -140,6 +145,11 @@ class GreedyPolicy(TensorDictModuleBase):
             raise ValueError(f"GreedyPolicy.backend must be one of {list(BACKENDS)}, got {backend!r}")
         if compile and backend == "fused":
             raise ValueError("GreedyPolicy: compile=True is backend='compiled'; it cannot be combined with 'fused'")
+        if fused_rng not in ("torch", "counter") or (fused_rng != "torch" and backend != "fused"):
+            raise ValueError(
+                f"GreedyPolicy.fused_rng must be 'torch' or 'counter' (with backend='fused'), got {fused_rng!r}"
+            )
+        self.fused_rng = fused_rng
         self.backend = "compiled" if compile else backend
         self.compiled = self.backend == "compiled"
         self._plan_chunk = (
@@ -159,7 +169,9 @@ class GreedyPolicy(TensorDictModuleBase):
         else:
             reason = greedy_fused.unsupported(self.params, self.sensor, self.device)
             if reason is None:
-                return greedy_fused.FusedPlanner(self.params, self.sensor, self.velocities, self.lambdas)
+                return greedy_fused.FusedPlanner(
+                    self.params, self.sensor, self.velocities, self.lambdas, rng=self.fused_rng
+                )
         warnings.warn(f"GreedyPolicy(backend='fused') falls back to 'eager': {reason}", RuntimeWarning, stacklevel=3)
         return None
 
@@ -169,6 +181,8 @@ class GreedyPolicy(TensorDictModuleBase):
 
     def set_seed(self, seed: int) -> None:
         self.generator.manual_seed(int(seed))
+        if self._fused is not None:
+            self._fused.reset_keys()
 
     # ------------------------------------------------------------------ planning
 
@@ -182,18 +196,15 @@ class GreedyPolicy(TensorDictModuleBase):
         gen, device = self.generator, weights.device
         batch, n = weights.shape
         k = self.samples
-        if self._fused is not None:
-            uniform = self._fused.uniform(weights)
-        else:
-            uniform = bool((weights == weights[:, :1]).all())  # the default: resampled every step
+        if self._fused is not None:  # the same draws, into preallocated buffers
+            return self._fused.expected_rewards(particles, weights, seeker, gen, k)
+        uniform = bool((weights == weights[:, :1]).all())  # the default: resampled every step
         process_noise = torch.randn((4, batch, n), generator=gen, device=device)
         if uniform:
             ancestors = torch.randint(n, (batch, k), generator=gen, device=device)
         else:
             ancestors = torch.multinomial(weights, k, replacement=True, generator=gen)
         obs_noise = self.sensor.draw_noise((batch, 1, k), gen, device)
-        if self._fused is not None:
-            return self._fused(particles, None if uniform else weights, seeker, process_noise, ancestors, obs_noise)
         chunk = max(1, self.max_branch_elements // (self.n_actions * k * n))
         parts = [
             self._plan_chunk(
@@ -282,7 +293,6 @@ class GreedyPolicy(TensorDictModuleBase):
 
     # ------------------------------------------------------------------ module interface
 
-    @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         particles, weights, seeker = (tensordict.get(key, None) for key in STATE_KEYS)
         if particles is None or weights is None or seeker is None:
@@ -292,8 +302,15 @@ class GreedyPolicy(TensorDictModuleBase):
             )
         batch_shape = weights.shape[:-1]
         n = weights.shape[-1]
-        rewards = self.expected_rewards(particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3))
-        index = rewards.argmax(-1).reshape(batch_shape)
+        if self._fused is not None and weights.dim() == 2:  # no reshapes, argmax in the kernel's glue
+            index = self._fused.decide(particles, weights, seeker, self.generator, self.samples)
+        else:
+            flat = particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3)
+            if self._fused is not None:
+                index = self._fused.decide(*flat, self.generator, self.samples).reshape(batch_shape)
+            else:
+                with torch.no_grad():  # the fused path makes no autograd graph (numpy)
+                    index = self.expected_rewards(*flat).argmax(-1).reshape(batch_shape)
         if self.config.action_space == "discrete":
             action = index
         else:

@@ -31,6 +31,17 @@ Per env (a serial loop over ``B``; all scratch is ``O(N)`` and stays in L1/L2):
 The sums run in another order than torch's (and over the sorted particles), so the results
 agree with the eager path to float32 rounding, not bit for bit.
 
+Random numbers (``FusedPlanner(rng=...)``, ``GreedyPolicy(fused_rng=...)``): ``"torch"``, the
+default, draws them as above, into preallocated tensors (``normal_``/``random_`` on a buffer
+give the numbers ``torch.randn``/``torch.randint`` give). ``"counter"`` draws one key per
+decision from the generator and the kernel draws the process noise, the ancestors (inverse CDF
+of the prior weights, or uniform) and the bearing noise with ``sim.fused``'s counter-based RNG
+(``counter_draws`` materialises them: the eager planner fed those gives the same rewards,
+tested). The same quantity, other draws; it saves ``torch.randn`` of ``4 x B x N`` normals
+(about 60 us at N = 2000, B = 1), for about 17 us of in-kernel normals. The glue caches the
+numpy views of the tensors it is given (by object, then by address and layout; views only),
+and ``GreedyPolicy.forward`` takes the argmax in numpy, without reshapes or ``no_grad``.
+
 No libm ``exp``/``log``/``atan2`` in the particle loops (numba cannot vectorise those): the
 polynomials of ``bearingrl.sim.fused`` are imported, not copied. The kernel compiles on its
 first call (some seconds) and is cached on disk by numba; it does not depend on B, N or K.
@@ -40,6 +51,7 @@ numba is imported here only, and this module is imported only when a fused plann
 from __future__ import annotations
 
 import math
+import weakref
 
 import numpy as np
 import torch
@@ -52,13 +64,18 @@ from bearingrl.sim.fused import (
     SENSOR_BEARING,
     FusedStep,
     _as_numpy,
+    _env_key,
     _fmax,
     _measure,
+    _normals,
     _sensor_code,
+    _uniform,
+    _uniform_open,
     _world_step,
     fast_abs_atan2,
     fast_exp,
     fast_log,
+    fast_sincos_2pi,
     unsupported_reason,
 )
 
@@ -85,6 +102,34 @@ def _predict(b, prior, noise, fp, q):
         xe = (x1 + dt * v1) + qp * noise[1, b, i]
         vn = v0 + qv * noise[2, b, i]
         ve = v1 + qv * noise[3, b, i]
+        out_n = (xn < _ZERO) | (xn > size)
+        out_e = (xe < _ZERO) | (xe > size)
+        fn = min(max(size - abs(abs(xn) - size), _ZERO), size)
+        fe = min(max(size - abs(abs(xe) - size), _ZERO), size)
+        q[0, i] = fn if out_n else xn
+        q[1, i] = fe if out_e else xe
+        q[2, i] = -vn if out_n else vn
+        q[3, i] = -ve if out_e else ve
+        s0 += q[0, i]
+        s1 += q[1, i]
+    return s0 / f32(n), s1 / f32(n)
+
+
+@njit(**_FAST)
+def _predict_counter(b, prior, k0, k1, fp, q):
+    """``_predict`` with the process noise of ``sim.fused._normals(i, k0, k1)`` (the counter-based
+    RNG, as ``sim.fused.materialise_noise`` materialises it) instead of a noise array."""
+    dt, size, qp, qv = fp[0], fp[1], fp[2], fp[3]
+    n = q.shape[1]
+    s0 = _ZERO
+    s1 = _ZERO
+    for i in range(n):
+        e0, e1, e2, e3 = _normals(i, k0, k1)
+        x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
+        xn = (x0 + dt * v0) + qp * e0
+        xe = (x1 + dt * v1) + qp * e1
+        vn = v0 + qv * e2
+        ve = v1 + qv * e3
         out_n = (xn < _ZERO) | (xn > size)
         out_e = (xe < _ZERO) | (xe > size)
         fn = min(max(size - abs(abs(xn) - size), _ZERO), size)
@@ -255,16 +300,73 @@ def _pass_error(cen, w, m0, m1):
     return acc
 
 
+# Counter streams of the planner's own key (particle index i, stream s): 0-3 the process normals
+# of particle i (``sim.fused._normals``), 4 the ancestor of sample i, 5-6 its bearing noise
+# (Box-Muller), 7 its front_back flip uniform.
+@njit(**_STRICT)
+def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
+    """``rng="counter"``: the K ancestors ``anc[b]`` (uniform over the particles, or by
+    ``weights[b]`` when ``has_w``: inverse CDF, float32 cumulative sums) and the K bearing noises
+    ``obs[b]`` (standard normal; a uniform for front_back) of env ``b``."""
+    n = cdf.shape[0]
+    k_n = anc.shape[1]
+    if has_w:
+        acc = _ZERO
+        for i in range(n):
+            acc += weights[b, i]
+            cdf[i] = acc
+    for k in range(k_n):
+        u = _uniform(k, 4, k0, k1)
+        if has_w:
+            target = u * cdf[n - 1]
+            lo, hi = 0, n - 1  # the first i with cdf[i] > target (never a zero-weight particle)
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if cdf[mid] > target:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            anc[b, k] = lo
+        else:
+            anc[b, k] = min(np.int64(u * f32(n)), n - 1)
+        if sensor == SENSOR_BEARING:
+            r = np.sqrt(f32(-2.0) * fast_log(_uniform_open(k, 5, k0, k1)))
+            c, _ = fast_sincos_2pi(_uniform(k, 6, k0, k1))
+            obs[b, k] = r * c
+        else:
+            obs[b, k] = _uniform(k, 7, k0, k1)
+
+
+@njit(**_STRICT)
+def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
+    """Materialise what ``rng="counter"`` draws with ``key``: ``noise [4, B, N]``, ``anc [B, K]``,
+    ``obs [B, K]`` (``weights [B, N]``; ``cdf [N]`` scratch). Returns whether the weights were used
+    (not all uniform), i.e. whether the eager planner is to be fed them."""
+    has_w = not all_uniform(weights)
+    key = np.uint64(key)
+    for b in range(noise.shape[1]):
+        k0, k1 = _env_key(key, b)
+        for i in range(noise.shape[2]):
+            e0, e1, e2, e3 = _normals(i, k0, k1)
+            noise[0, b, i], noise[1, b, i], noise[2, b, i], noise[3, b, i] = e0, e1, e2, e3
+        _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs)
+    return has_w
+
+
 @njit(**_STRICT)
 def _greedy_kernel(
-    prior, weights, has_w, seeker, noise, ancestors, obs_noise, velocities, fp, ip, lam,
+    prior, weights, has_w, seeker, noise, key_arr, counter, ancestors, obs_noise, velocities, fp, ip, lam,
     q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out,
 ):
     """Expected reward ``out [B, A]`` of every action for every env (see the module docstring).
 
     ``prior [4, B, N]``, ``weights [B, N]`` (read only when ``has_w``), ``seeker [B, 3]``,
     ``noise [4, B, N]``, ``ancestors [B, K]`` int64, ``obs_noise [B, K]``, ``velocities [A, 2]``;
-    ``fp``/``ip`` as ``FusedStep``'s; ``lam`` the lambdas. Scratch: ``q [4, N]``, ``cen [2, N]``,
+    with ``counter`` nothing is read from ``noise``, ``ancestors`` and ``obs_noise``: the kernel
+    draws them (into ``ancestors``/``obs_noise``, and ``has_w`` is ``not all_uniform(weights)``)
+    with the counter-based RNG keyed by ``key_arr[0]`` (``sim.fused._env_key(key, b)``; as
+    ``counter_draws`` materialises them); ``fp``/``ip`` as ``FusedStep``'s; ``lam`` the lambdas.
+    Scratch: ``q [4, N]``, ``cen [2, N]``,
     ``lp [N]``, ``w [2, N]``, ``srt [5, N]`` (the sorted particles), ``islot [3, N + 1]`` int32,
     ``hist [N]``, ``cellslot [bins^2]`` int32 (-1), ``targets [K, 2]``, ``seek_in``/``seek_out
     [A, 3]``, ``tgt_in``/``tgt_out [A, 4]``.
@@ -278,8 +380,16 @@ def _greedy_kernel(
     l1, l2, l3 = lam[0], lam[1], lam[2]
     cell, occupied, start = islot[0], islot[1], islot[2]
     pos_s, cen_s, lp_s = srt[0:2], srt[2:4], srt[4]
+    key = np.uint64(key_arr[0])
+    if counter:
+        has_w = not all_uniform(weights)
     for b in range(n_env):
-        m0, m1 = _predict(b, prior, noise, fp, q)
+        if counter:
+            k0, k1 = _env_key(key, b)
+            m0, m1 = _predict_counter(b, prior, k0, k1, fp, q)
+            _counter_draws_env(b, k0, k1, weights, has_w, sensor, hist, ancestors, obs_noise)
+        else:
+            m0, m1 = _predict(b, prior, noise, fp, q)
         _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp)
         for k in range(k_n):  # the hypothetical targets, before the particles are reordered
             j = ancestors[b, k]
@@ -312,22 +422,44 @@ def unsupported(params, sensor, device) -> str | None:
     return unsupported_reason(params, sensor, device)
 
 
+RNGS = ("torch", "counter")
+_KEY_BLOCK = 64  # rng="counter": keys drawn from the generator 64 at a time
+
+
 class FusedPlanner:
     """The kernel's torch glue for one ``GreedyPolicy`` (its params, sensor, velocities, lambdas).
 
     ``__call__(particles [B, N, 4], weights [B, N] or None, seeker [B, 3], process_noise
     [4, B, N], ancestors [B, K], obs_noise [B, 1, K]) -> [B, A]`` float32, the eager
-    ``_expected_rewards`` of the same inputs. Owns scratch: one thread at a time.
+    ``_expected_rewards`` of the same inputs. ``expected_rewards(particles, weights, seeker,
+    generator, samples)`` draws the random numbers too (into preallocated buffers) and
+    ``decide`` returns the argmax as well. Owns scratch: one thread at a time.
+
+    ``rng="torch"`` (the default) draws every random number from the policy's
+    ``torch.Generator`` exactly as the eager planner does (the same decisions one for one);
+    ``rng="counter"`` draws one 63-bit key per decision instead (``torch.randn`` of the ``4 x B x N``
+    process normals alone is some 60 us at N = 2000) and the kernel draws the process noise, the
+    ancestors and the bearing noise with ``sim.fused``'s counter-based RNG; ``counter_draws(key,
+    weights, K)`` materialises them, so the eager planner fed them gives the same rewards (tested).
+    The keys are drawn from the generator in blocks of 64 (``random_`` of int64, in order; one
+    torch call costs several microseconds here); ``reset_keys()`` (which
+    ``GreedyPolicy.set_seed`` calls) drops the rest of a block, so a reseeded policy repeats its
+    decisions. ``last_key`` is the key of the last decision.
     """
 
-    def __init__(self, params, sensor, velocities: torch.Tensor, lambdas):
+    def __init__(self, params, sensor, velocities: torch.Tensor, lambdas, rng: str = "torch"):
         reason = unsupported(params, sensor, "cpu")
         if reason is not None:
             raise ValueError(reason)
+        if rng not in RNGS:
+            raise ValueError(f"fused planner rng must be one of {list(RNGS)}, got {rng!r}")
+        self.rng = rng
         # The parameter vectors of the fused step (same layout, so its helpers can be reused).
         step = FusedStep(params, sensor)
         self.fp, self.ip = step.fp, step.ip
         self.code = _sensor_code(sensor)
+        self.params = params
+        self.sensor = sensor
         self.bins = params.bins
         self.velocities = _as_numpy(velocities)
         self.lam = np.asarray(lambdas, dtype=np.float32)
@@ -336,7 +468,15 @@ class FusedPlanner:
         self._tgt = np.zeros((2, a, 4), dtype=np.float32)
         self._cellslot = np.full(params.bins * params.bins, -1, dtype=np.int32)
         self._dummy_w = np.zeros((1, 1), dtype=np.float32)
+        self._dummy_noise = np.zeros((4, 1, 1), dtype=np.float32)
+        self._keys = torch.zeros(_KEY_BLOCK, dtype=torch.int64)
+        self._keys_np = self._keys.numpy()
+        self._key_np = np.zeros(1, dtype=np.int64)
+        self._next_key = _KEY_BLOCK  # empty: the first decision draws a block
+        self._objs: dict = {}
+        self._views: dict = {}
         self._n = -1
+        self._draw_shape = None
 
     def _scratch(self, n: int) -> None:
         if n != self._n:
@@ -354,11 +494,130 @@ class FusedPlanner:
             self._tg = np.empty((k, 2), dtype=np.float32)
         return self._tg
 
+    def _draw_buffers(self, batch: int, n: int, k: int) -> None:
+        """Preallocated tensors (and their numpy views) for the random draws and the rewards."""
+        if self._draw_shape != (batch, n, k):
+            self._noise = torch.empty((4, batch, n)) if self.rng == "torch" else None
+            self._noise_np = self._noise.numpy() if self._noise is not None else self._dummy_noise
+            self._anc = torch.empty((batch, k), dtype=torch.int64)
+            self._anc_np = self._anc.numpy()
+            self._obs = torch.empty((batch, k))
+            self._obs_np = self._obs.numpy()
+            self._out = np.empty((batch, self.velocities.shape[0]), dtype=np.float32)
+            self._draw_shape = (batch, n, k)
+
     def uniform(self, weights: torch.Tensor) -> bool:
         """Whether every row of ``weights [B, N]`` is constant (the eager test, without torch ops)."""
         return bool(all_uniform(_as_numpy(weights)))
 
+    def counter_draws(self, key: int, weights: torch.Tensor, samples: int):
+        """What ``rng="counter"`` draws with ``key`` for ``weights [B, N]``, in the form of the
+        eager ``_expected_rewards`` arguments: ``(weights or None, process_noise [4, B, N],
+        ancestors [B, K], obs_noise [B, 1, K])``."""
+        batch, n = weights.shape
+        noise = torch.empty(4, batch, n)
+        anc = torch.empty(batch, samples, dtype=torch.int64)
+        obs = torch.empty(batch, samples)
+        cdf = np.empty(n, dtype=np.float32)
+        w = _as_numpy(weights)
+        has_w = counter_draws(np.int64(key), w, self.code, noise.numpy(), anc.numpy(), obs.numpy(), cdf)
+        return (weights if has_w else None), noise, anc, obs.view(batch, 1, samples)
+
+    def _np(self, t: torch.Tensor) -> tuple[np.ndarray, bool]:
+        """``(_as_numpy(t), whether that is a view)``, cached by ``(data_ptr, shape, strides)``
+        for small float32 tensors: ``.numpy()`` costs several microseconds per call on this torch
+        build. A cached array keeps its tensor's storage alive, so no other tensor can have that
+        address unless it views the same memory in the same layout (then the cached array is a
+        view of it too); the cache holds at most 8 entries of at most 2^16 elements."""
+        if t.dtype != torch.float32 or t.numel() > 1 << 16:
+            return _as_numpy(t), False
+        key = (t.data_ptr(), t.shape, t.stride())
+        a = self._views.get(key)
+        if a is None:
+            a = t.detach().numpy()
+            if not a.flags.c_contiguous:  # _as_numpy's copy: not cached
+                return np.ascontiguousarray(a), False
+            if len(self._views) >= 8:
+                self._views.clear()
+            self._views[key] = a
+        return a, True
+
+    def reset_keys(self) -> None:
+        """Drop the rest of the block of ``rng="counter"`` keys (after a reseed of the generator)."""
+        self._next_key = _KEY_BLOCK
+
+    @property
+    def last_key(self) -> int:
+        """The ``rng="counter"`` key of the last decision."""
+        return int(self._key_np[0])
+
+    def _np_obj(self, t: torch.Tensor, permute: bool) -> np.ndarray:
+        """``_np(t.permute(2, 0, 1) if permute else t)``, cached by the tensor object (checked by a
+        weak reference, as ``sim.fused.FusedStep`` does): planning again on the same TensorDict
+        costs no torch call. Only views (no copies) are cached, so in-place changes are seen."""
+        entry = self._objs.get(id(t))
+        if entry is not None and entry[0]() is t:
+            return entry[1]
+        a, view = self._np(t.permute(2, 0, 1) if permute else t)
+        if view:
+            if len(self._objs) >= 8:
+                self._objs.clear()
+            self._objs[id(t)] = (weakref.ref(t), a)
+        return a
+
+    def _draw(self, weights_np, weights, generator, samples):
+        """The random numbers, in the eager planner's order: ``(has_w, ancestors)``; the process
+        noise into ``self._noise`` and the bearing noise into ``self._obs`` (``rng="torch"``),
+        or only the next key into ``self._key_np`` (``rng="counter"``: the kernel draws the rest)."""
+        if self.rng == "counter":
+            if self._next_key >= _KEY_BLOCK:
+                self._keys.random_(generator=generator)
+                self._next_key = 0
+            self._key_np[0] = self._keys_np[self._next_key]
+            self._next_key += 1
+            return False, self._anc_np
+        uniform = bool(all_uniform(weights_np))
+        self._noise.normal_(generator=generator)  # = torch.randn(shape, generator=...)
+        if uniform:
+            anc = self._anc_np
+            self._anc.random_(0, weights_np.shape[1], generator=generator)  # = torch.randint
+        else:
+            anc = np.ascontiguousarray(
+                torch.multinomial(weights, samples, replacement=True, generator=generator).numpy(), dtype=np.int64
+            )
+        if self.code == SENSOR_BEARING:
+            self._obs.normal_(generator=generator)  # = BearingSensor.draw_noise
+        else:
+            self._obs.uniform_(generator=generator)  # = FrontBackSensor.draw_noise
+        return not uniform, anc
+
+    def _run(self, particles, weights, seeker, generator, samples) -> np.ndarray:
+        batch, n, _ = particles.shape
+        self._scratch(n)
+        self._draw_buffers(batch, n, samples)
+        weights_np = self._np_obj(weights, False)
+        has_w, anc = self._draw(weights_np, weights, generator, samples)
+        counter = self.rng == "counter"
+        _greedy_kernel(
+            self._np_obj(particles, True), weights_np if has_w or counter else self._dummy_w, has_w,
+            self._np_obj(seeker, False), self._noise_np, self._key_np, counter, anc, self._obs_np,
+            self.velocities, self.fp, self.ip, self.lam,
+            self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
+            self._targets(samples),
+            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], self._out,
+        )
+        return self._out
+
+    def expected_rewards(self, particles, weights, seeker, generator, samples: int) -> torch.Tensor:
+        """``GreedyPolicy.expected_rewards``: the draws and the kernel, ``[B, A]`` (a new tensor)."""
+        return torch.from_numpy(self._run(particles, weights, seeker, generator, samples).copy())
+
+    def decide(self, particles, weights, seeker, generator, samples: int) -> torch.Tensor:
+        """The argmax action ``int64 [B]`` (the first on ties, as ``torch.argmax``)."""
+        return torch.from_numpy(self._run(particles, weights, seeker, generator, samples).argmax(-1))
+
     def __call__(self, particles, weights, seeker, process_noise, ancestors, obs_noise) -> torch.Tensor:
+        """The kernel on explicit random numbers (as the eager ``_expected_rewards``)."""
         batch, n, _ = particles.shape
         self._scratch(n)
         # The env's particles are a [B, N, 4] view of [4, B, N] storage: permuted back, no copy.
@@ -369,7 +628,8 @@ class FusedPlanner:
             anc = np.ascontiguousarray(anc, dtype=np.int64)
         _greedy_kernel(
             _as_numpy(prior), self._dummy_w if weights is None else _as_numpy(weights), weights is not None,
-            _as_numpy(seeker), _as_numpy(process_noise), anc, _as_numpy(obs_noise.reshape(batch, -1)),
+            _as_numpy(seeker), _as_numpy(process_noise), self._key_np, False, anc,
+            _as_numpy(obs_noise.reshape(batch, -1)),
             self.velocities, self.fp, self.ip, self.lam,
             self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
             self._targets(ancestors.shape[1]),
