@@ -14,6 +14,8 @@ from pathlib import Path
 
 import torch
 
+from bearingrl.bench.timing import timed
+
 ALL_BACKENDS = ("eager", "compiled", "fused")
 
 
@@ -29,14 +31,6 @@ def _load() -> str:
         return "loadavg " + " ".join(Path("/proc/loadavg").read_text().split()[:3])
     except OSError:
         return "loadavg unknown"
-
-
-def _time(fn, inner: int) -> tuple[float, float]:
-    """Mean wall and process-CPU seconds per call over ``inner`` calls."""
-    c0, t0 = time.process_time(), time.perf_counter()
-    for _ in range(inner):
-        fn()
-    return (time.perf_counter() - t0) / inner, (time.process_time() - c0) / inner
 
 
 def _contenders(b: int, n: int, backend: str, device: str):
@@ -75,8 +69,8 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
             measured: dict[tuple[str, str], list[tuple[float, float]]] = {}
             for _ in range(reps):  # round-robin so noise hits every variant alike
                 for name, (_, bare, wrapped) in contenders.items():
-                    measured.setdefault((name, "bare"), []).append(_time(bare, inner))
-                    measured.setdefault((name, "env"), []).append(_time(wrapped, inner))
+                    measured.setdefault((name, "bare"), []).append(timed(bare, inner))
+                    measured.setdefault((name, "env"), []).append(timed(wrapped, inner))
             for name, (first_call_s, _, _) in contenders.items():
                 step = statistics.median(t for t, _ in measured[(name, "bare")])
                 step_cpu = statistics.median(c for _, c in measured[(name, "bare")])

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import torch
 
+from bearingrl.bench.timing import timed
+
 PATHS = ("torchrl_env", "bare_sim", "naive_loop")
 FULL = dict(batch="1,16,64,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(batch="1,16", particles="1000", threads="1", reps=3, warmup=2, min_time=0.02)
@@ -150,15 +152,6 @@ def _steps_per_rep(step: Callable[[], None], min_rep_s: float) -> int:
     return max(1, math.ceil(min_rep_s / max(one, 1e-7)))
 
 
-def _timed(step: Callable[[], None], inner: int) -> tuple[float, float]:
-    """Mean wall-clock and process-CPU seconds per step over ``inner`` steps. On a shared
-    machine the CPU time is the less disturbed of the two (it stops while descheduled)."""
-    c0, t0 = time.process_time(), time.perf_counter()
-    for _ in range(inner):
-        step()
-    return (time.perf_counter() - t0) / inner, (time.process_time() - c0) / inner
-
-
 def measure_cell(
     batch: int,
     particles: int,
@@ -181,7 +174,7 @@ def measure_cell(
         samples: dict[str, list[tuple[float, float]]] = {p: [] for p in paths}
         for _ in range(reps):
             for p, step in steps.items():
-                samples[p].append(_timed(step, inner[p]))
+                samples[p].append(timed(step, inner[p]))
     finally:
         torch.set_num_threads(previous)
     rows = [
