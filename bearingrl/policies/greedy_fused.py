@@ -61,11 +61,13 @@ from bearingrl.sim.fused import (
     _CACHE,
     _EXP_CUT,
     _FLOOR,
+    _INLINE,
     SENSOR_BEARING,
     FusedStep,
     _as_numpy,
     _env_key,
     _fmax,
+    _fold,
     _measure,
     _normals,
     _sensor_code,
@@ -88,28 +90,33 @@ _TINY = f32(1e-30)  # the eager entropy's clamp_min
 _W_FLOOR = f32(1e-38)  # the eager path's weights.clamp_min before the log
 
 
+@njit(**_INLINE)
+def _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q):
+    """``filter.predict`` of particle ``i`` of env ``b`` with standard normals ``e0..e3``,
+    written to ``q[:, i]`` (reflecting at the walls like ``world.reflect_in_domain``)."""
+    dt, size, qp, qv = fp[0], fp[1], fp[2], fp[3]
+    x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
+    xn = (x0 + dt * v0) + qp * e0
+    xe = (x1 + dt * v1) + qp * e1
+    vn = v0 + qv * e2
+    ve = v1 + qv * e3
+    out_n = (xn < _ZERO) | (xn > size)
+    out_e = (xe < _ZERO) | (xe > size)
+    q[0, i] = _fold(xn, size) if out_n else xn
+    q[1, i] = _fold(xe, size) if out_e else xe
+    q[2, i] = -vn if out_n else vn
+    q[3, i] = -ve if out_e else ve
+
+
 @njit(**_FAST)
 def _predict(b, prior, noise, fp, q):
     """``filter.predict`` of env ``b``: ``prior``, ``noise [4, B, N]`` -> ``q [4, N]``.
     Returns the mean predicted position (for centring)."""
-    dt, size, qp, qv = fp[0], fp[1], fp[2], fp[3]
     n = q.shape[1]
     s0 = _ZERO
     s1 = _ZERO
     for i in range(n):
-        x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
-        xn = (x0 + dt * v0) + qp * noise[0, b, i]
-        xe = (x1 + dt * v1) + qp * noise[1, b, i]
-        vn = v0 + qv * noise[2, b, i]
-        ve = v1 + qv * noise[3, b, i]
-        out_n = (xn < _ZERO) | (xn > size)
-        out_e = (xe < _ZERO) | (xe > size)
-        fn = min(max(size - abs(abs(xn) - size), _ZERO), size)
-        fe = min(max(size - abs(abs(xe) - size), _ZERO), size)
-        q[0, i] = fn if out_n else xn
-        q[1, i] = fe if out_e else xe
-        q[2, i] = -vn if out_n else vn
-        q[3, i] = -ve if out_e else ve
+        _predict_particle(prior, b, i, noise[0, b, i], noise[1, b, i], noise[2, b, i], noise[3, b, i], fp, q)
         s0 += q[0, i]
         s1 += q[1, i]
     return s0 / f32(n), s1 / f32(n)
@@ -119,25 +126,12 @@ def _predict(b, prior, noise, fp, q):
 def _predict_counter(b, prior, k0, k1, fp, q):
     """``_predict`` with the process noise of ``sim.fused._normals(i, k0, k1)`` (the counter-based
     RNG, as ``sim.fused.materialise_noise`` materialises it) instead of a noise array."""
-    dt, size, qp, qv = fp[0], fp[1], fp[2], fp[3]
     n = q.shape[1]
     s0 = _ZERO
     s1 = _ZERO
     for i in range(n):
         e0, e1, e2, e3 = _normals(i, k0, k1)
-        x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
-        xn = (x0 + dt * v0) + qp * e0
-        xe = (x1 + dt * v1) + qp * e1
-        vn = v0 + qv * e2
-        ve = v1 + qv * e3
-        out_n = (xn < _ZERO) | (xn > size)
-        out_e = (xe < _ZERO) | (xe > size)
-        fn = min(max(size - abs(abs(xn) - size), _ZERO), size)
-        fe = min(max(size - abs(abs(xe) - size), _ZERO), size)
-        q[0, i] = fn if out_n else xn
-        q[1, i] = fe if out_e else xe
-        q[2, i] = -vn if out_n else vn
-        q[3, i] = -ve if out_e else ve
+        _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q)
         s0 += q[0, i]
         s1 += q[1, i]
     return s0 / f32(n), s1 / f32(n)
