@@ -29,30 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation import report
-    from bearingrl.evaluation.evaluate import evaluate, measure_latency
-    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec, prepare_policy
+    from bearingrl.evaluation.compare import evaluate_on_set
+    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec
 
     eval_set = eval_set_from_args(args)
     spec = parse_policy_spec(args.policy)
     out = Path(args.out) if args.out else Path("results") / "eval" / spec.slug
     batches = [int(x) for x in args.latency_batches.split(",") if x.strip()]
     try:
-        prepared = prepare_policy(spec, eval_set.env)
-        result = evaluate(
-            prepared,
-            eval_set.env,
-            eval_set.episodes,
-            eval_set.seed,
-            chunk_size=eval_set.chunk_size,
-            burn_in_steps=eval_set.burn_in_steps,
-            confidence_threshold=eval_set.confidence_threshold,
-            record_episode=False,
-            progress=not args.no_progress,
-        )
-        for b in batches:
-            result.latency[str(b)] = measure_latency(
-                prepared, eval_set.env, b, decisions=20 if b == 1 else 5, seed=eval_set.seed
-            )
+        result = evaluate_on_set(spec, eval_set, batches, record_episode=False, progress=not args.no_progress)
     except PolicyError as err:
         print(f"error: {err}")
         return 1

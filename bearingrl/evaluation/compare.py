@@ -78,6 +78,33 @@ def write_figures(out: Path, results: Sequence[EvaluationResult], eval_set: Eval
     return paths
 
 
+def evaluate_on_set(
+    spec, eval_set: EvalSet, latency_batches=(1,), *, record_episode: bool = True, progress: bool = False
+) -> EvaluationResult:
+    """Prepare the policy ``spec`` for ``eval_set``'s world, run it on the set's episodes and
+    measure its decision latency at each batch size in ``latency_batches``.
+
+    Raises ``PolicyError`` (naming the policy) when it cannot be built or misbehaves.
+    """
+    prepared = prepare_policy(spec, eval_set.env)
+    result = evaluate(
+        prepared,
+        eval_set.env,
+        eval_set.episodes,
+        eval_set.seed,
+        chunk_size=eval_set.chunk_size,
+        burn_in_steps=eval_set.burn_in_steps,
+        confidence_threshold=eval_set.confidence_threshold,
+        record_episode=record_episode,
+        progress=progress,
+    )
+    for batch in latency_batches:
+        result.latency[str(batch)] = measure_latency(
+            prepared, eval_set.env, batch, decisions=20 if batch == 1 else 5, seed=eval_set.seed
+        )
+    return result
+
+
 def run_comparison(
     specs: Sequence[str | PolicySpec],
     eval_set: EvalSet,
@@ -95,21 +122,7 @@ def run_comparison(
     comparison = Comparison()
     for spec in specs:
         try:
-            prepared = prepare_policy(spec, eval_set.env)
-            result = evaluate(
-                prepared,
-                eval_set.env,
-                eval_set.episodes,
-                eval_set.seed,
-                chunk_size=eval_set.chunk_size,
-                burn_in_steps=eval_set.burn_in_steps,
-                confidence_threshold=eval_set.confidence_threshold,
-                progress=progress,
-            )
-            for batch in latency_batches:
-                result.latency[str(batch)] = measure_latency(
-                    prepared, eval_set.env, batch, decisions=20 if batch == 1 else 5, seed=eval_set.seed
-                )
+            result = evaluate_on_set(spec, eval_set, latency_batches, progress=progress)
         except PolicyError as err:
             comparison.failures.append(str(err))
             log(f"error: {err}")
