@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
+from backend_utils import assert_curves_agree, tracking_curves
 
 from bearingrl.config import EnvConfig
 from bearingrl.sim import make_simulator
@@ -46,22 +45,7 @@ def test_compiled_step_matches_eager_on_the_same_noise(sims):
 
 def test_compiled_backend_tracks_like_eager_over_seeds():
     """Tracking-error curves of both backends agree within their 95% CIs (32 envs, 60 steps)."""
-    curves = {}
-    for backend in ("eager", "compiled"):
-        sim = make_simulator(EnvConfig(n_particles=500, backend=backend, target_start=[100.0, 100.0, 0.0, 0.0]))
-        gen = torch.Generator().manual_seed(7)
-        state = sim.initial_state(32, gen, "cpu")
-        errors = []
-        for t in range(60):
-            angle = torch.full((32,), 0.3 * t)
-            velocity = 5.0 * torch.stack((torch.cos(angle), torch.sin(angle)), -1)
-            state, _, summary = sim.step_and_summarise(state, velocity, gen)
-            errors.append(summary.tracking_error_m)
-        curves[backend] = torch.stack(errors)  # [T, B]
-    late_e = curves["eager"][40:].mean(0)
-    late_c = curves["compiled"][40:].mean(0)
-    half_width = 1.96 * math.sqrt(late_e.var() / 32 + late_c.var() / 32)
-    assert abs(late_e.mean() - late_c.mean()) <= half_width + 0.5
+    assert_curves_agree(tracking_curves("eager"), tracking_curves("compiled"), 40, 60)
 
 
 def test_unknown_backend_is_rejected():

@@ -14,6 +14,7 @@ import torch
 
 pytest.importorskip("numba")
 
+from backend_utils import assert_curves_agree, tracking_curves  # noqa: E402
 from numba import njit  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
@@ -90,23 +91,9 @@ def test_fused_step_matches_eager_on_the_same_noise(case):
 
 def test_fused_backend_tracks_like_eager_over_seeds():
     """Tracking-error curves of both backends agree within their 95% CIs (32 envs, 60 steps)."""
-    curves = {}
-    for backend in ("eager", "fused"):
-        sim = make_simulator(EnvConfig(n_particles=500, backend=backend, target_start=[100.0, 100.0, 0.0, 0.0]))
-        gen = torch.Generator().manual_seed(7)
-        state = sim.initial_state(32, gen, "cpu")
-        errors = []
-        for t in range(60):
-            angle = torch.full((32,), 0.3 * t)
-            velocity = 5.0 * torch.stack((torch.cos(angle), torch.sin(angle)), -1)
-            state, _, summary = sim.step_and_summarise(state, velocity, gen)
-            errors.append(summary.tracking_error_m)
-        curves[backend] = torch.stack(errors)  # [T, B]
+    eager, fast = tracking_curves("eager"), tracking_curves("fused")
     for lo, hi in ((5, 20), (40, 60)):  # while converging, and converged
-        late_e = curves["eager"][lo:hi].mean(0)
-        late_f = curves["fused"][lo:hi].mean(0)
-        half_width = 1.96 * math.sqrt(late_e.var() / 32 + late_f.var() / 32)
-        assert abs(late_e.mean() - late_f.mean()) <= half_width + 0.5
+        assert_curves_agree(eager, fast, lo, hi)
 
 
 def _noise(key: int, batch: int = 4, n: int = 50_000):
