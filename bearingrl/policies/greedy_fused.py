@@ -70,11 +70,11 @@ from bearingrl.sim.fused import (
     _fold,
     _measure,
     _normals,
+    _particle_loglik,
     _sensor_code,
     _uniform,
     _uniform_open,
     _world_step,
-    fast_abs_atan2,
     fast_exp,
     fast_log,
     fast_sincos_2pi,
@@ -214,14 +214,7 @@ def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw):
     front_z = z > f32(0.5)
     best = _FLOOR
     for i in range(n):
-        dn = q[0, i] - sn
-        de = q[1, i] - se
-        if sensor == SENSOR_BEARING:
-            delta = fast_abs_atan2(de * cz - dn * sz, dn * cz + de * sz)
-            v = delta * delta * (-c_a)
-        else:
-            agree = (dn * ch + de * shh > _ZERO) == front_z
-            v = c_a if agree else c_b
+        v = _particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b)
         if has_w:
             v = v + lp[i]
         v = max(v, _FLOOR)

@@ -321,6 +321,20 @@ def _fold(x, size):
     return min(max(size - abs(abs(x) - size), _ZERO), size)
 
 
+@njit(**_INLINE)
+def _particle_loglik(sensor, dn, de, cz, sz, ch, shh, front_z, c_a, c_b):
+    """The sensor's log-likelihood of one particle at offset ``(dn, de)`` from the seeker (the
+    one copy used by the simulator and the planner kernels). Bearing: ``-c_a delta^2`` with
+    ``delta`` the angle between the particle's direction and the measured absolute bearing
+    ``(cz, sz)``; front_back: ``c_a`` (log p) if the particle's side ``(ch, shh)`` agrees with
+    ``front_z``, else ``c_b`` (log (1 - p))."""
+    if sensor == SENSOR_BEARING:
+        delta = fast_abs_atan2(de * cz - dn * sz, dn * cz + de * sz)
+        return delta * delta * (-c_a)
+    agree = (dn * ch + de * shh > _ZERO) == front_z
+    return c_a if agree else c_b
+
+
 # --------------------------------------------------------------------------- world step (scalar)
 
 
@@ -412,14 +426,7 @@ def _pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, s
         q[1, i] = fe
         q[2, i] = vn
         q[3, i] = ve
-        dn = fn - sn
-        de = fe - se
-        if sensor == SENSOR_BEARING:
-            delta = fast_abs_atan2(de * cz - dn * sz, dn * cz + de * sz)
-            w = delta * delta * (-c_a)
-        else:
-            agree = (dn * ch + de * shh > _ZERO) == front_z
-            w = c_a if agree else c_b
+        w = _particle_loglik(sensor, fn - sn, fe - se, cz, sz, ch, shh, front_z, c_a, c_b)
         if carry:
             w = logw_in[b, i] + w
         w = max(w, _FLOOR)
