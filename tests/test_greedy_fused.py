@@ -259,3 +259,18 @@ def test_fused_sees_in_place_changes_of_the_same_tensordict():
         td["state", "seeker"][..., 1].add_(shift).clamp_(0.0, SMALL.domain_size_m)
         args = td["state", "particles"], td["state", "weights"], td["state", "seeker"]
         assert torch.allclose(eager.expected_rewards(*args), fused.expected_rewards(*args), atol=ATOL, rtol=0.0)
+
+
+@pytest.mark.parametrize("rng", ["torch", "counter"])
+def test_fused_decision_is_the_first_argmax_of_its_rewards(rng):
+    """The kernel writes the argmax itself; it must be torch's (first index on ties), on the
+    situations of many steps, for both random-number modes (two planners with the same seed)."""
+    env = RadiolocationEnv(SMALL, batch_size=[4], seed=2, emit_state=True)
+    deciding = GreedyPolicy(SMALL, samples=2, seed=5, backend="fused", fused_rng=rng)
+    scoring = GreedyPolicy(SMALL, samples=2, seed=5, backend="fused", fused_rng=rng)
+    td = env.reset()
+    for _ in range(SMALL.horizon):
+        rewards = scoring.expected_rewards(td["state", "particles"], td["state", "weights"], td["state", "seeker"])
+        td = deciding(td)
+        assert torch.equal(td["action"], rewards.argmax(-1))
+        td = env.step(td)["next"]

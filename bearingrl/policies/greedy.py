@@ -294,7 +294,10 @@ class GreedyPolicy(TensorDictModuleBase):
     # ------------------------------------------------------------------ module interface
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        particles, weights, seeker = (tensordict.get(key, None) for key in STATE_KEYS)
+        state = tensordict.get("state", None)  # one nested lookup, then plain keys (cheaper)
+        particles, weights, seeker = (None, None, None) if state is None else (
+            state.get(key[1], None) for key in STATE_KEYS
+        )
         if particles is None or weights is None or seeker is None:
             raise KeyError(
                 "GreedyPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "

@@ -39,8 +39,9 @@ of the prior weights, or uniform) and the bearing noise with ``sim.fused``'s cou
 (``counter_draws`` materialises them: the eager planner fed those gives the same rewards,
 tested). The same quantity, other draws; it saves ``torch.randn`` of ``4 x B x N`` normals
 (about 60 us at N = 2000, B = 1), for about 17 us of in-kernel normals. The glue caches the
-numpy views of the tensors it is given (by object, then by address and layout; views only),
-and ``GreedyPolicy.forward`` takes the argmax in numpy, without reshapes or ``no_grad``.
+numpy views of the tensors it is given (by object; views only; a new tensor costs one
+``.numpy()`` call, the permutation is numpy's), the kernel also writes the argmax, and
+``GreedyPolicy.forward`` calls it without reshapes or ``no_grad``.
 
 No libm ``exp``/``log``/``atan2`` in the particle loops (numba cannot vectorise those): the
 polynomials of ``bearingrl.sim.fused`` are imported, not copied. The kernel compiles on its
@@ -343,9 +344,10 @@ def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
 @njit(**_STRICT)
 def _greedy_kernel(
     prior, weights, has_w, seeker, noise, key_arr, counter, ancestors, obs_noise, velocities, fp, ip, lam,
-    q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out,
+    q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out, best_out,
 ):
-    """Expected reward ``out [B, A]`` of every action for every env (see the module docstring).
+    """Expected reward ``out [B, A]`` of every action for every env (see the module docstring),
+    and its argmax ``best_out [B]`` int64 (the first on ties, as ``torch.argmax``).
 
     ``prior [4, B, N]``, ``weights [B, N]`` (read only when ``has_w``), ``seeker [B, 3]``,
     ``noise [4, B, N]``, ``ancestors [B, K]`` int64, ``obs_noise [B, K]``, ``velocities [A, 2]``;
@@ -402,6 +404,11 @@ def _greedy_kernel(
                 near = sin_ * inv_s
                 total += l1 * entropy + l2 * tracking + l3 * (1.0 - near)
             out[b, a] = total / k_n
+        top = 0
+        for a in range(1, a_n):
+            if out[b, a] > out[b, top]:
+                top = a
+        best_out[b] = top
 
 
 def unsupported(params, sensor, device) -> str | None:
@@ -461,7 +468,6 @@ class FusedPlanner:
         self._key_np = np.zeros(1, dtype=np.int64)
         self._next_key = _KEY_BLOCK  # empty: the first decision draws a block
         self._objs: dict = {}
-        self._views: dict = {}
         self._n = -1
         self._draw_shape = None
 
@@ -510,24 +516,20 @@ class FusedPlanner:
         has_w = counter_draws(np.int64(key), w, self.code, noise.numpy(), anc.numpy(), obs.numpy(), cdf)
         return (weights if has_w else None), noise, anc, obs.view(batch, 1, samples)
 
-    def _np(self, t: torch.Tensor) -> tuple[np.ndarray, bool]:
-        """``(_as_numpy(t), whether that is a view)``, cached by ``(data_ptr, shape, strides)``
-        for small float32 tensors: ``.numpy()`` costs several microseconds per call on this torch
-        build. A cached array keeps its tensor's storage alive, so no other tensor can have that
-        address unless it views the same memory in the same layout (then the cached array is a
-        view of it too); the cache holds at most 8 entries of at most 2^16 elements."""
-        if t.dtype != torch.float32 or t.numel() > 1 << 16:
-            return _as_numpy(t), False
-        key = (t.data_ptr(), t.shape, t.stride())
-        a = self._views.get(key)
-        if a is None:
-            a = t.detach().numpy()
-            if not a.flags.c_contiguous:  # _as_numpy's copy: not cached
-                return np.ascontiguousarray(a), False
-            if len(self._views) >= 8:
-                self._views.clear()
-            self._views[key] = a
-        return a, True
+    @staticmethod
+    def _view(t: torch.Tensor, permute: bool) -> tuple[np.ndarray, bool]:
+        """``(numpy array, whether it is a view of t)``: ``t.permute(2, 0, 1)`` (with ``permute``)
+        or ``t`` as a C-contiguous float32 array. The permutation is done by numpy on the view
+        (one torch call, ``.numpy()``, instead of ``permute``/``detach``/``numpy``: each torch call
+        costs several microseconds here, more inside a rollout where the env step has just run)."""
+        if t.dtype != torch.float32 or t.requires_grad:
+            return _as_numpy(t.permute(2, 0, 1) if permute else t), False
+        a = t.numpy()
+        if permute:
+            a = a.transpose(2, 0, 1)
+        if a.flags.c_contiguous:
+            return a, True
+        return np.ascontiguousarray(a), False
 
     def reset_keys(self) -> None:
         """Drop the rest of the block of ``rng="counter"`` keys (after a reseed of the generator)."""
@@ -539,13 +541,13 @@ class FusedPlanner:
         return int(self._key_np[0])
 
     def _np_obj(self, t: torch.Tensor, permute: bool) -> np.ndarray:
-        """``_np(t.permute(2, 0, 1) if permute else t)``, cached by the tensor object (checked by a
-        weak reference, as ``sim.fused.FusedStep`` does): planning again on the same TensorDict
-        costs no torch call. Only views (no copies) are cached, so in-place changes are seen."""
+        """``_view(t, permute)``, cached by the tensor object (checked by a weak reference, as
+        ``sim.fused.FusedStep`` does): planning again on the same TensorDict costs no torch call.
+        Only views (no copies) are cached, so in-place changes are seen."""
         entry = self._objs.get(id(t))
         if entry is not None and entry[0]() is t:
             return entry[1]
-        a, view = self._np(t.permute(2, 0, 1) if permute else t)
+        a, view = self._view(t, permute)
         if view:
             if len(self._objs) >= 8:
                 self._objs.clear()
@@ -578,7 +580,9 @@ class FusedPlanner:
             self._obs.uniform_(generator=generator)  # = FrontBackSensor.draw_noise
         return not uniform, anc
 
-    def _run(self, particles, weights, seeker, generator, samples) -> np.ndarray:
+    def _run(self, particles, weights, seeker, generator, samples, best: np.ndarray) -> np.ndarray:
+        """The kernel on the policy's draws: the rewards (scratch, ``[B, A]``) and the argmax
+        into ``best [B]`` int64."""
         batch, n, _ = particles.shape
         self._scratch(n)
         self._draw_buffers(batch, n, samples)
@@ -591,17 +595,20 @@ class FusedPlanner:
             self.velocities, self.fp, self.ip, self.lam,
             self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
             self._targets(samples),
-            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], self._out,
+            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], self._out, best,
         )
         return self._out
 
     def expected_rewards(self, particles, weights, seeker, generator, samples: int) -> torch.Tensor:
         """``GreedyPolicy.expected_rewards``: the draws and the kernel, ``[B, A]`` (a new tensor)."""
-        return torch.from_numpy(self._run(particles, weights, seeker, generator, samples).copy())
+        best = np.empty(particles.shape[0], dtype=np.int64)
+        return torch.from_numpy(self._run(particles, weights, seeker, generator, samples, best).copy())
 
     def decide(self, particles, weights, seeker, generator, samples: int) -> torch.Tensor:
         """The argmax action ``int64 [B]`` (the first on ties, as ``torch.argmax``)."""
-        return torch.from_numpy(self._run(particles, weights, seeker, generator, samples).argmax(-1))
+        best = np.empty(particles.shape[0], dtype=np.int64)
+        self._run(particles, weights, seeker, generator, samples, best)
+        return torch.from_numpy(best)
 
     def __call__(self, particles, weights, seeker, process_noise, ancestors, obs_noise) -> torch.Tensor:
         """The kernel on explicit random numbers (as the eager ``_expected_rewards``)."""
@@ -620,6 +627,6 @@ class FusedPlanner:
             self.velocities, self.fp, self.ip, self.lam,
             self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
             self._targets(ancestors.shape[1]),
-            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], out,
+            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], out, np.empty(batch, dtype=np.int64),
         )
         return torch.from_numpy(out)
