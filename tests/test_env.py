@@ -64,6 +64,51 @@ def test_observation_and_metric_keys_have_the_documented_shapes_and_dtypes():
     torch.testing.assert_close(s[:, 2] ** 2 + s[:, 3] ** 2, torch.ones(3))
 
 
+@pytest.mark.parametrize("backend", ["eager", "fused"])
+def test_step_keys_are_the_documented_functions_of_the_state(backend):
+    """Every small key (views of one per-step table) is what SPEC section 9 says it is, on the
+    reference and on the fused kernel that writes the table itself, with non-unit lambdas."""
+    if backend == "fused":
+        pytest.importorskip("numba")
+    cfg = EnvConfig(backend=backend, lambda_entropy=0.5, lambda_tracking=2.0, lambda_collision=3.0, **SMALL)
+    env = RadiolocationEnv(cfg, batch_size=[6], seed=3, emit_state=True)
+    td = env.reset()
+    size, diag = cfg.domain_size_m, cfg.domain_size_m * 2.0**0.5
+    for actions in _actions(env, 5, seed=4):
+        td = env.step(td.set("action", actions))["next"]
+        raw = td["state", "seeker"]
+        expected_seeker = torch.stack((raw[:, 0] / size, raw[:, 1] / size, raw[:, 2].sin(), raw[:, 2].cos()), -1)
+        torch.testing.assert_close(td["seeker"], expected_seeker, atol=1e-6, rtol=0)
+        h, e, c = (td["reward_terms", k] for k in ("entropy", "tracking", "collision"))
+        torch.testing.assert_close(td["reward"], 0.5 * h + 2.0 * e + 3.0 * c, atol=1e-5, rtol=0)
+        torch.testing.assert_close(td["info", "entropy_norm"], h, atol=0, rtol=0)
+        err = td["info", "tracking_error"]
+        mean = (td["state", "particles"][..., :2] * td["state", "weights"][..., None]).sum(-2)
+        torch.testing.assert_close(err[:, 0], (mean - td["state", "target"][:, :2]).norm(dim=-1), atol=1e-3, rtol=1e-4)
+        torch.testing.assert_close(e, (1.0 - err / diag).clamp(0.0, 1.0), atol=1e-6, rtol=0)
+        near = (td["state", "target"][:, :2] - raw[:, :2]).norm(dim=-1) < cfg.safe_distance_m
+        assert torch.equal(td["info", "near_collision"][:, 0], near)
+        # views of one table, but no key shares memory with another
+        ptrs = [td[k].data_ptr() for k in (("reward_terms", "entropy"), ("info", "entropy_norm"), "reward")]
+        assert len(set(ptrs)) == 3
+
+
+@pytest.mark.parametrize("dtype", [torch.int64, torch.int32, torch.uint8])
+@pytest.mark.parametrize("shape", ["B", "B1"])
+def test_every_discrete_action_moves_the_seeker_by_its_table_velocity(dtype, shape):
+    """The CPU lookup (numpy) gives ``action_to_velocity`` for every action index and dtype."""
+    cfg = EnvConfig(seeker_start=(100.0, 100.0, 0.0), **SMALL)
+    n = cfg.n_actions
+    env = RadiolocationEnv(cfg, batch_size=[n], seed=0, emit_state=True)
+    td = env.reset()
+    actions = torch.arange(n).to(dtype)
+    start = td["state", "seeker"][:, :2].clone()
+    td = env.step(td.set("action", actions if shape == "B" else actions[:, None]))["next"]
+    moved = td["state", "seeker"][:, :2] - start
+    expected = env.action_to_velocity(torch.arange(n)) * cfg.dt_s
+    torch.testing.assert_close(moved, expected, atol=1e-4, rtol=0)
+
+
 def test_partial_reset_changes_only_the_masked_rows():
     env = RadiolocationEnv(EnvConfig(**SMALL), batch_size=[4], seed=0, emit_state=True)
     td = env.reset()
@@ -202,3 +247,15 @@ def test_runtime_state_round_trip_continues_an_episode_exactly():
         assert torch.equal(td2["belief"], want)
     with pytest.raises(ValueError, match="particles of shape"):
         RadiolocationEnv(EnvConfig(n_particles=100), batch_size=[3]).set_runtime_state(saved)
+
+
+def test_unchecked_tensordict_builder_equals_the_checked_constructor():
+    from bearingrl._compat import new_tensordict
+
+    source = {"a": torch.arange(6.0).view(3, 2), "nested": {"b": torch.ones(3, 1), "c": torch.zeros(3, 4, 4)}}
+    fast = new_tensordict(source, torch.Size([3]), torch.device("cpu"))
+    slow = TensorDict(source, batch_size=[3], device="cpu")
+    assert fast.batch_size == slow.batch_size and fast.device == slow.device
+    assert fast["nested"].batch_size == slow["nested"].batch_size and fast["nested"].device == slow["nested"].device
+    assert set(fast.keys(True, True)) == set(slow.keys(True, True))
+    assert (fast == slow).all()

@@ -22,13 +22,13 @@ import bearingrl.sim as sim_pkg  # noqa: E402
 from bearingrl import EnvConfig, RadiolocationEnv  # noqa: E402
 from bearingrl.sim import fused, make_simulator  # noqa: E402
 from bearingrl.sim.sensors import BearingSensor  # noqa: E402
-from bearingrl.sim.simulator import Simulator, step_and_summarise, summarise  # noqa: E402
+from bearingrl.sim.simulator import Simulator, step_and_summarise, step_table, summarise  # noqa: E402
 
 CASES = {
     "bearing": {},
     "front_back": dict(sensor="front_back"),
     "ess": dict(ess_fraction=0.5),
-    "inject": dict(inject_fraction=0.05),
+    "inject_lambdas": dict(inject_fraction=0.05, lambda_entropy=0.5, lambda_tracking=2.0, lambda_collision=3.0),
     "ess_inject_turn_front_back": dict(ess_fraction=0.7, inject_fraction=0.05, max_turn_deg=30.0, sensor="front_back"),
     "separate_obs_bins": dict(bins=40, obs_bins=15, domain_size_m=150.0, safe_distance_m=10.0),
 }
@@ -70,6 +70,8 @@ def test_fused_step_matches_eager_on_the_same_noise(case):
         torch.testing.assert_close(got.collision_fraction, own.collision_fraction, atol=1e-6, rtol=0)
         torch.testing.assert_close(got.belief, own.belief, atol=1e-6, rtol=0)
         assert torch.equal(got.near_collision, ref.near_collision)
+        # The env's per-step table, written by the kernel, is step_table of its state and summary.
+        torch.testing.assert_close(got.table, step_table(got_state, got, sim.params), atol=2e-6, rtol=1e-6)
         # ... and with the reference's up to what the few moved particles can shift.
         share = moved.float().mean(-1)  # [B]
         span = cfg.domain_size_m * math.sqrt(2.0)

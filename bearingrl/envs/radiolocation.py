@@ -16,11 +16,14 @@ import math
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
-from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounded
+from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounded, new_tensordict
 from bearingrl.config import EnvConfig
-from bearingrl.sim import BeliefSummary, SimState, make_simulator
+from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
+
+_TABLE_WIDTH = len(TABLE_COLUMNS)
+_TABLE_SPLIT = (1, 1, 1, 1, 1, 1, 4)  # 6 scalar columns, then the 4 of the "seeker" observation
 
 
 def discrete_directions(n_headings: int) -> torch.Tensor:
@@ -72,9 +75,8 @@ class RadiolocationEnv(EnvBase):
         self._rng = torch.Generator(device=self.device)
         self._directions = discrete_directions(config.n_headings).to(self.device)
         self._velocities = self._directions * config.seeker_speed_mps  # [n_actions, 2] m/s
-        self._lambdas = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
-        # A tensor operand, not a Python float: each float operand costs a dtype conversion.
-        self._position_scale = torch.full((2,), 1.0 / config.domain_size_m, device=self.device)
+        # CPU: discrete actions are checked and looked up in numpy (a torch call costs 3-8 us here).
+        self._velocities_np = self._velocities.numpy() if self.device.type == "cpu" else None
         self._state: SimState | None = None
         self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
         self._make_specs()
@@ -202,18 +204,10 @@ class RadiolocationEnv(EnvBase):
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
         bs = self.batch_size
         if self.config.action_space == "discrete":
-            if action.dtype.is_floating_point or action.dtype == torch.bool:
-                raise ValueError(f"action must be an integer tensor of shape {list(bs)}, got dtype {action.dtype}")
-            if action.shape == (*bs, 1):
-                action = action.squeeze(-1)
-            if action.shape != bs:
-                raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
-            n = self.config.n_actions
+            action = self._check_discrete_shape(action)
             if self.validate_actions:
                 low, high = (int(x) for x in torch.aminmax(action))
-                if low < 0 or high >= n:
-                    bad = low if low < 0 else high
-                    raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+                self._check_discrete_range(low, high)
             return action.reshape(self._n_envs).long()
         if action.shape != (*bs, 2):
             raise ValueError(f"action must have shape {[*bs, 2]}, got {list(action.shape)}")
@@ -222,6 +216,38 @@ class RadiolocationEnv(EnvBase):
         if self.validate_actions and not bool(torch.isfinite(action).all()):
             raise ValueError("action must be finite (got NaN or inf)")
         return action.reshape(self._n_envs, 2)
+
+    def _check_discrete_shape(self, action: torch.Tensor) -> torch.Tensor:
+        bs = self.batch_size
+        if action.dtype.is_floating_point or action.dtype == torch.bool:
+            raise ValueError(f"action must be an integer tensor of shape {list(bs)}, got dtype {action.dtype}")
+        if action.shape == (*bs, 1):
+            action = action.squeeze(-1)
+        if action.shape != bs:
+            raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
+        return action
+
+    def _check_discrete_range(self, low: int, high: int) -> None:
+        n = self.config.n_actions
+        if low < 0 or high >= n:
+            bad = low if low < 0 else high
+            raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+
+    def _step_velocity(self, action: torch.Tensor) -> torch.Tensor:
+        """The checked action's velocity ``[n_envs, 2]`` (m/s). Discrete actions on the CPU are
+        checked and looked up in numpy: one torch call instead of five."""
+        if self._velocities_np is None or self.config.action_space != "discrete" or action.requires_grad:
+            return self.action_to_velocity(self._check_action(action))
+        index = self._check_discrete_shape(action).numpy().reshape(self._n_envs)
+        if not self.validate_actions:
+            return torch.from_numpy(self._velocities_np[index])
+        if index.min() < 0:  # numpy would wrap a negative index
+            self._check_discrete_range(int(index.min()), int(index.max()))
+        try:  # the lookup checks the upper bound
+            return torch.from_numpy(self._velocities_np[index])
+        except IndexError:
+            self._check_discrete_range(int(index.min()), int(index.max()))
+            raise
 
     # ------------------------------------------------------------------ reset / step
 
@@ -239,17 +265,14 @@ class RadiolocationEnv(EnvBase):
             self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
         summary = self.simulator.summarise(self._state)
         out = self._observation(summary)
-        false = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
-        out["done"] = false
-        out["terminated"] = false.clone()
-        out["truncated"] = false.clone()
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        false = torch.zeros(*self.batch_size, 3, dtype=torch.bool, device=self.device)
+        out["done"], out["terminated"], out["truncated"] = false.split(1, -1)
+        return new_tensordict(out, self.batch_size, self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before step()")
-        action = self._check_action(tensordict.get("action"))
-        velocity = self.action_to_velocity(action)
+        velocity = self._step_velocity(tensordict.get("action"))
         self._state, _, summary = self.simulator.step_and_summarise(self._state, velocity, self._rng)
         self._steps = self._steps + 1
         out = self._observation(summary, with_reward=True)
@@ -257,7 +280,7 @@ class RadiolocationEnv(EnvBase):
         out["done"] = truncated
         out["terminated"] = torch.zeros_like(truncated)
         out["truncated"] = truncated.clone()
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        return new_tensordict(out, self.batch_size, self.device)
 
     def _column(self, per_env: torch.Tensor) -> torch.Tensor:
         """``[n_envs]`` -> ``[*batch_size, 1]``."""
@@ -266,29 +289,24 @@ class RadiolocationEnv(EnvBase):
     def _observation(self, summary: BeliefSummary, with_reward: bool = False) -> dict:
         bs = self.batch_size
         st = self._state
-        h = st.seeker[:, 2:3]
-        seeker_obs = torch.cat((st.seeker[:, 0:2] * self._position_scale, torch.sin(h), torch.cos(h)), -1)
-        entropy, tracking, collision = summary.reward_terms(self.config.domain_size_m)
-        columns = [entropy, tracking, collision, summary.tracking_error_m, summary.entropy_norm]
-        if with_reward:
-            l1, l2, l3 = self._lambdas
-            reward = entropy if l1 == 1.0 else entropy * l1
-            columns.append(torch.add(torch.add(reward, tracking, alpha=l2), collision, alpha=l3))
-        # One [*B, k] tensor; every scalar key is a column of it (fewer ops per step).
-        table = torch.stack(columns, -1).view(*bs, len(columns))
+        table = summary.table if summary.table is not None else step_table(st, summary, self.simulator.params)
+        # Every small key is a view of one [*B, 10] table (TABLE_COLUMNS): one split, no op per key.
+        entropy, tracking, collision, error, entropy_norm, reward, seeker = table.view(*bs, _TABLE_WIDTH).split(
+            _TABLE_SPLIT, -1
+        )
         out = {
             # float32 sums of masses can exceed 1 by an ulp; the spec is Bounded(0, 1)
             "belief": summary.belief.clamp(max=1.0).view(*bs, *summary.belief.shape[1:]),
-            "seeker": seeker_obs.view(*bs, 4),
-            "reward_terms": {"entropy": table[..., 0:1], "tracking": table[..., 1:2], "collision": table[..., 2:3]},
+            "seeker": seeker,
+            "reward_terms": {"entropy": entropy, "tracking": tracking, "collision": collision},
             "info": {
-                "tracking_error": table[..., 3:4],
+                "tracking_error": error,
                 "near_collision": self._column(summary.near_collision),
-                "entropy_norm": table[..., 4:5],
+                "entropy_norm": entropy_norm,
             },
         }
         if with_reward:
-            out["reward"] = table[..., 5:6]
+            out["reward"] = reward
         if self.emit_state:
             n = self.config.n_particles
             weights = (

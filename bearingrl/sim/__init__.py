@@ -7,9 +7,20 @@ Nothing here imports torchrl. Shapes: seeker ``[B, 3]``, target ``[B, 4]``, part
 from bearingrl.sim.factory import make_simulator, sim_params_from_config
 from bearingrl.sim.filter import FilterParams
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
-from bearingrl.sim.simulator import BeliefSummary, SimParams, SimState, Simulator, StepNoise, sim_step, summarise
+from bearingrl.sim.simulator import (
+    TABLE_COLUMNS,
+    BeliefSummary,
+    SimParams,
+    SimState,
+    Simulator,
+    StepNoise,
+    sim_step,
+    step_table,
+    summarise,
+)
 
 __all__ = [
+    "TABLE_COLUMNS",
     "BearingSensor",
     "BeliefSummary",
     "FilterParams",
@@ -21,5 +32,6 @@ __all__ = [
     "make_simulator",
     "sim_params_from_config",
     "sim_step",
+    "step_table",
     "summarise",
 ]

@@ -38,6 +38,7 @@ def sim_params_from_config(cfg: EnvConfig) -> SimParams:
         safe_distance_m=cfg.safe_distance_m,
         seeker_start=seeker_start,
         target_start=target_start,
+        reward_weights=(float(cfg.lambda_entropy), float(cfg.lambda_tracking), float(cfg.lambda_collision)),
     )
 
 

@@ -59,7 +59,7 @@ from numba.extending import intrinsic
 
 from bearingrl.sim.filter import FilterNoise
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
-from bearingrl.sim.simulator import BeliefSummary, SimState, StepNoise
+from bearingrl.sim.simulator import TABLE_COLUMNS, BeliefSummary, SimState, StepNoise
 
 OBS_INDEX = (1 << 28) - 1  # reserved particle index for per-env draws (N must stay below it)
 N_STREAMS = 10
@@ -685,7 +685,7 @@ def _keep_predicted(b, q, lw, best, shift, w, s1, inject, k0, k1, fp, out, logw_
 def _step_kernel(
     particles, logw_in, carry, seeker, target, vel, key_arr, fp, ip,
     fscratch, iscratch, cells, counts, ocounts, hist,
-    out, logw_out, seeker_out, target_out, z_out, ecm, mean, near, belief,
+    out, logw_out, seeker_out, target_out, z_out, ecm, mean, near, belief, table,
 ):
     """The whole step for every env.
 
@@ -693,7 +693,8 @@ def _step_kernel(
     particles, log-weights, weights/CDF), ``iscratch [3, N + 1]`` int32 (below; two rows of
     counts, zero), ``cells [2, N]``, ``counts [bins^2]`` and ``ocounts [obins^2]`` (zero),
     ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
-    collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[4]`` (ESS) is set.
+    collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[4]`` (ESS) is set;
+    ``table [B, 10]``, ``simulator.step_table`` of the new state (``_table_row``).
     """
     n_env = particles.shape[1]
     n = particles.shape[2]
@@ -748,6 +749,27 @@ def _step_kernel(
         en = mean[b, 0] - tn
         ee = mean[b, 1] - te
         ecm[1, b] = np.sqrt(en * en + ee * ee)
+        _table_row(b, ecm, seeker_out, fp, table)
+
+
+@njit(**_INLINE)
+def _table_row(b, ecm, seeker, fp, table):
+    """Row ``b`` of ``simulator.step_table`` (``TABLE_COLUMNS``), as its torch ops compute it:
+    the reward terms, the tracking error, eq. 10 with ``fp[18:21]`` and the seeker's pose."""
+    entropy, err = ecm[0, b], ecm[1, b]
+    tracking = min(max(_ONE - err * fp[17], _ZERO), _ONE)
+    collision = _ONE - ecm[2, b]
+    table[b, 0] = entropy
+    table[b, 1] = tracking
+    table[b, 2] = collision
+    table[b, 3] = err
+    table[b, 4] = entropy
+    table[b, 5] = (entropy * fp[18] + tracking * fp[19]) + collision * fp[20]
+    h = seeker[b, 2]
+    table[b, 6] = seeker[b, 0] * fp[21]
+    table[b, 7] = seeker[b, 1] * fp[21]
+    table[b, 8] = np.sin(h)
+    table[b, 9] = np.cos(h)
 
 
 @njit(**_FAST)
@@ -850,6 +872,8 @@ class FusedStep:
                 bins / fp.domain_size_m, obins / fp.domain_size_m, fp.speed_max_mps,
                 fp.inject_fraction, params.safe_distance_m**2, 1.0 / math.log(bins**2),
                 (fp.ess_fraction or 0.0) * n, 1.0 / (bins // obins), c_a if code == SENSOR_FRONT_BACK else 0.0,
+                # 17-21: what ``simulator.step_table`` needs
+                1.0 / (fp.domain_size_m * math.sqrt(2.0)), *params.reward_weights, 1.0 / fp.domain_size_m,
             ],
             dtype=np.float32,
         )
@@ -901,6 +925,7 @@ class FusedStep:
         mean = np.empty((batch, 4), dtype=np.float32)
         near = np.empty(batch, dtype=np.bool_)
         belief = np.empty((batch, obins, obins), dtype=np.float32)
+        table = np.empty((batch, len(TABLE_COLUMNS)), dtype=np.float32)
         carry = state.logw is not None
         logw = np.empty((batch, n), dtype=np.float32) if self.ess else self._dummy
         _step_kernel(
@@ -908,12 +933,12 @@ class FusedStep:
             self._numpy(state.seeker), self._numpy(state.target), _as_numpy(velocity_ne), key_np,
             self.fp, self.ip,
             self._fscratch, self._iscratch, self._cells, self._counts, self._ocounts, self._hist,
-            out, logw, seeker, target, z, ecm, mean, near, belief,
+            out, logw, seeker, target, z, ecm, mean, near, belief, table,
         )
         tensor = torch.from_numpy
         summary = BeliefSummary(
             entropy_norm=tensor(ecm[0]), tracking_error_m=tensor(ecm[1]), collision_fraction=tensor(ecm[2]),
-            near_collision=tensor(near), mean=tensor(mean), belief=tensor(belief),
+            near_collision=tensor(near), mean=tensor(mean), belief=tensor(belief), table=tensor(table),
         )
         views: dict = {}
         new_state = SimState(

@@ -33,6 +33,7 @@ class SimParams:
     safe_distance_m: float = 15.0
     seeker_start: tuple[float, float, float] | None = None  # (n, e, h_rad)
     target_start: tuple[float, float, float, float] | None = None
+    reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # eq. 10's (l1, l2, l3)
 
     @property
     def domain_size_m(self) -> float:
@@ -87,11 +88,44 @@ class BeliefSummary:
     near_collision: torch.Tensor
     mean: torch.Tensor
     belief: torch.Tensor
+    table: torch.Tensor | None = None  # the step's ``step_table``, where the backend wrote it
 
     def reward_terms(self, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The three terms of eq. 10, each in [0, 1]: entropy, tracking, collision."""
         tracking = torch.add(1.0, self.tracking_error_m, alpha=-1.0 / (domain_size_m * math.sqrt(2.0))).clamp_(0.0, 1.0)
         return self.entropy_norm, tracking, 1.0 - self.collision_fraction
+
+
+# The per-env scalars of a step, as the columns of one ``[B, 10]`` table (``step_table``): the
+# env's small output keys are views of it (one split instead of a tensor op per key).
+TABLE_COLUMNS = (
+    "entropy",  # H_n, eq. 10's first term
+    "tracking",  # E_n = clamp(1 - |E[b] - theta| / (L sqrt 2), 0, 1) (privileged)
+    "collision",  # C = 1 - belief mass within d of the seeker
+    "tracking_error_m",  # |E[b] - theta| (privileged)
+    "entropy_norm",  # H_n again (its own column: the env's info key)
+    "reward",  # eq. 10: l1 H_n + l2 E_n + l3 C with SimParams.reward_weights
+    "seeker_n/L",
+    "seeker_e/L",
+    "sin_h",
+    "cos_h",
+)
+
+
+def step_table(state: SimState, summary: BeliefSummary, params: SimParams) -> torch.Tensor:
+    """``[B, 10]`` float32, the ``TABLE_COLUMNS`` of ``state`` and its ``summary``.
+
+    The fused backend writes the same table inside its kernel (``summary.table``); this is the
+    torch version (eager, compiled, and the summaries of ``reset``)."""
+    entropy, tracking, collision = summary.reward_terms(params.domain_size_m)
+    l1, l2, l3 = params.reward_weights
+    reward = entropy if l1 == 1.0 else entropy * l1
+    reward = torch.add(torch.add(reward, tracking, alpha=l2), collision, alpha=l3)
+    seeker = state.seeker
+    position = seeker[:, :2] * (1.0 / params.domain_size_m)
+    h = seeker[:, 2]
+    columns = (entropy, tracking, collision, summary.tracking_error_m, entropy, reward)
+    return torch.cat((torch.stack(columns, -1), position, torch.stack((torch.sin(h), torch.cos(h)), -1)), -1)
 
 
 @dataclass
@@ -147,6 +181,15 @@ def step_and_summarise(
     """``sim_step`` followed by ``summarise`` of the new state (the env's whole step)."""
     new_state, z = sim_step(state, velocity_ne, noise, params, sensor)
     return new_state, z, summarise(new_state, params)
+
+
+def _step_summarise_table(
+    state: SimState, velocity_ne: torch.Tensor, noise: StepNoise, params: SimParams, sensor: Sensor
+) -> tuple[SimState, torch.Tensor, BeliefSummary]:
+    """``step_and_summarise`` with ``summary.table`` filled (what ``backend="compiled"`` compiles)."""
+    new_state, z, summary = step_and_summarise(state, velocity_ne, noise, params, sensor)
+    summary.table = step_table(new_state, summary, params)
+    return new_state, z, summary
 
 
 BACKENDS = ("eager", "compiled", "fused")
@@ -215,7 +258,7 @@ class Simulator:
             return step_and_summarise(state, velocity_ne, noise, self.params, self.sensor)
         if self._compiled is None:
             self._compiled = torch.compile(
-                functools.partial(step_and_summarise, params=self.params, sensor=self.sensor),
+                functools.partial(_step_summarise_table, params=self.params, sensor=self.sensor),
                 fullgraph=True,
                 dynamic=False,
             )
