@@ -74,3 +74,28 @@ def test_greedy_planner_on_cuda_picks_valid_actions():
     actions = rollout["action"]
     assert actions.device.type == "cuda"
     assert ((actions >= 0) & (actions < cfg.n_actions)).all()
+
+
+def check_training_on(device: str, algo: str, run_dir) -> None:
+    """Three collector iterations of the tiny training config on ``device``: the networks live
+    there and the updates give finite losses. (A plain function, so it can be checked on CPU.)"""
+    from train_utils import radio_config, run_iterations
+
+    from bearingrl.training.trainer import OffPolicyTrainer
+
+    trainer = OffPolicyTrainer(radio_config(algo, run_dir, f"device={device}"))
+    try:
+        metrics = run_iterations(trainer, 3)
+        assert trainer.algo.num_updates > 0
+        params = list(trainer.algo.loss.parameters())
+        assert params and all(p.device.type == torch.device(device).type for p in params)
+        losses = [v for m in metrics for k, v in m.items() if k.startswith("loss/")]
+        assert losses and all(torch.isfinite(torch.tensor(v)) for v in losses)
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize("algo", ["dqn", "td3"])
+def test_training_runs_on_cuda_unchanged(algo, tmp_path):
+    """The same trainer and config with ``device=cuda``."""
+    check_training_on("cuda", algo, tmp_path)
