@@ -247,3 +247,37 @@ def test_a_short_radiolocation_training_run_on_the_default_world_completes(tmp_p
     assert 0 <= last["eval/near_collision_rate"] <= 1 and last["eval/tracking_error_m"] > 0
     assert [e[0] for e in summary["evals"]] == [1536, 3072]
     assert trainer.algo.num_updates == 11 * 8  # from the batch that reaches 512 frames on, 256 / 32 each
+
+
+def test_resuming_after_a_kill_leaves_each_csv_step_once(tmp_path, capsys):
+    """A run killed after its checkpoint at 32 frames had logged up to 64 (simulated: the
+    checkpoint is kept, the later files stay); resuming from 32 frames must not log 64 twice."""
+    import shutil
+
+    from bearingrl.training.loggers import trim_csv_scalars
+
+    frames = ("collector.total_frames=64", "checkpoint.interval_frames=32", "checkpoint.keep=4")
+    cfg = radio_config("dqn", tmp_path, *frames)
+    trainer = OffPolicyTrainer(cfg)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    run = tmp_path / "run"
+    ckpts = sorted(p for p in (run / "checkpoints").glob("ckpt_*.pt") if ".buffer" not in p.name)
+    assert [p.name for p in ckpts[:2]] == ["ckpt_0000000032.pt", "ckpt_0000000064.pt"]
+    for later in ckpts[1:]:  # as if killed right after the first checkpoint
+        for f in later.parent.glob(later.stem + "*"):
+            f.unlink()
+    shutil.copytree(run / "csv", tmp_path / "csv_before")
+    assert bearingrl_main(["train", "dqn", "--resume", str(ckpts[0]), "collector.total_frames=96"]) == 0
+    capsys.readouterr()
+    for path in (run / "csv" / "scalars").rglob("*.csv"):
+        steps = [int(line.split(",")[0]) for line in path.read_text().splitlines()]
+        assert steps == sorted(set(steps)), (path, steps)
+    returns = [int(r.split(",")[0]) for r in (run / "csv" / "scalars" / "eval" / "return.csv").read_text().splitlines()]
+    assert returns == [64, 96]  # 64 once: the stopped run's row was dropped, the resumed run's kept
+    # the helper itself: rows after the step go, the others stay in order
+    assert trim_csv_scalars(tmp_path / "csv_before", 32) > 0
+    for path in (tmp_path / "csv_before" / "scalars").rglob("*.csv"):
+        assert all(int(line.split(",")[0]) <= 32 for line in path.read_text().splitlines())

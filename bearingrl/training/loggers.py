@@ -8,6 +8,7 @@ useful charts (listed in ``docs/dashboards.md``).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +32,32 @@ PANELS: tuple[tuple[str, str], ...] = (
 )
 
 
+def trim_csv_scalars(csv_dir: Path, last_step: int) -> int:
+    """Drop the rows logged after ``last_step`` from every ``<csv_dir>/scalars/**/*.csv``
+    (``step,value`` lines). A run resumed from the checkpoint at ``last_step`` frames logs those
+    steps again; without this, a run killed between two checkpoints would leave each of them
+    twice. Each file is rewritten atomically (a temporary file, then ``os.replace``). Returns
+    the number of rows dropped."""
+    dropped = 0
+    for path in sorted((Path(csv_dir) / "scalars").rglob("*.csv")):
+        lines = path.read_text().splitlines()
+        kept = [line for line in lines if line and int(float(line.split(",", 1)[0])) <= last_step]
+        if len(kept) == len(lines):
+            continue
+        dropped += len(lines) - len(kept)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        os.replace(tmp, path)
+    return dropped
+
+
 class RunLogger:
     """CSV (``<run_dir>/csv/scalars/<group>/<name>.csv``) and/or wandb (``<run_dir>/wandb``).
 
     The full resolved config goes to wandb at ``init`` (offline runs keep only the initial
-    config) and, flattened (``flat``), to the CSV logger's hparams text.
+    config) and, flattened (``flat``), to the CSV logger's hparams text. ``resume_step``: the
+    run continues from the checkpoint at that many frames, so CSV rows logged after it (by the
+    run that was stopped) are dropped first (``trim_csv_scalars``).
     """
 
     def __init__(
@@ -49,11 +71,15 @@ class RunLogger:
         project: str = "bearingrl",
         group: str | None = None,
         wandb_id: str | None = None,
+        resume_step: int | None = None,
     ):
         self.loggers = []
         self.wandb = None
         if csv:
             from torchrl.record.loggers import CSVLogger
+
+            if resume_step is not None:
+                trim_csv_scalars(Path(run_dir) / "csv", resume_step)
 
             self.csv = CSVLogger(exp_name="csv", log_dir=str(run_dir))
             self.csv.log_hparams(flat if flat is not None else config)

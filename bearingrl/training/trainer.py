@@ -110,6 +110,7 @@ class OffPolicyTrainer:
             project=cfg.logger.project,
             group=cfg.logger.group,
             wandb_id=None if state is None else state.get("wandb_id"),
+            resume_step=None if state is None else self.counters.frames,
         )
         self._start = time.perf_counter()
         self.last_metrics: dict[str, float] = {}
