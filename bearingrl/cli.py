@@ -1,4 +1,4 @@
-"""The ``bearingrl`` console script: ``train | evaluate | compare | render | bench | demo``.
+"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | demo``.
 
 Each sub-command lives in the module that owns it; that module exposes
 ``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only when their
@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("bearingrl.evaluation.cli_evaluate", "evaluate one policy on the fixed evaluation set"),
     "compare": ("bearingrl.evaluation.cli_compare", "evaluate several policies; write table and figures"),
     "render": ("bearingrl.evaluation.cli_render", "render one episode of a policy as an animated GIF"),
+    "export": ("bearingrl.training.cli_export", "write a training checkpoint's policy as a small file"),
     "bench": ("bearingrl.bench.cli", "throughput and latency benchmarks, printed as tables"),
     "demo": ("bearingrl.demo", "a short, self-explaining run for newcomers (what `make demo` runs)"),
 }

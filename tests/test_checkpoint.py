@@ -154,3 +154,36 @@ def test_load_policy_gives_a_deterministic_policy_for_the_evaluator(algo, tmp_pa
     assert _tensors_equal(dict(loaded.policy.state_dict()), dict(trained.state_dict()))
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         assert torch.equal(trained(td.clone())["action"], a1)
+
+
+def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monkeypatch, capsys):
+    from bearingrl.cli import main as bearingrl_main
+    from bearingrl.evaluation.policy_spec import parse_policy_spec
+
+    cfg = radio_config("dqn", tmp_path, "task.features.mean_cov=true")
+    trainer = OffPolicyTrainer(cfg)
+    run_iterations(trainer, 2)
+    path = trainer.save_checkpoint()
+    trainer.close()
+    out = tmp_path / "policies" / "tiny.pt"
+    assert bearingrl_main(["export", str(trainer.run_dir), str(out)]) == 0
+    assert "tiny.pt" in capsys.readouterr().out
+    assert out.stat().st_size < path.stat().st_size / 3
+    assert torch.load(out, weights_only=True)["format"] == ckpt.POLICY_FORMAT
+    from_ckpt, exported = ckpt.load_policy(path), ckpt.load_policy(out)
+    assert exported.frames == from_ckpt.frames == 64 and exported.name == from_ckpt.name
+    assert exported.env_config == from_ckpt.env_config
+    assert _tensors_equal(dict(exported.policy.state_dict()), dict(from_ckpt.policy.state_dict()))
+    env = TransformedEnv(RadiolocationEnv(exported.env_config, batch_size=[5], seed=2), exported.make_transform())
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        assert torch.equal(exported.policy(td.clone())["action"], from_ckpt.policy(td.clone())["action"])
+    # "pretrained:<name>" resolves to a shipped policy; an unknown name lists what exists
+    monkeypatch.setattr(ckpt, "PRETRAINED_DIR", out.parent)
+    spec = parse_policy_spec("pretrained:tiny")
+    assert spec.kind == "checkpoint" and spec.name == str(out) and spec.label == "pretrained:tiny"
+    with pytest.raises(ValueError, match=r"no pretrained policy 'nope'; available: \['tiny'\]"):
+        parse_policy_spec("pretrained:nope")
+    assert bearingrl_main(["export", str(tmp_path / "missing"), str(tmp_path / "x.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

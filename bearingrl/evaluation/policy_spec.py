@@ -1,5 +1,6 @@
 """Policy specs: ``"random"``, ``"greedy"``, ``"greedy:K=4"``, ``"greedy:K=16:seed=3"`` or a
-checkpoint path, turned into what the evaluator runs.
+checkpoint path, or ``"pretrained:<name>"`` (a policy shipped in ``bearingrl/data/policies``),
+turned into what the evaluator runs.
 
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
@@ -18,6 +19,7 @@ import yaml
 from bearingrl.config import EnvConfig
 
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
+PRETRAINED_PREFIX = "pretrained:"  # "pretrained:dqn" = bearingrl/data/policies/dqn.pt
 # Fields of the policy's own training config that define its interface (what it observes and
 # how it acts), taken over when a checkpoint is evaluated; everything else is the eval world.
 INTERFACE_FIELDS = ("action_space", "n_headings", "obs_bins")
@@ -60,6 +62,10 @@ def parse_policy_spec(text: str) -> PolicySpec:
     text = text.strip()
     if not text:
         raise ValueError("empty policy spec")
+    if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
+        from bearingrl.training.checkpoint import pretrained_path
+
+        return PolicySpec(text=text, kind="checkpoint", name=str(pretrained_path(text[len(PRETRAINED_PREFIX) :])))
     if _is_checkpoint(text):
         return PolicySpec(text=text, kind="checkpoint", name=text)
     name, *items = text.split(":")

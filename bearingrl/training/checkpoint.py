@@ -26,7 +26,9 @@ import torch
 from bearingrl.config import EnvConfig
 
 FORMAT_VERSION = 1
+POLICY_FORMAT = "bearingrl-policy-1"  # an exported policy (``export_policy``)
 CHECKPOINT_DIR = "checkpoints"
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "data" / "policies"
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 
 
@@ -249,24 +251,66 @@ def build_policy(cfg, device: str = "cpu"):
     return algo.policy.to(device)
 
 
+def _load_policy_data(path: str | Path) -> dict[str, Any]:
+    """``{"config", "policy", "name", "frames"}`` of an exported policy or a training checkpoint."""
+    file = Path(path)
+    if file.is_file():
+        data = torch.load(file, map_location="cpu", weights_only=True)
+        if isinstance(data, dict) and data.get("format") == POLICY_FORMAT:
+            return data
+    data = load_checkpoint(path)
+    return {
+        "config": data["config"],
+        "policy": data["policy"],
+        "name": data.get("run_name", Path(data["path"]).stem),
+        "frames": int(data["counters"]["frames"]),
+    }
+
+
+def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
+    """Write the policy of a training checkpoint (or of a run directory's latest) to ``out``:
+    its weights, the resolved training config and the frame count, without the optimisers,
+    target networks, replay buffer, RNG and env state a checkpoint carries for resuming (about
+    a tenth of the size). ``load_policy`` and ``bearingrl compare`` read it like a checkpoint.
+    Written atomically; loadable with ``weights_only=True``."""
+    data = _load_policy_data(checkpoint)
+    payload = {"format": POLICY_FORMAT, **{k: data[k] for k in ("config", "policy", "name", "frames")}}
+    out = Path(out)
+    atomic_save(payload, out)
+    return out
+
+
+def pretrained_path(name: str) -> Path:
+    """The shipped policy ``name`` (``bearingrl/data/policies/<name>.pt``); ``ValueError``
+    listing the available names otherwise."""
+    path = PRETRAINED_DIR / f"{name}.pt"
+    if not path.is_file():
+        available = sorted(p.stem for p in PRETRAINED_DIR.glob("*.pt")) if PRETRAINED_DIR.is_dir() else []
+        raise ValueError(f"no pretrained policy {name!r}; available: {available}")
+    return path
+
+
 def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
-    """Load the policy of a training checkpoint (a ``ckpt_*.pt`` file or a run directory)."""
+    """Load a learned policy: a training checkpoint (a ``ckpt_*.pt`` file or a run
+    directory) or a policy written by ``export_policy``."""
     from bearingrl.training.config import config_from_saved
 
-    data = load_checkpoint(path)
+    data = _load_policy_data(path)
     cfg = config_from_saved(data["config"])
     policy = build_policy(cfg, device)
     policy.load_state_dict(data["policy"])
     policy.eval()
-    name = f"{cfg.algorithm}:{data.get('run_name', Path(data['path']).stem)}"
-    return LoadedPolicy(
-        policy=policy, env_config=cfg.env, name=name, config=cfg, frames=int(data["counters"]["frames"])
-    )
+    name = f"{cfg.algorithm}:{data['name']}"
+    return LoadedPolicy(policy=policy, env_config=cfg.env, name=name, config=cfg, frames=int(data["frames"]))
 
 
 __all__ = [
+    "POLICY_FORMAT",
+    "PRETRAINED_DIR",
     "LoadedPolicy",
     "atomic_save",
+    "export_policy",
+    "pretrained_path",
     "build_policy",
     "capture_env_runtime",
     "checkpoint_path",
