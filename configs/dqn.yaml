@@ -1,4 +1,8 @@
 # DQN on the radiolocation belief MDP: 24 headings + the null action (SPEC sections 5 and 7).
+# Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
+# reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets. About
+# 16 min on one core for 154k frames; 4.08 m [3.27, 4.88] after burn-in on the 100-episode set
+# (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train dqn --config configs/dqn.yaml collector.total_frames=50000 env.n_particles=1000
@@ -23,27 +27,30 @@ env:                        # bearingrl.config.EnvConfig (the world, sensor, fil
   lambda_collision: 1.0
   action_space: discrete
   n_headings: 24
+  backend: fused            # numba simulator kernel: about 2x the eager env's frames/s (compiles once, cached)
 task:
   name: radiolocation
   num_envs: 16              # B environments stepped together
   reward: none              # none | weighted | entropy_collision | belief_only | potential
   reward_params: {}         # e.g. {lam: 2.0} for entropy_collision
+  reward_loc: 2.5           # the agent learns from (r - reward_loc) * reward_scale; eq. 10 pays ~2.5/step
+  reward_scale: 5.0         #   whatever the action, so this keeps Q-values O(1); "reward_raw" stays eq. 10
   features:
     mean_cov: true          # "belief_features": belief mean, spread, offset in the seeker's frame
     egocentric: false       # read the heading-rotated histogram "belief_ego" instead of "belief"
     frame_stack: 1          # stack the last K observations
 model:
-  grid_encoder: cnn         # cnn | mlp (on the flattened grid)
+  grid_encoder: none        # cnn | mlp (on the flattened grid) | none (vector keys only; needs mean_cov)
   cnn_channels: [16, 32]
   grid_hidden: [256]
   embedding_dim: 128
-  hidden: [256, 256]
+  hidden: [128, 128]
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 200000
+  total_frames: 153600      # 16 min on one core; 102400 (11 min) gave 4.71 m
   frames_per_batch: 1024    # 64 steps of 16 envs
-  init_random_frames: 10240
+  init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
 buffer:
   size: 100000
@@ -51,24 +58,24 @@ buffer:
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
-  in_checkpoint: true       # exact resume; about 5 kB per transition at obs_bins 25
+  in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
 update:
-  utd_ratio: 0.25           # gradient updates per collected frame
+  utd_ratio: 1.0            # gradient updates per collected frame
 algo:
-  gamma: 0.99
+  gamma: 0.95               # 0.99 learned slower in one run (10.1 m against 8.0 m at 61k frames)
   loss_function: l2
-  lr: 2.5e-4
+  lr: 5.0e-4
   double_dqn: true
-  target_update: hard       # hard | soft
+  target_update: soft       # hard | soft
   hard_update_interval: 500 # gradient updates between target copies
-  tau: 0.005                # soft updates only
+  tau: 0.01                 # soft updates only
   eps_init: 1.0
   eps_end: 0.05
-  eps_annealing_frames: 100000
+  eps_annealing_frames: 50000
   grad_clip_norm: 10.0
   weight_decay: 0.0
 eval:
-  interval_frames: 20480
+  interval_frames: 10240
   episodes: 16              # one batched env of 16, reseeded identically every time
   seed_offset: 1000
   burn_in_steps: 20
@@ -79,5 +86,5 @@ logger:
   group: null
   progress_bar: true
 checkpoint:
-  interval_frames: 51200
-  keep: 2
+  interval_frames: 20480
+  keep: 5

@@ -1,4 +1,8 @@
 # TD3 on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (SPEC 5, 7).
+# Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
+# reads the pose and belief_features), reward centred and scaled, gamma 0.95. About 15 min on
+# one core for 154k frames; 4.78 m [4.04, 5.52] after burn-in on the 100-episode set
+# (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train td3 --config configs/td3.yaml collector.total_frames=50000 env.n_particles=1000
@@ -22,27 +26,30 @@ env:                        # bearingrl.config.EnvConfig (the world, sensor, fil
   lambda_tracking: 1.0
   lambda_collision: 1.0
   action_space: continuous
+  backend: fused            # numba simulator kernel: about 2x the eager env's frames/s (compiles once, cached)
 task:
   name: radiolocation
   num_envs: 16              # B environments stepped together
   reward: none              # none | weighted | entropy_collision | belief_only | potential
   reward_params: {}         # e.g. {lam: 2.0} for entropy_collision
+  reward_loc: 2.5           # the agent learns from (r - reward_loc) * reward_scale; eq. 10 pays ~2.5/step
+  reward_scale: 5.0         #   whatever the action, so this keeps Q-values O(1); "reward_raw" stays eq. 10
   features:
     mean_cov: true          # "belief_features": belief mean, spread, offset in the seeker's frame
     egocentric: false       # read the heading-rotated histogram "belief_ego" instead of "belief"
     frame_stack: 1          # stack the last K observations
 model:
-  grid_encoder: cnn         # cnn | mlp (on the flattened grid)
+  grid_encoder: none        # cnn | mlp (on the flattened grid) | none (vector keys only; needs mean_cov)
   cnn_channels: [16, 32]
   grid_hidden: [256]
   embedding_dim: 128
-  hidden: [256, 256]
+  hidden: [128, 128]
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 200000
+  total_frames: 153600      # 15 min on one core; 102400 (10 min) gave 5.40 m
   frames_per_batch: 1024    # 64 steps of 16 envs
-  init_random_frames: 10240
+  init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
 buffer:
   size: 100000
@@ -50,21 +57,21 @@ buffer:
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
-  in_checkpoint: true       # exact resume; about 5 kB per transition at obs_bins 25
+  in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
 update:
-  utd_ratio: 0.25           # gradient updates per collected frame
+  utd_ratio: 0.5            # gradient updates per collected frame (1.0 ran 2.2x slower, worse at 10-20k frames)
 algo:
-  gamma: 0.99
+  gamma: 0.95               # as for DQN, where 0.99 learned slower in one run
   loss_function: l2
   target_update: soft
-  tau: 0.005
-  actor_lr: 3.0e-4
-  critic_lr: 3.0e-4
+  tau: 0.01
+  actor_lr: 1.0e-4          # a slow actor: with 3.0e-4 and the raw reward it saturated to a corner
+  critic_lr: 5.0e-4
   noise: gaussian           # gaussian | ou
   noise_std: 0.2            # x the action half-range (1 here)
   noise_scale_init: 1.0     # the noise std is scaled linearly from init to end
   noise_scale_end: 0.25
-  noise_annealing_frames: 150000
+  noise_annealing_frames: 40000
   ou_theta: 0.15
   grad_clip_norm: null
   weight_decay: 0.0
@@ -73,7 +80,7 @@ algo:
   noise_clip: 0.5
   num_qvalue_nets: 2
 eval:
-  interval_frames: 20480
+  interval_frames: 10240
   episodes: 16              # one batched env of 16, reseeded identically every time
   seed_offset: 1000
   burn_in_steps: 20
@@ -84,5 +91,5 @@ logger:
   group: null
   progress_bar: true
 checkpoint:
-  interval_frames: 51200
-  keep: 2
+  interval_frames: 20480
+  keep: 5

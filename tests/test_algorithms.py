@@ -53,8 +53,9 @@ def test_two_collector_iterations_on_the_radiolocation_env_give_finite_losses(al
         ["model.grid_encoder=mlp"],
         ["task.features.egocentric=true", "task.features.frame_stack=3", "task.features.mean_cov=false"],
         ["algo.noise=ou", "buffer.prioritized=true"],
+        ["model.grid_encoder=none", "task.features.mean_cov=true", "task.reward_loc=2.5", "task.reward_scale=4.0"],
     ],
-    ids=["mlp-encoder", "egocentric-framestack", "ou-noise-prioritized"],
+    ids=["mlp-encoder", "egocentric-framestack", "ou-noise-prioritized", "no-grid-affine-reward"],
 )
 @pytest.mark.parametrize("algo", ["dqn", "td3"])
 def test_encoders_features_and_options_train(algo, extra, tmp_path):
@@ -244,6 +245,21 @@ def test_egocentric_histogram_puts_the_heading_up(sin_h, cos_h, row, col):
     ego = out["belief_ego"][0]
     assert float(ego.sum()) == pytest.approx(1.0)
     assert divmod(int(ego.argmax()), 10) == (row, col)
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_without_a_grid_encoder_the_networks_and_buffer_read_only_vector_keys(algo, tmp_path):
+    cfg = radio_config(algo, tmp_path, "model.grid_encoder=none", "task.features.mean_cov=true")
+    trainer = OffPolicyTrainer(cfg)
+    try:
+        assert trainer.algo.layout.grid_key is None
+        assert trainer.algo.layout.in_keys == ["seeker", "belief_features"]
+        assert all(m.encoder is None for m in trainer.algo.loss.modules() if isinstance(m, ObservationNet))
+        run_iterations(trainer, 2)
+        stored = trainer.buffer.sample(4)
+        assert "belief" not in stored.keys() and ("next", "belief") not in stored.keys(True)
+    finally:
+        trainer.close()
 
 
 def test_the_deterministic_policy_ignores_exploration():

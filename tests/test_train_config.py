@@ -62,6 +62,8 @@ def test_an_unknown_key_fails_with_the_valid_keys(override, message):
         ("update.utd_ratio=-1", "UpdateConfig.utd_ratio"),
         ("env.n_particles=0", "EnvConfig.n_particles"),
         ("model.grid_encoder=transformer", "ModelConfig.grid_encoder"),
+        ("task.reward_scale=0", "TaskConfig.reward_scale"),
+        ("task.reward_loc=.inf", "TaskConfig.reward_loc"),
         ("task.features.frame_stack=0", "FeaturesConfig.frame_stack"),
         ("logger.wandb_mode=cloud", "LoggerConfig.wandb_mode"),
         ("buffer.batch_size=200000", "BufferConfig.batch_size"),
@@ -72,6 +74,11 @@ def test_an_unknown_key_fails_with_the_valid_keys(override, message):
 def test_an_invalid_value_names_the_field(override, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
         load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+
+
+def test_no_grid_encoder_without_belief_features_is_refused():
+    with pytest.raises(ValueError, match=r"model\.grid_encoder='none' .* needs task\.features\.mean_cov=true"):
+        load_train_config("dqn", ROOT / "configs/dqn.yaml", ["model.grid_encoder=none", "task.features.mean_cov=false"])
 
 
 def test_a_config_for_another_algorithm_is_refused():

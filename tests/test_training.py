@@ -215,8 +215,9 @@ def test_bearingrl_train_cli_trains_and_resumes(tmp_path, capsys):
 
 
 def test_a_short_radiolocation_training_run_on_the_default_world_completes(tmp_path):
-    """3072 frames of TD3 on the default world (2000 particles, 25 x 25 belief, CNN encoder):
-    the frame count, the evaluation schedule and the number of updates come out as configured.
+    """3072 frames of TD3 on the default world (2000 particles, 25 x 25 belief) with the shipped
+    configs/td3.yaml (no grid encoder, fused simulator): the frame count, the evaluation schedule
+    and the number of updates come out as configured.
     (Its wall time is a benchmark figure, not asserted here: docs/performance.md.)"""
     overrides = [
         "task.num_envs=16",

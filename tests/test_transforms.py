@@ -14,6 +14,7 @@ from torchrl.envs.utils import check_env_specs
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv
 from bearingrl.envs.transforms import (
+    AffineReward,
     BeliefOnlyReward,
     EntropyCollisionCost,
     KeepRawReward,
@@ -223,3 +224,21 @@ def test_factory_builds_the_documented_classes():
     composed = make_reward_transform("potential", base="weighted", base_params={"l2": 0.0})
     assert isinstance(composed, Compose) and isinstance(composed[0], WeightedReward) and composed[0].l2 == 0.0
     assert math.isclose(make_reward_transform("potential", gamma=0.5).gamma, 0.5)
+
+
+# ----------------------------------------------------------------------------- affine reward
+
+
+def test_affine_reward_centres_and_scales_the_shaped_reward_and_keeps_reward_raw():
+    env = TransformedEnv(_env(), Compose(KeepRawReward(), AffineReward(loc=2.5, scale=4.0)))
+    check_env_specs(env, seed=0)
+    td = env.rollout(3)
+    raw = td["next", "reward_raw"]
+    assert torch.allclose(td["next", "reward"], (raw - 2.5) * 4.0, atol=1e-5)
+
+
+def test_affine_reward_rejects_a_non_positive_or_infinite_scale():
+    with pytest.raises(ValueError, match="AffineReward.scale"):
+        AffineReward(scale=0.0)
+    with pytest.raises(ValueError, match="AffineReward.loc"):
+        AffineReward(loc=math.inf)

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
-GRID_ENCODERS = ("mlp", "cnn")
+GRID_ENCODERS = ("mlp", "cnn", "none")  # "none": the network reads the vector keys only
 
 
 def _positive_ints(values, name: str) -> None:
@@ -27,9 +27,11 @@ def _positive_ints(values, name: str) -> None:
 
 @dataclass
 class ModelConfig:
-    """Network shapes. The grid encoder applies only to tasks with a belief grid."""
+    """Network shapes. The grid encoder applies only to tasks with a belief grid;
+    ``grid_encoder="none"`` drops the grid (the network reads only the vector keys, e.g. the
+    seeker pose and ``"belief_features"``), which makes each update many times cheaper."""
 
-    grid_encoder: str = "cnn"  # "mlp" (flattened grid) | "cnn"
+    grid_encoder: str = "cnn"  # "mlp" (flattened grid) | "cnn" | "none" (no grid input)
     grid_hidden: list[int] = field(default_factory=lambda: [256])  # MLP encoder layers
     cnn_channels: list[int] = field(default_factory=lambda: [16, 32])  # one 3x3 conv (stride 2) each
     embedding_dim: int = 128  # size of the grid embedding

@@ -17,6 +17,7 @@ objective stays available under ``"reward_raw"`` whatever reward the agent learn
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import torch
@@ -190,6 +191,40 @@ class PotentialShaping(Transform):
         return f"{type(self).__name__}(phi={self.phi!r}, gamma={self.gamma})"
 
 
+class AffineReward(Transform):
+    """``r' = (r - loc) * scale`` on ``"reward"``, whatever shaping came before it.
+
+    Eq. 10 pays about 2.5 per step whatever the action (each term is in [0, 1]), so with
+    ``gamma = 0.99`` every Q-value is about 250 while the differences between actions are a few
+    tenths per step; centring (``loc``) and scaling the reward keeps the regression targets
+    O(1). An affine change of the reward changes the optimal policy only through episode
+    length, which is fixed here (``env.horizon`` steps, no termination), so the optimal policy
+    is unchanged. ``"reward_raw"`` (``KeepRawReward``) is not touched.
+    """
+
+    def __init__(self, loc: float = 0.0, scale: float = 1.0) -> None:
+        super().__init__(in_keys=["reward"], out_keys=["reward"])
+        loc, scale = float(loc), float(scale)
+        if not math.isfinite(loc):
+            raise ValueError(f"AffineReward.loc must be a finite number, got {loc!r}")
+        if not math.isfinite(scale) or scale <= 0:
+            raise ValueError(f"AffineReward.scale must be a finite number > 0, got {scale!r}")
+        self.loc, self.scale = loc, scale
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("reward", (next_tensordict.get("reward") - self.loc) * self.scale)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        return _declare_reward(reward_spec)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(loc={self.loc}, scale={self.scale})"
+
+
 class KeepRawReward(Transform):
     """Write the seed's eq. 10 objective ``l1 H_n + l2 E_n + l3 C`` under ``"reward_raw"``.
 
@@ -289,6 +324,7 @@ def make_reward_transform(name: str, **params) -> Transform:
 
 
 __all__ = [
+    "AffineReward",
     "BeliefOnlyReward",
     "EntropyCollisionCost",
     "KeepRawReward",

@@ -30,6 +30,10 @@ def _int(v: Any, low: int) -> bool:
     return isinstance(v, int) and not isinstance(v, bool) and v >= low
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _fail(where: str, allowed: str, value: Any) -> None:
     raise ValueError(f"{where} must be {allowed}, got {value!r}")
 
@@ -43,6 +47,10 @@ class TaskConfig:
     num_envs: int = 16  # B: environments stepped together by the collector
     reward: str = "none"  # a reward-shaping name for bearingrl.envs.transforms.make_reward_transform
     reward_params: dict[str, Any] = field(default_factory=dict)
+    # After the shaping, the agent learns from r' = (r - reward_loc) * reward_scale
+    # (``AffineReward``); "reward_raw" (eq. 10) is kept unscaled for evaluation.
+    reward_loc: float = 0.0
+    reward_scale: float = 1.0
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
 
     def __post_init__(self) -> None:
@@ -56,6 +64,13 @@ class TaskConfig:
             _fail("TaskConfig.reward_params", "a mapping", self.reward_params)
         if self.name != RADIOLOCATION and (self.reward != "none" or self.reward_params):
             _fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
+        if not _finite(self.reward_loc):
+            _fail("TaskConfig.reward_loc", "a finite number", self.reward_loc)
+        if not _finite(self.reward_scale) or self.reward_scale <= 0:
+            _fail("TaskConfig.reward_scale", "a finite number > 0", self.reward_scale)
+        if self.name != RADIOLOCATION and (self.reward_loc != 0 or self.reward_scale != 1):
+            pair = (self.reward_loc, self.reward_scale)
+            _fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
 
     @property
     def is_radiolocation(self) -> bool:
@@ -250,6 +265,11 @@ def check_compatible(cfg: TrainConfig) -> None:
         needed = ACTION_SPACES[cfg.algorithm]
         if cfg.env.action_space != needed:
             raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
+        if cfg.model.grid_encoder == "none" and not cfg.task.features.mean_cov:
+            raise ValueError(
+                "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
+                "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
+            )
     elif cfg.task.features != FeaturesConfig():
         raise ValueError("task.features apply to the radiolocation task only")
 

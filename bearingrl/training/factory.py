@@ -15,13 +15,17 @@ from bearingrl.training.config import TrainConfig
 from bearingrl.training.episodes import GYM_SUMS, RADIOLOCATION_SUMS, EpisodeSums
 
 
-def reward_transforms(name: str, params: dict[str, Any]) -> list:
-    """``KeepRawReward`` (eq. 10 kept under ``"reward_raw"``) then the named shaping."""
+def reward_transforms(name: str, params: dict[str, Any], loc: float = 0.0, scale: float = 1.0) -> list:
+    """``KeepRawReward`` (eq. 10 kept under ``"reward_raw"``), the named shaping, then
+    ``AffineReward(loc, scale)`` unless it is the identity."""
     try:
-        from bearingrl.envs.transforms import KeepRawReward, make_reward_transform
+        from bearingrl.envs.transforms import AffineReward, KeepRawReward, make_reward_transform
     except ImportError as err:  # pragma: no cover - the module ships with the package
         raise ImportError(f"reward shaping needs bearingrl.envs.transforms ({err})") from err
-    return [KeepRawReward(), make_reward_transform(name, **params)]
+    parts = [KeepRawReward(), make_reward_transform(name, **params)]
+    if loc != 0.0 or scale != 1.0:
+        parts.append(AffineReward(loc, scale))
+    return parts
 
 
 def observation_transform(env_config: EnvConfig, features: FeaturesConfig):
@@ -43,7 +47,8 @@ def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):
         from bearingrl.envs.radiolocation import RadiolocationEnv
 
         base = RadiolocationEnv(cfg.env, batch_size=[b], device=cfg.device, seed=seed)
-        parts = [InitTracker(), *reward_transforms(cfg.task.reward, cfg.task.reward_params)]
+        t = cfg.task
+        parts = [InitTracker(), *reward_transforms(t.reward, t.reward_params, t.reward_loc, t.reward_scale)]
         parts += observation_transforms(cfg.task.features, cfg.env)
         parts.append(EpisodeSums(RADIOLOCATION_SUMS))
         return TransformedEnv(base, Compose(*parts))
@@ -76,6 +81,8 @@ def observation_layout(cfg: TrainConfig, env) -> ObservationLayout:
     """The keys the networks read, with shapes from the env's unbatched spec."""
     if cfg.task.is_radiolocation:
         grid, vectors = observation_keys(cfg.task.features)
+        if cfg.model.grid_encoder == "none":
+            grid = None
     else:
         grid, vectors = None, ["observation"]
     return ObservationLayout.from_spec(env.observation_spec_unbatched, grid, [*vectors, *cfg.model.extra_keys])
