@@ -1,8 +1,10 @@
-"""``bearingrl demo`` (what ``make demo`` runs): compare the random and greedy planners.
+"""``bearingrl demo`` (what ``make demo`` runs): compare the planners and the shipped learners.
 
-Evaluates both on the same 32 seeded episodes of the default world (evaluation set v1, a
-smaller sample), writes the table and figures, renders one greedy episode as a GIF, and prints
-where everything is. About a minute on one core of a small machine.
+Evaluates the random and greedy planners and the policies shipped in ``bearingrl/data/policies``
+(DQN and TD3 trained with ``configs/dqn.yaml`` and ``configs/td3.yaml``, read as
+``pretrained:<name>``) on the same 32 seeded episodes of the default world (evaluation set v1,
+a smaller sample), writes the table and figures, renders one greedy episode as a GIF, and
+prints where everything is. About a minute on one core of a small machine.
 """
 
 from __future__ import annotations
@@ -15,7 +17,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = __doc__.strip().splitlines()[0]
     parser.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
     parser.add_argument("--episodes", type=int, default=32, help="episodes per policy (default: 32)")
-    parser.add_argument("--policies", default="random,greedy", help="policy specs (default: random,greedy)")
+    parser.add_argument(
+        "--policies",
+        default=None,
+        help="policy specs (default: random,greedy and every shipped policy as pretrained:<name>)",
+    )
     parser.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
 
@@ -28,6 +34,8 @@ def run(args: argparse.Namespace) -> int:
     from bearingrl.evaluation.eval_set import load_eval_set
     from bearingrl.evaluation.policy_spec import parse_policy_list
 
+    if args.policies is None:
+        args.policies = ",".join(["random", "greedy", *(f"pretrained:{name}" for name in shipped_policies())])
     out = Path(args.out)
     eval_set = load_eval_set("v1").with_overrides(episodes=args.episodes, chunk_size=args.episodes)
     print(
@@ -59,3 +67,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"figure:  {path}")
     print("Next: `bearingrl compare --policies random,greedy --episodes 100 --out results/` for the full table.")
     return 1 if comparison.failures else 0
+
+
+def shipped_policies() -> list[str]:
+    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs)."""
+    from bearingrl.training.checkpoint import PRETRAINED_DIR
+
+    order = {"dqn": 0, "ddpg": 1, "td3": 2}
+    names = [p.stem for p in PRETRAINED_DIR.glob("*.pt")] if PRETRAINED_DIR.is_dir() else []
+    return sorted(names, key=lambda n: (order.get(n, 9), n))
