@@ -241,12 +241,13 @@ class RadiolocationEnv(EnvBase):
         index = self._check_discrete_shape(action).numpy().reshape(self._n_envs)
         if not self.validate_actions:
             return torch.from_numpy(self._velocities_np[index])
-        if index.min() < 0:  # numpy would wrap a negative index
-            self._check_discrete_range(int(index.min()), int(index.max()))
+        low = int(index.min())
+        if low < 0:  # numpy would wrap a negative index
+            self._check_discrete_range(low, int(index.max()))
         try:  # the lookup checks the upper bound
             return torch.from_numpy(self._velocities_np[index])
         except IndexError:
-            self._check_discrete_range(int(index.min()), int(index.max()))
+            self._check_discrete_range(low, int(index.max()))  # raises the named ValueError
             raise
 
     # ------------------------------------------------------------------ reset / step
