@@ -47,7 +47,17 @@ def _declare_reward(reward_spec: Composite) -> Composite:
     return reward_spec
 
 
-class _RewardFromTerms(Transform):
+class _RewardRewrite(Transform):
+    """A transform that writes a new ``"reward"`` at each step and nothing at reset."""
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        return _declare_reward(reward_spec)
+
+
+class _RewardFromTerms(_RewardRewrite):
     """Replace ``"reward"`` by a function of the next state's reward terms (stateless)."""
 
     def __init__(self) -> None:
@@ -60,12 +70,6 @@ class _RewardFromTerms(Transform):
         terms = read_terms(next_tensordict, type(self).__name__)
         next_tensordict.set("reward", self.reward_from_terms(*terms))
         return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
-
-    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
-        return _declare_reward(reward_spec)
 
 
 class WeightedReward(_RewardFromTerms):
@@ -143,7 +147,7 @@ class LinearPotential:
         return f"LinearPotential(entropy={w[0]}, tracking={w[1]}, collision={w[2]})"
 
 
-class PotentialShaping(Transform):
+class PotentialShaping(_RewardRewrite):
     """Potential-based shaping (Ng, Harada and Russell, 1999): ``r' = r + gamma phi(s') - phi(s)``.
 
     ``phi`` maps a TensorDict holding the ``reward_terms`` keys of a state to ``[*B, 1]``
@@ -181,17 +185,11 @@ class PotentialShaping(Transform):
             "(its _step reads phi(s) from the root TensorDict)"
         )
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
-
-    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
-        return _declare_reward(reward_spec)
-
     def __repr__(self) -> str:
         return f"{type(self).__name__}(phi={self.phi!r}, gamma={self.gamma})"
 
 
-class AffineReward(Transform):
+class AffineReward(_RewardRewrite):
     """``r' = (r - loc) * scale`` on ``"reward"``, whatever shaping came before it.
 
     Eq. 10 pays about 2.5 per step whatever the action (each term is in [0, 1]), so with
@@ -214,12 +212,6 @@ class AffineReward(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         next_tensordict.set("reward", (next_tensordict.get("reward") - self.loc) * self.scale)
         return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
-
-    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
-        return _declare_reward(reward_spec)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(loc={self.loc}, scale={self.scale})"
