@@ -1,7 +1,8 @@
 """bearingrl: deep reinforcement learning for bearing-only radiolocation.
 
 ``from bearingrl import EnvConfig, RadiolocationEnv``. Importing the package registers the
-gymnasium id ``bearingrl/Radiolocation-v0``; torchrl is imported only when a TorchRL class
+gymnasium id ``bearingrl/Radiolocation-v0`` (``gymnasium.make`` and, batched,
+``gymnasium.make_vec``); torchrl is imported only when a TorchRL class
 is first used.
 """
 
@@ -19,7 +20,13 @@ def _register_gymnasium() -> None:
     except ImportError:  # pragma: no cover - gymnasium is a hard dependency
         return
     if GYM_ID not in gymnasium.registry:
-        gymnasium.register(id=GYM_ID, entry_point="bearingrl.envs.gym_adapter:RadiolocationGymEnv")
+        # No max_episode_steps here: the env truncates itself at its own horizon and reports it
+        # as ``spec.max_episode_steps`` (a registered limit would cut a longer horizon short).
+        gymnasium.register(
+            id=GYM_ID,
+            entry_point="bearingrl.envs.gym_adapter:RadiolocationGymEnv",
+            vector_entry_point="bearingrl.envs.gym_vector:RadiolocationVectorEnv",
+        )
 
 
 _register_gymnasium()

@@ -1,0 +1,101 @@
+"""One function that builds the radiolocation env with its reward and observation transforms.
+
+``make_radiolocation_env(env_config, batch_size, features=..., reward=..., ...)`` returns a
+TorchRL ``TransformedEnv``: ``RadiolocationEnv`` + ``radiolocation_transforms(...)``, i.e.
+``KeepRawReward`` (the un-shaped eq. 10 objective under ``"reward_raw"``), the named reward
+shaping (``bearingrl.envs.transforms.REWARD_TRANSFORMS``), ``AffineReward(reward_loc,
+reward_scale)`` unless it is the identity, then the observation features
+(``bearingrl.envs.features``). The gymnasium adapter is built on it; the training factory
+composes the same transforms (plus its own bookkeeping).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+from bearingrl.config import EnvConfig
+from bearingrl.envs.features import FeaturesConfig, observation_transforms
+
+
+def check_reward_options(reward: str, reward_params: Mapping[str, Any] | None, reward_loc: float, reward_scale: float):
+    """Raise ``ValueError`` naming the field for a bad reward option (before anything is built)."""
+    from bearingrl.envs.transforms import REWARD_TRANSFORMS
+
+    if not isinstance(reward, str) or reward not in REWARD_TRANSFORMS:
+        raise ValueError(f"reward must be one of {list(REWARD_TRANSFORMS)}, got {reward!r}")
+    if reward_params is not None and not isinstance(reward_params, Mapping):
+        raise ValueError(f"reward_params must be a mapping of parameter names to values, got {reward_params!r}")
+    for name, value, low in (("reward_loc", reward_loc, None), ("reward_scale", reward_scale, 0.0)):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if not ok or (low is not None and value <= low):
+            allowed = "a finite number > 0" if low is not None else "a finite number"
+            raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+def reward_transforms(
+    reward: str = "none",
+    reward_params: Mapping[str, Any] | None = None,
+    reward_loc: float = 0.0,
+    reward_scale: float = 1.0,
+) -> list:
+    """``KeepRawReward``, the named shaping, then ``AffineReward(loc, scale)`` unless it is the
+    identity. The agent learns from ``r' = (shaped r - reward_loc) * reward_scale``."""
+    from bearingrl.envs.transforms import AffineReward, KeepRawReward, make_reward_transform
+
+    check_reward_options(reward, reward_params, reward_loc, reward_scale)
+    parts = [KeepRawReward(), make_reward_transform(reward, **dict(reward_params or {}))]
+    if reward_loc != 0.0 or reward_scale != 1.0:
+        parts.append(AffineReward(reward_loc, reward_scale))
+    return parts
+
+
+def radiolocation_transforms(
+    env_config: EnvConfig,
+    features: FeaturesConfig | None = None,
+    reward: str = "none",
+    reward_params: Mapping[str, Any] | None = None,
+    reward_loc: float = 0.0,
+    reward_scale: float = 1.0,
+) -> list:
+    """The reward transforms, then the observation-feature transforms, in order."""
+    features = features if features is not None else FeaturesConfig()
+    if not isinstance(features, FeaturesConfig):
+        raise ValueError(f"features must be a FeaturesConfig, got {type(features).__name__}")
+    return [
+        *reward_transforms(reward, reward_params, reward_loc, reward_scale),
+        *observation_transforms(features, env_config),
+    ]
+
+
+def make_radiolocation_env(
+    env_config: EnvConfig | None = None,
+    batch_size: Sequence[int] | torch.Size = (),
+    *,
+    features: FeaturesConfig | None = None,
+    reward: str = "none",
+    reward_params: Mapping[str, Any] | None = None,
+    reward_loc: float = 0.0,
+    reward_scale: float = 1.0,
+    device: torch.device | str = "cpu",
+    seed: int | None = 0,
+):
+    """``TransformedEnv(RadiolocationEnv(env_config, batch_size, device, seed), transforms)``.
+
+    Every option is checked (``ValueError`` naming it) before the env is built.
+    """
+    from torchrl.envs import Compose, TransformedEnv
+
+    from bearingrl.envs.radiolocation import RadiolocationEnv
+
+    env_config = env_config if env_config is not None else EnvConfig()
+    env_config.validate()
+    parts = radiolocation_transforms(env_config, features, reward, reward_params, reward_loc, reward_scale)
+    base = RadiolocationEnv(env_config, batch_size=batch_size, device=device, seed=seed)
+    return TransformedEnv(base, Compose(*parts))
+
+
+__all__ = ["check_reward_options", "make_radiolocation_env", "radiolocation_transforms", "reward_transforms"]
