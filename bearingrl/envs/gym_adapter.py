@@ -4,7 +4,7 @@
 ``options`` are ``EnvConfig`` fields (the world, sensor, filter, reward weights) and the
 observation and reward options of the training config (``GYM_OPTIONS``):
 
-- ``mean_cov`` (bool): add ``"belief_features"`` ``Box(-inf, inf, (11,))``, the belief mean,
+- ``mean_cov`` (bool): add ``"belief_features"`` ``Box(-f32max, f32max, (11,))``, the belief mean,
   spread and the mean's offset in the seeker's frame (``bearingrl.envs.features``);
 - ``egocentric`` (bool): the grid is ``"belief_ego"`` (the belief in the seeker's frame)
   instead of ``"belief"``;
@@ -128,15 +128,12 @@ def make_torchrl_env(config: EnvConfig, options: GymOptions, batch_size=(), devi
 
 
 def _box(spec) -> spaces.Box:
-    from bearingrl._compat import Bounded
-
-    shape = tuple(spec.shape)
-    if not isinstance(spec, Bounded):
-        return spaces.Box(-np.inf, np.inf, shape=shape, dtype=np.float32)
+    """The TorchRL spec's box (an ``Unbounded`` spec spans the float32 range, as in TorchRL;
+    gymnasium's checker warns about infinite bounds)."""
     return spaces.Box(
         spec.space.low.detach().cpu().numpy().astype(np.float32),
         spec.space.high.detach().cpu().numpy().astype(np.float32),
-        shape=shape,
+        shape=tuple(spec.shape),
         dtype=np.float32,
     )
 
@@ -163,8 +160,7 @@ class ObservationView:
         for key in self.keys:
             box = self.boxes[key]
             value = td.get(key).detach().cpu().numpy().astype(np.float32, copy=True)
-            if np.isfinite(box.low).all() or np.isfinite(box.high).all():
-                np.clip(value, box.low, box.high, out=value)
+            np.clip(value, box.low, box.high, out=value)  # float32 sums can pass a bound by an ulp
             out[key] = value
         if self.flatten:
             return np.concatenate([out[k].reshape(*lead, -1) for k in self.keys], axis=-1)
