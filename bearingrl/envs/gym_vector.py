@@ -161,6 +161,9 @@ class RadiolocationVectorEnv(VectorEnv):
         if self._td is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         action = action_tensor(actions, self._discrete, [self.num_envs])
+        if action.dim() == 0 or action.shape[0] != self.num_envs:  # the TensorDict would refuse it unnamed
+            expected = f"{[self.num_envs]} (or {[self.num_envs, 1]})" if self._discrete else f"{[self.num_envs, 2]}"
+            raise ValueError(f"action must have shape {expected}, got {list(action.shape)}")
         ended = self._ended.copy()
         if self.autoreset_mode == AutoresetMode.DISABLED and ended.any():
             raise gymnasium.error.ResetNeeded(
