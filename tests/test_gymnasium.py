@@ -341,3 +341,35 @@ def test_record_video_writes_a_file(tmp_path):
     env.close()
     videos = list(folder.glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def test_gym_policy_is_scored_on_the_same_episodes_as_a_torchrl_policy():
+    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.gym_policy import gym_policy
+
+    class Null(torch.nn.Module):  # the null action, written straight into the TensorDict
+        in_keys, out_keys = ["seeker"], ["action"]
+
+        def forward(self, td):
+            td.set("action", torch.full(td.batch_size, 24, dtype=torch.int64))
+            return td
+
+    config = EnvConfig(**SMALL)
+    seen = []
+
+    def null_from_observations(obs):  # what a gymnasium policy sees: the flat [B, 15] batch
+        seen.append(obs.shape)
+        return np.full(obs.shape[0], 24)
+
+    options = dict(mean_cov=True, belief_grid=False, flatten=True)
+    kw = dict(episodes=6, chunk_size=3, burn_in_steps=2, record_episode=False)
+    ours = evaluate(gym_policy(null_from_observations, env_config=config, **options), config, **kw)
+    reference = evaluate(Null(), config, **kw)
+    assert seen[0] == (3, 15)
+    error = "tracking_error_all_m"
+    np.testing.assert_array_equal(ours.per_episode[error], reference.per_episode[error])
+    moving = evaluate(gym_policy(lambda obs: np.zeros(obs.shape[0]), env_config=config, **options), config, **kw)
+    assert not np.array_equal(moving.per_episode[error], reference.per_episode[error])
