@@ -1,0 +1,125 @@
+"""stable-baselines3 on the gymnasium door: a small SB3 VecEnv adapter over the batched vector env
+reports episode ends as SB3 expects, and SB3's DQN trained through it beats the random policy on
+the fixed evaluation episodes."""
+
+import gymnasium
+import numpy as np
+import pytest
+from stable_baselines3 import DQN
+from stable_baselines3.common.vec_env import VecEnv
+
+import bearingrl
+from bearingrl.evaluation.eval_set import load_eval_set
+from bearingrl.evaluation.evaluate import evaluate
+from bearingrl.evaluation.gym_policy import gym_policy
+from bearingrl.evaluation.metrics import mean_ci
+
+OPTIONS = dict(mean_cov=True, belief_grid=False, flatten=True, reward_loc=2.5, reward_scale=5.0)
+
+
+class SB3VecEnv(VecEnv):
+    """SB3's ``VecEnv`` API over a gymnasium ``VectorEnv`` in ``SameStep`` autoreset mode (SB3's
+    own convention: an ended sub-env already holds its next episode's first observation, and its
+    last one is ``info["terminal_observation"]``). Truncation at the horizon is flagged
+    ``"TimeLimit.truncated"`` so the replay buffer bootstraps through it."""
+
+    def __init__(self, venv: gymnasium.vector.VectorEnv):
+        if venv.metadata["autoreset_mode"] != gymnasium.vector.AutoresetMode.SAME_STEP:
+            raise ValueError(f"venv must use autoreset_mode='SameStep', got {venv.metadata['autoreset_mode']}")
+        self.venv = venv
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+
+    def reset(self):
+        seed = self._seeds[0] if self._seeds else None  # one generator drives the whole batch
+        obs, _ = self.venv.reset(seed=seed)
+        self._reset_seeds()
+        return obs
+
+    def step_async(self, actions) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        done = terminated | truncated
+        infos = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(done):
+            infos[i] = {
+                "terminal_observation": info["final_obs"][i],
+                "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
+            }
+        return obs, reward.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
+
+    def set_attr(self, attr_name, value, indices=None):
+        raise NotImplementedError("the batched env has no per-sub-env attributes")
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        raise NotImplementedError("the batched env has no per-sub-env methods")
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._get_indices(indices))
+
+
+def make_sb3_vec(num_envs: int, **options) -> SB3VecEnv:
+    mode = dict(vectorization_mode="vector_entry_point", autoreset_mode="SameStep")
+    return SB3VecEnv(gymnasium.make_vec(bearingrl.GYM_ID, num_envs=num_envs, **mode, **options))
+
+
+def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the_next_episode():
+    small = dict(n_particles=64, bins=20, obs_bins=10, horizon=3)
+    env = make_sb3_vec(4, **small, **OPTIONS)
+    env.seed(7)
+    first = env.reset()
+    for t in range(small["horizon"]):
+        env.step_async(np.full(4, t))
+        obs, reward, done, infos = env.step_wait()
+        assert obs.shape == (4, 15) and reward.dtype == np.float32
+    assert done.all()
+    for i in range(4):
+        assert infos[i]["TimeLimit.truncated"] is True
+        assert not np.array_equal(infos[i]["terminal_observation"], obs[i])  # the old episode's end
+    assert not np.array_equal(obs, first)  # new episodes, from the same stream
+    env.seed(7)
+    np.testing.assert_array_equal(env.reset(), first)  # SB3's seed() replays the same starts
+
+
+@pytest.mark.slow
+def test_sb3_dqn_beats_random_on_the_fixed_episodes():
+    # 40k frames of 16 batched envs, one update of 128 per 8 frames: about 35 s on a free core
+    # (2 minutes when the 2 cores are shared by a dozen processes), hence "slow".
+    # Centred, scaled rewards and a short horizon (gamma 0.9), fast soft targets (tau 0.15 per
+    # vector step = 0.01 per frame) and exploration over the first 30% make DQN learn this fast.
+    env = make_sb3_vec(16, backend="fused", **OPTIONS)
+    model = DQN(
+        "MlpPolicy",
+        env,
+        gamma=0.9,
+        learning_rate=1e-3,
+        batch_size=128,
+        tau=0.15,
+        target_update_interval=16,  # in frames: every vector step
+        train_freq=1,
+        gradient_steps=2,
+        learning_starts=1000,
+        exploration_fraction=0.3,
+        policy_kwargs=dict(net_arch=[128, 128]),
+        seed=0,
+    )
+    model.learn(total_timesteps=40_000)
+    config = load_eval_set("v1").env
+    key = "tracking_error_burn_in_m"
+    trained = evaluate(gym_policy(model, env_config=config, **OPTIONS), config, episodes=50).per_episode[key]
+    random = evaluate("random", config, episodes=50).per_episode[key]
+    # Both policies play the same 50 episodes (same starts, same sensor noise), so the per-episode
+    # gains are paired. The bound is the one-sided 95% Student-t lower bound of the mean gain: a
+    # policy no better than random passes it with probability <= 5%. The run is deterministic
+    # (fixed seed, one thread): with seed 0 the bound is 3.8 m (trained 6.9 m, random 12.2 m, gain
+    # 5.3 m), far enough from 0 for float drift between versions; seeds 1 and 2 gave bounds of 0.5
+    # and 2.1 m (gains 3.4 and 4.2 m), so the margin is what these settings give, not one lucky seed.
+    gain = mean_ci(random - trained, confidence=0.90)
+    assert gain.low > 0.0, f"trained {trained.mean():.2f} m, random {random.mean():.2f} m, gain {gain}"
