@@ -119,7 +119,7 @@ def test_sb3_dqn_beats_random_on_the_fixed_episodes():
     # gains are paired. The bound is the one-sided 95% Student-t lower bound of the mean gain: a
     # policy no better than random passes it with probability <= 5%. The run is deterministic
     # (fixed seed, one thread): with seed 0 the bound is 3.8 m (trained 6.9 m, random 12.2 m, gain
-    # 5.3 m), far enough from 0 for float drift between versions; seeds 1 and 2 gave bounds of 0.5
-    # and 2.1 m (gains 3.4 and 4.2 m), so the margin is what these settings give, not one lucky seed.
+    # 5.3 m), far enough from 0 for float drift between versions; seeds 1 and 2 gave bounds of 1.4
+    # and 1.8 m (gains 4.1 and 3.8 m), so the margin is what these settings give, not one lucky seed.
     gain = mean_ci(random - trained, confidence=0.90)
     assert gain.low > 0.0, f"trained {trained.mean():.2f} m, random {random.mean():.2f} m, gain {gain}"
