@@ -1,6 +1,6 @@
 """Sanity benchmark: the same DDPG/TD3 code on Pendulum-v1 and DQN code on CartPole-v1.
 
-Each run trains from ``configs/sanity/<algo>_<env>.yaml`` and stops at the first deterministic
+Each run trains from ``bearingrl/configs/sanity/<algo>_<env>.yaml`` and stops at the first deterministic
 evaluation whose mean return beats the threshold (Pendulum: > -250 within 10k frames;
 CartPole: >= 475 within 300k frames). Seeds run one after the other (the machine is small and
 shared). Writes ``<out>/<run>.json`` per run and ``<out>/table.md``.
@@ -18,9 +18,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = {
-    "ddpg": ("configs/sanity/ddpg_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
-    "td3": ("configs/sanity/td3_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
-    "dqn": ("configs/sanity/dqn_cartpole.yaml", "CartPole-v1", lambda r: r >= 475.0, ">= 475"),
+    "ddpg": ("bearingrl/configs/sanity/ddpg_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
+    "td3": ("bearingrl/configs/sanity/td3_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
+    "dqn": ("bearingrl/configs/sanity/dqn_cartpole.yaml", "CartPole-v1", lambda r: r >= 475.0, ">= 475"),
 }
 
 

@@ -1,6 +1,7 @@
 """Train DDPG on the radiolocation env (same as `bearingrl train ddpg`).
 
-    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config configs/ddpg.yaml] [key=value ...] [--resume RUN_DIR]
+    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config bearingrl/configs/ddpg.yaml] [key=value ...]
+        [--resume RUN_DIR]
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from pathlib import Path
 
 from bearingrl.training.cli import main_for
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ddpg.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "ddpg.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """Train DQN on the radiolocation env (same as `bearingrl train dqn`).
 
-    OMP_NUM_THREADS=1 python experiments/dqn.py [--config configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
+    OMP_NUM_THREADS=1 python experiments/dqn.py [--config bearingrl/configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 from bearingrl.training.cli import main_for
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "dqn.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "dqn.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:

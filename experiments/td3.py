@@ -1,6 +1,6 @@
 """Train TD3 on the radiolocation env (same as `bearingrl train td3`).
 
-    OMP_NUM_THREADS=1 python experiments/td3.py [--config configs/td3.yaml] [key=value ...] [--resume RUN_DIR]
+    OMP_NUM_THREADS=1 python experiments/td3.py [--config bearingrl/configs/td3.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 from bearingrl.training.cli import main_for
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "td3.yaml"
+CONFIG = Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "td3.yaml"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,19 +16,20 @@ from bearingrl.training.config import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "bearingrl" / "configs"
 SHIPPED = [
-    ("dqn", "configs/dqn.yaml"),
-    ("ddpg", "configs/ddpg.yaml"),
-    ("td3", "configs/td3.yaml"),
-    ("dqn", "configs/sanity/dqn_cartpole.yaml"),
-    ("ddpg", "configs/sanity/ddpg_pendulum.yaml"),
-    ("td3", "configs/sanity/td3_pendulum.yaml"),
+    ("dqn", "dqn.yaml"),
+    ("ddpg", "ddpg.yaml"),
+    ("td3", "td3.yaml"),
+    ("dqn", "sanity/dqn_cartpole.yaml"),
+    ("ddpg", "sanity/ddpg_pendulum.yaml"),
+    ("td3", "sanity/td3_pendulum.yaml"),
 ]
 
 
 @pytest.mark.parametrize("algo, path", SHIPPED, ids=[p for _, p in SHIPPED])
 def test_shipped_configs_load_and_round_trip(algo, path):
-    cfg = load_train_config(algo, ROOT / path)
+    cfg = load_train_config(algo, CONFIGS / path)
     assert cfg.algorithm == algo and cfg.threads == 1
     assert config_from_saved(config_to_dict(cfg)) == cfg
 
@@ -51,7 +52,7 @@ def test_without_a_file_the_defaults_apply_and_the_action_space_follows_the_algo
 )
 def test_an_unknown_key_fails_with_the_valid_keys(override, message):
     with pytest.raises(ValueError, match=message):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", [override])
 
 
 @pytest.mark.parametrize(
@@ -73,17 +74,17 @@ def test_an_unknown_key_fails_with_the_valid_keys(override, message):
 )
 def test_an_invalid_value_names_the_field(override, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", [override])
 
 
 def test_no_grid_encoder_without_belief_features_is_refused():
     with pytest.raises(ValueError, match=r"model\.grid_encoder='none' .* needs task\.features\.mean_cov=true"):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", ["model.grid_encoder=none", "task.features.mean_cov=false"])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", ["model.grid_encoder=none", "task.features.mean_cov=false"])
 
 
 def test_a_config_for_another_algorithm_is_refused():
     with pytest.raises(ValueError, match="for algorithm 'td3', not 'ddpg'"):
-        load_train_config("ddpg", ROOT / "configs/td3.yaml")
+        load_train_config("ddpg", CONFIGS / "td3.yaml")
 
 
 def test_an_invalid_config_fails_before_any_training_starts(tmp_path, monkeypatch, capsys):
@@ -92,7 +93,7 @@ def test_an_invalid_config_fails_before_any_training_starts(tmp_path, monkeypatc
 
     monkeypatch.setattr("bearingrl.training.trainer.OffPolicyTrainer.__init__", no_training)
     code = bearingrl_main(
-        ["train", "td3", "--config", str(ROOT / "configs/td3.yaml"), "algo.policy_delay=0", f"run_dir={tmp_path}"]
+        ["train", "td3", "--config", str(CONFIGS / "td3.yaml"), "algo.policy_delay=0", f"run_dir={tmp_path}"]
     )
     assert code == 2
     assert "TD3Config.policy_delay must be an integer >= 1, got 0" in capsys.readouterr().err

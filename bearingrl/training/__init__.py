@@ -1,6 +1,6 @@
 """The off-policy training loop shared by DQN, DDPG and TD3: factories, logging, checkpoints.
 
-``OffPolicyTrainer(load_train_config("td3", "configs/td3.yaml")).run()`` trains; ``--resume``
+``OffPolicyTrainer(load_train_config("td3", "bearingrl/configs/td3.yaml")).run()`` trains; ``--resume``
 continues from ``bearingrl.training.checkpoint``; ``load_policy(path)`` loads a trained policy
 for evaluation. Heavy modules are imported on first use.
 """

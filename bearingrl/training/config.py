@@ -1,6 +1,6 @@
 """Training configuration: one dataclass per concern, one ``TrainConfig`` per algorithm.
 
-``load_train_config("td3", "configs/td3.yaml", ["collector.total_frames=5000"])`` returns a
+``load_train_config("td3", "bearingrl/configs/td3.yaml", ["collector.total_frames=5000"])`` returns a
 validated ``TD3TrainConfig``; an unknown key anywhere raises ``ValueError`` listing the valid
 keys of its section, and an invalid value names the field and its allowed range. Everything
 is checked before any env, network or logger is built.
