@@ -9,6 +9,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from train_utils import gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
+from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.trainer import OffPolicyTrainer
 
@@ -116,7 +117,7 @@ def test_saves_are_atomic_and_old_checkpoints_pruned(tmp_path):
 
 def test_a_failed_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     target = tmp_path / "ckpt_0000000001.pt"
-    ckpt.atomic_save({"format": 1, "v": torch.ones(2)}, target)
+    atomic_torch_save({"format": 1, "v": torch.ones(2)}, target)
 
     def broken(obj, f, *a, **k):
         open(f, "wb").write(b"partial")
@@ -124,7 +125,7 @@ def test_a_failed_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
 
     monkeypatch.setattr(torch, "save", broken)
     with pytest.raises(OSError):
-        ckpt.atomic_save({"format": 1, "v": torch.zeros(2)}, target)
+        atomic_torch_save({"format": 1, "v": torch.zeros(2)}, target)
     monkeypatch.undo()
     assert torch.equal(torch.load(target, weights_only=True)["v"], torch.ones(2))
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt_0000000001.pt"]

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from bearingrl.files import atomic_write
+
 # Okabe-Ito, colour-blind safe.
 COLOURS = {"seeker": "#0072B2", "target": "#D55E00", "particles": "#009E73", "estimate": "#CC79A7"}
 
@@ -77,14 +79,10 @@ def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> 
 
 
 def _save(fig, path: str | Path, dpi: int = 110) -> Path:
-    plt = _pyplot()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+    finally:
+        _pyplot().close(fig)
 
 
 def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: list[int] | None = None) -> Path:
@@ -132,13 +130,10 @@ def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: i
         return ()
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return atomic_write(path, lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi))
+    finally:
+        plt.close(fig)
 
 
 __all__ = [

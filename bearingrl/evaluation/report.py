@@ -19,6 +19,7 @@ from typing import Any
 from bearingrl.config import to_dict
 from bearingrl.evaluation.evaluate import EvaluationResult
 from bearingrl.evaluation.metrics import EPISODE_METRICS
+from bearingrl.files import atomic_write_text
 
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
 COLUMNS = (
@@ -41,14 +42,6 @@ def fmt(x: float) -> str:
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     return f"{x:.6g}"
-
-
-def _atomic_write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
 
 
 def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, str]]:
@@ -76,7 +69,7 @@ def write_table_csv(results: Sequence[EvaluationResult], path: str | Path) -> Pa
     header = ["policy", "episodes"]
     for _, stem, *_ in COLUMNS:
         header += [stem, f"{stem}_ci_low", f"{stem}_ci_high"]
-    return _atomic_write(Path(path), _csv_text(table_rows(results), header))
+    return atomic_write_text(path, _csv_text(table_rows(results), header))
 
 
 def write_episodes_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
@@ -91,7 +84,7 @@ def write_episodes_csv(results: Sequence[EvaluationResult], path: str | Path) ->
                 value = r.per_episode[name][i]
                 row[name] = str(bool(value)).lower() if value.dtype == bool else fmt(value)
             rows.append(row)
-    return _atomic_write(Path(path), _csv_text(rows, header))
+    return atomic_write_text(path, _csv_text(rows, header))
 
 
 def write_latency_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
@@ -105,7 +98,7 @@ def write_latency_csv(results: Sequence[EvaluationResult], path: str | Path) -> 
                     **{k: fmt(entry[k]) if isinstance(entry[k], float) else entry[k] for k in header[1:]},
                 }
             )
-    return _atomic_write(Path(path), _csv_text(rows, header))
+    return atomic_write_text(path, _csv_text(rows, header))
 
 
 def _md_cell(est, scale: float, pattern: str, horizon: int | None = None) -> str:
@@ -165,7 +158,7 @@ def write_table_md(
         lines += ["## Failed policies", ""] + [f"- {f}" for f in failures] + [""]
     if figures:
         lines += ["## Figures", ""] + [f"- [{Path(f).name}]({Path(f).name})" for f in figures] + [""]
-    return _atomic_write(Path(path), "\n".join(lines))
+    return atomic_write_text(path, "\n".join(lines))
 
 
 def result_json(result: EvaluationResult) -> dict[str, Any]:
@@ -185,7 +178,7 @@ def result_json(result: EvaluationResult) -> dict[str, Any]:
 
 def write_result_json(result: EvaluationResult, path: str | Path) -> Path:
     text = json.dumps(result_json(result), indent=2, allow_nan=True)
-    return _atomic_write(Path(path), text + "\n")
+    return atomic_write_text(path, text + "\n")
 
 
 __all__ = [

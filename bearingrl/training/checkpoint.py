@@ -9,13 +9,12 @@ step data, so a resumed run continues the very same episodes. The replay buffer 
 sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file implies a complete
 buffer file), which ``load_policy`` never reads.
 
-Every file is written to a temporary name and renamed, so a run killed mid-save leaves the
+Every file is written atomically (``bearingrl.files``), so a run killed mid-save leaves the
 previous checkpoint intact.
 """
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 import torch
 
 from bearingrl.config import EnvConfig
+from bearingrl.files import atomic_torch_save
 
 FORMAT_VERSION = 1
 POLICY_FORMAT = "bearingrl-policy-1"  # an exported policy (``export_policy``)
@@ -33,19 +33,6 @@ _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 
 
 # --------------------------------------------------------------------------- files
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to ``path`` via a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def checkpoint_path(run_dir: Path, frames: int) -> Path:
@@ -113,12 +100,12 @@ def save_buffer(buffer, path: Path) -> None:
     """Uniform buffers: only the filled part of the storage and the writer's cursor (a full
     ``state_dict`` would include every preallocated, empty slot). Prioritized: ``state_dict``."""
     if _is_prioritized(buffer):
-        atomic_save({"kind": "state_dict", "state": buffer.state_dict()}, path)
+        atomic_torch_save({"kind": "state_dict", "state": buffer.state_dict()}, path)
         return
     n = len(buffer)
     data = buffer.storage.get(torch.arange(n)).exclude("index").to_dict() if n else None
     # torchrl 0.15 keeps the writer (cursor, write count) private
-    atomic_save({"kind": "filled", "size": n, "data": data, "writer": buffer._writer.state_dict()}, path)
+    atomic_torch_save({"kind": "filled", "size": n, "data": data, "writer": buffer._writer.state_dict()}, path)
 
 
 def load_buffer(buffer, path: Path) -> None:
@@ -276,7 +263,7 @@ def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
     data = _load_policy_data(checkpoint)
     payload = {"format": POLICY_FORMAT, **{k: data[k] for k in ("config", "policy", "name", "frames")}}
     out = Path(out)
-    atomic_save(payload, out)
+    atomic_torch_save(payload, out)
     return out
 
 
@@ -308,7 +295,6 @@ __all__ = [
     "POLICY_FORMAT",
     "PRETRAINED_DIR",
     "LoadedPolicy",
-    "atomic_save",
     "export_policy",
     "pretrained_path",
     "build_policy",

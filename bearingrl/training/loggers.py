@@ -8,9 +8,10 @@ useful charts (listed in ``docs/dashboards.md``).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
+
+from bearingrl.files import atomic_write_text
 
 # (metric, summary) pairs; the order is the order of the panels in docs/dashboards.md
 PANELS: tuple[tuple[str, str], ...] = (
@@ -36,18 +37,18 @@ def trim_csv_scalars(csv_dir: Path, last_step: int) -> int:
     """Drop the rows logged after ``last_step`` from every ``<csv_dir>/scalars/**/*.csv``
     (``step,value`` lines). A run resumed from the checkpoint at ``last_step`` frames logs those
     steps again; without this, a run killed between two checkpoints would leave each of them
-    twice. Each file is rewritten atomically (a temporary file, then ``os.replace``). Returns
+    twice. Each file is rewritten atomically (``bearingrl.files.atomic_write_text``). Returns
     the number of rows dropped."""
     dropped = 0
     for path in sorted((Path(csv_dir) / "scalars").rglob("*.csv")):
+        if path.name.startswith("."):  # a temporary file left by a crash, not a metric
+            continue
         lines = path.read_text().splitlines()
         kept = [line for line in lines if line and int(float(line.split(",", 1)[0])) <= last_step]
         if len(kept) == len(lines):
             continue
         dropped += len(lines) - len(kept)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, path)
+        atomic_write_text(path, "".join(line + "\n" for line in kept))
     return dropped
 
 

@@ -21,6 +21,7 @@ import torch
 from tensordict import TensorDictBase
 
 from bearingrl.config import save_config
+from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_from_saved, config_to_dict, flat_config
 from bearingrl.training.episodes import finished_episodes
@@ -240,7 +241,7 @@ class OffPolicyTrainer:
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "wandb_id": self.logger.wandb_id,
         }
-        ckpt.atomic_save(payload, path)
+        atomic_torch_save(payload, path)
         ckpt.prune_checkpoints(self.run_dir, self.cfg.checkpoint.keep)
         self._saved_at = self.frames
         return path
