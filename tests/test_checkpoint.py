@@ -1,4 +1,4 @@
-"""Checkpoints: exact round trip, exact resume, atomic files, and the ``load_policy`` contract."""
+"""Checkpoints: exact round trip, exact resume, atomic files; policy files: the ``load_policy`` contract."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from train_utils import gym_config, radio_config, run_iterations
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
+from bearingrl.training import policy_io
 from bearingrl.training.trainer import OffPolicyTrainer
 
 
@@ -140,7 +141,7 @@ def test_load_policy_gives_a_deterministic_policy_for_the_evaluator(algo, tmp_pa
     trained = trainer.algo.policy
     trainer.close()
 
-    loaded = ckpt.load_policy(trainer.run_dir)
+    loaded = policy_io.load_policy(trainer.run_dir)
     assert isinstance(loaded.env_config, EnvConfig) and loaded.env_config == cfg.env
     assert isinstance(loaded.name, str) and algo in loaded.name
     assert loaded.frames == 64
@@ -170,8 +171,8 @@ def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monk
     assert bearingrl_main(["export", str(trainer.run_dir), str(out)]) == 0
     assert "tiny.pt" in capsys.readouterr().out
     assert out.stat().st_size < path.stat().st_size / 3
-    assert torch.load(out, weights_only=True)["format"] == ckpt.POLICY_FORMAT
-    from_ckpt, exported = ckpt.load_policy(path), ckpt.load_policy(out)
+    assert torch.load(out, weights_only=True)["format"] == policy_io.POLICY_FORMAT
+    from_ckpt, exported = policy_io.load_policy(path), policy_io.load_policy(out)
     assert exported.frames == from_ckpt.frames == 64 and exported.name == from_ckpt.name
     assert exported.env_config == from_ckpt.env_config
     assert _tensors_equal(dict(exported.policy.state_dict()), dict(from_ckpt.policy.state_dict()))
@@ -180,7 +181,7 @@ def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monk
         td = env.reset()
         assert torch.equal(exported.policy(td.clone())["action"], from_ckpt.policy(td.clone())["action"])
     # "pretrained:<name>" resolves to a shipped policy; an unknown name lists what exists
-    monkeypatch.setattr(ckpt, "PRETRAINED_DIR", out.parent)
+    monkeypatch.setattr(policy_io, "PRETRAINED_DIR", out.parent)
     spec = parse_policy_spec("pretrained:tiny")
     assert spec.kind == "checkpoint" and spec.name == str(out) and spec.label == "pretrained:tiny"
     with pytest.raises(ValueError, match=r"no pretrained policy 'nope'; available: \['tiny'\]"):

@@ -4,7 +4,7 @@ turned into what the evaluator runs.
 
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
-loaded with ``bearingrl.training.checkpoint.load_policy`` (the issue 4 contract).
+loaded with ``bearingrl.training.policy_io.load_policy``.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def parse_policy_spec(text: str) -> PolicySpec:
     if not text:
         raise ValueError("empty policy spec")
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
-        from bearingrl.training.checkpoint import pretrained_path
+        from bearingrl.training.policy_io import pretrained_path
 
         return PolicySpec(text=text, kind="checkpoint", name=str(pretrained_path(text[len(PRETRAINED_PREFIX) :])))
     if _is_checkpoint(text):
@@ -110,11 +110,11 @@ class PreparedPolicy:
 
 def _load_checkpoint(spec: PolicySpec):
     try:
-        from bearingrl.training.checkpoint import load_policy
+        from bearingrl.training.policy_io import load_policy
     except ImportError as err:
         raise PolicyError(
             spec.label,
-            "evaluating a checkpoint needs bearingrl.training.checkpoint.load_policy (issue 4), "
+            "evaluating a checkpoint needs bearingrl.training.policy_io.load_policy, "
             f"which could not be imported ({err})",
         ) from err
     try:

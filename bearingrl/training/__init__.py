@@ -1,8 +1,9 @@
 """The off-policy training loop shared by DQN, DDPG and TD3: factories, logging, checkpoints.
 
-``OffPolicyTrainer(load_train_config("td3", "bearingrl/configs/td3.yaml")).run()`` trains; ``--resume``
-continues from ``bearingrl.training.checkpoint``; ``load_policy(path)`` loads a trained policy
-for evaluation. Heavy modules are imported on first use.
+``OffPolicyTrainer(load_train_config("td3", "bearingrl/configs/td3.yaml")).run()`` trains;
+``--resume`` continues from ``bearingrl.training.checkpoint``; ``load_policy(path)``
+(``bearingrl.training.policy_io``) loads a trained policy for evaluation. Heavy modules are
+imported on first use.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ def __getattr__(name: str):
 
         return OffPolicyTrainer
     if name == "load_policy":
-        from bearingrl.training.checkpoint import load_policy
+        from bearingrl.training.policy_io import load_policy
 
         return load_policy
     if name == "load_train_config":
