@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from bearingrl.training.cli import main_for
+from bearingrl.cli.train import main_for
 
 CONFIG = Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "ddpg.yaml"
 

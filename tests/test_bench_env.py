@@ -1,5 +1,5 @@
-"""Smoke test of the issue-2 throughput benchmark: it runs on a tiny grid and prints the
-expected table rows (no timing asserts: the machine is shared)."""
+"""Smoke test of the simulator throughput benchmark (``bearingrl bench env``): it runs on a
+tiny grid and prints the expected table rows (no timing asserts: the machine is shared)."""
 
 import re
 
@@ -53,13 +53,3 @@ def test_bench_without_a_name_explains_the_choices(capsys):
     assert cli_main(["bench"]) == 2
     assert "env" in capsys.readouterr().out
 
-
-def test_benchmark_script_has_a_main():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
-    spec = importlib.util.spec_from_file_location("bench_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert callable(module.main)

@@ -196,7 +196,7 @@ def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_epis
     load with the current code and, on the same 16 seeded episodes of the default world, have a lower mean tracking
     error after burn-in than the random policy (100-episode figures: about 5 m against 12.9 m;
     docs/results.md), so a change of features, specs or loading that breaks them fails here."""
-    from bearingrl.demo import shipped_policies
+    from bearingrl.cli.demo import shipped_policies
     from bearingrl.evaluation.evaluate import evaluate
 
     assert {"dqn", "ddpg", "td3"} <= set(shipped_policies())

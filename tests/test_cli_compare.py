@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 from bearingrl import cli
 from bearingrl.policies import NEEDS_STATE, PLANNERS, RandomPolicy
 
@@ -88,6 +86,8 @@ def test_evaluate_writes_json_and_csv(tmp_path):
     summary = json.loads((tmp_path / "random.json").read_text())
     assert summary["episodes"] == 2 and "tracking_error_burn_in_m" in summary["summary"]
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 3
+    # the command recorded is the one given to main, not the test runner's sys.argv
+    assert "`bearingrl evaluate --policy random --episodes 2 --out " in (tmp_path / "table.md").read_text()
 
 
 def test_render_writes_an_animated_gif(tmp_path):
@@ -99,10 +99,3 @@ def test_render_writes_an_animated_gif(tmp_path):
     with Image.open(out) as gif:
         assert gif.n_frames == 5
 
-
-@pytest.mark.parametrize("command", ["compare", "evaluate", "render", "demo"])
-def test_every_command_has_help(command, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main([command, "--help"])
-    assert exit_info.value.code == 0
-    assert "usage: bearingrl " + command in capsys.readouterr().out

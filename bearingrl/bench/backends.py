@@ -1,4 +1,4 @@
-"""Simulator backends head to head (issue 5): eager, compiled and fused, and the TorchRL wrapper's cost.
+"""Simulator backends head to head (bearingrl bench backends): eager, compiled, fused; the TorchRL wrapper's cost.
 
 All numbers of one table come from one process, round-robin, so ratios compare like with
 like on a shared machine. Each cell is the median over repetitions of the mean step time.
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -112,7 +113,8 @@ def format_table(rows: list[dict]) -> str:
 
 
 def check_targets(rows: list[dict]) -> list[str]:
-    """Issue 5's targets for the fused backend, each as a line with the measured number."""
+    """The fused backend's speed targets (docs/performance.md, "Fast backends"), each as a line with the
+    measured number."""
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     out = []
     for r in rows:
@@ -141,11 +143,15 @@ def check_targets(rows: list[dict]) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes")
-    parser.add_argument("--particles", default="2000,5000", help="comma-separated particle counts")
-    parser.add_argument("--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends")
-    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell (median)")
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes (default: %(default)s)")
+    parser.add_argument(
+        "--particles", default="2000,5000", help="comma-separated particle counts (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends (default: %(default)s)"
+    )
+    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
+    parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -167,13 +173,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bearingrl.bench.backends``: the ``bench backends`` options, ``--threads`` and ``--out``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", default=None)
-    raise SystemExit(run(parser.parse_args()))
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

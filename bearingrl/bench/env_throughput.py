@@ -1,4 +1,4 @@
-"""Simulator throughput (issue 2): env-steps/s and particle-updates/s.
+"""Simulator throughput: env-steps/s and particle-updates/s (bearingrl bench env).
 
 Three ways to advance ``B`` environments with ``N`` particles by one step, timed in one
 process, round-robin, so that the ratios compare like with like on a shared machine:
@@ -304,17 +304,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     full, quick = FULL, QUICK
     quick_grid = f"B {quick['batch']}, N {quick['particles']}"
     parser.add_argument("--quick", action="store_true", help=f"a small grid for smoke-testing ({quick_grid})")
-    parser.add_argument("--threads", type=_ints, help=f"comma-separated torch threads (default {full['threads']})")
-    parser.add_argument("--batch", type=_ints, help=f"comma-separated batch sizes B (default {full['batch']})")
+    parser.add_argument("--threads", type=_ints, help=f"comma-separated torch threads (default: {full['threads']})")
+    parser.add_argument("--batch", type=_ints, help=f"comma-separated batch sizes B (default: {full['batch']})")
     parser.add_argument(
-        "--particles", type=_ints, help=f"comma-separated particle counts N (default {full['particles']})"
+        "--particles", type=_ints, help=f"comma-separated particle counts N (default: {full['particles']})"
     )
-    parser.add_argument("--paths", default=",".join(PATHS), help=f"comma-separated subset of {list(PATHS)}")
-    parser.add_argument("--reps", type=int, help=f"timed repetitions per cell, median (default {full['reps']})")
-    parser.add_argument("--warmup", type=int, help=f"warm-up steps per path and cell (default {full['warmup']})")
-    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {full['min_time']})")
-    parser.add_argument("--device", default="cpu", help="torch device (default cpu)")
-    parser.add_argument("--out", default="results/bench_env.md", help="Markdown file to write ('' = print only)")
+    parser.add_argument(
+        "--paths", default=",".join(PATHS), help=f"comma-separated subset of {list(PATHS)} (default: all)"
+    )
+    parser.add_argument("--reps", type=int, help=f"timed repetitions per cell, median (default: {full['reps']})")
+    parser.add_argument("--warmup", type=int, help=f"warm-up steps per path and cell (default: {full['warmup']})")
+    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default: {full['min_time']})")
+    parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    parser.add_argument(
+        "--out", default="results/bench_env.md", help="Markdown file to write; '' = print only (default: %(default)s)"
+    )
 
 
 def _resolve(args: argparse.Namespace) -> dict[str, object]:

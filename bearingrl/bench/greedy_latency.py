@@ -1,4 +1,4 @@
-"""Greedy planner latency (issue 3): milliseconds per decision for K samples and N particles.
+"""Greedy planner latency (bearingrl bench greedy): milliseconds per decision for K samples and N particles.
 
 Each cell times ``GreedyPolicy.__call__`` on the TensorDict of a ``B``-env
 ``RadiolocationEnv(emit_state=True)`` a few steps into an episode (so the belief is no longer
@@ -195,13 +195,13 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="a one-cell smoke run (K 1, N 1000)")
-    parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default {FULL['samples']})")
-    parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default {FULL['particles']})")
-    parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default {FULL['batch']})")
-    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default {FULL['reps']})")
-    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default {FULL['warmup']})")
-    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default: {FULL['samples']})")
+    parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default: {FULL['particles']})")
+    parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default: {FULL['batch']})")
+    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default: {FULL['reps']})")
+    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
+    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default: {FULL['min_time']})")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True)")
     parser.add_argument(
         "--fused",
@@ -214,7 +214,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also time eager / fused / fused counter-RNG decisions inside a rollout (fresh TensorDicts)",
     )
-    parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
+    parser.add_argument("--out", default=None, help="also write the Markdown table to this file (default: print only)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,11 +1,12 @@
-"""Sanity benchmark: the same DDPG/TD3 code on Pendulum-v1 and DQN code on CartPole-v1.
+"""Sanity benchmark (bearingrl bench sanity): the same DDPG/TD3 code on Pendulum-v1, DQN on CartPole-v1.
 
-Each run trains from ``bearingrl/configs/sanity/<algo>_<env>.yaml`` and stops at the first deterministic
-evaluation whose mean return beats the threshold (Pendulum: > -250 within 10k frames;
-CartPole: >= 475 within 300k frames). Seeds run one after the other (the machine is small and
-shared). Writes ``<out>/<run>.json`` per run and ``<out>/table.md``.
+Each run trains from the shipped ``bearingrl/configs/sanity/<algo>_<env>.yaml`` and stops at
+the first deterministic evaluation whose mean return beats the threshold (Pendulum: > -250
+within 10k frames; CartPole: >= 475 within 300k frames). Seeds run one after the other (the
+machine is small and shared). Writes ``<out>/<run>.json`` per run and ``<out>/table.md``; the
+exit status is 1 if a run missed its threshold.
 
-    OMP_NUM_THREADS=1 python benchmarks/sanity.py --algos td3 ddpg dqn --seeds 0 1 2
+    OMP_NUM_THREADS=1 bearingrl bench sanity --algos td3 ddpg dqn --seeds 0 1 2
 """
 
 from __future__ import annotations
@@ -13,26 +14,30 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "sanity"  # the shipped sanity configs
+# algorithm -> (config file in CONFIG_DIR, gymnasium id, threshold test, threshold as text)
 TASKS = {
-    "ddpg": ("bearingrl/configs/sanity/ddpg_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
-    "td3": ("bearingrl/configs/sanity/td3_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
-    "dqn": ("bearingrl/configs/sanity/dqn_cartpole.yaml", "CartPole-v1", lambda r: r >= 475.0, ">= 475"),
+    "ddpg": ("ddpg_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
+    "td3": ("td3_pendulum.yaml", "Pendulum-v1", lambda r: r > -250.0, "> -250"),
+    "dqn": ("dqn_cartpole.yaml", "CartPole-v1", lambda r: r >= 475.0, ">= 475"),
 }
 
 
 def run_one(algo: str, seed: int, out: Path, threads: int) -> dict:
+    """Train ``algo`` with ``seed`` until its threshold (or its frame budget); the result row,
+    also written to ``<out>/<run>.json``."""
     from bearingrl.training.config import load_train_config
     from bearingrl.training.trainer import OffPolicyTrainer
 
-    path, env_name, reached, _ = TASKS[algo]
+    filename, env_name, reached, _ = TASKS[algo]
     name = f"{algo}_{env_name.split('-')[0].lower()}_s{seed}"
     cfg = load_train_config(
         algo,
-        ROOT / path,
+        CONFIG_DIR / filename,
         [f"seed={seed}", f"threads={threads}", f"name={name}", f"run_dir={out / 'runs'}", "logger.progress_bar=false"],
     )
     t0 = time.perf_counter()
@@ -65,6 +70,7 @@ def run_one(algo: str, seed: int, out: Path, threads: int) -> dict:
 
 
 def table(results: list[dict]) -> str:
+    """The Markdown table of ``run_one`` rows."""
     columns = [
         "algorithm",
         "env",
@@ -89,13 +95,22 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", nargs="+", default=["td3", "ddpg", "dqn"], choices=sorted(TASKS))
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "sanity")
-    args = parser.parse_args(argv)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--algos",
+        nargs="+",
+        default=["td3", "ddpg", "dqn"],
+        choices=sorted(TASKS),
+        help="learners to run, in this order (default: td3 ddpg dqn)",
+    )
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds per learner (default: 0 1 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/sanity"), help="output folder (default: results/sanity)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
@@ -107,5 +122,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if all(r["reached"] for r in results) else 1
 
 
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sanity", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

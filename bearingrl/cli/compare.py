@@ -9,27 +9,24 @@ from __future__ import annotations
 
 import argparse
 
-from bearingrl.evaluation.cli_common import add_eval_set_arguments, command_line, eval_set_from_args, set_threads
-
-
-def _batches(text: str) -> list[int]:
-    return [int(x) for x in text.split(",") if x.strip()]
+from bearingrl.cli.common import (
+    add_eval_set_arguments,
+    add_latency_batches_argument,
+    command_line,
+    describe,
+    eval_set_from_args,
+    set_threads,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument(
         "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"
     )
     parser.add_argument("--out", default="results", help="output folder (default: results)")
     add_eval_set_arguments(parser)
-    parser.add_argument(
-        "--latency-batches",
-        type=_batches,
-        default=[1, 64],
-        metavar="B,B",
-        help="batch sizes for the decision-latency measurement; '' to skip (default: 1,64)",
-    )
+    add_latency_batches_argument(parser)
     parser.add_argument("--no-figures", action="store_true", help="write tables only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -48,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         latency_batches=args.latency_batches,
         figures=not args.no_figures,
         progress=not args.no_progress,
-        command=command_line(),
+        command=command_line(args),
     )
     print(f"table: {comparison.files.get('table.md')}  (CSV: {comparison.files.get('table.csv')})")
     figures = [str(p) for name, p in comparison.files.items() if name.endswith(".png")]

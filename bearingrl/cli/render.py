@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 
-from bearingrl.evaluation.cli_common import add_threads_argument, set_threads
+from bearingrl.cli.common import add_set_argument, add_threads_argument, describe, scenario_from_args, set_threads
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument(
         "--policy",
         default="greedy",
@@ -22,14 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="env seed of the episode (default: 0)")
     parser.add_argument("--out", default="episode.gif", help="GIF path (default: episode.gif)")
     parser.add_argument("--eval-set", default="v1", help="evaluation set whose world is used (default: v1)")
-    parser.add_argument(
-        "--set",
-        dest="env_overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="change an EnvConfig field, e.g. --set horizon=50 (repeatable)",
-    )
+    add_set_argument(parser)
     parser.add_argument("--steps", type=int, default=None, help="steps to render (default: the horizon)")
     parser.add_argument("--fps", type=int, default=8, help="frames per second (default: 8)")
     parser.add_argument("--every", type=int, default=1, help="render every k-th step (default: 1)")
@@ -39,13 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    from bearingrl.config import parse_overrides
     from bearingrl.evaluation.episode_plot import plot_episode_snapshots, render_gif
-    from bearingrl.evaluation.eval_set import load_eval_set
     from bearingrl.evaluation.evaluate import record_episode
     from bearingrl.evaluation.policy_spec import PolicyError
 
-    eval_set = load_eval_set(args.eval_set, parse_overrides(args.env_overrides))
+    eval_set = scenario_from_args(args)
     try:
         episode = record_episode(args.policy, eval_set.env, seed=args.seed, steps=args.steps)
     except PolicyError as err:

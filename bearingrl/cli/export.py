@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 
+from bearingrl.cli.common import describe
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument("checkpoint", help="a ckpt_*.pt file, or a run directory (its latest checkpoint)")
     parser.add_argument("out", help="where to write the policy (e.g. policies/dqn.pt)")
 
@@ -20,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from bearingrl.training.checkpoint import export_policy, load_policy
+    from bearingrl.training.policy_io import export_policy, load_policy
 
     try:
         out = export_policy(args.checkpoint, args.out)

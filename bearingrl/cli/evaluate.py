@@ -10,19 +10,24 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bearingrl.evaluation.cli_common import add_eval_set_arguments, command_line, eval_set_from_args, set_threads
+from bearingrl.cli.common import (
+    add_eval_set_arguments,
+    add_latency_batches_argument,
+    command_line,
+    describe,
+    eval_set_from_args,
+    set_threads,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument(
         "--policy", required=True, help="policy spec: random, greedy, greedy:K=16, or a checkpoint path"
     )
     parser.add_argument("--out", default=None, help="output folder (default: results/eval/<policy>)")
     add_eval_set_arguments(parser)
-    parser.add_argument(
-        "--latency-batches", default="1,64", help="batch sizes for decision latency; '' to skip (default: 1,64)"
-    )
+    add_latency_batches_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -35,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     eval_set = eval_set_from_args(args)
     spec = parse_policy_spec(args.policy)
     out = Path(args.out) if args.out else Path("results") / "eval" / spec.slug
-    batches = [int(x) for x in args.latency_batches.split(",") if x.strip()]
+    batches = args.latency_batches
     try:
         result = evaluate_on_set(spec, eval_set, batches, record_episode=False, progress=not args.no_progress)
     except PolicyError as err:
@@ -47,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": eval_set.seed,
         "chunk_size": eval_set.chunk_size,
         "burn_in_steps": eval_set.burn_in_steps,
-        "command": command_line(),
+        "command": command_line(args),
     }
     paths = [
         report.write_result_json(result, out / f"{result.slug}.json"),

@@ -1,13 +1,17 @@
 """``bearingrl bench NAME [options]``: run one of the registered benchmarks.
 
-Every benchmark module exposes ``add_arguments(parser)`` and ``run(args) -> int``; add a
-new one by adding a line to ``BENCHMARKS``.
+``BENCHMARKS`` is the registry (the one place that lists them). Every benchmark module, in
+``bearingrl/bench/``, exposes ``add_arguments(parser)`` and ``run(args) -> int`` (and a
+``main()`` for ``python -m bearingrl.bench.NAME``); add a new one with a line here. A
+benchmark's module (and torch) is imported only when that benchmark is parsed.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+
+from bearingrl.cli.common import LazyParser
 
 # name -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
@@ -20,18 +24,19 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost",
     ),
     "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
+    "sanity": (
+        "bearingrl.bench.sanity",
+        "the learners on Pendulum-v1 (DDPG, TD3) and CartPole-v1 (DQN): frames to a return threshold",
+    ),
 }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="benchmark", metavar="NAME", help=f"one of {list(BENCHMARKS)}")
+    sub = parser.add_subparsers(
+        dest="benchmark", metavar="NAME", help=f"one of {list(BENCHMARKS)}", parser_class=LazyParser
+    )
     for name, (module, help_text) in BENCHMARKS.items():
-        try:
-            mod = importlib.import_module(module)
-        except ImportError:  # a benchmark whose module is not (yet) there is simply not offered
-            continue
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        mod.add_arguments(p)
+        p = sub.add_parser(name, help=help_text, description=help_text, module=module)
         p.set_defaults(_bench_module=module)
 
 

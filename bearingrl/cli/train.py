@@ -1,4 +1,7 @@
-"""``bearingrl train {dqn,ddpg,td3} --config PATH key=value ... [--resume PATH] [--wandb MODE]``."""
+"""``bearingrl train {dqn,ddpg,td3} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
+
+Also the entry point of the thin ``experiments/<algorithm>.py`` scripts (``main_for``).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +13,8 @@ ALGORITHMS = ("dqn", "ddpg", "td3")
 
 
 def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:
+    """The ``train`` options; ``algorithm=False`` leaves out the positional algorithm (the
+    experiment scripts fix it) and ``default_config`` is the config used without ``--config``."""
     if algorithm:
         parser.add_argument("algorithm", choices=ALGORITHMS, help="which learner to train")
     parser.add_argument(
@@ -22,8 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, defau
     parser.add_argument(
         "--config",
         nargs="+",
-        metavar=("PATH", "key=value"),
-        help=f"YAML config, then optional overrides (default: {default_config or 'the built-in defaults'})",
+        metavar=("CONFIG", "key=value"),
+        help="a shipped config name (dqn, ddpg, td3) or a YAML path, then optional overrides "
+        f"(default: {default_config or 'the built-in defaults'})",
     )
     parser.add_argument(
         "--resume",
@@ -53,6 +59,7 @@ def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]
 
 
 def run(args: argparse.Namespace) -> int:
+    """Validate the config (``--check``: print it), then train or resume; the summary as JSON."""
     from bearingrl.training.config import config_to_dict, load_train_config
 
     config, resume, overrides = _split(args)

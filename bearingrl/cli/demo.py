@@ -1,10 +1,10 @@
 """``bearingrl demo`` (what ``make demo`` runs): compare the planners and the shipped learners.
 
 Evaluates the random and greedy planners and the policies shipped in ``bearingrl/data/policies``
-(DQN and TD3 trained with ``configs/dqn.yaml`` and ``configs/td3.yaml``, read as
-``pretrained:<name>``) on the same 32 seeded episodes of the default world (evaluation set v1,
-a smaller sample), writes the table and figures, renders one greedy episode as a GIF, and
-prints where everything is. About a minute on one core of a small machine.
+(DQN, DDPG and TD3 trained with the shipped configs, read as ``pretrained:<name>``) on the
+same 32 seeded episodes of the default world (evaluation set v1, a smaller sample), writes the
+table and figures, renders one greedy episode as a GIF, and prints where everything is. About a
+minute on one core of a small machine.
 """
 
 from __future__ import annotations
@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bearingrl.cli.common import add_threads_argument, describe, set_threads
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
     parser.add_argument("--episodes", type=int, default=32, help="episodes per policy (default: 32)")
     parser.add_argument(
@@ -23,13 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="policy specs (default: random,greedy and every shipped policy as pretrained:<name>)",
     )
     parser.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    add_threads_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
-    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     from bearingrl.evaluation.compare import run_comparison
     from bearingrl.evaluation.eval_set import load_eval_set
     from bearingrl.evaluation.policy_spec import parse_policy_list
@@ -70,9 +70,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def shipped_policies() -> list[str]:
-    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs)."""
-    from bearingrl.training.checkpoint import PRETRAINED_DIR
+    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs), DQN,
+    DDPG and TD3 first."""
+    from bearingrl.training.policy_io import pretrained_names
 
     order = {"dqn": 0, "ddpg": 1, "td3": 2}
-    names = [p.stem for p in PRETRAINED_DIR.glob("*.pt")] if PRETRAINED_DIR.is_dir() else []
-    return sorted(names, key=lambda n: (order.get(n, 9), n))
+    return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))

@@ -1,0 +1,134 @@
+"""The ``bearingrl`` command line: every sub-command and benchmark has a working ``--help``,
+help is quick (no torch import), shared options parse one way, experiment scripts run."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bearingrl import cli
+from bearingrl.cli.bench import BENCHMARKS
+from bearingrl.cli.common import positive_ints
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _help(argv: list[str], capsys) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*argv, "--help"])
+    assert exit_info.value.code == 0
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", sorted(cli.COMMANDS))
+def test_every_command_has_help(command, capsys):
+    out = _help([command], capsys)
+    assert out.startswith("usage: bearingrl " + command)
+    assert "``" not in out  # docstring markup is stripped for display
+
+
+@pytest.mark.parametrize("benchmark", sorted(BENCHMARKS))
+def test_every_benchmark_has_help(benchmark, capsys):
+    out = _help(["bench", benchmark], capsys)
+    assert out.startswith("usage: bearingrl bench " + benchmark)
+    assert BENCHMARKS[benchmark][1] in " ".join(out.split())
+
+
+@pytest.mark.parametrize("benchmark", sorted(BENCHMARKS))
+def test_every_benchmark_option_shows_its_default(benchmark):
+    parser = argparse.ArgumentParser()
+    importlib.import_module(BENCHMARKS[benchmark][0]).add_arguments(parser)
+    for action in parser._actions:
+        if isinstance(action, argparse._HelpAction | argparse._StoreTrueAction):
+            continue
+        assert "(default" in action.help, f"bench {benchmark} {action.option_strings}: {action.help!r}"
+
+
+@pytest.mark.parametrize("benchmark", sorted(BENCHMARKS))
+def test_every_benchmark_module_runs_as_a_script(benchmark):
+    """``python -m bearingrl.bench.NAME`` is the same benchmark without the ``bearingrl`` CLI."""
+    module = importlib.import_module(BENCHMARKS[benchmark][0])
+    assert callable(module.main) and callable(module.run)
+    with pytest.raises(SystemExit) as exit_info:
+        module.main(["--help"])
+    assert exit_info.value.code == 0
+
+
+def test_top_level_without_a_command_prints_help_and_fails(capsys):
+    assert cli.main([]) == 2
+    out = capsys.readouterr().out
+    assert all(name in out for name in cli.COMMANDS) and "``" not in out
+
+
+def test_version(capsys):
+    from bearingrl import __version__
+
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == __version__
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["compare", "--help"]])
+def test_help_imports_no_torch(argv):
+    """Sub-command modules (and torch behind them) load only when their command is parsed."""
+    code = (
+        "import sys\nfrom bearingrl.cli import main\n"
+        f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_positive_ints_parses_batches_and_rejects_the_rest():
+    assert positive_ints("1, 64") == [1, 64]
+    assert positive_ints("") == []
+    for bad in ("x", "1,0", "-4"):
+        with pytest.raises(argparse.ArgumentTypeError, match="positive integers"):
+            positive_ints(bad)
+
+
+@pytest.mark.parametrize("command", ["compare", "evaluate"])
+def test_bad_latency_batches_are_a_usage_error_naming_the_option(command, capsys):
+    argv = [command, "--latency-batches", "1,x"] + (["--policy", "random"] if command == "evaluate" else [])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2
+    assert "argument --latency-batches: expected comma-separated positive integers" in capsys.readouterr().err
+
+
+def test_the_same_set_option_in_every_command_that_has_one():
+    """``--set`` is declared once: the same destination and help wherever it appears."""
+    helps = set()
+    for name in ("compare", "evaluate", "render"):
+        parser = argparse.ArgumentParser()
+        importlib.import_module(cli.COMMANDS[name][0]).add_arguments(parser)
+        (action,) = [a for a in parser._actions if "--set" in a.option_strings]
+        assert action.dest == "env_overrides" and action.default == []
+        helps.add(action.help)
+    assert len(helps) == 1
+
+
+@pytest.mark.parametrize("algorithm", ["dqn", "ddpg", "td3"])
+def test_experiment_scripts_check_their_shipped_config(algorithm, capsys):
+    path = ROOT / "experiments" / f"{algorithm}.py"
+    spec = importlib.util.spec_from_file_location(f"experiment_{algorithm}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--check", "collector.total_frames=1000"]) == 0
+    out = capsys.readouterr().out
+    assert f"algorithm: {algorithm}" in out and "total_frames: 1000" in out
+
+
+def test_sanity_benchmark_reads_the_shipped_configs_of_its_tasks():
+    from bearingrl.bench.sanity import CONFIG_DIR, TASKS
+    from bearingrl.training.config import load_train_config
+
+    for algorithm, (filename, env_name, *_) in TASKS.items():
+        cfg = load_train_config(algorithm, CONFIG_DIR / filename)
+        assert cfg.algorithm == algorithm and cfg.task.name == env_name
