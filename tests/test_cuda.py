@@ -11,8 +11,8 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from bearingrl import EnvConfig, RadiolocationEnv
-from bearingrl.sim import make_simulator
-from bearingrl.sim.simulator import SimState, step_and_summarise
+from bearingrl.sim import SimState, make_simulator
+from bearingrl.sim.simulator import step_and_summarise
 
 pytestmark = [
     pytest.mark.cuda,

@@ -7,17 +7,8 @@ Nothing here imports torchrl. Shapes: seeker ``[B, 3]``, target ``[B, 4]``, part
 from bearingrl.sim.factory import make_simulator, sim_params_from_config
 from bearingrl.sim.filter import FilterParams
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
-from bearingrl.sim.simulator import (
-    TABLE_COLUMNS,
-    BeliefSummary,
-    SimParams,
-    SimState,
-    Simulator,
-    StepNoise,
-    sim_step,
-    step_table,
-    summarise,
-)
+from bearingrl.sim.simulator import Simulator, sim_step, step_table, summarise
+from bearingrl.sim.types import TABLE_COLUMNS, BeliefSummary, SimParams, SimState, StepNoise
 
 __all__ = [
     "TABLE_COLUMNS",

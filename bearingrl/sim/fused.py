@@ -59,7 +59,7 @@ from numba.extending import intrinsic
 
 from bearingrl.sim.filter import FilterNoise
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor
-from bearingrl.sim.simulator import TABLE_COLUMNS, BeliefSummary, SimState, StepNoise
+from bearingrl.sim.types import TABLE_COLUMNS, BeliefSummary, SimState, StepNoise
 
 OBS_INDEX = (1 << 28) - 1  # reserved particle index for per-env draws (N must stay below it)
 N_STREAMS = 10
