@@ -1,7 +1,13 @@
-"""Throughput and latency benchmarks (``bearingrl bench NAME``), printed as Markdown tables.
+"""Benchmarks (``bearingrl bench NAME``), printed as Markdown tables; the one home of them all.
 
-``env`` (issue 2, :mod:`bearingrl.bench.env_throughput`): env-steps/s and
-particle-updates/s of the TorchRL env, the bare simulator step and a naive per-environment
-loop. Each benchmark module exposes ``add_arguments(parser)`` and ``run(args) -> int``;
-:mod:`bearingrl.bench.cli` lists them.
+- ``env`` (:mod:`bearingrl.bench.env_throughput`): env-steps/s and particle-updates/s of the
+  TorchRL env, the bare simulator step and a naive per-environment loop;
+- ``backends`` (:mod:`bearingrl.bench.backends`): the simulator backends head to head;
+- ``greedy`` (:mod:`bearingrl.bench.greedy_latency`): the greedy planner's ms per decision;
+- ``sanity`` (:mod:`bearingrl.bench.sanity`): the learners on Pendulum-v1 and CartPole-v1.
+
+Each module exposes ``add_arguments(parser)``, ``run(args) -> int`` and ``main()`` (so
+``python -m bearingrl.bench.NAME`` works too); the registry is ``BENCHMARKS`` in
+:mod:`bearingrl.cli.bench`. ``cuda_check.sh`` here is the prepared GPU check (CUDA tests and
+throughput on a GPU machine).
 """

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The prepared GPU check of issue 5, for a session that is lent a device machine.
+# The prepared GPU check (CUDA tests and simulator throughput on a GPU), for a machine with one.
+# Run it from the repository root:
 #
-#   bash benchmarks/cuda_check.sh prepare   # here (with internet or the local mirror): wheels -> .whl/
-#   bash benchmarks/cuda_check.sh run       # on the device machine (the `run` tool, carry [".whl"])
+#   bash bearingrl/bench/cuda_check.sh prepare   # with internet or a local mirror: wheels -> .whl/
+#   bash bearingrl/bench/cuda_check.sh run       # on the GPU machine (with the .whl/ folder copied over)
 #
 # The device image has Python 3.12 with torch 2.11 + CUDA, numba, pytest, hypothesis, pyyaml,
 # pillow and tqdm, but not torchrl / tensordict / gymnasium; `prepare` downloads their cp312
