@@ -8,7 +8,6 @@ naming the field and its allowed range. Both happen before any tensor is allocat
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -18,16 +17,9 @@ from typing import Any, TypeVar
 import yaml
 
 from bearingrl.files import atomic_write_text
+from bearingrl.validation import check, check_choice, check_int, fail, is_number
 
 T = TypeVar("T")
-
-
-def _fail(cls_name: str, name: str, allowed: str, value: Any) -> None:
-    raise ValueError(f"{cls_name}.{name} must be {allowed}, got {value!r}")
-
-
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass
@@ -82,19 +74,15 @@ class EnvConfig:
 
         def positive(name: str, upper: float | None = None, upper_name: str = "") -> None:
             v = getattr(self, name)
-            if not _is_number(v) or v <= 0 or (upper is not None and v > upper):
-                rng = "a finite number > 0" if upper is None else f"in (0, {upper}]{upper_name}"
-                _fail(c, name, rng, v)
+            rng = "a finite number > 0" if upper is None else f"in (0, {upper}]{upper_name}"
+            check(is_number(v) and v > 0 and (upper is None or v <= upper), f"{c}.{name}", rng, v)
 
         def integer(name: str, low: int, high: int) -> None:
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high:
-                _fail(c, name, f"an integer in [{low}, {high}]", v)
+            check_int(f"{c}.{name}", getattr(self, name), low, high)
 
         def non_negative(name: str, upper: float) -> None:
             v = getattr(self, name)
-            if not _is_number(v) or not 0 <= v <= upper:
-                _fail(c, name, f"in [0, {upper}]", v)
+            check(is_number(v) and 0 <= v <= upper, f"{c}.{name}", f"in [0, {upper}]", v)
 
         positive("domain_size_m", 1e6)
         positive("dt_s", 100.0)
@@ -103,43 +91,41 @@ class EnvConfig:
         if self.max_turn_deg is not None:
             positive("max_turn_deg", 180.0)
         non_negative("target_speed_mps", 1e4)
-        if self.sensor not in ("bearing", "front_back"):
-            _fail(c, "sensor", "one of ['bearing', 'front_back']", self.sensor)
+        check_choice(f"{c}.sensor", self.sensor, ("bearing", "front_back"))
         positive("sigma_deg", 90.0)
         if self.filter_sigma_deg is not None:
             positive("filter_sigma_deg", 90.0)
-        if not _is_number(self.p_correct) or not 0.5 < self.p_correct < 1.0:
-            _fail(c, "p_correct", "in (0.5, 1)", self.p_correct)
+        check(is_number(self.p_correct) and 0.5 < self.p_correct < 1.0, f"{c}.p_correct", "in (0.5, 1)", self.p_correct)
         if self.filter_p_correct is not None:
             v = self.filter_p_correct
-            if not _is_number(v) or not 0.5 < v < 1.0:
-                _fail(c, "filter_p_correct", "None or in (0.5, 1)", v)
+            check(is_number(v) and 0.5 < v < 1.0, f"{c}.filter_p_correct", "None or in (0.5, 1)", v)
         integer("n_particles", 1, 10_000_000)
         if self.target_speed_max_mps is not None:
             v = self.target_speed_max_mps
-            if not _is_number(v) or v < self.target_speed_mps or v > 1e4:
-                _fail(c, "target_speed_max_mps", f"in [target_speed_mps={self.target_speed_mps}, 1e4]", v)
+            ok = is_number(v) and self.target_speed_mps <= v <= 1e4
+            check(ok, f"{c}.target_speed_max_mps", f"in [target_speed_mps={self.target_speed_mps}, 1e4]", v)
         non_negative("pos_noise_m", self.domain_size_m)
         non_negative("vel_noise_mps", 1e4)
         if self.ess_fraction is not None:
             positive("ess_fraction", 1.0)
-        if not _is_number(self.inject_fraction) or not 0 <= self.inject_fraction < 1:
-            _fail(c, "inject_fraction", "in [0, 1)", self.inject_fraction)
+        v = self.inject_fraction
+        check(is_number(v) and 0 <= v < 1, f"{c}.inject_fraction", "in [0, 1)", v)
         integer("bins", 2, 1000)
         integer("obs_bins", 2, 256)
         if self.obs_bins > self.bins:
-            _fail(c, "obs_bins", f"an integer in [2, bins={self.bins}]", self.obs_bins)
+            fail(f"{c}.obs_bins", f"an integer in [2, bins={self.bins}]", self.obs_bins)
         v = self.safe_distance_m
-        if not _is_number(v) or not 0 < v < self.domain_size_m:
-            _fail(c, "safe_distance_m", f"in (0, domain_size_m={self.domain_size_m})", v)
+        check(
+            is_number(v) and 0 < v < self.domain_size_m,
+            f"{c}.safe_distance_m",
+            f"in (0, domain_size_m={self.domain_size_m})",
+            v,
+        )
         for name in ("lambda_entropy", "lambda_tracking", "lambda_collision"):
-            if not _is_number(getattr(self, name)):
-                _fail(c, name, "a finite number", getattr(self, name))
-        if self.action_space not in ("discrete", "continuous"):
-            _fail(c, "action_space", "one of ['discrete', 'continuous']", self.action_space)
+            check(is_number(getattr(self, name)), f"{c}.{name}", "a finite number", getattr(self, name))
+        check_choice(f"{c}.action_space", self.action_space, ("discrete", "continuous"))
         integer("n_headings", 1, 3600)
-        if self.backend not in ("eager", "compiled", "fused"):
-            _fail(c, "backend", "one of ['eager', 'compiled', 'fused']", self.backend)
+        check_choice(f"{c}.backend", self.backend, ("eager", "compiled", "fused"))
         self._validate_starts()
 
     def _validate_starts(self) -> None:
@@ -148,10 +134,10 @@ class EnvConfig:
             v = getattr(self, name)
             if v is None:
                 continue
-            if not isinstance(v, (list, tuple)) or len(v) != length or not all(_is_number(x) for x in v):
-                _fail("EnvConfig", name, f"None or a list of {length} finite numbers", v)
-            if not (0 <= v[0] <= size and 0 <= v[1] <= size):
-                _fail("EnvConfig", name, f"a position inside [0, {size}]^2", v)
+            where = f"EnvConfig.{name}"
+            ok = isinstance(v, (list, tuple)) and len(v) == length and all(is_number(x) for x in v)
+            check(ok, where, f"None or a list of {length} finite numbers", v)
+            check(0 <= v[0] <= size and 0 <= v[1] <= size, where, f"a position inside [0, {size}]^2", v)
 
     @property
     def n_actions(self) -> int:

@@ -9,7 +9,6 @@ deterministic policy used for evaluation and saved for ``bearingrl evaluate``.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -21,19 +20,11 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
 from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
+from bearingrl.validation import check, check_choice, check_int, is_number
 
 TARGET_UPDATES = ("soft", "hard")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
 NOISE_TYPES = ("gaussian", "ou")
-
-
-def _check(cls: str, name: str, ok: bool, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{cls}.{name} must be {allowed}, got {value!r}")
-
-
-def _num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 @dataclass
@@ -53,35 +44,15 @@ class AlgorithmConfig:
 
     def validate(self) -> None:
         c = type(self).__name__
-        _check(c, "gamma", _num(self.gamma) and 0 <= self.gamma < 1, "in [0, 1)", self.gamma)
-        _check(
-            c,
-            "loss_function",
-            self.loss_function in LOSS_FUNCTIONS,
-            f"one of {list(LOSS_FUNCTIONS)}",
-            self.loss_function,
-        )
-        _check(
-            c,
-            "target_update",
-            self.target_update in TARGET_UPDATES,
-            f"one of {list(TARGET_UPDATES)}",
-            self.target_update,
-        )
-        _check(c, "tau", _num(self.tau) and 0 < self.tau <= 1, "in (0, 1]", self.tau)
-        iv = self.hard_update_interval
-        _check(
-            c,
-            "hard_update_interval",
-            isinstance(iv, int) and not isinstance(iv, bool) and iv >= 1,
-            "an integer >= 1",
-            iv,
-        )
+        check(is_number(self.gamma) and 0 <= self.gamma < 1, f"{c}.gamma", "in [0, 1)", self.gamma)
+        check_choice(f"{c}.loss_function", self.loss_function, LOSS_FUNCTIONS)
+        check_choice(f"{c}.target_update", self.target_update, TARGET_UPDATES)
+        check(is_number(self.tau) and 0 < self.tau <= 1, f"{c}.tau", "in (0, 1]", self.tau)
+        check_int(f"{c}.hard_update_interval", self.hard_update_interval, 1)
         g = self.grad_clip_norm
-        _check(c, "grad_clip_norm", g is None or (_num(g) and g > 0), "null or a number > 0", g)
-        _check(
-            c, "weight_decay", _num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0", self.weight_decay
-        )
+        check(g is None or (is_number(g) and g > 0), f"{c}.grad_clip_norm", "null or a number > 0", g)
+        w = self.weight_decay
+        check(is_number(w) and w >= 0, f"{c}.weight_decay", "a number >= 0", w)
 
 
 @dataclass
@@ -102,15 +73,12 @@ class ActorCriticConfig(AlgorithmConfig):
         c = type(self).__name__
         for name in ("actor_lr", "critic_lr", "noise_std", "ou_theta"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and v > 0, "a number > 0", v)
-        _check(c, "noise", self.noise in NOISE_TYPES, f"one of {list(NOISE_TYPES)}", self.noise)
+            check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
+        check_choice(f"{c}.noise", self.noise, NOISE_TYPES)
         for name in ("noise_scale_init", "noise_scale_end"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and v >= 0, "a number >= 0", v)
-        n = self.noise_annealing_frames
-        _check(
-            c, "noise_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
-        )
+            check(is_number(v) and v >= 0, f"{c}.{name}", "a number >= 0", v)
+        check_int(f"{c}.noise_annealing_frames", self.noise_annealing_frames, 1)
 
 
 def action_half_range(action_spec) -> float:

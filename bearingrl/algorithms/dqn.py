@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import Algorithm, AlgorithmConfig, _check, _num
+from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
 from bearingrl.algorithms.networks import make_qvalue_actor
+from bearingrl.validation import check, check_bool, check_int, is_number
 
 
 @dataclass
@@ -24,15 +25,12 @@ class DQNConfig(AlgorithmConfig):
     def validate(self) -> None:
         super().validate()
         c = type(self).__name__
-        _check(c, "lr", _num(self.lr) and self.lr > 0, "a number > 0", self.lr)
-        _check(c, "double_dqn", isinstance(self.double_dqn, bool), "true or false", self.double_dqn)
+        check(is_number(self.lr) and self.lr > 0, f"{c}.lr", "a number > 0", self.lr)
+        check_bool(f"{c}.double_dqn", self.double_dqn)
         for name in ("eps_init", "eps_end"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and 0 <= v <= 1, "in [0, 1]", v)
-        n = self.eps_annealing_frames
-        _check(
-            c, "eps_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
-        )
+            check(is_number(v) and 0 <= v <= 1, f"{c}.{name}", "in [0, 1]", v)
+        check_int(f"{c}.eps_annealing_frames", self.eps_annealing_frames, 1)
 
 
 class DQN(Algorithm):

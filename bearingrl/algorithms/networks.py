@@ -14,15 +14,10 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
+from bearingrl.validation import check, check_choice, check_positive_ints, is_int
+
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 GRID_ENCODERS = ("mlp", "cnn", "none")  # "none": the network reads the vector keys only
-
-
-def _positive_ints(values, name: str) -> None:
-    if not isinstance(values, list) or not all(
-        isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values
-    ):
-        raise ValueError(f"ModelConfig.{name} must be a list of positive integers, got {values!r}")
 
 
 @dataclass
@@ -40,19 +35,15 @@ class ModelConfig:
     extra_keys: list[str] = field(default_factory=list)  # more flat observation keys to read
 
     def __post_init__(self) -> None:
-        if self.grid_encoder not in GRID_ENCODERS:
-            raise ValueError(
-                f"ModelConfig.grid_encoder must be one of {list(GRID_ENCODERS)}, got {self.grid_encoder!r}"
-            )
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"ModelConfig.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}")
-        _positive_ints(self.grid_hidden, "grid_hidden")
-        _positive_ints(self.cnn_channels, "cnn_channels")
-        _positive_ints(self.hidden, "hidden")
-        if not isinstance(self.embedding_dim, int) or self.embedding_dim < 1:
-            raise ValueError(f"ModelConfig.embedding_dim must be a positive integer, got {self.embedding_dim!r}")
-        if not isinstance(self.extra_keys, list) or not all(isinstance(k, str) for k in self.extra_keys):
-            raise ValueError(f"ModelConfig.extra_keys must be a list of key names, got {self.extra_keys!r}")
+        check_choice("ModelConfig.grid_encoder", self.grid_encoder, GRID_ENCODERS)
+        check_choice("ModelConfig.activation", self.activation, sorted(ACTIVATIONS))
+        for name in ("grid_hidden", "cnn_channels", "hidden"):
+            check_positive_ints(f"ModelConfig.{name}", getattr(self, name))
+        d = self.embedding_dim
+        check(is_int(d) and d >= 1, "ModelConfig.embedding_dim", "a positive integer", d)
+        keys = self.extra_keys
+        ok = isinstance(keys, list) and all(isinstance(k, str) for k in keys)
+        check(ok, "ModelConfig.extra_keys", "a list of key names", keys)
 
 
 @dataclass(frozen=True)

@@ -6,16 +6,10 @@ from dataclasses import dataclass
 
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import (
-    ActorCriticConfig,
-    Algorithm,
-    _check,
-    _num,
-    action_half_range,
-    make_continuous_exploration,
-)
+from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, action_half_range, make_continuous_exploration
 from bearingrl.algorithms.ddpg import exploration_std
 from bearingrl.algorithms.networks import make_actor, make_critic
+from bearingrl.validation import check, check_int, is_number
 
 
 @dataclass
@@ -31,13 +25,11 @@ class TD3Config(ActorCriticConfig):
     def validate(self) -> None:
         super().validate()
         c = type(self).__name__
-        d = self.policy_delay
-        _check(c, "policy_delay", isinstance(d, int) and not isinstance(d, bool) and d >= 1, "an integer >= 1", d)
+        check_int(f"{c}.policy_delay", self.policy_delay, 1)
         for name in ("policy_noise", "noise_clip"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and v >= 0, "a number >= 0", v)
-        q = self.num_qvalue_nets
-        _check(c, "num_qvalue_nets", isinstance(q, int) and not isinstance(q, bool) and q >= 1, "an integer >= 1", q)
+            check(is_number(v) and v >= 0, f"{c}.{name}", "a number >= 0", v)
+        check_int(f"{c}.num_qvalue_nets", self.num_qvalue_nets, 1)
 
 
 class TD3(Algorithm):

@@ -8,7 +8,6 @@ is checked before any env, network or logger is built.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,21 +20,10 @@ from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.td3 import TD3Config
 from bearingrl.config import EnvConfig, deep_merge, from_dict, parse_overrides, to_dict
 from bearingrl.envs.features import FeaturesConfig
+from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
 WANDB_MODES = ("offline", "online", "disabled")
-
-
-def _int(v: Any, low: int) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= low
-
-
-def _finite(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _fail(where: str, allowed: str, value: Any) -> None:
-    raise ValueError(f"{where} must be {allowed}, got {value!r}")
 
 
 @dataclass
@@ -54,23 +42,20 @@ class TaskConfig:
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            _fail("TaskConfig.name", "'radiolocation' or a gymnasium id", self.name)
-        if not _int(self.num_envs, 1):
-            _fail("TaskConfig.num_envs", "an integer >= 1", self.num_envs)
-        if not isinstance(self.reward, str):
-            _fail("TaskConfig.reward", "a reward-shaping name", self.reward)
-        if not isinstance(self.reward_params, dict):
-            _fail("TaskConfig.reward_params", "a mapping", self.reward_params)
-        if self.name != RADIOLOCATION and (self.reward != "none" or self.reward_params):
-            _fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
-        if not _finite(self.reward_loc):
-            _fail("TaskConfig.reward_loc", "a finite number", self.reward_loc)
-        if not _finite(self.reward_scale) or self.reward_scale <= 0:
-            _fail("TaskConfig.reward_scale", "a finite number > 0", self.reward_scale)
-        if self.name != RADIOLOCATION and (self.reward_loc != 0 or self.reward_scale != 1):
+        name_ok = isinstance(self.name, str) and bool(self.name)
+        check(name_ok, "TaskConfig.name", "'radiolocation' or a gymnasium id", self.name)
+        check_int("TaskConfig.num_envs", self.num_envs, 1)
+        check(isinstance(self.reward, str), "TaskConfig.reward", "a reward-shaping name", self.reward)
+        check(isinstance(self.reward_params, dict), "TaskConfig.reward_params", "a mapping", self.reward_params)
+        gym = self.name != RADIOLOCATION
+        if gym and (self.reward != "none" or self.reward_params):
+            fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
+        check(is_number(self.reward_loc), "TaskConfig.reward_loc", "a finite number", self.reward_loc)
+        v = self.reward_scale
+        check(is_number(v) and v > 0, "TaskConfig.reward_scale", "a finite number > 0", v)
+        if gym and (self.reward_loc != 0 or self.reward_scale != 1):
             pair = (self.reward_loc, self.reward_scale)
-            _fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
+            fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
 
     @property
     def is_radiolocation(self) -> bool:
@@ -86,12 +71,10 @@ class CollectorConfig:
 
     def __post_init__(self) -> None:
         for name in ("total_frames", "frames_per_batch"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"CollectorConfig.{name}", "an integer >= 1", getattr(self, name))
-        if not _int(self.init_random_frames, 0):
-            _fail("CollectorConfig.init_random_frames", "an integer >= 0", self.init_random_frames)
-        if self.learning_starts is not None and not _int(self.learning_starts, 0):
-            _fail("CollectorConfig.learning_starts", "null or an integer >= 0", self.learning_starts)
+            check_int(f"CollectorConfig.{name}", getattr(self, name), 1)
+        check_int("CollectorConfig.init_random_frames", self.init_random_frames, 0)
+        v = self.learning_starts
+        check(v is None or (is_int(v) and v >= 0), "CollectorConfig.learning_starts", "null or an integer >= 0", v)
 
 
 @dataclass
@@ -105,15 +88,12 @@ class BufferConfig:
 
     def __post_init__(self) -> None:
         for name in ("size", "batch_size"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"BufferConfig.{name}", "an integer >= 1", getattr(self, name))
+            check_int(f"BufferConfig.{name}", getattr(self, name), 1)
         for name in ("prioritized", "in_checkpoint"):
-            if not isinstance(getattr(self, name), bool):
-                _fail(f"BufferConfig.{name}", "true or false", getattr(self, name))
+            check_bool(f"BufferConfig.{name}", getattr(self, name))
         for name in ("alpha", "beta"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0 <= v <= 1:
-                _fail(f"BufferConfig.{name}", "in [0, 1]", v)
+            check(is_number(v) and 0 <= v <= 1, f"BufferConfig.{name}", "in [0, 1]", v)
 
 
 @dataclass
@@ -122,8 +102,7 @@ class UpdateConfig:
 
     def __post_init__(self) -> None:
         v = self.utd_ratio
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0 < v <= 64:
-            _fail("UpdateConfig.utd_ratio", "in (0, 64]", v)
+        check(is_number(v) and 0 < v <= 64, "UpdateConfig.utd_ratio", "in (0, 64]", v)
 
 
 @dataclass
@@ -135,14 +114,11 @@ class EvalConfig:
     burn_in_steps: int = 20  # tracking error is also reported after this many steps (SPEC 8)
 
     def __post_init__(self) -> None:
-        if not _int(self.interval_frames, 0):
-            _fail("EvalConfig.interval_frames", "an integer >= 0", self.interval_frames)
+        check_int("EvalConfig.interval_frames", self.interval_frames, 0)
         for name in ("episodes", "max_steps"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"EvalConfig.{name}", "an integer >= 1", getattr(self, name))
+            check_int(f"EvalConfig.{name}", getattr(self, name), 1)
         for name in ("seed_offset", "burn_in_steps"):
-            if not _int(getattr(self, name), 0):
-                _fail(f"EvalConfig.{name}", "an integer >= 0", getattr(self, name))
+            check_int(f"EvalConfig.{name}", getattr(self, name), 0)
 
 
 @dataclass
@@ -154,8 +130,7 @@ class LoggerConfig:
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
-        if self.wandb_mode not in WANDB_MODES:
-            _fail("LoggerConfig.wandb_mode", f"one of {list(WANDB_MODES)}", self.wandb_mode)
+        check_choice("LoggerConfig.wandb_mode", self.wandb_mode, WANDB_MODES)
 
 
 @dataclass
@@ -164,10 +139,8 @@ class CheckpointConfig:
     keep: int = 3  # most recent checkpoints kept (plus latest.pt)
 
     def __post_init__(self) -> None:
-        if not _int(self.interval_frames, 0):
-            _fail("CheckpointConfig.interval_frames", "an integer >= 0", self.interval_frames)
-        if not _int(self.keep, 1):
-            _fail("CheckpointConfig.keep", "an integer >= 1", self.keep)
+        check_int("CheckpointConfig.interval_frames", self.interval_frames, 0)
+        check_int("CheckpointConfig.keep", self.keep, 1)
 
 
 @dataclass
@@ -191,19 +164,15 @@ class TrainConfig:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
 
     def __post_init__(self) -> None:
-        if not _int(self.seed, 0):
-            _fail("TrainConfig.seed", "an integer >= 0", self.seed)
-        if not _int(self.threads, 1):
-            _fail("TrainConfig.threads", "an integer >= 1", self.threads)
-        if self.name is not None and (not isinstance(self.name, str) or "/" in self.name or not self.name):
-            _fail("TrainConfig.name", "null or a non-empty name without '/'", self.name)
-        if self.buffer.batch_size > self.buffer.size:
-            _fail("BufferConfig.batch_size", f"at most buffer.size={self.buffer.size}", self.buffer.batch_size)
-        b = self.task.num_envs
-        if self.collector.frames_per_batch % b:
-            _fail(
-                "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", self.collector.frames_per_batch
-            )
+        check_int("TrainConfig.seed", self.seed, 0)
+        check_int("TrainConfig.threads", self.threads, 1)
+        n = self.name
+        ok = n is None or (isinstance(n, str) and "/" not in n and bool(n))
+        check(ok, "TrainConfig.name", "null or a non-empty name without '/'", n)
+        size, batch = self.buffer.size, self.buffer.batch_size
+        check(batch <= size, "BufferConfig.batch_size", f"at most buffer.size={size}", batch)
+        b, frames = self.task.num_envs, self.collector.frames_per_batch
+        check(frames % b == 0, "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", frames)
 
 
 @dataclass
