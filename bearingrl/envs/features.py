@@ -9,8 +9,8 @@
   ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
 
 ``make_observation_transform(features, env_config)`` builds the stack and
-``observation_keys(features)`` says which keys a network reads. Angles follow SPEC section 1:
-headings east of north, positions (n, e).
+``observation_keys(features)`` says which keys a network reads. Angles follow docs/model.md,
+section 1: headings east of north, positions (n, e).
 """
 
 from __future__ import annotations

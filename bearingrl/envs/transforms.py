@@ -1,4 +1,4 @@
-"""Reward shaping as TorchRL transforms (SPEC section 6).
+"""Reward shaping as TorchRL transforms (the reward terms: docs/model.md, section 5).
 
 Every transform here rebuilds ``"reward"`` from the three terms the env writes at every step,
 ``("reward_terms", "entropy" | "tracking" | "collision")`` (each ``[*B, 1]`` in [0, 1]):

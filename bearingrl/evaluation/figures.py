@@ -18,7 +18,7 @@ POLICY_COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E
 MARKERS = ("o", "s", "^", "D", "v", "P", "X")
 LINESTYLES = ("-", "--", "-.", ":")
 
-# SPEC section 8: the precursor report on the same world, 100 episodes
+# The precursor report (greedy, DQN, DDPG, TD3) on the same world, 100 episodes
 # (tracking error in m, near collisions in %). Drawn as grey references.
 PRECURSOR_REFERENCE = {"greedy": (30.5, 1.8), "DQN": (5.4, 62.0), "DDPG": (20.1, 0.0), "TD3": (13.5, 0.0)}
 
@@ -72,7 +72,7 @@ def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, referen
                 mfc="none",
                 mec="grey",
                 ms=8,
-                label="precursor report (SPEC 8)" if j == 0 else None,
+                label="precursor report (greedy, DQN, DDPG, TD3)" if j == 0 else None,
             )
             ax.annotate(
                 f"{name} (precursor)", (near, err), textcoords="offset points", xytext=(5, 4), fontsize=7, color="grey"
