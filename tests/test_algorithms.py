@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
-from train_utils import ACTION_SPACE, gym_config, radio_config, run_iterations
+from train_utils import gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.algorithms import ALGORITHMS, DQN, TD3, DQNConfig, ModelConfig, ObservationLayout, TD3Config
@@ -80,7 +80,7 @@ def test_the_same_code_trains_on_pendulum_or_cartpole(algo, tmp_path):
 
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
 def test_an_algorithm_refuses_the_other_action_space(algo):
-    other = "continuous" if ACTION_SPACE[algo] == "discrete" else "discrete"
+    other = "continuous" if ALGORITHMS[algo].action_space == "discrete" else "discrete"
     env = RadiolocationEnv(EnvConfig(action_space=other, **SMALL_ENV), batch_size=[2])
     layout = ObservationLayout.from_spec(env.observation_spec_unbatched, "belief", ["seeker"])
     cls = ALGORITHMS[algo]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from bearingrl import cli
-from bearingrl.policies import NEEDS_STATE, PLANNERS, RandomPolicy
+from bearingrl.policies import PLANNERS, RandomPolicy
 
 SMALL = ["--set", "n_particles=200", "--set", "bins=20", "--set", "obs_bins=10", "--set", "horizon=22"]
 
@@ -60,7 +60,6 @@ class Broken(RandomPolicy):
 
 def test_a_failing_policy_is_named_and_the_others_results_are_kept(tmp_path, monkeypatch):
     monkeypatch.setitem(PLANNERS, "broken", Broken)
-    monkeypatch.setitem(NEEDS_STATE, "broken", False)
     assert _compare(tmp_path, policies="random,broken,greedy:K=1", extra=["--no-figures"]) == 1
     rows = [r.split(",")[0] for r in (tmp_path / "table.csv").read_text().splitlines()[1:]]
     assert rows == ["random", "greedy:K=1"]

@@ -22,7 +22,7 @@ from bearingrl.evaluation.metrics import (
     student_t_quantile,
     wilson_ci,
 )
-from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec
+from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec, prepare_policy
 
 SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=25)
 
@@ -138,6 +138,19 @@ def test_policy_specs_parse():
         parse_policy_list("random,random")
 
 
+def test_the_env_emits_the_state_keys_exactly_for_policies_whose_in_keys_read_them():
+    """Derived from each module's ``in_keys``: the greedy planner reads ``("state", ...)``,
+    the random one and a module reading only the observation do not."""
+    assert prepare_policy("greedy:K=1", SMALL).needs_state is True
+    assert prepare_policy("random", SMALL).needs_state is False
+    assert prepare_policy(Raising(), SMALL).needs_state is False
+
+    class ReadsParticles(Raising):
+        in_keys = [("state", "particles")]
+
+    assert prepare_policy(ReadsParticles(), SMALL).needs_state is True
+
+
 # ----------------------------------------------------------------------------- the harness
 
 
@@ -199,7 +212,9 @@ def test_latency_and_recorded_episodes():
 
 @pytest.mark.parametrize("algo", ["dqn", "td3"])
 def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
-    train_utils = pytest.importorskip("train_utils", reason="needs the issue 4 training package")
+    import train_utils
+
+    from bearingrl.algorithms import ALGORITHMS
     from bearingrl.training.trainer import OffPolicyTrainer
 
     trainer = OffPolicyTrainer(train_utils.radio_config(algo, tmp_path, "task.features.mean_cov=true"))
@@ -208,7 +223,7 @@ def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
     trainer.close()
     result = evaluate(str(trainer.run_dir), SMALL, episodes=2, seed=1)
     # The world is the evaluation set's; the action interface is the policy's own.
-    assert result.env_config.action_space == train_utils.ACTION_SPACE[algo]
+    assert result.env_config.action_space == ALGORITHMS[algo].action_space
     assert result.env_config.horizon == SMALL.horizon
     assert result.records.tracking_error_m.shape == (2, SMALL.horizon)
     assert algo in result.description

@@ -6,14 +6,10 @@ from pathlib import Path
 
 import pytest
 
+from bearingrl.algorithms import ALGORITHMS
 from bearingrl.cli import main as bearingrl_main
 from bearingrl.training import factory
-from bearingrl.training.config import (
-    TRAIN_CONFIGS,
-    config_from_saved,
-    config_to_dict,
-    load_train_config,
-)
+from bearingrl.training.config import TrainConfig, config_from_saved, config_to_dict, load_train_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "bearingrl" / "configs"
@@ -107,9 +103,22 @@ def test_prioritized_replay_without_the_compiled_extension_explains_itself(monke
         factory.make_replay_buffer(cfg)
 
 
-def test_every_algorithm_has_a_config_class():
-    from bearingrl.algorithms import ALGORITHMS
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_the_algo_section_and_the_action_space_come_from_the_registered_algorithm(algo):
+    learner = ALGORITHMS[algo]
+    cfg = load_train_config(algo, None, ["algo.gamma=0.9"])
+    assert type(cfg.algo) is learner.config_class and cfg.algo.gamma == 0.9
+    assert cfg.env.action_space == learner.action_space
+    built = TrainConfig(algorithm=algo)
+    assert type(built.algo) is learner.config_class and built.algo == learner.config_class()
 
-    assert set(TRAIN_CONFIGS) == set(ALGORITHMS)
-    for name, cls in TRAIN_CONFIGS.items():
-        assert cls().algorithm == name
+
+def test_an_unregistered_algorithm_or_a_mismatched_algo_section_is_refused():
+    with pytest.raises(ValueError, match=r"unknown algorithm 'ppo'; choose one of \['ddpg', 'dqn', 'td3'\]"):
+        load_train_config("ppo")
+    with pytest.raises(ValueError, match=r"TrainConfig\.algorithm must be one of \['ddpg', 'dqn', 'td3'\]"):
+        TrainConfig(algorithm="ppo")
+    with pytest.raises(ValueError, match=r"TrainConfig\.algo must be a DQNConfig"):
+        TrainConfig(algorithm="dqn", algo=ALGORITHMS["td3"].config_class())
+    with pytest.raises(ValueError, match=r"dqn config\.algo must be a mapping, got 3"):
+        load_train_config("dqn", None, ["algo=3"])

@@ -34,13 +34,10 @@ GYM = {
     "ddpg": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
     "td3": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
 }
-ACTION_SPACE = {"dqn": "discrete", "ddpg": "continuous", "td3": "continuous"}
 
 
 def radio_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
-    return load_train_config(
-        algo, None, [*RADIO, f"env.action_space={ACTION_SPACE[algo]}", f"run_dir={run_dir}", f"name={name}", *extra]
-    )
+    return load_train_config(algo, None, [*RADIO, f"run_dir={run_dir}", f"name={name}", *extra])
 
 
 def gym_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:

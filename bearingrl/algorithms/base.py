@@ -129,16 +129,16 @@ class Algorithm(ABC):
         device: where the networks live.
     """
 
-    name: ClassVar[str]
+    name: ClassVar[str]  # the key in ``bearingrl.algorithms.registry.ALGORITHMS``
     config_class: ClassVar[type[AlgorithmConfig]]
-    action_kinds: ClassVar[tuple[str, ...]]  # "discrete" and/or "continuous"
+    action_space: ClassVar[str]  # "discrete" | "continuous" (``action_kind`` of the env's action spec)
 
     def __init__(
         self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"
     ):
         kind = action_kind(action_spec)
-        if kind not in self.action_kinds:
-            raise ValueError(f"{self.name} needs a {' or '.join(self.action_kinds)} action space; the env's is {kind}")
+        if kind != self.action_space:
+            raise ValueError(f"{self.name} needs a {self.action_space} action space; the env's is {kind}")
         self.cfg = cfg
         self.model_cfg = model_cfg
         self.layout = layout

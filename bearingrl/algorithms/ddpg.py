@@ -24,7 +24,7 @@ class DDPG(Algorithm):
 
     name = "ddpg"
     config_class = DDPGConfig
-    action_kinds = ("continuous",)
+    action_space = "continuous"
     cfg: DDPGConfig
 
     def make_policy(self):

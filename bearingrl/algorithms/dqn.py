@@ -38,7 +38,7 @@ class DQN(Algorithm):
 
     name = "dqn"
     config_class = DQNConfig
-    action_kinds = ("discrete",)
+    action_space = "discrete"
     cfg: DQNConfig
 
     def make_policy(self):

@@ -38,7 +38,7 @@ class TD3(Algorithm):
 
     name = "td3"
     config_class = TD3Config
-    action_kinds = ("continuous",)
+    action_space = "continuous"
     cfg: TD3Config
 
     def make_policy(self):

@@ -1,5 +1,5 @@
 """TorchRL environments, their transforms and the gymnasium adapter."""
 
-from bearingrl.envs.radiolocation import RadiolocationEnv, discrete_directions
+from bearingrl.envs.radiolocation import RadiolocationEnv, discrete_directions, reads_state
 
-__all__ = ["RadiolocationEnv", "discrete_directions"]
+__all__ = ["RadiolocationEnv", "discrete_directions", "reads_state"]

@@ -34,6 +34,13 @@ def discrete_directions(n_headings: int) -> torch.Tensor:
     return torch.cat((table, torch.zeros(1, 2, dtype=torch.float64))).to(torch.float32)
 
 
+def reads_state(module) -> bool:
+    """Whether a TensorDict module (a planner, a policy) reads the privileged ``("state", ...)``
+    keys, judged by its ``in_keys``: its env must then be built with ``emit_state=True``."""
+    keys = getattr(module, "in_keys", None) or []
+    return any((key if isinstance(key, tuple) else (key,))[0] == "state" for key in keys)
+
+
 class RadiolocationEnv(EnvBase):
     """Bearing-only radiolocation with a particle-filter belief, batched over ``batch_size``.
 

@@ -124,29 +124,31 @@ def _load_checkpoint(spec: PolicySpec):
 
 
 def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> PreparedPolicy:
-    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; it
-    needs the state keys if one of its ``in_keys`` starts with ``"state"``)."""
+    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is). A
+    planner or module needs the state keys if one of its ``in_keys`` is ``("state", ...)``
+    (``bearingrl.envs.reads_state``)."""
+    from bearingrl.envs.radiolocation import reads_state
+
     if isinstance(policy, str):
         policy = parse_policy_spec(policy)
     if not isinstance(policy, PolicySpec):
         module = policy
-        in_keys = [k if isinstance(k, tuple) else (k,) for k in getattr(module, "in_keys", [])]
         label = type(module).__name__
         return PreparedPolicy(
             label=label,
             slug=label,
             make_module=lambda seed: module,
             env_config=env_config,
-            needs_state=any(k[0] == "state" for k in in_keys),
+            needs_state=reads_state(module),
             description=repr(module),
         )
     if policy.kind == "planner":
-        from bearingrl.policies import NEEDS_STATE, make_planner
+        from bearingrl.policies import make_planner
 
         params = dict(policy.params)
         seed_offset = int(params.pop("seed", 0))
         try:
-            make_planner(policy.name, env_config, 0, **params)  # fail early on bad names or params
+            first = make_planner(policy.name, env_config, seed_offset, **params)  # bad names or params fail here
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
 
@@ -158,8 +160,8 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             slug=policy.slug,
             make_module=make_module,
             env_config=env_config,
-            needs_state=NEEDS_STATE[policy.name],
-            description=repr(make_module(0)),
+            needs_state=reads_state(first),
+            description=repr(first),
         )
     loaded = _load_checkpoint(policy)
     own = getattr(loaded, "env_config", None)

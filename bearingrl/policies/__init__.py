@@ -14,8 +14,6 @@ from bearingrl.policies.greedy import GreedyPolicy
 from bearingrl.policies.random_policy import RandomPolicy
 
 PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy}
-# Which planners read the privileged ("state", ...) keys (the env needs emit_state=True).
-NEEDS_STATE = {"random": False, "greedy": True}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}}
 
@@ -36,4 +34,4 @@ def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
     return cls(config, seed=seed, **params)
 
 
-__all__ = ["GreedyPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]
+__all__ = ["GreedyPolicy", "PLANNERS", "RandomPolicy", "make_planner"]

@@ -189,19 +189,6 @@ def restore_env_runtime(env, collector, state: dict[str, Any] | None) -> bool:
     return True
 
 
-_MOVED_TO_POLICY_IO = ("POLICY_FORMAT", "PRETRAINED_DIR", "LoadedPolicy", "export_policy", "load_policy")
-
-
-def __getattr__(name: str):
-    # Policy I/O lives in bearingrl.training.policy_io; these names resolve there until the
-    # last importer has moved.
-    if name in _MOVED_TO_POLICY_IO:
-        from bearingrl.training import policy_io
-
-        return getattr(policy_io, name)
-    raise AttributeError(f"module 'bearingrl.training.checkpoint' has no attribute {name!r}")
-
-
 __all__ = [
     "capture_env_runtime",
     "checkpoint_path",

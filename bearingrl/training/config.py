@@ -1,9 +1,10 @@
 """Training configuration: one dataclass per concern, one ``TrainConfig`` per algorithm.
 
-``load_train_config("td3", "bearingrl/configs/td3.yaml", ["collector.total_frames=5000"])`` returns a
-validated ``TD3TrainConfig``; an unknown key anywhere raises ``ValueError`` listing the valid
-keys of its section, and an invalid value names the field and its allowed range. Everything
-is checked before any env, network or logger is built.
+``load_train_config("td3", "bearingrl/configs/td3.yaml", ["collector.total_frames=5000"])``
+returns a validated ``TrainConfig`` (its ``algo`` section a ``TD3Config``); an
+unknown key anywhere raises ``ValueError`` listing the valid keys of its section, and an
+invalid value names the field and its allowed range. Everything is checked before any env,
+network or logger is built.
 """
 
 from __future__ import annotations
@@ -14,10 +15,9 @@ from typing import Any
 
 import yaml
 
-from bearingrl.algorithms.ddpg import DDPGConfig
-from bearingrl.algorithms.dqn import DQNConfig
+from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
-from bearingrl.algorithms.td3 import TD3Config
+from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
 from bearingrl.config import EnvConfig, deep_merge, from_dict, parse_overrides, to_dict
 from bearingrl.envs.features import FeaturesConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
@@ -145,9 +145,13 @@ class CheckpointConfig:
 
 @dataclass
 class TrainConfig:
-    """Everything a training run needs; the resolved copy is saved with the run and its checkpoints."""
+    """Everything a training run needs; the resolved copy is saved with the run and its checkpoints.
 
-    algorithm: str = ""
+    ``algorithm`` names a learner of ``bearingrl.algorithms.registry.ALGORITHMS``; ``algo`` holds
+    its hyper-parameters (that learner's ``config_class``; its defaults when not given).
+    """
+
+    algorithm: str = "dqn"
     seed: int = 0
     threads: int = 1  # torch intra-op threads (one is often fastest on small shared CPUs)
     device: str = "cpu"
@@ -162,8 +166,14 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    algo: AlgorithmConfig | None = None
 
     def __post_init__(self) -> None:
+        check_choice("TrainConfig.algorithm", self.algorithm, sorted(ALGORITHMS))
+        config_class = ALGORITHMS[self.algorithm].config_class
+        if self.algo is None:
+            self.algo = config_class()
+        check(isinstance(self.algo, config_class), "TrainConfig.algo", f"a {config_class.__name__}", self.algo)
         check_int("TrainConfig.seed", self.seed, 0)
         check_int("TrainConfig.threads", self.threads, 1)
         n = self.name
@@ -175,32 +185,10 @@ class TrainConfig:
         check(frames % b == 0, "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", frames)
 
 
-@dataclass
-class DQNTrainConfig(TrainConfig):
-    algorithm: str = "dqn"
-    algo: DQNConfig = field(default_factory=DQNConfig)
-
-
-@dataclass
-class DDPGTrainConfig(TrainConfig):
-    algorithm: str = "ddpg"
-    algo: DDPGConfig = field(default_factory=DDPGConfig)
-
-
-@dataclass
-class TD3TrainConfig(TrainConfig):
-    algorithm: str = "td3"
-    algo: TD3Config = field(default_factory=TD3Config)
-
-
-TRAIN_CONFIGS: dict[str, type[TrainConfig]] = {"dqn": DQNTrainConfig, "ddpg": DDPGTrainConfig, "td3": TD3TrainConfig}
-ACTION_SPACES = {"dqn": "discrete", "ddpg": "continuous", "td3": "continuous"}
-
-
 def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
-    """Validate a nested dict into the algorithm's ``TrainConfig``."""
-    if algorithm not in TRAIN_CONFIGS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(TRAIN_CONFIGS)}")
+    """Validate a nested dict into a ``TrainConfig`` for ``algorithm`` (its ``algo`` section
+    becomes that algorithm's ``config_class``)."""
+    learner = get_algorithm(algorithm)
     data = dict(data)
     given = data.get("algorithm", algorithm)
     if given != algorithm:
@@ -208,8 +196,12 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
     data["algorithm"] = algorithm
     env = data.get("env")
     if env is None or isinstance(env, dict):  # the action space follows the algorithm unless given
-        data["env"] = {"action_space": ACTION_SPACES[algorithm], **(env or {})}
-    cfg = from_dict(TRAIN_CONFIGS[algorithm], data, where=f"{algorithm} config")
+        data["env"] = {"action_space": learner.action_space, **(env or {})}
+    algo = data.get("algo")
+    if algo is not None and not isinstance(algo, dict):
+        raise ValueError(f"{algorithm} config.algo must be a mapping, got {algo!r}")
+    data["algo"] = from_dict(learner.config_class, algo, where=f"{algorithm} config.algo")
+    cfg = from_dict(TrainConfig, data, where=f"{algorithm} config")
     check_compatible(cfg)
     return cfg
 
@@ -231,7 +223,7 @@ def load_train_config(
 def check_compatible(cfg: TrainConfig) -> None:
     """Cross-section checks that need no env (the action space against the algorithm)."""
     if cfg.task.is_radiolocation:
-        needed = ACTION_SPACES[cfg.algorithm]
+        needed = ALGORITHMS[cfg.algorithm].action_space
         if cfg.env.action_space != needed:
             raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
         if cfg.model.grid_encoder == "none" and not cfg.task.features.mean_cov:
@@ -271,12 +263,8 @@ __all__ = [
     "BufferConfig",
     "CheckpointConfig",
     "CollectorConfig",
-    "DDPGTrainConfig",
-    "DQNTrainConfig",
     "EvalConfig",
     "LoggerConfig",
-    "TD3TrainConfig",
-    "TRAIN_CONFIGS",
     "TaskConfig",
     "TrainConfig",
     "UpdateConfig",
