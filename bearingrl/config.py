@@ -232,17 +232,26 @@ def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
-    """Load a dataclass config from YAML (optional) with dotted ``key=value`` overrides."""
+def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
+    """``data`` with dotted ``key=value`` overrides merged in (the overrides win)."""
+    return deep_merge(data, parse_overrides(overrides))
+
+
+def read_config_data(path: str | Path | None = None, overrides: list[str] | None = None) -> dict[str, Any]:
+    """The nested dict of a YAML file (optional; its top level must be a mapping) with dotted
+    ``key=value`` overrides merged in. Nothing is validated yet: ``from_dict`` does that."""
     data: dict[str, Any] = {}
     if path is not None:
-        text = Path(path).read_text()
-        loaded = yaml.safe_load(text) or {}
+        loaded = yaml.safe_load(Path(path).read_text()) or {}
         if not isinstance(loaded, dict):
             raise ValueError(f"{path}: the top level must be a mapping")
         data = loaded
-    data = deep_merge(data, parse_overrides(overrides))
-    return from_dict(cls, data)
+    return apply_overrides(data, overrides)
+
+
+def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
+    """Load a dataclass config from YAML (optional) with dotted ``key=value`` overrides."""
+    return from_dict(cls, read_config_data(path, overrides))
 
 
 def save_config(cfg: Any, path: str | Path) -> None:
@@ -252,6 +261,8 @@ def save_config(cfg: Any, path: str | Path) -> None:
 
 __all__ = [
     "EnvConfig",
+    "apply_overrides",
+    "read_config_data",
     "from_dict",
     "to_dict",
     "load_config",

@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from bearingrl.algorithms import ALGORITHMS
 from bearingrl.cli import main as bearingrl_main
 from bearingrl.training import factory
-from bearingrl.training.config import TrainConfig, config_from_saved, config_to_dict, load_train_config
+from bearingrl.training.config import (
+    TrainConfig,
+    config_from_saved,
+    config_to_dict,
+    load_train_config,
+    shipped_config_names,
+    train_config_from_dict,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "bearingrl" / "configs"
@@ -30,11 +41,56 @@ def test_shipped_configs_load_and_round_trip(algo, path):
     assert config_from_saved(config_to_dict(cfg)) == cfg
 
 
-@pytest.mark.parametrize("algo, space", [("dqn", "discrete"), ("ddpg", "continuous"), ("td3", "continuous")])
-def test_without_a_file_the_defaults_apply_and_the_action_space_follows_the_algorithm(algo, space):
+def _shipped_yaml(name: str) -> dict:
+    return yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_without_a_config_the_shipped_settings_apply(algo):
     cfg = load_train_config(algo, None, ["env.n_particles=500"])
+    assert cfg == load_train_config(algo, CONFIGS / f"{algo}.yaml", ["env.n_particles=500"])
+    shipped = _shipped_yaml(algo)
+    assert cfg.task.reward_loc == shipped["task"]["reward_loc"] != 0  # the settings that learn
+    assert cfg.model.grid_encoder == shipped["model"]["grid_encoder"]
+    assert cfg.env.backend == shipped["env"]["backend"] and cfg.env.n_particles == 500
+
+
+@pytest.mark.parametrize("algo, space", [("dqn", "discrete"), ("ddpg", "continuous"), ("td3", "continuous")])
+def test_on_the_dataclass_defaults_the_action_space_follows_the_algorithm(algo, space):
+    cfg = train_config_from_dict(algo, {"env": {"n_particles": 500}})
     assert cfg.env.action_space == space and cfg.env.n_particles == 500
     assert cfg.threads == 1 and cfg.logger.wandb_mode == "offline" and cfg.buffer.prioritized is False
+
+
+def test_a_config_is_found_by_shipped_name_or_by_path_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert "sanity/dqn_cartpole" in shipped_config_names() and "td3" in shipped_config_names()
+    by_path = load_train_config("dqn", CONFIGS / "sanity" / "dqn_cartpole.yaml")
+    assert load_train_config("dqn", "sanity/dqn_cartpole") == by_path
+    assert load_train_config("dqn", "sanity/dqn_cartpole.yaml") == by_path
+    (tmp_path / "mine.yaml").write_text("seed: 7\n")
+    assert load_train_config("dqn", "mine.yaml").seed == 7  # a file wins; the rest are dataclass defaults
+    with pytest.raises(FileNotFoundError, match=r"'nope' is neither a file nor a shipped config; shipped: \[.*'dqn'"):
+        load_train_config("dqn", "nope")
+
+
+def test_bearingrl_train_check_in_an_empty_folder_prints_the_shipped_settings(tmp_path):
+    """What a pip-installed user gets: no repository, no --config, the packaged dqn.yaml."""
+    run = subprocess.run(
+        [sys.executable, "-m", "bearingrl.cli", "train", "dqn", "--check"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert run.returncode == 0, run.stderr
+    printed, shipped = yaml.safe_load(run.stdout), _shipped_yaml("dqn")
+    keys = [("task", "reward_loc"), ("task", "reward_scale"), ("model", "grid_encoder"), ("env", "backend")]
+    for section, key in keys:
+        assert printed[section][key] == shipped[section][key], (section, key)
+    assert printed["algo"]["gamma"] == shipped["algo"]["gamma"]
+    assert list(tmp_path.iterdir()) == []  # --check writes nothing
 
 
 @pytest.mark.parametrize(

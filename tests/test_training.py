@@ -190,7 +190,7 @@ def test_bearingrl_train_cli_trains_and_resumes(tmp_path, capsys):
                 "train",
                 "dqn",
                 "--config",
-                "bearingrl/configs/dqn.yaml",
+                "dqn",
                 *common,
                 "collector.total_frames=64",
                 "checkpoint.interval_frames=32",
@@ -216,7 +216,7 @@ def test_bearingrl_train_cli_trains_and_resumes(tmp_path, capsys):
 
 def test_a_short_radiolocation_training_run_on_the_default_world_completes(tmp_path):
     """3072 frames of TD3 on the default world (2000 particles, 25 x 25 belief) with the shipped
-    bearingrl/configs/td3.yaml (no grid encoder, fused simulator): the frame count, the evaluation schedule
+    config td3 (bearingrl/configs/td3.yaml: no grid encoder, fused simulator): the frame count, the evaluation schedule
     and the number of updates come out as configured.
     (Its wall time is a benchmark figure, not asserted here: docs/performance.md.)"""
     overrides = [
@@ -237,7 +237,7 @@ def test_a_short_radiolocation_training_run_on_the_default_world_completes(tmp_p
     ]
     from bearingrl.training.config import load_train_config
 
-    cfg = load_train_config("td3", "bearingrl/configs/td3.yaml", overrides)
+    cfg = load_train_config("td3", "td3", overrides)
     trainer = OffPolicyTrainer(cfg)
     try:
         summary = trainer.run()

@@ -1,10 +1,14 @@
-"""Tiny training configs shared by the algorithm, training and checkpoint tests."""
+"""Tiny training configs shared by the algorithm, training and checkpoint tests.
+
+They start from the dataclass defaults (CNN belief encoder, eager simulator), not from the
+shipped configs, and shrink everything so that a collector batch costs milliseconds."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from bearingrl.training.config import TrainConfig, load_train_config
+from bearingrl.config import apply_overrides
+from bearingrl.training.config import TrainConfig, train_config_from_dict
 
 # 200 particles, 4 envs, 10-step episodes, small networks: a collector batch costs milliseconds.
 RADIO = [
@@ -36,15 +40,18 @@ GYM = {
 }
 
 
+def built_in_config(algo: str, overrides: list[str]) -> TrainConfig:
+    """The dataclass defaults with ``overrides`` (no YAML file)."""
+    return train_config_from_dict(algo, apply_overrides({}, overrides))
+
+
 def radio_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
-    return load_train_config(algo, None, [*RADIO, f"run_dir={run_dir}", f"name={name}", *extra])
+    return built_in_config(algo, [*RADIO, f"run_dir={run_dir}", f"name={name}", *extra])
 
 
 def gym_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
     base = [o for o in RADIO if not o.startswith(("env.", "task.num_envs", "eval.episodes"))]
-    return load_train_config(
-        algo, None, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra]
-    )
+    return built_in_config(algo, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra])
 
 
 def run_iterations(trainer, n: int) -> list[dict[str, float]]:

@@ -1,6 +1,6 @@
 """The off-policy training loop shared by DQN, DDPG and TD3: factories, logging, checkpoints.
 
-``OffPolicyTrainer(load_train_config("td3", "bearingrl/configs/td3.yaml")).run()`` trains;
+``OffPolicyTrainer(load_train_config("td3")).run()`` trains (the shipped td3 config);
 ``--resume`` continues from ``bearingrl.training.checkpoint``; ``load_policy(path)``
 (``bearingrl.training.policy_io``) loads a trained policy for evaluation. Heavy modules are
 imported on first use.

@@ -1,10 +1,11 @@
 """Training configuration: one dataclass per concern, one ``TrainConfig`` per algorithm.
 
-``load_train_config("td3", "bearingrl/configs/td3.yaml", ["collector.total_frames=5000"])``
-returns a validated ``TrainConfig`` (its ``algo`` section a ``TD3Config``); an
-unknown key anywhere raises ``ValueError`` listing the valid keys of its section, and an
-invalid value names the field and its allowed range. Everything is checked before any env,
-network or logger is built.
+``load_train_config("td3", None, ["collector.total_frames=5000"])`` returns a validated
+``TrainConfig`` (its ``algo`` section a ``TD3Config``) from the shipped
+``bearingrl/configs/td3.yaml`` (the settings that learn) with the override applied; a config may
+also be named (``"sanity/td3_pendulum"``) or given as a path. An unknown key anywhere raises
+``ValueError`` listing the valid keys of its section, and an invalid value names the field and
+its allowed range. Everything is checked before any env, network or logger is built.
 """
 
 from __future__ import annotations
@@ -13,16 +14,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
-from bearingrl.config import EnvConfig, deep_merge, from_dict, parse_overrides, to_dict
+from bearingrl.config import EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
 from bearingrl.envs.features import FeaturesConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"  # the shipped configs (package data)
 WANDB_MODES = ("offline", "online", "disabled")
 
 
@@ -206,18 +206,35 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
     return cfg
 
 
+def shipped_config_names() -> list[str]:
+    """The configs shipped in ``bearingrl/configs`` by name: ``"dqn"``, ``"sanity/dqn_cartpole"``, ..."""
+    return sorted(p.relative_to(CONFIG_DIR).with_suffix("").as_posix() for p in CONFIG_DIR.rglob("*.yaml"))
+
+
+def resolve_config(config: str | Path | None, algorithm: str) -> Path:
+    """The YAML file meant by ``config``: an existing file (from any folder), else a shipped
+    config by name (``"td3"``, ``"sanity/td3_pendulum"``, with or without ``.yaml``); ``None``
+    is the algorithm's shipped config (``bearingrl/configs/<algorithm>.yaml``).
+    ``FileNotFoundError`` listing the shipped names otherwise."""
+    if config is None:
+        config = algorithm
+    elif Path(config).is_file():
+        return Path(config)
+    name, shipped = str(config).removesuffix(".yaml"), shipped_config_names()
+    if name in shipped:
+        return CONFIG_DIR / f"{name}.yaml"
+    raise FileNotFoundError(f"config {str(config)!r} is neither a file nor a shipped config; shipped: {shipped}")
+
+
 def load_train_config(
-    algorithm: str, path: str | Path | None = None, overrides: list[str] | None = None
+    algorithm: str, config: str | Path | None = None, overrides: list[str] | None = None
 ) -> TrainConfig:
-    """YAML file (optional) + dotted ``key=value`` overrides -> a validated ``TrainConfig``."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        loaded = yaml.safe_load(Path(path).read_text()) or {}
-        if not isinstance(loaded, dict):
-            raise ValueError(f"{path}: the top level must be a mapping")
-        data = loaded
-    data = deep_merge(data, parse_overrides(overrides))
-    return train_config_from_dict(algorithm, data)
+    """A YAML config (a path or a shipped name, see ``resolve_config``; default: the shipped
+    ``bearingrl/configs/<algorithm>.yaml``, the settings that learn) + dotted ``key=value``
+    overrides -> a validated ``TrainConfig``. Keys the file leaves out keep the dataclass
+    defaults (``train_config_from_dict(algorithm, {})`` is those defaults alone)."""
+    get_algorithm(algorithm)  # an unknown name fails before any file is looked for
+    return train_config_from_dict(algorithm, read_config_data(resolve_config(config, algorithm), overrides))
 
 
 def check_compatible(cfg: TrainConfig) -> None:
@@ -244,6 +261,11 @@ def config_from_saved(data: dict[str, Any]) -> TrainConfig:
     return train_config_from_dict(data["algorithm"], data)
 
 
+def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainConfig:
+    """The config saved with a checkpoint, with ``key=value`` overrides applied on top."""
+    return config_from_saved(apply_overrides(saved, overrides))
+
+
 def flat_config(cfg: TrainConfig) -> dict[str, Any]:
     """``{"algo.tau": 0.005, ...}`` for loggers that want flat hyper-parameters."""
     out: dict[str, Any] = {}
@@ -260,6 +282,7 @@ def flat_config(cfg: TrainConfig) -> dict[str, Any]:
 
 
 __all__ = [
+    "CONFIG_DIR",
     "BufferConfig",
     "CheckpointConfig",
     "CollectorConfig",
@@ -273,5 +296,8 @@ __all__ = [
     "config_to_dict",
     "flat_config",
     "load_train_config",
+    "resolve_config",
+    "resumed_config",
+    "shipped_config_names",
     "train_config_from_dict",
 ]

@@ -23,7 +23,7 @@ from tensordict import TensorDictBase
 from bearingrl.config import save_config
 from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
-from bearingrl.training.config import TrainConfig, config_from_saved, config_to_dict, flat_config
+from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
 from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer, seed_everything
@@ -347,8 +347,3 @@ def batch_metrics(data: TensorDictBase) -> dict[str, float]:
                 out[f"train/episode_return_{name}"] = float(values.mean())
     return out
 
-
-def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainConfig:
-    from bearingrl.config import deep_merge, parse_overrides
-
-    return config_from_saved(deep_merge(saved, parse_overrides(overrides)))
