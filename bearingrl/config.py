@@ -24,7 +24,8 @@ T = TypeVar("T")
 
 @dataclass
 class EnvConfig:
-    """Parameters of the radiolocation world, sensor, filter and reward (SPEC sections 2-6).
+    """Parameters of the radiolocation world, sensor, filter and reward (docs/model.md, sections 2-5;
+    every field in section 8).
 
     Units are in the names; angles are in degrees here (radians inside the simulator).
     """

@@ -1,4 +1,4 @@
-"""The TorchRL environment (SPEC section 5): specs, partial resets, seeding, truncation."""
+"""The TorchRL environment (docs/model.md, section 6): specs, partial resets, seeding, truncation."""
 
 import pytest
 import torch
@@ -66,7 +66,7 @@ def test_observation_and_metric_keys_have_the_documented_shapes_and_dtypes():
 
 @pytest.mark.parametrize("backend", ["eager", "fused"])
 def test_step_keys_are_the_documented_functions_of_the_state(backend):
-    """Every small key (views of one per-step table) is what SPEC section 9 says it is, on the
+    """Every small key (views of one per-step table) is what docs/model.md (sections 5-6) says it is, on the
     reference and on the fused kernel that writes the table itself, with non-unit lambdas."""
     if backend == "fused":
         pytest.importorskip("numba")

@@ -1,10 +1,10 @@
-# DDPG on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (SPEC 5, 7).
-# Shipped settings (docs/results.md, "Learners that beat random"): those of configs/td3.yaml, no
+# DDPG on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
+# Shipped settings (docs/results.md, "Learners that beat random"): those of the shipped td3 config, no
 # belief grid, reward centred and scaled, gamma 0.95. About 8 min on one core for 102k frames;
 # 5.11 m [3.70, 6.53] after burn-in on the 100-episode set (random 12.85 m [10.94, 14.76]).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
-#   bearingrl train ddpg --config configs/ddpg.yaml collector.total_frames=50000 env.n_particles=1000
+#   bearingrl train ddpg collector.total_frames=50000 env.n_particles=1000   (this file is the default)
 algorithm: ddpg
 seed: 0
 threads: 1                  # torch threads; one is often fastest on small shared CPUs

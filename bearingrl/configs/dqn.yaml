@@ -1,11 +1,11 @@
-# DQN on the radiolocation belief MDP: 24 headings + the null action (SPEC sections 5 and 7).
+# DQN on the radiolocation belief MDP: 24 headings + the null action (docs/model.md, sections 5-6).
 # Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
 # reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets. About
 # 16 min on one core for 154k frames; 4.08 m [3.27, 4.88] after burn-in on the 100-episode set
 # (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
-#   bearingrl train dqn --config configs/dqn.yaml collector.total_frames=50000 env.n_particles=1000
+#   bearingrl train dqn collector.total_frames=50000 env.n_particles=1000   (this file is the default)
 algorithm: dqn
 seed: 0
 threads: 1                  # torch threads; one is often fastest on small shared CPUs

@@ -1,11 +1,11 @@
-# TD3 on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (SPEC 5, 7).
+# TD3 on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
 # Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
 # reads the pose and belief_features), reward centred and scaled, gamma 0.95. About 15 min on
 # one core for 154k frames; 4.78 m [4.04, 5.52] after burn-in on the 100-episode set
 # (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
-#   bearingrl train td3 --config configs/td3.yaml collector.total_frames=50000 env.n_particles=1000
+#   bearingrl train td3 collector.total_frames=50000 env.n_particles=1000   (this file is the default)
 algorithm: td3
 seed: 0
 threads: 1                  # torch threads; one is often fastest on small shared CPUs

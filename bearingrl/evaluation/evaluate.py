@@ -1,4 +1,4 @@
-"""Run a policy on the fixed evaluation episodes and measure it (SPEC section 8).
+"""Run a policy on the fixed evaluation episodes and measure it (docs/model.md, section 5: the metrics).
 
 ``evaluate(policy, env_config, episodes, seed)`` simulates the episodes in batched
 ``RadiolocationEnv``s of ``chunk_size`` episodes (chunk seeds from ``chunk_seeds``). The env

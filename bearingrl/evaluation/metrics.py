@@ -1,4 +1,5 @@
-"""Per-episode metrics and their aggregation with 95% confidence intervals (SPEC section 8).
+"""Per-episode metrics and their aggregation with 95% confidence intervals (the metrics of
+docs/model.md, section 5).
 
 Pure numpy (float64), no torch: the evaluator hands over per-step records ``[E, T]`` of the
 states *after* steps ``1..T`` (the reset state is not a step), and everything here is a

@@ -111,7 +111,7 @@ class EvalConfig:
     episodes: int = 16  # radiolocation: one batched env of this size; gym: sequential episodes
     seed_offset: int = 1_000  # the evaluation env is seeded seed + seed_offset, every time
     max_steps: int = 1_000  # per gym episode (radiolocation episodes last env.horizon steps)
-    burn_in_steps: int = 20  # tracking error is also reported after this many steps (SPEC 8)
+    burn_in_steps: int = 20  # tracking error is also reported after this many steps (docs/model.md, section 5)
 
     def __post_init__(self) -> None:
         check_int("EvalConfig.interval_frames", self.interval_frames, 0)

@@ -1,4 +1,4 @@
-# DQN on gymnasium CartPole-v1: the same code as on the radiolocation env (SPEC section 7 sanity).
+# DQN on gymnasium CartPole-v1: the same code as on the radiolocation env (a sanity check).
 # Target: mean deterministic evaluation return >= 475 within 300k frames.
 # Hyper-parameters follow torchrl's sota-implementations/dqn cartpole config.
 algorithm: dqn

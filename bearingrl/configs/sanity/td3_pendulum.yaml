@@ -1,4 +1,4 @@
-# TD3 on gymnasium Pendulum-v1: the same code as on the radiolocation env (SPEC section 7 sanity).
+# TD3 on gymnasium Pendulum-v1: the same code as on the radiolocation env (a sanity check).
 # Target: mean deterministic evaluation return above -250 within 10k frames.
 algorithm: td3
 seed: 0
