@@ -188,7 +188,8 @@ def test_a_raising_policy_gives_an_error_naming_it():
 
 
 def test_an_invalid_action_gives_an_error_naming_the_policy():
-    with pytest.raises(PolicyError, match=r"policy 'OutOfRange': returned action 99, outside \[0, 24\]"):
+    message = r"policy 'OutOfRange': action must be in \[0, 24\] \(n_headings \+ null\), got 99"
+    with pytest.raises(PolicyError, match=message):
         evaluate(OutOfRange(), SMALL, episodes=2, seed=0)
 
 

@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 
 from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounded, new_tensordict
 from bearingrl.config import EnvConfig
+from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
 
 _TABLE_WIDTH = len(TABLE_COLUMNS)
@@ -209,52 +210,31 @@ class RadiolocationEnv(EnvBase):
         return action * (speed / scale)
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
-        bs = self.batch_size
+        """The action as ``[n_envs]`` int64 or ``[n_envs, 2]`` float (``bearingrl.envs.actions``;
+        ``validate_actions=False`` skips the range and finiteness checks, not the shape)."""
         if self.config.action_space == "discrete":
-            action = self._check_discrete_shape(action)
+            action = check_discrete_shape(action, self.batch_size)
             if self.validate_actions:
                 low, high = (int(x) for x in torch.aminmax(action))
-                self._check_discrete_range(low, high)
+                check_discrete_range(low, high, self.config.n_actions)
             return action.reshape(self._n_envs).long()
-        if action.shape != (*bs, 2):
-            raise ValueError(f"action must have shape {[*bs, 2]}, got {list(action.shape)}")
-        if not action.dtype.is_floating_point:
-            action = action.float()
-        if self.validate_actions and not bool(torch.isfinite(action).all()):
-            raise ValueError("action must be finite (got NaN or inf)")
-        return action.reshape(self._n_envs, 2)
-
-    def _check_discrete_shape(self, action: torch.Tensor) -> torch.Tensor:
-        bs = self.batch_size
-        if action.dtype.is_floating_point or action.dtype == torch.bool:
-            raise ValueError(f"action must be an integer tensor of shape {list(bs)}, got dtype {action.dtype}")
-        if action.shape == (*bs, 1):
-            action = action.squeeze(-1)
-        if action.shape != bs:
-            raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
-        return action
-
-    def _check_discrete_range(self, low: int, high: int) -> None:
-        n = self.config.n_actions
-        if low < 0 or high >= n:
-            bad = low if low < 0 else high
-            raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+        return check_continuous(action, self.batch_size, finite=self.validate_actions).reshape(self._n_envs, 2)
 
     def _step_velocity(self, action: torch.Tensor) -> torch.Tensor:
         """The checked action's velocity ``[n_envs, 2]`` (m/s). Discrete actions on the CPU are
         checked and looked up in numpy: one torch call instead of five."""
         if self._velocities_np is None or self.config.action_space != "discrete" or action.requires_grad:
             return self.action_to_velocity(self._check_action(action))
-        index = self._check_discrete_shape(action).numpy().reshape(self._n_envs)
+        index = check_discrete_shape(action, self.batch_size).numpy().reshape(self._n_envs)
         if not self.validate_actions:
             return torch.from_numpy(self._velocities_np[index])
         low = int(index.min())
         if low < 0:  # numpy would wrap a negative index
-            self._check_discrete_range(low, int(index.max()))
+            check_discrete_range(low, int(index.max()), self.config.n_actions)
         try:  # the lookup checks the upper bound
             return torch.from_numpy(self._velocities_np[index])
         except IndexError:
-            self._check_discrete_range(low, int(index.max()))  # raises the named ValueError
+            check_discrete_range(low, int(index.max()), self.config.n_actions)  # raises the named ValueError
             raise
 
     # ------------------------------------------------------------------ reset / step

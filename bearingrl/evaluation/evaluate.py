@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from bearingrl.config import EnvConfig
+from bearingrl.envs.actions import check_action as check_env_action
 from bearingrl.evaluation.eval_set import chunk_seeds
 from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
@@ -55,28 +56,17 @@ class EvaluationResult:
 
 
 def check_action(label: str, td, config: EnvConfig, batch_shape: torch.Size) -> None:
-    """Raise ``PolicyError`` naming the policy unless ``td["action"]`` is valid for the env."""
+    """Raise ``PolicyError`` naming the policy unless ``td["action"]`` is a valid action for the
+    env (the env's own rule: ``bearingrl.envs.actions.check_action``)."""
     action = td.get("action", None) if hasattr(td, "get") else None
     if action is None:
         raise PolicyError(label, "wrote no 'action' into the TensorDict")
     if not isinstance(action, torch.Tensor):
         raise PolicyError(label, f"'action' must be a tensor, got {type(action).__name__}")
-    if config.action_space == "discrete":
-        if action.dtype.is_floating_point or action.dtype.is_complex or action.dtype == torch.bool:
-            raise PolicyError(label, f"discrete 'action' must be an integer tensor, got dtype {action.dtype}")
-        if tuple(action.shape) not in (tuple(batch_shape), (*batch_shape, 1)):
-            raise PolicyError(label, f"'action' must have shape {list(batch_shape)}, got {list(action.shape)}")
-        bad = (action < 0) | (action >= config.n_actions)
-        if bool(bad.any()):
-            value = int(action[bad].flatten()[0])
-            raise PolicyError(label, f"returned action {value}, outside [0, {config.n_actions - 1}]")
-    else:
-        if not action.dtype.is_floating_point:
-            raise PolicyError(label, f"continuous 'action' must be a float tensor, got dtype {action.dtype}")
-        if tuple(action.shape) != (*batch_shape, 2):
-            raise PolicyError(label, f"'action' must have shape {[*batch_shape, 2]}, got {list(action.shape)}")
-        if not bool(torch.isfinite(action).all()):
-            raise PolicyError(label, "returned a non-finite action (NaN or inf)")
+    try:
+        check_env_action(action, config, batch_shape)
+    except ValueError as err:
+        raise PolicyError(label, str(err)) from None
 
 
 def act(label: str, module, td, config: EnvConfig):
