@@ -18,9 +18,10 @@ from backend_utils import assert_curves_agree, tracking_curves  # noqa: E402
 from numba import njit  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
-import bearingrl.sim as sim_pkg  # noqa: E402
 from bearingrl import EnvConfig, RadiolocationEnv  # noqa: E402
-from bearingrl.sim import fused, make_simulator  # noqa: E402
+from bearingrl.kernels import fastmath  # noqa: E402
+from bearingrl.kernels.step import FusedStep, draw_step_key, materialise_noise  # noqa: E402
+from bearingrl.sim import make_simulator  # noqa: E402
 from bearingrl.sim.sensors import BearingSensor  # noqa: E402
 from bearingrl.sim.simulator import Simulator, step_and_summarise, step_table, summarise  # noqa: E402
 
@@ -47,14 +48,14 @@ def test_fused_step_matches_eager_on_the_same_noise(case):
     (below 1% of particles; the summaries then move by at most that share)."""
     cfg = EnvConfig(n_particles=300, **CASES[case])
     sim = make_simulator(cfg)
-    step = fused.FusedStep(sim.params, sim.sensor)
+    step = FusedStep(sim.params, sim.sensor)
     gen = torch.Generator().manual_seed(1)
     batch = VELOCITY.shape[0]
     state = sim.initial_state(batch, gen, "cpu")
     kept_rows = resampled_rows = 0
     for _ in range(8):
-        key = fused.draw_step_key(gen)
-        noise = fused.materialise_noise(key, batch, sim.params, sim.sensor)
+        key = draw_step_key(gen)
+        noise = materialise_noise(key, batch, sim.params, sim.sensor)
         ref_state, ref_z, ref = step_and_summarise(state, VELOCITY, noise, sim.params, sim.sensor)
         got_state, got_z, got = step.step_with_key(state, VELOCITY, key)
         torch.testing.assert_close(got_state.seeker, ref_state.seeker, atol=1e-5, rtol=0)
@@ -100,7 +101,7 @@ def test_fused_backend_tracks_like_eager_over_seeds():
 
 def _noise(key: int, batch: int = 4, n: int = 50_000):
     sim = make_simulator(EnvConfig(n_particles=n, inject_fraction=0.1))
-    return fused.materialise_noise(key, batch, sim.params, sim.sensor)
+    return materialise_noise(key, batch, sim.params, sim.sensor)
 
 
 def _ks_statistic(x: np.ndarray, cdf) -> float:
@@ -196,12 +197,12 @@ def test_env_with_fused_backend_passes_check_env_specs(extra):
 @njit(cache=False)
 def _eval_fast_math(x_pos, x_neg, u, y, x, out):
     for i in range(x_pos.shape[0]):
-        out[0, i] = fused.fast_log(x_pos[i])
-        out[1, i] = fused.fast_exp(x_neg[i])
-        c, s = fused.fast_sincos_2pi(u[i])
+        out[0, i] = fastmath.fast_log(x_pos[i])
+        out[1, i] = fastmath.fast_exp(x_neg[i])
+        c, s = fastmath.fast_sincos_2pi(u[i])
         out[2, i] = c
         out[3, i] = s
-        out[4, i] = fused.fast_abs_atan2(y[i], x[i])
+        out[4, i] = fastmath.fast_abs_atan2(y[i], x[i])
 
 
 def test_fast_math_is_accurate_to_a_few_float32_ulps():
@@ -222,6 +223,13 @@ def test_fast_math_is_accurate_to_a_few_float32_ulps():
     assert np.abs(out[4] - np.abs(np.arctan2(y.astype(f64), x.astype(f64)))).max() < 1e-6
 
 
+def _hide_numba(monkeypatch) -> None:
+    """Make ``import numba`` fail, as on an install without it (the kernels are imported afresh)."""
+    for name in [m for m in sys.modules if m.startswith("bearingrl.kernels.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "numba", None)
+
+
 def test_fused_falls_back_to_compiled_with_a_warning_where_it_cannot_run(monkeypatch):
     class OtherSensor(BearingSensor):  # a sensor the kernel does not know
         pass
@@ -231,8 +239,7 @@ def test_fused_falls_back_to_compiled_with_a_warning_where_it_cannot_run(monkeyp
         assert Simulator(params, OtherSensor(0.1), backend="fused")._fused_step(torch.device("cpu")) is None
     with pytest.warns(RuntimeWarning, match="CPU-only"):
         assert make_simulator(EnvConfig(n_particles=64, backend="fused"))._fused_step(torch.device("cuda")) is None
-    monkeypatch.delattr(sim_pkg, "fused", raising=False)
-    monkeypatch.setitem(sys.modules, "bearingrl.sim.fused", None)
+    _hide_numba(monkeypatch)
     with pytest.warns(RuntimeWarning, match="numba is not importable"):
         assert make_simulator(EnvConfig(n_particles=64, backend="fused"))._fused_step(torch.device("cpu")) is None
 

@@ -5,7 +5,7 @@ Tolerance: expected rewards agree to ``ATOL = 1e-5`` absolute (a reward is
 ``l1 H_n + l2 E_n + l3 (1 - C)``, of order 1). Both paths work in float32 from the same
 random numbers; they differ only by the order of the float32 sums over N particles
 (relative rounding ~1e-7 per term, ~1e-6 accumulated at N = 2000), by the polynomial
-``atan2``/``exp``/``log`` of ``bearingrl.sim.fused`` (a few float32 ulps) and by weights below
+``atan2``/``exp``/``log`` of ``bearingrl.kernels.fastmath`` (a few float32 ulps) and by weights below
 ``e^-40`` of the largest being set to 0 (a relative change below 1e-17). Measured: at most
 about 1e-6, so ``ATOL`` leaves a 10x margin and still catches any modelling difference
 (a wrong bin, a dropped particle or a wrong seeker move changes a reward by far more).
@@ -155,10 +155,9 @@ def test_backend_option_checks_and_compile_maps_to_compiled():
 
 
 def test_fused_falls_back_to_eager_with_one_warning_without_numba(monkeypatch):
-    import bearingrl.policies as policies_pkg
-
-    monkeypatch.delattr(policies_pkg, "greedy_fused", raising=False)
-    monkeypatch.setitem(sys.modules, "bearingrl.policies.greedy_fused", None)
+    for name in [m for m in sys.modules if m.startswith("bearingrl.kernels.")]:
+        monkeypatch.delitem(sys.modules, name)  # imported afresh, as on an install without numba
+    monkeypatch.setitem(sys.modules, "numba", None)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         policy = GreedyPolicy(SMALL, samples=2, seed=0, backend="fused")

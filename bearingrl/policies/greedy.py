@@ -87,14 +87,15 @@ class GreedyPolicy(TensorDictModuleBase):
             but the first decision for every new chunk shape compiles (10-30 s).
             ``compile=True`` is ``backend="compiled"``.
         backend: ``"eager"`` (the default and the reference), ``"compiled"`` (as ``compile``)
-            or ``"fused"``: one numba kernel per decision (``bearingrl.policies.greedy_fused``;
+            or ``"fused"``: one numba kernel per decision (``bearingrl.kernels.planner``;
             CPU, bearing and front_back sensors), fed the same random numbers as the eager
             path, so the same expected rewards to float rounding. Without numba (or on a
             device it does not support) it warns once and runs eager.
         fused_rng: with ``backend="fused"``: ``"torch"`` (the default: the eager planner's
             random numbers, the same decisions one for one) or ``"counter"`` (the process noise
-            drawn inside the kernel by ``sim.fused``'s counter-based RNG from one key drawn from
-            the generator: faster, the same quantity, but not the eager planner's draws).
+            drawn inside the kernel by the counter-based RNG of ``bearingrl.kernels.rng``, from one
+            key drawn from the generator: faster, the same quantity, but not the eager planner's
+            draws).
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` (``RadiolocationEnv(..., emit_state=True)``) and writes
@@ -163,13 +164,14 @@ class GreedyPolicy(TensorDictModuleBase):
         """The fused planner, or ``None`` after a one-time warning where it cannot run."""
         reason = None
         try:
-            from bearingrl.policies import greedy_fused
+            import bearingrl.kernels.params as kernel_params
+            import bearingrl.kernels.planner as kernel_planner
         except ImportError as err:
             reason = f"numba is not importable ({err})"
         else:
-            reason = greedy_fused.unsupported(self.params, self.sensor, self.device)
+            reason = kernel_params.unsupported_reason(self.params, self.sensor, self.device)
             if reason is None:
-                return greedy_fused.FusedPlanner(
+                return kernel_planner.FusedPlanner(
                     self.params, self.sensor, self.velocities, self.lambdas, rng=self.fused_rng
                 )
         warnings.warn(f"GreedyPolicy(backend='fused') falls back to 'eager': {reason}", RuntimeWarning, stacklevel=3)

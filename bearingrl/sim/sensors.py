@@ -44,6 +44,12 @@ class BearingSensor:
         self.filter_sigma_rad = float(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
         self._half_inv_var = 0.5 / self.filter_sigma_rad**2
 
+    @property
+    def half_inv_var(self) -> float:
+        """``1 / (2 filter_sigma_rad^2)``: ``log_likelihood`` is ``-half_inv_var * delta^2`` with
+        ``delta`` the wrapped difference of the bearings (what the fused kernels are given)."""
+        return self._half_inv_var
+
     def draw_noise(self, shape, generator, device="cpu") -> torch.Tensor:
         return torch.randn(shape, generator=generator, device=device)
 
@@ -82,6 +88,16 @@ class FrontBackSensor:
         p = float(filter_p_correct if filter_p_correct is not None else p_correct)
         self._log_right = math.log(p)
         self._log_wrong = math.log1p(-p) if p < 1.0 else -1e30
+
+    @property
+    def log_right(self) -> float:
+        """``log filter_p_correct``: the log-likelihood of a particle on the measured side."""
+        return self._log_right
+
+    @property
+    def log_wrong(self) -> float:
+        """``log(1 - filter_p_correct)`` (-1e30 for 1): that of a particle on the other side."""
+        return self._log_wrong
 
     @staticmethod
     def _in_front(seeker_n, seeker_e, seeker_h, n, e) -> torch.Tensor:

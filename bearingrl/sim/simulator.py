@@ -103,7 +103,7 @@ class Simulator:
     the step and the summary; random numbers are drawn outside the graph, where torch's
     generator is several times faster on CPU). It compiles once per batch shape on first use
     (seconds; inductor caches the result on disk for later processes).
-    ``backend="fused"`` runs one numba kernel per step (``bearingrl.sim.fused``; CPU only,
+    ``backend="fused"`` runs one numba kernel per step (``bearingrl.kernels.step``; CPU only,
     random numbers from a counter-based generator keyed by one draw from ``generator``).
     Where it cannot run (numba missing, a CUDA device, a sensor it does not know) it warns
     once and falls back to ``"compiled"``.
@@ -168,12 +168,13 @@ class Simulator:
         """The fused kernel, or ``None`` (warning once) where it cannot run on ``device``."""
         if self._fused is None:
             try:
-                from bearingrl.sim import fused
+                import bearingrl.kernels.params as kernel_params
+                import bearingrl.kernels.step as kernel_step
             except ImportError as err:
                 self._fused = f"numba is not importable ({err})"
             else:
-                reason = fused.unsupported_reason(self.params, self.sensor, "cpu")
-                self._fused = reason if reason is not None else fused.FusedStep(self.params, self.sensor)
+                reason = kernel_params.unsupported_reason(self.params, self.sensor, "cpu")
+                self._fused = reason if reason is not None else kernel_step.FusedStep(self.params, self.sensor)
         reason = self._fused if isinstance(self._fused, str) else None
         if reason is None and torch.device(device).type != "cpu":
             reason = f"the fused kernels are CPU-only (numba), got device {device}"

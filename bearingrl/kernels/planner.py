@@ -10,21 +10,21 @@ So the two give the same per-action expected rewards to float rounding and the s
 Per env (a serial loop over ``B``; all scratch is ``O(N)`` and stays in L1/L2):
 
 1. **predict** the particles with the given process noise (reflection at the walls as
-   ``world.reflect_in_domain``), centre the positions on their mean, take the K hypothetical
+   ``sim.world.reflect_in_domain``), centre the positions on their mean, take the K hypothetical
    targets (``ancestors``), and sort the particles by ``bins x bins`` histogram cell (a
    counting sort over the cells they occupy, at most ``min(N, bins^2)``). The branches share
    the particles, so this is done once per env, and every branch's histogram becomes a sum
    over contiguous runs instead of a scatter;
-2. move one seeker per action (``fused._world_step``, the env's seeker step) and measure the
-   K hypothetical targets from it (``fused._measure``);
+2. move one seeker per action (``kernels.world.world_step``, the env's seeker step) and measure the
+   K hypothetical targets from it (``kernels.world.measure``);
 3. per branch ``(a, k)``, five passes over the (sorted) particles: (i)a vectorised, the
-   log-weights (``fused.fast_abs_atan2`` for the bearing likelihood) and their maximum;
-   (i)b vectorised, ``exp`` of the log-weights less the maximum (``fused.fast_exp``: the
-   softmax) and the sums of the weights, of the weighted centred positions and of the
+   log-weights (``kernels.world.particle_loglik``, the simulator's own) and their maximum;
+   (i)b vectorised, ``exp`` of the log-weights less the maximum (``kernels.fastmath.fast_exp``:
+   the softmax) and the sums of the weights, of the weighted centred positions and of the
    weights inside ``d`` of the moved seeker (two passes, not one: one iteration of the fused
    loop is a dependency chain too long for the CPU to overlap iterations); (ii) the run sums
    (the weighted histogram) and ``sum p log p`` over the occupied cells (vectorised,
-   ``fused.fast_log``); (iii) vectorised, the posterior expected distance from the posterior
+   ``kernels.fastmath.fast_log``); (iii) vectorised, the posterior expected distance from the posterior
    mean. The score is ``l1 H_n + l2 clamp(1 - err / (L sqrt 2), 0, 1) + l3 (1 - near)``,
    averaged over k.
 
@@ -35,7 +35,7 @@ Random numbers (``FusedPlanner(rng=...)``, ``GreedyPolicy(fused_rng=...)``): ``"
 default, draws them as above, into preallocated tensors (``normal_``/``random_`` on a buffer
 give the numbers ``torch.randn``/``torch.randint`` give). ``"counter"`` draws one key per
 decision from the generator and the kernel draws the process noise, the ancestors (inverse CDF
-of the prior weights, or uniform) and the bearing noise with ``sim.fused``'s counter-based RNG
+of the prior weights, or uniform) and the bearing noise with the counter-based RNG of ``kernels.rng``
 (``counter_draws`` materialises them: the eager planner fed those gives the same rewards,
 tested). The same quantity, other draws; it saves ``torch.randn`` of ``4 x B x N`` normals
 (about 60 us at N = 2000, B = 1), for about 17 us of in-kernel normals. The glue caches the
@@ -44,10 +44,11 @@ numpy views of the tensors it is given (by object; views only; a new tensor cost
 ``GreedyPolicy.forward`` calls it without reshapes or ``no_grad``.
 
 No libm ``exp``/``log``/``atan2`` in the particle loops (numba cannot vectorise those): the
-polynomials of ``bearingrl.sim.fused`` are imported, not copied. The kernel compiles on its
+polynomials of ``kernels.fastmath`` are imported, not copied. The kernel compiles on its
 first call (some seconds) and is cached on disk by numba; it does not depend on B, N or K.
-numba is imported here only, and this module is imported only when a fused planner is built.
+This module (and so numba) is imported only when a fused planner is built.
 """
+
 
 from __future__ import annotations
 
@@ -58,64 +59,55 @@ import numpy as np
 import torch
 from numba import njit
 
-from bearingrl.sim.fused import (
-    _CACHE,
-    _EXP_CUT,
-    _FLOOR,
-    _INLINE,
-    SENSOR_BEARING,
-    FusedStep,
-    _as_numpy,
-    _env_key,
-    _fmax,
-    _fold,
-    _measure,
-    _normals,
-    _particle_loglik,
-    _sensor_code,
-    _uniform,
-    _uniform_open,
-    _world_step,
+from bearingrl.kernels.fastmath import (
+    FAST,
+    INLINE,
+    STRICT,
+    TINY,
+    ZERO,
+    f32,
     fast_exp,
     fast_log,
     fast_sincos_2pi,
-    unsupported_reason,
+    fmax,
 )
+from bearingrl.kernels.filter import EXP_CUT, LOG_WEIGHT_FLOOR
+from bearingrl.kernels.params import FP, IP, SENSOR_BEARING, as_numpy, pack_params, sensor_code
+from bearingrl.kernels.rng import env_key, normals, uniform, uniform_open
+from bearingrl.kernels.world import fold, measure, particle_loglik, world_step
+from bearingrl.sim.sensors import Sensor
+from bearingrl.sim.types import SimParams
 
-_FAST = dict(fastmath=True, error_model="numpy", cache=_CACHE)
-_STRICT = dict(error_model="numpy", cache=_CACHE)
-
-f32 = np.float32
-_ZERO, _ONE = f32(0.0), f32(1.0)
-_TINY = f32(1e-30)  # the eager entropy's clamp_min
 _W_FLOOR = f32(1e-38)  # the eager path's weights.clamp_min before the log
+RNGS = ("torch", "counter")
+_KEY_BLOCK = 64  # rng="counter": keys drawn from the generator 64 at a time
 
 
-@njit(**_INLINE)
+@njit(**INLINE)
 def _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q):
     """``filter.predict`` of particle ``i`` of env ``b`` with standard normals ``e0..e3``,
     written to ``q[:, i]`` (reflecting at the walls like ``world.reflect_in_domain``)."""
-    dt, size, qp, qv = fp[0], fp[1], fp[2], fp[3]
+    dt, size, qp, qv = fp[FP.DT_S], fp[FP.DOMAIN_SIZE_M], fp[FP.POS_NOISE_M], fp[FP.VEL_NOISE_MPS]
     x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
     xn = (x0 + dt * v0) + qp * e0
     xe = (x1 + dt * v1) + qp * e1
     vn = v0 + qv * e2
     ve = v1 + qv * e3
-    out_n = (xn < _ZERO) | (xn > size)
-    out_e = (xe < _ZERO) | (xe > size)
-    q[0, i] = _fold(xn, size) if out_n else xn
-    q[1, i] = _fold(xe, size) if out_e else xe
+    out_n = (xn < ZERO) | (xn > size)
+    out_e = (xe < ZERO) | (xe > size)
+    q[0, i] = fold(xn, size) if out_n else xn
+    q[1, i] = fold(xe, size) if out_e else xe
     q[2, i] = -vn if out_n else vn
     q[3, i] = -ve if out_e else ve
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _predict(b, prior, noise, fp, q):
     """``filter.predict`` of env ``b``: ``prior``, ``noise [4, B, N]`` -> ``q [4, N]``.
     Returns the mean predicted position (for centring)."""
     n = q.shape[1]
-    s0 = _ZERO
-    s1 = _ZERO
+    s0 = ZERO
+    s1 = ZERO
     for i in range(n):
         _predict_particle(prior, b, i, noise[0, b, i], noise[1, b, i], noise[2, b, i], noise[3, b, i], fp, q)
         s0 += q[0, i]
@@ -123,22 +115,22 @@ def _predict(b, prior, noise, fp, q):
     return s0 / f32(n), s1 / f32(n)
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _predict_counter(b, prior, k0, k1, fp, q):
-    """``_predict`` with the process noise of ``sim.fused._normals(i, k0, k1)`` (the counter-based
-    RNG, as ``sim.fused.materialise_noise`` materialises it) instead of a noise array."""
+    """``_predict`` with the process noise of ``kernels.rng.normals(i, k0, k1)`` (the counter-based
+    RNG, as ``kernels.step.materialise_noise`` materialises it) instead of a noise array."""
     n = q.shape[1]
-    s0 = _ZERO
-    s1 = _ZERO
+    s0 = ZERO
+    s1 = ZERO
     for i in range(n):
-        e0, e1, e2, e3 = _normals(i, k0, k1)
+        e0, e1, e2, e3 = normals(i, k0, k1)
         _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q)
         s0 += q[0, i]
         s1 += q[1, i]
     return s0 / f32(n), s1 / f32(n)
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
     """Centred positions ``cen [2, N]``; the log prior weights ``lp`` (weighted rows only)."""
     n = q.shape[1]
@@ -150,7 +142,7 @@ def _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
             lp[i] = fast_log(max(weights[b, i], _W_FLOOR))
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _cells(q, bins, scale, cell):
     """The ``belief.bin_index`` cell ``row * bins + col`` of every predicted particle (vectorised)."""
     last = np.int32(bins - 1)
@@ -161,7 +153,7 @@ def _cells(q, bins, scale, cell):
         cell[i] = r * np.int32(bins) + c
 
 
-@njit(**_STRICT)
+@njit(**STRICT)
 def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen_s, lp_s):
     """Counting sort of the particles by histogram cell: ``pos_s``, ``cen_s [2, N]`` and
     ``lp_s [N]`` are the positions, centred positions and log prior weights in cell order,
@@ -204,7 +196,7 @@ def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen
     return used
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw):
     """Pass (i)a: the branch's log-weights ``lw`` (the sensor's log-likelihood plus the log
     prior weight); returns their maximum."""
@@ -213,60 +205,60 @@ def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw):
     cz, sz = np.cos(absolute), np.sin(absolute)
     ch, shh = np.cos(h), np.sin(h)
     front_z = z > f32(0.5)
-    best = _FLOOR
+    best = LOG_WEIGHT_FLOOR
     for i in range(n):
-        v = _particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b)
+        v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b)
         if has_w:
             v = v + lp[i]
-        v = max(v, _FLOOR)
+        v = max(v, LOG_WEIGHT_FLOOR)
         lw[i] = v
-        best = _fmax(best, v)
+        best = fmax(best, v)
     return best
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _pass_weights(lw, best, cen, q, sn, se, d2, w):
     """Pass (i)b: ``w = exp(lw - max lw)`` (0 below ``e^-40``: under float32 resolution of
     the sums they join), with ``(sum w, sum w cen_n, sum w cen_e, sum w [inside d])``."""
     n = w.shape[0]
-    s = _ZERO
-    sm0 = _ZERO
-    sm1 = _ZERO
-    sin_ = _ZERO
+    s = ZERO
+    sm0 = ZERO
+    sm1 = ZERO
+    sin_ = ZERO
     for i in range(n):
         d = lw[i] - best
-        x = fast_exp(d) if d > _EXP_CUT else _ZERO
+        x = fast_exp(d) if d > EXP_CUT else ZERO
         w[i] = x
         s += x
         sm0 += x * cen[0, i]
         sm1 += x * cen[1, i]
         dn = q[0, i] - sn
         de = q[1, i] - se
-        sin_ += x if dn * dn + de * de < d2 else _ZERO
+        sin_ += x if dn * dn + de * de < d2 else ZERO
     return s, sm0, sm1, sin_
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _run_sums(w, start, used, hist):
     """Pass (ii)a: the branch's histogram, ``hist[c] = sum w[start[c]:start[c + 1]]``."""
     for c in range(used):
-        h = _ZERO
+        h = ZERO
         for i in range(start[c], start[c + 1]):
             h += w[i]
         hist[c] = h
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _plogp(hist, used, inv_s):
     """Pass (ii)b: ``sum p log max(p, tiny)`` of the normalised histogram (vectorised)."""
-    acc = _ZERO
+    acc = ZERO
     for c in range(used):
         p = hist[c] * inv_s
-        acc += p * fast_log(max(p, _TINY))
+        acc += p * fast_log(max(p, TINY))
     return acc
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def all_uniform(weights):
     """``bool((weights == weights[:, :1]).all())`` for ``[B, N]`` (the eager path's test)."""
     same = True
@@ -277,10 +269,10 @@ def all_uniform(weights):
     return same
 
 
-@njit(**_FAST)
+@njit(**FAST)
 def _pass_error(cen, w, m0, m1):
     """Pass (iii): ``sum w |cen - m|`` (unnormalised weights)."""
-    acc = _ZERO
+    acc = ZERO
     for i in range(w.shape[0]):
         dn = cen[0, i] - m0
         de = cen[1, i] - m1
@@ -288,10 +280,10 @@ def _pass_error(cen, w, m0, m1):
     return acc
 
 
-# Counter streams of the planner's own key (particle index i, stream s): 0-3 the process normals
-# of particle i (``sim.fused._normals``), 4 the ancestor of sample i, 5-6 its bearing noise
+# Counter streams of the planner's own key (particle index i, stream s; ``kernels.rng``): 0-3 the
+# process normals of particle i (``normals``), 4 the ancestor of sample i, 5-6 its bearing noise
 # (Box-Muller), 7 its front_back flip uniform.
-@njit(**_STRICT)
+@njit(**STRICT)
 def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
     """``rng="counter"``: the K ancestors ``anc[b]`` (uniform over the particles, or by
     ``weights[b]`` when ``has_w``: inverse CDF, float32 cumulative sums) and the K bearing noises
@@ -299,12 +291,12 @@ def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
     n = cdf.shape[0]
     k_n = anc.shape[1]
     if has_w:
-        acc = _ZERO
+        acc = ZERO
         for i in range(n):
             acc += weights[b, i]
             cdf[i] = acc
     for k in range(k_n):
-        u = _uniform(k, 4, k0, k1)
+        u = uniform(k, 4, k0, k1)
         if has_w:
             target = u * cdf[n - 1]
             lo, hi = 0, n - 1  # the first i with cdf[i] > target (never a zero-weight particle)
@@ -318,14 +310,14 @@ def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
         else:
             anc[b, k] = min(np.int64(u * f32(n)), n - 1)
         if sensor == SENSOR_BEARING:
-            r = np.sqrt(f32(-2.0) * fast_log(_uniform_open(k, 5, k0, k1)))
-            c, _ = fast_sincos_2pi(_uniform(k, 6, k0, k1))
+            r = np.sqrt(f32(-2.0) * fast_log(uniform_open(k, 5, k0, k1)))
+            c, _ = fast_sincos_2pi(uniform(k, 6, k0, k1))
             obs[b, k] = r * c
         else:
-            obs[b, k] = _uniform(k, 7, k0, k1)
+            obs[b, k] = uniform(k, 7, k0, k1)
 
 
-@njit(**_STRICT)
+@njit(**STRICT)
 def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
     """Materialise what ``rng="counter"`` draws with ``key``: ``noise [4, B, N]``, ``anc [B, K]``,
     ``obs [B, K]`` (``weights [B, N]``; ``cdf [N]`` scratch). Returns whether the weights were used
@@ -333,15 +325,15 @@ def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
     has_w = not all_uniform(weights)
     key = np.uint64(key)
     for b in range(noise.shape[1]):
-        k0, k1 = _env_key(key, b)
+        k0, k1 = env_key(key, b)
         for i in range(noise.shape[2]):
-            e0, e1, e2, e3 = _normals(i, k0, k1)
+            e0, e1, e2, e3 = normals(i, k0, k1)
             noise[0, b, i], noise[1, b, i], noise[2, b, i], noise[3, b, i] = e0, e1, e2, e3
         _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs)
     return has_w
 
 
-@njit(**_STRICT)
+@njit(**STRICT)
 def _greedy_kernel(
     prior, weights, has_w, seeker, noise, key_arr, counter, ancestors, obs_noise, velocities, fp, ip, lam,
     q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out, best_out,
@@ -353,8 +345,9 @@ def _greedy_kernel(
     ``noise [4, B, N]``, ``ancestors [B, K]`` int64, ``obs_noise [B, K]``, ``velocities [A, 2]``;
     with ``counter`` nothing is read from ``noise``, ``ancestors`` and ``obs_noise``: the kernel
     draws them (into ``ancestors``/``obs_noise``, and ``has_w`` is ``not all_uniform(weights)``)
-    with the counter-based RNG keyed by ``key_arr[0]`` (``sim.fused._env_key(key, b)``; as
-    ``counter_draws`` materialises them); ``fp``/``ip`` as ``FusedStep``'s; ``lam`` the lambdas.
+    with the counter-based RNG keyed by ``key_arr[0]`` (``kernels.rng.env_key(key, b)``; as
+    ``counter_draws`` materialises them); ``fp``/``ip`` from ``kernels.params.pack_params``; ``lam``
+    the lambdas.
     Scratch: ``q [4, N]``, ``cen [2, N]``,
     ``lp [N]``, ``w [2, N]``, ``srt [5, N]`` (the sorted particles), ``islot [3, N + 1]`` int32,
     ``hist [N]``, ``cellslot [bins^2]`` int32 (-1), ``targets [K, 2]``, ``seek_in``/``seek_out
@@ -363,8 +356,9 @@ def _greedy_kernel(
     n_env = prior.shape[1]
     a_n = velocities.shape[0]
     k_n = ancestors.shape[1]
-    bins, sensor = ip[0], ip[3]
-    size, c_a, c_b, bscale, d2, inv_log_m = fp[1], fp[4], fp[5], fp[8], fp[12], fp[13]
+    bins, sensor = ip[IP.BINS], ip[IP.SENSOR]
+    size, c_a, c_b = fp[FP.DOMAIN_SIZE_M], fp[FP.LOGLIK_A], fp[FP.LOGLIK_B]
+    bscale, d2, inv_log_m = fp[FP.BIN_SCALE], fp[FP.SAFE_DISTANCE_SQ], fp[FP.INV_LOG_CELLS]
     inv_diag = 1.0 / (size * math.sqrt(2.0))
     l1, l2, l3 = lam[0], lam[1], lam[2]
     cell, occupied, start = islot[0], islot[1], islot[2]
@@ -374,7 +368,7 @@ def _greedy_kernel(
         has_w = not all_uniform(weights)
     for b in range(n_env):
         if counter:
-            k0, k1 = _env_key(key, b)
+            k0, k1 = env_key(key, b)
             m0, m1 = _predict_counter(b, prior, k0, k1, fp, q)
             _counter_draws_env(b, k0, k1, weights, has_w, sensor, hist, ancestors, obs_noise)
         else:
@@ -387,12 +381,12 @@ def _greedy_kernel(
         used = _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen_s, lp_s)
         for a in range(a_n):
             seek_in[a, 0], seek_in[a, 1], seek_in[a, 2] = seeker[b, 0], seeker[b, 1], seeker[b, 2]
-            _world_step(a, seek_in, tgt_in, velocities, fp, seek_out, tgt_out)
+            world_step(a, seek_in, tgt_in, velocities, fp, seek_out, tgt_out)
         for a in range(a_n):
             sn, se, h = seek_out[a, 0], seek_out[a, 1], seek_out[a, 2]
             total = 0.0
             for k in range(k_n):
-                z = _measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
+                z = measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
                 best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1])
                 s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
@@ -411,15 +405,6 @@ def _greedy_kernel(
         best_out[b] = top
 
 
-def unsupported(params, sensor, device) -> str | None:
-    """Why the fused planner cannot run here (``None`` if it can): the fused step's limits."""
-    return unsupported_reason(params, sensor, device)
-
-
-RNGS = ("torch", "counter")
-_KEY_BLOCK = 64  # rng="counter": keys drawn from the generator 64 at a time
-
-
 class FusedPlanner:
     """The kernel's torch glue for one ``GreedyPolicy`` (its params, sensor, velocities, lambdas).
 
@@ -433,7 +418,7 @@ class FusedPlanner:
     ``torch.Generator`` exactly as the eager planner does (the same decisions one for one);
     ``rng="counter"`` draws one 63-bit key per decision instead (``torch.randn`` of the ``4 x B x N``
     process normals alone is some 60 us at N = 2000) and the kernel draws the process noise, the
-    ancestors and the bearing noise with ``sim.fused``'s counter-based RNG; ``counter_draws(key,
+    ancestors and the bearing noise with the counter-based RNG of ``kernels.rng``; ``counter_draws(key,
     weights, K)`` materialises them, so the eager planner fed them gives the same rewards (tested).
     The keys are drawn from the generator in blocks of 64 (``random_`` of int64, in order; one
     torch call costs several microseconds here); ``reset_keys()`` (which
@@ -441,21 +426,19 @@ class FusedPlanner:
     decisions. ``last_key`` is the key of the last decision.
     """
 
-    def __init__(self, params, sensor, velocities: torch.Tensor, lambdas, rng: str = "torch"):
-        reason = unsupported(params, sensor, "cpu")
-        if reason is not None:
-            raise ValueError(reason)
+    def __init__(
+        self, params: SimParams, sensor: Sensor, velocities: torch.Tensor, lambdas, rng: str = "torch"
+    ):
+        # The fused step's parameter vectors, so the world and sensor helpers are shared.
+        self.fp, self.ip = pack_params(params, sensor)  # ValueError where the kernel cannot run
         if rng not in RNGS:
             raise ValueError(f"fused planner rng must be one of {list(RNGS)}, got {rng!r}")
         self.rng = rng
-        # The parameter vectors of the fused step (same layout, so its helpers can be reused).
-        step = FusedStep(params, sensor)
-        self.fp, self.ip = step.fp, step.ip
-        self.code = _sensor_code(sensor)
+        self.code = sensor_code(sensor)
         self.params = params
         self.sensor = sensor
         self.bins = params.bins
-        self.velocities = _as_numpy(velocities)
+        self.velocities = as_numpy(velocities)
         self.lam = np.asarray(lambdas, dtype=np.float32)
         a = self.velocities.shape[0]
         self._seek = np.empty((2, a, 3), dtype=np.float32)
@@ -501,7 +484,7 @@ class FusedPlanner:
 
     def uniform(self, weights: torch.Tensor) -> bool:
         """Whether every row of ``weights [B, N]`` is constant (the eager test, without torch ops)."""
-        return bool(all_uniform(_as_numpy(weights)))
+        return bool(all_uniform(as_numpy(weights)))
 
     def counter_draws(self, key: int, weights: torch.Tensor, samples: int):
         """What ``rng="counter"`` draws with ``key`` for ``weights [B, N]``, in the form of the
@@ -512,7 +495,7 @@ class FusedPlanner:
         anc = torch.empty(batch, samples, dtype=torch.int64)
         obs = torch.empty(batch, samples)
         cdf = np.empty(n, dtype=np.float32)
-        w = _as_numpy(weights)
+        w = as_numpy(weights)
         has_w = counter_draws(np.int64(key), w, self.code, noise.numpy(), anc.numpy(), obs.numpy(), cdf)
         return (weights if has_w else None), noise, anc, obs.view(batch, 1, samples)
 
@@ -523,7 +506,7 @@ class FusedPlanner:
         (one torch call, ``.numpy()``, instead of ``permute``/``detach``/``numpy``: each torch call
         costs several microseconds here, more inside a rollout where the env step has just run)."""
         if t.dtype != torch.float32 or t.requires_grad:
-            return _as_numpy(t.permute(2, 0, 1) if permute else t), False
+            return as_numpy(t.permute(2, 0, 1) if permute else t), False
         a = t.numpy()
         if permute:
             a = a.transpose(2, 0, 1)
@@ -542,7 +525,7 @@ class FusedPlanner:
 
     def _np_obj(self, t: torch.Tensor, permute: bool) -> np.ndarray:
         """``_view(t, permute)``, cached by the tensor object (checked by a weak reference, as
-        ``sim.fused.FusedStep`` does): planning again on the same TensorDict costs no torch call.
+        ``kernels.step.FusedStep`` does): planning again on the same TensorDict costs no torch call.
         Only views (no copies) are cached, so in-place changes are seen."""
         entry = self._objs.get(id(t))
         if entry is not None and entry[0]() is t:
@@ -621,9 +604,9 @@ class FusedPlanner:
         if anc.dtype != np.int64 or not anc.flags.c_contiguous:
             anc = np.ascontiguousarray(anc, dtype=np.int64)
         _greedy_kernel(
-            _as_numpy(prior), self._dummy_w if weights is None else _as_numpy(weights), weights is not None,
-            _as_numpy(seeker), _as_numpy(process_noise), self._key_np, False, anc,
-            _as_numpy(obs_noise.reshape(batch, -1)),
+            as_numpy(prior), self._dummy_w if weights is None else as_numpy(weights), weights is not None,
+            as_numpy(seeker), as_numpy(process_noise), self._key_np, False, anc,
+            as_numpy(obs_noise.reshape(batch, -1)),
             self.velocities, self.fp, self.ip, self.lam,
             self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
             self._targets(ancestors.shape[1]),

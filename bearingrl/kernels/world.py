@@ -1,0 +1,87 @@
+"""The scalar world of the fused kernels: one env's seeker and target step, its measurement,
+and the sensor's log-likelihood of one particle.
+
+Shared by the simulator step (``kernels.step``) and the planner (``kernels.planner``, which
+moves one seeker per action with ``world_step``), so both follow the env's world exactly.
+``world_step`` and ``measure`` use strict IEEE arithmetic and libm (they run once per env, not
+per particle), so their comparisons match the eager ``sim.world`` and ``sim.sensors``;
+``fold`` and ``particle_loglik`` run inside the particle loops (inlined, fast-math).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from bearingrl.kernels.fastmath import INLINE, ONE, PI, STRICT, TWO_PI, ZERO, fast_abs_atan2
+from bearingrl.kernels.params import FP, SENSOR_BEARING
+
+
+@njit(**STRICT)
+def _remainder(x, m):
+    """``torch.remainder`` for float32 (floored modulo)."""
+    return x - np.floor(x / m) * m
+
+
+@njit(**STRICT)
+def world_step(b, seeker, target, vel, fp, seeker_out, target_out):
+    """Seeker and target of env ``b`` (``sim.world.seeker_step`` and ``sim.world.target_step``)."""
+    dt, size, max_turn = fp[FP.DT_S], fp[FP.DOMAIN_SIZE_M], fp[FP.MAX_TURN_RAD]
+    vn, ve = vel[b, 0], vel[b, 1]
+    moving = max(abs(vn), abs(ve)) > ZERO
+    desired = np.arctan2(ve, vn)
+    heading = seeker[b, 2]
+    if max_turn < ZERO:  # unlimited turning
+        new_heading = desired if moving else heading
+        pn = seeker[b, 0] + dt * vn
+        pe = seeker[b, 1] + dt * ve
+    else:
+        turn = _remainder(desired - heading + PI, TWO_PI) - PI
+        if turn <= -PI:
+            turn += TWO_PI
+        turn = min(max(turn, -max_turn), max_turn)
+        new_heading = heading + turn if moving else heading
+        speed = np.sqrt(vn * vn + ve * ve)
+        pn = seeker[b, 0] + dt * (np.cos(new_heading) * speed)
+        pe = seeker[b, 1] + dt * (np.sin(new_heading) * speed)
+    seeker_out[b, 0] = min(max(pn, ZERO), size)
+    seeker_out[b, 1] = min(max(pe, ZERO), size)
+    seeker_out[b, 2] = _remainder(new_heading, TWO_PI)
+    for c in range(2):
+        v = target[b, 2 + c]
+        x = target[b, c] + dt * v
+        outside = (x < ZERO) | (x > size)
+        target_out[b, c] = min(max(size - abs(abs(x) - size), ZERO), size) if outside else x
+        target_out[b, 2 + c] = -v if outside else v
+
+
+@njit(**STRICT)
+def measure(sensor, sn, se, h, tn, te, noise, fp):
+    """``sensor.measure`` for one env (``noise`` is standard normal or uniform)."""
+    if sensor == SENSOR_BEARING:
+        beta = np.arctan2(te - se, tn - sn)
+        z = _remainder(beta - h + fp[FP.MEASURE_NOISE] * noise, TWO_PI)
+        return z - TWO_PI if z >= TWO_PI else z
+    front = (tn - sn) * np.cos(h) + (te - se) * np.sin(h) > ZERO
+    flip = noise >= fp[FP.MEASURE_NOISE]
+    return ONE if front != flip else ZERO
+
+
+@njit(**INLINE)
+def fold(x, size):
+    """Fold a coordinate that left [0, size] back inside (``sim.world.reflect_in_domain``)."""
+    return min(max(size - abs(abs(x) - size), ZERO), size)
+
+
+@njit(**INLINE)
+def particle_loglik(sensor, dn, de, cz, sz, ch, shh, front_z, c_a, c_b):
+    """The sensor's log-likelihood of one particle at offset ``(dn, de)`` from the seeker (the
+    one copy used by the simulator and the planner kernels). Bearing: ``-c_a delta^2`` with
+    ``delta`` the angle between the particle's direction and the measured absolute bearing
+    ``(cz, sz)``; front_back: ``c_a`` (log p) if the particle's side ``(ch, shh)`` agrees with
+    ``front_z``, else ``c_b`` (log (1 - p))."""
+    if sensor == SENSOR_BEARING:
+        delta = fast_abs_atan2(de * cz - dn * sz, dn * cz + de * sz)
+        return delta * delta * (-c_a)
+    agree = (dn * ch + de * shh > ZERO) == front_z
+    return c_a if agree else c_b
