@@ -235,13 +235,27 @@ def test_fused_falls_back_to_compiled_with_a_warning_where_it_cannot_run(monkeyp
         pass
 
     params = make_simulator(EnvConfig(n_particles=64)).params
-    with pytest.warns(RuntimeWarning, match="falls back to 'compiled'.*front_back"):
+    with pytest.warns(RuntimeWarning, match=r"^Simulator\(backend='fused'\) falls back to 'compiled': .*front_back"):
         assert Simulator(params, OtherSensor(0.1), backend="fused")._fused_step(torch.device("cpu")) is None
     with pytest.warns(RuntimeWarning, match="CPU-only"):
         assert make_simulator(EnvConfig(n_particles=64, backend="fused"))._fused_step(torch.device("cuda")) is None
     _hide_numba(monkeypatch)
     with pytest.warns(RuntimeWarning, match="numba is not importable"):
         assert make_simulator(EnvConfig(n_particles=64, backend="fused"))._fused_step(torch.device("cpu")) is None
+
+
+def test_step_runs_on_the_configured_backend():
+    """``Simulator.step`` on the fused backend is the fused step: the state and measurements of
+    ``step_and_summarise`` from the same generator state, not the eager reference's."""
+    cfg = dict(n_particles=200, ess_fraction=0.5)
+    fused_sim, eager_sim = make_simulator(EnvConfig(backend="fused", **cfg)), make_simulator(EnvConfig(**cfg))
+    state = fused_sim.initial_state(VELOCITY.shape[0], torch.Generator().manual_seed(0), "cpu")
+    stepped, z = fused_sim.step(state, VELOCITY, torch.Generator().manual_seed(1))
+    summarised, z_summarised, _ = fused_sim.step_and_summarise(state, VELOCITY, torch.Generator().manual_seed(1))
+    for got, want in ((stepped.particles, summarised.particles), (stepped.logw, summarised.logw), (z, z_summarised)):
+        assert torch.equal(got, want)
+    eager_state, _ = eager_sim.step(state, VELOCITY, torch.Generator().manual_seed(1))
+    assert not torch.equal(stepped.particles, eager_state.particles)  # other random numbers
 
 
 def test_default_backend_never_imports_numba():

@@ -23,6 +23,7 @@ from torchrl.collectors import Collector
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv
 from bearingrl.policies import GreedyPolicy, make_planner
+from bearingrl.sim import FUSED_FALLBACK
 
 pytest.importorskip("numba")
 
@@ -143,18 +144,25 @@ def test_fused_policy_in_the_evaluator_and_a_continuous_env():
     env.step(td)
 
 
-def test_backend_option_checks_and_compile_maps_to_compiled():
+def test_backend_is_the_one_switch_and_is_checked():
     assert GreedyPolicy(SMALL).backend == "eager"
-    compiled = GreedyPolicy(SMALL, compile=True)  # torch.compile is lazy: nothing compiles here
-    assert compiled.backend == "compiled" and compiled.compiled and "compiled" in repr(compiled)
+    compiled = GreedyPolicy(SMALL, backend="compiled")  # torch.compile is lazy: nothing compiles here
+    assert compiled.backend == "compiled" and "compiled" in repr(compiled)
     assert "fused" in repr(GreedyPolicy(SMALL, backend="fused"))
     with pytest.raises(ValueError, match="backend"):
         GreedyPolicy(SMALL, backend="numba")
-    with pytest.raises(ValueError, match="fused"):
-        GreedyPolicy(SMALL, backend="fused", compile=True)
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['compile'\].*'backend'"):
+        make_planner("greedy", SMALL, compile=True)  # no second flag for backend="compiled"
+    with pytest.raises(ValueError, match="fused_rng"):
+        GreedyPolicy(SMALL, fused_rng="counter")  # the counter RNG is the fused kernel's
 
 
-def test_fused_falls_back_to_eager_with_one_warning_without_numba(monkeypatch):
+def test_fused_falls_back_like_the_simulator_with_one_warning_without_numba(monkeypatch):
+    """Without numba the planner runs ``FUSED_FALLBACK`` (``"compiled"``), as ``Simulator`` does.
+    ``torch.compile`` is replaced by a recorder here (a real compile takes 10-30 s; the compiled
+    planner's numbers are tested in ``tests/test_policies.py``)."""
+    compiled = []
+    monkeypatch.setattr(torch, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
     for name in [m for m in sys.modules if m.startswith("bearingrl.kernels.")]:
         monkeypatch.delitem(sys.modules, name)  # imported afresh, as on an install without numba
     monkeypatch.setitem(sys.modules, "numba", None)
@@ -165,8 +173,12 @@ def test_fused_falls_back_to_eager_with_one_warning_without_numba(monkeypatch):
         rewards = policy.expected_rewards(*args)
         policy.expected_rewards(*args)
     falls_back = [w for w in caught if issubclass(w.category, RuntimeWarning) and "falls back" in str(w.message)]
-    assert len(falls_back) == 1 and "numba is not importable" in str(falls_back[0].message)
-    assert policy._fused is None and "fused->eager" in repr(policy)
+    assert len(falls_back) == 1
+    assert str(falls_back[0].message).startswith(
+        f"GreedyPolicy(backend='fused') falls back to {FUSED_FALLBACK!r}: numba is not importable"
+    )
+    assert FUSED_FALLBACK == "compiled" and compiled == [policy._expected_rewards]
+    assert policy._fused is None and "fused->compiled" in repr(policy)
     assert torch.equal(rewards, GreedyPolicy(SMALL, samples=2, seed=0).expected_rewards(*args))
 
 

@@ -12,8 +12,8 @@ from torchrl.collectors import Collector
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv, discrete_directions
 from bearingrl.policies import GreedyPolicy, RandomPolicy, make_planner
-from bearingrl.policies.greedy import entropy_norm
 from bearingrl.sim import belief as belief_fns
+from bearingrl.sim.belief import entropy_norm
 
 SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=8)
 
@@ -218,5 +218,5 @@ def test_compiled_greedy_gives_the_eager_numbers():
     td = env.reset()
     args = (td["state", "particles"], td["state", "weights"], td["state", "seeker"])
     eager = GreedyPolicy(SMALL, samples=2, seed=3).expected_rewards(*args)
-    compiled = GreedyPolicy(SMALL, samples=2, seed=3, compile=True).expected_rewards(*args)
+    compiled = GreedyPolicy(SMALL, samples=2, seed=3, backend="compiled").expected_rewards(*args)
     assert torch.allclose(eager, compiled, atol=1e-5)

@@ -16,8 +16,7 @@ from pathlib import Path
 import torch
 
 from bearingrl.bench.timing import timed
-
-ALL_BACKENDS = ("eager", "compiled", "fused")
+from bearingrl.sim import BACKENDS
 
 
 def _machine() -> str:
@@ -60,7 +59,7 @@ def _contenders(b: int, n: int, backend: str, device: str):
     return first_call_s, bare, wrapped
 
 
-def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=ALL_BACKENDS) -> list[dict]:
+def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS) -> list[dict]:
     """Rows of ``{B, N, backend, first_call_s, step_ms, env_step_ms, env_steps_s, mpu_s, wrapper_overhead}``."""
     rows = []
     for n in particles:
@@ -148,7 +147,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--particles", default="2000,5000", help="comma-separated particle counts (default: %(default)s)"
     )
     parser.add_argument(
-        "--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends (default: %(default)s)"
+        "--backends", default=",".join(BACKENDS), help="comma-separated backends (default: %(default)s)"
     )
     parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
     parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
@@ -158,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(getattr(args, "threads", 1) or 1)
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
-    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(ALL_BACKENDS)).split(","))
+    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends)
     text = f"Machine: {_machine()}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)

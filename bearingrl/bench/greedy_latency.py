@@ -6,7 +6,7 @@ the prior). Next to it, in the same process and round-robin with it, one env ste
 ``N`` and ``B`` is timed: on a shared machine absolute times move with the load, the ratio
 "decision / env step" much less. A cell is the median over repetitions of the mean call time
 of a repetition (each at least ``min_time`` seconds), after warm-up calls. ``--compile`` adds
-the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed);
+the ``GreedyPolicy(backend="compiled")`` time of every cell (compiled during warm-up, not timed);
 ``--fused`` the ``GreedyPolicy(backend="fused")`` time (the numba kernel, compiled or loaded
 from numba's disk cache during warm-up) and its speed-up over the eager decision, and the
 ``GreedyPolicy(backend="fused", fused_rng="counter")`` time (the kernel draws its own random
@@ -49,7 +49,7 @@ def make_cell(
     for _ in range(5):
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
     policy = GreedyPolicy(cfg, samples=samples, seed=seed)
-    compiled = GreedyPolicy(cfg, samples=samples, seed=seed, compile=True) if compile else None
+    compiled = GreedyPolicy(cfg, samples=samples, seed=seed, backend="compiled") if compile else None
     fast = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused") if fused else None
     counter = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter") if fused else None
     actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
@@ -202,7 +202,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
     parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default: {FULL['min_time']})")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
-    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True)")
+    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(backend='compiled')")
     parser.add_argument(
         "--fused",
         action="store_true",

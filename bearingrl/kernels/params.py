@@ -70,10 +70,9 @@ def sensor_code(sensor: Sensor) -> int | None:
     return None
 
 
-def unsupported_reason(params: SimParams, sensor: Sensor, device) -> str | None:
-    """Why the fused kernels cannot run this configuration (``None`` if they can)."""
-    if torch.device(device).type != "cpu":
-        return f"the fused kernels are CPU-only (numba), got device {torch.device(device)}"
+def unsupported_reason(params: SimParams, sensor: Sensor) -> str | None:
+    """Why the fused kernels cannot run this configuration (``None`` if they can). They run on
+    the CPU only: ``simulator.fused_unavailable`` checks the device too."""
     if sensor_code(sensor) is None:
         return f"the fused kernel knows the bearing and front_back sensors, got {type(sensor).__name__}"
     if params.filter.n_particles >= MAX_PARTICLES:
@@ -83,7 +82,7 @@ def unsupported_reason(params: SimParams, sensor: Sensor, device) -> str | None:
 
 def pack_params(params: SimParams, sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
     """``(fp [len(FP)] float32, ip [len(IP)] int64)`` for ``params`` and a supported ``sensor``."""
-    reason = unsupported_reason(params, sensor, "cpu")
+    reason = unsupported_reason(params, sensor)
     if reason is not None:
         raise ValueError(reason)
     filt, code = params.filter, sensor_code(sensor)

@@ -27,8 +27,8 @@ How one decision is made, from the current particles and weights (``("state", ..
    as the env does, would only add noise to them.
 5. **Score** each branch:
 
-   - ``H_n``: of the weighted ``bins x bins`` histogram (binned by ``sim.belief.bin_index``;
-     the formula of ``sim.belief.entropy_norm``, evaluated faster, tested equal);
+   - ``H_n``: ``sim.belief.entropy_norm`` of the weighted ``bins x bins`` histogram (binned by
+     ``sim.belief.bin_index``);
    - ``C``: one minus the posterior mass within ``d`` of the moved seeker;
    - ``E_n``, the tracking term. In the env it is **privileged** (it uses the true target);
      the planner does not know the target, so it uses the *posterior expected* tracking term
@@ -45,7 +45,6 @@ The lambdas default to the env config's (eq. 10 as the env computes it).
 from __future__ import annotations
 
 import math
-import warnings
 
 import torch
 from tensordict import TensorDictBase
@@ -53,23 +52,13 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.sim import BACKENDS, FUSED_FALLBACK, fused_unavailable, make_simulator, warn_fused_fallback
 from bearingrl.sim import belief as belief_fns
-from bearingrl.sim import make_simulator
 from bearingrl.sim.filter import predict
 from bearingrl.sim.sensors import make_sensor
 from bearingrl.sim.world import seeker_step
 
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
-BACKENDS = ("eager", "compiled", "fused")
-
-
-def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
-    """``sim.belief.entropy_norm`` (``H_n = 1 - H / log M`` per row of ``[R, m, m]``), computed
-    as ``p log max(p, tiny)`` instead of ``xlogy``: the same numbers to float rounding (tested),
-    and 2-3x faster on the 25 x K branch histograms, where it is the largest single cost."""
-    p = hist.flatten(1)
-    neg_h = p.clamp_min(1e-30).log_().mul_(p).sum(-1)
-    return neg_h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
 
 
 class GreedyPolicy(TensorDictModuleBase):
@@ -82,15 +71,16 @@ class GreedyPolicy(TensorDictModuleBase):
         lambdas: ``(l1, l2, l3)``; default: the config's.
         max_branch_elements: at most this many ``env x action x sample x particle`` elements are
             held at once; larger batches are planned in chunks of envs (bounds memory).
-        compile: run the deterministic part of a decision through ``torch.compile`` (random
-            numbers are drawn outside it). Same numbers to float rounding, 2-4x faster on CPU,
-            but the first decision for every new chunk shape compiles (10-30 s).
-            ``compile=True`` is ``backend="compiled"``.
-        backend: ``"eager"`` (the default and the reference), ``"compiled"`` (as ``compile``)
-            or ``"fused"``: one numba kernel per decision (``bearingrl.kernels.planner``;
-            CPU, bearing and front_back sensors), fed the same random numbers as the eager
-            path, so the same expected rewards to float rounding. Without numba (or on a
-            device it does not support) it warns once and runs eager.
+        backend: one of ``bearingrl.sim.BACKENDS``: ``"eager"`` (the default and the
+            reference); ``"compiled"``: the deterministic part of a decision through
+            ``torch.compile`` (random numbers are drawn outside it), the same numbers to float
+            rounding, 2-4x faster on CPU, but the first decision for every new chunk shape
+            compiles (10-30 s); or ``"fused"``: one numba kernel per decision
+            (``bearingrl.kernels.planner``; CPU, bearing and front_back sensors), fed the same
+            random numbers as the eager path, so the same expected rewards to float rounding.
+            Where it cannot run (numba missing, a device other than the CPU, another sensor) it
+            warns once and runs ``bearingrl.sim.FUSED_FALLBACK`` (``"compiled"``), as the
+            simulator does.
         fused_rng: with ``backend="fused"``: ``"torch"`` (the default: the eager planner's
             random numbers, the same decisions one for one) or ``"counter"`` (the process noise
             drawn inside the kernel by the counter-based RNG of ``bearingrl.kernels.rng``, from one
@@ -110,7 +100,6 @@ class GreedyPolicy(TensorDictModuleBase):
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
         max_branch_elements: int = 1 << 20,
-        compile: bool = False,
         device: torch.device | str = "cpu",
         backend: str = "eager",
         fused_rng: str = "torch",
@@ -144,38 +133,29 @@ class GreedyPolicy(TensorDictModuleBase):
         self.max_branch_elements = int(max_branch_elements)
         if backend not in BACKENDS:
             raise ValueError(f"GreedyPolicy.backend must be one of {list(BACKENDS)}, got {backend!r}")
-        if compile and backend == "fused":
-            raise ValueError("GreedyPolicy: compile=True is backend='compiled'; it cannot be combined with 'fused'")
         if fused_rng not in ("torch", "counter") or (fused_rng != "torch" and backend != "fused"):
             raise ValueError(
                 f"GreedyPolicy.fused_rng must be 'torch' or 'counter' (with backend='fused'), got {fused_rng!r}"
             )
         self.fused_rng = fused_rng
-        self.backend = "compiled" if compile else backend
-        self.compiled = self.backend == "compiled"
+        self.backend = backend
+        self._fused = self._make_fused() if backend == "fused" else None
+        runs = FUSED_FALLBACK if backend == "fused" and self._fused is None else backend
         self._plan_chunk = (
-            torch.compile(self._expected_rewards, dynamic=False) if self.compiled else self._expected_rewards
+            torch.compile(self._expected_rewards, dynamic=False) if runs == "compiled" else self._expected_rewards
         )
-        self._fused = self._make_fused() if self.backend == "fused" else None
         self.generator = torch.Generator(device=self.device)
         self.set_seed(seed)
 
     def _make_fused(self):
         """The fused planner, or ``None`` after a one-time warning where it cannot run."""
-        reason = None
-        try:
-            import bearingrl.kernels.params as kernel_params
-            import bearingrl.kernels.planner as kernel_planner
-        except ImportError as err:
-            reason = f"numba is not importable ({err})"
-        else:
-            reason = kernel_params.unsupported_reason(self.params, self.sensor, self.device)
-            if reason is None:
-                return kernel_planner.FusedPlanner(
-                    self.params, self.sensor, self.velocities, self.lambdas, rng=self.fused_rng
-                )
-        warnings.warn(f"GreedyPolicy(backend='fused') falls back to 'eager': {reason}", RuntimeWarning, stacklevel=3)
-        return None
+        reason = fused_unavailable(self.params, self.sensor, self.device)
+        if reason is not None:
+            warn_fused_fallback("GreedyPolicy", reason, stacklevel=3)
+            return None
+        import bearingrl.kernels.planner as kernel_planner
+
+        return kernel_planner.FusedPlanner(self.params, self.sensor, self.velocities, self.lambdas, rng=self.fused_rng)
 
     @property
     def n_actions(self) -> int:
@@ -249,7 +229,7 @@ class GreedyPolicy(TensorDictModuleBase):
         post = belief_fns.normalised_weights(loglik).view(batch, a * k, n)
 
         # 5. Branch statistics, each [B, A, K].
-        entropy = entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
+        entropy = belief_fns.entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
         tracking = 1.0 - self._expected_error(predicted, post).view(batch, a, k) / (size * math.sqrt(2.0))
         near_mass = self._near_mass(predicted, seekers, post.view(batch * a, k, n)).view(batch, a, k)
 
@@ -326,5 +306,5 @@ class GreedyPolicy(TensorDictModuleBase):
     def __repr__(self) -> str:
         backend = "" if self.backend == "eager" else f", {self.backend}"
         if self.backend == "fused" and self._fused is None:
-            backend = ", fused->eager"
+            backend = f", fused->{FUSED_FALLBACK}"
         return f"GreedyPolicy(samples={self.samples}, lambdas={self.lambdas}, n_actions={self.n_actions}{backend})"

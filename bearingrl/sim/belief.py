@@ -81,10 +81,13 @@ def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
     """``H_n = 1 - H(b) / log M`` per row ``[B]`` for a normalised ``[B, m, m]`` histogram.
 
     0 for a uniform histogram, 1 for all mass in one bin; clamped to [0, 1] against rounding.
+    The simulator's summaries and the greedy planner's branch histograms both use it. ``-H`` is
+    ``sum p log max(p, 1e-30)`` (empty cells add 0, as in ``0 log 0 = 0``): 2-3x faster than
+    ``xlogy`` on the planner's 25 x K branch histograms, where it is the largest single cost.
     """
     p = hist.flatten(1)
-    h = torch.special.xlogy(p, p).sum(-1)  # = -H
-    return h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
+    neg_h = p.clamp_min(1e-30).log_().mul_(p).sum(-1)
+    return neg_h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
 
 
 def collision_fraction(

@@ -92,7 +92,30 @@ def _step_summarise_table(
     return new_state, z, summary
 
 
+# The backends of the simulator and of the greedy planner (``GreedyPolicy(backend=...)``).
 BACKENDS = ("eager", "compiled", "fused")
+# What ``backend="fused"`` runs where the numba kernels cannot (both the simulator and the planner).
+FUSED_FALLBACK = "compiled"
+
+
+def fused_unavailable(params: SimParams, sensor: Sensor, device) -> str | None:
+    """Why the fused kernels cannot run ``params`` and ``sensor`` on ``device`` (``None`` where
+    they can): a device other than the CPU, numba not importable, a sensor the kernels do not
+    know, too many particles. numba is imported here, and only where the device is the CPU."""
+    if torch.device(device).type != "cpu":
+        return f"the fused kernels are CPU-only (numba), got device {torch.device(device)}"
+    try:
+        import bearingrl.kernels.params as kernel_params
+    except ImportError as err:
+        return f"numba is not importable ({err})"
+    return kernel_params.unsupported_reason(params, sensor)
+
+
+def warn_fused_fallback(owner: str, reason: str, stacklevel: int = 1) -> None:
+    """The one warning of a ``backend="fused"`` that runs ``FUSED_FALLBACK`` instead
+    (``RuntimeWarning``; ``stacklevel`` counts from the caller)."""
+    message = f"{owner}(backend='fused') falls back to {FUSED_FALLBACK!r}: {reason}"
+    warnings.warn(message, RuntimeWarning, stacklevel=stacklevel + 1)
 
 
 class Simulator:
@@ -106,7 +129,8 @@ class Simulator:
     ``backend="fused"`` runs one numba kernel per step (``bearingrl.kernels.step``; CPU only,
     random numbers from a counter-based generator keyed by one draw from ``generator``).
     Where it cannot run (numba missing, a CUDA device, a sensor it does not know) it warns
-    once and falls back to ``"compiled"``.
+    once and runs ``FUSED_FALLBACK`` (``"compiled"``) instead, as ``GreedyPolicy`` does.
+    ``step`` and ``step_and_summarise`` both run on the configured backend.
     """
 
     def __init__(self, params: SimParams, sensor: Sensor, backend: str = "eager"):
@@ -116,7 +140,8 @@ class Simulator:
         self.sensor = sensor
         self.backend = backend
         self._compiled = None
-        self._fused = None  # FusedStep, or the reason it cannot run (str)
+        self._fused = None  # FusedStep, or the reason it cannot run on the CPU (str)
+        self._fused_warned = False
 
     def draw_noise(self, batch: int, generator: torch.Generator | None, device) -> StepNoise:
         obs = self.sensor.draw_noise((batch,), generator, device)
@@ -140,10 +165,15 @@ class Simulator:
     def step(
         self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
     ) -> tuple[SimState, torch.Tensor]:
-        """One step of every env on the eager reference path, whatever the backend; returns the
-        new state and the measurements ``z [B]``. The env uses ``step_and_summarise``."""
-        noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
-        return sim_step(state, velocity_ne, noise, self.params, self.sensor)
+        """One step of every env on the configured backend: the new state and the measurements
+        ``z [B]``. ``eager`` runs ``sim_step`` alone; ``compiled`` and ``fused`` compute the
+        summary in the same graph or kernel, so they run ``step_and_summarise`` and drop it (the
+        same state and draws as ``step_and_summarise`` from the same generator state)."""
+        if self.backend == "eager":
+            noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
+            return sim_step(state, velocity_ne, noise, self.params, self.sensor)
+        new_state, z, _ = self.step_and_summarise(state, velocity_ne, generator)
+        return new_state, z
 
     def step_and_summarise(
         self, state: SimState, velocity_ne: torch.Tensor, generator: torch.Generator | None
@@ -154,7 +184,8 @@ class Simulator:
             if fused is not None:
                 return fused(state, velocity_ne, generator)
         noise = self.draw_noise(state.seeker.shape[0], generator, state.seeker.device)
-        if self.backend == "eager":
+        runs = FUSED_FALLBACK if self.backend == "fused" else self.backend
+        if runs == "eager":
             return step_and_summarise(state, velocity_ne, noise, self.params, self.sensor)
         if self._compiled is None:
             self._compiled = torch.compile(
@@ -166,22 +197,22 @@ class Simulator:
 
     def _fused_step(self, device):
         """The fused kernel, or ``None`` (warning once) where it cannot run on ``device``."""
-        if self._fused is None:
-            try:
-                import bearingrl.kernels.params as kernel_params
-                import bearingrl.kernels.step as kernel_step
-            except ImportError as err:
-                self._fused = f"numba is not importable ({err})"
-            else:
-                reason = kernel_params.unsupported_reason(self.params, self.sensor, "cpu")
-                self._fused = reason if reason is not None else kernel_step.FusedStep(self.params, self.sensor)
-        reason = self._fused if isinstance(self._fused, str) else None
-        if reason is None and torch.device(device).type != "cpu":
-            reason = f"the fused kernels are CPU-only (numba), got device {device}"
+        if torch.device(device).type != "cpu":
+            reason = fused_unavailable(self.params, self.sensor, device)
+        else:
+            if self._fused is None:
+                reason = fused_unavailable(self.params, self.sensor, "cpu")
+                if reason is None:
+                    import bearingrl.kernels.step as kernel_step
+
+                    self._fused = kernel_step.FusedStep(self.params, self.sensor)
+                else:
+                    self._fused = reason
+            reason = self._fused if isinstance(self._fused, str) else None
         if reason is None:
             return self._fused
-        if not getattr(self, "_fused_warned", False):
-            warnings.warn(f"backend='fused' falls back to 'compiled': {reason}", RuntimeWarning, stacklevel=3)
+        if not self._fused_warned:
+            warn_fused_fallback("Simulator", reason, stacklevel=3)
             self._fused_warned = True
         return None
 
