@@ -228,3 +228,20 @@ def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
     assert result.env_config.horizon == SMALL.horizon
     assert result.records.tracking_error_m.shape == (2, SMALL.horizon)
     assert algo in result.description
+
+
+def test_evaluation_never_imports_the_training_loop():
+    """Arrows point one way: evaluation may load a trained policy (``training.policy_io``) but
+    never needs ``bearingrl.training.trainer``, even to evaluate a shipped learned policy."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import bearingrl.evaluation.compare, bearingrl.evaluation.report, bearingrl.evaluation.episode_plot\n"
+        "from bearingrl import EnvConfig\n"
+        "from bearingrl.evaluation.policy_spec import prepare_policy\n"
+        "prepare_policy('pretrained:dqn', EnvConfig())\n"
+        "assert 'bearingrl.training.trainer' not in sys.modules, 'evaluation imported the trainer'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

@@ -34,9 +34,11 @@ LOGGED = [
     "loss/loss_actor",
     "time/fps",
     "eval/return_raw",
-    "eval/tracking_error_m",
-    "eval/tracking_error_after_burn_in_m",
-    "eval/near_collision_rate",
+    "eval/tracking_error_all_m",
+    "eval/tracking_error_burn_in_m",
+    "eval/near_collision_step_fraction",
+    "eval/any_near_collision",
+    "eval/return_eq10",
     "eval/entropy_norm_final",
 ]
 
@@ -77,6 +79,7 @@ def test_wandb_offline_and_csv_contain_the_logged_keys_and_the_full_config(tmp_p
         tmp_path,
         "logger.wandb_mode=offline",
         "collector.total_frames=96",
+        "eval.burn_in_steps=5",  # the 10-step episodes are longer than that
         "task.reward=weighted",
         "task.reward_params={l1: 2.0}",
     )
@@ -140,6 +143,56 @@ def test_evaluation_is_deterministic_and_leaves_training_randomness_alone(tmp_pa
     assert first["eval/episode_length"] == 10
 
 
+def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_episodes(tmp_path):
+    """The eval/ tracking metrics are ``bearingrl.evaluation.metrics`` on the evaluation episodes
+    (one definition: the burn-in excludes exactly the first ``eval.burn_in_steps`` steps)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from bearingrl.evaluation.evaluate import step_records
+    from bearingrl.evaluation.metrics import aggregate, episode_metrics
+
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "eval.burn_in_steps=4"))
+    try:
+        run_iterations(trainer, 1)
+        ev = trainer.evaluate()
+        trainer.eval_env.set_seed(trainer.eval_seed)  # the same episodes again, recorded here
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = trainer.eval_env.rollout(10, trainer.algo.policy, break_when_any_done=False)
+    finally:
+        trainer.close()
+    summary = aggregate(episode_metrics(step_records(td), burn_in_steps=4))
+    for name in ("return_eq10", "tracking_error_burn_in_m", "tracking_error_all_m", "near_collision_step_fraction"):
+        assert ev[f"eval/{name}"] == summary[name].value, name
+    err = td["next", "info", "tracking_error"].squeeze(-1).double()
+    assert ev["eval/tracking_error_burn_in_m"] == pytest.approx(float(err[:, 4:].mean()), rel=1e-12)
+    assert ev["eval/tracking_error_all_m"] == pytest.approx(float(err.mean()), rel=1e-12)
+
+
+def test_an_undefined_evaluation_metric_is_left_out_and_unequal_episodes_are_refused():
+    from tensordict import TensorDict
+
+    from bearingrl.evaluation.metrics import StepRecords
+    from bearingrl.training.evaluate import first_episodes, tracking_metrics
+
+    rand = torch.rand(6, 2, 5).numpy()
+    records = StepRecords(
+        entropy=rand[0],
+        tracking=rand[1],
+        collision=rand[2],
+        tracking_error_m=rand[3],
+        near_collision=rand[4] > 0.5,
+        entropy_norm=rand[5] * 0.1,  # never confident: the median time to confidence is undefined
+    )
+    metrics = tracking_metrics(records, burn_in_steps=5)  # the burn-in covers the whole episode
+    assert "eval/tracking_error_burn_in_m" not in metrics and "eval/time_to_confidence_steps" not in metrics
+    assert "eval/tracking_error_all_m" in metrics and metrics["eval/reached_confidence"] == 0.0
+    assert all(v == v and abs(v) != float("inf") for v in metrics.values())  # no NaN, no inf
+    done = torch.zeros(2, 5, 1, dtype=torch.bool)
+    done[0, 2], done[1, 4] = True, True
+    with pytest.raises(ValueError, match=r"same length, got \[3, 5\]"):
+        first_episodes(TensorDict({"next": {"done": done}}, batch_size=[2, 5]))
+
+
 def test_episode_sums_survive_partial_resets():
     """Episodes of different lengths in one batched env: each total is the sum of its own steps."""
     env = TransformedEnv(
@@ -201,7 +254,7 @@ def test_bearingrl_train_cli_trains_and_resumes(tmp_path, capsys):
         == 0
     )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert out["frames"] == 64 and "eval/tracking_error_m" in out
+    assert out["frames"] == 64 and "eval/tracking_error_all_m" in out
     assert (
         bearingrl_main(
             ["train", "dqn", "--resume", str(tmp_path / "cli"), "collector.total_frames=128", "--wandb", "disabled"]
@@ -245,7 +298,8 @@ def test_a_short_radiolocation_training_run_on_the_default_world_completes(tmp_p
         trainer.close()
     assert summary["frames"] == 3072
     last = summary["last_eval"]
-    assert 0 <= last["eval/near_collision_rate"] <= 1 and last["eval/tracking_error_m"] > 0
+    assert 0 <= last["eval/near_collision_step_fraction"] <= 1 and last["eval/tracking_error_all_m"] > 0
+    assert last["eval/tracking_error_burn_in_m"] > 0  # 100-step episodes, 20-step burn-in
     assert [e[0] for e in summary["evals"]] == [1536, 3072]
     assert trainer.algo.num_updates == 11 * 8  # from the batch that reaches 512 frames on, 256 / 32 each
 

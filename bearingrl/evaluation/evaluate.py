@@ -107,7 +107,8 @@ def _frame(base, row: int) -> dict[str, np.ndarray]:
     }
 
 
-_RECORD_KEYS = {
+# StepRecords field -> the env key it is read from (under "next": the state after each step)
+RECORD_KEYS = {
     "entropy": ("reward_terms", "entropy"),
     "tracking": ("reward_terms", "tracking"),
     "collision": ("reward_terms", "collision"),
@@ -117,12 +118,20 @@ _RECORD_KEYS = {
 }
 
 
+def step_records(rollout) -> StepRecords:
+    """The ``StepRecords`` ``[E, T]`` of a rollout TensorDict ``[E, T]`` of a radiolocation env
+    (``env.rollout`` of a batched env: every step's ``("next", ...)`` keys)."""
+    nxt = rollout.get("next")
+    shape = tuple(rollout.batch_size)
+    return StepRecords(**{name: nxt.get(key).reshape(shape).cpu().numpy() for name, key in RECORD_KEYS.items()})
+
+
 def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=None):
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     env, base = make_eval_env(prepared, batch, seed)
     config = prepared.env_config
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in _RECORD_KEYS}
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in RECORD_KEYS}
     frames = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
@@ -132,7 +141,7 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
             td = act(prepared.label, module, td, config)
             td = env.step(td)
             nxt = td.get("next")
-            for name, key in _RECORD_KEYS.items():
+            for name, key in RECORD_KEYS.items():
                 rows[name].append(nxt.get(key).reshape(batch).numpy().copy())
             if record_episode:
                 frames.append(_frame(base, 0))
@@ -272,4 +281,14 @@ def measure_latency(
     }
 
 
-__all__ = ["EvaluationResult", "act", "check_action", "evaluate", "make_eval_env", "measure_latency", "record_episode"]
+__all__ = [
+    "RECORD_KEYS",
+    "EvaluationResult",
+    "act",
+    "check_action",
+    "evaluate",
+    "make_eval_env",
+    "measure_latency",
+    "record_episode",
+    "step_records",
+]

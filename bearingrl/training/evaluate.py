@@ -3,12 +3,27 @@
 The same seed every time means every evaluation of a run sees the same episodes, so the
 learning curve is not blurred by scenario noise. (The full evaluation protocol, with
 confidence intervals and baselines, is ``bearingrl evaluate``.)
+
+Metric names: ``eval/<total>`` for the episode totals kept by ``EpisodeSums`` (the return the
+agent learns from, ``return_raw`` = eq. 10 with the config's lambdas, the per-term returns, the
+length), and, on the radiolocation env, ``eval/<name>`` for every metric of
+``bearingrl.evaluation.metrics.EPISODE_METRICS`` (computed by that module, so the numbers are
+the point estimates ``bearingrl evaluate`` would put in its table for the same episodes) plus
+``eval/entropy_norm_final``. A metric that is undefined for these episodes (the tracking error
+after a burn-in longer than the episode, the median time to confidence when fewer than half the
+episodes reach it) is left out rather than logged as NaN or inf.
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import torch
 from tensordict import TensorDictBase
+
+from bearingrl.evaluation.evaluate import step_records
+from bearingrl.evaluation.metrics import StepRecords, aggregate, episode_metrics
 
 EPISODE_TOTALS = {
     "return": "eval/return",
@@ -27,10 +42,12 @@ def _first_episode_mask(done: torch.Tensor) -> torch.Tensor:
 
 
 def evaluate_policy(policy, env, seed: int, episodes: int, max_steps: int, burn_in_steps: int = 20) -> dict[str, float]:
-    """Mean totals of ``episodes`` deterministic episodes (``eval/...`` metric names).
+    """Mean totals of ``episodes`` deterministic episodes and the evaluation metrics
+    (``eval/...`` names, see the module docstring).
 
-    A batched env (radiolocation) runs its ``B`` episodes in one rollout of ``max_steps``;
-    an unbatched env (gymnasium) runs them one after the other.
+    A batched env (radiolocation) runs its ``B`` episodes in one rollout of ``max_steps``
+    (its horizon: one whole episode each); an unbatched env (gymnasium) runs them one after
+    the other.
     """
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -42,36 +59,47 @@ def evaluate_policy(policy, env, seed: int, episodes: int, max_steps: int, burn_
         else:
             for _ in range(episodes):
                 rollouts.append(env.rollout(max_steps, policy, break_when_any_done=True).unsqueeze(0))
-    metrics: dict[str, list[torch.Tensor]] = {}
+    totals: dict[str, list[torch.Tensor]] = {}
     for td in rollouts:
-        for k, v in episode_metrics(td, burn_in_steps).items():
-            metrics.setdefault(k, []).append(v)
-    return {k: float(torch.cat(v).mean()) for k, v in metrics.items()}
+        for k, v in episode_totals(td).items():
+            totals.setdefault(k, []).append(v)
+    metrics = {k: float(torch.cat(v).mean()) for k, v in totals.items()}
+    if ("next", "info", "tracking_error") in rollouts[0].keys(True):
+        records = StepRecords.concatenate([first_episodes(td) for td in rollouts])
+        metrics.update(tracking_metrics(records, burn_in_steps))
+    return metrics
 
 
-def episode_metrics(td: TensorDictBase, burn_in_steps: int) -> dict[str, torch.Tensor]:
-    """Per-episode values ``[E]`` from a rollout ``[E, T]`` (the first episode of each env)."""
+def episode_totals(td: TensorDictBase) -> dict[str, torch.Tensor]:
+    """The ``EpisodeSums`` totals ``[E]`` of the first episode of each env of a rollout ``[E, T]``."""
     done = td.get(("next", "done")).squeeze(-1)
-    mask = _first_episode_mask(done)
-    last = mask.sum(-1) - 1  # index of each first episode's last step
+    last = _first_episode_mask(done).sum(-1) - 1  # index of each first episode's last step
     episode = td.get(("next", "episode"))
     rows = torch.arange(done.shape[0])
-    result = {
+    return {
         metric: episode.get(name).squeeze(-1)[rows, last]
         for name, metric in EPISODE_TOTALS.items()
         if name in episode.keys()
     }
-    if ("next", "info", "tracking_error") in td.keys(True):
-        err = td.get(("next", "info", "tracking_error")).squeeze(-1)
-        near = td.get(("next", "info", "near_collision")).squeeze(-1).to(torch.float32)
-        ent = td.get(("next", "info", "entropy_norm")).squeeze(-1)
-        steps = torch.arange(done.shape[1]).expand_as(err)
-        late = mask & (steps >= burn_in_steps)
-        m = mask.to(torch.float32)
-        result["eval/tracking_error_m"] = (err * m).sum(-1) / m.sum(-1)
-        result["eval/tracking_error_after_burn_in_m"] = (err * late).sum(-1) / late.sum(-1).clamp_min(1)
-        result["eval/tracking_error_final_m"] = err[rows, last]
-        result["eval/near_collision_rate"] = (near * m).sum(-1) / m.sum(-1)
-        result["eval/near_collision_episodes"] = ((near * m).sum(-1) > 0).to(torch.float32)
-        result["eval/entropy_norm_final"] = ent[rows, last]
-    return result
+
+
+def first_episodes(td: TensorDictBase) -> StepRecords:
+    """The ``StepRecords`` of each env's first episode in a radiolocation rollout ``[E, T]``.
+    Every episode has the same length there (truncation at the horizon, no termination); a
+    rollout whose first episodes differ in length is refused."""
+    lengths = _first_episode_mask(td.get(("next", "done")).squeeze(-1)).sum(-1)
+    if bool((lengths != lengths[0]).any()):
+        raise ValueError(f"evaluation episodes must all have the same length, got {lengths.tolist()}")
+    return step_records(td[:, : int(lengths[0])])
+
+
+def tracking_metrics(records: StepRecords, burn_in_steps: int) -> dict[str, float]:
+    """``eval/<name>`` for the finite point estimates of ``bearingrl.evaluation.metrics``
+    (``aggregate(episode_metrics(records))``), and ``eval/entropy_norm_final``."""
+    summary = aggregate(episode_metrics(records, burn_in_steps))
+    out = {f"eval/{name}": est.value for name, est in summary.items() if math.isfinite(est.value)}
+    out["eval/entropy_norm_final"] = float(np.mean(records.entropy_norm[:, -1], dtype=np.float64))
+    return out
+
+
+__all__ = ["EPISODE_TOTALS", "episode_totals", "evaluate_policy", "first_episodes", "tracking_metrics"]

@@ -17,9 +17,9 @@ from bearingrl.files import atomic_write_text
 PANELS: tuple[tuple[str, str], ...] = (
     ("eval/return_raw", "max"),
     ("eval/return", "max"),
-    ("eval/tracking_error_m", "min"),
-    ("eval/tracking_error_after_burn_in_m", "min"),
-    ("eval/near_collision_rate", "min"),
+    ("eval/tracking_error_all_m", "min"),
+    ("eval/tracking_error_burn_in_m", "min"),
+    ("eval/near_collision_step_fraction", "min"),
     ("eval/entropy_norm_final", "max"),
     ("train/episode_return_raw", "max"),
     ("train/episode_return", "max"),
