@@ -224,29 +224,31 @@ def test_env_runs_on_cuda_and_matches_specs():
     assert td.device.type == "cuda"
 
 
-def test_runtime_state_round_trip_continues_an_episode_exactly():
-    """get_runtime_state / set_runtime_state (used by checkpoints) continue bit-identically."""
+def test_a_resume_snapshot_round_trip_continues_an_episode_exactly():
+    """get_resume_snapshot / restore_resume_snapshot (used by checkpoints) continue bit-identically."""
     from bearingrl import EnvConfig, RadiolocationEnv
 
     cfg = EnvConfig(n_particles=300)
     env = RadiolocationEnv(cfg, batch_size=[3], seed=5)
+    assert not env.is_reset
     td = env.reset()
+    assert env.is_reset
     actions = [torch.tensor([k, (k + 7) % 25, 24]) for k in range(8)]
     for a in actions[:5]:
         td = env.step(td.set("action", a))["next"]
-    saved = env.get_runtime_state()
+    saved = env.get_resume_snapshot()
     expected = []
     for a in actions[5:]:
         td = env.step(td.set("action", a))["next"]
         expected.append(td["belief"].clone())
     other = RadiolocationEnv(cfg, batch_size=[3], seed=99)
     td2 = other.reset()
-    other.set_runtime_state(saved)
+    other.restore_resume_snapshot(saved)
     for a, want in zip(actions[5:], expected):
         td2 = other.step(td2.set("action", a))["next"]
         assert torch.equal(td2["belief"], want)
     with pytest.raises(ValueError, match="particles of shape"):
-        RadiolocationEnv(EnvConfig(n_particles=100), batch_size=[3]).set_runtime_state(saved)
+        RadiolocationEnv(EnvConfig(n_particles=100), batch_size=[3]).restore_resume_snapshot(saved)
 
 
 def test_unchecked_tensordict_builder_equals_the_checked_constructor():

@@ -85,7 +85,7 @@ class RadiolocationEnv(EnvBase):
         self._velocities = self._directions * config.seeker_speed_mps  # [n_actions, 2] m/s
         # CPU: discrete actions are checked and looked up in numpy (a torch call costs 3-8 us here).
         self._velocities_np = self._velocities.numpy() if self.device.type == "cpu" else None
-        self._state: SimState | None = None
+        self._sim_state: SimState | None = None
         self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
         self._make_specs()
         if seed is None:
@@ -153,16 +153,21 @@ class RadiolocationEnv(EnvBase):
         """The env's own random number generator (all sim randomness comes from it)."""
         return self._rng
 
-    # ------------------------------------------------------------------ state access
+    # ------------------------------------------------------------------ simulator state, resume snapshots
 
     @property
     def sim_state(self) -> SimState:
         """The current simulator state (privileged: particles and the true target)."""
-        if self._state is None:
+        if self._sim_state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before reading the state")
-        return self._state
+        return self._sim_state
 
-    def get_runtime_state(self) -> dict:
+    @property
+    def is_reset(self) -> bool:
+        """Whether ``reset()`` has run (so there is a simulator state to read or snapshot)."""
+        return self._sim_state is not None
+
+    def get_resume_snapshot(self) -> dict:
         """A copy of everything an episode in progress needs to continue exactly: the simulator
         state, the step counts and the generator state (for checkpoints)."""
         st = self.sim_state
@@ -175,24 +180,24 @@ class RadiolocationEnv(EnvBase):
             "generator": self._rng.get_state(),
         }
 
-    def set_runtime_state(self, state: dict) -> None:
-        """Restore what ``get_runtime_state`` returned (shapes must match this env)."""
-        n, particles = self._n_envs, state["particles"]
+    def restore_resume_snapshot(self, snapshot: dict) -> None:
+        """Restore what ``get_resume_snapshot`` returned (shapes must match this env)."""
+        n, particles = self._n_envs, snapshot["particles"]
         if tuple(particles.shape) != (4, n, self.config.n_particles):
             raise ValueError(
-                f"runtime state has particles of shape {list(particles.shape)}, "
+                f"resume snapshot has particles of shape {list(particles.shape)}, "
                 f"this env needs {[4, n, self.config.n_particles]}"
             )
         dev = self.device
-        logw = state.get("logw")
-        self._state = SimState(
-            state["seeker"].to(dev).clone(),
-            state["target"].to(dev).clone(),
+        logw = snapshot.get("logw")
+        self._sim_state = SimState(
+            snapshot["seeker"].to(dev).clone(),
+            snapshot["target"].to(dev).clone(),
             particles.to(dev).clone(),
             None if logw is None else logw.to(dev).clone(),
         )
-        self._steps = state["steps"].to(dev).clone()
-        self._rng.set_state(state["generator"])
+        self._steps = snapshot["steps"].to(dev).clone()
+        self._rng.set_state(snapshot["generator"])
 
     @property
     def step_counts(self) -> torch.Tensor:
@@ -245,23 +250,23 @@ class RadiolocationEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n)
-        if self._state is None or mask is None:
-            self._state = fresh
+        if self._sim_state is None or mask is None:
+            self._sim_state = fresh
             self._steps.zero_()
         else:
-            self._state = self._state.where(mask, fresh)
+            self._sim_state = self._sim_state.where(mask, fresh)
             self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
-        summary = self.simulator.summarise(self._state)
+        summary = self.simulator.summarise(self._sim_state)
         out = self._observation(summary)
         false = torch.zeros(*self.batch_size, 3, dtype=torch.bool, device=self.device)
         out["done"], out["terminated"], out["truncated"] = false.split(1, -1)
         return new_tensordict(out, self.batch_size, self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._state is None:
+        if self._sim_state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before step()")
         velocity = self._step_velocity(tensordict.get("action"))
-        self._state, _, summary = self.simulator.step_and_summarise(self._state, velocity, self._rng)
+        self._sim_state, _, summary = self.simulator.step_and_summarise(self._sim_state, velocity, self._rng)
         self._steps = self._steps + 1
         out = self._observation(summary, with_reward=True)
         truncated = self._column(self._steps >= self.config.horizon)
@@ -276,7 +281,7 @@ class RadiolocationEnv(EnvBase):
 
     def _observation(self, summary: BeliefSummary, with_reward: bool = False) -> dict:
         bs = self.batch_size
-        st = self._state
+        st = self._sim_state
         table = summary.table if summary.table is not None else step_table(st, summary, self.simulator.params)
         # Every small key is a view of one [*B, 10] table (TABLE_COLUMNS): one split, no op per key.
         entropy, tracking, collision, error, entropy_norm, reward, seeker = table.view(*bs, _TABLE_WIDTH).split(

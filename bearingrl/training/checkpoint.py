@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from bearingrl._compat import collector_carrier, load_replay_writer_state, replay_writer_state
 from bearingrl.files import atomic_torch_save
 
 FORMAT_VERSION = 1
@@ -100,8 +101,7 @@ def save_buffer(buffer, path: Path) -> None:
         return
     n = len(buffer)
     data = buffer.storage.get(torch.arange(n)).exclude("index").to_dict() if n else None
-    # torchrl 0.15 keeps the writer (cursor, write count) private
-    atomic_torch_save({"kind": "filled", "size": n, "data": data, "writer": buffer._writer.state_dict()}, path)
+    atomic_torch_save({"kind": "filled", "size": n, "data": data, "writer": replay_writer_state(buffer)}, path)
 
 
 def load_buffer(buffer, path: Path) -> None:
@@ -117,7 +117,7 @@ def load_buffer(buffer, path: Path) -> None:
         return
     if saved["data"] is not None:
         buffer.extend(TensorDict(saved["data"], batch_size=[saved["size"]]))
-    buffer._writer.load_state_dict(saved["writer"])
+    load_replay_writer_state(buffer, saved["writer"])
 
 
 # --------------------------------------------------------------------------- global RNGs
@@ -156,7 +156,7 @@ def restore_rng(state: dict[str, Any]) -> None:
         random.setstate((version, tuple(internal), gauss))
 
 
-# --------------------------------------------------------------------------- env runtime state
+# --------------------------------------------------------------------------- env snapshot
 
 
 def _radiolocation_base(env):
@@ -166,35 +166,41 @@ def _radiolocation_base(env):
     return base if isinstance(base, RadiolocationEnv) else None
 
 
-def capture_env_runtime(env, collector) -> dict[str, Any] | None:
-    """The simulator state, episode step counts, env generator and the collector's current
-    step data; ``None`` for envs whose state cannot be read back (gymnasium)."""
+def capture_env_snapshot(env, collector) -> dict[str, Any] | None:
+    """The env's resume snapshot (simulator state, episode step counts, env generator) and the
+    collector's next-step data; ``None`` for envs whose state cannot be read back (gymnasium)
+    or that were never reset."""
     base = _radiolocation_base(env)
-    carrier = getattr(collector, "_carrier", None)  # torchrl 0.15: the data of the next step
-    if base is None or carrier is None or base._state is None:  # not reset yet: nothing to keep
+    if base is None or not base.is_reset:
         return None
-    return {**base.get_runtime_state(), "carrier": carrier.exclude("collector").to_dict()}
+    return {**base.get_resume_snapshot(), "carrier": collector_carrier(collector).exclude("collector").to_dict()}
 
 
-def restore_env_runtime(env, collector, state: dict[str, Any] | None) -> bool:
-    """Put back what ``capture_env_runtime`` saved; returns False (episodes restart) if it can't."""
+def restore_env_snapshot(env, collector, snapshot: dict[str, Any] | None) -> bool:
+    """Put back what ``capture_env_snapshot`` saved; returns False (episodes restart) if it can't."""
     from tensordict import TensorDict
 
     base = _radiolocation_base(env)
-    if state is None or base is None or getattr(collector, "_carrier", None) is None:
+    if snapshot is None or base is None:
         return False
-    base.set_runtime_state(state)
-    carrier = TensorDict(state["carrier"], batch_size=collector._carrier.batch_size, device=collector._carrier.device)
-    collector._carrier.update(carrier)
+    base.restore_resume_snapshot(snapshot)
+    carrier = collector_carrier(collector)
+    carrier.update(TensorDict(snapshot["carrier"], batch_size=carrier.batch_size, device=carrier.device))
     return True
 
 
 __all__ = [
-    "capture_env_runtime",
+    "buffer_path",
+    "capture_env_snapshot",
+    "capture_rng",
     "checkpoint_path",
     "list_checkpoints",
     "load_checkpoint",
     "resolve_checkpoint",
-    "restore_env_runtime",
+    "load_buffer",
+    "prune_checkpoints",
+    "restore_env_snapshot",
+    "restore_rng",
     "run_dir_of",
+    "save_buffer",
 ]

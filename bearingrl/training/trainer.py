@@ -237,7 +237,7 @@ class OffPolicyTrainer:
             "counters": counters,
             "rng": ckpt.capture_rng(),
             "collector": self.collector.state_dict(),
-            "env_runtime": ckpt.capture_env_runtime(self.env, self.collector),
+            "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "wandb_id": self.logger.wandb_id,
         }
@@ -252,7 +252,7 @@ class OffPolicyTrainer:
         self.collector.load_state_dict(state["collector"])
         if state.get("buffer_file"):
             ckpt.load_buffer(self.buffer, Path(state["path"]).with_name(state["buffer_file"]))
-        self.resumed_exactly = ckpt.restore_env_runtime(self.env, self.collector, state.get("env_runtime"))
+        self.resumed_exactly = ckpt.restore_env_snapshot(self.env, self.collector, state.get("env_runtime"))
         if not self.resumed_exactly:  # gymnasium: new episodes, from a seed not used before
             self.env.set_seed(self.cfg.seed + self.counters.frames)
             self.collector.reset()
