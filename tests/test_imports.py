@@ -1,0 +1,193 @@
+"""The package's import structure: every module imports on its own in a fresh interpreter,
+no module imports another one in a cycle (imports inside functions count), and no module
+imports another module's private (``_name``) name. These read the whole ``bearingrl``
+package, every module found by ``pkgutil``."""
+
+from __future__ import annotations
+
+import ast
+import os
+import pkgutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+import bearingrl
+
+PACKAGE_DIR = Path(bearingrl.__file__).parent
+
+
+def _walk(path: Path, prefix: str):
+    """``(module name, source file)`` of every module under ``path``, found without importing
+    them (``pkgutil.walk_packages`` would import every package to look inside it)."""
+    for info in pkgutil.iter_modules([str(path)]):
+        name = prefix + info.name
+        if info.ispkg:
+            yield name, path / info.name / "__init__.py"
+            yield from _walk(path / info.name, name + ".")
+        else:
+            yield name, path / f"{info.name}.py"
+
+
+MODULES = dict([("bearingrl", PACKAGE_DIR / "__init__.py"), *_walk(PACKAGE_DIR, "bearingrl.")])
+
+
+@cache
+def _fresh_imports() -> dict[str, subprocess.CompletedProcess]:
+    """``python -c "import <module>"`` for every module, each in a new interpreter (a few at a
+    time: each one pays for importing torch)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+
+    def run(name: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-c", f"import {name}"]
+        return subprocess.run(command, capture_output=True, text=True, timeout=300, env=env, cwd=PACKAGE_DIR.parent)
+
+    with ThreadPoolExecutor(max_workers=max(2, min(8, os.cpu_count() or 2))) as pool:
+        return dict(zip(MODULES, pool.map(run, MODULES)))
+
+
+@pytest.mark.slow  # about 75 interpreters, each importing torch: 1.5-3 minutes on 2 cores
+@pytest.mark.parametrize("module", list(MODULES))
+def test_every_module_imports_alone_in_a_fresh_interpreter(module):
+    result = _fresh_imports()[module]
+    assert result.returncode == 0, f"python -c 'import {module}' failed:\n{result.stderr[-3000:]}"
+
+
+def _package_of(module: str) -> str:
+    """The package a module's relative imports start from."""
+    return module if MODULES[module].name == "__init__.py" else module.rpartition(".")[0]
+
+
+def _imports(module: str):
+    """``(imported module, name or None, line)`` of every import statement in ``module``, at any
+    depth (inside functions too). ``from m import n`` gives ``(m, n)``; ``import m`` gives
+    ``(m, None)``; relative imports are resolved."""
+    tree = ast.parse(MODULES[module].read_text(), filename=str(MODULES[module]))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, None, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = _package_of(module).split(".")
+                anchor = ".".join(parts[: len(parts) - node.level + 1])
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                yield base, alias.name, node.lineno
+
+
+def _target(imported: str, name: str | None) -> str | None:
+    """The ``bearingrl`` module an import names: ``from p import m`` names the module ``p.m``
+    when that is one, else ``p``; ``import p.q`` names ``p.q``. The implicit import of parent
+    packages is not counted (it would make every package's ``__init__`` a cycle)."""
+    if name is not None and f"{imported}.{name}" in MODULES:
+        return f"{imported}.{name}"
+    return imported if imported in MODULES else None
+
+
+def _graph() -> dict[str, set[str]]:
+    graph = {}
+    for module in MODULES:
+        targets = {_target(imported, name) for imported, name, _ in _imports(module)}
+        graph[module] = {t for t in targets if t is not None and t != module}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One cycle (``[a, b, ..., a]``) per strongly connected component of more than one module."""
+    index, low, stack, on_stack, components = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm (the package is small: recursion is fine)
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(component)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    cycles = []
+    for component in components:  # a shortest way back to the component's first module
+        start = min(component)
+        paths, seen = [[start]], {start}
+        while paths:
+            path = paths.pop(0)
+            nxt = sorted(graph[path[-1]] & component)
+            if start in nxt:
+                cycles.append([*path, start])
+                break
+            for w in nxt:
+                if w not in seen:
+                    seen.add(w)
+                    paths.append([*path, w])
+    return cycles
+
+
+def test_the_cycle_finder_finds_a_cycle_through_imports():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"d"}}
+    assert _cycles(graph) == [["a", "b", "c", "a"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycle_inside_the_package():
+    cycles = _cycles(_graph())
+    assert not cycles, "import cycles (imports inside functions included):\n" + "\n".join(
+        " -> ".join(cycle) for cycle in cycles
+    )
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def test_no_module_imports_another_modules_private_name():
+    """``from bearingrl.x import _name`` is refused; a private *module* (``bearingrl._compat``,
+    ``from bearingrl import _compat``) with public names is fine."""
+    found = []
+    for module in MODULES:
+        for imported, name, line in _imports(module):
+            if not imported.startswith("bearingrl") or name is None or not _is_private(name):
+                continue
+            if f"{imported}.{name}" not in MODULES:  # a private name, not a private module
+                found.append(f"{MODULES[module].relative_to(PACKAGE_DIR.parent)}:{line}: from {imported} import {name}")
+    assert not found, "private names imported from other modules:\n" + "\n".join(found)
+
+
+def test_the_package_finder_sees_the_kernels_and_a_private_module():
+    assert {"bearingrl.kernels.step", "bearingrl.kernels.planner", "bearingrl.sim.types", "bearingrl._compat"} <= set(
+        MODULES
+    )
+    assert _target("bearingrl.sim", "belief") == "bearingrl.sim.belief"
+    assert _target("bearingrl.sim", "make_simulator") == "bearingrl.sim"
+    assert _target("torch", None) is None
+
+
+def test_importing_the_simulator_policies_and_env_does_not_import_numba():
+    code = (
+        "import sys\n"
+        "import bearingrl.sim, bearingrl.policies, bearingrl.envs\n"
+        "assert 'numba' not in sys.modules, 'numba imported'\n"
+        "import bearingrl.kernels\n"
+        "assert 'numba' not in sys.modules, 'numba imported by the bare bearingrl.kernels package'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
