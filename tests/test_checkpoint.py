@@ -43,7 +43,7 @@ def test_round_trip_restores_parameters_optimisers_and_counters_exactly(tmp_path
         assert state["num_updates"] == saved_algo["num_updates"] > 0
         assert resumed.counters.frames == saved_counters.frames == 96
         assert resumed.counters.iterations == 3 and resumed.counters.evals == saved_counters.evals
-        assert resumed.collector._frames == 96
+        assert resumed.collector.state_dict()["frames"] == 96
         assert len(resumed.buffer) == 96
         restored = resumed.buffer.storage.get(torch.arange(96)).exclude("index")
         assert (restored == saved_buffer).all()

@@ -143,6 +143,24 @@ def test_evaluation_is_deterministic_and_leaves_training_randomness_alone(tmp_pa
     assert first["eval/episode_length"] == 10
 
 
+def test_building_a_trainer_touches_neither_the_disk_nor_the_process_random_streams(tmp_path):
+    """``OffPolicyTrainer(cfg)`` only builds; ``start()`` (or ``run``) creates the run directory,
+    sets the thread count and seeds the process."""
+    threads = torch.get_num_threads()
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "threads=2"))
+    try:
+        assert torch.equal(torch.get_rng_state(), before) and torch.get_num_threads() == threads
+        assert not trainer.run_dir.exists()
+        trainer.start()
+        assert (trainer.run_dir / "config.yaml").is_file() and torch.get_num_threads() == 2
+        assert not torch.equal(torch.get_rng_state(), before)  # seeded for training
+    finally:
+        trainer.close()
+        torch.set_num_threads(threads)
+
+
 def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_episodes(tmp_path):
     """The eval/ tracking metrics are ``bearingrl.evaluation.metrics`` on the evaluation episodes
     (one definition: the burn-in excludes exactly the first ``eval.burn_in_steps`` steps)."""

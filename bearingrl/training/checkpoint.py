@@ -1,11 +1,11 @@
-"""Checkpoints: the run layout, atomic saves and exact resume.
+"""Checkpoints: the run layout, the replay buffer's file and the env snapshot for exact resume.
 
 A checkpoint is ``<run>/checkpoints/ckpt_<frames>.pt`` (a plain ``torch.save`` of tensors
 and containers, loadable with ``weights_only=True``) holding the resolved config, the policy,
 the algorithm state (parameters and targets through the loss, optimisers, exploration,
-counters), the trainer counters, the global torch RNG, the collector's state and, for the
-radiolocation env, the simulator state, the env generator and the collector's current
-step data, so a resumed run continues the very same episodes. The replay buffer goes to a
+counters), the trainer counters, the global RNGs (``bearingrl.training.rng``), the collector's
+state and, for the radiolocation env, the simulator state, the env generator and the
+collector's current step data, so a resumed run continues the very same episodes. The replay buffer goes to a
 sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file implies a complete
 buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
 
@@ -120,42 +120,6 @@ def load_buffer(buffer, path: Path) -> None:
     load_replay_writer_state(buffer, saved["writer"])
 
 
-# --------------------------------------------------------------------------- global RNGs
-
-
-def capture_rng() -> dict[str, Any]:
-    """torch's, numpy's (prioritized replay samples with it) and Python's global RNG states."""
-    import random
-
-    import numpy as np
-
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": {
-            "keys": torch.from_numpy(keys.astype(np.int64)),
-            "pos": int(pos),
-            "has_gauss": int(has_gauss),
-            "cached": float(cached),
-        },
-        "python": random.getstate(),
-    }
-
-
-def restore_rng(state: dict[str, Any]) -> None:
-    import random
-
-    import numpy as np
-
-    torch.set_rng_state(state["torch"])
-    if "numpy" in state:
-        n = state["numpy"]
-        np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
-    if "python" in state:
-        version, internal, gauss = state["python"]
-        random.setstate((version, tuple(internal), gauss))
-
-
 # --------------------------------------------------------------------------- env snapshot
 
 
@@ -192,7 +156,6 @@ def restore_env_snapshot(env, collector, snapshot: dict[str, Any] | None) -> boo
 __all__ = [
     "buffer_path",
     "capture_env_snapshot",
-    "capture_rng",
     "checkpoint_path",
     "list_checkpoints",
     "load_checkpoint",
@@ -200,7 +163,6 @@ __all__ = [
     "load_buffer",
     "prune_checkpoints",
     "restore_env_snapshot",
-    "restore_rng",
     "run_dir_of",
     "save_buffer",
 ]

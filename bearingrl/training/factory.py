@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
-
 from bearingrl.algorithms.base import Algorithm
 from bearingrl.algorithms.networks import ObservationLayout
 from bearingrl.algorithms.registry import get_algorithm
@@ -127,12 +125,3 @@ def make_collector(cfg: TrainConfig, env, policy):
         device=cfg.device,
     )
 
-
-def seed_everything(seed: int) -> None:
-    import random
-
-    import numpy as np
-
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)

@@ -120,3 +120,46 @@ class RunLogger:
         if self.wandb is not None:
             self.wandb.experiment.finish()
             self.wandb = None
+
+
+class ProgressBar:
+    """A tqdm bar over the run's frames with fps, the last episode return and the last
+    evaluation's return (a line every 30 s when stderr is not a terminal); a no-op when
+    ``enabled`` is false."""
+
+    def __init__(self, enabled: bool, total: int, initial: int, desc: str):
+        self.bar = None
+        if enabled:
+            import sys
+
+            from tqdm import tqdm
+
+            tty = sys.stderr.isatty()
+            self.bar = tqdm(
+                total=total,
+                initial=initial,
+                unit="frame",
+                unit_scale=True,
+                dynamic_ncols=True,
+                mininterval=0.5 if tty else 30.0,
+                desc=desc,
+            )
+
+    def update(self, frames: int, metrics: dict[str, float], last_eval: dict[str, float]) -> None:
+        """Advance by ``frames`` and show this iteration's ``metrics`` and the last evaluation."""
+        if self.bar is None:
+            return
+        post = {"fps": f"{metrics['time/fps']:.0f}"}
+        ret = metrics.get("train/episode_return_raw", metrics.get("train/episode_return"))
+        if ret is not None:
+            post["return"] = f"{ret:.1f}"
+        if last_eval:
+            post["eval"] = f"{last_eval.get('eval/return_raw', last_eval['eval/return']):.1f}"
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.update(frames)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+

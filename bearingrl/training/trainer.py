@@ -1,17 +1,23 @@
 """The one off-policy training loop shared by DQN, DDPG and TD3.
 
 Per collected batch: anneal the exploration, extend the replay buffer, run
-``frames x utd_ratio`` gradient updates (each algorithm decides what one update is: TD3
-delays its actor there), sync the collector's policy, log, evaluate deterministically on a
-separately seeded env every ``eval.interval_frames``, checkpoint every
-``checkpoint.interval_frames``.
+``frames x utd_ratio`` gradient updates (each algorithm decides what one update is, target
+updates included: TD3 delays its actor there), sync the collector's policy, evaluate
+deterministically on a separately seeded env every ``eval.interval_frames``, log, checkpoint
+every ``checkpoint.interval_frames``, stop at ``collector.total_frames`` or when
+``stop_on_eval`` says so.
+
+``OffPolicyTrainer(cfg)`` builds the run (envs, algorithm, buffer, collector) under the run's
+seed and thread count without touching the process's random streams or the disk;
+``start()`` (called by ``run`` and ``save_checkpoint``) creates the run directory and its
+loggers and seeds the process, so training draws exactly what it drew when both were one step.
 """
 
 from __future__ import annotations
 
-import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -26,17 +32,19 @@ from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
-from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer, seed_everything
-from bearingrl.training.loggers import RunLogger
+from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer
+from bearingrl.training.loggers import ProgressBar, RunLogger
+from bearingrl.training.rng import capture_rng, isolated_rng, restore_rng, seed_everything
+from bearingrl.training.schedule import Every
 
 
 @dataclass
 class Counters:
+    """Progress of a run; saved in every checkpoint (with the schedules' next frame counts)."""
+
     frames: int = 0
     iterations: int = 0
     update_credit: float = 0.0  # fractional updates carried to the next batch
-    next_eval: int = 0
-    next_checkpoint: int = 0
     wall_s: float = 0.0  # training time before this process (resumed runs)
     eval_s: float = 0.0  # of which spent evaluating
     last_eval: dict[str, float] = field(default_factory=dict)
@@ -46,6 +54,20 @@ class Counters:
 def default_run_name(cfg: TrainConfig) -> str:
     task = "radio" if cfg.task.is_radiolocation else cfg.task.name.split("-")[0].lower()
     return f"{cfg.algorithm}_{task}_s{cfg.seed}_{datetime.now():%Y%m%d-%H%M%S}"
+
+
+@contextmanager
+def _run_settings(cfg: TrainConfig) -> Iterator[None]:
+    """The block runs seeded with ``cfg.seed`` on ``cfg.threads`` torch threads; afterwards the
+    process's random streams and thread count are as they were."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        with isolated_rng():
+            seed_everything(cfg.seed)
+            yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 class OffPolicyTrainer:
@@ -68,12 +90,12 @@ class OffPolicyTrainer:
         wandb_mode: str | None = None,
         stop_on_eval: Callable[[dict[str, float]], bool] | None = None,
     ):
-        state = None
+        saved = None
         if resume is not None:
-            state = ckpt.load_checkpoint(resume)
-            cfg = resumed_config(state["config"], overrides)
-            self.run_dir = ckpt.run_dir_of(Path(state["path"]))
-            self.name = state.get("run_name", self.run_dir.name)
+            saved = ckpt.load_checkpoint(resume)
+            cfg = resumed_config(saved["config"], overrides)
+            self.run_dir = ckpt.run_dir_of(Path(saved["path"]))
+            self.name = saved.get("run_name", self.run_dir.name)
         elif cfg is None:
             raise ValueError("OffPolicyTrainer needs a config or a checkpoint to resume")
         else:
@@ -81,11 +103,26 @@ class OffPolicyTrainer:
             self.run_dir = Path(cfg.run_dir) / self.name
         self.cfg = cfg
         self.stop_on_eval = stop_on_eval
-        torch.set_num_threads(cfg.threads)
-        seed_everything(cfg.seed)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        save_config(cfg, self.run_dir / "config.yaml")
+        self.wandb_mode = wandb_mode or cfg.logger.wandb_mode
+        self.counters = Counters()
+        self.evaluate_every = Every(cfg.eval.interval_frames, next_at=cfg.eval.interval_frames)
+        self.checkpoint_every = Every(cfg.checkpoint.interval_frames, next_at=cfg.checkpoint.interval_frames)
+        self.resumed_exactly = False
+        self.last_metrics: dict[str, float] = {}
+        self.logger: RunLogger | None = None
+        self._saved = saved
+        self._iterator = None
+        self._saved_at: int | None = None
+        self._started_at: float | None = None
+        with _run_settings(cfg):
+            self._build()
+            if saved is not None:
+                self._restore(saved)
+            # training continues from here: the checkpoint's streams, or those after the build
+            self._rng_at_start = saved["rng"] if saved is not None else capture_rng()
 
+    def _build(self) -> None:
+        cfg = self.cfg
         self.env = make_env(cfg, seed=cfg.seed)
         eval_envs = cfg.eval.episodes if cfg.task.is_radiolocation else 1
         self.eval_seed = cfg.seed + cfg.eval.seed_offset
@@ -93,28 +130,32 @@ class OffPolicyTrainer:
         self.algo = make_algorithm(cfg, self.env)
         self.buffer = make_replay_buffer(cfg)
         self.collector = make_collector(cfg, self.env, self.algo.collection_policy)
-        self.counters = Counters(next_eval=cfg.eval.interval_frames, next_checkpoint=cfg.checkpoint.interval_frames)
         self._buffer_keys = self._transition_keys()
-        self._iterator = None
-        self._saved_at: int | None = None
-        self.resumed_exactly = False
-        if state is not None:
-            self._restore(state)
-        mode = wandb_mode or cfg.logger.wandb_mode
+
+    def start(self) -> None:
+        """Create the run directory (``config.yaml``, CSV and wandb loggers), set the torch
+        thread count and seed the process's random streams. Idempotent."""
+        if self._started_at is not None:
+            return
+        cfg, saved = self.cfg, self._saved
+        torch.set_num_threads(cfg.threads)
+        seed_everything(cfg.seed)  # every device's generator, as when the run was built
+        restore_rng(self._rng_at_start)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, self.run_dir / "config.yaml")
         self.logger = RunLogger(
             self.run_dir,
             self.name,
             config_to_dict(cfg),
             flat=flat_config(cfg),
             csv=cfg.logger.csv,
-            wandb_mode=mode,
+            wandb_mode=self.wandb_mode,
             project=cfg.logger.project,
             group=cfg.logger.group,
-            wandb_id=None if state is None else state.get("wandb_id"),
-            resume_step=None if state is None else self.counters.frames,
+            wandb_id=None if saved is None else saved.get("wandb_id"),
+            resume_step=None if saved is None else self.counters.frames,
         )
-        self._start = time.perf_counter()
-        self.last_metrics: dict[str, float] = {}
+        self._started_at = time.perf_counter()
 
     # ------------------------------------------------------------------ loop
 
@@ -125,84 +166,84 @@ class OffPolicyTrainer:
     def run(self, max_iterations: int | None = None) -> dict[str, Any]:
         """Train until ``collector.total_frames`` (or ``max_iterations`` more batches, or an
         early stop); evaluates and checkpoints at the end. Returns a summary."""
-        cfg = self.cfg
-        bar = self._progress_bar()
+        self.start()
+        bar = ProgressBar(
+            self.cfg.logger.progress_bar,
+            self.cfg.collector.total_frames,
+            self.frames,
+            f"{self.cfg.algorithm} {self.name}",
+        )
         stopped = False
-        done_iterations = 0
         try:
-            if self._iterator is None:
-                self._iterator = iter(self.collector)
-            t0 = time.perf_counter()
-            for data in self._iterator:
-                collect_s = time.perf_counter() - t0
-                metrics = self.train_on_batch(data)
-                metrics["time/collect_s"] = collect_s
-                if cfg.eval.interval_frames and self.frames >= self.counters.next_eval:
-                    while self.counters.next_eval <= self.frames:
-                        self.counters.next_eval += cfg.eval.interval_frames
+            for iteration, (data, started) in enumerate(self._batches(), start=1):
+                metrics = {"time/collect_s": time.perf_counter() - started, **self.train_on_batch(data)}
+                if self.evaluate_every.due(self.frames):
                     metrics.update(self.evaluate())
-                    stopped = self.stop_on_eval is not None and self.stop_on_eval(self.counters.last_eval)
-                iteration_s = time.perf_counter() - t0
-                metrics["time/iteration_s"] = iteration_s
-                metrics["time/fps"] = data.numel() / max(iteration_s, 1e-9)
-                metrics["time/elapsed_s"] = self.elapsed_s
-                self.logger.log(metrics, step=self.frames)
-                self.last_metrics = metrics
-                self._update_bar(bar, data.numel(), metrics)
-                if cfg.checkpoint.interval_frames and self.frames >= self.counters.next_checkpoint:
-                    while self.counters.next_checkpoint <= self.frames:
-                        self.counters.next_checkpoint += cfg.checkpoint.interval_frames
+                    stopped = self._should_stop()
+                self._log(metrics, data.numel(), started)
+                bar.update(data.numel(), metrics, self.counters.last_eval)
+                if self.checkpoint_every.due(self.frames):
                     self.save_checkpoint()
-                done_iterations += 1
-                if stopped or (max_iterations is not None and done_iterations >= max_iterations):
+                if stopped or iteration == max_iterations:
                     break
-                t0 = time.perf_counter()
-            finished = stopped or self.frames >= cfg.collector.total_frames
-            if finished:
-                if not self.counters.last_eval or self.counters.last_eval.get("frames") != self.frames:
-                    self.logger.log(self.evaluate(), step=self.frames)
-                if self._saved_at != self.frames:
-                    self.save_checkpoint()
+            if stopped or self.frames >= self.cfg.collector.total_frames:
+                self._finish()
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
         return self.summary(stopped)
 
+    def _batches(self) -> Iterator[tuple[TensorDictBase, float]]:
+        """The collector's batches, each with the time its collection started."""
+        if self._iterator is None:
+            self._iterator = iter(self.collector)
+        while True:
+            started = time.perf_counter()
+            data = next(self._iterator, None)
+            if data is None:
+                return
+            yield data, started
+
     def train_on_batch(self, data: TensorDictBase) -> dict[str, float]:
-        """Everything done with one collected batch except evaluation and checkpoints."""
-        cfg = self.cfg
+        """Everything done with one collected batch except evaluation, logging and checkpoints:
+        count its frames, anneal the exploration, extend the buffer, update, sync the collector."""
         n = data.numel()
         self.counters.frames += n
         self.counters.iterations += 1
         self.algo.exploration_step(n)
         self.buffer.extend(data.select(*self._buffer_keys, strict=False).reshape(-1))
-        t0 = time.perf_counter()
-        losses: dict[str, list[float]] = {}
-        start = (
-            cfg.collector.learning_starts
-            if cfg.collector.learning_starts is not None
-            else cfg.collector.init_random_frames
-        )
-        if self.frames >= start and len(self.buffer) >= cfg.buffer.batch_size:
-            self.counters.update_credit += n * cfg.update.utd_ratio
-            n_updates = int(self.counters.update_credit)
-            self.counters.update_credit -= n_updates
-            for _ in range(n_updates):
-                batch = self.buffer.sample().to(cfg.device)
-                for k, v in self.algo.update(batch).items():
-                    losses.setdefault(k, []).append(v)
-                if cfg.buffer.prioritized:
-                    self.buffer.update_tensordict_priority(batch)
+        started = time.perf_counter()
+        losses = self._update(n)
         self.collector.update_policy_weights_()
         metrics = {f"loss/{k}": sum(v) / len(v) for k, v in losses.items()}
-        metrics["time/update_s"] = time.perf_counter() - t0
+        metrics["time/update_s"] = time.perf_counter() - started
         metrics["train/updates"] = float(self.algo.num_updates)
         metrics["train/exploration"] = self.algo.exploration_level
         metrics["train/buffer_size"] = float(len(self.buffer))
         metrics.update(batch_metrics(data))
         return metrics
 
+    def _update(self, new_frames: int) -> dict[str, list[float]]:
+        """``new_frames x utd_ratio`` gradient updates (fractions carry over) once learning has
+        started and the buffer holds a batch; each algorithm's ``update`` steps its targets."""
+        cfg = self.cfg
+        starts = cfg.collector.learning_starts
+        starts = cfg.collector.init_random_frames if starts is None else starts
+        losses: dict[str, list[float]] = {}
+        if self.frames < starts or len(self.buffer) < cfg.buffer.batch_size:
+            return losses
+        self.counters.update_credit += new_frames * cfg.update.utd_ratio
+        n_updates = int(self.counters.update_credit)
+        self.counters.update_credit -= n_updates
+        for _ in range(n_updates):
+            batch = self.buffer.sample().to(cfg.device)
+            for k, v in self.algo.update(batch).items():
+                losses.setdefault(k, []).append(v)
+            if cfg.buffer.prioritized:
+                self.buffer.update_tensordict_priority(batch)
+        return losses
+
     def evaluate(self) -> dict[str, float]:
+        """Run the deterministic policy on the evaluation env (the same episodes every time)."""
         t0 = time.perf_counter()
         e = self.cfg.eval
         max_steps = self.cfg.env.horizon if self.cfg.task.is_radiolocation else e.max_steps
@@ -216,10 +257,30 @@ class OffPolicyTrainer:
         self.counters.last_eval = {"frames": self.frames, **metrics}
         return metrics
 
+    def _should_stop(self) -> bool:
+        return self.stop_on_eval is not None and bool(self.stop_on_eval(self.counters.last_eval))
+
+    def _log(self, metrics: dict[str, float], frames: int, started: float) -> None:
+        """Add the iteration's timings and log ``metrics`` at the current frame count."""
+        iteration_s = time.perf_counter() - started
+        metrics["time/iteration_s"] = iteration_s
+        metrics["time/fps"] = frames / max(iteration_s, 1e-9)
+        metrics["time/elapsed_s"] = self.elapsed_s
+        self.logger.log(metrics, step=self.frames)
+        self.last_metrics = metrics
+
+    def _finish(self) -> None:
+        """At the end of training: a last evaluation and checkpoint, unless this frame count has them."""
+        if self.counters.last_eval.get("frames") != self.frames:
+            self.logger.log(self.evaluate(), step=self.frames)
+        if self._saved_at != self.frames:
+            self.save_checkpoint()
+
     # ------------------------------------------------------------------ checkpoints
 
     def save_checkpoint(self) -> Path:
         """Write ``ckpt_<frames>.pt`` (and its buffer file) atomically; prune old ones."""
+        self.start()
         path = ckpt.checkpoint_path(self.run_dir, self.frames)
         buffer_file = None
         if self.cfg.buffer.in_checkpoint:
@@ -227,6 +288,8 @@ class OffPolicyTrainer:
             ckpt.save_buffer(self.buffer, buffer_file)
         counters = asdict(self.counters)
         counters["wall_s"] = self.elapsed_s
+        counters["next_eval"] = self.evaluate_every.next_at
+        counters["next_checkpoint"] = self.checkpoint_every.next_at
         payload = {
             "format": ckpt.FORMAT_VERSION,
             "algorithm": self.cfg.algorithm,
@@ -235,7 +298,7 @@ class OffPolicyTrainer:
             "policy": self.algo.policy.state_dict(),
             "algorithm_state": self.algo.state_dict(),
             "counters": counters,
-            "rng": ckpt.capture_rng(),
+            "rng": capture_rng(),
             "collector": self.collector.state_dict(),
             "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),
             "buffer_file": None if buffer_file is None else buffer_file.name,
@@ -246,58 +309,35 @@ class OffPolicyTrainer:
         self._saved_at = self.frames
         return path
 
-    def _restore(self, state: dict[str, Any]) -> None:
-        self.algo.load_state_dict(state["algorithm_state"])
-        self.counters = Counters(**state["counters"])
-        self.collector.load_state_dict(state["collector"])
-        if state.get("buffer_file"):
-            ckpt.load_buffer(self.buffer, Path(state["path"]).with_name(state["buffer_file"]))
-        self.resumed_exactly = ckpt.restore_env_snapshot(self.env, self.collector, state.get("env_runtime"))
+    def _restore(self, saved: dict[str, Any]) -> None:
+        """Put the run's state back from a checkpoint (the process's random streams are put
+        back by ``start``)."""
+        self.algo.load_state_dict(saved["algorithm_state"])
+        counters = dict(saved["counters"])
+        self.evaluate_every.next_at = counters.pop("next_eval")
+        self.checkpoint_every.next_at = counters.pop("next_checkpoint")
+        self.counters = Counters(**counters)
+        self.collector.load_state_dict(saved["collector"])
+        if saved.get("buffer_file"):
+            ckpt.load_buffer(self.buffer, Path(saved["path"]).with_name(saved["buffer_file"]))
+        self.resumed_exactly = ckpt.restore_env_snapshot(self.env, self.collector, saved.get("env_runtime"))
         if not self.resumed_exactly:  # gymnasium: new episodes, from a seed not used before
             self.env.set_seed(self.cfg.seed + self.counters.frames)
             self.collector.reset()
-        ckpt.restore_rng(state["rng"])
 
     # ------------------------------------------------------------------ helpers
 
     @property
     def elapsed_s(self) -> float:
-        return self.counters.wall_s + time.perf_counter() - self._start
+        """Training wall time, this process's (since ``start``) and the resumed run's before it."""
+        running = 0.0 if self._started_at is None else time.perf_counter() - self._started_at
+        return self.counters.wall_s + running
 
     def _transition_keys(self) -> list:
         """What the losses read: observations and action at t, observations, reward and done at t+1."""
         obs = list(self.algo.layout.in_keys)
         nxt = [("next", k) for k in [*obs, "reward", "done", "terminated", "truncated"]]
         return [*obs, "action", *nxt]
-
-    def _progress_bar(self):
-        if not self.cfg.logger.progress_bar:
-            return None
-        from tqdm import tqdm
-
-        tty = sys.stderr.isatty()
-        return tqdm(
-            total=self.cfg.collector.total_frames,
-            initial=self.frames,
-            unit="frame",
-            unit_scale=True,
-            dynamic_ncols=True,
-            mininterval=0.5 if tty else 30.0,
-            desc=f"{self.cfg.algorithm} {self.name}",
-        )
-
-    def _update_bar(self, bar, n: int, metrics: dict[str, float]) -> None:
-        if bar is None:
-            return
-        post = {"fps": f"{metrics['time/fps']:.0f}"}
-        ret = metrics.get("train/episode_return_raw", metrics.get("train/episode_return"))
-        if ret is not None:
-            post["return"] = f"{ret:.1f}"
-        if self.counters.last_eval:
-            ev = self.counters.last_eval
-            post["eval"] = f"{ev.get('eval/return_raw', ev['eval/return']):.1f}"
-        bar.set_postfix(post, refresh=False)
-        bar.update(n)
 
     def summary(self, stopped: bool = False) -> dict[str, Any]:
         return {
@@ -311,7 +351,8 @@ class OffPolicyTrainer:
         }
 
     def close(self) -> None:
-        self.logger.close()
+        if self.logger is not None:
+            self.logger.close()
         self.collector.shutdown()
         for env in (self.env, self.eval_env):
             if not env.is_closed:
