@@ -20,7 +20,8 @@ from bearingrl.files import atomic_write
 COLOURS = {"seeker": "#0072B2", "target": "#D55E00", "particles": "#009E73", "estimate": "#CC79A7"}
 
 
-def _pyplot():
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (figures are only written to files)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,7 +46,7 @@ def default_times(episode: dict[str, Any]) -> list[int]:
 def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> None:
     """Particles at state ``t``, the seeker and target tracks up to it, the estimate, and the
     safe-distance circle around the seeker."""
-    plt = _pyplot()
+    plt = pyplot()
     cfg = episode["config"]
     frames = episode["frames"]
     f = frames[t]
@@ -78,11 +79,12 @@ def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> 
         ax.legend(loc="upper left", fontsize=7)
 
 
-def _save(fig, path: str | Path, dpi: int = 110) -> Path:
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` atomically (the format from the suffix) and close it."""
     try:
         return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
     finally:
-        _pyplot().close(fig)
+        pyplot().close(fig)
 
 
 def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: list[int] | None = None) -> Path:
@@ -92,7 +94,7 @@ def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: lis
 
 def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: list[int] | None = None) -> Path:
     """One row per episode (e.g. one per policy, same seed), one column per time point."""
-    plt = _pyplot()
+    plt = pyplot()
     times = times or default_times(episodes[0])
     rows, cols = len(episodes), len(times)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows), squeeze=False)
@@ -103,12 +105,12 @@ def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: l
         label = episode.get("label")
         axes[r][0].set_ylabel(f"{label}\nnorth (m)" if label else "north (m)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: int = 1, dpi: int = 80) -> Path:
     """An animated GIF of the episode (matplotlib's PillowWriter; no ffmpeg needed)."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     frames = list(range(0, len(episode["frames"]), max(1, every)))
@@ -142,6 +144,8 @@ __all__ = [
     "draw_snapshot",
     "plot_episode_snapshots",
     "plot_progressions",
+    "pyplot",
     "record_random_episode",
     "render_gif",
+    "save_figure",
 ]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bearingrl.evaluation.episode_plot import _pyplot, _save
+from bearingrl.evaluation.episode_plot import pyplot, save_figure
 from bearingrl.evaluation.evaluate import EvaluationResult
 from bearingrl.evaluation.metrics import per_step_mean_ci
 
@@ -33,7 +33,7 @@ def style(i: int) -> dict:
 
 def plot_time_series(results: Sequence[EvaluationResult], path: str | Path, burn_in_steps: int | None = None) -> Path:
     """Tracking error (m) and H_n per step: mean over episodes with its 95% CI band."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_err, ax_ent) = plt.subplots(1, 2, figsize=(11, 4))
     for i, r in enumerate(results):
         s = style(i)
@@ -55,13 +55,13 @@ def plot_time_series(results: Sequence[EvaluationResult], path: str | Path, burn
     n = len(results[0].per_episode["return_eq10"]) if results else 0
     fig.suptitle(f"mean over {n} episodes, shaded: 95% CI of the mean", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, reference: bool = True) -> Path:
     """Tracking error after burn-in (y) against the near-collision step rate (x), one point
     per policy with 95% CI error bars; the precursor report's numbers as grey references."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
     if reference:
         for j, (name, (err, near)) in enumerate(PRECURSOR_REFERENCE.items()):
@@ -93,7 +93,7 @@ def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, referen
     ax.legend(fontsize=8)
     ax.set_title("trade-off (lower left is better); bars: 95% CI", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 __all__ = ["PRECURSOR_REFERENCE", "plot_time_series", "plot_tradeoff", "style"]
