@@ -43,7 +43,7 @@ class FP(IntEnum):
     ESS_THRESHOLD = 14  # ess_fraction * N (0 without the ESS gate)
     INV_POOL = 15  # 1 / (bins // obs_bins) (pooling the histogram to the observation)
     LOGLIK_BOUND = 16  # the sensor's largest log-likelihood: 0 (bearing) or log p (front_back)
-    INV_DIAGONAL = 17  # 1 / (L sqrt 2) (the tracking term of ``simulator.step_table``)
+    INV_DIAGONAL = 17  # 1 / (L sqrt 2) (the tracking term of ``sim.simulator.step_table``)
     LAMBDA_ENTROPY = 18  # eq. 10's l1, l2, l3 (``SimParams.reward_weights``)
     LAMBDA_TRACKING = 19
     LAMBDA_COLLISION = 20
@@ -72,7 +72,7 @@ def sensor_code(sensor: Sensor) -> int | None:
 
 def unsupported_reason(params: SimParams, sensor: Sensor) -> str | None:
     """Why the fused kernels cannot run this configuration (``None`` if they can). They run on
-    the CPU only: ``simulator.fused_unavailable`` checks the device too."""
+    the CPU only: ``sim.simulator.fused_unavailable`` checks the device too."""
     if sensor_code(sensor) is None:
         return f"the fused kernel knows the bearing and front_back sensors, got {type(sensor).__name__}"
     if params.filter.n_particles >= MAX_PARTICLES:

@@ -49,7 +49,6 @@ first call (some seconds) and is cached on disk by numba; it does not depend on 
 This module (and so numba) is imported only when a fused planner is built.
 """
 
-
 from __future__ import annotations
 
 import math
@@ -85,8 +84,8 @@ _KEY_BLOCK = 64  # rng="counter": keys drawn from the generator 64 at a time
 
 @njit(**INLINE)
 def _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q):
-    """``filter.predict`` of particle ``i`` of env ``b`` with standard normals ``e0..e3``,
-    written to ``q[:, i]`` (reflecting at the walls like ``world.reflect_in_domain``)."""
+    """``sim.filter.predict`` of particle ``i`` of env ``b`` with standard normals ``e0..e3``,
+    written to ``q[:, i]`` (reflecting at the walls like ``sim.world.reflect_in_domain``)."""
     dt, size, qp, qv = fp[FP.DT_S], fp[FP.DOMAIN_SIZE_M], fp[FP.POS_NOISE_M], fp[FP.VEL_NOISE_MPS]
     x0, x1, v0, v1 = prior[0, b, i], prior[1, b, i], prior[2, b, i], prior[3, b, i]
     xn = (x0 + dt * v0) + qp * e0
@@ -103,7 +102,7 @@ def _predict_particle(prior, b, i, e0, e1, e2, e3, fp, q):
 
 @njit(**FAST)
 def _predict(b, prior, noise, fp, q):
-    """``filter.predict`` of env ``b``: ``prior``, ``noise [4, B, N]`` -> ``q [4, N]``.
+    """``sim.filter.predict`` of env ``b``: ``prior``, ``noise [4, B, N]`` -> ``q [4, N]``.
     Returns the mean predicted position (for centring)."""
     n = q.shape[1]
     s0 = ZERO
@@ -144,7 +143,7 @@ def _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
 
 @njit(**FAST)
 def _cells(q, bins, scale, cell):
-    """The ``belief.bin_index`` cell ``row * bins + col`` of every predicted particle (vectorised)."""
+    """The ``sim.belief.bin_index`` cell ``row * bins + col`` of every predicted particle (vectorised)."""
     last = np.int32(bins - 1)
     zero = np.int32(0)
     for i in range(q.shape[1]):

@@ -9,7 +9,7 @@ Per environment (a serial loop over ``B``, so all scratch stays in L1/L2) the ke
    (pass C), stratified resampling as a branch-free merge and prior injection (pass D);
 3. the summaries of ``kernels.summary``: mean, collision count and histogram cells
    (vectorised), integer counts, the entropy and the belief observation, and the env's row of
-   ``simulator.step_table`` (``BeliefSummary.table``).
+   ``sim.simulator.step_table`` (``BeliefSummary.table``).
 
 With ``ess_fraction`` the rows whose ESS stays above the threshold keep their predicted
 particles and weights and get weighted statistics instead (scalar code).
@@ -26,7 +26,7 @@ compile on their first call (about 15 s, then cached on disk by numba next to th
 under a second in later processes). Nothing compiles at import. Supported: the bearing and
 front_back sensors, ``ess_fraction``, ``inject_fraction``, ``max_turn_deg``, any
 ``bins``/``obs_bins``, float32 on CPU. Elsewhere ``Simulator`` warns and falls back
-(``simulator.FUSED_FALLBACK``).
+(``sim.simulator.FUSED_FALLBACK``).
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def _step_kernel(
     counts, zero), ``cells [2, N]``, ``counts [bins^2]`` and ``ocounts [obins^2]`` (zero),
     ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
     collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[IP.ESS]`` (ESS) is set;
-    ``table [B, 10]``, ``simulator.step_table`` of the new state (``table_row``).
+    ``table [B, 10]``, ``sim.simulator.step_table`` of the new state (``table_row``).
     """
     n_env = particles.shape[1]
     n = particles.shape[2]

@@ -7,7 +7,7 @@ mean, the collision count and every particle's histogram cell; integer counts
 observation (``belief_from_counts``), all without a pass over ``[B, bins^2]`` tensors. Rows
 that kept weighted particles (the ESS gate) get weighted statistics instead
 (``weighted_stats``, ``entropy_weighted``, ``summarise_weighted``; scalar code). ``table_row``
-writes the env's row of ``simulator.step_table``.
+writes the env's row of ``sim.simulator.step_table``.
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def summarise_weighted(hist, separate, bins, obins, belief, b):
 
 @njit(**INLINE)
 def table_row(b, ecm, seeker, fp, table):
-    """Row ``b`` of ``simulator.step_table`` (``TABLE_COLUMNS``), as its torch ops compute it:
+    """Row ``b`` of ``sim.simulator.step_table`` (``TABLE_COLUMNS``), as its torch ops compute it:
     the reward terms, the tracking error, eq. 10 with the ``FP.LAMBDA_*`` and the seeker's pose."""
     entropy, err = ecm[0, b], ecm[1, b]
     tracking = min(max(ONE - err * fp[FP.INV_DIAGONAL], ZERO), ONE)
