@@ -5,9 +5,9 @@ and containers, loadable with ``weights_only=True``) holding the resolved config
 the algorithm state (parameters and targets through the loss, optimisers, exploration,
 counters), the trainer counters, the global RNGs (``bearingrl.training.rng``), the collector's
 state and, for the radiolocation env, the simulator state, the env generator and the
-collector's current step data, so a resumed run continues the very same episodes. The replay buffer goes to a
-sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file implies a complete
-buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
+collector's current step data, so a resumed run continues the very same episodes. The replay
+buffer goes to a sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file
+implies a complete buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
 
 Every file is written atomically (``bearingrl.files``), so a run killed mid-save leaves the
 previous checkpoint intact.
@@ -33,10 +33,12 @@ _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 
 
 def checkpoint_path(run_dir: Path, frames: int) -> Path:
+    """``<run>/checkpoints/ckpt_<frames, 10 digits>.pt``."""
     return Path(run_dir) / CHECKPOINT_DIR / f"ckpt_{frames:010d}.pt"
 
 
 def buffer_path(checkpoint: Path) -> Path:
+    """The replay-buffer file beside a checkpoint: ``ckpt_<frames>.buffer.pt``."""
     return checkpoint.with_name(checkpoint.name.replace(".pt", ".buffer.pt"))
 
 
@@ -79,6 +81,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def prune_checkpoints(run_dir: Path, keep: int) -> None:
+    """Delete all but the ``keep`` newest checkpoints (and their buffer files)."""
     for old in list_checkpoints(run_dir)[:-keep]:
         buffer_path(old).unlink(missing_ok=True)
         old.unlink(missing_ok=True)

@@ -300,7 +300,7 @@ class OffPolicyTrainer:
             "counters": counters,
             "rng": capture_rng(),
             "collector": self.collector.state_dict(),
-            "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),
+            "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),  # the key of format-1 files
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "wandb_id": self.logger.wandb_id,
         }
