@@ -1,5 +1,6 @@
 """TorchRL environments, their transforms and the gymnasium adapter."""
 
 from bearingrl.envs.radiolocation import RadiolocationEnv, discrete_directions
+from bearingrl.envs.shield import SafetyShield
 
-__all__ = ["RadiolocationEnv", "discrete_directions"]
+__all__ = ["RadiolocationEnv", "SafetyShield", "discrete_directions"]

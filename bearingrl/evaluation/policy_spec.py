@@ -5,6 +5,7 @@ turned into what the evaluator runs.
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
 loaded with ``bearingrl.training.checkpoint.load_policy`` (the issue 4 contract).
+Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``).
 """
 
 from __future__ import annotations
@@ -62,6 +63,11 @@ def parse_policy_spec(text: str) -> PolicySpec:
     text = text.strip()
     if not text:
         raise ValueError("empty policy spec")
+    from bearingrl.evaluation.shielded import split_shield
+
+    if (shielded := split_shield(text)) is not None:  # "<spec>+shield[:key=value...]"
+        parse_policy_spec(shielded[0])
+        return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
         from bearingrl.training.checkpoint import pretrained_path
 
@@ -140,6 +146,10 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             needs_state=any(k[0] == "state" for k in in_keys),
             description=repr(module),
         )
+    if policy.kind == "shielded":
+        from bearingrl.evaluation.shielded import prepare_shielded
+
+        return prepare_shielded(policy, env_config)
     if policy.kind == "planner":
         from bearingrl.policies import NEEDS_STATE, make_planner
 

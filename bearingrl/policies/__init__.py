@@ -1,6 +1,6 @@
 """Planners that are not learned, with the TensorDict interface of a learned policy.
 
-``RandomPolicy`` and ``GreedyPolicy`` read the env's TensorDict and write ``"action"``, so a
+``RandomPolicy``, ``GreedyPolicy`` and ``MCTSPolicy`` read the env's TensorDict and write ``"action"``, so a
 torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
 ``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
 """
@@ -11,11 +11,12 @@ import inspect
 
 from bearingrl.config import EnvConfig
 from bearingrl.policies.greedy import GreedyPolicy
+from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.random_policy import RandomPolicy
 
-PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy}
+PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy}
 # Which planners read the privileged ("state", ...) keys (the env needs emit_state=True).
-NEEDS_STATE = {"random": False, "greedy": True}
+NEEDS_STATE = {"random": False, "greedy": True, "mcts": True}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}}
 
@@ -36,4 +37,4 @@ def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
     return cls(config, seed=seed, **params)
 
 
-__all__ = ["GreedyPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]
+__all__ = ["GreedyPolicy", "MCTSPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]

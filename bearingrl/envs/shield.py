@@ -1,0 +1,250 @@
+"""A safety shield for any policy: never fly into the belief's mass near the target.
+
+``SafetyShield`` is a TorchRL ``Transform`` put over a ``RadiolocationEnv(emit_state=True)``
+(or any stack of transforms above one). Before every env step (its inverse pass) it computes,
+for the policy's action and for every candidate action, the **predicted collision mass**: the
+belief's probability that the target lies within ``d`` of the seeker's next position,
+
+    m(a) = sum_i w_i [ |x_i + v_i dt - s'(a)| < d ],
+
+with the particles moved by the filter's motion model without process noise (reflected at the
+walls as the filter does) and ``s'(a)`` the seeker after the action (``sim.world.seeker_step``).
+Before the next bearing arrives this is the posterior mass's expectation: by the tower rule the
+expected posterior probability of a region, averaged over the predictive distribution of the
+next bearing, is its predicted probability. It reads the particles only, never the true target.
+
+An action with ``m(a) > threshold`` is replaced by the best safe action:
+
+- discrete: the highest-scoring safe action when the policy wrote scores (``score_key``,
+  default ``"action_value"``: a DQN's Q-values, the tree planner's root values), else the safe
+  heading closest to the chosen one (the null action last, and a null action chosen counts as
+  the seeker's current heading);
+- continuous: the safe heading (at full speed) closest to the action's heading, from the
+  ``n_headings`` headings of the discrete table and the null action;
+- when no candidate is safe: the null action or the move straight away from the belief mean,
+  whichever has the smaller predicted mass.
+
+With ``mask_key`` set (e.g. ``"action_mask"``) the shield also writes the safe actions of a
+discrete env ``bool [*B, A]`` into every observation (the fallback action alone when none is
+safe), for TorchRL's ``ActionMask`` transform and ``QValueModule(action_mask_key=...)``, so a
+DQN explores and acts with the shield on during training.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Transform
+
+from bearingrl._compat import Binary, Composite
+from bearingrl.config import EnvConfig
+from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.sim.world import reflect_in_domain, seeker_step
+
+STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
+
+
+def predicted_collision_mass(
+    particles: torch.Tensor,
+    weights: torch.Tensor,
+    seeker: torch.Tensor,
+    velocities: torch.Tensor,
+    config: EnvConfig,
+) -> torch.Tensor:
+    """Predicted mass within ``d`` of the moved seeker, per candidate velocity.
+
+    ``particles [B, N, 4]``, ``weights [B, N]`` (sum to one), ``seeker [B, 3]``, commanded
+    ``velocities [B, C, 2]`` (m/s, (n, e)) -> ``[B, C]``.
+    """
+    batch, c, _ = velocities.shape
+    size = config.domain_size_m
+    pos, _ = reflect_in_domain(
+        particles[..., 0:2] + particles[..., 2:4] * config.dt_s, particles[..., 2:4], size
+    )  # [B, N, 2]
+    max_turn = None if config.max_turn_deg is None else math.radians(config.max_turn_deg)
+    moved = seeker_step(seeker.repeat_interleave(c, 0), velocities.reshape(-1, 2), config.dt_s, size, max_turn)
+    moved = moved.view(batch, c, 3)
+    d2 = (pos[:, None, :, :] - moved[:, :, None, 0:2]).square().sum(-1)  # [B, C, N]
+    return (d2 < config.safe_distance_m**2).to(weights.dtype).mul(weights[:, None, :]).sum(-1)
+
+
+def _angle_gap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a - b + math.pi, 2.0 * math.pi).sub_(math.pi).abs_()
+
+
+class SafetyShield(Transform):
+    """Replace an action whose predicted collision mass exceeds ``threshold`` (module docstring).
+
+    Args:
+        config: the env's config (``action_space``, ``n_headings``, speeds, ``dt_s``, ``d``).
+        threshold: the largest predicted collision mass an action may have, in [0, 1).
+        safe_distance_m: ``d``; default: the config's ``safe_distance_m``.
+        score_key: where a discrete policy's per-action scores ``[*B, A]`` are (used if present).
+        mask_key: if set, write the discrete safe-action mask there in every observation.
+
+    Reads ``("state", "particles")``, ``("state", "weights")``, ``("state", "seeker")`` and
+    ``"action"``; counts ``decisions`` and ``interventions`` (replaced actions) since creation.
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig,
+        threshold: float = 0.05,
+        safe_distance_m: float | None = None,
+        score_key: str = "action_value",
+        mask_key: str | None = None,
+    ):
+        if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not 0.0 <= threshold < 1.0:
+            raise ValueError(f"SafetyShield.threshold must be in [0, 1), got {threshold!r}")
+        if safe_distance_m is not None:
+            ok = isinstance(safe_distance_m, (int, float)) and not isinstance(safe_distance_m, bool)
+            if not ok or not 0.0 < safe_distance_m < config.domain_size_m:
+                raise ValueError(
+                    f"SafetyShield.safe_distance_m must be in (0, domain_size_m={config.domain_size_m}), "
+                    f"got {safe_distance_m!r}"
+                )
+            config = dataclasses.replace(config, safe_distance_m=float(safe_distance_m))
+        if mask_key is not None and config.action_space != "discrete":
+            raise ValueError("SafetyShield.mask_key needs a discrete action space (action_space='discrete')")
+        super().__init__(in_keys=[], out_keys=[] if mask_key is None else [mask_key])
+        self.config = config
+        self.threshold = float(threshold)
+        self.score_key = score_key
+        self.mask_key = mask_key
+        self.unit_directions = discrete_directions(config.n_headings)  # [A, 2], null last
+        self.headings = torch.arange(config.n_headings, dtype=torch.float32) * (2.0 * math.pi / config.n_headings)
+        self.decisions = 0
+        self.interventions = 0
+
+    # ------------------------------------------------------------------ the rule
+
+    def candidate_masses(self, particles, weights, seeker) -> torch.Tensor:
+        """Predicted collision mass of every discrete candidate (headings at full speed, then
+        the null action): ``[B, N, 4], [B, N], [B, 3] -> [B, A]``."""
+        velocities = (self.unit_directions * self.config.seeker_speed_mps).to(particles.device)
+        return predicted_collision_mass(
+            particles, weights, seeker, velocities.expand(seeker.shape[0], -1, -1), self.config
+        )
+
+    def _fallback(self, particles, weights, seeker, masses) -> tuple[torch.Tensor, torch.Tensor]:
+        """The null action or the move away from the belief mean, whichever is predicted safer:
+        ``(heading index [B] with n_headings = null, unit velocity [B, 2])``."""
+        mean = (particles[..., 0:2] * weights[..., None]).sum(1)  # [B, 2]
+        away = seeker[:, 0:2] - mean
+        away = away / away.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        away_mass = predicted_collision_mass(
+            particles, weights, seeker, (away * self.config.seeker_speed_mps)[:, None], self.config
+        )[:, 0]
+        n = self.config.n_headings
+        away_index = _angle_gap(self.headings.to(seeker.device)[None], torch.atan2(away[:, 1], away[:, 0])[:, None])
+        away_index = away_index.argmin(-1)
+        use_null = masses[:, n] <= away_mass
+        index = torch.where(use_null, torch.full_like(away_index, n), away_index)
+        velocity = torch.where(use_null[:, None], torch.zeros_like(away), away)
+        return index, velocity
+
+    def safe_mask(self, particles, weights, seeker) -> torch.Tensor:
+        """Discrete safe actions ``bool [B, A]``; where none is safe, the fallback alone."""
+        masses = self.candidate_masses(particles, weights, seeker)
+        safe = masses <= self.threshold
+        index, _ = self._fallback(particles, weights, seeker, masses)
+        none = ~safe.any(-1)
+        return torch.where(none[:, None], torch.nn.functional.one_hot(index, safe.shape[-1]).bool(), safe)
+
+    def shield(
+        self,
+        particles: torch.Tensor,
+        weights: torch.Tensor,
+        seeker: torch.Tensor,
+        action: torch.Tensor,
+        scores: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The shielded actions and which were replaced, for flat batches: ``particles [B, N, 4]``,
+        ``weights [B, N]``, ``seeker [B, 3]``, ``action`` (``int64 [B]`` or ``[B, 2]``),
+        ``scores [B, A]`` or None -> ``(action, replaced bool [B])``."""
+        cfg = self.config
+        n = cfg.n_headings
+        masses = self.candidate_masses(particles, weights, seeker)  # [B, A]
+        safe = masses <= self.threshold
+        any_safe = safe.any(-1)
+        headings = self.headings.to(seeker.device)
+        fallback_index, fallback_velocity = self._fallback(particles, weights, seeker, masses)
+        if cfg.action_space == "discrete":
+            action = action.reshape(-1).long()
+            own_mass = masses.gather(1, action[:, None])[:, 0]
+            if scores is not None:
+                ranked = torch.where(safe, scores.float().clamp(min=-1e30), -math.inf)
+            else:
+                own_heading = torch.where(action < n, headings[action.clamp(max=n - 1)], seeker[:, 2])
+                gap = _angle_gap(headings[None], own_heading[:, None])  # [B, n]
+                gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)  # the null action last
+                ranked = torch.where(safe, -gap, -math.inf)
+            replacement = torch.where(any_safe, ranked.argmax(-1), fallback_index)
+            replaced = own_mass > self.threshold
+            return torch.where(replaced, replacement, action), replaced
+        velocity = action * (cfg.seeker_speed_mps / action.norm(dim=-1, keepdim=True).clamp_min(1.0))
+        own_mass = predicted_collision_mass(particles, weights, seeker, velocity[:, None], cfg)[:, 0]
+        moving = action.abs().amax(-1) > 0
+        own_heading = torch.where(moving, torch.atan2(action[:, 1], action[:, 0]), seeker[:, 2])
+        gap = _angle_gap(headings[None], own_heading[:, None])
+        gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)
+        choice = torch.where(safe, -gap, -math.inf).argmax(-1)
+        replacement = torch.where(
+            any_safe[:, None], self.unit_directions.to(action.device)[choice], fallback_velocity
+        ).to(action.dtype)
+        replaced = own_mass > self.threshold
+        return torch.where(replaced[:, None], replacement, action), replaced
+
+    # ------------------------------------------------------------------ transform plumbing
+
+    def _state(self, tensordict: TensorDictBase):
+        values = [tensordict.get(key, None) for key in STATE_KEYS]
+        if any(v is None for v in values):
+            raise KeyError(
+                "SafetyShield reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
+                f"so the TensorDict holds {list(STATE_KEYS)}"
+            )
+        particles, weights, seeker = values
+        n = weights.shape[-1]
+        return particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), weights.shape[:-1]
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action", None)
+        if action is None:
+            return tensordict
+        particles, weights, seeker, batch_shape = self._state(tensordict)
+        scores = tensordict.get(self.score_key, None) if self.config.action_space == "discrete" else None
+        if scores is not None:
+            scores = scores.reshape(-1, scores.shape[-1])
+            if scores.shape[-1] != self.config.n_actions:
+                scores = None
+        flat = action.reshape(-1) if self.config.action_space == "discrete" else action.reshape(-1, 2)
+        shielded, replaced = self.shield(particles, weights, seeker, flat, scores)
+        self.decisions += replaced.numel()
+        self.interventions += int(replaced.sum())
+        tensordict.set("action", shielded.reshape(action.shape).to(action.dtype))
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.mask_key is not None:
+            particles, weights, seeker, batch_shape = self._state(next_tensordict)
+            mask = self.safe_mask(particles, weights, seeker).reshape(*batch_shape, -1)
+            next_tensordict.set(self.mask_key, mask)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        if self.mask_key is not None:
+            shape = (*observation_spec.shape, self.config.n_actions)
+            observation_spec[self.mask_key] = Binary(
+                n=self.config.n_actions, shape=shape, dtype=torch.bool, device=observation_spec.device
+            )
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return f"SafetyShield(threshold={self.threshold}, d={self.config.safe_distance_m}, mask_key={self.mask_key!r})"

@@ -1,0 +1,72 @@
+"""Shielded policy specs: ``<spec>+shield`` or ``<spec>+shield:threshold=0.05:d=15``.
+
+Any policy spec (a planner, ``pretrained:<name>``, a checkpoint path) followed by ``+shield``
+runs under ``bearingrl.envs.SafetyShield`` (put over the policy's own transform; the env emits
+the particles the shield reads). Shield parameters: ``threshold`` (largest predicted collision
+mass, default 0.05) and ``d`` (the safe distance in metres, default the world's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import yaml
+
+from bearingrl.config import EnvConfig
+
+SHIELD_MARK = "+shield"
+SHIELD_PARAMS = {"threshold": "threshold", "d": "safe_distance_m"}
+
+
+def split_shield(text: str) -> tuple[str, dict[str, Any]] | None:
+    """``"greedy:K=4+shield:threshold=0.1"`` -> ``("greedy:K=4", {"threshold": 0.1})``;
+    ``None`` for a spec without ``+shield``. ``ValueError`` on unknown shield parameters."""
+    if SHIELD_MARK not in text:
+        return None
+    inner, _, tail = text.rpartition(SHIELD_MARK)
+    if not inner.strip():
+        raise ValueError(f"policy spec {text!r}: '+shield' needs a policy before it")
+    params: dict[str, Any] = {}
+    for item in (x for x in tail.split(":") if x.strip()):
+        key, sep, raw = item.partition("=")
+        if not sep or key.strip() not in SHIELD_PARAMS:
+            raise ValueError(
+                f"policy spec {text!r}: shield parameter {item!r} must be key=value with key in {list(SHIELD_PARAMS)}"
+            )
+        params[SHIELD_PARAMS[key.strip()]] = yaml.safe_load(raw)
+    return inner.strip(), params
+
+
+def prepare_shielded(spec, env_config: EnvConfig):
+    """The inner policy's ``PreparedPolicy`` with the shield on top (``spec.kind == "shielded"``,
+    ``spec.name`` the inner spec, ``spec.params`` the shield's keyword arguments)."""
+    from bearingrl.envs.shield import SafetyShield
+    from bearingrl.evaluation.policy_spec import PolicyError, prepare_policy
+
+    inner = prepare_policy(spec.name, env_config)
+    try:
+        SafetyShield(inner.env_config, **spec.params)  # fail early on bad values
+    except ValueError as err:
+        raise PolicyError(spec.label, str(err)) from None
+    inner_transform = inner.make_transform
+
+    def make_transform(_config=inner.env_config, _params=spec.params):
+        shield = SafetyShield(_config, **_params)
+        if inner_transform is None:
+            return shield
+        from torchrl.envs import Compose
+
+        return Compose(inner_transform(), shield)
+
+    return replace(
+        inner,
+        label=spec.label,
+        slug=spec.slug,
+        needs_state=True,
+        make_transform=make_transform,
+        description=f"{inner.description} + {SafetyShield(inner.env_config, **spec.params)!r}",
+    )
+
+
+__all__ = ["SHIELD_MARK", "prepare_shielded", "split_shield"]

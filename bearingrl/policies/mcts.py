@@ -1,0 +1,366 @@
+"""Belief-space Monte Carlo tree search over the discrete headings, batched over envs.
+
+The greedy planner (``policies/greedy.py``) looks one step ahead. This planner searches a tree
+of beliefs ``depth`` steps deep with UCT, for all ``B`` envs of a batch at once: every tensor is
+``[envs x tree nodes x particles]`` and the Python loop runs over iterations and depth, never
+over envs, actions or particles. It maximises the same objective as greedy, eq. 10 of
+``docs/model.md`` with the tracking term replaced by its posterior expectation, summed over the
+planning horizon with a discount ``gamma``:
+
+    V(b) = max_a E[ r(b'_a) + gamma V(b'_a) ],   r(b') = l1 H_n(b') + l2 E_n(b') + l3 C(b').
+
+How one decision is made, from the current particles and weights (``("state", ...)`` keys of
+``RadiolocationEnv(emit_state=True)``; the true target ``("state", "target")`` is never read):
+
+1. **Subsample** the root belief to ``particles`` particles (systematic resampling by weight).
+   Every node of the tree holds such a particle set and a seeker pose.
+2. **Simulate one belief step** (the belief MDP's transition, used in the tree and in
+   rollouts) from a node's particles with action ``a``: predict the particles with the
+   filter's motion model (``sim.filter.predict``, fresh process noise); move the seeker
+   (``sim.world.seeker_step``); draw one hypothetical target from the predicted particles and
+   its bearing from the *filter's* sensor model (``filter_sigma_deg`` where it differs from
+   the true noise); weight the predicted particles with the sensor's ``log_likelihood``;
+   score the weighted posterior with ``r`` (``H_n`` of its ``bins x bins`` histogram, summed
+   over the occupied cells only; ``E_n``
+   = one minus the weighted mean distance of the particles from the posterior mean over
+   ``L sqrt 2``, the posterior expectation of the env's privileged term, as greedy; ``C`` = one
+   minus the posterior mass within ``d`` of the moved seeker); then resample it (stratified,
+   as the filter does) into the child's particle set. The next bearing is thus sampled from
+   the belief's own predictive distribution ``p(z | b, a)``.
+3. **Tree**: a node has, per action, up to ``branches`` observation children (sparse
+   sampling: the ``j``-th visit of action ``a`` goes to child ``j mod branches``, created on
+   its first visit), so the tree is closed loop: the actions deeper down are chosen after a
+   sampled bearing, as the real seeker will. Selection is UCT over the ``n_headings + 1``
+   actions: untried actions first (in a random order), then
+   ``argmax Q(h, a) + c * span(h) * sqrt(ln N(h) / n(h, a))`` with ``span(h)`` the spread of
+   the node's ``Q`` values (so ``c = exploration`` is free of the reward's scale).
+4. **Expansion and rollout**: each iteration adds at most one node (the first missing child on
+   its path), then continues to ``depth`` steps with the rollout policy (``"greedy"``: greedy's
+   one-step objective with one sampled bearing per action on the node's particles, shared by
+   all actions; ``"random"``: uniform actions).
+5. **Backup**: the discounted return from every tree edge of the path updates that edge's
+   mean ``Q`` and visit count.
+6. **Decide** the root action with the most visits (ties: the larger ``Q``). The root's
+   ``Q`` values are written as ``"action_value"`` (``-inf`` for unvisited actions), so a
+   shield (``bearingrl.envs.SafetyShield``) can pick the best safe action.
+
+With ``depth=1`` this is a Monte Carlo estimate of greedy's one-step objective. All random
+numbers come from the planner's own generator (``seed``): same seed, same decisions; the env's
+noise stream is not touched. The lambdas default to the env config's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from bearingrl.config import EnvConfig
+from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.sim import belief as belief_fns
+from bearingrl.sim import make_simulator
+from bearingrl.sim.filter import FilterParams, gather_particles, predict, stratified_resample_indices
+from bearingrl.sim.sensors import make_sensor
+from bearingrl.sim.world import seeker_step
+
+STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
+ROLLOUTS = ("greedy", "random")
+
+
+def _check_int(name: str, value, low: int, high: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise ValueError(f"MCTSPolicy.{name} must be an integer in [{low}, {high}], got {value!r}")
+    return value
+
+
+def _check_float(name: str, value, low: float, high: float, open_low: bool = False) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value > high or value < low or (open_low and value == low):
+        bracket = "(" if open_low else "["
+        raise ValueError(f"MCTSPolicy.{name} must be in {bracket}{low}, {high}], got {value!r}")
+    return float(value)
+
+
+def systematic_subsample(particles: torch.Tensor, weights: torch.Tensor, n: int, u: torch.Tensor) -> torch.Tensor:
+    """``n`` equally weighted particles drawn by weight: ``particles [B, N, 4]``, ``weights
+    [B, N]``, one uniform per row ``u [B]`` -> ``[4, B, n]`` (systematic resampling)."""
+    cdf = torch.cumsum(weights, -1)
+    cdf = cdf / cdf[:, -1:]
+    points = (torch.arange(n, device=weights.device, dtype=weights.dtype)[None] + u[:, None]) / n
+    index = torch.searchsorted(cdf, points).clamp_(max=weights.shape[-1] - 1)
+    return gather_particles(particles.permute(2, 0, 1), index)
+
+
+def sparse_entropy_norm(cells: tuple[torch.Tensor, torch.Tensor], bins: int, weights: torch.Tensor) -> torch.Tensor:
+    """``H_n`` of the weighted ``bins x bins`` histograms of particles in cells ``(row, col)``
+    (``int64 [R, n]`` each, from ``sim.belief.bin_index``) under ``weights [R, X, n]`` (rows sum
+    to one) -> ``[R, X]``: the value of ``sim.belief.entropy_norm(sim.belief.histogram(...))``
+    (tested equal), summed over the occupied cells only (sort the particles by cell once, then
+    segment sums), so it costs ``O(n)`` per branch instead of ``O(bins^2)``."""
+    row, col = cells
+    cell = row * bins + col
+    order = cell.argsort(-1)
+    sorted_cell = torch.gather(cell, -1, order)
+    start = torch.ones_like(sorted_cell, dtype=torch.bool)
+    start[:, 1:] = sorted_cell[:, 1:] != sorted_cell[:, :-1]
+    segment = (start.cumsum(-1) - 1)[:, None, :].expand_as(weights)  # [R, X, n]
+    sorted_w = torch.gather(weights, -1, order[:, None, :].expand_as(weights))
+    mass = torch.zeros_like(weights).scatter_add_(-1, segment, sorted_w)
+    neg_h = mass.clamp_min(1e-30).log_().mul_(mass).sum(-1)
+    return neg_h.mul_(1.0 / math.log(bins * bins)).add_(1.0).clamp_(0.0, 1.0)
+
+
+class MCTSPolicy(TensorDictModuleBase):
+    """Belief-space UCT over the discrete actions, maximising the discounted eq. 10 reward.
+
+    Args:
+        config: the env's config (world, sensor, filter, reward lambdas, ``n_headings``).
+        iterations: simulations per decision (each adds at most one tree node).
+        depth: planning horizon in steps (tree plus rollout).
+        particles: particles per tree node (a subsample of the filter's).
+        discount: ``gamma`` in (0, 1].
+        exploration: UCT constant ``c``, relative to the spread of a node's ``Q`` values.
+        branches: observation children per (node, action).
+        rollout: ``"greedy"`` (one-sample greedy on the node's particles) or ``"random"``.
+        seed: seeds the planner's own generator.
+        lambdas: ``(l1, l2, l3)``; default: the config's.
+
+    Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
+    ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
+    the chosen heading's unit vector ``[*B, 2]`` for a continuous one, zeros for the null
+    action) and ``"action_value"`` ``[*B, A]`` (the root's ``Q``; ``-inf`` where unvisited).
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig | None = None,
+        iterations: int = 100,
+        depth: int = 5,
+        particles: int = 200,
+        discount: float = 0.95,
+        exploration: float = 1.0,
+        branches: int = 2,
+        rollout: str = "greedy",
+        seed: int = 0,
+        lambdas: tuple[float, float, float] | None = None,
+        device: torch.device | str = "cpu",
+    ):
+        super().__init__()
+        self.config = cfg = config if config is not None else EnvConfig()
+        self.iterations = _check_int("iterations", iterations, 1, 100_000)
+        self.depth = _check_int("depth", depth, 1, 1000)
+        self.n_particles = _check_int("particles", particles, 1, 1_000_000)
+        self.discount = _check_float("discount", discount, 0.0, 1.0, open_low=True)
+        self.exploration = _check_float("exploration", exploration, 0.0, 1e6)
+        self.branches = _check_int("branches", branches, 1, 1000)
+        if rollout not in ROLLOUTS:
+            raise ValueError(f"MCTSPolicy.rollout must be one of {list(ROLLOUTS)}, got {rollout!r}")
+        self.rollout = rollout
+        self.in_keys = list(STATE_KEYS)
+        self.out_keys = ["action", "action_value"]
+        self.device = torch.device(device)
+        self.params = make_simulator(cfg).params
+        self.filter_params = FilterParams(
+            **{
+                **self.params.filter.__dict__,
+                "n_particles": self.n_particles,
+                "ess_fraction": None,
+                "inject_fraction": 0.0,
+            }
+        )
+        model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
+        model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
+        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
+        self.lambdas = (
+            tuple(float(x) for x in lambdas)
+            if lambdas is not None
+            else (cfg.lambda_entropy, cfg.lambda_tracking, cfg.lambda_collision)
+        )
+        self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
+        self.velocities = self.unit_directions * cfg.seeker_speed_mps
+        self.generator = torch.Generator(device=self.device)
+        self.set_seed(seed)
+
+    @property
+    def n_actions(self) -> int:
+        return self.velocities.shape[0]
+
+    def set_seed(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed))
+
+    # ------------------------------------------------------------------ the belief MDP
+
+    def reward(self, predicted: torch.Tensor, weights: torch.Tensor, seekers: torch.Tensor) -> torch.Tensor:
+        """eq. 10 with the posterior expected tracking term, for ``X`` branches per row that share
+        the particles: ``predicted [4, R, n]``, posterior ``weights [R, X, n]`` (sum to one),
+        moved ``seekers [R, X, 3]`` -> ``[R, X]``."""
+        p = self.params
+        size = p.domain_size_m
+        entropy = sparse_entropy_norm(belief_fns.bin_index(predicted, size, p.bins), p.bins, weights)
+        pos = predicted[:2]
+        centred = (pos - pos.mean(-1, keepdim=True))[:, :, None, :]  # [2, R, 1, n]; float32 keeps cm
+        mean = (centred * weights).sum(-1, keepdim=True)  # [2, R, X, 1]
+        error = (centred - mean).square_().sum(0).sqrt_().mul_(weights).sum(-1)
+        tracking = (1.0 - error / (size * math.sqrt(2.0))).clamp_(0.0, 1.0)
+        dn = predicted[0][:, None, :] - seekers[..., 0:1]
+        de = predicted[1][:, None, :] - seekers[..., 1:2]
+        near = dn.square_().addcmul_(de, de).lt_(p.safe_distance_m**2).mul_(weights).sum(-1)
+        l1, l2, l3 = self.lambdas
+        return l1 * entropy + l2 * tracking + l3 * (1.0 - near)
+
+    def simulate(
+        self, particles: torch.Tensor, seeker: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One belief step (module docstring, step 2): ``particles [4, R, n]``, ``seeker [R, 3]``,
+        ``action int64 [R]`` -> ``(child particles [4, R, n], moved seeker [R, 3], reward [R])``."""
+        gen, device = self.generator, particles.device
+        p = self.params
+        _, rows, n = particles.shape
+        predicted = predict(particles, torch.randn((4, rows, n), generator=gen, device=device), self.filter_params)
+        moved = seeker_step(seeker, self.velocities[action], p.dt_s, p.domain_size_m, p.max_turn_rad)
+        pick = torch.randint(n, (rows, 1), generator=gen, device=device)
+        target = torch.gather(predicted, 2, pick[None].expand(4, rows, 1))[..., 0].T  # [R, 4]
+        z = self.sensor.measure(moved, target, self.sensor.draw_noise((rows,), gen, device))
+        weights = belief_fns.normalised_weights(self.sensor.log_likelihood(z, moved, predicted))
+        reward = self.reward(predicted, weights[:, None], moved[:, None])[:, 0]
+        index = stratified_resample_indices(weights, torch.rand((rows, n), generator=gen, device=device))
+        return gather_particles(predicted, index), moved, reward
+
+    def one_step_rewards(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """Greedy's one-sample estimate of every action's next reward at beliefs ``particles
+        [4, R, n]``, ``seeker [R, 3]`` -> ``[R, A]``: one predicted particle set and one
+        hypothetical target and noise draw shared by all actions (common random numbers)."""
+        gen, device = self.generator, particles.device
+        p = self.params
+        _, rows, n = particles.shape
+        a = self.n_actions
+        predicted = predict(particles, torch.randn((4, rows, n), generator=gen, device=device), self.filter_params)
+        moved = seeker_step(
+            seeker.repeat_interleave(a, dim=0), self.velocities.repeat(rows, 1), p.dt_s, p.domain_size_m, p.max_turn_rad
+        ).view(rows, a, 3)
+        pick = torch.randint(n, (rows, 1), generator=gen, device=device)
+        target = torch.gather(predicted, 2, pick[None].expand(4, rows, 1))[..., 0].T  # [R, 4]
+        z = self.sensor.measure(moved, target[:, None], self.sensor.draw_noise((rows, 1), gen, device))
+        loglik = self.sensor.log_likelihood(z, moved, predicted[:, :, None, :])  # [R, A, n]
+        return self.reward(predicted, belief_fns.normalised_weights(loglik), moved)
+
+    def rollout_action(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """The rollout policy's action ``int64 [R]`` at beliefs ``particles [4, R, n]``."""
+        if self.rollout == "random":
+            return torch.randint(
+                self.n_actions, (particles.shape[1],), generator=self.generator, device=particles.device
+            )
+        return self.one_step_rewards(particles, seeker).argmax(-1)
+
+    # ------------------------------------------------------------------ search
+
+    def search(self, particles: torch.Tensor, weights: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """Run the search for ``B`` envs: ``particles [B, N, 4]``, ``weights [B, N]``, ``seeker
+        [B, 3]`` -> the root's ``Q`` ``[B, A]`` and visit counts ``[B, A]``."""
+        gen, device = self.generator, weights.device
+        batch = weights.shape[0]
+        a_count, w_count, n = self.n_actions, self.branches, self.n_particles
+        nodes = self.iterations + 1
+        rows = torch.arange(batch, device=device)
+
+        node_particles = torch.empty((4, batch, nodes, n), device=device)
+        node_seeker = torch.empty((batch, nodes, 3), device=device)
+        node_particles[:, :, 0] = systematic_subsample(
+            particles, weights, n, torch.rand(batch, generator=gen, device=device)
+        )
+        node_seeker[:, 0] = seeker
+        children = torch.full((batch, nodes, a_count, w_count), -1, dtype=torch.int64, device=device)
+        edge_reward = torch.zeros((batch, nodes, a_count, w_count), device=device)
+        visits = torch.zeros((batch, nodes, a_count), device=device)
+        value = torch.zeros((batch, nodes, a_count), device=device)
+        node_visits = torch.zeros((batch, nodes), device=device)
+        n_nodes = torch.ones(batch, dtype=torch.int64, device=device)
+        c = self.exploration
+
+        for _ in range(self.iterations):
+            cur = torch.zeros(batch, dtype=torch.int64, device=device)
+            in_tree = torch.ones(batch, dtype=torch.bool, device=device)
+            belief, pose = node_particles[:, :, 0], seeker
+            path_node, path_action, path_tree, rewards = [], [], [], []
+            for _d in range(self.depth):
+                q, nv = value[rows, cur], visits[rows, cur]  # [B, A]
+                tried = nv > 0
+                q_lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
+                q_hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
+                span = (q_hi - q_lo).clamp_min(1e-6)
+                bonus = c * span * (node_visits[rows, cur].clamp_min(1.0).log()[:, None] / nv.clamp_min(1.0)).sqrt()
+                jitter = torch.rand((batch, a_count), generator=gen, device=device)
+                score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 + jitter)
+                action = score.argmax(-1)
+                if not bool(in_tree.all()):
+                    action = torch.where(in_tree, action, self.rollout_action(belief, pose))
+                child_belief, child_pose, reward = self.simulate(belief, pose, action)
+
+                branch = visits[rows, cur, action].long() % w_count
+                child = children[rows, cur, action, branch]
+                follow = in_tree & (child >= 0)
+                expand = in_tree & (child < 0) & (n_nodes < nodes)
+                if bool(follow.any()):
+                    stored = child.clamp_min(0)
+                    reward = torch.where(follow, edge_reward[rows, cur, action, branch], reward)
+                    child_belief = torch.where(follow[None, :, None], node_particles[:, rows, stored], child_belief)
+                    child_pose = torch.where(follow[:, None], node_seeker[rows, stored], child_pose)
+                if bool(expand.any()):
+                    e = rows[expand]
+                    new = n_nodes[e]
+                    node_particles[:, e, new] = child_belief[:, e]
+                    node_seeker[e, new] = child_pose[e]
+                    children[e, cur[e], action[e], branch[e]] = new
+                    edge_reward[e, cur[e], action[e], branch[e]] = reward[e]
+                    n_nodes[e] += 1
+                path_node.append(cur)
+                path_action.append(action)
+                path_tree.append(in_tree)
+                rewards.append(reward)
+                cur = torch.where(follow, child, cur)
+                in_tree = follow
+                belief, pose = child_belief, child_pose
+
+            ret = torch.zeros(batch, device=device)
+            for d in reversed(range(self.depth)):
+                ret = rewards[d] + self.discount * ret
+                e = rows[path_tree[d]]
+                node, act = path_node[d][e], path_action[d][e]
+                count = visits[e, node, act] + 1.0
+                visits[e, node, act] = count
+                value[e, node, act] += (ret[e] - value[e, node, act]) / count
+                node_visits[e, node] += 1.0
+        return value[:, 0], visits[:, 0]
+
+    # ------------------------------------------------------------------ module interface
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state = tensordict.get("state", None)
+        particles, weights, seeker = (
+            (None, None, None) if state is None else (state.get(key[1], None) for key in STATE_KEYS)
+        )
+        if particles is None or weights is None or seeker is None:
+            raise KeyError(
+                "MCTSPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
+                f"so the TensorDict holds {list(STATE_KEYS)}"
+            )
+        batch_shape = weights.shape[:-1]
+        n = weights.shape[-1]
+        with torch.no_grad():
+            q, visits = self.search(particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3))
+        # Most visits; ties go to the larger Q (Q < 3 sum|l| + 1 per step, so the weight is safe).
+        best = visits + q.clamp(-1e3, 1e3) * 1e-4
+        index = best.argmax(-1).reshape(batch_shape)
+        action = index if self.config.action_space == "discrete" else self.unit_directions[index]
+        tensordict.set("action", action)
+        tensordict.set("action_value", torch.where(visits > 0, q, -math.inf).reshape(*batch_shape, -1))
+        return tensordict
+
+    def __repr__(self) -> str:
+        return (
+            f"MCTSPolicy(iterations={self.iterations}, depth={self.depth}, particles={self.n_particles}, "
+            f"discount={self.discount}, exploration={self.exploration}, branches={self.branches}, "
+            f"rollout={self.rollout!r}, lambdas={self.lambdas})"
+        )
