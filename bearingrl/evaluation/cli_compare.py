@@ -17,7 +17,12 @@ def _batches(text: str) -> list[int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bearingrl.evaluation.shielded import shield_help
+    from bearingrl.policies import describe_planners
+
     parser.description = __doc__.strip().splitlines()[0]
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = "planner specs name[:key=value...], parameters, defaults:\n" + describe_planners() + shield_help()
     parser.add_argument(
         "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"
     )

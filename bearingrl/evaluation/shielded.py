@@ -38,6 +38,14 @@ def split_shield(text: str) -> tuple[str, dict[str, Any]] | None:
     return inner.strip(), params
 
 
+def shield_help() -> str:
+    """The ``+shield`` suffix for ``--help`` texts."""
+    return (
+        "\nany spec + shield: <spec>+shield[:threshold=0.05][:d=<safe distance m>]"
+        " (e.g. pretrained:dqn+shield:threshold=0.1)"
+    )
+
+
 def prepare_shielded(spec, env_config: EnvConfig):
     """The inner policy's ``PreparedPolicy`` with the shield on top (``spec.kind == "shielded"``,
     ``spec.name`` the inner spec, ``spec.params`` the shield's keyword arguments)."""
@@ -69,4 +77,4 @@ def prepare_shielded(spec, env_config: EnvConfig):
     )
 
 
-__all__ = ["SHIELD_MARK", "prepare_shielded", "split_shield"]
+__all__ = ["SHIELD_MARK", "prepare_shielded", "shield_help", "split_shield"]

@@ -37,4 +37,19 @@ def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
     return cls(config, seed=seed, **params)
 
 
-__all__ = ["GreedyPolicy", "MCTSPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]
+def describe_planners() -> str:
+    """One line per planner: its spec name and constructor parameters with their defaults
+    (and the short aliases), for ``--help`` texts."""
+    lines = []
+    for name, cls in PLANNERS.items():
+        aliases = {v: k for k, v in ALIASES.get(name, {}).items()}
+        params = [
+            f"{p.name}{'|' + aliases[p.name] if p.name in aliases else ''}={p.default!r}"
+            for p in inspect.signature(cls).parameters.values()
+            if p.name not in ("config", "device")
+        ]
+        lines.append(f"  {name}: " + ", ".join(params))
+    return "\n".join(lines)
+
+
+__all__ = ["GreedyPolicy", "MCTSPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]

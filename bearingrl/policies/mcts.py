@@ -30,14 +30,20 @@ How one decision is made, from the current particles and weights (``("state", ..
 3. **Tree**: a node has, per action, up to ``branches`` observation children (sparse
    sampling: the ``j``-th visit of action ``a`` goes to child ``j mod branches``, created on
    its first visit), so the tree is closed loop: the actions deeper down are chosen after a
-   sampled bearing, as the real seeker will. Selection is UCT over the ``n_headings + 1``
-   actions: untried actions first (in a random order), then
+   sampled bearing, as the real seeker will. The reward of a tree edge is sampled afresh at
+   every visit (a new bearing from the same belief), so ``Q`` averages ``n(h, a)`` immediate
+   rewards, not ``branches`` of them (with two stored outcomes per action the search chases
+   lucky draws); the stored children carry only the continuation. When a node is created, its ``n_headings + 1``
+   actions are ranked by greedy's one-step estimate at its belief (one sampled bearing per
+   action, shared by all; ``prior_samples`` of them at the root). **Progressive widening**: a
+   node visited ``N`` times may try only its ``ceil(widening * (N + 1) ** widening_power)``
+   best-ranked actions, untried ones first (best rank first); among those it selects by UCT,
    ``argmax Q(h, a) + c * span(h) * sqrt(ln N(h) / n(h, a))`` with ``span(h)`` the spread of
    the node's ``Q`` values (so ``c = exploration`` is free of the reward's scale).
 4. **Expansion and rollout**: each iteration adds at most one node (the first missing child on
    its path), then continues to ``depth`` steps with the rollout policy (``"greedy"``: greedy's
-   one-step objective with one sampled bearing per action on the node's particles, shared by
-   all actions; ``"random"``: uniform actions).
+   one-step objective with one sampled bearing per action, shared by all actions, on every
+   ``particles // rollout_particles``-th particle of the belief; ``"random"``: uniform actions).
 5. **Backup**: the discounted return from every tree edge of the path updates that edge's
    mean ``Q`` and visit count.
 6. **Decide** the root action with the most visits (ties: the larger ``Q``). The root's
@@ -123,7 +129,13 @@ class MCTSPolicy(TensorDictModuleBase):
         discount: ``gamma`` in (0, 1].
         exploration: UCT constant ``c``, relative to the spread of a node's ``Q`` values.
         branches: observation children per (node, action).
-        rollout: ``"greedy"`` (one-sample greedy on the node's particles) or ``"random"``.
+        rollout: ``"greedy"`` (one-sample greedy on ``rollout_particles`` of the node's
+            particles) or ``"random"``.
+        widening, widening_power: progressive widening: a node visited ``N`` times tries its
+            ``ceil(widening * (N + 1) ** widening_power)`` best actions by greedy's one-step
+            estimate; ``widening=0`` tries all (plain UCT).
+        prior_samples: sampled bearings per action for the root's one-step estimate.
+        rollout_particles: particles the greedy rollout policy looks at.
         seed: seeds the planner's own generator.
         lambdas: ``(l1, l2, l3)``; default: the config's.
 
@@ -143,6 +155,10 @@ class MCTSPolicy(TensorDictModuleBase):
         exploration: float = 1.0,
         branches: int = 2,
         rollout: str = "greedy",
+        widening: float = 1.0,
+        widening_power: float = 0.5,
+        prior_samples: int = 4,
+        rollout_particles: int = 50,
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
         device: torch.device | str = "cpu",
@@ -158,6 +174,10 @@ class MCTSPolicy(TensorDictModuleBase):
         if rollout not in ROLLOUTS:
             raise ValueError(f"MCTSPolicy.rollout must be one of {list(ROLLOUTS)}, got {rollout!r}")
         self.rollout = rollout
+        self.widening = _check_float("widening", widening, 0.0, 1e6)
+        self.widening_power = _check_float("widening_power", widening_power, 0.0, 1.0)
+        self.prior_samples = _check_int("prior_samples", prior_samples, 1, 10_000)
+        self.rollout_particles = _check_int("rollout_particles", rollout_particles, 1, 1_000_000)
         self.in_keys = list(STATE_KEYS)
         self.out_keys = ["action", "action_value"]
         self.device = torch.device(device)
@@ -247,12 +267,26 @@ class MCTSPolicy(TensorDictModuleBase):
         return self.reward(predicted, belief_fns.normalised_weights(loglik), moved)
 
     def rollout_action(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
-        """The rollout policy's action ``int64 [R]`` at beliefs ``particles [4, R, n]``."""
+        """The rollout policy's action ``int64 [R]`` at beliefs ``particles [4, R, n]`` (greedy
+        on every ``n // rollout_particles``-th particle)."""
         if self.rollout == "random":
             return torch.randint(
                 self.n_actions, (particles.shape[1],), generator=self.generator, device=particles.device
             )
-        return self.one_step_rewards(particles, seeker).argmax(-1)
+        stride = max(1, particles.shape[-1] // self.rollout_particles)
+        return self.one_step_rewards(particles[..., ::stride], seeker).argmax(-1)
+
+    @staticmethod
+    def _ranks(prior: torch.Tensor) -> torch.Tensor:
+        """Rank of every action by its prior ``[R, A]`` (0 = the largest)."""
+        return prior.argsort(dim=-1, descending=True, stable=True).argsort(dim=-1)
+
+    def _widened(self, node_visits: torch.Tensor) -> torch.Tensor:
+        """How many actions (best ranked first) a node visited ``N`` times may try:
+        ``ceil(widening * (N + 1) ** widening_power)``, all of them with ``widening = 0``."""
+        if self.widening == 0.0:
+            return torch.full_like(node_visits, self.n_actions)
+        return (node_visits + 1.0).pow(self.widening_power).mul(self.widening).ceil().clamp(1, self.n_actions)
 
     # ------------------------------------------------------------------ search
 
@@ -271,8 +305,11 @@ class MCTSPolicy(TensorDictModuleBase):
             particles, weights, n, torch.rand(batch, generator=gen, device=device)
         )
         node_seeker[:, 0] = seeker
+        # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
+        node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
+        root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
+        node_rank[:, 0] = self._ranks(root_prior)
         children = torch.full((batch, nodes, a_count, w_count), -1, dtype=torch.int64, device=device)
-        edge_reward = torch.zeros((batch, nodes, a_count, w_count), device=device)
         visits = torch.zeros((batch, nodes, a_count), device=device)
         value = torch.zeros((batch, nodes, a_count), device=device)
         node_visits = torch.zeros((batch, nodes), device=device)
@@ -287,13 +324,15 @@ class MCTSPolicy(TensorDictModuleBase):
             for _d in range(self.depth):
                 q, nv = value[rows, cur], visits[rows, cur]  # [B, A]
                 tried = nv > 0
+                rank = node_rank[rows, cur]
+                allowed = rank < self._widened(node_visits[rows, cur])[:, None]
                 q_lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
                 q_hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
                 span = (q_hi - q_lo).clamp_min(1e-6)
                 bonus = c * span * (node_visits[rows, cur].clamp_min(1.0).log()[:, None] / nv.clamp_min(1.0)).sqrt()
                 jitter = torch.rand((batch, a_count), generator=gen, device=device)
-                score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 + jitter)
-                action = score.argmax(-1)
+                score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 - rank)
+                action = torch.where(allowed, score, -math.inf).argmax(-1)
                 if not bool(in_tree.all()):
                     action = torch.where(in_tree, action, self.rollout_action(belief, pose))
                 child_belief, child_pose, reward = self.simulate(belief, pose, action)
@@ -304,7 +343,6 @@ class MCTSPolicy(TensorDictModuleBase):
                 expand = in_tree & (child < 0) & (n_nodes < nodes)
                 if bool(follow.any()):
                     stored = child.clamp_min(0)
-                    reward = torch.where(follow, edge_reward[rows, cur, action, branch], reward)
                     child_belief = torch.where(follow[None, :, None], node_particles[:, rows, stored], child_belief)
                     child_pose = torch.where(follow[:, None], node_seeker[rows, stored], child_pose)
                 if bool(expand.any()):
@@ -313,7 +351,7 @@ class MCTSPolicy(TensorDictModuleBase):
                     node_particles[:, e, new] = child_belief[:, e]
                     node_seeker[e, new] = child_pose[e]
                     children[e, cur[e], action[e], branch[e]] = new
-                    edge_reward[e, cur[e], action[e], branch[e]] = reward[e]
+                    node_rank[e, new] = self._ranks(self.one_step_rewards(child_belief[:, e], child_pose[e]))
                     n_nodes[e] += 1
                 path_node.append(cur)
                 path_action.append(action)
@@ -362,5 +400,6 @@ class MCTSPolicy(TensorDictModuleBase):
         return (
             f"MCTSPolicy(iterations={self.iterations}, depth={self.depth}, particles={self.n_particles}, "
             f"discount={self.discount}, exploration={self.exploration}, branches={self.branches}, "
-            f"rollout={self.rollout!r}, lambdas={self.lambdas})"
+            f"rollout={self.rollout!r}, widening={self.widening}, widening_power={self.widening_power}, "
+            f"lambdas={self.lambdas})"
         )
