@@ -1,0 +1,175 @@
+"""The safety shield: what it lets through, what it replaces, and the action mask."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from tensordict import TensorDict
+from torchrl.envs import ActionMask, Compose, TransformedEnv
+
+from bearingrl import EnvConfig
+from bearingrl.envs import RadiolocationEnv, SafetyShield, discrete_directions
+
+CFG = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=10)
+CONT = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=10, action_space="continuous")
+NULL = CFG.n_headings
+
+
+def brute_mass(particles, weights, seeker, velocity, cfg=CFG):
+    """Predicted mass within d of the moved seeker, one env, written out with numpy (no walls:
+    the hand-built beliefs stay inside the domain; no turn limit)."""
+    p = np.asarray(particles, dtype=np.float64)
+    pos = p[:, :2] + p[:, 2:] * cfg.dt_s
+    moved = np.asarray(seeker[:2], dtype=np.float64) + np.asarray(velocity, dtype=np.float64) * cfg.dt_s
+    inside = np.hypot(pos[:, 0] - moved[0], pos[:, 1] - moved[1]) < cfg.safe_distance_m
+    return float((np.asarray(weights, dtype=np.float64) * inside).sum())
+
+
+def _velocity(action, cfg):
+    if cfg.action_space == "discrete":
+        return (discrete_directions(cfg.n_headings)[int(action)] * cfg.seeker_speed_mps).numpy()
+    a = np.asarray(action, dtype=np.float64)
+    return cfg.seeker_speed_mps * a / max(1.0, float(np.hypot(*a)))
+
+
+def _cluster(centre, n=100, spread=2.0, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    pos = torch.tensor(centre) + spread * torch.randn(n, 2, generator=gen)
+    return torch.cat((pos, torch.zeros(n, 2)), -1)
+
+
+def _flat(particles, seeker, weights=None):
+    n = particles.shape[0]
+    w = torch.full((1, n), 1.0 / n) if weights is None else weights[None]
+    return particles[None].float(), w.float(), torch.tensor([seeker], dtype=torch.float32)
+
+
+def test_an_action_into_the_belief_is_replaced_by_the_safe_heading_closest_to_it():
+    particles = _cluster((118.0, 100.0))  # 18 m north of the seeker
+    p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+    shield = SafetyShield(CFG, threshold=0.05)
+    out, replaced = shield.shield(p, w, s, torch.tensor([0]))  # north, into the cluster
+    masses = [brute_mass(particles, w[0], s[0], _velocity(a, CFG)) for a in range(CFG.n_actions)]
+    assert masses[0] > 0.05 and bool(replaced[0])
+    chosen = int(out[0])
+    assert masses[chosen] <= 0.05
+    gaps = [abs(math.remainder(a * 2 * math.pi / CFG.n_headings, 2 * math.pi)) for a in range(CFG.n_headings)]
+    safe_gaps = [g for a, g in enumerate(gaps) if masses[a] <= 0.05]
+    assert chosen < NULL and math.isclose(gaps[chosen], min(safe_gaps), abs_tol=1e-6)
+
+
+def test_a_safe_action_passes_unchanged_and_scores_pick_the_best_safe_action():
+    particles = _cluster((118.0, 100.0))
+    p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+    shield = SafetyShield(CFG, threshold=0.05)
+    out, replaced = shield.shield(p, w, s, torch.tensor([12]))  # south, away
+    assert int(out[0]) == 12 and not bool(replaced[0])
+    scores = torch.zeros(1, CFG.n_actions)
+    scores[0, 0] = 10.0  # the unsafe favourite
+    scores[0, 7] = 5.0  # the best safe one
+    out, _ = shield.shield(p, w, s, torch.tensor([0]), scores)
+    assert int(out[0]) == 7
+
+
+def test_when_nothing_is_safe_it_stays_put_or_moves_away_from_the_belief_mean():
+    gen = torch.Generator().manual_seed(0)
+    disc = 100.0 + (torch.rand(400, 2, generator=gen) - 0.5) * 40.0  # a 40 m square around the seeker
+    particles = torch.cat((disc, torch.zeros(400, 2)), -1)
+    particles[:50, :2] += torch.tensor([8.0, 0.0])  # the mean lies north of the seeker
+    p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+    shield = SafetyShield(CFG, threshold=0.0)
+    masses = [brute_mass(particles, w[0], s[0], _velocity(a, CFG)) for a in range(CFG.n_actions)]
+    assert min(masses) > 0.0
+    out, replaced = shield.shield(p, w, s, torch.tensor([0]))
+    south = CFG.n_headings // 2  # straight away from a mean due north
+    assert bool(replaced[0]) and int(out[0]) in (NULL, south)
+    assert masses[int(out[0])] == min(masses[NULL], masses[south])
+    mask = shield.safe_mask(p, w, s)
+    assert int(mask.sum()) == 1 and bool(mask[0, int(out[0])])
+
+
+def test_continuous_actions_are_replaced_by_a_safe_unit_heading_closest_in_direction():
+    particles = _cluster((100.0, 121.0), spread=1.0)  # 21 m east
+    p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+    shield = SafetyShield(CONT, threshold=0.05)
+    action = torch.tensor([[0.1, 0.9]])  # mostly east
+    out, replaced = shield.shield(p, w, s, action)
+    assert bool(replaced[0]) and brute_mass(particles, w[0], s[0], _velocity(action[0], CONT)) > 0.05
+    assert brute_mass(particles, w[0], s[0], _velocity(out[0], CONT)) <= 0.05
+    assert math.isclose(float(out[0].norm()), 1.0, rel_tol=1e-5)
+    slow = torch.tensor([[-0.3, 0.0]])  # safe: passes unchanged
+    assert torch.equal(shield.shield(p, w, s, slow)[0], slow)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 60),
+    spread=st.floats(1.0, 40.0),
+    threshold=st.sampled_from([0.0, 0.01, 0.05, 0.2, 0.5]),
+    continuous=st.booleans(),
+)
+def test_fuzz_it_never_lets_through_an_action_above_the_threshold_when_a_safe_one_exists(
+    seed, n, spread, threshold, continuous
+):
+    cfg = CONT if continuous else CFG
+    rng = np.random.default_rng(seed)
+    seeker = (float(rng.uniform(60, 140)), float(rng.uniform(60, 140)), float(rng.uniform(0, 2 * math.pi)))
+    pos = np.clip(np.array(seeker[:2]) + rng.normal(0, spread, (n, 2)) + rng.normal(0, 10, 2), 10, 190)
+    vel = rng.normal(0, 1.0, (n, 2))
+    particles = torch.tensor(np.concatenate((pos, vel), -1), dtype=torch.float32)
+    weights = torch.tensor(rng.dirichlet(np.ones(n)), dtype=torch.float32)
+    if continuous:
+        action = torch.tensor(rng.uniform(-1.5, 1.5, (1, 2)), dtype=torch.float32)
+    else:
+        action = torch.tensor([int(rng.integers(cfg.n_actions))])
+    p, w, s = _flat(particles, seeker, weights)
+    out, replaced = SafetyShield(cfg, threshold=threshold).shield(p, w, s, action)
+    own = brute_mass(particles, weights, seeker, _velocity(action[0], cfg), cfg)
+    got = brute_mass(particles, weights, seeker, _velocity(out[0], cfg), cfg)
+    candidates = [brute_mass(particles, weights, seeker, _velocity(a, CFG), cfg) for a in range(CFG.n_actions)]
+    tol = 1e-5  # float32 sums of the weights against float64
+    if own <= threshold - tol:
+        assert not bool(replaced[0]) and torch.equal(out, action.reshape(out.shape))
+    if min(candidates) <= threshold - tol:
+        assert got <= threshold + tol
+
+
+def test_under_an_env_every_executed_action_is_safe_and_the_mask_drives_action_mask():
+    base = RadiolocationEnv(CFG, batch_size=[4], seed=0, emit_state=True)
+    shield = SafetyShield(CFG, threshold=0.0, mask_key="action_mask")
+    env = TransformedEnv(base, Compose(shield, ActionMask()))
+    td = env.reset()
+    assert td["action_mask"].shape == (4, CFG.n_actions) and td["action_mask"].dtype == torch.bool
+    for _ in range(6):
+        td = env.rand_action(td)
+        assert bool(td["action_mask"].gather(-1, td["action"][:, None]).all())
+        state = base.sim_state
+        particles, seeker = state.particles.permute(1, 2, 0).clone(), state.seeker.clone()
+        chosen = shield.shield(
+            particles, torch.full((4, CFG.n_particles), 1.0 / CFG.n_particles), seeker, td["action"]
+        )[0]
+        assert torch.equal(chosen, td["action"])  # random actions under the mask need no replacing
+        td = env.step(td)["next"]
+    assert shield.decisions == 24
+
+
+def test_it_reads_no_true_target_and_bad_input_is_refused():
+    particles = _cluster((118.0, 100.0))
+    p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+    td = TensorDict({"state": {"particles": p, "weights": w, "seeker": s}, "action": torch.tensor([0])}, [1])
+    out = SafetyShield(CFG).inv(td)  # no ("state", "target") in the TensorDict
+    assert int(out["action"][0]) != 0
+    with pytest.raises(ValueError, match="SafetyShield.threshold"):
+        SafetyShield(CFG, threshold=1.0)
+    with pytest.raises(ValueError, match="SafetyShield.safe_distance_m"):
+        SafetyShield(CFG, safe_distance_m=-1.0)
+    with pytest.raises(ValueError, match="mask_key"):
+        SafetyShield(CONT, mask_key="action_mask")
+    with pytest.raises(KeyError, match="emit_state"):
+        SafetyShield(CFG).inv(TensorDict({"action": torch.tensor([0])}, [1]))
