@@ -33,9 +33,11 @@ How one decision is made, from the current particles and weights (``("state", ..
    sampled bearing, as the real seeker will. The reward of a tree edge is sampled afresh at
    every visit (a new bearing from the same belief), so ``Q`` averages ``n(h, a)`` immediate
    rewards, not ``branches`` of them (with two stored outcomes per action the search chases
-   lucky draws); the stored children carry only the continuation. When a node is created, its ``n_headings + 1``
-   actions are ranked by greedy's one-step estimate at its belief (one sampled bearing per
-   action, shared by all; ``prior_samples`` of them at the root). **Progressive widening**: a
+   lucky draws); the stored children carry only the continuation. When a node is first
+   selected from (the root at once, other nodes on their second visit, so leaves cost
+   nothing), its ``n_headings + 1`` actions are ranked by greedy's one-step estimate at its
+   belief (one sampled bearing per action, shared by all; ``prior_samples`` of them at the
+   root). **Progressive widening**: a
    node visited ``N`` times may try only its ``ceil(widening * (N + 1) ** widening_power)``
    best-ranked actions, untried ones first (best rank first); among those it selects by UCT,
    ``argmax Q(h, a) + c * span(h) * sqrt(ln N(h) / n(h, a))`` with ``span(h)`` the spread of
@@ -309,6 +311,8 @@ class MCTSPolicy(TensorDictModuleBase):
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
         root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
         node_rank[:, 0] = self._ranks(root_prior)
+        ranked = torch.zeros((batch, nodes), dtype=torch.bool, device=device)
+        ranked[:, 0] = True
         children = torch.full((batch, nodes, a_count, w_count), -1, dtype=torch.int64, device=device)
         visits = torch.zeros((batch, nodes, a_count), device=device)
         value = torch.zeros((batch, nodes, a_count), device=device)
@@ -322,6 +326,11 @@ class MCTSPolicy(TensorDictModuleBase):
             belief, pose = node_particles[:, :, 0], seeker
             path_node, path_action, path_tree, rewards = [], [], [], []
             for _d in range(self.depth):
+                fresh = in_tree & ~ranked[rows, cur]  # a node's ranks are computed on its second visit
+                if bool(fresh.any()):
+                    e, node = rows[fresh], cur[fresh]
+                    node_rank[e, node] = self._ranks(self.one_step_rewards(belief[:, e], pose[e]))
+                    ranked[e, node] = True
                 q, nv = value[rows, cur], visits[rows, cur]  # [B, A]
                 tried = nv > 0
                 rank = node_rank[rows, cur]
@@ -351,7 +360,6 @@ class MCTSPolicy(TensorDictModuleBase):
                     node_particles[:, e, new] = child_belief[:, e]
                     node_seeker[e, new] = child_pose[e]
                     children[e, cur[e], action[e], branch[e]] = new
-                    node_rank[e, new] = self._ranks(self.one_step_rewards(child_belief[:, e], child_pose[e]))
                     n_nodes[e] += 1
                 path_node.append(cur)
                 path_action.append(action)
