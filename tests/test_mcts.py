@@ -195,3 +195,12 @@ def test_compare_help_lists_the_planner_parameters(capsys):
     text = capsys.readouterr().out
     for word in ("mcts", "iterations", "depth", "rollout", "samples", "+shield", "threshold"):
         assert word in text, word
+
+
+def test_the_planner_benchmark_prints_one_row_per_spec(tmp_path, capsys):
+    out = tmp_path / "latency.md"
+    argv = ["bench", "planners", "--policies", "greedy:K=1,mcts:iterations=2:depth=1:particles=30"]
+    assert cli.main([*argv, "--batch", "1,2", "--reps", "1", "--warmup", "0", "--out", str(out)]) == 0
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["greedy:K=1", "mcts:iterations=2:depth=1:particles=30"]
+    assert all(len(r.split("|")) == 7 for r in rows)  # the name and two cells per batch size

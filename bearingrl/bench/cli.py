@@ -20,6 +20,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost",
     ),
     "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
+    "planners": ("bearingrl.bench.planner_latency", "ms per decision at B = 1 and per env at B = 64 for planner specs"),
 }
 
 
