@@ -3,7 +3,8 @@
 Each cell times one call of a planner (any policy spec the evaluator accepts, e.g.
 ``greedy:K=4`` or ``mcts:iterations=25:depth=3``) on the TensorDict of a ``B``-env
 ``RadiolocationEnv(emit_state=True)`` a few random steps into an episode (so the belief is no
-longer the prior). A cell is the median over ``reps`` calls after ``warmup`` calls; on a shared
+longer the prior); a shielded spec (``<spec>+shield``) includes the shield's check of the
+action. A cell is the median over ``reps`` calls after ``warmup`` calls; on a shared
 machine absolute times move with the load, so compare rows of one run only.
 """
 
@@ -43,12 +44,16 @@ def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -
     td = env.reset()
     for _ in range(5):
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
+    # A shielded planner spec ("greedy:K=4+shield") is timed with the shield's action check.
+    shield = prepared.make_transform() if prepared.make_transform is not None else None
     times = []
     with torch.no_grad():
         for i in range(warmup + reps):
             call_td = td.clone()
             start = time.perf_counter()
             module(call_td)
+            if shield is not None:
+                shield.inv(call_td)
             if i >= warmup:
                 times.append(time.perf_counter() - start)
     return statistics.median(times)
