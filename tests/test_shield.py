@@ -74,6 +74,11 @@ def test_a_safe_action_passes_unchanged_and_scores_pick_the_best_safe_action():
     scores[0, 7] = 5.0  # the best safe one
     out, _ = shield.shield(p, w, s, torch.tensor([0]), scores)
     assert int(out[0]) == 7
+    unvisited = torch.full((1, CFG.n_actions), -math.inf)
+    unvisited[0, 0] = 10.0  # only the unsafe action has a finite score: fall back to the heading rule
+    assert int(shield.shield(p, w, s, torch.tensor([0]), unvisited)[0][0]) == int(
+        shield.shield(p, w, s, torch.tensor([0]))[0][0]
+    )
 
 
 def test_when_nothing_is_safe_it_stays_put_or_moves_away_from_the_belief_mean():

@@ -16,8 +16,9 @@ next bearing, is its predicted probability. It reads the particles only, never t
 An action with ``m(a) > threshold`` is replaced by the best safe action:
 
 - discrete: the highest-scoring safe action when the policy wrote scores (``score_key``,
-  default ``"action_value"``: a DQN's Q-values, the tree planner's root values), else the safe
-  heading closest to the chosen one (the null action last, and a null action chosen counts as
+  default ``"action_value"``: a DQN's Q-values, the tree planner's root values; non-finite
+  scores, such as unvisited tree actions, do not count), else the safe heading closest to the
+  chosen one (the null action last, and a null action chosen counts as
   the seeker's current heading);
 - continuous: the safe heading (at full speed) closest to the action's heading, from the
   ``n_headings`` headings of the discrete table and the null action;
@@ -175,14 +176,15 @@ class SafetyShield(Transform):
         if cfg.action_space == "discrete":
             action = action.reshape(-1).long()
             own_mass = masses.gather(1, action[:, None])[:, 0]
-            if scores is not None:
-                ranked = torch.where(safe, scores.float().clamp(min=-1e30), -math.inf)
-            else:
-                own_heading = torch.where(action < n, headings[action.clamp(max=n - 1)], seeker[:, 2])
-                gap = _angle_gap(headings[None], own_heading[:, None])  # [B, n]
-                gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)  # the null action last
-                ranked = torch.where(safe, -gap, -math.inf)
-            replacement = torch.where(any_safe, ranked.argmax(-1), fallback_index)
+            own_heading = torch.where(action < n, headings[action.clamp(max=n - 1)], seeker[:, 2])
+            gap = _angle_gap(headings[None], own_heading[:, None])  # [B, n]
+            gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)  # the null action last
+            replacement = torch.where(safe, -gap, -math.inf).argmax(-1)
+            if scores is not None:  # the best safe score; by heading where no safe action has a finite one
+                scored = torch.where(safe & torch.isfinite(scores), scores.float(), -math.inf)
+                has_score = torch.isfinite(scored).any(-1)
+                replacement = torch.where(has_score, scored.argmax(-1), replacement)
+            replacement = torch.where(any_safe, replacement, fallback_index)
             replaced = own_mass > self.threshold
             return torch.where(replaced, replacement, action), replaced
         velocity = action * (cfg.seeker_speed_mps / action.norm(dim=-1, keepdim=True).clamp_min(1.0))
