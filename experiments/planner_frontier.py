@@ -92,13 +92,16 @@ def main(argv: list[str] | None = None) -> int:
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        import matplotlib.ticker
 
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         for name, ms, te, nc in points:
             for ax, (v, lo, hi) in zip(axes, (te, nc), strict=True):
-                ax.errorbar([ms], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=3, label=name)
+                # log axis: sub-microsecond planners (random) drawn at 0.001 ms
+                ax.errorbar([max(ms, 1e-3)], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=3, label=name)
         for ax, label in zip(axes, ("tracking error after burn-in (m)", "near-collision steps (%)"), strict=True):
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("ms per env and decision (B = 64)")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
