@@ -9,9 +9,11 @@ belief's probability that the target lies within ``d`` of the seeker's next posi
 
 with the particles moved by the filter's motion model without process noise (reflected at the
 walls as the filter does) and ``s'(a)`` the seeker after the action (``sim.world.seeker_step``).
-Before the next bearing arrives this is the posterior mass's expectation: by the tower rule the
-expected posterior probability of a region, averaged over the predictive distribution of the
-next bearing, is its predicted probability. It reads the particles only, never the true target.
+Before the next bearing arrives this is the posterior mass's expectation (by the tower rule the
+posterior probability of a region, averaged over the predictive distribution of the next
+bearing, is its predicted probability), up to the filter's process noise, which the shield
+leaves out so that its check is deterministic. It reads the particles only, never the true
+target.
 
 An action with ``m(a) > threshold`` is replaced by the best safe action:
 
