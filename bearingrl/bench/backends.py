@@ -1,4 +1,4 @@
-"""Simulator backends head to head (issue 5): eager, compiled and fused, and the TorchRL wrapper's cost.
+"""Simulator backends head to head (bearingrl bench backends): eager, compiled, fused; the TorchRL wrapper's cost.
 
 All numbers of one table come from one process, round-robin, so ratios compare like with
 like on a shared machine. Each cell is the median over repetitions of the mean step time.
@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import torch
 
 from bearingrl.bench.timing import timed
-
-ALL_BACKENDS = ("eager", "compiled", "fused")
+from bearingrl.sim import BACKENDS
 
 
 def _machine() -> str:
@@ -59,7 +59,7 @@ def _contenders(b: int, n: int, backend: str, device: str):
     return first_call_s, bare, wrapped
 
 
-def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=ALL_BACKENDS) -> list[dict]:
+def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS) -> list[dict]:
     """Rows of ``{B, N, backend, first_call_s, step_ms, env_step_ms, env_steps_s, mpu_s, wrapper_overhead}``."""
     rows = []
     for n in particles:
@@ -112,7 +112,8 @@ def format_table(rows: list[dict]) -> str:
 
 
 def check_targets(rows: list[dict]) -> list[str]:
-    """Issue 5's targets for the fused backend, each as a line with the measured number."""
+    """The fused backend's speed targets (docs/performance.md, "Fast backends"), each as a line with the
+    measured number."""
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     out = []
     for r in rows:
@@ -141,18 +142,22 @@ def check_targets(rows: list[dict]) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes")
-    parser.add_argument("--particles", default="2000,5000", help="comma-separated particle counts")
-    parser.add_argument("--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends")
-    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell (median)")
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes (default: %(default)s)")
+    parser.add_argument(
+        "--particles", default="2000,5000", help="comma-separated particle counts (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--backends", default=",".join(BACKENDS), help="comma-separated backends (default: %(default)s)"
+    )
+    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
+    parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(getattr(args, "threads", 1) or 1)
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
-    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(ALL_BACKENDS)).split(","))
+    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends)
     text = f"Machine: {_machine()}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
@@ -167,13 +172,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bearingrl.bench.backends``: the ``bench backends`` options, ``--threads`` and ``--out``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", default=None)
-    raise SystemExit(run(parser.parse_args()))
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

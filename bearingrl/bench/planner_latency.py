@@ -61,13 +61,13 @@ def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--policies", default=DEFAULT_SPECS, help=f"comma-separated planner specs (default {DEFAULT_SPECS})"
+        "--policies", default=DEFAULT_SPECS, help=f"comma-separated planner specs (default: {DEFAULT_SPECS})"
     )
-    parser.add_argument("--batch", type=_ints, default=[1, 64], help="comma-separated B (default 1,64)")
-    parser.add_argument("--reps", type=int, default=5, help="timed calls per cell, median (default 5)")
-    parser.add_argument("--warmup", type=int, default=1, help="untimed calls per cell first (default 1)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
+    parser.add_argument("--batch", type=_ints, default=[1, 64], help="comma-separated B (default: 1,64)")
+    parser.add_argument("--reps", type=int, default=5, help="timed calls per cell, median (default: 5)")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed calls per cell first (default: 1)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--out", default=None, help="also write the Markdown table to this file (default: print only)")
 
 
 def run(args: argparse.Namespace) -> int:

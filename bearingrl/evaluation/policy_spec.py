@@ -4,7 +4,7 @@ turned into what the evaluator runs.
 
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
-loaded with ``bearingrl.training.checkpoint.load_policy`` (the issue 4 contract).
+loaded with ``bearingrl.training.policy_io.load_policy``.
 Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``).
 """
 
@@ -69,7 +69,7 @@ def parse_policy_spec(text: str) -> PolicySpec:
         parse_policy_spec(shielded[0])
         return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
-        from bearingrl.training.checkpoint import pretrained_path
+        from bearingrl.training.policy_io import pretrained_path
 
         return PolicySpec(text=text, kind="checkpoint", name=str(pretrained_path(text[len(PRETRAINED_PREFIX) :])))
     if _is_checkpoint(text):
@@ -116,11 +116,11 @@ class PreparedPolicy:
 
 def _load_checkpoint(spec: PolicySpec):
     try:
-        from bearingrl.training.checkpoint import load_policy
+        from bearingrl.training.policy_io import load_policy
     except ImportError as err:
         raise PolicyError(
             spec.label,
-            "evaluating a checkpoint needs bearingrl.training.checkpoint.load_policy (issue 4), "
+            "evaluating a checkpoint needs bearingrl.training.policy_io.load_policy, "
             f"which could not be imported ({err})",
         ) from err
     try:
@@ -130,33 +130,39 @@ def _load_checkpoint(spec: PolicySpec):
 
 
 def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> PreparedPolicy:
-    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; it
-    needs the state keys if one of its ``in_keys`` starts with ``"state"``)."""
+    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is). A
+    planner or module needs the state keys if one of its ``in_keys`` is ``("state", ...)``
+    (``bearingrl.envs.reads_state``)."""
+    from bearingrl.envs.radiolocation import reads_state
+
     if isinstance(policy, str):
         policy = parse_policy_spec(policy)
     if not isinstance(policy, PolicySpec):
         module = policy
-        in_keys = [k if isinstance(k, tuple) else (k,) for k in getattr(module, "in_keys", [])]
         label = type(module).__name__
         return PreparedPolicy(
             label=label,
             slug=label,
             make_module=lambda seed: module,
             env_config=env_config,
-            needs_state=any(k[0] == "state" for k in in_keys),
+            needs_state=reads_state(module),
             description=repr(module),
         )
     if policy.kind == "shielded":
         from bearingrl.evaluation.shielded import prepare_shielded
 
-        return prepare_shielded(policy, env_config)
+        inner = prepare_policy(policy.name, env_config)
+        try:
+            return prepare_shielded(policy, inner)
+        except ValueError as err:
+            raise PolicyError(policy.label, str(err)) from None
     if policy.kind == "planner":
-        from bearingrl.policies import NEEDS_STATE, make_planner
+        from bearingrl.policies import make_planner
 
         params = dict(policy.params)
         seed_offset = int(params.pop("seed", 0))
         try:
-            make_planner(policy.name, env_config, 0, **params)  # fail early on bad names or params
+            first = make_planner(policy.name, env_config, seed_offset, **params)  # bad names or params fail here
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
 
@@ -168,8 +174,8 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             slug=policy.slug,
             make_module=make_module,
             env_config=env_config,
-            needs_state=NEEDS_STATE[policy.name],
-            description=repr(make_module(0)),
+            needs_state=reads_state(first),
+            description=repr(first),
         )
     loaded = _load_checkpoint(policy)
     own = getattr(loaded, "env_config", None)

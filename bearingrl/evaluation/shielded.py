@@ -13,8 +13,6 @@ from typing import Any
 
 import yaml
 
-from bearingrl.config import EnvConfig
-
 SHIELD_MARK = "+shield"
 SHIELD_PARAMS = {"threshold": "threshold", "d": "safe_distance_m"}
 
@@ -46,17 +44,12 @@ def shield_help() -> str:
     )
 
 
-def prepare_shielded(spec, env_config: EnvConfig):
-    """The inner policy's ``PreparedPolicy`` with the shield on top (``spec.kind == "shielded"``,
-    ``spec.name`` the inner spec, ``spec.params`` the shield's keyword arguments)."""
+def prepare_shielded(spec, inner):
+    """``inner`` (the ``PreparedPolicy`` of ``spec.name``) with the shield on top (``spec.kind ==
+    "shielded"``, ``spec.params`` the shield's keyword arguments); ``ValueError`` on bad shield values."""
     from bearingrl.envs.shield import SafetyShield
-    from bearingrl.evaluation.policy_spec import PolicyError, prepare_policy
 
-    inner = prepare_policy(spec.name, env_config)
-    try:
-        SafetyShield(inner.env_config, **spec.params)  # fail early on bad values
-    except ValueError as err:
-        raise PolicyError(spec.label, str(err)) from None
+    SafetyShield(inner.env_config, **spec.params)  # fail early on bad values
     inner_transform = inner.make_transform
 
     def make_transform(_config=inner.env_config, _params=spec.params):

@@ -15,8 +15,6 @@ from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.random_policy import RandomPolicy
 
 PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy}
-# Which planners read the privileged ("state", ...) keys (the env needs emit_state=True).
-NEEDS_STATE = {"random": False, "greedy": True, "mcts": True}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}}
 
@@ -52,4 +50,4 @@ def describe_planners() -> str:
     return "\n".join(lines)
 
 
-__all__ = ["GreedyPolicy", "MCTSPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]
+__all__ = ["GreedyPolicy", "MCTSPolicy", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]

@@ -67,13 +67,13 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.policies.greedy import STATE_KEYS
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
 from bearingrl.sim.filter import FilterParams, gather_particles, predict, stratified_resample_indices
 from bearingrl.sim.sensors import make_sensor
 from bearingrl.sim.world import seeker_step
 
-STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
 ROLLOUTS = ("greedy", "random")
 
 

@@ -1,0 +1,78 @@
+"""``bearingrl demo`` (what ``make demo`` runs): compare the planners and the shipped learners.
+
+Evaluates the random and greedy planners and the policies shipped in ``bearingrl/data/policies``
+(DQN, DDPG and TD3 trained with the shipped configs, read as ``pretrained:<name>``) on the
+same 32 seeded episodes of the default world (evaluation set v1, a smaller sample), writes the
+table and figures, renders one greedy episode as a GIF, and prints where everything is. About a
+minute on one core of a small machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bearingrl.cli.common import add_threads_argument, describe, set_threads
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = describe(__doc__)
+    parser.add_argument("--out", default="results/demo", help="output folder (default: results/demo)")
+    parser.add_argument("--episodes", type=int, default=32, help="episodes per policy (default: 32)")
+    parser.add_argument(
+        "--policies",
+        default=None,
+        help="policy specs (default: random,greedy and every shipped policy as pretrained:<name>)",
+    )
+    parser.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    add_threads_argument(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    from bearingrl.evaluation.compare import run_comparison
+    from bearingrl.evaluation.eval_set import load_eval_set
+    from bearingrl.evaluation.policy_spec import parse_policy_list
+
+    if args.policies is None:
+        args.policies = ",".join(["random", "greedy", *(f"pretrained:{name}" for name in shipped_policies())])
+    out = Path(args.out)
+    eval_set = load_eval_set("v1").with_overrides(episodes=args.episodes, chunk_size=args.episodes)
+    print(
+        f"Comparing {args.policies} on {eval_set.episodes} episodes of the default world "
+        f"(200 m, {eval_set.env.n_particles} particles, {eval_set.env.horizon} steps), "
+        "the same episodes for every policy."
+    )
+    comparison = run_comparison(
+        parse_policy_list(args.policies),
+        eval_set,
+        out,
+        latency_batches=(1, 64),
+        command=f"bearingrl demo --out {args.out} --episodes {args.episodes}",
+    )
+    table = comparison.files.get("table.md")
+    if table is not None:
+        print()
+        print(Path(table).read_text().split("\n\n", 3)[-1].split("## ")[0].strip())
+        print()
+    if not args.no_gif and not comparison.failures:
+        from bearingrl.evaluation.episode_plot import render_gif
+        from bearingrl.evaluation.evaluate import record_episode
+
+        episode = record_episode("greedy", eval_set.env, seed=0)
+        comparison.files["greedy_episode.gif"] = render_gif(episode, out / "greedy_episode.gif", every=2)
+    print(f"table:   {table}  (CSV: {comparison.files.get('table.csv')})")
+    for name, path in comparison.files.items():
+        if name.endswith((".png", ".gif")):
+            print(f"figure:  {path}")
+    print("Next: `bearingrl compare --policies random,greedy --episodes 100 --out results/` for the full table.")
+    return 1 if comparison.failures else 0
+
+
+def shipped_policies() -> list[str]:
+    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs), DQN,
+    DDPG and TD3 first."""
+    from bearingrl.training.policy_io import pretrained_names
+
+    order = {"dqn": 0, "ddpg": 1, "td3": 2}
+    return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))

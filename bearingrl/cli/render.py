@@ -1,0 +1,50 @@
+"""``bearingrl render``: one episode of a policy as an animated GIF (Pillow; no ffmpeg).
+
+Example: ``bearingrl render --policy greedy --seed 3 --out ep.gif``. The episode uses the
+evaluation set's world with env seed ``--seed`` (B = 1); ``--png`` also writes the
+4-panel progression figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from bearingrl.cli.common import add_set_argument, add_threads_argument, describe, scenario_from_args, set_threads
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = describe(__doc__)
+    parser.add_argument(
+        "--policy",
+        default="greedy",
+        help="policy spec: random, greedy, greedy:K=16, or a checkpoint path (default: greedy)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="env seed of the episode (default: 0)")
+    parser.add_argument("--out", default="episode.gif", help="GIF path (default: episode.gif)")
+    parser.add_argument("--eval-set", default="v1", help="evaluation set whose world is used (default: v1)")
+    add_set_argument(parser)
+    parser.add_argument("--steps", type=int, default=None, help="steps to render (default: the horizon)")
+    parser.add_argument("--fps", type=int, default=8, help="frames per second (default: 8)")
+    parser.add_argument("--every", type=int, default=1, help="render every k-th step (default: 1)")
+    parser.add_argument("--png", default=None, help="also write the progression panel to this PNG")
+    add_threads_argument(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    from bearingrl.evaluation.episode_plot import plot_episode_snapshots, render_gif
+    from bearingrl.evaluation.evaluate import record_episode
+    from bearingrl.evaluation.policy_spec import PolicyError
+
+    eval_set = scenario_from_args(args)
+    try:
+        episode = record_episode(args.policy, eval_set.env, seed=args.seed, steps=args.steps)
+    except PolicyError as err:
+        print(f"error: {err}")
+        return 1
+    path = render_gif(episode, args.out, fps=args.fps, every=args.every)
+    final = episode["tracking_error"][-1]
+    print(f"animation: {path} ({len(episode['frames'])} states; final tracking error {final:.1f} m)")
+    if args.png:
+        print(f"figure: {plot_episode_snapshots(episode, args.png)}")
+    return 0
