@@ -73,9 +73,11 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == __version__
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["compare", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["bench", "--help"], ["evaluate", "--help"]])
 def test_help_imports_no_torch(argv):
-    """Sub-command modules (and torch behind them) load only when their command is parsed."""
+    """Sub-command modules (and torch behind them) load only when their command is parsed.
+    (``compare --help`` is left out on purpose: it lists the planners' parameters, read from
+    their constructors.)"""
     code = (
         "import sys\nfrom bearingrl.cli import main\n"
         f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"

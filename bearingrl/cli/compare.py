@@ -20,7 +20,12 @@ from bearingrl.cli.common import (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bearingrl.evaluation.shielded import shield_help
+    from bearingrl.policies import describe_planners
+
     parser.description = describe(__doc__)
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = "planner specs name[:key=value...], parameters, defaults:\n" + describe_planners() + shield_help()
     parser.add_argument(
         "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"
     )

@@ -5,6 +5,7 @@ turned into what the evaluator runs.
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
 loaded with ``bearingrl.training.policy_io.load_policy``.
+Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``).
 """
 
 from __future__ import annotations
@@ -62,6 +63,11 @@ def parse_policy_spec(text: str) -> PolicySpec:
     text = text.strip()
     if not text:
         raise ValueError("empty policy spec")
+    from bearingrl.evaluation.shielded import split_shield
+
+    if (shielded := split_shield(text)) is not None:  # "<spec>+shield[:key=value...]"
+        parse_policy_spec(shielded[0])
+        return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
         from bearingrl.training.policy_io import pretrained_path
 
@@ -142,6 +148,14 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             needs_state=reads_state(module),
             description=repr(module),
         )
+    if policy.kind == "shielded":
+        from bearingrl.evaluation.shielded import prepare_shielded
+
+        inner = prepare_policy(policy.name, env_config)
+        try:
+            return prepare_shielded(policy, inner)
+        except ValueError as err:
+            raise PolicyError(policy.label, str(err)) from None
     if policy.kind == "planner":
         from bearingrl.policies import make_planner
 
