@@ -1,0 +1,365 @@
+"""Run a sweep on Ray Tune: one Tune trial per (setting, seed), each trains then evaluates.
+
+Folder of a sweep (``<out>/<name>/``)::
+
+    sweep.yaml              the resolved sweep (a restarted sweep must match it)
+    sweep.json              every trial (name, setting, seed, overrides) and its last known state
+    tune/                   Ray Tune's experiment state (what ``Tuner.restore`` reads)
+    trials/<trial>/         the training run: config.yaml, checkpoints/, csv/, wandb/ (one offline
+                            run, wandb group = the sweep's name), plus evaluation.json (the final
+                            policy on the evaluation set, as ``bearingrl compare`` writes it),
+                            attempts.jsonl and errors.log
+
+Fault tolerance comes from Tune: ``FailureConfig(max_failures)`` retries a crashing trial, and a
+sweep started again with the same name is ``Tuner.restore``d (finished trials are not rerun;
+unfinished and errored ones start again). A restarted trial continues from its run's last
+checkpoint: the trainer's own checkpoints hold the replay buffer and the RNG state, so they are
+not copied into Tune's storage; the trial folder is fixed by the trial's name instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bearingrl.sweep import adapter
+from bearingrl.sweep.spec import SweepError, SweepSpec, Trial, override
+
+INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (or: pip install "ray[tune]")'
+# Comma-separated trial names that raise at start: checks a set-up's retry and report path.
+FAIL_ENV = "BEARINGRL_SWEEP_FAIL"
+# Keys the sweep sets itself in every trial's config.
+SWEEP_OWNED = ("run_dir", "name", "logger.group", "logger.progress_bar")
+
+
+class MissingRay(RuntimeError):
+    """Ray Tune is not installed."""
+
+
+class TrialFailedOnPurpose(RuntimeError):
+    """Raised by a trial named in ``BEARINGRL_SWEEP_FAIL``."""
+
+
+def import_tune():
+    """``(ray, ray.tune)``, or ``MissingRay`` with the install command."""
+    try:
+        import ray
+        from ray import tune
+    except ImportError as err:
+        raise MissingRay(f"{INSTALL_HINT} ({err})") from None
+    return ray, tune
+
+
+@dataclass
+class SweepOutcome:
+    """What ``run_sweep`` left: the sweep folder and the trials by state."""
+
+    sweep_dir: Path
+    finished: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)  # trial name -> last error line
+    stopped: list[str] = field(default_factory=list)  # stopped early by ASHA, or never ran
+    resumed: bool = False
+
+
+def sweep_dir_of(out: str | Path, name: str) -> Path:
+    return Path(out) / name
+
+
+def trial_overrides(spec: SweepSpec, trial: Trial, trials_dir: Path) -> list[str]:
+    """The trial's overrides plus what the sweep owns: its folder, name and wandb group."""
+    return [
+        *trial.overrides,
+        override("run_dir", str(trials_dir)),
+        override("name", trial.name),
+        override("logger.group", spec.name),
+        "logger.progress_bar=false",
+    ]
+
+
+def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
+    """Check every swept key, then every trial's full training config, and the evaluation set,
+    before anything runs. Returns ``{trial name: resolved config dict}``; ``SweepError`` names
+    the key (and the trial) that fails."""
+    where = f"sweep file {spec.source}"
+    for key in spec.space:
+        if key in SWEEP_OWNED:
+            raise SweepError(f"{where}: space key {key!r} is set by the sweep itself; it cannot be swept")
+    for item in spec.overrides:
+        if item.split("=", 1)[0].strip() in SWEEP_OWNED:
+            raise SweepError(f"{where}: override {item!r} is set by the sweep itself")
+    try:
+        base = adapter.trial_config(spec.algorithm, spec.config, spec.overrides)
+    except (ValueError, FileNotFoundError) as err:
+        raise SweepError(f"{where}: base config: {err}") from None
+    for key, values in spec.space.items():  # one key at a time: the error names it
+        first = values[0] if isinstance(values, list) else None
+        probe = first if first is not None else _probe_value(values)
+        try:
+            adapter.trial_config(spec.algorithm, spec.config, [*spec.overrides, override(key, probe)])
+        except ValueError as err:
+            raise SweepError(f"{where}: space key {key!r}: {err}") from None
+    resolved = {}
+    for trial in spec.trials():
+        try:
+            cfg = adapter.trial_config(spec.algorithm, spec.config, trial_overrides(spec, trial, trials_dir))
+        except ValueError as err:
+            values = ", ".join(trial.overrides[len(spec.overrides) :])
+            raise SweepError(f"{where}: trial {trial.name} ({values}): {err}") from None
+        resolved[trial.name] = adapter.config_dict(cfg)
+    e = spec.evaluation
+    try:
+        adapter.make_eval_set(e.set, e.env, e.episodes, e.seed, e.chunk_size)
+    except (ValueError, TypeError) as err:
+        raise SweepError(f"{where}: evaluation: {err}") from None
+    if spec.asha is not None and base.eval.interval_frames == 0:
+        raise SweepError(f"{where}: asha needs in-training evaluations; eval.interval_frames is 0")
+    return resolved
+
+
+def _probe_value(dist: dict[str, Any]) -> Any:
+    (kind, args), = dist.items()
+    return args[0]
+
+
+# --------------------------------------------------------------------------- one trial
+
+
+def _append(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        f.write(text)
+
+
+def final_metrics(evaluation_file: Path, frames: int | None = None) -> dict[str, Any]:
+    """What a finished trial reports to Tune: ``final/<metric>`` of its evaluation file."""
+    data = json.loads(evaluation_file.read_text())
+    out: dict[str, Any] = {f"final/{k}": v["value"] for k, v in data["summary"].items()}
+    out["done"] = True
+    if frames is not None:
+        out["frames"] = frames
+    return out
+
+
+def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[dict[str, Any]], None]) -> None:
+    """Train and evaluate one trial (``trial``: name and overrides; ``context``: the sweep's
+    algorithm, base config, evaluation set and folder), calling ``report`` with each in-training
+    evaluation and, last, the final evaluation. A trial whose evaluation file exists is not run
+    again; one with a checkpoint continues from it."""
+    trial_dir = Path(context["trials_dir"]) / trial["name"]
+    evaluation_file = trial_dir / "evaluation.json"
+    if evaluation_file.is_file():
+        report(final_metrics(evaluation_file))
+        return
+    try:
+        if trial["name"] in os.environ.get(FAIL_ENV, "").split(","):
+            raise TrialFailedOnPurpose(f"trial {trial['name']} fails on purpose ({FAIL_ENV} names it)")
+        cfg = adapter.trial_config(context["algorithm"], context["config"], trial["overrides"])
+        e = context["evaluation"]
+        eval_set = adapter.make_eval_set(e["set"], e["env"], e["episodes"], e["seed"], e["chunk_size"])
+
+        def on_eval(metrics: dict[str, float]) -> bool:
+            report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
+            return False
+
+        outcome = adapter.train_and_evaluate(cfg, eval_set, on_eval)
+    except Exception as err:
+        _append(trial_dir / "errors.log", f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}\n{traceback.format_exc()}")
+        _append(trial_dir / "attempts.jsonl", json.dumps({"time": time.time(), "error": repr(err)}) + "\n")
+        raise
+    _append(
+        trial_dir / "attempts.jsonl",
+        json.dumps(
+            {
+                "time": time.time(),
+                "started_from_frames": outcome.started_from_frames,
+                "frames": outcome.summary["frames"],
+                "wall_s": outcome.summary["wall_s"],
+            }
+        )
+        + "\n",
+    )
+    adapter.write_evaluation(outcome.evaluation, evaluation_file)
+    report(final_metrics(evaluation_file, outcome.summary["frames"]))
+
+
+def tune_trainable(config: dict[str, Any]) -> None:
+    """The Tune function trainable: ``run_trial`` reporting through ``ray.tune.report``."""
+    from ray import tune
+
+    run_trial(config["sweep"], config["trial"], lambda metrics: tune.report(metrics))
+
+
+# --------------------------------------------------------------------------- the sweep
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _check_same_sweep(sweep_dir: Path, spec: SweepSpec) -> bool:
+    """True when ``sweep_dir`` holds this sweep already (a restart); ``SweepError`` if another."""
+    saved = sweep_dir / "sweep.yaml"
+    if not saved.is_file():
+        return False
+    before = yaml.safe_load(saved.read_text())
+    if before != spec.to_dict():
+        changed = sorted(k for k in spec.to_dict() if before.get(k) != spec.to_dict()[k])
+        raise SweepError(
+            f"sweep {spec.name!r} in {sweep_dir} was started with a different sweep file (changed: {changed}); "
+            "give the new sweep another name, or remove the folder"
+        )
+    return True
+
+
+def _trial_records(spec: SweepSpec, trials: list[Trial], trials_dir: Path) -> list[dict[str, Any]]:
+    return [
+        {
+            "name": t.name,
+            "setting": t.setting.id,
+            "label": t.setting.label(spec.algorithm),
+            "values": t.setting.values,
+            "seed": t.seed,
+            "overrides": trial_overrides(spec, t, trials_dir),
+        }
+        for t in trials
+    ]
+
+
+def _ray_init(ray, address: str | None) -> None:
+    if ray.is_initialized():
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if address:
+        ray.init(address=address)
+    else:
+        ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path = "runs/sweeps",
+    *,
+    address: str | None = None,
+    cpus_per_trial: float | None = None,
+    verbose: int = 1,
+    log: Callable[[str], None] = print,
+) -> SweepOutcome:
+    """Validate every trial, then run (or resume) the sweep on Ray Tune.
+
+    ``address``: None starts a local Ray with the machine's cores (unless Ray is already
+    initialised in this process); ``"auto"`` or ``"ray://host:port"`` joins a cluster.
+    ``cpus_per_trial`` overrides the sweep file's.
+    """
+    ray, tune = import_tune()
+    sweep_dir = sweep_dir_of(out, spec.name).resolve()
+    trials_dir = sweep_dir / "trials"
+    resolved = validate(spec, trials_dir)
+    trials = spec.trials()
+    resumed = _check_same_sweep(sweep_dir, spec)
+    records = _trial_records(spec, trials, trials_dir)
+    _write(sweep_dir / "sweep.yaml", yaml.safe_dump(spec.to_dict(), sort_keys=False))
+    sweep_json = sweep_dir / "sweep.json"
+    states = json.loads(sweep_json.read_text()).get("states", {}) if sweep_json.is_file() else {}
+    _write(sweep_json, json.dumps({"sweep": spec.to_dict(), "trials": records, "states": states}, indent=2))
+
+    context = {
+        "algorithm": spec.algorithm,
+        "config": spec.config,
+        "trials_dir": str(trials_dir),
+        "evaluation": dict(vars(spec.evaluation)),
+    }
+    param_space = {
+        "sweep": context,
+        "trial": tune.grid_search([{"name": r["name"], "overrides": r["overrides"]} for r in records]),
+    }
+    cpus = float(cpus_per_trial if cpus_per_trial is not None else spec.cpus_per_trial)
+    trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
+    _ray_init(ray, address)
+    tune_dir = sweep_dir / "tune"
+    if resumed and tune.Tuner.can_restore(str(tune_dir)):
+        log(f"resuming sweep {spec.name} from {tune_dir}")
+        tuner = tune.Tuner.restore(
+            str(tune_dir), trainable=trainable, resume_unfinished=True, resume_errored=True, param_space=param_space
+        )
+    else:
+        log(f"sweep {spec.name}: {len(trials)} trials into {sweep_dir}")
+        tuner = tune.Tuner(
+            trainable,
+            param_space=param_space,
+            tune_config=tune.TuneConfig(
+                num_samples=1,
+                scheduler=_scheduler(spec, max(c["collector"]["total_frames"] for c in resolved.values())),
+                trial_name_creator=_trial_name,
+                trial_dirname_creator=_trial_name,
+            ),
+            run_config=tune.RunConfig(
+                name=tune_dir.name,
+                storage_path=str(sweep_dir),
+                failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+                verbose=verbose,
+            ),
+        )
+    results = tuner.fit()
+    outcome = SweepOutcome(sweep_dir, resumed=resumed)
+    for result in results:
+        name = result.config["trial"]["name"]
+        if result.error is not None:
+            outcome.failed[name] = _last_line(result.error)
+        elif (trials_dir / name / "evaluation.json").is_file():
+            outcome.finished.append(name)
+        else:
+            outcome.stopped.append(name)
+    states = {n: {"state": "finished"} for n in outcome.finished}
+    states.update({n: {"state": "failed", "error": e} for n, e in outcome.failed.items()})
+    states.update({n: {"state": "stopped"} for n in outcome.stopped})
+    _write(sweep_json, json.dumps({"sweep": spec.to_dict(), "trials": records, "states": states}, indent=2))
+    return outcome
+
+
+def _trial_name(trial) -> str:
+    return trial.config["trial"]["name"]
+
+
+def _last_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    cause = [line for line in text if "Error" in line or "Exception" in line]
+    return (cause[-1] if cause else text[-1] if text else repr(error)).strip()
+
+
+def _scheduler(spec: SweepSpec, max_frames: int):
+    if spec.asha is None:
+        return None
+    from ray.tune.schedulers import ASHAScheduler
+
+    a = spec.asha
+    return ASHAScheduler(
+        time_attr="frames",
+        metric=a.metric,
+        mode=a.mode,
+        max_t=max_frames,
+        grace_period=a.grace_period_frames,
+        reduction_factor=a.reduction_factor,
+    )
+
+
+__all__ = [
+    "FAIL_ENV",
+    "INSTALL_HINT",
+    "MissingRay",
+    "SweepOutcome",
+    "import_tune",
+    "run_sweep",
+    "run_trial",
+    "validate",
+]

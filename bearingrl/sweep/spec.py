@@ -1,0 +1,348 @@
+"""Sweep files: what to vary, how to evaluate, how to run; expanded into named trials.
+
+A sweep file (YAML, see ``docs/sweeps.md``)::
+
+    name: dqn_collision            # the sweep's folder: <out>/<name>/
+    algorithm: dqn
+    config: ../configs/dqn.yaml    # base training config (relative to this file); null = defaults
+    overrides: []                  # key=value applied to every trial
+    search: grid                   # grid | random
+    num_samples: 1                 # random: settings drawn (search_seed makes the draw reproducible)
+    space:                         # any dotted key of the training config
+      env.lambda_collision: [1.0, 5.0, 10.0]   # a list: every value (crossed with the other lists)
+      algo.lr: {loguniform: [1.0e-4, 1.0e-3]}  # random search only: uniform | loguniform | randint | choice
+      seed: [0, 1, 2]              # seeds: every setting runs with every seed
+    evaluation: {set: v1}          # the fixed evaluation set of the final evaluation
+    max_failures: 2                # retries of a crashing trial
+    cpus_per_trial: 1
+    asha: null                     # early stopping for hyper-parameter searches (never seed-only sweeps)
+
+A *setting* is one assignment of every swept key except ``seed``; a *trial* is a setting with one
+seed. Settings are drawn here (not by the tuner) so that every seed of a setting trains with the
+same values, which the across-seed confidence intervals of the report need. Each trial's full
+training config is validated with the training code before any trial starts.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+SEARCHES = ("grid", "random")
+DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
+SEED_KEY = "seed"
+TOP_KEYS = (
+    "name",
+    "algorithm",
+    "config",
+    "overrides",
+    "search",
+    "num_samples",
+    "search_seed",
+    "space",
+    "evaluation",
+    "max_failures",
+    "cpus_per_trial",
+    "asha",
+)
+EVALUATION_KEYS = ("set", "episodes", "seed", "chunk_size", "env")
+ASHA_KEYS = ("metric", "mode", "grace_period_frames", "reduction_factor")
+
+
+class SweepError(ValueError):
+    """A sweep file that cannot run; the message is one line naming the offending key."""
+
+
+@dataclass
+class Evaluation:
+    """The fixed evaluation set every trial's final policy is scored on (as ``bearingrl compare``)."""
+
+    set: str = "v1"  # a packaged set name or a YAML path
+    episodes: int | None = None  # None = the set's own
+    seed: int | None = None
+    chunk_size: int | None = None
+    env: dict[str, Any] = field(default_factory=dict)  # EnvConfig fields changed in the set's scenario
+
+
+@dataclass
+class Asha:
+    """ASHA early stopping on the in-training evaluation (``eval/...`` metrics, step = frames)."""
+
+    metric: str = "eval/return_raw"
+    mode: str = "max"
+    grace_period_frames: int = 20_000
+    reduction_factor: int = 2
+
+
+@dataclass
+class Setting:
+    """One assignment of the swept keys other than ``seed``."""
+
+    index: int
+    values: dict[str, Any]
+
+    @property
+    def id(self) -> str:
+        return f"s{self.index:02d}"
+
+    def label(self, default: str) -> str:
+        return ", ".join(f"{k}={format_value(v)}" for k, v in self.values.items()) or default
+
+
+@dataclass
+class Trial:
+    """A setting trained with one seed: its name is its folder under ``trials/``."""
+
+    setting: Setting
+    seed: int | None  # None = the base config's seed (the sweep does not vary it)
+    overrides: list[str]
+
+    @property
+    def name(self) -> str:
+        return self.setting.id if self.seed is None else f"{self.setting.id}-seed{self.seed}"
+
+
+@dataclass
+class SweepSpec:
+    name: str
+    algorithm: str
+    config: str | None  # absolute path of the base training config, or None
+    overrides: list[str]
+    search: str
+    num_samples: int
+    search_seed: int
+    space: dict[str, Any]
+    evaluation: Evaluation
+    max_failures: int
+    cpus_per_trial: float
+    asha: Asha | None
+    source: str = ""  # the sweep file
+
+    @property
+    def seeds(self) -> list[int] | None:
+        return None if SEED_KEY not in self.space else list(self.space[SEED_KEY])
+
+    @property
+    def swept_keys(self) -> list[str]:
+        return [k for k in self.space if k != SEED_KEY]
+
+    def settings(self) -> list[Setting]:
+        """Grid: the product of the lists. Random: ``num_samples`` draws of the distributions,
+        each crossed with the lists (``search_seed`` fixes the draws)."""
+        keys = self.swept_keys
+        grid_keys = [k for k in keys if isinstance(self.space[k], list)]
+        drawn_keys = [k for k in keys if k not in grid_keys]
+        combos = list(itertools.product(*(self.space[k] for k in grid_keys)))
+        rng = np.random.default_rng(self.search_seed)
+        samples = self.num_samples if self.search == "random" else 1
+        out = []
+        for _ in range(samples):
+            drawn = {k: draw(self.space[k], rng) for k in drawn_keys}
+            for combo in combos:
+                values = {**dict(zip(grid_keys, combo)), **drawn}
+                out.append(Setting(len(out), {k: values[k] for k in keys}))
+        return out
+
+    def trials(self) -> list[Trial]:
+        out = []
+        for setting in self.settings():
+            for seed in self.seeds or [None]:
+                values = dict(setting.values)
+                if seed is not None:
+                    values[SEED_KEY] = seed
+                out.append(Trial(setting, seed, [*self.overrides, *(override(k, v) for k, v in values.items())]))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved sweep (what a resumed sweep must match)."""
+        return {
+            "name": self.name,
+            "algorithm": self.algorithm,
+            "config": self.config,
+            "overrides": list(self.overrides),
+            "search": self.search,
+            "num_samples": self.num_samples,
+            "search_seed": self.search_seed,
+            "space": self.space,
+            "evaluation": dict(vars(self.evaluation)),
+            "max_failures": self.max_failures,
+            "cpus_per_trial": self.cpus_per_trial,
+            "asha": None if self.asha is None else dict(vars(self.asha)),
+        }
+
+
+def format_value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
+
+
+def override(key: str, value: Any) -> str:
+    """``key=value`` with the value in YAML flow style (JSON), as the training CLI parses it."""
+    return f"{key}={json.dumps(value)}"
+
+
+def draw(dist: dict[str, Any], rng: np.random.Generator) -> Any:
+    (kind, args), = dist.items()
+    if kind == "choice":
+        return args[int(rng.integers(len(args)))]
+    low, high = args
+    if kind == "uniform":
+        return float(rng.uniform(low, high))
+    if kind == "loguniform":
+        return float(math.exp(rng.uniform(math.log(low), math.log(high))))
+    return int(rng.integers(low, high))  # randint: high excluded
+
+
+def _fail(where: str, message: str) -> None:
+    raise SweepError(f"{where}: {message}")
+
+
+def _check_distribution(where: str, dist: Any, search: str) -> None:
+    if not isinstance(dist, dict) or len(dist) != 1:
+        _fail(where, f"must be a list of values or one of {{{' | '.join(DISTRIBUTIONS)}: ...}}, got {dist!r}")
+    if search != "random":
+        _fail(where, "a distribution needs search: random (grid search takes lists)")
+    (kind, args), = dist.items()
+    if kind not in DISTRIBUTIONS:
+        _fail(where, f"unknown distribution {kind!r}; allowed: {list(DISTRIBUTIONS)}")
+    if kind == "choice":
+        if not isinstance(args, list) or not args:
+            _fail(where, f"choice needs a non-empty list, got {args!r}")
+        return
+    ok = isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) for a in args)
+    if not ok or not args[0] < args[1]:
+        _fail(where, f"{kind} needs [low, high] with low < high, got {args!r}")
+    if kind == "loguniform" and args[0] <= 0:
+        _fail(where, f"loguniform needs low > 0, got {args!r}")
+    if kind == "randint" and not all(isinstance(a, int) for a in args):
+        _fail(where, f"randint needs integer bounds, got {args!r}")
+
+
+def _int_field(where: str, value: Any, low: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+        _fail(where, f"must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None) -> SweepSpec:
+    """Check a sweep mapping (unknown keys, types, the search space) -> ``SweepSpec``.
+
+    The training configs of the trials are checked separately (``validate_trials``)."""
+    where = f"sweep file {source}"
+    if not isinstance(data, dict):
+        _fail(where, "the top level must be a mapping")
+    unknown = sorted(set(data) - set(TOP_KEYS))
+    if unknown:
+        _fail(where, f"unknown key {unknown[0]!r}; valid keys: {list(TOP_KEYS)}")
+    for key in ("name", "algorithm", "space"):
+        if key not in data:
+            _fail(where, f"missing key {key!r}")
+    name = data["name"]
+    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+        _fail(f"{where}: name", f"must be a folder name without '/', got {name!r}")
+    config = data.get("config")
+    if config is not None:
+        path = Path(config)
+        if not path.is_absolute() and base_dir is not None and (base_dir / path).exists():
+            path = base_dir / path
+        if not path.is_file():
+            _fail(f"{where}: config", f"no such training config {config!r}")
+        config = str(path.resolve())
+    overrides = data.get("overrides") or []
+    if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
+        _fail(f"{where}: overrides", f"must be a list of 'key=value' strings, got {overrides!r}")
+    search = data.get("search", "grid")
+    if search not in SEARCHES:
+        _fail(f"{where}: search", f"must be one of {list(SEARCHES)}, got {search!r}")
+    num_samples = _int_field(f"{where}: num_samples", data.get("num_samples", 1), 1)
+    if search == "grid" and num_samples != 1:
+        _fail(f"{where}: num_samples", "applies to search: random only")
+    search_seed = _int_field(f"{where}: search_seed", data.get("search_seed", 0), 0)
+    space = data["space"]
+    if not isinstance(space, dict) or not space:
+        _fail(f"{where}: space", "the search space is empty; give at least one dotted key with values")
+    for key, values in space.items():
+        at = f"{where}: space key {key!r}"
+        if isinstance(values, list):
+            if not values:
+                _fail(at, "the list of values is empty")
+            if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
+                _fail(at, f"repeats a value: {values!r}")
+        else:
+            _check_distribution(at, values, search)
+    if SEED_KEY in space:
+        seeds = space[SEED_KEY]
+        if not isinstance(seeds, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+            _fail(f"{where}: space key 'seed'", f"must be a list of integers, got {seeds!r}")
+    evaluation = _parse_section(f"{where}: evaluation", data.get("evaluation") or {}, Evaluation, EVALUATION_KEYS)
+    max_failures = _int_field(f"{where}: max_failures", data.get("max_failures", 2), 0)
+    cpus = data.get("cpus_per_trial", 1)
+    if not isinstance(cpus, (int, float)) or isinstance(cpus, bool) or not cpus > 0:
+        _fail(f"{where}: cpus_per_trial", f"must be a number > 0, got {cpus!r}")
+    asha = data.get("asha")
+    if asha is not None:
+        asha = _parse_section(f"{where}: asha", asha, Asha, ASHA_KEYS)
+        if not [k for k in space if k != SEED_KEY]:
+            _fail(f"{where}: asha", "early stopping is for hyper-parameter searches; this sweep varies only 'seed'")
+        if asha.mode not in ("min", "max"):
+            _fail(f"{where}: asha.mode", f"must be 'min' or 'max', got {asha.mode!r}")
+        if not asha.metric.startswith("eval/"):
+            _fail(f"{where}: asha.metric", f"must be an in-training evaluation metric 'eval/...', got {asha.metric!r}")
+        _int_field(f"{where}: asha.grace_period_frames", asha.grace_period_frames, 1)
+        _int_field(f"{where}: asha.reduction_factor", asha.reduction_factor, 2)
+    return SweepSpec(
+        name=name,
+        algorithm=str(data["algorithm"]),
+        config=config,
+        overrides=list(overrides),
+        search=search,
+        num_samples=num_samples,
+        search_seed=search_seed,
+        space=space,
+        evaluation=evaluation,
+        max_failures=max_failures,
+        cpus_per_trial=float(cpus),
+        asha=asha,
+        source=source,
+    )
+
+
+def _parse_section(where: str, data: Any, cls: type, keys: tuple[str, ...]):
+    if not isinstance(data, dict):
+        _fail(where, f"must be a mapping, got {data!r}")
+    unknown = sorted(set(data) - set(keys))
+    if unknown:
+        _fail(where, f"unknown key {unknown[0]!r}; valid keys: {list(keys)}")
+    return cls(**data)
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepError(f"no such sweep file: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise SweepError(f"sweep file {path}: not valid YAML ({str(err).splitlines()[0]})") from None
+    return parse_sweep(data, str(path), path.parent)
+
+
+__all__ = [
+    "Asha",
+    "Evaluation",
+    "Setting",
+    "SweepError",
+    "SweepSpec",
+    "Trial",
+    "load_sweep",
+    "parse_sweep",
+]
