@@ -1,4 +1,4 @@
-"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | demo``.
+"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | sweep | demo``.
 
 Each sub-command lives in the module that owns it; that module exposes
 ``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only when their
@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("bearingrl.evaluation.cli_render", "render one episode of a policy as an animated GIF"),
     "export": ("bearingrl.training.cli_export", "write a training checkpoint's policy as a small file"),
     "bench": ("bearingrl.bench.cli", "throughput and latency benchmarks, printed as tables"),
+    "sweep": ("bearingrl.sweep.cli", "grid or random search of training settings and seeds on Ray Tune"),
+    "sweep-report": ("bearingrl.sweep.cli_report", "a sweep's table across seeds (Markdown + CSV) and figures"),
     "demo": ("bearingrl.demo", "a short, self-explaining run for newcomers (what `make demo` runs)"),
 }
 

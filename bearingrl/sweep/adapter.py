@@ -45,11 +45,21 @@ def config_dict(cfg) -> dict[str, Any]:
     return config_to_dict(cfg)
 
 
-def make_eval_set(name: str, env: dict[str, Any], episodes: int | None, seed: int | None, chunk_size: int | None):
-    """The fixed evaluation set, changed as ``bearingrl compare --episodes/--seed/--set`` would."""
+def make_eval_set(
+    name: str,
+    env: dict[str, Any],
+    episodes: int | None = None,
+    seed: int | None = None,
+    chunk_size: int | None = None,
+    burn_in_steps: int | None = None,
+):
+    """The fixed evaluation set, changed as ``bearingrl compare --episodes/--seed/--set`` would
+    (``None`` keeps the set's own value)."""
     from bearingrl.evaluation.eval_set import load_eval_set
 
-    return load_eval_set(name, env).with_overrides(episodes=episodes, seed=seed, chunk_size=chunk_size)
+    return load_eval_set(name, env).with_overrides(
+        episodes=episodes, seed=seed, chunk_size=chunk_size, burn_in_steps=burn_in_steps
+    )
 
 
 def _has_checkpoint(run_dir: Path) -> bool:

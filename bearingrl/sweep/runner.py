@@ -31,7 +31,7 @@ from typing import Any
 import yaml
 
 from bearingrl.sweep import adapter
-from bearingrl.sweep.spec import SweepError, SweepSpec, Trial, override
+from bearingrl.sweep.spec import SEED_KEY, SweepError, SweepSpec, Trial, override, split_keys
 
 INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (or: pip install "ray[tune]")'
 # Comma-separated trial names that raise at start: checks a set-up's retry and report path.
@@ -89,7 +89,7 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
     before anything runs. Returns ``{trial name: resolved config dict}``; ``SweepError`` names
     the key (and the trial) that fails."""
     where = f"sweep file {spec.source}"
-    for key in spec.space:
+    for key in [*spec.config_keys, *([SEED_KEY] if SEED_KEY in spec.space else [])]:
         if key in SWEEP_OWNED:
             raise SweepError(f"{where}: space key {key!r} is set by the sweep itself; it cannot be swept")
     for item in spec.overrides:
@@ -99,13 +99,15 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
         base = adapter.trial_config(spec.algorithm, spec.config, spec.overrides)
     except (ValueError, FileNotFoundError) as err:
         raise SweepError(f"{where}: base config: {err}") from None
-    for key, values in spec.space.items():  # one key at a time: the error names it
-        first = values[0] if isinstance(values, list) else None
-        probe = first if first is not None else _probe_value(values)
-        try:
-            adapter.trial_config(spec.algorithm, spec.config, [*spec.overrides, override(key, probe)])
-        except ValueError as err:
-            raise SweepError(f"{where}: space key {key!r}: {err}") from None
+    for entry, values in spec.space.items():  # one key at a time: the error names it
+        probe = values[0] if isinstance(values, list) else _probe_value(values)
+        names = split_keys(entry)
+        probes = zip(names, probe) if len(names) > 1 else [(entry, probe)]
+        for key, value in probes:
+            try:
+                adapter.trial_config(spec.algorithm, spec.config, [*spec.overrides, override(key, value)])
+            except ValueError as err:
+                raise SweepError(f"{where}: space key {key!r}: {err}") from None
     resolved = {}
     for trial in spec.trials():
         try:
@@ -116,7 +118,7 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
         resolved[trial.name] = adapter.config_dict(cfg)
     e = spec.evaluation
     try:
-        adapter.make_eval_set(e.set, e.env, e.episodes, e.seed, e.chunk_size)
+        adapter.make_eval_set(e.set, e.env, e.episodes, e.seed, e.chunk_size, e.burn_in_steps)
     except (ValueError, TypeError) as err:
         raise SweepError(f"{where}: evaluation: {err}") from None
     if spec.asha is not None and base.eval.interval_frames == 0:
@@ -125,7 +127,7 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
 
 
 def _probe_value(dist: dict[str, Any]) -> Any:
-    (kind, args), = dist.items()
+    ((kind, args),) = dist.items()
     return args[0]
 
 
@@ -163,7 +165,9 @@ def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[
             raise TrialFailedOnPurpose(f"trial {trial['name']} fails on purpose ({FAIL_ENV} names it)")
         cfg = adapter.trial_config(context["algorithm"], context["config"], trial["overrides"])
         e = context["evaluation"]
-        eval_set = adapter.make_eval_set(e["set"], e["env"], e["episodes"], e["seed"], e["chunk_size"])
+        eval_set = adapter.make_eval_set(
+            e["set"], e["env"], e["episodes"], e["seed"], e["chunk_size"], e["burn_in_steps"]
+        )
 
         def on_eval(metrics: dict[str, float]) -> bool:
             report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})

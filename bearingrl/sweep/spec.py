@@ -12,6 +12,7 @@ A sweep file (YAML, see ``docs/sweeps.md``)::
       env.lambda_collision: [1.0, 5.0, 10.0]   # a list: every value (crossed with the other lists)
       algo.lr: {loguniform: [1.0e-4, 1.0e-3]}  # random search only: uniform | loguniform | randint | choice
       seed: [0, 1, 2]              # seeds: every setting runs with every seed
+      "task.reward_params.l3, task.reward_loc": [[5.0, 6.42], [10.0, 11.32]]  # keys that change together
     evaluation: {set: v1}          # the fixed evaluation set of the final evaluation
     max_failures: 2                # retries of a crashing trial
     cpus_per_trial: 1
@@ -52,7 +53,7 @@ TOP_KEYS = (
     "cpus_per_trial",
     "asha",
 )
-EVALUATION_KEYS = ("set", "episodes", "seed", "chunk_size", "env")
+EVALUATION_KEYS = ("set", "episodes", "seed", "chunk_size", "burn_in_steps", "env")
 ASHA_KEYS = ("metric", "mode", "grace_period_frames", "reduction_factor")
 
 
@@ -68,6 +69,7 @@ class Evaluation:
     episodes: int | None = None  # None = the set's own
     seed: int | None = None
     chunk_size: int | None = None
+    burn_in_steps: int | None = None
     env: dict[str, Any] = field(default_factory=dict)  # EnvConfig fields changed in the set's scenario
 
 
@@ -131,7 +133,13 @@ class SweepSpec:
 
     @property
     def swept_keys(self) -> list[str]:
+        """The entries of ``space`` other than ``seed`` (an entry may name several keys)."""
         return [k for k in self.space if k != SEED_KEY]
+
+    @property
+    def config_keys(self) -> list[str]:
+        """Every training-config key the sweep varies, ``seed`` excluded."""
+        return [key for entry in self.swept_keys for key in split_keys(entry)]
 
     def settings(self) -> list[Setting]:
         """Grid: the product of the lists. Random: ``num_samples`` draws of the distributions,
@@ -147,7 +155,11 @@ class SweepSpec:
             drawn = {k: draw(self.space[k], rng) for k in drawn_keys}
             for combo in combos:
                 values = {**dict(zip(grid_keys, combo)), **drawn}
-                out.append(Setting(len(out), {k: values[k] for k in keys}))
+                flat: dict[str, Any] = {}
+                for entry in keys:
+                    names = split_keys(entry)
+                    flat.update(zip(names, values[entry]) if len(names) > 1 else {entry: values[entry]})
+                out.append(Setting(len(out), flat))
         return out
 
     def trials(self) -> list[Trial]:
@@ -178,6 +190,11 @@ class SweepSpec:
         }
 
 
+def split_keys(entry: str) -> list[str]:
+    """``"a.b, c.d"`` (keys that change together) -> ``["a.b", "c.d"]``; ``"a.b"`` -> ``["a.b"]``."""
+    return [k.strip() for k in entry.split(",")]
+
+
 def format_value(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
@@ -190,7 +207,7 @@ def override(key: str, value: Any) -> str:
 
 
 def draw(dist: dict[str, Any], rng: np.random.Generator) -> Any:
-    (kind, args), = dist.items()
+    ((kind, args),) = dist.items()
     if kind == "choice":
         return args[int(rng.integers(len(args)))]
     low, high = args
@@ -210,7 +227,7 @@ def _check_distribution(where: str, dist: Any, search: str) -> None:
         _fail(where, f"must be a list of values or one of {{{' | '.join(DISTRIBUTIONS)}: ...}}, got {dist!r}")
     if search != "random":
         _fail(where, "a distribution needs search: random (grid search takes lists)")
-    (kind, args), = dist.items()
+    ((kind, args),) = dist.items()
     if kind not in DISTRIBUTIONS:
         _fail(where, f"unknown distribution {kind!r}; allowed: {list(DISTRIBUTIONS)}")
     if kind == "choice":
@@ -271,6 +288,13 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
         _fail(f"{where}: space", "the search space is empty; give at least one dotted key with values")
     for key, values in space.items():
         at = f"{where}: space key {key!r}"
+        names = split_keys(str(key))
+        if not all(names) or (len(names) > 1 and SEED_KEY in names):
+            _fail(at, "must be a dotted config key, or several separated by commas (not 'seed')")
+        if len(names) > 1:
+            ok = isinstance(values, list) and all(isinstance(v, list) and len(v) == len(names) for v in values)
+            if not ok:
+                _fail(at, f"keys that change together take a list of [{', '.join(names)}] lists, got {values!r}")
         if isinstance(values, list):
             if not values:
                 _fail(at, "the list of values is empty")

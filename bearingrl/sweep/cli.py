@@ -1,0 +1,66 @@
+"""``bearingrl sweep --config SWEEP.yaml [--address auto] [--cpus-per-trial N]``: run or resume a sweep.
+
+Every trial's config is validated before Ray starts; a sweep started again with the same name
+resumes (finished trials are not rerun). Exit status: 0 when every trial finished, 1 when some
+failed (named, and listed by ``bearingrl sweep-report``), 2 for a bad sweep file, 3 without Ray Tune.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+DEFAULT_OUT = "runs/sweeps"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = __doc__.strip().splitlines()[0]
+    parser.add_argument("--config", required=True, metavar="SWEEP.yaml", help="the sweep file (see docs/sweeps.md)")
+    parser.add_argument(
+        "--out", default=DEFAULT_OUT, help=f"folder of sweeps; this one goes to OUT/<name> (default: {DEFAULT_OUT})"
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="join a running Ray cluster: 'auto' or 'ray://host:port' (default: start Ray on this machine's cores)",
+    )
+    parser.add_argument(
+        "--cpus-per-trial", type=float, default=None, help="CPUs reserved per trial (default: the sweep file's, 1)"
+    )
+    parser.add_argument("--check", action="store_true", help="validate every trial's config, list the trials, exit")
+    parser.add_argument("--quiet", action="store_true", help="no Tune progress table")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bearingrl.sweep.runner import MissingRay, import_tune, run_sweep, validate
+    from bearingrl.sweep.spec import SweepError, load_sweep
+
+    try:
+        spec = load_sweep(args.config)
+        if args.cpus_per_trial is not None and not args.cpus_per_trial > 0:
+            raise SweepError(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
+        if args.check:
+            from pathlib import Path
+
+            validate(spec, Path(args.out) / spec.name / "trials")
+            for trial in spec.trials():
+                print(f"{trial.name}: {' '.join(trial.overrides[len(spec.overrides) :]) or '(base config)'}")
+            print(f"{len(spec.trials())} trials; sweep file OK")
+            return 0
+        import_tune()
+        outcome = run_sweep(
+            spec, args.out, address=args.address, cpus_per_trial=args.cpus_per_trial, verbose=0 if args.quiet else 1
+        )
+    except SweepError as err:
+        print(f"bearingrl sweep: {err}", file=sys.stderr)
+        return 2
+    except MissingRay as err:
+        print(f"bearingrl sweep: {err}", file=sys.stderr)
+        return 3
+    print(f"sweep {spec.name}: {len(outcome.finished)} finished, {len(outcome.failed)} failed in {outcome.sweep_dir}")
+    for name, error in outcome.failed.items():
+        print(f"  failed: {name}: {error}")
+    for name in outcome.stopped:
+        print(f"  stopped early or not run: {name}")
+    print(f"report: bearingrl sweep-report {spec.name} --out {args.out}")
+    return 1 if outcome.failed else 0
