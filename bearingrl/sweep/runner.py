@@ -84,6 +84,16 @@ def trial_overrides(spec: SweepSpec, trial: Trial, trials_dir: Path) -> list[str
     ]
 
 
+def trial_context(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
+    """What every trial of the sweep shares (plain values: it travels to the Ray workers)."""
+    return {
+        "algorithm": spec.algorithm,
+        "config": spec.config,
+        "trials_dir": str(trials_dir),
+        "evaluation": dict(vars(spec.evaluation)),
+    }
+
+
 def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
     """Check every swept key, then every trial's full training config, and the evaluation set,
     before anything runs. Returns ``{trial name: resolved config dict}``; ``SweepError`` names
@@ -277,12 +287,7 @@ def run_sweep(
     states = json.loads(sweep_json.read_text()).get("states", {}) if sweep_json.is_file() else {}
     _write(sweep_json, json.dumps({"sweep": spec.to_dict(), "trials": records, "states": states}, indent=2))
 
-    context = {
-        "algorithm": spec.algorithm,
-        "config": spec.config,
-        "trials_dir": str(trials_dir),
-        "evaluation": dict(vars(spec.evaluation)),
-    }
+    context = trial_context(spec, trials_dir)
     param_space = {
         "sweep": context,
         "trial": tune.grid_search([{"name": r["name"], "overrides": r["overrides"]} for r in records]),

@@ -1,0 +1,285 @@
+"""Sweeps on Ray Tune: validation, a tiny sweep with one failing trial, resume, the report.
+
+One local Ray (2 CPUs) is shared by the module; the tiny sweep (2 settings x 2 seeds, 128 frames
+each, 4 evaluation episodes) runs once and the tests read what it left.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from bearingrl.cli import main as bearingrl_main
+from bearingrl.sweep.runner import FAIL_ENV, run_trial, validate
+from bearingrl.sweep.spec import SweepError, load_sweep, parse_sweep
+
+TINY = [
+    "env.n_particles=100",
+    "env.bins=20",
+    "env.obs_bins=10",
+    "env.horizon=20",
+    "task.num_envs=4",
+    "collector.frames_per_batch=32",
+    "collector.total_frames=128",
+    "collector.init_random_frames=32",
+    "buffer.size=1000",
+    "buffer.batch_size=16",
+    "update.utd_ratio=0.25",
+    "eval.episodes=2",
+    "eval.interval_frames=64",
+    "checkpoint.interval_frames=64",
+    "model.hidden=[16]",
+    "model.embedding_dim=8",
+    "model.cnn_channels=[2]",
+    "model.grid_hidden=[16]",
+]
+TINY_EVAL = {
+    "set": "v1",
+    "episodes": 4,
+    "chunk_size": 4,
+    "burn_in_steps": 5,
+    "env": {"n_particles": 100, "bins": 20, "obs_bins": 10, "horizon": 20},
+}
+FAILING = "s01-seed1"
+
+
+def tiny_sweep(path: Path, name: str = "tiny", **changes) -> Path:
+    data = {
+        "name": name,
+        "algorithm": "dqn",
+        "overrides": [*TINY, "logger.wandb_mode=offline"],
+        "space": {"env.lambda_collision": [1.0, 5.0], "seed": [0, 1]},
+        "evaluation": TINY_EVAL,
+        "max_failures": 1,
+        **changes,
+    }
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+# --------------------------------------------------------------------------- sweep files
+
+
+def test_grid_crosses_every_setting_with_every_seed_and_names_trials_by_setting_and_seed(tmp_path):
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    names = [t.name for t in spec.trials()]
+    assert names == ["s00-seed0", "s00-seed1", "s01-seed0", "s01-seed1"]
+    assert spec.trials()[3].overrides[-2:] == ["env.lambda_collision=5.0", "seed=1"]
+
+
+def test_random_search_gives_every_seed_the_same_drawn_values_and_repeats_with_the_search_seed():
+    data = {
+        "name": "r",
+        "algorithm": "dqn",
+        "search": "random",
+        "num_samples": 3,
+        "space": {"algo.lr": {"loguniform": [1e-4, 1e-2]}, "seed": [0, 1]},
+    }
+    spec = parse_sweep(data)
+    trials = spec.trials()
+    assert len(trials) == 6
+    by_setting: dict[str, set] = {}
+    for t in trials:
+        by_setting.setdefault(t.setting.id, set()).add(t.setting.values["algo.lr"])
+    assert all(len(v) == 1 for v in by_setting.values())
+    lrs = [next(iter(v)) for v in by_setting.values()]
+    assert len(set(lrs)) == 3 and all(1e-4 <= lr <= 1e-2 for lr in lrs)
+    assert [s.values for s in parse_sweep(data).settings()] == [s.values for s in spec.settings()]
+
+
+def test_keys_listed_together_change_together():
+    spec = parse_sweep(
+        {"name": "z", "algorithm": "dqn", "space": {"task.reward_params.l3, task.reward_loc": [[1.0, 2.5], [5.0, 6.4]]}}
+    )
+    assert [s.values for s in spec.settings()] == [
+        {"task.reward_params.l3": 1.0, "task.reward_loc": 2.5},
+        {"task.reward_params.l3": 5.0, "task.reward_loc": 6.4},
+    ]
+
+
+@pytest.mark.parametrize(
+    "changes, named",
+    [
+        ({"spaces": {"seed": [0]}}, "'spaces'"),
+        ({"space": {}}, "space"),
+        ({"space": {"env.lambda_collision": []}}, "'env.lambda_collision'"),
+        ({"space": {"algo.lr": {"uniform": [1e-4, 1e-3]}}}, "'algo.lr'"),  # a distribution in a grid search
+        ({"evaluation": {"episode": 4}}, "'episode'"),
+        ({"asha": {"metric": "eval/return_raw"}, "space": {"seed": [0, 1]}}, "asha"),
+    ],
+)
+def test_bad_sweep_files_fail_with_one_line_naming_the_key(tmp_path, changes, named):
+    path = tiny_sweep(tmp_path / "bad.yaml", **changes)
+    with pytest.raises(SweepError) as err:
+        load_sweep(path)
+    assert named in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "space, named",
+    [
+        ({"algo.not_a_field": [1.0]}, "'algo.not_a_field'"),
+        ({"env.n_particles": [100, 0]}, "n_particles"),  # only the second value is invalid
+        ({"name": ["x"]}, "'name'"),  # set by the sweep itself
+    ],
+)
+def test_every_trial_config_is_validated_before_anything_runs(tmp_path, capsys, space, named):
+    path = tiny_sweep(tmp_path / "bad.yaml", space=space)
+    with pytest.raises(SweepError, match=named):
+        validate(load_sweep(path), tmp_path / "out" / "tiny" / "trials")
+    assert bearingrl_main(["sweep", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    message = capsys.readouterr().err.strip()
+    assert named.strip("'") in message and "\n" not in message
+    assert not (tmp_path / "out").exists()  # no trial started, nothing written
+
+
+def test_without_ray_the_sweep_command_says_how_to_install_and_exits_non_zero(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
+    monkeypatch.setitem(sys.modules, "ray.tune", None)
+    code = bearingrl_main(["sweep", "--config", str(tiny_sweep(tmp_path / "s.yaml")), "--out", str(tmp_path)])
+    assert code != 0
+    assert 'pip install "bearingrl[sweep]"' in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- one trial, no Ray
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_a_trial_restarted_after_an_interruption_continues_from_its_last_checkpoint(tmp_path):
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    trials_dir = tmp_path / "trials"
+    trial = spec.trials()[0]
+    from bearingrl.sweep.runner import trial_context, trial_overrides
+
+    overrides = [*trial_overrides(spec, trial, trials_dir), "logger.wandb_mode=disabled"]
+    context = trial_context(spec, trials_dir)
+    seen: list[dict] = []
+
+    def interrupt_at_128(metrics):  # the checkpoint at 64 frames is on disk by then
+        seen.append(metrics)
+        if metrics.get("frames") == 128 and "done" not in metrics:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        run_trial(context, {"name": trial.name, "overrides": overrides}, interrupt_at_128)
+    reports: list[dict] = []
+    run_trial(context, {"name": trial.name, "overrides": overrides}, reports.append)
+    attempts = [json.loads(line) for line in (trials_dir / trial.name / "attempts.jsonl").read_text().splitlines()]
+    assert attempts[-1]["started_from_frames"] == 64 and attempts[-1]["frames"] == 128
+    assert reports[-1]["done"] and reports[-1]["frames"] == 128
+    steps = [row[0] for row in csv.reader((trials_dir / trial.name / "csv/scalars/eval/return_raw.csv").open())]
+    assert steps == sorted(set(steps), key=float)  # 64 logged once, not again by the resumed attempt
+
+
+# --------------------------------------------------------------------------- the tiny sweep on Ray
+
+
+@pytest.fixture(scope="module")
+def ray_local(tmp_path_factory):
+    ray = pytest.importorskip("ray")
+    pytest.importorskip("ray.tune")
+    previous = os.environ.get(FAIL_ENV)
+    os.environ[FAIL_ENV] = FAILING  # read by the workers, which inherit Ray's environment
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield tmp_path_factory.mktemp("sweeps")
+    ray.shutdown()
+    if previous is None:
+        os.environ.pop(FAIL_ENV, None)
+    else:
+        os.environ[FAIL_ENV] = previous
+
+
+@pytest.fixture(scope="module")
+def first_run(ray_local):
+    from bearingrl.sweep.runner import run_sweep
+
+    spec = load_sweep(tiny_sweep(ray_local / "tiny.yaml"))
+    outcome = run_sweep(spec, ray_local / "out", verbose=0, log=lambda _: None)
+    return spec, outcome
+
+
+def test_a_tiny_sweep_finishes_every_trial_but_the_failing_one_which_is_retried_then_named(first_run):
+    spec, outcome = first_run
+    assert sorted(outcome.finished) == ["s00-seed0", "s00-seed1", "s01-seed0"]
+    assert list(outcome.failed) == [FAILING] and FAIL_ENV in outcome.failed[FAILING]
+    attempts = (outcome.sweep_dir / "trials" / FAILING / "attempts.jsonl").read_text().splitlines()
+    assert len(attempts) == spec.max_failures + 1
+
+
+def test_every_trial_keeps_its_config_checkpoints_csv_and_offline_wandb_run_in_the_sweep_folder(first_run):
+    _, outcome = first_run
+    for name in outcome.finished:
+        trial_dir = outcome.sweep_dir / "trials" / name
+        cfg = yaml.safe_load((trial_dir / "config.yaml").read_text())
+        setting, seed = name.split("-seed")
+        assert cfg["seed"] == int(seed) and cfg["env"]["lambda_collision"] == {"s00": 1.0, "s01": 5.0}[setting]
+        assert cfg["logger"]["group"] == "tiny"  # one wandb group per sweep
+        assert list((trial_dir / "checkpoints").glob("ckpt_*.pt"))
+        assert (trial_dir / "csv" / "scalars" / "eval" / "return_raw.csv").is_file()
+        assert list((trial_dir / "wandb").glob("offline-run-*"))
+        assert json.loads((trial_dir / "evaluation.json").read_text())["episodes"] == TINY_EVAL["episodes"]
+
+
+def test_the_report_holds_every_finished_trial_names_the_failed_one_and_equals_the_trial_files(first_run, capsys):
+    _, outcome = first_run
+    code = bearingrl_main(["sweep-report", str(outcome.sweep_dir)])
+    assert code == 1  # a trial failed
+    report = outcome.sweep_dir / "report"
+    md = (report / "table.md").read_text()
+    assert FAILING in md.split("## Failed trials")[1]
+    rows = {r["setting"]: r for r in csv.DictReader((report / "table.csv").open())}
+    assert {k: rows[k]["trials"] for k in rows} == {
+        "env.lambda_collision=1": "s00-seed0 s00-seed1",
+        "env.lambda_collision=5": "s01-seed0",
+    }
+    from bearingrl.evaluation.metrics import mean_ci
+    from bearingrl.evaluation.report import fmt
+
+    for setting, trials in (
+        ("env.lambda_collision=1", ["s00-seed0", "s00-seed1"]),
+        ("env.lambda_collision=5", ["s01-seed0"]),
+    ):
+        files = [json.loads((outcome.sweep_dir / "trials" / t / "evaluation.json").read_text()) for t in trials]
+        for key, stem in (("tracking_error_burn_in_m", "tracking_error_burn_in_m"), ("return_eq10", "return_eq10")):
+            values = [f["summary"][key]["value"] for f in files]
+            assert rows[setting][stem] == fmt(sum(values) / len(values))
+            if len(values) > 1:
+                est = mean_ci(values)
+                assert rows[setting][f"{stem}_ci_high"] == fmt(est.high)
+    assert (report / "tradeoff.png").stat().st_size > 0 and (report / "curves.png").stat().st_size > 0
+
+
+def test_the_same_sweep_started_again_resumes_without_rerunning_finished_trials(first_run, ray_local):
+    from bearingrl.sweep.runner import run_sweep
+
+    spec, outcome = first_run
+    trials = outcome.sweep_dir / "trials"
+    before = {n: (trials / n / "attempts.jsonl").read_text() for n in outcome.finished}
+    stamps = {n: (trials / n / "evaluation.json").stat().st_mtime_ns for n in outcome.finished}
+    failed_attempts = len((trials / FAILING / "attempts.jsonl").read_text().splitlines())
+    again = run_sweep(spec, ray_local / "out", verbose=0, log=lambda _: None)
+    assert again.resumed
+    assert sorted(again.finished) == sorted(outcome.finished) and list(again.failed) == [FAILING]
+    assert {n: (trials / n / "attempts.jsonl").read_text() for n in outcome.finished} == before
+    assert {n: (trials / n / "evaluation.json").stat().st_mtime_ns for n in outcome.finished} == stamps
+    # the errored trial is given another go (it fails again: FAIL_ENV still names it)
+    assert len((trials / FAILING / "attempts.jsonl").read_text().splitlines()) > failed_attempts
+
+
+def test_a_changed_sweep_file_under_an_existing_name_is_refused(first_run, ray_local):
+    from bearingrl.sweep.runner import run_sweep
+
+    _, outcome = first_run
+    changed = load_sweep(tiny_sweep(ray_local / "changed.yaml", max_failures=3))
+    with pytest.raises(SweepError, match="max_failures"):
+        run_sweep(changed, ray_local / "out", verbose=0, log=lambda _: None)
