@@ -2,7 +2,8 @@
 
 Every trial's config is validated before Ray starts; a sweep started again with the same name
 resumes (finished trials are not rerun). Exit status: 0 when every trial finished, 1 when some
-failed (named, and listed by ``bearingrl sweep-report``), 2 for a bad sweep file, 3 without Ray Tune.
+failed (named, and listed by ``bearingrl sweep-report``) or were interrupted, 2 for a bad sweep
+file, 3 without Ray Tune.
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
     for name, error in outcome.failed.items():
         print(f"  failed: {name}: {error}")
     for name in outcome.stopped:
-        print(f"  stopped early or not run: {name}")
+        print(f"  not finished: {name}")
+    if outcome.stopped and spec.asha is None:
+        print(f"resume the unfinished trials with the same command: bearingrl sweep --config {args.config}")
     print(f"report: bearingrl sweep-report {spec.name} --out {args.out}")
-    return 1 if outcome.failed else 0
+    return 1 if outcome.failed or (outcome.stopped and spec.asha is None) else 0

@@ -79,13 +79,13 @@ def _estimate(key: str, values: list[float]):
 
 
 def _last_error(trial_dir: Path, state: dict[str, Any]) -> str | None:
-    if state.get("state") == "failed":
-        return state.get("error") or "failed"
+    """The error of a trial that used up its retries (the sweep recorded it as failed); None
+    for one that is only unfinished (an interrupted attempt leaves errors.log too)."""
+    if state.get("state") != "failed":
+        return None
     log = trial_dir / "errors.log"
-    if log.is_file():
-        lines = [line for line in log.read_text().splitlines() if line.strip()]
-        return lines[-1].strip() if lines else "failed"
-    return None
+    lines = [line for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
+    return state.get("error") or (lines[-1].strip() if lines else "failed")
 
 
 def collect(sweep_dir: str | Path) -> SweepResults:
@@ -207,7 +207,11 @@ def markdown(results: SweepResults, command: str | None, figures: list[Path]) ->
         lines += ["## Failed trials", ""] + [f"- {name}: {err}" for name, err in results.failed.items()] + [""]
     if results.unfinished:
         lines += ["## Unfinished trials", ""]
-        lines += [f"- {name} (no final evaluation: stopped early or not run yet)" for name in results.unfinished]
+        lines += [
+            f"- {name} (no final evaluation: interrupted, stopped early or not run yet; "
+            "running the sweep again resumes it)"
+            for name in results.unfinished
+        ]
         lines += [""]
     if figures:
         lines += ["## Figures", ""] + [f"- [{p.name}]({p.name})" for p in figures] + [""]
