@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 from bearingrl import cli
-from bearingrl.policies import NEEDS_STATE, PLANNERS, RandomPolicy
+from bearingrl.policies import PLANNERS, RandomPolicy
 
 SMALL = ["--set", "n_particles=200", "--set", "bins=20", "--set", "obs_bins=10", "--set", "horizon=22"]
 
@@ -62,7 +60,6 @@ class Broken(RandomPolicy):
 
 def test_a_failing_policy_is_named_and_the_others_results_are_kept(tmp_path, monkeypatch):
     monkeypatch.setitem(PLANNERS, "broken", Broken)
-    monkeypatch.setitem(NEEDS_STATE, "broken", False)
     assert _compare(tmp_path, policies="random,broken,greedy:K=1", extra=["--no-figures"]) == 1
     rows = [r.split(",")[0] for r in (tmp_path / "table.csv").read_text().splitlines()[1:]]
     assert rows == ["random", "greedy:K=1"]
@@ -88,6 +85,8 @@ def test_evaluate_writes_json_and_csv(tmp_path):
     summary = json.loads((tmp_path / "random.json").read_text())
     assert summary["episodes"] == 2 and "tracking_error_burn_in_m" in summary["summary"]
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 3
+    # the command recorded is the one given to main, not the test runner's sys.argv
+    assert "`bearingrl evaluate --policy random --episodes 2 --out " in (tmp_path / "table.md").read_text()
 
 
 def test_render_writes_an_animated_gif(tmp_path):
@@ -99,10 +98,3 @@ def test_render_writes_an_animated_gif(tmp_path):
     with Image.open(out) as gif:
         assert gif.n_frames == 5
 
-
-@pytest.mark.parametrize("command", ["compare", "evaluate", "render", "demo"])
-def test_every_command_has_help(command, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main([command, "--help"])
-    assert exit_info.value.code == 0
-    assert "usage: bearingrl " + command in capsys.readouterr().out

@@ -4,7 +4,8 @@ A sweep file (YAML, see ``docs/sweeps.md``)::
 
     name: dqn_collision            # the sweep's folder: <out>/<name>/
     algorithm: dqn
-    config: ../configs/dqn.yaml    # base training config (relative to this file); null = defaults
+    config: dqn                    # base training config: a shipped name or a path (relative to this file);
+                                   # null = the algorithm's shipped config
     overrides: []                  # key=value applied to every trial
     search: grid                   # grid | random
     num_samples: 1                 # random: settings drawn (search_seed makes the draw reproducible)
@@ -267,11 +268,15 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
         _fail(f"{where}: name", f"must be a folder name without '/', got {name!r}")
     config = data.get("config")
     if config is not None:
+        from bearingrl.training.config import resolve_config
+
         path = Path(config)
-        if not path.is_absolute() and base_dir is not None and (base_dir / path).exists():
+        if not path.is_absolute() and base_dir is not None and (base_dir / path).is_file():
             path = base_dir / path
-        if not path.is_file():
-            _fail(f"{where}: config", f"no such training config {config!r}")
+        try:
+            path = resolve_config(path if path.is_file() else config, str(data["algorithm"]))
+        except FileNotFoundError as err:
+            _fail(f"{where}: config", str(err))
         config = str(path.resolve())
     overrides = data.get("overrides") or []
     if not isinstance(overrides, list) or not all(isinstance(o, str) and "=" in o for o in overrides):
@@ -348,11 +353,19 @@ def _parse_section(where: str, data: Any, cls: type, keys: tuple[str, ...]):
     return cls(**data)
 
 
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "configs" / "sweeps"
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and check a sweep file (see the module docstring)."""
+    """Read and check a sweep file (see the module docstring): a path, or the name of a sweep
+    shipped in ``bearingrl/configs/sweeps`` (``"dqn_seeds"``)."""
     path = Path(path)
     if not path.is_file():
-        raise SweepError(f"no such sweep file: {path}")
+        shipped = SHIPPED_DIR / f"{path.as_posix().removesuffix('.yaml')}.yaml"
+        if not shipped.is_file():
+            names = sorted(p.stem for p in SHIPPED_DIR.glob("*.yaml"))
+            raise SweepError(f"no such sweep file: {path} (shipped sweeps: {names})")
+        path = shipped
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:

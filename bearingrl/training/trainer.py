@@ -21,8 +21,9 @@ import torch
 from tensordict import TensorDictBase
 
 from bearingrl.config import save_config
+from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
-from bearingrl.training.config import TrainConfig, config_from_saved, config_to_dict, flat_config
+from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
 from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer, seed_everything
@@ -240,7 +241,7 @@ class OffPolicyTrainer:
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "wandb_id": self.logger.wandb_id,
         }
-        ckpt.atomic_save(payload, path)
+        atomic_torch_save(payload, path)
         ckpt.prune_checkpoints(self.run_dir, self.cfg.checkpoint.keep)
         self._saved_at = self.frames
         return path
@@ -346,8 +347,3 @@ def batch_metrics(data: TensorDictBase) -> dict[str, float]:
                 out[f"train/episode_return_{name}"] = float(values.mean())
     return out
 
-
-def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainConfig:
-    from bearingrl.config import deep_merge, parse_overrides
-
-    return config_from_saved(deep_merge(saved, parse_overrides(overrides)))

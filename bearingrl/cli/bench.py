@@ -1,0 +1,48 @@
+"""``bearingrl bench NAME [options]``: run one of the registered benchmarks.
+
+``BENCHMARKS`` is the registry (the one place that lists them). Every benchmark module, in
+``bearingrl/bench/``, exposes ``add_arguments(parser)`` and ``run(args) -> int`` (and a
+``main()`` for ``python -m bearingrl.bench.NAME``); add a new one with a line here. A
+benchmark's module (and torch) is imported only when that benchmark is parsed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+from bearingrl.cli.common import LazyParser
+
+# name -> (module, one-line help)
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "env": (
+        "bearingrl.bench.env_throughput",
+        "env-steps/s and particle-updates/s: TorchRL env, bare sim step, naive per-env loop",
+    ),
+    "backends": (
+        "bearingrl.bench.backends",
+        "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost",
+    ),
+    "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
+    "sanity": (
+        "bearingrl.bench.sanity",
+        "the learners on Pendulum-v1 (DDPG, TD3) and CartPole-v1 (DQN): frames to a return threshold",
+    ),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(
+        dest="benchmark", metavar="NAME", help=f"one of {list(BENCHMARKS)}", parser_class=LazyParser
+    )
+    for name, (module, help_text) in BENCHMARKS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, module=module)
+        p.set_defaults(_bench_module=module)
+
+
+def run(args: argparse.Namespace) -> int:
+    module = getattr(args, "_bench_module", None)
+    if module is None:
+        print(f"bearingrl bench: choose a benchmark, one of {list(BENCHMARKS)} (see bearingrl bench --help)")
+        return 2
+    return int(importlib.import_module(module).run(args) or 0)
