@@ -68,6 +68,7 @@ def _wandb_records(path: str) -> list[bytes]:
 
 
 def test_wandb_offline_and_csv_contain_the_logged_keys_and_the_full_config(tmp_path, monkeypatch):
+    import wandb
     from wandb.proto import wandb_internal_pb2 as pb
 
     monkeypatch.setenv("WANDB_MODE", "offline")  # restored after the test (torchrl's logger sets it)
@@ -84,6 +85,10 @@ def test_wandb_offline_and_csv_contain_the_logged_keys_and_the_full_config(tmp_p
     trainer.run()
     trainer.close()
     run_dir = trainer.run_dir
+    # run.finish() returns once the service has the run's last record; the service writes the
+    # .wandb file out when it closes the run's stream, a moment later (at the latest when wandb's
+    # exit hook tears it down). teardown() waits for that, so the whole file is there to read.
+    wandb.teardown()
 
     for key in LOGGED:
         rows = (run_dir / "csv" / "scalars" / f"{key}.csv").read_text().splitlines()
