@@ -11,11 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bearingrl.cli.common import describe
+
 DEFAULT_OUT = "runs/sweeps"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument("--config", required=True, metavar="SWEEP.yaml", help="the sweep file (see docs/sweeps.md)")
     parser.add_argument(
         "--out", default=DEFAULT_OUT, help=f"folder of sweeps; this one goes to OUT/<name> (default: {DEFAULT_OUT})"

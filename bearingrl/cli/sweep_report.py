@@ -10,11 +10,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from bearingrl.cli.common import describe
 from bearingrl.cli.sweep import DEFAULT_OUT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0]
+    parser.description = describe(__doc__)
     parser.add_argument("name", help="the sweep's name (its folder under --out) or the path of a sweep folder")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"folder of sweeps (default: {DEFAULT_OUT})")
     parser.add_argument("--report-dir", default=None, help="where to write the report (default: <sweep>/report)")
