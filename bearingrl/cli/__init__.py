@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("bearingrl.cli.render", "render one episode of a policy as an animated GIF"),
     "export": ("bearingrl.cli.export", "write a training checkpoint's policy as a small file"),
     "bench": ("bearingrl.cli.bench", "throughput and latency benchmarks, printed as tables"),
+    "sweep": ("bearingrl.cli.sweep", "grid or random search of training settings and seeds on Ray Tune"),
+    "sweep-report": ("bearingrl.cli.sweep_report", "a sweep's table across seeds (Markdown + CSV) and figures"),
     "demo": ("bearingrl.cli.demo", "a short, self-explaining run for newcomers (what `make demo` runs)"),
 }
 
