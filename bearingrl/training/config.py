@@ -208,7 +208,8 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
 
 def shipped_config_names() -> list[str]:
     """The configs shipped in ``bearingrl/configs`` by name: ``"dqn"``, ``"sanity/dqn_cartpole"``, ..."""
-    return sorted(p.relative_to(CONFIG_DIR).with_suffix("").as_posix() for p in CONFIG_DIR.rglob("*.yaml"))
+    names = (p.relative_to(CONFIG_DIR).with_suffix("").as_posix() for p in CONFIG_DIR.rglob("*.yaml"))
+    return sorted(n for n in names if not n.startswith("sweeps/"))  # sweep files are not training configs
 
 
 def resolve_config(config: str | Path | None, algorithm: str) -> Path:
