@@ -21,6 +21,8 @@ from bearingrl.validation import check, check_choice, check_int, fail, is_number
 
 T = TypeVar("T")
 
+LAMBDA_MAX = 1e6  # |lambda_*|: the reward (a weighted sum of three terms in [0, 1]) stays far from float32's 3.4e38
+
 
 @dataclass
 class EnvConfig:
@@ -73,10 +75,13 @@ class EnvConfig:
         """Raise ``ValueError`` naming the first invalid field and its allowed range."""
         c = "EnvConfig"
 
-        def positive(name: str, upper: float | None = None, upper_name: str = "") -> None:
+        def positive(name: str, upper: float) -> None:
             v = getattr(self, name)
-            rng = "a finite number > 0" if upper is None else f"in (0, {upper}]{upper_name}"
-            check(is_number(v) and v > 0 and (upper is None or v <= upper), f"{c}.{name}", rng, v)
+            check(is_number(v) and 0 < v <= upper, f"{c}.{name}", f"in (0, {upper}]", v)
+
+        def between(name: str, low: float, high: float) -> None:
+            v = getattr(self, name)
+            check(is_number(v) and low <= v <= high, f"{c}.{name}", f"in [{low:g}, {high:g}]", v)
 
         def integer(name: str, low: int, high: int) -> None:
             check_int(f"{c}.{name}", getattr(self, name), low, high)
@@ -85,17 +90,19 @@ class EnvConfig:
             v = getattr(self, name)
             check(is_number(v) and 0 <= v <= upper, f"{c}.{name}", f"in [0, {upper}]", v)
 
-        positive("domain_size_m", 1e6)
-        positive("dt_s", 100.0)
+        # The lower bounds keep every derived float32 constant finite and non-zero (bins / L,
+        # 1 / (2 sigma^2) times delta^2, dt * speed); the upper ones keep the world's sums finite.
+        between("domain_size_m", 1.0, 1e6)
+        between("dt_s", 1e-3, 100.0)
         integer("horizon", 1, 1_000_000)
-        positive("seeker_speed_mps", 1e4)
+        between("seeker_speed_mps", 1e-3, 1e4)
         if self.max_turn_deg is not None:
-            positive("max_turn_deg", 180.0)
+            between("max_turn_deg", 1e-3, 180.0)
         non_negative("target_speed_mps", 1e4)
         check_choice(f"{c}.sensor", self.sensor, ("bearing", "front_back"))
-        positive("sigma_deg", 90.0)
+        between("sigma_deg", 1e-3, 90.0)
         if self.filter_sigma_deg is not None:
-            positive("filter_sigma_deg", 90.0)
+            between("filter_sigma_deg", 1e-3, 90.0)
         check(is_number(self.p_correct) and 0.5 < self.p_correct < 1.0, f"{c}.p_correct", "in (0.5, 1)", self.p_correct)
         if self.filter_p_correct is not None:
             v = self.filter_p_correct
@@ -123,7 +130,7 @@ class EnvConfig:
             v,
         )
         for name in ("lambda_entropy", "lambda_tracking", "lambda_collision"):
-            check(is_number(getattr(self, name)), f"{c}.{name}", "a finite number", getattr(self, name))
+            between(name, -LAMBDA_MAX, LAMBDA_MAX)  # each reward term is in [0, 1]
         check_choice(f"{c}.action_space", self.action_space, ("discrete", "continuous"))
         integer("n_headings", 1, 3600)
         check_choice(f"{c}.backend", self.backend, ("eager", "compiled", "fused"))
@@ -139,6 +146,10 @@ class EnvConfig:
             ok = isinstance(v, (list, tuple)) and len(v) == length and all(is_number(x) for x in v)
             check(ok, where, f"None or a list of {length} finite numbers", v)
             check(0 <= v[0] <= size and 0 <= v[1] <= size, where, f"a position inside [0, {size}]^2", v)
+            if name == "seeker_start":
+                check(abs(v[2]) <= 1e6, where, "a heading h_deg in [-1e6, 1e6]", v)
+            else:
+                check(abs(v[2]) <= 1e4 and abs(v[3]) <= 1e4, where, "velocity components in [-1e4, 1e4] m/s", v)
 
     @property
     def n_actions(self) -> int:

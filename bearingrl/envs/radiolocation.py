@@ -52,6 +52,11 @@ class RadiolocationEnv(EnvBase):
         seed: seeds the env's own ``torch.Generator``; ``None`` draws one from torch's RNG.
         emit_state: also output the privileged particles, weights, target and raw seeker pose.
         validate_actions: check every action's shape, finiteness and range (clear errors).
+            ``False`` skips the finiteness and range checks (not the shape): the simulator then
+            reads a continuous action with a NaN or an infinity as the null action on every
+            backend, and a discrete index outside ``[0, n_headings]`` raises ``IndexError``
+            (a negative one counts from the end, as numpy indexing does). No backend reads or
+            writes out of bounds whatever the action (docs/model.md, section 6).
     """
 
     batch_locked = True
@@ -207,12 +212,21 @@ class RadiolocationEnv(EnvBase):
     # ------------------------------------------------------------------ actions
 
     def action_to_velocity(self, action: torch.Tensor) -> torch.Tensor:
-        """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s)."""
+        """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s).
+
+        A continuous action is scaled into the unit disc (``a / max(|a|, 1)``) and times
+        ``seeker_speed_mps``, for any finite magnitude: the norm is taken of ``a / m`` with
+        ``m = max(max_i |a_i|, 1)``, so it cannot overflow (``|a|^2`` does in float32 beyond
+        about 1e19). Actions inside the unit square give the same bits as the plain formula.
+        """
         if self.config.action_space == "discrete":
             return self._velocities[action]
         speed = self.config.seeker_speed_mps
-        scale = torch.linalg.vector_norm(action, dim=-1, keepdim=True).clamp(min=1.0)
-        return action * (speed / scale)
+        largest = action.abs().amax(-1, keepdim=True).clamp(min=1.0)
+        unit = action / largest  # exact (division by 1) inside the unit square
+        # |a| / m = |unit| and max(|a|, 1) / m = max(|unit|, 1 / m): a / max(|a|, 1) = unit / that
+        norm = torch.maximum(torch.linalg.vector_norm(unit, dim=-1, keepdim=True), largest.reciprocal())
+        return unit * (speed / norm)
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
         """The action as ``[n_envs]`` int64 or ``[n_envs, 2]`` float (``bearingrl.envs.actions``;

@@ -126,9 +126,12 @@ def pass_ancestors(cdf, k0, k1, below, cnt):
     n = cdf.shape[0]
     factor = f32(n) / cdf[n - 1]
     last = np.int32(n - 1)
+    zero = np.int32(0)
     for k in range(n):
         scaled = cdf[k] * factor
-        floor_k = min(np.int32(scaled), last)
+        # The clamp from below only matters for a NaN CDF (its int32 is INT_MIN): no index
+        # may leave [0, N] whatever the weights, so a corrupt state cannot write out of bounds.
+        floor_k = min(max(np.int32(scaled), zero), last)
         below[k] = floor_k + np.int32(uniform(floor_k, 4, k0, k1) < scaled - f32(floor_k))
     half = n // 2
     for k in range(half):

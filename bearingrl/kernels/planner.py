@@ -15,8 +15,9 @@ Per env (a serial loop over ``B``; all scratch is ``O(N)`` and stays in L1/L2):
    counting sort over the cells they occupy, at most ``min(N, bins^2)``). The branches share
    the particles, so this is done once per env, and every branch's histogram becomes a sum
    over contiguous runs instead of a scatter;
-2. move one seeker per action (``kernels.world.world_step``, the env's seeker step) and measure the
-   K hypothetical targets from it (``kernels.world.measure``);
+2. move one seeker per action (``kernels.world.world_step``, the env's seeker step, which reads
+   a non-finite velocity as the null action) and measure the K hypothetical targets from it
+   (``kernels.world.measure``);
 3. per branch ``(a, k)``, five passes over the (sorted) particles: (i)a vectorised, the
    log-weights (``kernels.world.particle_loglik``, the simulator's own) and their maximum;
    (i)b vectorised, ``exp`` of the log-weights less the maximum (``kernels.fastmath.fast_exp``:

@@ -82,6 +82,10 @@ def _step_kernel(
     ``hist [2, bins^2]`` (zero). Outputs: ``ecm [3, B]`` = entropy_norm, tracking error,
     collision fraction; ``mean [B, 4]``; ``logw_out`` only when ``ip[IP.ESS]`` (ESS) is set;
     ``table [B, 10]``, ``sim.simulator.step_table`` of the new state (``table_row``).
+
+    Safe whatever its inputs: a velocity row with a NaN or an infinity is the null action
+    (``world_step``) and every index is clamped into its array (``pass_ancestors``), so even
+    a NaN state gives NaN numbers, never an out-of-bounds read or write.
     """
     n_env = particles.shape[1]
     n = particles.shape[2]

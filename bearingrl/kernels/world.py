@@ -25,9 +25,12 @@ def _remainder(x, m):
 
 @njit(**STRICT)
 def world_step(b, seeker, target, vel, fp, seeker_out, target_out):
-    """Seeker and target of env ``b`` (``sim.world.seeker_step`` and ``sim.world.target_step``)."""
+    """Seeker and target of env ``b`` (``sim.world.seeker_step`` and ``sim.world.target_step``).
+    A velocity with a NaN or infinite component is the null action, as in ``sim.simulator.sim_step``."""
     dt, size, max_turn = fp[FP.DT_S], fp[FP.DOMAIN_SIZE_M], fp[FP.MAX_TURN_RAD]
     vn, ve = vel[b, 0], vel[b, 1]
+    if not (np.isfinite(vn) and np.isfinite(ve)):  # the null action (sim.world.null_if_not_finite)
+        vn = ve = ZERO
     moving = max(abs(vn), abs(ve)) > ZERO
     desired = np.arctan2(ve, vn)
     heading = seeker[b, 2]

@@ -17,7 +17,13 @@ from bearingrl.sim import belief as B
 from bearingrl.sim.filter import draw_filter_noise, filter_update, predict, sample_prior
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import BeliefSummary, SimParams, SimState, StepNoise
-from bearingrl.sim.world import sample_seeker_start, sample_target_start, seeker_step, target_step
+from bearingrl.sim.world import (
+    null_if_not_finite,
+    sample_seeker_start,
+    sample_target_start,
+    seeker_step,
+    target_step,
+)
 
 
 def step_table(state: SimState, summary: BeliefSummary, params: SimParams) -> torch.Tensor:
@@ -65,7 +71,9 @@ def sim_step(
 
     Order: the seeker moves with ``velocity_ne [B, 2]`` (m/s), the target moves, the sensor
     measures from the new seeker to the new target, the filter predicts, weights, resamples.
+    A velocity row with a NaN or an infinity is the null action (``sim.world.null_if_not_finite``).
     """
+    velocity_ne = null_if_not_finite(velocity_ne)
     seeker = seeker_step(state.seeker, velocity_ne, params.dt_s, params.domain_size_m, params.max_turn_rad)
     target = target_step(state.target, params.dt_s, params.domain_size_m)
     z = sensor.measure(seeker, target, noise.observation)

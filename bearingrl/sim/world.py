@@ -38,6 +38,13 @@ def target_step(target: torch.Tensor, dt_s: float, domain_size_m: float) -> torc
     return torch.cat((pos, vel), dim=-1)
 
 
+def null_if_not_finite(velocity_ne: torch.Tensor) -> torch.Tensor:
+    """``velocity_ne [B, 2]`` with every row that holds a NaN or an infinity replaced by the
+    null action (zeros): the one rule for a velocity no action check has vetted (the env with
+    ``validate_actions=False``), shared by the fused kernel. ``[B, 2] -> [B, 2]``."""
+    return torch.where(torch.isfinite(velocity_ne).all(-1, keepdim=True), velocity_ne, 0.0)
+
+
 def seeker_step(
     seeker: torch.Tensor,
     velocity_ne: torch.Tensor,

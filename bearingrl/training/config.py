@@ -17,7 +17,7 @@ from typing import Any
 from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
-from bearingrl.config import EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
+from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
 from bearingrl.envs.features import FeaturesConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
@@ -50,9 +50,12 @@ class TaskConfig:
         gym = self.name != RADIOLOCATION
         if gym and (self.reward != "none" or self.reward_params):
             fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
-        check(is_number(self.reward_loc), "TaskConfig.reward_loc", "a finite number", self.reward_loc)
+        # |r| <= 3 LAMBDA_MAX, so (r - loc) * scale stays finite in float32 within these ranges
+        v = self.reward_loc
+        allowed = f"in [-{LAMBDA_MAX:g}, {LAMBDA_MAX:g}]"
+        check(is_number(v) and abs(v) <= LAMBDA_MAX, "TaskConfig.reward_loc", allowed, v)
         v = self.reward_scale
-        check(is_number(v) and v > 0, "TaskConfig.reward_scale", "a finite number > 0", v)
+        check(is_number(v) and 1e-6 <= v <= 1e6, "TaskConfig.reward_scale", "in [1e-06, 1e+06]", v)
         if gym and (self.reward_loc != 0 or self.reward_scale != 1):
             pair = (self.reward_loc, self.reward_scale)
             fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
