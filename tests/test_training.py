@@ -33,6 +33,7 @@ LOGGED = [
     "loss/loss_value",
     "loss/loss_actor",
     "time/fps",
+    "time/fps_overall",
     "eval/return_raw",
     "eval/tracking_error_all_m",
     "eval/tracking_error_burn_in_m",

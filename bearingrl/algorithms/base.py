@@ -24,6 +24,7 @@ from bearingrl.validation import check, check_choice, check_int, is_number
 
 TARGET_UPDATES = ("soft", "hard")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+OPTIMIZER_IMPLS = ("fused", "foreach", "for_loop")
 NOISE_TYPES = ("gaussian", "ou")
 
 
@@ -38,6 +39,9 @@ class AlgorithmConfig:
     hard_update_interval: int = 50  # in gradient updates
     grad_clip_norm: float | None = None
     weight_decay: float = 0.0
+    # Adam's implementation: "fused" (one kernel for all parameters: 3-5x faster steps on CPU for
+    # small networks, docs/performance.md) | "foreach" | "for_loop" (torch's CPU default before).
+    optimizer_impl: str = "fused"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -53,6 +57,7 @@ class AlgorithmConfig:
         check(g is None or (is_number(g) and g > 0), f"{c}.grad_clip_norm", "null or a number > 0", g)
         w = self.weight_decay
         check(is_number(w) and w >= 0, f"{c}.weight_decay", "a number >= 0", w)
+        check_choice(f"{c}.optimizer_impl", self.optimizer_impl, OPTIMIZER_IMPLS)
 
 
 @dataclass
@@ -149,8 +154,9 @@ class Algorithm(ABC):
         self.loss = self.make_loss().to(self.device)
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = make_target_updater(self.loss, cfg)
+        impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}
         self.optimizers = {
-            group: torch.optim.Adam(list(params), lr=lr, weight_decay=cfg.weight_decay)
+            group: torch.optim.Adam(list(params), lr=lr, weight_decay=cfg.weight_decay, **impl[cfg.optimizer_impl])
             for group, (params, lr) in self.parameter_groups().items()
         }
         self.num_updates = 0

@@ -24,6 +24,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "simulator backends head to head (eager, compiled, fused) and the TorchRL wrapper cost",
     ),
     "greedy": ("bearingrl.bench.greedy_latency", "greedy planner ms per decision for K samples and N particles"),
+    "train": (
+        "bearingrl.bench.train",
+        "the training loop's frames/s, updates/s and wall time per phase, for variants of a config",
+    ),
     "sanity": (
         "bearingrl.bench.sanity",
         "the learners on Pendulum-v1 (DDPG, TD3) and CartPole-v1 (DQN): frames to a return threshold",

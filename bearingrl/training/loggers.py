@@ -29,7 +29,8 @@ PANELS: tuple[tuple[str, str], ...] = (
     ("train/exploration", "last"),
     ("loss/loss_value", "last"),
     ("loss/loss_actor", "last"),
-    ("time/fps", "mean"),
+    ("time/fps", "last"),  # one batch's rate; the run's rate is time/fps_overall
+    ("time/fps_overall", "last"),  # all frames over all wall time so far
 )
 
 

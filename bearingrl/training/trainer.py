@@ -36,6 +36,7 @@ from bearingrl.training.factory import make_algorithm, make_collector, make_env,
 from bearingrl.training.loggers import ProgressBar, RunLogger
 from bearingrl.training.rng import capture_rng, isolated_rng, restore_rng, seed_everything
 from bearingrl.training.schedule import Every
+from bearingrl.training.timing import PhaseClock
 
 
 @dataclass
@@ -109,6 +110,7 @@ class OffPolicyTrainer:
         self.checkpoint_every = Every(cfg.checkpoint.interval_frames, next_at=cfg.checkpoint.interval_frames)
         self.resumed_exactly = False
         self.last_metrics: dict[str, float] = {}
+        self.clock = PhaseClock()  # wall seconds per phase of the loop (bench train)
         self.logger: RunLogger | None = None
         self._saved = saved
         self._iterator = None
@@ -198,7 +200,8 @@ class OffPolicyTrainer:
             self._iterator = iter(self.collector)
         while True:
             started = time.perf_counter()
-            data = next(self._iterator, None)
+            with self.clock("collect"):
+                data = next(self._iterator, None)
             if data is None:
                 return
             yield data, started
@@ -210,10 +213,12 @@ class OffPolicyTrainer:
         self.counters.frames += n
         self.counters.iterations += 1
         self.algo.exploration_step(n)
-        self.buffer.extend(data.select(*self._buffer_keys, strict=False).reshape(-1))
+        with self.clock("buffer_extend"):
+            self.buffer.extend(data.select(*self._buffer_keys, strict=False).reshape(-1))
         started = time.perf_counter()
         losses = self._update(n)
-        self.collector.update_policy_weights_()
+        with self.clock("policy_sync"):
+            self.collector.update_policy_weights_()
         metrics = {f"loss/{k}": sum(v) / len(v) for k, v in losses.items()}
         metrics["time/update_s"] = time.perf_counter() - started
         metrics["train/updates"] = float(self.algo.num_updates)
@@ -235,8 +240,11 @@ class OffPolicyTrainer:
         n_updates = int(self.counters.update_credit)
         self.counters.update_credit -= n_updates
         for _ in range(n_updates):
-            batch = self.buffer.sample().to(cfg.device)
-            for k, v in self.algo.update(batch).items():
+            with self.clock("sample"):
+                batch = self.buffer.sample().to(cfg.device)
+            with self.clock("update"):
+                metrics = self.algo.update(batch)
+            for k, v in metrics.items():
                 losses.setdefault(k, []).append(v)
             if cfg.buffer.prioritized:
                 self.buffer.update_tensordict_priority(batch)
@@ -251,6 +259,7 @@ class OffPolicyTrainer:
             self.algo.policy, self.eval_env, self.eval_seed, e.episodes, max_steps, e.burn_in_steps
         )
         metrics["time/eval_s"] = time.perf_counter() - t0
+        self.clock.add("evaluate", metrics["time/eval_s"])
         self.counters.eval_s += metrics["time/eval_s"]
         raw = metrics.get("eval/return_raw", metrics["eval/return"])
         self.counters.evals.append([float(self.frames), metrics["eval/return"], raw])
@@ -266,7 +275,10 @@ class OffPolicyTrainer:
         metrics["time/iteration_s"] = iteration_s
         metrics["time/fps"] = frames / max(iteration_s, 1e-9)
         metrics["time/elapsed_s"] = self.elapsed_s
-        self.logger.log(metrics, step=self.frames)
+        # the run's rate so far (all frames over all wall time): the number to quote for a run
+        metrics["time/fps_overall"] = self.frames / max(metrics["time/elapsed_s"], 1e-9)
+        with self.clock("log"):
+            self.logger.log(metrics, step=self.frames)
         self.last_metrics = metrics
 
     def _finish(self) -> None:
@@ -281,6 +293,10 @@ class OffPolicyTrainer:
     def save_checkpoint(self) -> Path:
         """Write ``ckpt_<frames>.pt`` (and its buffer file) atomically; prune old ones."""
         self.start()
+        with self.clock("checkpoint"):
+            return self._write_checkpoint()
+
+    def _write_checkpoint(self) -> Path:
         path = ckpt.checkpoint_path(self.run_dir, self.frames)
         buffer_file = None
         if self.cfg.buffer.in_checkpoint:
@@ -344,7 +360,9 @@ class OffPolicyTrainer:
             "run_dir": str(self.run_dir),
             "frames": self.frames,
             "wall_s": self.elapsed_s,
+            "fps": self.frames / max(self.elapsed_s, 1e-9),
             "eval_s": self.counters.eval_s,
+            "phase_s": dict(self.clock.seconds),  # this process's wall seconds per loop phase
             "stopped_early": stopped,
             "last_eval": dict(self.counters.last_eval),
             "evals": [list(e) for e in self.counters.evals],
