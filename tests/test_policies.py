@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import pytest
@@ -12,6 +13,7 @@ from torchrl.collectors import Collector
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv, discrete_directions
 from bearingrl.policies import GreedyPolicy, RandomPolicy, make_planner
+from bearingrl.policies import greedy as greedy_module
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim.belief import entropy_norm
 
@@ -138,13 +140,22 @@ def test_greedy_branch_histograms_equal_the_simulators_histogram():
         assert torch.allclose(ours[:, j], ref, atol=1e-6)
 
 
-def test_greedy_entropy_equals_the_simulators_entropy_norm():
+def test_entropy_norm_equals_one_minus_the_histograms_entropy_over_log_m():
+    """The one ``entropy_norm`` (the planner's and the simulator's) against the definition,
+    H_n = 1 - H(b) / log M with H = -sum p log p (0 log 0 = 0), computed here in float64."""
     hist = torch.softmax(torch.randn(7, 20, 20) * 3, -1).flatten(1)
     hist = (hist / hist.sum(-1, keepdim=True)).view(7, 20, 20)
     hist[0] = 0.0
     hist[0, 3, 4] = 1.0  # all mass in one bin: H_n = 1
-    assert torch.allclose(entropy_norm(hist.clone()), belief_fns.entropy_norm(hist.clone()), atol=1e-6)
+    hist[1] = 1.0 / 400  # uniform: H_n = 0
+    p = hist.double().flatten(1)
+    plogp = torch.where(p > 0, p * p.clamp_min(1e-300).log(), torch.zeros_like(p))
+    expected = 1.0 + plogp.sum(-1) / math.log(400)
+    assert torch.allclose(entropy_norm(hist.clone()).double(), expected, atol=1e-5)
     assert math.isclose(float(entropy_norm(hist.clone())[0]), 1.0)
+    assert abs(float(entropy_norm(hist.clone())[1])) < 1e-5
+    greedy_source = inspect.getsource(greedy_module)
+    assert "belief_fns.entropy_norm(" in greedy_source and "def entropy_norm" not in greedy_source  # one definition
 
 
 def test_greedy_result_does_not_depend_on_chunking():

@@ -7,7 +7,8 @@ import math
 from bearingrl.config import EnvConfig
 from bearingrl.sim.filter import FilterParams
 from bearingrl.sim.sensors import make_sensor
-from bearingrl.sim.simulator import SimParams, Simulator
+from bearingrl.sim.simulator import Simulator
+from bearingrl.sim.types import SimParams
 
 
 def sim_params_from_config(cfg: EnvConfig) -> SimParams:
