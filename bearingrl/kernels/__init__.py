@@ -21,7 +21,7 @@ nothing. The modules, each importing only those above it:
 
 The kernels compile on their first call and numba caches them on disk, in ``__pycache__``
 next to these files (``BEARINGRL_NUMBA_CACHE=0`` turns that off). numba checks only the
-timestamp of the file that defines a cached function, not of the files its callees live in:
-after editing one of these modules, delete ``bearingrl/kernels/__pycache__/*.nbi`` and
-``*.nbc``, or the kernels of the other modules keep the old code compiled in.
+timestamp of the file that defines a cached function, not of the files its callees live in,
+so ``fastmath.drop_stale_cache`` (run on import) keeps a stamp of all these modules' sources
+and drops the whole cache when any of them changed.
 """

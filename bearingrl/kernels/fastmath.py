@@ -16,8 +16,10 @@ from vectorising. ``CACHE``: numba caches the compiled kernels on disk
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 from llvmlite import ir
@@ -25,6 +27,39 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 CACHE = os.environ.get("BEARINGRL_NUMBA_CACHE", "1") != "0"
+
+
+KERNELS_DIR = Path(__file__).resolve().parent
+
+
+def drop_stale_cache(folder: Path = KERNELS_DIR) -> bool:
+    """Delete numba's cached kernels in ``folder/__pycache__`` when any kernel module changed.
+
+    numba checks only the file that defines a cached function, not those of the functions it
+    inlines, so an edit of ``filter.py`` would leave the cached step kernel stale. A stamp of all
+    the modules' sources (``kernels-source.sha256``) sits beside the cache; a mismatch drops
+    every ``*.nbi``/``*.nbc`` file. Returns True if it dropped them. Never raises on an
+    unwritable folder (an installed package: numba then caches elsewhere, and the sources do
+    not change)."""
+    digest = hashlib.sha256()
+    for module in sorted(folder.glob("*.py")):
+        digest.update(module.name.encode() + b"\0" + module.read_bytes())
+    cache = folder / "__pycache__"
+    stamp = cache / "kernels-source.sha256"
+    try:
+        if stamp.is_file() and stamp.read_text().strip() == digest.hexdigest():
+            return False
+        cache.mkdir(exist_ok=True)
+        for compiled in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+            compiled.unlink(missing_ok=True)
+        stamp.write_text(digest.hexdigest() + "\n")
+    except OSError:
+        return False
+    return True
+
+
+if CACHE:
+    drop_stale_cache()
 FAST = dict(fastmath=True, error_model="numpy", cache=CACHE)
 STRICT = dict(error_model="numpy", cache=CACHE)
 INLINE = dict(FAST, inline="always")
