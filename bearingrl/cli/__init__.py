@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bearingrl.cli.common import LazyParser, describe
+from bearingrl.cli.common import LazyParser, UsageError, describe
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,7 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``bearingrl`` parser; a sub-command's own options are added when it is parsed."""
-    parser = argparse.ArgumentParser(prog="bearingrl", description=describe(__doc__))
+    parser = LazyParser(prog="bearingrl", description=describe(__doc__))
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=LazyParser)
     for name, (module, help_text) in COMMANDS.items():
@@ -54,4 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import importlib
 
-    return int(importlib.import_module(args._module).run(args) or 0)
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except UsageError as err:  # found before any work: one line naming the flag
+        print(f"bearingrl {args.command}: error: {err} (see bearingrl {args.command} --help)", file=sys.stderr)
+        return 2

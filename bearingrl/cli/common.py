@@ -12,10 +12,20 @@ import argparse
 import importlib
 import shlex
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from bearingrl.evaluation.eval_set import EvalSet
+
+
+class UsageError(Exception):
+    """A bad command-line argument found before any work: ``bearingrl.cli.main`` prints
+    ``bearingrl <command>: error: argument <flag>: <message>`` (one line, on stderr) and returns 2."""
+
+    def __init__(self, flag: str, message: str) -> None:
+        super().__init__(f"argument {flag}: {message}")
+        self.flag = flag
 
 
 class LazyParser(argparse.ArgumentParser):
@@ -44,6 +54,10 @@ class LazyParser(argparse.ArgumentParser):
         self._add_module_arguments()
         return super().format_help()
 
+    def error(self, message: str):
+        """One line naming the argument (not argparse's usage block), exit status 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
 
 def describe(doc: str | None) -> str:
     """The first line of a docstring as a ``--help`` description, without reST's double backticks."""
@@ -63,6 +77,30 @@ def positive_ints(text: str) -> list[int]:
     if any(v < 1 for v in values):
         raise argparse.ArgumentTypeError(f"expected comma-separated positive integers (>= 1), got {text!r}")
     return values
+
+
+SEED_MAX = 2**63 - 1  # torch.Generator.manual_seed and numpy's SeedSequence both take it
+
+
+def _integer(text: str, low: int, high: int | None, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < low or (high is not None and value > high):
+        allowed = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high}]"
+        raise argparse.ArgumentTypeError(f"{what} must be {allowed}, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An ``argparse`` type: an integer >= 1."""
+    return _integer(text, 1, None, "the value")
+
+
+def seed_int(text: str) -> int:
+    """An ``argparse`` type: a seed, an integer in ``[0, 2^63 - 1]``."""
+    return _integer(text, 0, SEED_MAX, "a seed")
 
 
 def add_latency_batches_argument(parser: argparse.ArgumentParser) -> None:
@@ -89,7 +127,7 @@ def add_set_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup) 
 
 def add_threads_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--threads", type=int, default=1, help="torch threads (default: 1; fastest on small shared CPUs)"
+        "--threads", type=positive_int, default=1, help="torch threads (default: 1; fastest on small shared CPUs)"
     )
 
 
@@ -101,10 +139,12 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
         default="v1",
         help="packaged set name (bearingrl/data/eval_set_NAME.yaml) or a YAML path (default: v1)",
     )
-    g.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the set's, 100 for v1)")
-    g.add_argument("--seed", type=int, default=None, help="base seed of the episodes (default: the set's)")
     g.add_argument(
-        "--chunk-size", type=int, default=None, help="episodes per batched env (default: the set's, 50 for v1)"
+        "--episodes", type=positive_int, default=None, help="number of episodes (default: the set's, 100 for v1)"
+    )
+    g.add_argument("--seed", type=seed_int, default=None, help="base seed of the episodes (default: the set's)")
+    g.add_argument(
+        "--chunk-size", type=positive_int, default=None, help="episodes per batched env (default: the set's, 50 for v1)"
     )
     add_set_argument(g)
     add_threads_argument(parser)
@@ -114,17 +154,73 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> EvalSet:
-    """The evaluation set named by ``--eval-set`` with the ``--set`` changes to its world."""
+    """The evaluation set named by ``--eval-set`` with the ``--set`` changes to its world;
+    ``UsageError`` naming the flag for an unknown or broken set or a bad change."""
     from bearingrl.config import parse_overrides
     from bearingrl.evaluation.eval_set import load_eval_set
 
-    return load_eval_set(args.eval_set, parse_overrides(args.env_overrides))
+    try:
+        load_eval_set(args.eval_set)
+    except (ValueError, OSError) as err:
+        raise UsageError("--eval-set", str(err)) from None
+    try:
+        return load_eval_set(args.eval_set, parse_overrides(args.env_overrides))
+    except ValueError as err:
+        raise UsageError("--set", str(err)) from None
 
 
 def eval_set_from_args(args: argparse.Namespace) -> EvalSet:
     """``scenario_from_args`` with ``--episodes``, ``--seed`` and ``--chunk-size`` applied."""
     base = scenario_from_args(args)
-    return base.with_overrides(episodes=args.episodes, seed=args.seed, chunk_size=args.chunk_size)
+    try:
+        return base.with_overrides(episodes=args.episodes, seed=args.seed, chunk_size=args.chunk_size)
+    except ValueError as err:  # argparse checked each one; the set's own checks have the last word
+        raise UsageError("--episodes/--seed/--chunk-size", str(err)) from None
+
+
+def writable_folder(path: str | Path, flag: str) -> Path:
+    """Create the output folder ``path`` (and its parents) and prove a file can be written in
+    it, before any work; ``UsageError`` naming ``flag`` otherwise (a file in the way, no
+    permission, a read-only or special file system)."""
+    import tempfile
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(flag, f"{str(path)!r} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        raise UsageError(flag, f"cannot write into {str(path)!r} ({err.strerror or err})") from None
+    return path
+
+
+def writable_file(path: str | Path, flag: str, suffixes: tuple[str, ...] = ()) -> Path:
+    """An output file path whose folder can be written (created if needed) and, when
+    ``suffixes`` are given, whose extension is one of them; ``UsageError`` naming ``flag``."""
+    path = Path(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UsageError(flag, f"must be a file name ending in {' or '.join(suffixes)}, got {str(path)!r}")
+    if path.is_dir():
+        raise UsageError(flag, f"{str(path)!r} is a folder, not a file")
+    writable_folder(path.parent, flag)
+    return path
+
+
+def policies_from_args(text: str, flag: str, env_config, single: bool = False) -> list:
+    """Parse and prepare every comma-separated policy spec in ``text`` (planners built,
+    checkpoints loaded) before any episode runs: the ``PreparedPolicy`` list, or
+    ``UsageError`` naming ``flag`` and the bad spec; ``single``: exactly one spec."""
+    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
+
+    try:
+        specs = parse_policy_list(text)
+        if single and len(specs) != 1:
+            raise ValueError(f"one policy spec (bearingrl compare takes several), got {text!r}")
+        return [prepare_policy(spec, env_config) for spec in specs]
+    except (ValueError, PolicyError) as err:
+        raise UsageError(flag, str(err)) from None
 
 
 def command_line(args: argparse.Namespace | None = None) -> str:

@@ -1,8 +1,11 @@
 """``bearingrl compare``: evaluate several policies on the same episodes; write tables and figures.
 
 Example: ``bearingrl compare --policies random,greedy --episodes 100 --out results/``.
-Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons)
-or a checkpoint path. Exit status 1 if a policy failed (the others' results are written).
+Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons),
+``pretrained:dqn`` or a checkpoint path. Every argument, policy and the output folder are
+checked first (exit status 2 with one line naming the flag); a report already in ``--out``
+is replaced (its tables, figures and ``policies/*.json``; other files stay). Exit status 1 if
+a policy failed while running (the others' results are written).
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ from bearingrl.cli.common import (
     command_line,
     describe,
     eval_set_from_args,
+    policies_from_args,
     set_threads,
+    writable_folder,
 )
 
 
@@ -39,14 +44,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation.compare import run_comparison
-    from bearingrl.evaluation.policy_spec import parse_policy_list
 
+    # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
-    specs = parse_policy_list(args.policies)
+    policies = policies_from_args(args.policies, "--policies", eval_set.env)
+    out = writable_folder(args.out, "--out")
     comparison = run_comparison(
-        specs,
+        policies,
         eval_set,
-        args.out,
+        out,
         latency_batches=args.latency_batches,
         figures=not args.no_figures,
         progress=not args.no_progress,

@@ -16,7 +16,9 @@ from bearingrl.cli.common import (
     command_line,
     describe,
     eval_set_from_args,
+    policies_from_args,
     set_threads,
+    writable_folder,
 )
 
 
@@ -35,14 +37,14 @@ def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation import report
     from bearingrl.evaluation.compare import evaluate_on_set
-    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec
+    from bearingrl.evaluation.policy_spec import PolicyError
 
     eval_set = eval_set_from_args(args)
-    spec = parse_policy_spec(args.policy)
-    out = Path(args.out) if args.out else Path("results") / "eval" / spec.slug
+    (policy,) = policies_from_args(args.policy, "--policy", eval_set.env, single=True)
+    out = writable_folder(args.out or Path("results") / "eval" / policy.slug, "--out")
     batches = args.latency_batches
     try:
-        result = evaluate_on_set(spec, eval_set, batches, record_episode=False, progress=not args.no_progress)
+        result = evaluate_on_set(policy, eval_set, batches, record_episode=False, progress=not args.no_progress)
     except PolicyError as err:
         print(f"error: {err}")
         return 1

@@ -3,33 +3,52 @@
 The file holds the policy's weights, its training config and the frame count (not the
 optimisers, targets, replay buffer or env state a checkpoint keeps for resuming);
 ``bearingrl compare --policies random,<file>`` and ``load_policy`` read it like a checkpoint.
+It never overwrites a training checkpoint (or its buffer), nor any existing file without
+``--force``; the file is written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from bearingrl.cli.common import describe
+from bearingrl.cli.common import UsageError, describe, writable_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = describe(__doc__)
-    parser.add_argument("checkpoint", help="a ckpt_*.pt file, or a run directory (its latest checkpoint)")
-    parser.add_argument("out", help="where to write the policy (e.g. policies/dqn.pt)")
+    parser.add_argument(
+        "checkpoint", help="a ckpt_*.pt file, a run directory (its latest checkpoint), or pretrained:<name>"
+    )
+    parser.add_argument("out", help="where to write the policy (e.g. policies/dqn.pt); never a training checkpoint")
+    parser.add_argument("--force", action="store_true", help="replace an existing file at OUT")
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
     from pathlib import Path
 
-    from bearingrl.training.policy_io import export_policy, load_policy
+    from bearingrl.training.policy_io import check_export_target, export_policy, load_policy, pretrained_path
 
+    source = args.checkpoint
+    if source.startswith("pretrained:"):
+        try:
+            source = str(pretrained_path(source[len("pretrained:") :]))
+        except ValueError as err:
+            raise UsageError("checkpoint", str(err)) from None
+    # The output is checked before the checkpoint is read: no work is done for a path we cannot write.
     try:
-        out = export_policy(args.checkpoint, args.out)
-        loaded = load_policy(out)  # proves the file is readable before we say so
+        out = check_export_target(source, args.out, args.force)
+    except ValueError as err:
+        raise UsageError("out", str(err)) from None
+    writable_file(out, "out")
+    try:
+        export_policy(source, out, force=args.force)
     except (FileNotFoundError, ValueError) as err:
-        print(f"bearingrl export: {err}", file=sys.stderr)
-        return 2
+        raise UsageError("checkpoint", str(err)) from None
+    try:
+        loaded = load_policy(out)  # proves the file is readable before we say so
+    except Exception as err:
+        out.unlink(missing_ok=True)
+        raise UsageError("checkpoint", f"its policy cannot be rebuilt ({type(err).__name__}: {err})") from None
     size_kb = Path(out).stat().st_size / 1024
     print(f"wrote {out} ({size_kb:.0f} kB): {loaded.name}, {loaded.frames} frames, {loaded.config.algorithm}")
     return 0

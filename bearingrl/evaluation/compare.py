@@ -6,7 +6,9 @@ policy is reported by name and the others still run.
 
 Output folder: ``table.md``, ``table.csv`` (bit-identical for the same seed), ``episodes.csv``,
 ``latency.csv``, ``policies/<policy>.json`` and the figures ``episodes.png``,
-``time_series.png``, ``tradeoff.png``.
+``time_series.png``, ``tradeoff.png``. A folder describes one run: ``run_comparison`` first
+removes these files of an earlier report in the same folder (``REPORT_FILES``, and every
+``policies/*.json``), and nothing else in it.
 """
 
 from __future__ import annotations
@@ -19,6 +21,25 @@ from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
 from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
+
+REPORT_FILES = (
+    "table.md", "table.csv", "episodes.csv", "latency.csv", "episodes.png", "time_series.png", "tradeoff.png"
+)
+
+
+def clear_report(out: Path) -> list[Path]:
+    """Remove the files an earlier ``run_comparison`` wrote into ``out`` (``REPORT_FILES`` and
+    ``policies/*.json``; an emptied ``policies`` folder too); returns what was removed."""
+    out = Path(out)
+    removed = [out / name for name in REPORT_FILES if (out / name).is_file()]
+    policies = out / "policies"
+    if policies.is_dir():
+        removed += sorted(p for p in policies.glob("*.json") if p.is_file())
+    for path in removed:
+        path.unlink()
+    if policies.is_dir() and not any(policies.iterdir()):
+        policies.rmdir()
+    return removed
 
 
 @dataclass
@@ -116,9 +137,13 @@ def run_comparison(
     command: str | None = None,
     log: Callable[[str], None] = print,
 ) -> Comparison:
-    """Evaluate every policy in ``specs`` on ``eval_set`` and write the report into ``out``."""
+    """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
+    on ``eval_set`` and write the report into ``out``, replacing an earlier report there."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    removed = clear_report(out)
+    if removed:
+        log(f"removed the previous report in {out} ({len(removed)} files)")
     comparison = Comparison()
     for spec in specs:
         try:
@@ -146,4 +171,4 @@ def run_comparison(
     return comparison
 
 
-__all__ = ["Comparison", "run_comparison", "write_figures", "write_tables"]
+__all__ = ["REPORT_FILES", "Comparison", "clear_report", "run_comparison", "write_figures", "write_tables"]

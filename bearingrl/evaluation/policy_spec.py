@@ -54,6 +54,19 @@ class PolicySpec:
         return keep.strip("_.") or "policy"
 
 
+def spec_kinds() -> str:
+    """What a policy spec may be, with the names available here (for error messages)."""
+    from bearingrl.policies import PLANNERS
+    from bearingrl.training.policy_io import pretrained_names
+
+    shipped = ", ".join(f"pretrained:{n}" for n in pretrained_names()) or "none shipped"
+    return (
+        f"a policy spec is a planner ({', '.join(PLANNERS)}; parameters as name:key=value), "
+        f"a shipped policy ({shipped}), or a checkpoint path (a ckpt_*.pt file, a run directory "
+        f"or an exported policy file, ending in {', '.join(CHECKPOINT_SUFFIXES)})"
+    )
+
+
 def _is_checkpoint(text: str) -> bool:
     return "/" in text or text.endswith(CHECKPOINT_SUFFIXES) or Path(text).exists()
 
@@ -71,7 +84,11 @@ def parse_policy_spec(text: str) -> PolicySpec:
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
         from bearingrl.training.policy_io import pretrained_path
 
-        return PolicySpec(text=text, kind="checkpoint", name=str(pretrained_path(text[len(PRETRAINED_PREFIX) :])))
+        try:
+            path = pretrained_path(text[len(PRETRAINED_PREFIX) :])
+        except ValueError as err:
+            raise ValueError(f"{err}; {spec_kinds()}") from None
+        return PolicySpec(text=text, kind="checkpoint", name=str(path))
     if _is_checkpoint(text):
         return PolicySpec(text=text, kind="checkpoint", name=text)
     name, *items = text.split(":")
@@ -123,20 +140,25 @@ def _load_checkpoint(spec: PolicySpec):
             "evaluating a checkpoint needs bearingrl.training.policy_io.load_policy, "
             f"which could not be imported ({err})",
         ) from err
+    if not Path(spec.name).exists():
+        raise PolicyError(spec.label, f"no such file or directory; {spec_kinds()}")
     try:
         return load_policy(spec.name)
-    except Exception as err:  # a broken or missing checkpoint
+    except Exception as err:  # a broken checkpoint
         raise PolicyError(spec.label, f"could not load the checkpoint: {type(err).__name__}: {err}") from err
 
 
 def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> PreparedPolicy:
-    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is). A
+    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; a
+    ``PreparedPolicy`` is returned unchanged, so a caller may prepare every policy first). A
     planner or module needs the state keys if one of its ``in_keys`` is ``("state", ...)``
     (``bearingrl.envs.reads_state``)."""
     from bearingrl.envs.radiolocation import reads_state
 
     if isinstance(policy, str):
         policy = parse_policy_spec(policy)
+    if isinstance(policy, PreparedPolicy):
+        return policy
     if not isinstance(policy, PolicySpec):
         module = policy
         label = type(module).__name__
@@ -157,7 +179,10 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
     if policy.kind == "planner":
-        from bearingrl.policies import make_planner
+        from bearingrl.policies import PLANNERS, make_planner
+
+        if policy.name not in PLANNERS:
+            raise PolicyError(policy.label, f"unknown policy {policy.name!r}: {spec_kinds()}")
 
         params = dict(policy.params)
         seed_offset = int(params.pop("seed", 0))
@@ -203,4 +228,5 @@ __all__ = [
     "parse_policy_list",
     "parse_policy_spec",
     "prepare_policy",
+    "spec_kinds",
 ]

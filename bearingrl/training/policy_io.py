@@ -18,7 +18,7 @@ import torch
 
 from bearingrl.config import EnvConfig
 from bearingrl.files import atomic_torch_save
-from bearingrl.training.checkpoint import load_checkpoint
+from bearingrl.training.checkpoint import CHECKPOINT_DIR, FORMAT_VERSION, load_checkpoint
 
 POLICY_FORMAT = "bearingrl-policy-1"  # an exported policy (``export_policy``)
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "data" / "policies"
@@ -66,31 +66,75 @@ def build_policy(cfg, device: str = "cpu"):
     return algo.policy.to(device)
 
 
+_POLICY_KEYS = ("config", "policy", "name", "frames")
+
+
 def _read_policy_data(path: str | Path) -> dict[str, Any]:
-    """``{"config", "policy", "name", "frames"}`` of an exported policy or a training checkpoint."""
+    """``{"config", "policy", "name", "frames"}`` of an exported policy or a training checkpoint;
+    ``ValueError`` for a file that is neither (not a torch file, another format, keys missing)."""
     file = Path(path)
     if file.is_file():
-        data = torch.load(file, map_location="cpu", weights_only=True)
-        if isinstance(data, dict) and data.get("format") == POLICY_FORMAT:
+        try:
+            data = torch.load(file, map_location="cpu", weights_only=True)
+        except Exception as err:  # not a torch file, truncated, or pickled objects beyond tensors
+            raise ValueError(f"{file} is not a bearingrl policy or checkpoint ({type(err).__name__})") from None
+        if not isinstance(data, dict) or data.get("format") not in (POLICY_FORMAT, FORMAT_VERSION):
+            raise ValueError(
+                f"{file} is not a bearingrl policy or checkpoint (format {POLICY_FORMAT!r} or {FORMAT_VERSION})"
+            )
+        if data["format"] == POLICY_FORMAT:
+            _require_keys(file, data, _POLICY_KEYS)
             return data
     data = load_checkpoint(path)
+    _require_keys(Path(data["path"]), data, ("config", "policy", "counters"))
+    try:
+        frames = int(data["counters"]["frames"])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{data['path']} is not a complete bearingrl checkpoint (no frame count)") from None
     return {
         "config": data["config"],
         "policy": data["policy"],
         "name": data.get("run_name", Path(data["path"]).stem),
-        "frames": int(data["counters"]["frames"]),
+        "frames": frames,
     }
 
 
-def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
+def _require_keys(file: Path, data: dict, keys: tuple[str, ...]) -> None:
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise ValueError(f"{file} is not a complete bearingrl policy or checkpoint (missing {missing})")
+
+
+def is_training_file(path: str | Path) -> bool:
+    """Whether ``path`` is a training checkpoint or its replay buffer (``<run>/checkpoints/ckpt_*.pt``)."""
+    path = Path(path)
+    return path.parent.name == CHECKPOINT_DIR and path.name.startswith("ckpt_") and path.suffix == ".pt"
+
+
+def check_export_target(checkpoint: str | Path, out: str | Path, force: bool = False) -> Path:
+    """``out`` as ``export_policy`` may write it; ``ValueError`` if it is a training checkpoint
+    (or its buffer), the file being read, a folder, or (without ``force``) any existing file."""
+    out = Path(out)
+    source = Path(checkpoint)
+    if out.is_dir():
+        raise ValueError(f"{out} is a folder; give the policy file's path (e.g. {out / 'policy.pt'})")
+    if is_training_file(out) or (source.is_file() and out.exists() and out.resolve() == source.resolve()):
+        raise ValueError(f"refusing to overwrite the training checkpoint {out}; write the policy elsewhere")
+    if out.exists() and not force:
+        raise ValueError(f"{out} exists; pass --force (force=True) to replace it")
+    return out
+
+
+def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False) -> Path:
     """Write the policy of a training checkpoint (or of a run directory's latest) to ``out``:
     its weights, the resolved training config and the frame count, without the optimisers,
     target networks, replay buffer, RNG and env state a checkpoint carries for resuming (about
     a tenth of the size). ``load_policy`` and ``bearingrl compare`` read it like a checkpoint.
-    Written atomically; loadable with ``weights_only=True``."""
+    Never overwrites a training checkpoint, nor any existing file unless ``force``
+    (``check_export_target``). Written atomically; loadable with ``weights_only=True``."""
+    out = check_export_target(checkpoint, out, force)
     data = _read_policy_data(checkpoint)
-    payload = {"format": POLICY_FORMAT, **{k: data[k] for k in ("config", "policy", "name", "frames")}}
-    out = Path(out)
+    payload = {"format": POLICY_FORMAT, **{k: data[k] for k in _POLICY_KEYS}}
     atomic_torch_save(payload, out)
     return out
 
@@ -125,6 +169,8 @@ def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
 
 __all__ = [
     "POLICY_FORMAT",
+    "check_export_target",
+    "is_training_file",
     "PRETRAINED_DIR",
     "LoadedPolicy",
     "build_policy",

@@ -1,0 +1,223 @@
+"""Bad command lines: one line naming the flag, exit status 2, before any work is done.
+
+Every case runs ``bearingrl.cli.main`` with the evaluation and the episode recording replaced
+by a function that fails the test, so a case passes only if the error is found first."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from bearingrl import cli
+
+TINY = ["--episodes", "1", "--chunk-size", "1", "--set", "n_particles=50", "--set", "horizon=3", "--no-progress"]
+
+
+def _exit_code(argv: list[str]) -> int:
+    """``main``'s return value, or the status of the ``SystemExit`` argparse raises."""
+    try:
+        return cli.main(argv)
+    except SystemExit as done:
+        return int(done.code)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Any evaluation, episode recording or latency measurement fails the test."""
+    import bearingrl.evaluation.compare as compare
+    import bearingrl.evaluation.evaluate as evaluate
+
+    def work(*args, **kwargs):
+        raise AssertionError("work started before the arguments were checked")
+
+    monkeypatch.setattr(compare, "evaluate_on_set", work)
+    monkeypatch.setattr(evaluate, "record_episode", work)
+    monkeypatch.setattr(evaluate, "measure_latency", work)
+
+
+def _assert_usage_error(argv: list[str], flag: str, capsys, *words: str) -> str:
+    assert _exit_code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # one line, no traceback, no usage block
+    assert f"argument {flag}" in err, err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+EVAL_ARG_CASES = [
+    (["--set", "n_particles=-5"], "--set", "n_particles"),
+    (["--set", "n_particle=100"], "--set", "n_particle"),
+    (["--set", "sigma_deg=abc"], "--set", "sigma_deg"),
+    (["--set", "sigma_deg"], "--set", "sigma_deg"),
+    (["--episodes", "0"], "--episodes", ">= 1"),
+    (["--episodes", "-3"], "--episodes", ">= 1"),
+    (["--chunk-size", "0"], "--chunk-size", ">= 1"),
+    (["--seed", "-1"], "--seed", "[0,"),
+    (["--seed", "18446744073709551616"], "--seed", "[0,"),
+    (["--eval-set", "nosuchset"], "--eval-set", "nosuchset"),
+    (["--latency-batches", "1,0"], "--latency-batches", ">= 1"),
+    (["--latency-batches", "a"], "--latency-batches", "integers"),
+    (["--threads", "0"], "--threads", ">= 1"),
+]
+
+
+@pytest.mark.parametrize(("extra", "flag", "word"), EVAL_ARG_CASES, ids=[" ".join(c[0]) for c in EVAL_ARG_CASES])
+@pytest.mark.parametrize("command", ["compare", "evaluate"])
+def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, flag, word, tmp_path, capsys, no_work):
+    policy = ["--policies", "random"] if command == "compare" else ["--policy", "random"]
+    _assert_usage_error([command, *policy, "--out", str(tmp_path / "out"), *TINY, *extra], flag, capsys, word)
+    assert not (tmp_path / "out").exists()  # nothing written either
+
+
+@pytest.mark.parametrize(
+    ("policies", "words"),
+    [
+        ("random,random", ["unique"]),
+        ("", ["no policy"]),
+        (",", ["no policy"]),
+        ("foo", ["'foo'", "random", "greedy", "pretrained:dqn", "checkpoint path"]),
+        ("pretrained:nonexistent", ["'nonexistent'", "pretrained:dqn", "planner", "checkpoint path"]),
+        ("runs/none/ckpt_1.pt", ["no such file", "pretrained:dqn", "random"]),
+        ("greedy:K=-1", ["K"]),
+        ("greedy:bogus=1", ["bogus"]),
+        ("random,foo", ["'foo'"]),  # found before 'random' runs
+    ],
+)
+def test_bad_policy_specs_are_one_line_listing_every_kind_of_spec(policies, words, tmp_path, capsys, no_work):
+    argv = ["compare", "--policies", policies, "--out", str(tmp_path / "out"), *TINY]
+    _assert_usage_error(argv, "--policies", capsys, *words)
+
+
+def test_evaluate_takes_exactly_one_policy(tmp_path, capsys, no_work):
+    argv = ["evaluate", "--policy", "random,greedy", "--out", str(tmp_path / "o"), *TINY]
+    _assert_usage_error(argv, "--policy", capsys, "one policy")
+
+
+@pytest.mark.parametrize("command", ["compare", "evaluate"])
+@pytest.mark.parametrize("where", ["a file", "under a file", "under /dev/null", "read-only"])
+def test_an_unwritable_out_is_found_before_the_first_policy_runs(command, where, tmp_path, capsys, no_work):
+    (tmp_path / "afile").write_text("not a folder")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    out = {
+        "a file": tmp_path / "afile",
+        "under a file": tmp_path / "afile" / "out",
+        "under /dev/null": "/dev/null/out",
+        "read-only": locked / "out",
+    }[where]
+    if where == "read-only" and _can_write_anyway(locked):
+        pytest.skip("running as a user who can write into a read-only folder (root)")
+    policy = ["--policies", "random"] if command == "compare" else ["--policy", "random"]
+    _assert_usage_error([command, *policy, "--out", str(out), *TINY], "--out", capsys)
+
+
+def _can_write_anyway(folder) -> bool:
+    try:
+        (folder / ".probe").write_text("")
+    except OSError:
+        return False
+    (folder / ".probe").unlink()
+    return True
+
+
+RENDER_CASES = [
+    (["--seed", "-1"], "--seed"),
+    (["--seed", "18446744073709551616"], "--seed"),
+    (["--steps", "0"], "--steps"),
+    (["--fps", "0"], "--fps"),
+    (["--fps", "-4"], "--fps"),
+    (["--every", "0"], "--every"),
+    (["--out", "ep"], "--out"),
+    (["--out", "/dev/null/ep.gif"], "--out"),
+    (["--png", "panel.jpg"], "--png"),
+    (["--policy", "nosuch"], "--policy"),
+    (["--set", "horizon=0"], "--set"),
+]
+
+
+@pytest.mark.parametrize(("extra", "flag"), RENDER_CASES, ids=[" ".join(c[0]) for c in RENDER_CASES])
+def test_bad_render_arguments_are_one_line_naming_the_flag(extra, flag, tmp_path, capsys, no_work, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _assert_usage_error(["render", "--policy", "random", "--set", "n_particles=50", *extra], flag, capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- compare --out reuse
+
+
+def test_a_reused_compare_out_holds_only_the_new_runs_report(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    first = ["compare", "--policies", "random,random:seed=1", "--out", str(out), *TINY, "--latency-batches", "1"]
+    assert cli.main(first) == 0
+    assert {p.name for p in (out / "policies").iterdir()} == {"random.json", "random_seed_1.json"}
+    assert (out / "latency.csv").is_file() and (out / "tradeoff.png").is_file()
+    second = ["compare", "--policies", "random", "--out", str(out), *TINY, "--latency-batches", "", "--no-figures"]
+    assert cli.main(second) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "notes.txt", "policies", "table.csv", "table.md"]
+    assert [p.name for p in (out / "policies").iterdir()] == ["random.json"]
+    assert (out / "notes.txt").read_text() == "mine"  # files the report did not write stay
+    rows = (out / "table.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[0] for r in rows] == ["random"]
+
+
+# --------------------------------------------------------------------------- export
+
+
+@pytest.fixture
+def policy_file(tmp_path):
+    """A small exported policy (the shipped DQN's) to export from."""
+    from bearingrl.training.policy_io import pretrained_path
+
+    path = tmp_path / "policy.pt"
+    path.write_bytes(pretrained_path("dqn").read_bytes())
+    return path
+
+
+def test_export_never_overwrites_the_training_checkpoint_it_reads(tmp_path, policy_file, capsys):
+    checkpoint = tmp_path / "run" / "checkpoints" / "ckpt_0000000512.pt"
+    checkpoint.parent.mkdir(parents=True)
+    checkpoint.write_bytes(policy_file.read_bytes())
+    before = checkpoint.read_bytes()
+    for extra in ([], ["--force"]):
+        argv = ["export", str(tmp_path / "run"), str(checkpoint), *extra]
+        _assert_usage_error(argv, "out", capsys, "refusing to overwrite the training checkpoint")
+    assert checkpoint.read_bytes() == before
+
+
+def test_export_replaces_an_existing_file_only_with_force(tmp_path, policy_file, capsys):
+    out = tmp_path / "exists.pt"
+    out.write_text("keep me")
+    _assert_usage_error(["export", str(policy_file), str(out)], "out", capsys, "--force")
+    assert out.read_text() == "keep me"
+    assert cli.main(["export", str(policy_file), str(out), "--force"]) == 0
+    assert torch.load(out, weights_only=True)["format"] == "bearingrl-policy-1"
+
+
+@pytest.mark.parametrize("content", ["readme", "wrong format", "missing keys", "empty"])
+def test_export_of_a_file_that_is_not_a_policy_is_one_line(content, tmp_path, capsys):
+    source = tmp_path / "source.pt"
+    if content == "readme":
+        source.write_text("# README\nnot a checkpoint\n")
+    elif content == "wrong format":
+        torch.save({"format": "something else", "weights": torch.zeros(2)}, source)
+    elif content == "missing keys":
+        torch.save({"format": "bearingrl-policy-1", "policy": {}}, source)
+    else:
+        source.write_bytes(b"")
+    _assert_usage_error(["export", str(source), str(tmp_path / "out.pt")], "checkpoint", capsys, str(source))
+    assert not (tmp_path / "out.pt").exists()
+
+
+def test_export_to_an_unwritable_place_is_one_line(policy_file, capsys):
+    _assert_usage_error(["export", str(policy_file), "/dev/null/out.pt"], "out", capsys)
+
+
+def test_export_writes_a_loadable_policy(tmp_path, policy_file):
+    out = tmp_path / "sub" / "dqn.pt"
+    assert cli.main(["export", str(policy_file), str(out)]) == 0
+    written, source = torch.load(out, weights_only=True), torch.load(policy_file, weights_only=True)
+    assert written["frames"] == source["frames"] and written["name"] == source["name"]
