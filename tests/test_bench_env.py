@@ -45,7 +45,8 @@ def test_bench_env_command_writes_the_table(tmp_path, capsys):
     text = out.read_text()
     table = _table_rows(text)
     assert [row[3] for row in table] == ["bare_sim", "naive_loop"]
-    assert re.search(r"\| 1 \| 2 \| 30 \| bare_sim \| [0-9.]+ \| [0-9.]+ \|", text)
+    cell = r"[0-9.]+ \([0-9.]+-[0-9.]+\)\*?"  # median (min-max), * when noisy
+    assert re.search(rf"\| 1 \| 2 \| 30 \| bare_sim \| {cell} \| {cell} \|", text)
     assert text in capsys.readouterr().out
 
 

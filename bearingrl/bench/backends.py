@@ -1,21 +1,22 @@
 """Simulator backends head to head (bearingrl bench backends): eager, compiled, fused; the TorchRL wrapper's cost.
 
 All numbers of one table come from one process, round-robin, so ratios compare like with
-like on a shared machine. Each cell is the median over repetitions of the mean step time.
+like on a shared machine. Each cell is the median over repetitions of the mean step time,
+with the min-max range next to it and a ``*`` where that range exceeds half the median
+(``bearingrl.bench.timing``).
 The bare step advances its own state (as the env does), from the state right after reset.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import timed
+from bearingrl.bench.timing import measure, spread_note
 from bearingrl.sim import BACKENDS
 
 
@@ -60,21 +61,20 @@ def _contenders(b: int, n: int, backend: str, device: str):
 
 
 def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS) -> list[dict]:
-    """Rows of ``{B, N, backend, first_call_s, step_ms, env_step_ms, env_steps_s, mpu_s, wrapper_overhead}``."""
+    """Rows of ``{B, N, backend, first_call_s, step_ms, step_cpu_ms, env_step_ms, env_steps_s, mpu_s,
+    wrapper_overhead}`` (medians) and the ``Timing`` of each measurement, ``step_timing`` and ``env_timing``."""
     rows = []
     for n in particles:
         for b in batches:
             inner = max(3, min(300, int(2e6 // (b * n))))
             contenders = {name: _contenders(b, n, name, device) for name in backends}
-            measured: dict[tuple[str, str], list[tuple[float, float]]] = {}
-            for _ in range(reps):  # round-robin so noise hits every variant alike
-                for name, (_, bare, wrapped) in contenders.items():
-                    measured.setdefault((name, "bare"), []).append(timed(bare, inner))
-                    measured.setdefault((name, "env"), []).append(timed(wrapped, inner))
+            fns = {}
+            for name, (_, bare, wrapped) in contenders.items():
+                fns[(name, "bare")], fns[(name, "env")] = bare, wrapped
+            measured = measure(fns, reps, inner)  # round-robin so noise hits every variant alike
             for name, (first_call_s, _, _) in contenders.items():
-                step = statistics.median(t for t, _ in measured[(name, "bare")])
-                step_cpu = statistics.median(c for _, c in measured[(name, "bare")])
-                env_step = statistics.median(t for t, _ in measured[(name, "env")])
+                bare_timing, env_timing = measured[(name, "bare")], measured[(name, "env")]
+                step, step_cpu, env_step = bare_timing.median, bare_timing.cpu_median, env_timing.median
                 rows.append(
                     dict(
                         B=b,
@@ -87,6 +87,8 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
                         env_steps_s=b / step,
                         mpu_s=b * n / step / 1e6,
                         wrapper_overhead=env_step / step - 1.0,
+                        step_timing=bare_timing,
+                        env_timing=env_timing,
                     )
                 )
     return rows
@@ -102,13 +104,17 @@ def format_table(rows: list[dict]) -> str:
     for r in rows:
         base = eager.get((r["B"], r["N"]))
         ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
+        bare, env = r.get("step_timing"), r.get("env_timing")
+        step = bare.cell() if bare is not None else f"{r['step_ms']:.3f}"
+        step_cpu = bare.cell(cpu=True) if bare is not None else f"{r['step_cpu_ms']:.3f}"
+        env_step = env.cell() if env is not None else f"{r['env_step_ms']:.3f}"
         lines.append(
-            f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {r['step_ms']:.3f} | "
-            f"{r['step_cpu_ms']:.3f} | "
-            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {r['env_step_ms']:.3f} | "
+            f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {step} | {step_cpu} | "
+            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {env_step} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\n" + spread_note() + " Rates, ratios and the overhead use the medians."
+
 
 
 def check_targets(rows: list[dict]) -> list[str]:

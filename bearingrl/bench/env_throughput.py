@@ -11,7 +11,9 @@ process, round-robin, so that the ratios compare like with like on a shared mach
   time by the others'.
 
 A cell is the median over repetitions of the mean step time of a repetition (each at least
-``min_rep_s`` long), after warm-up steps. Particle-updates/s = ``B * N / step time``.
+``min_rep_s`` long), after warm-up steps, with the min-max range next to it and a ``*`` where
+that range exceeds half the median (``bearingrl.bench.timing``). Particle-updates/s =
+``B * N / median step time``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ import argparse
 import math
 import os
 import platform
-import statistics
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import timed
+from bearingrl.bench.timing import Timing, calls_to_fill, measure, spread_note
 
 PATHS = ("torchrl_env", "bare_sim", "naive_loop")
 FULL = dict(batch="1,16,64,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
@@ -49,6 +50,7 @@ class Row:
     step_s: float  # median wall-clock seconds per step (all B envs)
     cpu_s: float = math.nan  # median process CPU seconds per step (all threads)
     speedup: float | None = None  # naive_loop step time / this step time
+    timing: Timing | None = None  # every repetition's wall and CPU seconds per step
 
     @property
     def env_steps_per_s(self) -> float:
@@ -145,13 +147,6 @@ MAKERS: dict[str, Callable[..., Callable[[], None]]] = {
 # ----------------------------------------------------------------------------- timing
 
 
-def _steps_per_rep(step: Callable[[], None], min_rep_s: float) -> int:
-    t0 = time.perf_counter()
-    step()
-    one = time.perf_counter() - t0
-    return max(1, math.ceil(min_rep_s / max(one, 1e-7)))
-
-
 def measure_cell(
     batch: int,
     particles: int,
@@ -170,23 +165,12 @@ def measure_cell(
         for step in steps.values():
             for _ in range(warmup):
                 step()
-        inner = {p: _steps_per_rep(s, min_rep_s) for p, s in steps.items()}
-        samples: dict[str, list[tuple[float, float]]] = {p: [] for p in paths}
-        for _ in range(reps):
-            for p, step in steps.items():
-                samples[p].append(timed(step, inner[p]))
+        inner = {p: calls_to_fill(s, min_rep_s) for p, s in steps.items()}
+        timings = measure(steps, reps, inner)
     finally:
         torch.set_num_threads(previous)
     rows = [
-        Row(
-            p,
-            threads,
-            batch,
-            particles,
-            statistics.median(w for w, _ in samples[p]),
-            statistics.median(c for _, c in samples[p]),
-        )
-        for p in paths
+        Row(p, threads, batch, particles, timings[p].median, timings[p].cpu_median, timing=timings[p]) for p in paths
     ]
     naive = next((r for r in rows if r.path == "naive_loop"), None)
     if naive is not None:
@@ -280,11 +264,13 @@ def format_markdown(rows: Sequence[Row], settings: dict[str, object], info: dict
     ]
     for r in rows:
         speedup = "" if r.speedup is None else f"{r.speedup:.1f}x"
+        wall = f"{r.step_s * 1e3:.3f}" if r.timing is None else r.timing.cell()
+        cpu = f"{r.cpu_s * 1e3:.3f}" if r.timing is None else r.timing.cell(cpu=True)
         lines.append(
-            f"| {r.threads} | {r.batch} | {r.particles} | {r.path} | {r.step_s * 1e3:.3f} | {r.cpu_s * 1e3:.3f} | "
+            f"| {r.threads} | {r.batch} | {r.particles} | {r.path} | {wall} | {cpu} | "
             f"{r.env_steps_per_s:,.0f} | {r.particle_updates_per_s / 1e6:.2f} | {speedup} |"
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + spread_note() + " Rates and speed-ups use the medians.\n"
 
 
 # ----------------------------------------------------------------------------- command line

@@ -10,7 +10,8 @@ the ``GreedyPolicy(backend="compiled")`` time of every cell (compiled during war
 ``--fused`` the ``GreedyPolicy(backend="fused")`` time (the numba kernel, compiled or loaded
 from numba's disk cache during warm-up) and its speed-up over the eager decision, and the
 ``GreedyPolicy(backend="fused", fused_rng="counter")`` time (the kernel draws its own random
-numbers; not the eager planner's draws, the same quantity).
+numbers; not the eager planner's draws, the same quantity). Every time is shown with its min-max
+range over the repetitions, ``*`` where that range exceeds half the median (``bearingrl.bench.timing``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+
+from bearingrl.bench.timing import measure, spread_note
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -114,53 +117,39 @@ def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, 
     return {name: statistics.median(v) for name, v in out.items()}
 
 
-def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
-    """Mean wall and process-CPU seconds per call over at least ``min_time`` seconds."""
-    calls, start, cpu_start = 0, time.perf_counter(), time.process_time()
-    while True:
-        fn()
-        calls += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_time:
-            return elapsed / calls, (time.process_time() - cpu_start) / calls
-
-
 def run_benchmark(
     samples, particles, batch, reps=5, warmup=3, min_time=0.2, compile=False, progress=None, fused=False
 ) -> list[dict]:
     cells = {
         (k, n, b): make_cell(k, n, b, compile=compile, fused=fused) for b in batch for n in particles for k in samples
     }
-    for fns in cells.values():
-        for _ in range(warmup):
-            for fn in fns:
-                fn()
-    times = {key: tuple([] for _ in fns) for key, fns in cells.items()}
-    for rep in range(reps):
-        for key, fns in cells.items():
-            for fn, out in zip(fns, times[key]):
-                out.append(_time(fn, min_time))
-        if progress:
-            progress(f"repetition {rep + 1}/{reps} done")
-    def median(pairs, i):
-        return statistics.median(p[i] for p in pairs)
-
+    timed = measure(
+        {(key, i): fn for key, fns in cells.items() for i, fn in enumerate(fns)},
+        reps,
+        min_time=min_time,
+        warmup=warmup,
+        on_repetition=(lambda r: progress(f"repetition {r}/{reps} done")) if progress else None,
+    )
     rows = []
-    for (k, n, b), measured in times.items():
-        d, s = median(measured[0], 0), median(measured[1], 0)
-        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "cpu_ms_per_decision": 1e3 * median(measured[0], 1)}
-        row.update(ms_per_env_step=1e3 * s, ratio=d / s)
+    for key, fns in cells.items():
+        k, n, b = key
+        measured = [timed[(key, i)] for i in range(len(fns))]
+        d, s = measured[0].median, measured[1].median
+        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "cpu_ms_per_decision": 1e3 * measured[0].cpu_median}
+        row.update(ms_per_env_step=1e3 * s, ratio=d / s, timing_decision=measured[0], timing_env_step=measured[1])
         if compile:
-            row["ms_per_decision_compiled"] = 1e3 * median(measured[2], 0)
-            row["cpu_ms_per_decision_compiled"] = 1e3 * median(measured[2], 1)
+            row["ms_per_decision_compiled"] = 1e3 * measured[2].median
+            row["cpu_ms_per_decision_compiled"] = 1e3 * measured[2].cpu_median
+            row["timing_compiled"] = measured[2]
         if fused:
-            f, c = median(measured[-2], 0), median(measured[-1], 0)
+            f, c = measured[-2].median, measured[-1].median
             row["ms_per_decision_fused"] = 1e3 * f
-            row["cpu_ms_per_decision_fused"] = 1e3 * median(measured[-2], 1)
+            row["cpu_ms_per_decision_fused"] = 1e3 * measured[-2].cpu_median
             row["fused_speedup"] = d / f
             row["ms_per_decision_fused_counter"] = 1e3 * c
-            row["cpu_ms_per_decision_fused_counter"] = 1e3 * median(measured[-1], 1)
+            row["cpu_ms_per_decision_fused_counter"] = 1e3 * measured[-1].cpu_median
             row["fused_counter_speedup"] = d / c
+            row["timing_fused"], row["timing_fused_counter"] = measured[-2], measured[-1]
         rows.append(row)
     return rows
 
@@ -180,17 +169,28 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
         "|" + "---|" * len(header),
     ]
     for r in rows:
-        cells = [r["K"], r["N"], r["B"], f"{r['ms_per_decision']:.3f}", f"{r['cpu_ms_per_decision']:.3f}"]
-        cells += [f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
+        cells = [r["K"], r["N"], r["B"], *_wall_cpu(r, "timing_decision", "ms_per_decision", "cpu_ms_per_decision")]
+        env = r.get("timing_env_step")
+        cells += [env.cell() if env is not None else f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
         if compiled:
-            cells += [f"{r['ms_per_decision_compiled']:.3f}", f"{r['cpu_ms_per_decision_compiled']:.3f}"]
+            cells += _wall_cpu(r, "timing_compiled", "ms_per_decision_compiled", "cpu_ms_per_decision_compiled")
         if fused:
-            cells += [f"{r['ms_per_decision_fused']:.3f}", f"{r['cpu_ms_per_decision_fused']:.3f}"]
+            cells += _wall_cpu(r, "timing_fused", "ms_per_decision_fused", "cpu_ms_per_decision_fused")
             cells.append(f"{r['fused_speedup']:.1f}x")
-            cells += [f"{r['ms_per_decision_fused_counter']:.3f}", f"{r['cpu_ms_per_decision_fused_counter']:.3f}"]
+            cells += _wall_cpu(
+                r, "timing_fused_counter", "ms_per_decision_fused_counter", "cpu_ms_per_decision_fused_counter"
+            )
             cells.append(f"{r['fused_counter_speedup']:.1f}x")
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + spread_note() + " Ratios and speed-ups use the medians.\n"
+
+
+def _wall_cpu(row: dict, timing: str, wall: str, cpu: str) -> list[str]:
+    """The wall and CPU cells of one measurement: with its spread when the row has its ``Timing``."""
+    t = row.get(timing)
+    if t is None:
+        return [f"{row[wall]:.3f}", f"{row[cpu]:.3f}"]
+    return [t.cell(), t.cell(cpu=True)]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

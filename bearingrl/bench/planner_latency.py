@@ -4,20 +4,21 @@ Each cell times one call of a planner (any policy spec the evaluator accepts, e.
 ``greedy:K=4`` or ``mcts:iterations=25:depth=3``) on the TensorDict of a ``B``-env
 ``RadiolocationEnv(emit_state=True)`` a few random steps into an episode (so the belief is no
 longer the prior); a shielded spec (``<spec>+shield``) includes the shield's check of the
-action. A cell is the median over ``reps`` calls after ``warmup`` calls; on a shared
-machine absolute times move with the load, so compare rows of one run only.
+action. A cell is the median over ``reps`` calls after ``warmup`` calls, with the min-max range
+next to it and a ``*`` where that range exceeds half the median (``bearingrl.bench.timing``);
+on a shared machine absolute times move with the load, so compare rows of one run only.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+
+from bearingrl.bench.timing import Timing, measure, spread_note
 
 DEFAULT_SPECS = (
     "greedy:K=1,greedy:K=4,greedy:K=16,mcts:iterations=10:depth=3,mcts:iterations=25:depth=3,mcts:iterations=50:depth=3"
@@ -28,8 +29,9 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in str(text).split(",") if x.strip()]
 
 
-def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -> float:
-    """Median seconds per call of the planner ``spec`` on a ``batch``-env TensorDict (v1 world)."""
+def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -> Timing:
+    """Seconds per call of the planner ``spec`` on a ``batch``-env TensorDict (v1 world), one
+    sample per call (``reps`` calls after ``warmup``; each on a fresh clone of the TensorDict)."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.evaluation.policy_spec import prepare_policy
@@ -46,17 +48,14 @@ def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
     # A shielded planner spec ("greedy:K=4+shield") is timed with the shield's action check.
     shield = prepared.make_transform() if prepared.make_transform is not None else None
-    times = []
+
+    def decide(call_td) -> None:
+        module(call_td)
+        if shield is not None:
+            shield.inv(call_td)
+
     with torch.no_grad():
-        for i in range(warmup + reps):
-            call_td = td.clone()
-            start = time.perf_counter()
-            module(call_td)
-            if shield is not None:
-                shield.inv(call_td)
-            if i >= warmup:
-                times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        return measure({spec: decide}, reps, inner=1, warmup=warmup, setup=td.clone)[spec]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     head = "| planner | " + " | ".join(f"B = {b}: ms/decision | B = {b}: ms per env" for b in args.batch) + " |"
     lines = [
         f"planner latency, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC, torch {torch.__version__}, "
-        f"{args.threads} thread(s), median of {args.reps} after {args.warmup} warm-up",
+        f"{args.threads} thread(s), median (min-max) of {args.reps} after {args.warmup} warm-up",
         "",
         head,
         "|---|" + "---|---|" * len(args.batch),
@@ -85,11 +84,13 @@ def run(args: argparse.Namespace) -> int:
     for spec in specs:
         cells = []
         for b in args.batch:
-            seconds = time_planner(spec, b, args.reps, args.warmup)
-            cells += [f"{seconds * 1e3:.1f}", f"{seconds * 1e3 / b:.2f}"]
+            timing = time_planner(spec, b, args.reps, args.warmup)
+            cells += [timing.cell(digits=1), timing.cell(scale=1e3 / b, digits=2)]
         row = f"| `{spec}` | " + " | ".join(cells) + " |"
         lines.append(row)
         print(row, flush=True)
+    lines += ["", spread_note()]
+    print("\n" + spread_note(), flush=True)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text("\n".join(lines) + "\n")
