@@ -178,3 +178,15 @@ def test_an_unregistered_algorithm_or_a_mismatched_algo_section_is_refused():
         TrainConfig(algorithm="dqn", algo=ALGORITHMS["td3"].config_class())
     with pytest.raises(ValueError, match=r"dqn config\.algo must be a mapping, got 3"):
         load_train_config("dqn", None, ["algo=3"])
+
+
+def test_every_shipped_config_is_package_data():
+    """A pip-installed copy has every config ``shipped_config_names`` lists (pyproject's globs)."""
+    import tomllib
+    from pathlib import PurePosixPath
+
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = setuptools["package-data"]["bearingrl"]
+    for name in shipped_config_names():
+        rel = PurePosixPath(f"configs/{name}.yaml")
+        assert any(rel.match(p) and len(rel.parts) == len(PurePosixPath(p).parts) for p in patterns), rel
