@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import csv
 import json
+
+import numpy as np
+import pytest
 
 from bearingrl import cli
 from bearingrl.policies import PLANNERS, RandomPolicy
@@ -51,6 +55,27 @@ def test_compare_writes_tables_and_figures_and_the_csv_is_bit_identical(tmp_path
         "random",
         "greedy:K=1",
     ]
+
+
+def test_the_paired_columns_are_the_mean_per_episode_differences_to_the_reference(tmp_path):
+    assert _compare(tmp_path, extra=["--no-figures", "--reference", "greedy:K=1"]) == 0
+    table = {r["policy"]: r for r in csv.DictReader((tmp_path / "table.csv").open())}
+    episodes = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    for key in ("tracking_error_burn_in_m", "near_collision_step_fraction"):
+        per = {p: np.array([float(e[key]) for e in episodes if e["policy"] == p]) for p in table}
+        diff = table["random"]
+        assert float(diff[f"{key}_diff"]) == pytest.approx((per["random"] - per["greedy:K=1"]).mean(), rel=1e-4)
+        assert float(diff[f"{key}_diff_ci_low"]) <= float(diff[f"{key}_diff"]) <= float(diff[f"{key}_diff_ci_high"])
+        ref = table["greedy:K=1"]
+        assert float(ref[f"{key}_diff"]) == float(ref[f"{key}_diff_ci_low"]) == float(ref[f"{key}_diff_ci_high"]) == 0
+    assert {r["paired_reference"] for r in table.values()} == {"greedy:K=1"}
+    md = (tmp_path / "table.md").read_text()
+    assert "tracking error after burn-in (m) vs greedy:K=1" in md and "(reference)" in md and "paired" in md
+
+
+def test_a_reference_that_is_not_a_listed_policy_stops_before_any_work(tmp_path, capsys):
+    assert _compare(tmp_path / "out", extra=["--reference", "mcts"]) == 2
+    assert "--reference" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 class Broken(RandomPolicy):

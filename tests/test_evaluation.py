@@ -19,6 +19,8 @@ from bearingrl.evaluation.metrics import (
     episode_metrics,
     mean_ci,
     median_ci_censored,
+    paired_difference,
+    step_fraction_ci,
     student_t_quantile,
     wilson_ci,
 )
@@ -108,6 +110,50 @@ def test_wilson_interval_on_a_known_share():
     est = wilson_ci(5, 100)
     assert (est.low, est.high) == (pytest.approx(0.021544, abs=1e-6), pytest.approx(0.111750, abs=1e-6))
     assert wilson_ci(0, 10).low == 0.0 and wilson_ci(10, 10).high == 1.0
+
+
+def test_paired_t_interval_on_a_known_sample():
+    reference = np.array([1.0, 2.0, 2.0, 3.0, 4.0, 9.0])
+    values = np.array([3.0, 5.0, 4.0, 6.0, 7.0, np.nan])  # the NaN pair is dropped
+    est = paired_difference(values, reference)
+    # d = [2, 3, 2, 3, 3]: mean 2.6, s = sqrt(0.3), t_{0.975, 4} = 2.776445: half width 0.680087
+    assert (est.value, est.n) == (pytest.approx(2.6), 5)
+    assert (est.low, est.high) == (pytest.approx(1.919913, abs=1e-6), pytest.approx(3.280087, abs=1e-6))
+    # unpaired, the same samples give a far wider interval (the episodes' spread does not cancel)
+    assert mean_ci(values[:5]).high - mean_ci(values[:5]).low > 2 * (est.high - est.low)
+
+
+def test_a_constant_paired_difference_has_a_zero_width_interval_at_its_value():
+    reference = np.array([0.5, 7.0, 3.25, 12.0])
+    est = paired_difference(reference - 0.25, reference)
+    assert est.value == est.low == est.high == -0.25
+    with pytest.raises(ValueError, match="same length|one length"):
+        paired_difference([1.0, 2.0], [1.0])
+
+
+def test_a_step_fraction_with_no_steps_has_an_upper_bound_above_zero():
+    est = step_fraction_ci(np.zeros(20), steps_per_episode=100)
+    # no spread to estimate a design effect from: Wilson on the 2000 pooled steps, z^2 / (n + z^2)
+    z2 = 1.959964**2
+    assert (est.value, est.low, est.n) == (0.0, 0.0, 20)
+    assert est.high == pytest.approx(z2 / (2000 + z2), rel=1e-5) and est.high > 0.0
+    assert aggregate(episode_metrics(_records(np.ones((20, 100)))), 100)["near_collision_step_fraction"].high > 0
+
+
+def test_the_step_fraction_interval_counts_correlated_steps_less():
+    # whole episodes near collision or not: the steps of an episode carry one draw between them
+    # (design effect at its bound T), so the interval is the Wilson interval of 5 in 20 episodes
+    whole = np.array([1.0] * 5 + [0.0] * 15)
+    est = step_fraction_ci(whole, steps_per_episode=50)
+    assert est.as_tuple() == pytest.approx(wilson_ci(5, 20).as_tuple(), abs=1e-12)
+    # the same share spread evenly over the episodes: no design effect, Wilson on all 1000 steps
+    even = step_fraction_ci(np.full(20, 0.25), steps_per_episode=50)
+    assert even.as_tuple() == pytest.approx(wilson_ci(250, 1000).as_tuple(), abs=1e-12)
+    assert even.high - even.low < est.high - est.low
+    # unknown episode length: every episode counts as one trial
+    assert step_fraction_ci(whole).as_tuple() == pytest.approx(wilson_ci(5, 20).as_tuple(), abs=1e-12)
+    with pytest.raises(ValueError, match="steps_per_episode"):
+        step_fraction_ci(whole, steps_per_episode=0)
 
 
 def test_median_interval_uses_binomial_ranks():

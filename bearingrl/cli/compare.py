@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 
 from bearingrl.cli.common import (
+    UsageError,
     add_eval_set_arguments,
     add_latency_batches_argument,
     command_line,
@@ -35,6 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"
     )
     parser.add_argument("--out", default="results", help="output folder (default: results)")
+    parser.add_argument(
+        "--reference",
+        metavar="SPEC",
+        default=None,
+        help="the policy of --policies the paired differences are taken against (default: greedy if listed, "
+        "else the first)",
+    )
     add_eval_set_arguments(parser)
     add_latency_batches_argument(parser)
     parser.add_argument("--no-figures", action="store_true", help="write tables only")
@@ -44,10 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation.compare import run_comparison
+    from bearingrl.evaluation.report import reference_label
 
     # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
     policies = policies_from_args(args.policies, "--policies", eval_set.env)
+    try:
+        reference_label([p.label for p in policies], args.reference)
+    except ValueError as err:
+        raise UsageError("--reference", str(err)) from None
     out = writable_folder(args.out, "--out")
     comparison = run_comparison(
         policies,
@@ -57,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         progress=not args.no_progress,
         command=command_line(args),
+        reference=args.reference,
     )
     print(f"table: {comparison.files.get('table.md')}  (CSV: {comparison.files.get('table.csv')})")
     figures = [str(p) for name, p in comparison.files.items() if name.endswith(".png")]

@@ -69,10 +69,13 @@ def write_tables(
     command: str | None,
     latency_batches: Sequence[int],
     figures: Sequence[Path] = (),
+    reference: str | None = None,
 ) -> None:
+    """Write ``table.csv``, ``episodes.csv``, ``latency.csv`` and ``table.md`` for the results
+    so far (paired differences against the label ``reference``)."""
     results = comparison.results
     files = comparison.files
-    files["table.csv"] = report.write_table_csv(results, out / "table.csv")
+    files["table.csv"] = report.write_table_csv(results, out / "table.csv", reference)
     files["episodes.csv"] = report.write_episodes_csv(results, out / "episodes.csv")
     if latency_batches:
         files["latency.csv"] = report.write_latency_csv(results, out / "latency.csv")
@@ -83,6 +86,7 @@ def write_tables(
         comparison.failures,
         [str(f) for f in figures],
         latency_batches,
+        reference,
     )
 
 
@@ -126,6 +130,11 @@ def evaluate_on_set(
     return result
 
 
+def _label(spec) -> str:
+    """The label a spec string, ``PolicySpec`` or prepared policy is reported under."""
+    return spec.strip() if isinstance(spec, str) else spec.label  # a spec's label is its stripped text
+
+
 def run_comparison(
     specs: Sequence[str | PolicySpec],
     eval_set: EvalSet,
@@ -136,9 +145,15 @@ def run_comparison(
     progress: bool = True,
     command: str | None = None,
     log: Callable[[str], None] = print,
+    reference: str | None = None,
 ) -> Comparison:
     """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
-    on ``eval_set`` and write the report into ``out``, replacing an earlier report there."""
+    on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
+
+    The paired differences are taken against the policy labelled ``reference`` (default:
+    ``greedy`` if listed, else the first policy); ``ValueError`` before any work when it is not
+    one of ``specs``."""
+    reference = report.reference_label([_label(spec) for spec in specs], reference)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     removed = clear_report(out)
@@ -151,7 +166,7 @@ def run_comparison(
         except PolicyError as err:
             comparison.failures.append(str(err))
             log(f"error: {err}")
-            write_tables(out, comparison, eval_set, command, latency_batches)
+            write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
             continue
         comparison.results.append(result)
         s = result.summary["tracking_error_burn_in_m"]
@@ -162,12 +177,12 @@ def run_comparison(
         comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(
             result, out / "policies" / f"{result.slug}.json"
         )
-        write_tables(out, comparison, eval_set, command, latency_batches)
+        write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
     if figures and comparison.results:
         paths = write_figures(out, comparison.results, eval_set)
         for p in paths:
             comparison.files[p.name] = p
-        write_tables(out, comparison, eval_set, command, latency_batches, paths)
+        write_tables(out, comparison, eval_set, command, latency_batches, paths, reference)
     return comparison
 
 

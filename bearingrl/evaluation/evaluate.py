@@ -212,7 +212,7 @@ def evaluate(
         env_config=prepared.env_config,
         seeds=seeds,
         per_episode=per_episode,
-        summary=aggregate(per_episode),
+        summary=aggregate(per_episode, records.steps),
         records=records,
         episode=episode,
         wall_s=time.perf_counter() - start,

@@ -8,6 +8,16 @@ deterministic function of them, so the same records give bit-identical tables.
 Intervals:
 - means: Student t, ``mean +- t_{0.975, n-1} s / sqrt(n)``;
 - shares (a yes/no per episode): Wilson score interval;
+- step fractions (the share of an episode's steps, e.g. near-collision steps): Wilson on the
+  pooled steps with an effective sample size ``E T / deff``; the design effect
+  ``deff = T s^2 / (p (1 - p))`` (``s^2`` the variance of the per-episode fractions, ``p`` the
+  pooled fraction) is clipped to ``[1, T]`` and is 1 where it is undefined (``p`` 0 or 1, one
+  episode). Steps of one episode are correlated, so they count less than independent draws;
+  the interval never collapses to ``[0, 0]`` (0 steps out of ``E T`` has a positive upper
+  bound) and never leaves ``[0, 1]``;
+- paired differences (two policies on the same episodes): Student t on the per-episode
+  differences ``policy - reference`` (pairs where either is NaN are dropped); a constant
+  difference gives a zero-width interval at its value;
 - the median time to confidence: distribution-free, from order statistics (binomial ranks).
   Episodes that never reach confidence are censored at the horizon; since every censoring
   time is the same (the horizon, beyond every observed time) they are ranked as ``+inf``,
@@ -125,17 +135,56 @@ def mean_ci(values, confidence: float = 0.95, low: float = -math.inf, high: floa
     return Estimate(mean, max(low, mean - half), min(high, mean + half), n)
 
 
+def _wilson(p: float, n: float) -> tuple[float, float]:
+    """Wilson score 95% bounds of a share ``p`` observed on ``n`` (possibly effective) trials."""
+    z2 = Z_975 * Z_975
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = Z_975 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    low = 0.0 if p <= 0.0 else max(0.0, centre - half)  # exact at the ends, not 1e-17
+    high = 1.0 if p >= 1.0 else min(1.0, centre + half)
+    return low, high
+
+
 def wilson_ci(successes: int, n: int) -> Estimate:
     """A share with its Wilson score 95% interval."""
     if n == 0:
         return Estimate(math.nan, math.nan, math.nan, 0)
     p = successes / n
-    z2 = Z_975 * Z_975
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = Z_975 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    low = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends, not 1e-17
-    high = 1.0 if successes == n else min(1.0, centre + half)
-    return Estimate(p, low, high, n)
+    return Estimate(p, *_wilson(p, n), n)
+
+
+def step_fraction_ci(fractions, steps_per_episode: int | None = None) -> Estimate:
+    """Pooled share of steps over episodes of ``steps_per_episode`` steps each, given the
+    per-episode fractions ``[E]``, with a Wilson 95% interval on the effective number of steps
+    ``E T / deff`` (the design effect of the module docstring). ``steps_per_episode=None``
+    takes the largest design effect, ``deff = T``: every episode counts as one trial.
+    ``n`` of the result is the number of episodes."""
+    x = np.asarray(fractions, dtype=np.float64)
+    x = x[~np.isnan(x)]
+    episodes = int(x.size)
+    if episodes == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    if steps_per_episode is not None and steps_per_episode < 1:
+        raise ValueError(f"steps_per_episode must be >= 1 or None, got {steps_per_episode}")
+    p = float(x.mean())
+    if steps_per_episode is None:
+        return Estimate(p, *_wilson(p, episodes), episodes)
+    steps = float(steps_per_episode)
+    deff = 1.0
+    if episodes > 1 and 0.0 < p < 1.0:
+        deff = min(steps, max(1.0, steps * float(x.var(ddof=1)) / (p * (1.0 - p))))
+    return Estimate(p, *_wilson(p, episodes * steps / deff), episodes)
+
+
+def paired_difference(values, reference, confidence: float = 0.95) -> Estimate:
+    """Mean of the per-episode differences ``values - reference`` (both ``[E]``, episode ``i``
+    of each from the same seeded episode) with its paired Student-t interval; pairs where
+    either side is NaN are dropped."""
+    a = np.asarray(values, dtype=np.float64)
+    b = np.asarray(reference, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"values and reference must be [E] arrays of one length, got {a.shape} and {b.shape}")
+    return mean_ci(a - b, confidence)
 
 
 def median_ci_censored(times, confidence: float = 0.95) -> Estimate:
@@ -242,14 +291,17 @@ def episode_metrics(
     }
 
 
-def aggregate(per_episode: dict[str, np.ndarray]) -> dict[str, Estimate]:
+def aggregate(per_episode: dict[str, np.ndarray], steps_per_episode: int | None = None) -> dict[str, Estimate]:
     """Aggregate per-episode metrics: means with t intervals (clipped to the metric's range),
-    shares with Wilson intervals, the censored median time to confidence with its
-    order-statistic interval."""
+    shares with Wilson intervals, the near-collision step fraction with the design-effect
+    Wilson interval over episodes of ``steps_per_episode`` steps (``step_fraction_ci``), the
+    censored median time to confidence with its order-statistic interval."""
     out: dict[str, Estimate] = {"return_eq10": mean_ci(per_episode["return_eq10"])}
     for name in ("tracking_error_burn_in_m", "tracking_error_all_m", "tracking_error_final_m"):
         out[name] = mean_ci(per_episode[name], low=0.0)
-    out["near_collision_step_fraction"] = mean_ci(per_episode["near_collision_step_fraction"], low=0.0, high=1.0)
+    out["near_collision_step_fraction"] = step_fraction_ci(
+        per_episode["near_collision_step_fraction"], steps_per_episode
+    )
     for name in ("any_near_collision", "reached_confidence"):
         flags = np.asarray(per_episode[name], dtype=bool)
         out[name] = wilson_ci(int(flags.sum()), int(flags.size))
@@ -278,7 +330,9 @@ __all__ = [
     "incomplete_beta",
     "mean_ci",
     "median_ci_censored",
+    "paired_difference",
     "per_step_mean_ci",
+    "step_fraction_ci",
     "student_t_cdf",
     "student_t_quantile",
     "wilson_ci",

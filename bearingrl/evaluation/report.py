@@ -1,6 +1,11 @@
 """Tables and result files: ``table.csv`` (deterministic), ``table.md``, ``episodes.csv``,
 ``latency.csv`` and one JSON per policy.
 
+Paired differences: every policy ran on the same seeded episodes, so for the main metrics
+(``PAIRED_COLUMNS``) the table also gives the mean per-episode difference ``policy - reference``
+with its paired t interval (``metrics.paired_difference``). The reference is ``greedy`` when it
+is among the results, else the first policy, unless one is named (``reference_label``).
+
 ``table.csv`` holds only quantities that are deterministic functions of the seeded episodes,
 formatted with a fixed precision, so the same seed gives a bit-identical file. Decision
 latency is wall time and lives in ``latency.csv`` (and in ``table.md``).
@@ -18,7 +23,7 @@ from typing import Any
 
 from bearingrl.config import to_dict
 from bearingrl.evaluation.evaluate import EvaluationResult
-from bearingrl.evaluation.metrics import EPISODE_METRICS
+from bearingrl.evaluation.metrics import EPISODE_METRICS, Estimate, paired_difference
 from bearingrl.files import atomic_write_text
 
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
@@ -33,6 +38,49 @@ COLUMNS = (
     ("reached_confidence", "reached_confidence", "reached H_n >= 0.5 (%)", 100.0, "{:.0f}"),
 )
 
+# (per-episode metric, CSV column stem, Markdown header before " vs <reference>", scale, format)
+PAIRED_COLUMNS = (
+    ("tracking_error_burn_in_m", "tracking_error_burn_in_m_diff", "Δ tracking error after burn-in (m)", 1.0, "{:+.2f}"),
+    (
+        "near_collision_step_fraction",
+        "near_collision_step_fraction_diff",
+        "Δ near-collision steps (pp)",
+        100.0,
+        "{:+.2f}",
+    ),
+)
+DEFAULT_REFERENCE = "greedy"
+
+
+def reference_label(labels: Sequence[str], reference: str | None = None) -> str | None:
+    """The policy the paired differences are taken against: ``reference`` when given (it must
+    be one of ``labels``: ``ValueError`` otherwise), else ``greedy`` if present, else the first
+    label (None when there is none)."""
+    labels = list(labels)
+    if reference is not None:
+        reference = reference.strip()
+        if reference not in labels:
+            raise ValueError(f"reference must be one of the policies {labels}, got {reference!r}")
+        return reference
+    if DEFAULT_REFERENCE in labels:
+        return DEFAULT_REFERENCE
+    return labels[0] if labels else None
+
+
+def paired_differences(
+    results: Sequence[EvaluationResult], reference: str | None
+) -> dict[str, dict[str, Estimate]]:
+    """Label -> metric -> the paired difference to the reference's result (``PAIRED_COLUMNS``);
+    empty when the reference is not among ``results`` (it failed, or none was named)."""
+    by_label = {r.label: r for r in results}
+    if reference not in by_label:
+        return {}
+    ref = by_label[reference].per_episode
+    return {
+        r.label: {key: paired_difference(r.per_episode[key], ref[key]) for key, *_ in PAIRED_COLUMNS}
+        for r in results
+    }
+
 
 def fmt(x: float) -> str:
     """Fixed-precision float for CSV (6 significant digits; ``inf``, ``nan`` spelled out)."""
@@ -44,15 +92,21 @@ def fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
-def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, str]]:
+def table_rows(results: Sequence[EvaluationResult], reference: str | None = None) -> list[dict[str, str]]:
+    """One CSV row per result: every ``COLUMNS`` estimate and, against ``reference`` (a label;
+    nan where it is not among the results), every ``PAIRED_COLUMNS`` difference."""
+    diffs = paired_differences(results, reference)
+    nan = Estimate(math.nan, math.nan, math.nan, 0)
     rows = []
     for r in results:
         row = {"policy": r.label, "episodes": str(len(r.per_episode["return_eq10"]))}
-        for key, stem, *_ in COLUMNS:
-            est = r.summary[key]
+        estimates = [(stem, r.summary[key]) for key, stem, *_ in COLUMNS]
+        estimates += [(stem, diffs.get(r.label, {}).get(key, nan)) for key, stem, *_ in PAIRED_COLUMNS]
+        for stem, est in estimates:
             row[stem] = fmt(est.value)
             row[f"{stem}_ci_low"] = fmt(est.low)
             row[f"{stem}_ci_high"] = fmt(est.high)
+        row["paired_reference"] = reference or ""
         rows.append(row)
     return rows
 
@@ -65,11 +119,13 @@ def _csv_text(rows: list[dict[str, Any]], header: list[str]) -> str:
     return buf.getvalue()
 
 
-def write_table_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
+def write_table_csv(results: Sequence[EvaluationResult], path: str | Path, reference: str | None = None) -> Path:
+    """``table.csv``: ``table_rows`` with a fixed header (the paired columns last)."""
     header = ["policy", "episodes"]
-    for _, stem, *_ in COLUMNS:
+    for _, stem, *_ in (*COLUMNS, *PAIRED_COLUMNS):
         header += [stem, f"{stem}_ci_low", f"{stem}_ci_high"]
-    return atomic_write_text(path, _csv_text(table_rows(results), header))
+    header.append("paired_reference")
+    return atomic_write_text(path, _csv_text(table_rows(results, reference), header))
 
 
 def write_episodes_csv(results: Sequence[EvaluationResult], path: str | Path) -> Path:
@@ -114,8 +170,15 @@ def _md_cell(est, scale: float, pattern: str, horizon: int | None = None) -> str
     return f"{one(est.value)} [{one(est.low)}, {one(est.high)}]"
 
 
-def markdown_table(results: Sequence[EvaluationResult], latency_batches: Sequence[int] = ()) -> str:
+def markdown_table(
+    results: Sequence[EvaluationResult], latency_batches: Sequence[int] = (), reference: str | None = None
+) -> str:
+    """The Markdown table: ``COLUMNS``, the paired differences against ``reference`` (when it
+    is among the results) and the latency columns."""
+    diffs = paired_differences(results, reference)
     headers = ["policy", "episodes"] + [c[2] for c in COLUMNS]
+    if diffs:
+        headers += [f"{c[2]} vs {reference}" for c in PAIRED_COLUMNS]
     headers += [f"ms/decision (B={b})" if b == 1 else f"ms/env (B={b})" for b in latency_batches]
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for r in results:
@@ -123,6 +186,8 @@ def markdown_table(results: Sequence[EvaluationResult], latency_batches: Sequenc
         cells = [r.label, str(len(r.per_episode["return_eq10"]))]
         for key, _, _, scale, pattern in COLUMNS:
             cells.append(_md_cell(r.summary[key], scale, pattern, horizon))
+        for key, _, _, scale, pattern in PAIRED_COLUMNS if diffs else ():
+            cells.append("(reference)" if r.label == reference else _md_cell(diffs[r.label][key], scale, pattern))
         for b in latency_batches:
             entry = r.latency.get(str(b))
             cells.append(
@@ -139,7 +204,17 @@ def write_table_md(
     failures: Sequence[str] = (),
     figures: Sequence[str] = (),
     latency_batches: Sequence[int] = (),
+    reference: str | None = None,
 ) -> Path:
+    """``table.md``: the set and command, how every interval is computed, the table, failed
+    policies and figures."""
+    paired = (
+        f"Columns marked Δ are paired: the mean over episodes of the per-episode difference policy - {reference} "
+        "(every policy runs on the same seeded episodes), with a paired Student-t 95% CI; below 0 is lower than "
+        f"{reference}; pp = percentage points. "
+        if paired_differences(results, reference)
+        else ""
+    )
     lines = [
         f"# Policy comparison on evaluation set {meta.get('eval_set', '?')}",
         "",
@@ -149,10 +224,14 @@ def write_table_md(
         f"chunk size {meta.get('chunk_size', '?')}, burn-in {meta.get('burn_in_steps', '?')} steps. "
         "Mean [95% CI] over episodes (Student t for means, "
         "Wilson for shares, order statistics for the median; episodes that never reach H_n >= 0.5 are censored "
-        "at the horizon). The return is eq. 10 with lambdas 1, 1, 1 computed from the reward terms, "
-        "whatever reward trained the policy. Latency is wall time on this machine (not deterministic).",
+        "at the horizon). Near-collision steps: the pooled share of steps with a Wilson 95% CI on the effective "
+        "number of steps (steps / design effect, the design effect from the spread of the per-episode shares, "
+        "between 1 and the horizon), so steps of one episode do not count as independent draws and "
+        "0 steps still has an upper bound above 0. " + paired + "The return is eq. 10 with lambdas 1, 1, 1 "
+        "computed from the reward terms, whatever reward trained the policy. Latency is wall time on this machine "
+        "(not deterministic).",
         "",
-        markdown_table(results, latency_batches),
+        markdown_table(results, latency_batches, reference),
     ]
     if failures:
         lines += ["## Failed policies", ""] + [f"- {f}" for f in failures] + [""]
@@ -183,8 +262,12 @@ def write_result_json(result: EvaluationResult, path: str | Path) -> Path:
 
 __all__ = [
     "COLUMNS",
+    "DEFAULT_REFERENCE",
+    "PAIRED_COLUMNS",
     "fmt",
     "markdown_table",
+    "paired_differences",
+    "reference_label",
     "result_json",
     "table_rows",
     "write_episodes_csv",

@@ -96,7 +96,7 @@ def first_episodes(td: TensorDictBase) -> StepRecords:
 def tracking_metrics(records: StepRecords, burn_in_steps: int) -> dict[str, float]:
     """``eval/<name>`` for the finite point estimates of ``bearingrl.evaluation.metrics``
     (``aggregate(episode_metrics(records))``), and ``eval/entropy_norm_final``."""
-    summary = aggregate(episode_metrics(records, burn_in_steps))
+    summary = aggregate(episode_metrics(records, burn_in_steps), records.steps)
     out = {f"eval/{name}": est.value for name, est in summary.items() if math.isfinite(est.value)}
     out["eval/entropy_norm_final"] = float(np.mean(records.entropy_norm[:, -1], dtype=np.float64))
     return out
