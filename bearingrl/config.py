@@ -188,10 +188,10 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
 
 def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
     """Build dataclass ``cls`` from a (nested) dict; unknown keys raise ``ValueError``."""
-    data = dict(data or {})
     prefix = where or cls.__name__
-    if not isinstance(data, dict):
+    if data is not None and not isinstance(data, dict):
         raise ValueError(f"{prefix} must be a mapping, got {data!r}")
+    data = dict(data or {})
     hints = _field_types(cls)
     valid = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(set(data) - set(valid))
@@ -202,6 +202,8 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
         sub = _dataclass_of(hints[name])
         if sub is not None and isinstance(value, dict):
             kwargs[name] = from_dict(sub, value, f"{prefix}.{name}")
+        elif sub is not None and value is not None and not isinstance(value, sub):
+            raise ValueError(f"{prefix}.{name} must be a mapping of {sub.__name__} fields, got {value!r}")
         else:
             kwargs[name] = _coerce(hints[name], value, f"{prefix}.{name}")
     try:
@@ -254,7 +256,15 @@ def read_config_data(path: str | Path | None = None, overrides: list[str] | None
     ``key=value`` overrides merged in. Nothing is validated yet: ``from_dict`` does that."""
     data: dict[str, Any] = {}
     if path is not None:
-        loaded = yaml.safe_load(Path(path).read_text()) or {}
+        try:
+            loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a binary file
+            raise ValueError(f"{path}: cannot be read as a YAML file ({type(err).__name__}: {err})") from None
+        except yaml.YAMLError as err:
+            where = getattr(err, "problem_mark", None)
+            at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+            problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+            raise ValueError(f"{path}: not valid YAML{at}: {problem}") from None
         if not isinstance(loaded, dict):
             raise ValueError(f"{path}: the top level must be a mapping")
         data = loaded

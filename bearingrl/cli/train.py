@@ -58,8 +58,31 @@ def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]
     return config, resume, overrides
 
 
+def _fail(err: BaseException) -> int:
+    message = str(err) if isinstance(err, (ValueError, FileNotFoundError)) else f"{type(err).__name__}: {err}"
+    print(f"bearingrl train: {message.splitlines()[0] if message else type(err).__name__}", file=sys.stderr)
+    return 2
+
+
+def _check_device(device: str) -> None:
+    """``ValueError`` for a device this machine does not have (``cuda:7`` on one GPU)."""
+    import torch
+
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (dev.index or 0) >= count:
+            allowed = f"a device of this machine ({count} CUDA devices)"
+            raise ValueError(f"TrainConfig.device must be {allowed}, got {device!r}")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"TrainConfig.device must be a device of this machine (no MPS), got {device!r}")
+
+
 def run(args: argparse.Namespace) -> int:
-    """Validate the config (``--check``: print it), then train or resume; the summary as JSON."""
+    """Validate the config and build the whole run (env, transforms, networks, loss, buffer,
+    collector) without writing anything; ``--check`` then prints the config, otherwise the run
+    trains (or resumes) and prints its summary as JSON. Every error before training is one
+    line on stderr and exit status 2, with no run directory created or changed."""
     from bearingrl.training.config import config_to_dict, load_train_config
 
     config, resume, overrides = _split(args)
@@ -76,23 +99,36 @@ def run(args: argparse.Namespace) -> int:
             cfg = resumed_config(saved["config"], overrides)
         else:
             cfg = load_train_config(args.algorithm, config, overrides)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"bearingrl train: {err}", file=sys.stderr)
-        return 2
+        _check_device(cfg.device)
+    except (ValueError, FileNotFoundError, OSError) as err:
+        return _fail(err)
+    import torch
+
+    from bearingrl.training.trainer import OffPolicyTrainer, RunExistsError
+
+    torch.set_num_threads(cfg.threads)
+    try:  # builds everything; writes nothing (the run directory is made when training starts)
+        if resume:
+            trainer = OffPolicyTrainer(resume=resume, overrides=overrides, wandb_mode=args.wandb)
+        else:
+            trainer = OffPolicyTrainer(cfg, wandb_mode=args.wandb)
+    except RunExistsError as err:  # a new run never writes into another run's directory
+        return _fail(err)
+    except Exception as err:  # a config the dataclasses accept but the run cannot be built from
+        where = f"cannot resume {resume}" if resume else "the run cannot be built"
+        detail = str(err) if isinstance(err, ValueError) else f"{type(err).__name__}: {err}"
+        return _fail(ValueError(f"{where}: {detail}"))
     if args.check:
         import yaml
 
+        trainer.close()
         print(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
         return 0
-    import torch
-
-    from bearingrl.training.trainer import OffPolicyTrainer
-
-    torch.set_num_threads(cfg.threads)
-    if resume:
-        trainer = OffPolicyTrainer(resume=resume, overrides=overrides, wandb_mode=args.wandb)
-    else:
-        trainer = OffPolicyTrainer(cfg, wandb_mode=args.wandb)
+    try:
+        trainer.start()
+    except (ValueError, OSError) as err:  # the name is taken (RunExistsError), or run_dir unwritable
+        trainer.close()
+        return _fail(err)
     print(f"run directory: {trainer.run_dir}", file=sys.stderr)
     try:
         summary = trainer.run()

@@ -10,12 +10,15 @@ buffer goes to a sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkp
 implies a complete buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
 
 Every file is written atomically (``bearingrl.files``), so a run killed mid-save leaves the
-previous checkpoint intact.
+previous checkpoint intact; the checkpoint records its buffer file's size, and
+``load_checkpoint`` of a run directory skips (with a warning) checkpoints that do not read
+back whole, resuming from the newest intact one.
 """
 
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -70,14 +73,70 @@ def run_dir_of(checkpoint: Path) -> Path:
     return checkpoint.parent.parent if checkpoint.parent.name == CHECKPOINT_DIR else checkpoint.parent
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint (tensors and containers only: ``weights_only=True``)."""
-    path = resolve_checkpoint(path)
-    data = torch.load(path, map_location="cpu", weights_only=True)
+_REQUIRED = ("algorithm", "config", "policy", "algorithm_state", "counters", "rng", "collector")
+
+
+def read_checkpoint_file(path: Path) -> dict[str, Any]:
+    """Read and verify one checkpoint file: it loads (``weights_only=True``; a truncated or
+    foreign file does not), has this format and every part a resume needs, and its buffer
+    file, if it has one, exists with the size recorded in the checkpoint. ``ValueError``
+    saying what is wrong otherwise."""
+    path = Path(path)
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # empty, truncated, text, or not a torch file at all
+        first = (str(err).splitlines() or [""])[0][:120]
+        raise ValueError(f"{path} cannot be read ({type(err).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path} is not a bearingrl checkpoint (format {FORMAT_VERSION})")
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise ValueError(f"{path} is incomplete (missing {missing})")
+    if data.get("buffer_file"):
+        buffer = path.with_name(data["buffer_file"])
+        if not buffer.is_file():
+            raise ValueError(f"{path}: its replay-buffer file {buffer.name} is missing")
+        expected = data.get("buffer_bytes")
+        size = buffer.stat().st_size
+        if expected is not None and size != expected:
+            raise ValueError(f"{path}: its replay-buffer file {buffer.name} has {size} bytes, not {expected}")
     data["path"] = str(path)
     return data
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint (tensors and containers only: ``weights_only=True``), verified by
+    ``read_checkpoint_file``. A checkpoint file is read as given. For a run directory, the
+    newest intact checkpoint: a corrupt newer one is skipped with a warning naming it, and
+    ``ValueError`` lists every checkpoint and what is wrong with it when none is intact."""
+    path = Path(path)
+    if path.is_file():
+        return read_checkpoint_file(path)
+    resolve_checkpoint(path)  # FileNotFoundError for a missing path or a folder without checkpoints
+    found = list_checkpoints(path) or list_checkpoints(path.parent)
+    problems = []
+    for candidate in reversed(found):
+        try:
+            data = read_checkpoint_file(candidate)
+        except ValueError as err:
+            problems.append(str(err))
+            continue
+        for problem in problems:
+            warnings.warn(f"skipping a corrupt checkpoint: {problem}; using {candidate.name}", stacklevel=2)
+        return data
+    raise ValueError(f"no intact checkpoint under {path}: " + "; ".join(problems))
+
+
+def remove_stale_temporaries(run_dir: Path) -> list[Path]:
+    """Remove the temporary files of saves that were interrupted (``.<name>.tmp-<pid>...`` under
+    ``<run>/checkpoints``, left by a process that was killed mid-write); returns them."""
+    folder = Path(run_dir) / CHECKPOINT_DIR
+    if not folder.is_dir():
+        return []
+    stale = [p for p in folder.iterdir() if p.name.startswith(".") and ".tmp-" in p.name and p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
 
 
 def prune_checkpoints(run_dir: Path, keep: int) -> None:
@@ -165,6 +224,8 @@ __all__ = [
     "resolve_checkpoint",
     "load_buffer",
     "prune_checkpoints",
+    "read_checkpoint_file",
+    "remove_stale_temporaries",
     "restore_env_snapshot",
     "run_dir_of",
     "save_buffer",

@@ -146,6 +146,29 @@ class CheckpointConfig:
         check_int("CheckpointConfig.keep", self.keep, 1)
 
 
+RUN_NAME_RULE = "null or a plain name (no '/' or '\\', not '.' or '..', at most 200 characters)"
+
+
+def is_run_name(name: Any) -> bool:
+    """``None`` or a plain folder name: ``run_dir/name`` can never leave ``run_dir``."""
+    if name is None:
+        return True
+    bad = not isinstance(name, str) or not name.strip() or name in (".", "..") or len(name) > 200
+    return not bad and not any(c in name for c in "/\\\0")
+
+
+def _is_device(device: Any) -> bool:
+    if not isinstance(device, str):
+        return False
+    import torch
+
+    try:
+        torch.device(device)
+    except (RuntimeError, ValueError):
+        return False
+    return True
+
+
 @dataclass
 class TrainConfig:
     """Everything a training run needs; the resolved copy is saved with the run and its checkpoints.
@@ -179,9 +202,10 @@ class TrainConfig:
         check(isinstance(self.algo, config_class), "TrainConfig.algo", f"a {config_class.__name__}", self.algo)
         check_int("TrainConfig.seed", self.seed, 0)
         check_int("TrainConfig.threads", self.threads, 1)
-        n = self.name
-        ok = n is None or (isinstance(n, str) and "/" not in n and bool(n))
-        check(ok, "TrainConfig.name", "null or a non-empty name without '/'", n)
+        check(is_run_name(self.name), "TrainConfig.name", RUN_NAME_RULE, self.name)
+        run_dir = self.run_dir
+        check(isinstance(run_dir, str) and bool(run_dir), "TrainConfig.run_dir", "a folder path", run_dir)
+        check(_is_device(self.device), "TrainConfig.device", "a torch device such as cpu, cuda or cuda:0", self.device)
         size, batch = self.buffer.size, self.buffer.batch_size
         check(batch <= size, "BufferConfig.batch_size", f"at most buffer.size={size}", batch)
         b, frames = self.task.num_envs, self.collector.frames_per_batch
@@ -296,6 +320,7 @@ __all__ = [
     "TrainConfig",
     "UpdateConfig",
     "check_compatible",
+    "is_run_name",
     "config_from_saved",
     "config_to_dict",
     "flat_config",

@@ -57,6 +57,31 @@ def default_run_name(cfg: TrainConfig) -> str:
     return f"{cfg.algorithm}_{task}_s{cfg.seed}_{datetime.now():%Y%m%d-%H%M%S}"
 
 
+class RunExistsError(ValueError):
+    """A new run was given the name of an existing run directory."""
+
+
+def check_new_run_dir(run_dir: Path) -> None:
+    """``RunExistsError`` if ``run_dir`` exists and is not an empty folder: a new run never
+    writes into another run's directory (continue that one with ``--resume``)."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise RunExistsError(
+            f"run directory {run_dir} already exists; continue that run with --resume {run_dir}, "
+            "or give this one another name (name=...)"
+        )
+
+
+def free_run_name(run_dir: Path, name: str) -> str:
+    """``name``, or ``name-2``, ``name-3``, ... if a run of that name exists (default names only:
+    two runs started in the same second)."""
+    candidate, k = name, 1
+    while (Path(run_dir) / candidate).exists():
+        k += 1
+        candidate = f"{name}-{k}"
+    return candidate
+
+
 @contextmanager
 def _run_settings(cfg: TrainConfig) -> Iterator[None]:
     """The block runs seeded with ``cfg.seed`` on ``cfg.threads`` torch threads; afterwards the
@@ -100,8 +125,9 @@ class OffPolicyTrainer:
         elif cfg is None:
             raise ValueError("OffPolicyTrainer needs a config or a checkpoint to resume")
         else:
-            self.name = cfg.name or default_run_name(cfg)
+            self.name = cfg.name or free_run_name(Path(cfg.run_dir), default_run_name(cfg))
             self.run_dir = Path(cfg.run_dir) / self.name
+            check_new_run_dir(self.run_dir)
         self.cfg = cfg
         self.stop_on_eval = stop_on_eval
         self.wandb_mode = wandb_mode or cfg.logger.wandb_mode
@@ -143,7 +169,14 @@ class OffPolicyTrainer:
         torch.set_num_threads(cfg.threads)
         seed_everything(cfg.seed)  # every device's generator, as when the run was built
         restore_rng(self._rng_at_start)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if saved is None:  # a new run claims its directory: it never writes into another run's
+            self.run_dir.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.run_dir.mkdir()
+            except FileExistsError:
+                check_new_run_dir(self.run_dir)  # raises unless it is empty
+        else:
+            ckpt.remove_stale_temporaries(self.run_dir)
         save_config(cfg, self.run_dir / "config.yaml")
         self.logger = RunLogger(
             self.run_dir,
@@ -318,6 +351,7 @@ class OffPolicyTrainer:
             "collector": self.collector.state_dict(),
             "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),  # the key of format-1 files
             "buffer_file": None if buffer_file is None else buffer_file.name,
+            "buffer_bytes": None if buffer_file is None else buffer_file.stat().st_size,
             "wandb_id": self.logger.wandb_id,
         }
         atomic_torch_save(payload, path)
