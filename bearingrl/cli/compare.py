@@ -1,6 +1,9 @@
 """``bearingrl compare``: evaluate several policies on the same episodes; write tables and figures.
 
 Example: ``bearingrl compare --policies random,greedy --episodes 100 --out results/``.
+``--eval-set suite`` runs every scenario of the suite (v1, noisy, fast, front_back) into
+``--out/<scenario>/`` and writes ``--out/summary.md`` and ``summary.csv`` (one row per policy
+and scenario); each set keeps its own seed (no ``--seed``), ``--episodes`` and ``--set`` apply to all.
 Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons),
 ``pretrained:dqn`` or a checkpoint path. Every argument, policy and the output folder are
 checked first (exit status 2 with one line naming the flag); a report already in ``--out``
@@ -23,6 +26,8 @@ from bearingrl.cli.common import (
     set_threads,
     writable_folder,
 )
+
+SUITE_NAME = "suite"  # bearingrl.evaluation.suite.SUITE_NAME, without importing torch for --help
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
+    if args.eval_set == SUITE_NAME:
+        return run_suite_command(args)
     from bearingrl.evaluation.compare import run_comparison
     from bearingrl.evaluation.report import reference_label
 
@@ -79,6 +86,53 @@ def run(args: argparse.Namespace) -> int:
     if comparison.failures:
         print(f"{len(comparison.failures)} policy(ies) failed:")
         for f in comparison.failures:
+            print(f"  {f}")
+        return 1
+    return 0
+
+
+def run_suite_command(args: argparse.Namespace) -> int:
+    """``compare --eval-set suite``: every policy on every scenario of the suite; exit status 1
+    if a policy failed on some scenario (its summary row says why), 2 for a spec that runs on none."""
+    from bearingrl.config import parse_overrides
+    from bearingrl.evaluation.report import reference_label
+    from bearingrl.evaluation.suite import SUITE_SETS, load_suite, run_suite, unusable_specs
+
+    if args.seed is not None:
+        raise UsageError(
+            "--seed", f"each set of the suite ({', '.join(SUITE_SETS)}) has its own seed; give one set with --eval-set"
+        )
+    try:
+        eval_sets = load_suite(parse_overrides(args.env_overrides), episodes=args.episodes, chunk_size=args.chunk_size)
+    except ValueError as err:
+        raise UsageError("--set", str(err)) from None
+    specs = [part.strip() for part in args.policies.split(",") if part.strip()]
+    try:
+        bad = unusable_specs(specs, eval_sets)
+    except ValueError as err:
+        raise UsageError("--policies", str(err)) from None
+    if bad:
+        raise UsageError("--policies", next(iter(bad.values())))
+    try:
+        reference_label(specs, args.reference)
+    except ValueError as err:
+        raise UsageError("--reference", str(err)) from None
+    out = writable_folder(args.out, "--out")
+    suite = run_suite(
+        specs,
+        eval_sets,
+        out,
+        latency_batches=args.latency_batches,
+        figures=not args.no_figures,
+        progress=not args.no_progress,
+        command=command_line(args),
+        reference=args.reference,
+    )
+    print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
+    print("tables: " + ", ".join(str(out / s.name / "table.md") for s in eval_sets))
+    if suite.failures:
+        print(f"{len(suite.failures)} policy x scenario row(s) failed:")
+        for f in suite.failures:
             print(f"  {f}")
         return 1
     return 0

@@ -1,0 +1,220 @@
+"""The scenario suite: every policy on every packaged scenario, one report each, one summary.
+
+``SUITE_SETS`` names the evaluation sets of the suite (``bearingrl/data/eval_set_NAME.yaml``):
+``v1`` (the default world), ``noisy`` (bearing noise sigma = 10 deg), ``fast`` (target at
+2.5 m/s) and ``front_back`` (the boolean front/back sensor, p = 0.9), 100 episodes each with its
+own seed. ``run_suite`` runs ``run_comparison`` once per scenario, each policy prepared for that
+scenario's world (a learned policy keeps only its interface fields, ``INTERFACE_FIELDS``, and
+acts in the scenario's world), into ``OUT/<scenario>/``, and writes ``OUT/summary.md`` and
+``OUT/summary.csv``: one row per policy x scenario with the main metrics and their 95 % CIs. A
+policy that cannot run on a scenario gets a row that says why; the other rows still run.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bearingrl.evaluation.compare import Comparison, run_comparison
+from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
+from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
+from bearingrl.evaluation.report import fmt
+from bearingrl.files import atomic_write_text
+
+SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
+SUITE_SETS = ("v1", "noisy", "fast", "front_back")
+SUMMARY_FILES = ("summary.md", "summary.csv")
+# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
+SUMMARY_COLUMNS = (
+    ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
+    ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
+    ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
+    ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
+)
+
+
+@dataclass
+class SuiteResult:
+    """What ``run_suite`` produced: each scenario's ``Comparison``, the summary rows and files."""
+
+    comparisons: dict[str, Comparison] = field(default_factory=dict)
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    files: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def failures(self) -> list[str]:
+        """``"<scenario>: policy '<label>': <why>"`` for every policy that did not run on a scenario."""
+        return [f"{r['scenario']}: {r['note']}" for r in self.rows if r["status"] != "ok"]
+
+
+def load_suite(env_overrides: Mapping[str, Any] | None = None, **changes: Any) -> list[EvalSet]:
+    """The evaluation sets of ``SUITE_SETS``; ``env_overrides`` (``EnvConfig`` fields) change
+    every scenario's world, ``changes`` (``episodes``, ``chunk_size``, ...; ``None`` ignored)
+    every set (``EvalSet.with_overrides``)."""
+    return [load_eval_set(name, dict(env_overrides or {})).with_overrides(**changes) for name in SUITE_SETS]
+
+
+def unusable_specs(specs: Sequence[str], eval_sets: Sequence[EvalSet]) -> dict[str, str]:
+    """Prepare every spec for every scenario's world (planners built, checkpoints loaded, no
+    episode run): ``{spec: why}`` for the specs that fail on every scenario (a bad spec, not a
+    scenario it cannot run on). ``ValueError`` for a malformed list."""
+    bad: dict[str, str] = {}
+    for spec in parse_policy_list(",".join(specs)):
+        errors = []
+        for eval_set in eval_sets:
+            try:
+                prepare_policy(spec, eval_set.env)
+            except (PolicyError, ValueError) as err:
+                errors.append(str(err))
+        if eval_sets and len(errors) == len(eval_sets):
+            bad[spec.text] = errors[0]
+    return bad
+
+
+def _failure_note(label: str, comparison: Comparison) -> str:
+    prefix = f"policy {label!r}"
+    return next((f for f in comparison.failures if f.startswith(prefix)), f"{prefix}: did not run")
+
+
+def summary_rows(
+    labels: Sequence[str], comparisons: Mapping[str, Comparison], eval_sets: Sequence[EvalSet]
+) -> list[dict[str, Any]]:
+    """One row per policy x scenario (scenario order, then policy order): ``scenario``,
+    ``policy``, ``episodes``, ``status`` (``ok`` or ``failed``), ``note`` (why it failed) and
+    for each of ``SUMMARY_COLUMNS`` the estimate (``Estimate``: value, low, high) or ``None``."""
+    rows = []
+    for eval_set in eval_sets:
+        comparison = comparisons.get(eval_set.name, Comparison())
+        by_label = {r.label: r for r in comparison.results}
+        for label in labels:
+            result = by_label.get(label)
+            row: dict[str, Any] = {"scenario": eval_set.name, "policy": label}
+            if result is None:
+                row.update(episodes=0, status="failed", note=_failure_note(label, comparison))
+                row.update({key: None for key, *_ in SUMMARY_COLUMNS})
+            else:
+                row.update(episodes=len(result.per_episode["return_eq10"]), status="ok", note="")
+                row.update({key: result.summary[key] for key, *_ in SUMMARY_COLUMNS})
+            rows.append(row)
+    return rows
+
+
+def summary_csv(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The rows as CSV (value, ci_low, ci_high per metric; empty for a failed row):
+    deterministic functions of the seeded episodes, so the same seeds give the same file."""
+    header = ["scenario", "policy", "episodes", "status"]
+    for _, stem, *_ in SUMMARY_COLUMNS:
+        header += [stem, f"{stem}_ci_low", f"{stem}_ci_high"]
+    header.append("note")
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        out = {k: row[k] for k in ("scenario", "policy", "episodes", "status", "note")}
+        for key, stem, *_ in SUMMARY_COLUMNS:
+            est = row[key]
+            for suffix, value in (("", "value"), ("_ci_low", "low"), ("_ci_high", "high")):
+                out[stem + suffix] = "" if est is None else fmt(getattr(est, value))
+        writer.writerow(out)
+    return buf.getvalue()
+
+
+def _md_estimate(est, scale: float, pattern: str) -> str:
+    def one(x: float) -> str:
+        return "n/a" if math.isnan(x) else pattern.format(x * scale)
+
+    if est is None:
+        return "-"
+    if math.isnan(est.low):
+        return one(est.value)
+    return f"{one(est.value)} [{one(est.low)}, {one(est.high)}]"
+
+
+def summary_markdown(
+    rows: Sequence[Mapping[str, Any]], eval_sets: Sequence[EvalSet], command: str | None = None
+) -> str:
+    """``summary.md``: what each scenario is, then one table row per policy x scenario
+    (estimates with their 95 % CI in brackets; a failed row says why)."""
+    lines = ["# The scenario suite", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    lines += ["| scenario | episodes | seed | world |", "|---|---:|---:|---|"]
+    lines += [f"| {s.name} | {s.episodes} | {s.seed} | {s.description} |" for s in eval_sets]
+    headers = ["scenario", "policy", "episodes"] + [c[2] for c in SUMMARY_COLUMNS] + ["note"]
+    lines += ["", "| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for row in rows:
+        cells = [row["scenario"], row["policy"], str(row["episodes"])]
+        cells += [_md_estimate(row[key], scale, pattern) for key, _, _, scale, pattern in SUMMARY_COLUMNS]
+        cells.append(row["note"].replace("|", "/"))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Means over episodes with 95 % CIs in brackets; every policy of a scenario ran on the same "
+        "episodes. Each scenario's full table (more metrics, latency, figures) is in its folder.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def run_suite(
+    specs: Sequence[str],
+    eval_sets: Sequence[EvalSet],
+    out: str | Path,
+    *,
+    log: Callable[[str], None] = print,
+    command: str | None = None,
+    **compare_options: Any,
+) -> SuiteResult:
+    """Run ``run_comparison(specs, eval_set, out / eval_set.name, ...)`` for every set in
+    ``eval_sets`` (each policy prepared for that set's world), then write ``summary.md`` and
+    ``summary.csv`` into ``out``. ``compare_options`` go to ``run_comparison``
+    (``latency_batches``, ``figures``, ``progress``). A scenario that fails outside any one
+    policy (its world cannot be built, ...) is reported in every row of that scenario; the
+    next scenario still runs. The summary is rewritten after every scenario."""
+    names = [s.name for s in eval_sets]
+    if len(set(names)) != len(names):
+        raise ValueError(f"the suite's evaluation sets must have distinct names, got {names}")
+    labels = [s.label for s in parse_policy_list(",".join(specs))]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    suite = SuiteResult()
+    for eval_set in eval_sets:
+        log(f"scenario {eval_set.name}: {eval_set.description}")
+        try:
+            comparison = run_comparison(
+                list(specs), eval_set, out / eval_set.name, command=command, log=log, **compare_options
+            )
+        except Exception as err:  # a whole scenario failed: its rows say so, the others run
+            why = f"the scenario failed: {type(err).__name__}: {err}"
+            comparison = Comparison(failures=[f"policy {label!r}: {why}" for label in labels])
+            log(f"error: scenario {eval_set.name}: {type(err).__name__}: {err}")
+        suite.comparisons[eval_set.name] = comparison
+        suite.rows = summary_rows(labels, suite.comparisons, eval_sets)
+        finished = [s for s in eval_sets if s.name in suite.comparisons]
+        done_rows = [r for r in suite.rows if r["scenario"] in suite.comparisons]
+        suite.files["summary.csv"] = atomic_write_text(out / "summary.csv", summary_csv(done_rows))
+        suite.files["summary.md"] = atomic_write_text(
+            out / "summary.md", summary_markdown(done_rows, finished, command)
+        )
+        for name, path in comparison.files.items():
+            suite.files[f"{eval_set.name}/{name}"] = path
+    return suite
+
+
+__all__ = [
+    "SUITE_NAME",
+    "SUITE_SETS",
+    "SUMMARY_COLUMNS",
+    "SUMMARY_FILES",
+    "SuiteResult",
+    "load_suite",
+    "run_suite",
+    "summary_csv",
+    "summary_markdown",
+    "summary_rows",
+    "unusable_specs",
+]
