@@ -255,6 +255,18 @@ def test_latency_and_recorded_episodes():
     assert lat["batch_size"] == 4 and lat["ms_per_env"] == pytest.approx(lat["ms_per_call"] / 4)
     ep = record_episode("random", SMALL, seed=3, steps=5)
     assert len(ep["frames"]) == 6 and ep["frames"][0]["particles"].shape == (200, 4)
+    assert ep["episode_label"] == "env seed 3"
+
+
+def test_an_episode_panel_labels_the_safe_distance_circle_and_the_estimate():
+    from bearingrl.evaluation.episode_plot import draw_snapshot, pyplot
+
+    ep = record_episode("random", SMALL, seed=3, steps=2)
+    fig, ax = pyplot().subplots()
+    draw_snapshot(ax, ep, 2)
+    labels = ax.get_legend_handles_labels()[1]
+    pyplot().close(fig)
+    assert f"safe distance d = {SMALL.safe_distance_m:g} m" in labels and r"estimate $E[b]$" in labels
 
 
 @pytest.mark.parametrize("algo", ["dqn", "td3"])

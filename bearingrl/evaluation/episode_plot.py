@@ -2,7 +2,9 @@
 
 An *episode* is a dict with ``"config"`` (``EnvConfig``) and ``"frames"``: one per state
 (reset, then after every step), each ``{"particles": [N, 4], "seeker": [3], "target": [4]}``
-as numpy arrays (``bearingrl.evaluation.evaluate.record_episode`` makes one). Axes are east
+as numpy arrays (``bearingrl.evaluation.evaluate.record_episode`` makes one); optional
+``"label"`` (the policy), ``"episode_label"`` (which episode: its seed) and
+``"tracking_error"`` (m, one per step). Axes are east
 (x) and north (y) in metres, so north is up as on a map. Colours are Okabe-Ito (colour-blind
 safe), and seeker and target also differ by marker and line style.
 """
@@ -45,7 +47,8 @@ def default_times(episode: dict[str, Any]) -> list[int]:
 
 def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> None:
     """Particles at state ``t``, the seeker and target tracks up to it, the estimate, and the
-    safe-distance circle around the seeker."""
+    safe-distance circle around the seeker (every one labelled for a legend; ``legend=True``
+    draws one inside the axes)."""
     plt = pyplot()
     cfg = episode["config"]
     frames = episode["frames"]
@@ -66,9 +69,14 @@ def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> 
     ax.plot(f["seeker"][1], f["seeker"][0], "o", color=COLOURS["seeker"])
     ax.plot(f["target"][1], f["target"][0], "*", color=COLOURS["target"], ms=10)
     mean = f["particles"][:, :2].mean(0)
-    ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label="estimate")
+    ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label=r"estimate $E[b]$")
     circle = plt.Circle(
-        (f["seeker"][1], f["seeker"][0]), cfg.safe_distance_m, fill=False, color=COLOURS["seeker"], ls=":"
+        (f["seeker"][1], f["seeker"][0]),
+        cfg.safe_distance_m,
+        fill=False,
+        color=COLOURS["seeker"],
+        ls=":",
+        label=f"safe distance d = {cfg.safe_distance_m:g} m",
     )
     ax.add_patch(circle)
     ax.set_xlim(0, cfg.domain_size_m)
@@ -93,18 +101,21 @@ def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: lis
 
 
 def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: list[int] | None = None) -> Path:
-    """One row per episode (e.g. one per policy, same seed), one column per time point."""
+    """One row per episode (e.g. one per policy, same seed), one column per time point; each
+    row names its policy and episode, one legend above the panels."""
     plt = pyplot()
     times = times or default_times(episodes[0])
     rows, cols = len(episodes), len(times)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows + 0.6), squeeze=False)
     for r, episode in enumerate(episodes):
         for c, t in enumerate(times):
-            draw_snapshot(axes[r][c], episode, min(t, len(episode["frames"]) - 1), legend=(r == 0 and c == 0))
+            draw_snapshot(axes[r][c], episode, min(t, len(episode["frames"]) - 1))
             axes[r][c].set_xlabel("east (m)")
-        label = episode.get("label")
+        label = "\n".join(x for x in (episode.get("label"), episode.get("episode_label")) if x)
         axes[r][0].set_ylabel(f"{label}\nnorth (m)" if label else "north (m)")
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=9, markerscale=2, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
     return save_figure(fig, path)
 
 
@@ -116,19 +127,22 @@ def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: i
     frames = list(range(0, len(episode["frames"]), max(1, every)))
     if frames[-1] != len(episode["frames"]) - 1:
         frames.append(len(episode["frames"]) - 1)
-    fig, ax = plt.subplots(figsize=(5, 5.2))
+    fig, ax = plt.subplots(figsize=(5.4, 6.1))
+    fig.subplots_adjust(left=0.14, right=0.96, top=0.88, bottom=0.2)
     label = episode.get("label", "")
+    which = episode.get("episode_label", "")
     errors = episode.get("tracking_error")
 
     def draw(t: int):
         ax.clear()
-        draw_snapshot(ax, episode, t, legend=True)
-        title = f"{label}  step {t}" if label else f"step {t}"
-        if errors and t > 0:
-            title += f"  error {errors[t - 1]:.1f} m"
-        ax.set_title(title, fontsize=9)
+        draw_snapshot(ax, episode, t)
+        title = ", ".join(x for x in (label, which) if x)
+        line = f"step {t}" + (f", error {errors[t - 1]:.1f} m" if errors and t > 0 else "")
+        ax.set_title(f"{title}\n{line}" if title else line, fontsize=12)
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
+        # below the map, so it never hides the tracks
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, markerscale=2, frameon=False)
         return ()
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)

@@ -196,7 +196,12 @@ def evaluate(
             records, frames = _run_chunk(prepared, module, size, env_seed, record_episode and index == 0, bar)
             parts.append(records)
             if frames:
-                episode = {"config": prepared.env_config, "frames": frames, "label": prepared.label}
+                episode = {
+                    "config": prepared.env_config,
+                    "frames": frames,
+                    "label": prepared.label,
+                    "episode_label": f"episode 0 of {episodes} (chunk seed {env_seed})",
+                }
     finally:
         if bar is not None:
             bar.close()
@@ -226,7 +231,8 @@ def record_episode(
     steps: int | None = None,
 ) -> dict[str, Any]:
     """Run one episode (env seed ``seed``, B = 1) and keep every state for figures and GIFs:
-    ``{"config", "label", "frames", "tracking_error", "entropy_norm"}`` (see ``episode_plot``).
+    ``{"config", "label", "episode_label", "frames", "tracking_error", "entropy_norm"}`` (see
+    ``episode_plot``).
     The policy's own generator is seeded with ``seed`` too."""
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
@@ -234,6 +240,7 @@ def record_episode(
     return {
         "config": prepared.env_config,
         "label": prepared.label,
+        "episode_label": f"env seed {seed}",
         "frames": frames,
         "tracking_error": records.tracking_error_m[0].tolist(),
         "entropy_norm": records.entropy_norm[0].tolist(),

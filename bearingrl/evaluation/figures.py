@@ -21,6 +21,8 @@ LINESTYLES = ("-", "--", "-.", ":")
 # The precursor report (greedy, DQN, DDPG, TD3) on the same world, 100 episodes
 # (tracking error in m, near collisions in %). Drawn as grey references.
 PRECURSOR_REFERENCE = {"greedy": (30.5, 1.8), "DQN": (5.4, 62.0), "DDPG": (20.1, 0.0), "TD3": (13.5, 0.0)}
+PRECURSOR_NAME = "precursor report: the earlier study of this world (100 episodes; its published numbers)"
+ERROR_LABEL = r"tracking error $\|E[b]-\theta\|$ (m)"
 
 
 def style(i: int) -> dict:
@@ -44,9 +46,9 @@ def plot_time_series(results: Sequence[EvaluationResult], path: str | Path, burn
             ax.fill_between(steps, np.maximum(low, 0.0), high, color=s["color"], alpha=0.2, lw=0)
     if burn_in_steps:
         ax_err.axvline(burn_in_steps, color="grey", lw=0.8, ls=":", label=f"burn-in ({burn_in_steps} steps)")
-    ax_ent.axhline(0.5, color="grey", lw=0.8, ls=":", label="H_n = 0.5")
-    ax_err.set_ylabel("tracking error |E[b] - theta| (m)")
-    ax_ent.set_ylabel("normalised confidence H_n")
+    ax_ent.axhline(0.5, color="grey", lw=0.8, ls=":", label=r"$H_n = 0.5$")
+    ax_err.set_ylabel(ERROR_LABEL)
+    ax_ent.set_ylabel(r"normalised confidence $H_n$")
     for ax in (ax_err, ax_ent):
         ax.set_xlabel("step")
         ax.grid(alpha=0.3)
@@ -58,25 +60,8 @@ def plot_time_series(results: Sequence[EvaluationResult], path: str | Path, burn
     return save_figure(fig, path)
 
 
-def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, reference: bool = True) -> Path:
-    """Tracking error after burn-in (y) against the near-collision step rate (x), one point
-    per policy with 95% CI error bars; the precursor report's numbers as grey references."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    if reference:
-        for j, (name, (err, near)) in enumerate(PRECURSOR_REFERENCE.items()):
-            ax.plot(
-                near,
-                err,
-                MARKERS[j % len(MARKERS)],
-                mfc="none",
-                mec="grey",
-                ms=8,
-                label="precursor report (greedy, DQN, DDPG, TD3)" if j == 0 else None,
-            )
-            ax.annotate(
-                f"{name} (precursor)", (near, err), textcoords="offset points", xytext=(5, 4), fontsize=7, color="grey"
-            )
+def _tradeoff_points(ax, results: Sequence[EvaluationResult], legend: bool) -> None:
+    """Our policies: tracking error after burn-in against near-collision steps, 95% CI bars."""
     for i, r in enumerate(results):
         s = style(i)
         err = r.summary["tracking_error_burn_in_m"]
@@ -84,16 +69,58 @@ def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, referen
         x, y = 100 * near.value, err.value
         xerr = [[100 * (near.value - near.low)], [100 * (near.high - near.value)]]
         yerr = [[err.value - err.low], [err.high - err.value]]
-        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt=s["marker"], color=s["color"], ms=8, capsize=3, label=r.label)
-    ax.set_xlabel("near-collision steps (%) (true target within d)")
-    ax.set_ylabel("tracking error after burn-in (m)")
-    ax.set_xlim(left=-1)
+        ax.errorbar(
+            x, y, xerr=xerr, yerr=yerr, fmt=s["marker"], color=s["color"], ms=8, capsize=3,
+            label=r.label if legend else None,
+        )
+
+
+def _precursor_points(ax) -> None:
+    for j, (name, (err, near)) in enumerate(PRECURSOR_REFERENCE.items()):
+        ax.plot(near, err, MARKERS[j % len(MARKERS)], mfc="none", mec="grey", ms=8, label=f"{name} (precursor)")
+        ax.annotate(name, (near, err), textcoords="offset points", xytext=(5, 4), fontsize=7, color="grey")
+
+
+def plot_tradeoff(results: Sequence[EvaluationResult], path: str | Path, reference: bool = True) -> Path:
+    """Tracking error after burn-in (y) against the near-collision step rate (x), one point
+    per policy with 95% CI error bars. With ``reference``, a second panel adds the precursor
+    report's numbers (grey, open markers) on axes wide enough for both, the first panel's
+    region outlined, so neither set is squeezed into a corner."""
+    plt = pyplot()
+    d = results[0].env_config.safe_distance_m if results else None
+    xlabel = "near-collision steps (%)\n" + (
+        f"(true target within d = {d:g} m of the seeker)" if d is not None else "(true target within d of the seeker)"
+    )
+    ylabel = f"{ERROR_LABEL}\nafter burn-in"
+    if reference:
+        fig, (ax, ax_all) = plt.subplots(1, 2, figsize=(11, 4.8), gridspec_kw={"width_ratios": (1, 1)})
+    else:
+        fig, ax = plt.subplots(figsize=(6, 4.8))
+    _tradeoff_points(ax, results, legend=True)
+    ax.set_xlim(left=min(-0.5, ax.get_xlim()[0]))
     ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
+    ax.set_title("this comparison (lower left is better); bars: 95% CI", fontsize=9)
+    for a in (ax, ax_all) if reference else (ax,):
+        a.set_xlabel(xlabel)
+        a.set_ylabel(ylabel)
+        a.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("trade-off (lower left is better); bars: 95% CI", fontsize=9)
-    fig.tight_layout()
+    if reference:
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        _tradeoff_points(ax_all, results, legend=False)
+        _precursor_points(ax_all)
+        ax_all.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls="--", lw=0.8, color="black"))
+        ax_all.annotate("left panel", (x1, y1), textcoords="offset points", xytext=(3, 3), fontsize=7)
+        far = max([x1] + [near for _, near in PRECURSOR_REFERENCE.values()])
+        ax_all.set_xlim(-2, 1.15 * far)  # room for the labels right of the points
+        ax_all.set_ylim(bottom=0)
+        ax_all.set_title("with the precursor report (grey, open markers)", fontsize=9)
+        ax_all.legend(fontsize=7, loc="upper right", title=PRECURSOR_NAME.split(":")[0], title_fontsize=7)
+        fig.text(0.5, 0.005, PRECURSOR_NAME, ha="center", va="bottom", fontsize=7, color="grey")
+        fig.tight_layout(rect=(0, 0.03, 1, 1))
+    else:
+        fig.tight_layout()
     return save_figure(fig, path)
 
 
-__all__ = ["PRECURSOR_REFERENCE", "plot_time_series", "plot_tradeoff", "style"]
+__all__ = ["PRECURSOR_NAME", "PRECURSOR_REFERENCE", "plot_time_series", "plot_tradeoff", "style"]
