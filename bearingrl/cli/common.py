@@ -137,7 +137,8 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--eval-set",
         default="v1",
-        help="packaged set name (bearingrl/data/eval_set_NAME.yaml) or a YAML path (default: v1)",
+        help="packaged set name (bearingrl/data/eval_set_NAME.yaml: v1, noisy, fast, front_back), a YAML path, "
+        "or, for compare, suite (every scenario and a summary table) (default: v1)",
     )
     g.add_argument(
         "--episodes", type=positive_int, default=None, help="number of episodes (default: the set's, 100 for v1)"
