@@ -119,3 +119,11 @@ def test_bench_greedy_and_planners_tables_show_spreads(tmp_path):
     (row,) = _rows(text, "| `greedy:K=1` |")
     assert re.search(rf"^\| `greedy:K=1` \| {CELL} \| {CELL} \| {CELL} \| {CELL} \|$", row)
     assert spread_note() in greedy.read_text() and spread_note() in text
+
+
+def test_measure_gives_each_contender_its_own_setup():
+    seen = {"a": [], "b": []}
+    contenders = {"a": seen["a"].append, "b": seen["b"].append}
+    measure(contenders, reps=2, inner=2, warmup=1, setup={"a": lambda: "x", "b": lambda: len(seen["b"])})
+    assert seen["a"] == ["x"] * 5
+    assert seen["b"] == [0, 1, 2, 3, 4]

@@ -17,16 +17,14 @@ range over the repetitions, ``*`` where that range exceeds half the median (``be
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import measure, spread_note
+from bearingrl.bench.timing import Timing, measure, spread_note
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -83,12 +81,15 @@ def make_cell(
     return tuple(fns)
 
 
-def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0) -> dict:
-    """Milliseconds per decision inside a rollout (``--rollout``): ``env.step`` then
-    ``policy(td)`` on the fresh TensorDict of every step, as in a collector, timing only the
-    policy call (median over ``reps`` rollouts of ``steps`` decisions, round-robin over the
-    planners, after 20 untimed steps each). Unlike the main table, every decision sees new
-    tensors just written by the env step (no cached views, caches shared with the env)."""
+def rollout_latency(
+    samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0
+) -> dict[str, Timing]:
+    """Seconds per decision inside a rollout (``--rollout``): ``env.step`` then ``policy(td)``
+    on the fresh TensorDict of every step, as in a collector, timing only the policy call (one
+    sample per rollout of ``steps`` decisions, a tenth of them for the slow eager planner;
+    ``reps`` rollouts round-robin over the planners, after 20 untimed steps each). Unlike the
+    main table, every decision sees new tensors just written by the env step (no cached views,
+    caches shared with the env)."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
@@ -99,22 +100,22 @@ def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, 
         "fused": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused"),
         "fused counter RNG": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter"),
     }
-    envs = {name: RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True) for name in planners}
-    tds = {name: env.reset() for name, env in envs.items()}
-    out: dict[str, list[float]] = {name: [] for name in planners}
-    for rep in range(reps + 1):
-        for name, policy in planners.items():
-            td, env, total = tds[name], envs[name], 0.0
-            n = 20 if rep == 0 else max(1, steps // 10 if name == "eager" else steps)
-            for _ in range(n):
-                start = time.perf_counter()
-                td = policy(td)
-                total += time.perf_counter() - start
-                td = env.step(td)["next"]
-            tds[name] = td
-            if rep:
-                out[name].append(1e3 * total / n)
-    return {name: statistics.median(v) for name, v in out.items()}
+    decide, next_td = {}, {}
+    for name, policy in planners.items():
+        env = RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True)
+        box = {"td": env.reset(), "decided": False}
+
+        def step_env(env=env, box=box):  # the untimed env step before each decision
+            if box["decided"]:
+                box["td"], box["decided"] = env.step(box["td"])["next"], False
+            return box["td"]
+
+        def call(td, policy=policy, box=box) -> None:
+            box["td"], box["decided"] = policy(td), True
+
+        decide[name], next_td[name] = call, step_env
+    inner = {name: max(1, steps // 10 if name == "eager" else steps) for name in planners}
+    return measure(decide, reps, inner, warmup=20, setup=next_td)
 
 
 def run_benchmark(
@@ -247,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         lines += ["| K | N | B | eager | fused | fused counter RNG |", "|---|---|---|---|---|---|"]
         for r in rows:
             t = rollout_latency(r["K"], r["N"], r["B"])
-            lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(f"{v:.3f}" for v in t.values()) + " |")
+            lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(v.cell() for v in t.values()) + " |")
         text += "\n".join(lines) + "\n"
     print(text)
     if args.out:

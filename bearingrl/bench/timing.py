@@ -140,26 +140,28 @@ def measure(
     min_time: float = 0.0,
     warmup: int = 0,
     on_repetition: Callable[[int], None] | None = None,
-    setup: Callable[[], Any] | None = None,
+    setup: Callable[[], Any] | Mapping[Hashable, Callable[[], Any]] | None = None,
 ) -> dict[Hashable, Timing]:
     """Time every contender ``reps`` times, round-robin (repetition r of every contender before
     repetition r + 1 of any), so the machine's load hits them alike; ``warmup`` untimed calls
     of each first. ``inner``: calls per repetition (one number, or one per contender); without
     it each repetition lasts at least ``min_time`` seconds. ``on_repetition(r)`` is called after
-    repetition ``r`` (1-based) of every contender, e.g. for a progress line. With ``setup``
-    every call (warm-up ones too) is ``fn(setup())`` and only ``fn`` is timed (``time_calls``)."""
+    repetition ``r`` (1-based) of every contender, e.g. for a progress line. With ``setup`` (one
+    for all, or one per contender) every call, warm-up ones too, is ``fn(setup())`` and only
+    ``fn`` is timed (``time_calls``)."""
     if not isinstance(reps, int) or isinstance(reps, bool) or reps < 1:
         raise ValueError(f"reps must be an integer >= 1, got {reps!r}")
     if not isinstance(warmup, int) or isinstance(warmup, bool) or warmup < 0:
         raise ValueError(f"warmup must be an integer >= 0, got {warmup!r}")
-    for fn in contenders.values():
-        for _ in range(warmup):
-            fn() if setup is None else fn(setup())
     calls = {k: inner.get(k) if isinstance(inner, Mapping) else inner for k in contenders}
+    setups = {k: setup.get(k) if isinstance(setup, Mapping) else setup for k in contenders}
+    for key, fn in contenders.items():
+        for _ in range(warmup):
+            fn() if setups[key] is None else fn(setups[key]())
     samples: dict[Hashable, list[tuple[float, float]]] = {k: [] for k in contenders}
     for rep in range(reps):
         for key, fn in contenders.items():
-            samples[key].append(time_calls(fn, calls[key], min_time, setup))
+            samples[key].append(time_calls(fn, calls[key], min_time, setups[key]))
         if on_repetition is not None:
             on_repetition(rep + 1)
     return {k: Timing(tuple(w for w, _ in s), tuple(c for _, c in s)) for k, s in samples.items()}
