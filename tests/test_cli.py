@@ -134,3 +134,36 @@ def test_sanity_benchmark_reads_the_shipped_configs_of_its_tasks():
     for algorithm, (filename, env_name, *_) in TASKS.items():
         cfg = load_train_config(algorithm, CONFIG_DIR / filename)
         assert cfg.algorithm == algorithm and cfg.task.name == env_name
+
+
+def test_train_ends_with_where_the_run_is_and_next_commands_that_parse():
+    from bearingrl.cli import build_parser
+    from bearingrl.cli.train import next_steps
+
+    text = next_steps("runs/dqn_x", "dqn")
+    commands = [line.split("#")[0].split()[1:] for line in text.splitlines()[1:]]
+    assert "runs/dqn_x" in text.splitlines()[0]
+    assert [c[0] for c in commands] == ["evaluate", "compare", "export", "train"]
+    for argv in commands:
+        argv = [a.replace("=N", "=1000") for a in argv]
+        assert build_parser().parse_args(argv).command == argv[0]
+    assert [line.split()[1] for line in next_steps("runs/x", "dqn", radiolocation=False).splitlines()[1:]] == ["train"]
+
+
+def test_the_training_bar_keeps_torchrl_info_lines_out_while_it_is_open():
+    import logging
+
+    from bearingrl.training.loggers import ProgressBar
+
+    torchrl_logger = logging.getLogger("torchrl")
+    before = torchrl_logger.level
+    torchrl_logger.setLevel(logging.INFO)
+    try:
+        bar = ProgressBar(True, total=10, initial=0, desc="test")
+        assert not torchrl_logger.isEnabledFor(logging.INFO) and torchrl_logger.isEnabledFor(logging.WARNING)
+        bar.close()
+        assert torchrl_logger.level == logging.INFO
+        ProgressBar(False, total=10, initial=0, desc="off").close()
+        assert torchrl_logger.isEnabledFor(logging.INFO)
+    finally:
+        torchrl_logger.setLevel(before)

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     collector) without writing anything; ``--check`` then prints the config, otherwise the run
     trains (or resumes) and prints its summary as JSON. Every error before training is one
     line on stderr and exit status 2, with no run directory created or changed."""
-    from bearingrl.training.config import config_to_dict, load_train_config
+    from bearingrl.training.config import RADIOLOCATION, config_to_dict, load_train_config
 
     config, resume, overrides = _split(args)
     try:
@@ -143,7 +143,23 @@ def run(args: argparse.Namespace) -> int:
             {"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}
         )
     )
+    print(next_steps(summary["run_dir"], args.algorithm, cfg.task.name == RADIOLOCATION), file=sys.stderr)
     return 0
+
+
+def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True) -> str:
+    """The lines ``train`` ends with (on stderr, after the JSON summary on stdout): where the
+    run is and the commands that use it. Evaluation, comparison and export need a
+    radiolocation run; resuming works for every run."""
+    lines = [f"run saved in {run_dir} (config.yaml, checkpoints/, csv/). Next:"]
+    if radiolocation:
+        lines += [
+            f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # latest checkpoint, v1 episodes",
+            f"  bearingrl compare --policies greedy,{run_dir} --out {run_dir}/compare",
+            f"  bearingrl export {run_dir} {algorithm}_policy.pt  # the policy alone",
+        ]
+    lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")
+    return "\n".join(lines)
 
 
 def main_for(algorithm: str, argv: list[str] | None = None, default_config: str | None = None) -> int:

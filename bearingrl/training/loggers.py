@@ -123,14 +123,23 @@ class RunLogger:
             self.wandb = None
 
 
+TORCHRL_LOGGER = "torchrl"  # the name torchrl logs under (torchrl._utils.logger)
+
+
 class ProgressBar:
     """A tqdm bar over the run's frames with fps, the last episode return and the last
     evaluation's return (a line every 30 s when stderr is not a terminal); a no-op when
-    ``enabled`` is false."""
+    ``enabled`` is false.
+
+    While the bar is open torchrl's logger passes warnings and errors only: its INFO lines
+    (the replay storage announcing its shape at the first write, ...) would break into the bar.
+    ``close`` restores the level; with the bar off torchrl logs as it is configured."""
 
     def __init__(self, enabled: bool, total: int, initial: int, desc: str):
         self.bar = None
+        self._torchrl_level: int | None = None
         if enabled:
+            import logging
             import sys
 
             from tqdm import tqdm
@@ -145,6 +154,10 @@ class ProgressBar:
                 mininterval=0.5 if tty else 30.0,
                 desc=desc,
             )
+            torchrl_logger = logging.getLogger(TORCHRL_LOGGER)
+            self._torchrl_level = torchrl_logger.level
+            if torchrl_logger.getEffectiveLevel() < logging.WARNING:
+                torchrl_logger.setLevel(logging.WARNING)
 
     def update(self, frames: int, metrics: dict[str, float], last_eval: dict[str, float]) -> None:
         """Advance by ``frames`` and show this iteration's ``metrics`` and the last evaluation."""
@@ -161,6 +174,9 @@ class ProgressBar:
 
     def close(self) -> None:
         if self.bar is not None:
+            import logging
+
             self.bar.close()
             self.bar = None
+            logging.getLogger(TORCHRL_LOGGER).setLevel(self._torchrl_level)
 
