@@ -114,7 +114,7 @@ def test_evaluate_writes_json_and_csv(tmp_path):
     assert "`bearingrl evaluate --policy random --episodes 2 --out " in (tmp_path / "table.md").read_text()
 
 
-def test_render_writes_an_animated_gif(tmp_path):
+def test_render_writes_an_animated_gif(tmp_path, capsys):
     from PIL import Image
 
     out = tmp_path / "ep.gif"
@@ -122,4 +122,7 @@ def test_render_writes_an_animated_gif(tmp_path):
     assert cli.main(argv) == 0
     with Image.open(out) as gif:
         assert gif.n_frames == 5
+    assert "render greedy:K=1" in capsys.readouterr().err  # the bar over the frames
+    assert cli.main([*argv, "--no-progress"]) == 0
+    assert "render greedy:K=1" not in capsys.readouterr().err
 

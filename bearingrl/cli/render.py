@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=fps_int, default=8, help=f"frames per second, 1 to {FPS_MAX} (default: 8)")
     parser.add_argument("--every", type=positive_int, default=1, help="render every k-th step (default: 1)")
     parser.add_argument("--png", default=None, help="also write the progression panel to this PNG")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_threads_argument(parser)
 
 
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     except PolicyError as err:
         print(f"error: {err}")
         return 1
-    path = render_gif(episode, args.out, fps=args.fps, every=args.every)
+    path = render_gif(episode, args.out, fps=args.fps, every=args.every, progress=not args.no_progress)
     final = episode["tracking_error"][-1]
     print(f"animation: {path} ({len(episode['frames'])} states; final tracking error {final:.1f} m)")
     if args.png:

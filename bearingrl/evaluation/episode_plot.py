@@ -119,8 +119,11 @@ def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: l
     return save_figure(fig, path)
 
 
-def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: int = 1, dpi: int = 80) -> Path:
-    """An animated GIF of the episode (matplotlib's PillowWriter; no ffmpeg needed)."""
+def render_gif(
+    episode: dict[str, Any], path: str | Path, fps: int = 8, every: int = 1, dpi: int = 80, progress: bool = False
+) -> Path:
+    """An animated GIF of the episode (matplotlib's PillowWriter; no ffmpeg needed); with
+    ``progress``, a tqdm bar over the frames drawn (on stderr)."""
     plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -146,9 +149,23 @@ def render_gif(episode: dict[str, Any], path: str | Path, fps: int = 8, every: i
         return ()
 
     animation = FuncAnimation(fig, draw, frames=frames, blit=False)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(frames), desc=f"render {label}".strip(), unit="frame", leave=False)
+
+    def advance(done: int, total: int) -> None:
+        if bar is not None:
+            bar.update(done + 1 - bar.n)
+
     try:
-        return atomic_write(path, lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi))
+        return atomic_write(
+            path, lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi, progress_callback=advance)
+        )
     finally:
+        if bar is not None:
+            bar.close()
         plt.close(fig)
 
 
