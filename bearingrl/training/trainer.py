@@ -18,22 +18,24 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import torch
+import yaml
 from tensordict import TensorDictBase
 
 from bearingrl.config import save_config
-from bearingrl.files import atomic_torch_save
+from bearingrl.files import atomic_torch_save, atomic_write_text
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
 from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer
 from bearingrl.training.loggers import ProgressBar, RunLogger
+from bearingrl.training.provenance import collect_provenance
 from bearingrl.training.rng import capture_rng, isolated_rng, restore_rng, seed_everything
 from bearingrl.training.schedule import Every
 from bearingrl.training.timing import PhaseClock
@@ -128,7 +130,8 @@ class OffPolicyTrainer:
             self.name = cfg.name or free_run_name(Path(cfg.run_dir), default_run_name(cfg))
             self.run_dir = Path(cfg.run_dir) / self.name
             check_new_run_dir(self.run_dir)
-        self.cfg = cfg
+        # the saved config names the run as it is: its resolved name and folder, never null
+        self.cfg = cfg = replace(cfg, name=self.name, run_dir=str(self.run_dir.parent))
         self.stop_on_eval = stop_on_eval
         self.wandb_mode = wandb_mode or cfg.logger.wandb_mode
         self.counters = Counters()
@@ -178,10 +181,12 @@ class OffPolicyTrainer:
         else:
             ckpt.remove_stale_temporaries(self.run_dir)
         save_config(cfg, self.run_dir / "config.yaml")
+        provenance = collect_provenance()
+        atomic_write_text(self.run_dir / "provenance.yaml", yaml.safe_dump(provenance, sort_keys=False))
         self.logger = RunLogger(
             self.run_dir,
             self.name,
-            config_to_dict(cfg),
+            {**config_to_dict(cfg), "provenance": provenance},
             flat=flat_config(cfg),
             csv=cfg.logger.csv,
             wandb_mode=self.wandb_mode,
