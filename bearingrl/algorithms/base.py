@@ -132,6 +132,9 @@ class Algorithm(ABC):
         layout: the observation keys and shapes the networks read.
         action_spec: the env's *unbatched* action spec.
         device: where the networks live.
+        action_mask_key: where the env writes a safe-action mask ``bool [*B, A]`` (discrete
+            learners only): the greedy action and the exploration keep to it, and so does the
+            target's choice of next action. ``None``: no mask.
     """
 
     name: ClassVar[str]  # the key in ``bearingrl.algorithms.registry.ALGORITHMS``
@@ -139,11 +142,20 @@ class Algorithm(ABC):
     action_space: ClassVar[str]  # "discrete" | "continuous" (``action_kind`` of the env's action spec)
 
     def __init__(
-        self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"
+        self,
+        cfg: AlgorithmConfig,
+        model_cfg: ModelConfig,
+        layout: ObservationLayout,
+        action_spec,
+        device="cpu",
+        action_mask_key: str | None = None,
     ):
         kind = action_kind(action_spec)
         if kind != self.action_space:
             raise ValueError(f"{self.name} needs a {self.action_space} action space; the env's is {kind}")
+        if action_mask_key is not None and self.action_space != "discrete":
+            raise ValueError(f"{self.name}: an action mask (action_mask_key) needs a discrete action space")
+        self.action_mask_key = action_mask_key
         self.cfg = cfg
         self.model_cfg = model_cfg
         self.layout = layout

@@ -42,17 +42,24 @@ class DQN(Algorithm):
     cfg: DQNConfig
 
     def make_policy(self):
-        return make_qvalue_actor(self.layout, self.action_spec, self.model_cfg)
+        return make_qvalue_actor(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
 
     def make_exploration(self):
         from torchrl.modules import EGreedyModule
 
         c = self.cfg
         return EGreedyModule(
-            self.action_spec, eps_init=c.eps_init, eps_end=c.eps_end, annealing_num_steps=c.eps_annealing_frames
+            self.action_spec,
+            eps_init=c.eps_init,
+            eps_end=c.eps_end,
+            annealing_num_steps=c.eps_annealing_frames,
+            action_mask_key=self.action_mask_key,  # random actions drawn from the allowed ones
         )
 
     def make_loss(self):
+        """``DQNLoss`` over the policy. With an action mask the target keeps to the next state's
+        mask: the value network's ``QValueModule`` masks the Q-values before its argmax, so the
+        max (DQN) or the online network's choice (double DQN) is over the allowed next actions."""
         from torchrl.objectives import DQNLoss
 
         return DQNLoss(

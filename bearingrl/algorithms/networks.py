@@ -144,13 +144,17 @@ class ObservationNet(nn.Module):
         return self.head(x)
 
 
-def make_qvalue_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig):
-    """A ``QValueActor`` writing ``"action_value"`` and the greedy ``"action"`` (categorical)."""
+def make_qvalue_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig, action_mask_key: str | None = None):
+    """A ``QValueActor`` writing ``"action_value"`` and the greedy ``"action"`` (categorical);
+    with ``action_mask_key`` the greedy action (and ``"chosen_action_value"``) is the best of
+    the actions the mask allows."""
     from torchrl.modules import QValueActor
 
     n_actions = int(action_spec.space.n)
     net = ObservationNet(layout, n_actions, cfg)
-    return QValueActor(net, in_keys=layout.in_keys, spec=action_spec, action_space="categorical")
+    return QValueActor(
+        net, in_keys=layout.in_keys, spec=action_spec, action_space="categorical", action_mask_key=action_mask_key
+    )
 
 
 def make_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig):

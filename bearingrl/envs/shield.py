@@ -216,6 +216,13 @@ class SafetyShield(Transform):
         return particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), weights.shape[:-1]
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.apply(tensordict)
+
+    def apply(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Shield ``tensordict["action"]`` in place (a TensorDict holding the state keys, as an
+        env with ``emit_state=True`` writes them); returns ``tensordict``. The transform's
+        inverse pass is this rule on the env's copy; a module after a policy may call it so
+        that the recorded action is the executed one."""
         action = tensordict.get("action", None)
         if action is None:
             return tensordict

@@ -214,9 +214,9 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         slug=policy.slug,
         make_module=lambda seed: loaded.policy,
         env_config=config,
-        needs_state=False,
+        needs_state=bool(getattr(loaded, "needs_state", False)),  # trained with the shield: evaluated with it
         make_transform=loaded.make_transform,
-        description=f"checkpoint {name}",
+        description=f"checkpoint {name}" + (" (trained shield on)" if getattr(loaded, "needs_state", False) else ""),
     )
 
 

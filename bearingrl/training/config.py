@@ -24,6 +24,34 @@ from bearingrl.validation import check, check_bool, check_choice, check_int, fai
 RADIOLOCATION = "radiolocation"
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"  # the shipped configs (package data)
 WANDB_MODES = ("offline", "online", "disabled")
+SHIELD_MODES = ("mask", "replace")
+
+
+@dataclass
+class ShieldConfig:
+    """The safety shield during training and evaluation (``bearingrl.envs.SafetyShield``,
+    docs/training.md, "Training with the shield").
+
+    ``mode``: ``"mask"`` (discrete learners only: the env writes the safe-action mask
+    ``"action_mask"`` and the greedy action, the epsilon-greedy exploration and the warm-up
+    random actions all keep to it) or ``"replace"`` (any learner: the shield replaces an unsafe
+    action after the policy and its exploration; the replay buffer holds the executed action).
+    ``threshold``: the largest predicted collision mass an action may have; ``safe_distance_m``:
+    the shield's ``d`` (null: the world's ``env.safe_distance_m``).
+    """
+
+    enabled: bool = False
+    mode: str = "replace"
+    threshold: float = 0.05
+    safe_distance_m: float | None = None
+
+    def __post_init__(self) -> None:
+        check_bool("ShieldConfig.enabled", self.enabled)
+        check_choice("ShieldConfig.mode", self.mode, SHIELD_MODES)
+        v = self.threshold
+        check(is_number(v) and 0 <= v < 1, "ShieldConfig.threshold", "in [0, 1)", v)
+        v = self.safe_distance_m
+        check(v is None or (is_number(v) and v > 0), "ShieldConfig.safe_distance_m", "null or a number > 0", v)
 
 
 @dataclass
@@ -40,6 +68,7 @@ class TaskConfig:
     reward_loc: float = 0.0
     reward_scale: float = 1.0
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    shield: ShieldConfig = field(default_factory=ShieldConfig)
 
     def __post_init__(self) -> None:
         name_ok = isinstance(self.name, str) and bool(self.name)
@@ -276,8 +305,27 @@ def check_compatible(cfg: TrainConfig) -> None:
                 "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
                 "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
             )
+        check_shield_compatible(cfg)
     elif cfg.task.features != FeaturesConfig():
         raise ValueError("task.features apply to the radiolocation task only")
+    elif cfg.task.shield.enabled:
+        raise ValueError("task.shield.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
+
+
+def check_shield_compatible(cfg: TrainConfig) -> None:
+    """``task.shield`` against the algorithm and the world (radiolocation tasks)."""
+    shield = cfg.task.shield
+    if not shield.enabled:
+        return
+    space = ALGORITHMS[cfg.algorithm].action_space
+    if shield.mode == "mask" and space != "discrete":
+        raise ValueError(
+            f"task.shield.mode='mask' needs a discrete-action algorithm (dqn); {cfg.algorithm} is {space}: "
+            "use task.shield.mode='replace'"
+        )
+    d, size = shield.safe_distance_m, cfg.env.domain_size_m
+    if d is not None and d >= size:
+        fail("task.shield.safe_distance_m", f"null or in (0, env.domain_size_m={size:g})", d)
 
 
 def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
@@ -316,10 +364,13 @@ __all__ = [
     "CollectorConfig",
     "EvalConfig",
     "LoggerConfig",
+    "SHIELD_MODES",
+    "ShieldConfig",
     "TaskConfig",
     "TrainConfig",
     "UpdateConfig",
     "check_compatible",
+    "check_shield_compatible",
     "is_run_name",
     "config_from_saved",
     "config_to_dict",

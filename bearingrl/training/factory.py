@@ -11,6 +11,7 @@ from bearingrl.config import EnvConfig
 from bearingrl.envs.features import FeaturesConfig, make_observation_transform, observation_keys, observation_transforms
 from bearingrl.training.config import TrainConfig
 from bearingrl.training.episodes import GYM_SUMS, RADIOLOCATION_SUMS, EpisodeSums
+from bearingrl.training.shielding import ShieldedEnv, make_shield, mask_key, shielded_collection_policy
 
 
 def reward_transforms(name: str, params: dict[str, Any], loc: float = 0.0, scale: float = 1.0) -> list:
@@ -35,7 +36,9 @@ def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):
     """The training (or, with another seed, evaluation) env with its full transform stack.
 
     Radiolocation: ``RadiolocationEnv(batch_size=[B])`` + ``InitTracker``, ``KeepRawReward``,
-    the reward shaping, the observation features and ``EpisodeSums``. Gymnasium:
+    the reward shaping, the observation features and ``EpisodeSums``; with ``task.shield`` on, the
+    env emits the state keys, ``SafetyShield`` follows the features (and ``ActionMask`` in mask
+    mode) and the env is a ``ShieldedEnv`` (``bearingrl.training.shielding``). Gymnasium:
     ``GymEnv(name)`` (a ``SerialEnv`` of them when ``B > 1``) + ``InitTracker``, ``EpisodeSums``.
     """
     from torchrl.envs import Compose, InitTracker, SerialEnv, TransformedEnv
@@ -44,12 +47,19 @@ def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):
     if cfg.task.is_radiolocation:
         from bearingrl.envs.radiolocation import RadiolocationEnv
 
-        base = RadiolocationEnv(cfg.env, batch_size=[b], device=cfg.device, seed=seed)
         t = cfg.task
+        shield = make_shield(cfg.env, t.shield)
+        base = RadiolocationEnv(cfg.env, batch_size=[b], device=cfg.device, seed=seed, emit_state=shield is not None)
         parts = [InitTracker(), *reward_transforms(t.reward, t.reward_params, t.reward_loc, t.reward_scale)]
         parts += observation_transforms(cfg.task.features, cfg.env)
-        parts.append(EpisodeSums(RADIOLOCATION_SUMS))
-        return TransformedEnv(base, Compose(*parts))
+        if shield is None:
+            return TransformedEnv(base, Compose(*parts, EpisodeSums(RADIOLOCATION_SUMS)))
+        parts.append(shield)
+        if shield.mask_key is not None:
+            from torchrl.envs import ActionMask
+
+            parts.append(ActionMask(mask_key=shield.mask_key))
+        return ShieldedEnv(base, Compose(*parts, EpisodeSums(RADIOLOCATION_SUMS)))
     if b == 1:
         base = make_gym_env(cfg.task.name, cfg.device)
     else:
@@ -87,8 +97,11 @@ def observation_layout(cfg: TrainConfig, env) -> ObservationLayout:
 
 
 def make_algorithm(cfg: TrainConfig, env) -> Algorithm:
+    """The learner for ``cfg`` (in ``task.shield`` mask mode it keeps to the env's safe-action mask)."""
     cls = get_algorithm(cfg.algorithm)
-    return cls(cfg.algo, cfg.model, observation_layout(cfg, env), env.action_spec_unbatched, device=cfg.device)
+    layout = observation_layout(cfg, env)
+    key = mask_key(cfg.task.shield)
+    return cls(cfg.algo, cfg.model, layout, env.action_spec_unbatched, device=cfg.device, action_mask_key=key)
 
 
 def make_replay_buffer(cfg: TrainConfig):
@@ -113,9 +126,13 @@ def make_replay_buffer(cfg: TrainConfig):
 
 
 def make_collector(cfg: TrainConfig, env, policy):
+    """The single-process collector; in ``task.shield`` replace mode the policy is followed by
+    ``ShieldActions`` so the collected action is the executed one."""
     from torchrl.collectors import Collector
 
     c = cfg.collector
+    if cfg.task.is_radiolocation:
+        policy = shielded_collection_policy(policy, cfg.env, cfg.task.shield)
     return Collector(
         env,
         policy,
@@ -124,4 +141,3 @@ def make_collector(cfg: TrainConfig, env, policy):
         init_random_frames=c.init_random_frames,
         device=cfg.device,
     )
-

@@ -31,7 +31,9 @@ class LoadedPolicy:
     ``policy`` writes ``"action"`` (deterministic: it holds no exploration module);
     ``make_transform()`` gives the observation transforms to put over a base
     ``RadiolocationEnv(env_config)`` before the policy reads it (an empty ``Compose`` when the
-    policy reads the raw observation).
+    policy reads the raw observation), followed by the ``SafetyShield`` of a run trained with
+    ``task.shield`` on (its threshold, distance and mode; a mask-mode policy reads the mask it
+    writes); ``needs_state`` says whether the base env must then emit the state keys.
     """
 
     policy: Any
@@ -40,10 +42,22 @@ class LoadedPolicy:
     config: Any  # the TrainConfig it was trained with
     frames: int
 
+    @property
+    def needs_state(self) -> bool:
+        """Whether ``make_transform()`` holds a shield (the base env needs ``emit_state=True``)."""
+        return bool(self.config.task.is_radiolocation and self.config.task.shield.enabled)
+
     def make_transform(self):
         from bearingrl.training.factory import observation_transform
+        from bearingrl.training.shielding import make_shield
 
-        return observation_transform(self.env_config, self.config.task.features)
+        features = observation_transform(self.env_config, self.config.task.features)
+        shield = make_shield(self.env_config, self.config.task.shield) if self.needs_state else None
+        if shield is None:
+            return features
+        from torchrl.envs import Compose
+
+        return Compose(features, shield)
 
 
 def build_policy(cfg, device: str = "cpu"):

@@ -389,8 +389,11 @@ class OffPolicyTrainer:
         return self.counters.wall_s + running
 
     def _transition_keys(self) -> list:
-        """What the losses read: observations and action at t, observations, reward and done at t+1."""
+        """What the losses read: observations and action at t, observations, reward and done at t+1
+        (the safe-action mask too, at t and t+1, when the learner keeps to one)."""
         obs = list(self.algo.layout.in_keys)
+        if self.algo.action_mask_key is not None:
+            obs.append(self.algo.action_mask_key)
         nxt = [("next", k) for k in [*obs, "reward", "done", "terminated", "truncated"]]
         return [*obs, "action", *nxt]
 

@@ -1,0 +1,177 @@
+"""The safety shield during training (``task.shield``): mask mode for DQN, replace mode for any
+learner, the setting in the run's config and in the exported policy, bad values refused."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict.nn import TensorDictSequential
+from train_utils import built_in_config, gym_config, radio_config, run_iterations
+
+from bearingrl.config import save_config
+from bearingrl.envs.shield import SafetyShield
+from bearingrl.evaluation.evaluate import make_eval_env
+from bearingrl.evaluation.policy_spec import prepare_policy
+from bearingrl.training import policy_io
+from bearingrl.training.config import ShieldConfig, config_from_saved, config_to_dict, load_train_config
+from bearingrl.training.shielding import MASK_KEY, ShieldActions
+from bearingrl.training.trainer import OffPolicyTrainer
+
+# threshold 0: any predicted mass near the moved seeker makes an action unsafe, so the tiny
+# runs (200 particles in a small world) meet unsafe actions in most batches
+MASK = ("task.shield.enabled=true", "task.shield.mode=mask", "task.shield.threshold=0.0")
+REPLACE = ("task.shield.enabled=true", "task.shield.mode=replace", "task.shield.threshold=0.0")
+
+
+def _env_shield(env) -> SafetyShield:
+    (shield,) = [t for t in env.transform.transforms if isinstance(t, SafetyShield)]
+    return shield
+
+
+def _state(batch):
+    n = batch["state", "weights"].shape[-1]
+    return (
+        batch["state", "particles"].reshape(-1, n, 4),
+        batch["state", "weights"].reshape(-1, n),
+        batch["state", "seeker"].reshape(-1, 3),
+    )
+
+
+def test_dqn_with_the_mask_collects_only_actions_the_mask_allows_and_learns_finite_losses(tmp_path):
+    cfg = radio_config("dqn", tmp_path, *MASK, "collector.init_random_frames=32")
+    trainer = OffPolicyTrainer(cfg)
+    shield = _env_shield(trainer.env)
+    assert shield.mask_key == MASK_KEY and trainer.env.base_env.emit_state
+    batches, metrics = [], []
+    collector = iter(trainer.collector)
+    for _ in range(4):  # the warm-up random batch, then three from the epsilon-greedy policy
+        batches.append(next(collector))
+        metrics.append(trainer.train_on_batch(batches[-1]))
+    stored = trainer.buffer.storage.get(torch.arange(len(trainer.buffer)))
+    trainer.close()
+    assert bool(stored[MASK_KEY].gather(-1, stored["action"][:, None]).all())  # what the loss learns from
+    excluded = 0
+    for batch in batches:
+        mask = batch[MASK_KEY].reshape(-1, cfg.env.n_actions)
+        action = batch["action"].reshape(-1)
+        assert bool(mask.gather(-1, action[:, None]).all()), "a collected action the mask forbids"
+        # the recorded mask is the shield's own, from the particles of the same step
+        assert torch.equal(mask, shield.safe_mask(*_state(batch)))
+        assert torch.equal(batch["next", MASK_KEY].reshape(mask.shape), shield.safe_mask(*_state(batch["next"])))
+        excluded += int((~mask).sum())
+    assert excluded > 0  # the mask did forbid actions, so the check above could fail
+    losses = [m["loss/loss_value"] for m in metrics if "loss/loss_value" in m]
+    assert losses and all(torch.isfinite(torch.tensor(losses)))
+
+
+def test_the_masked_q_policy_and_its_exploration_never_pick_a_forbidden_action(tmp_path):
+    cfg = radio_config("dqn", tmp_path, *MASK, "algo.eps_init=0.5", "algo.eps_end=0.5")
+    trainer = OffPolicyTrainer(cfg)
+    td = trainer.env.reset()
+    mask = torch.zeros_like(td[MASK_KEY])
+    mask[:, 2] = True  # one allowed action per env: greedy and random choices must both be it
+    mask[0, 5] = True
+    td.set(MASK_KEY, mask)
+    for policy in (trainer.algo.policy, trainer.algo.collection_policy):
+        for _ in range(20):
+            action = policy(td.clone())["action"]
+            assert bool(mask.gather(-1, action[:, None]).all())
+    trainer.close()
+
+
+@pytest.mark.parametrize("algo", ["dqn", "td3"])
+def test_in_replace_mode_the_collected_action_is_the_executed_one(algo, tmp_path):
+    cfg = radio_config(algo, tmp_path, *REPLACE)
+    trainer = OffPolicyTrainer(cfg)
+    env_shield = _env_shield(trainer.env)
+    assert any(isinstance(m, ShieldActions) for m in trainer.collector.policy.modules())
+    policy_shields = [m for m in trainer.collector.policy.modules() if isinstance(m, SafetyShield)]
+    collector = iter(trainer.collector)
+    batches = [next(collector) for _ in range(3)]
+    trainer.close()
+    replaced = env_shield.interventions + sum(s.interventions for s in policy_shields)
+    assert replaced > 0  # the shield had work to do
+    for batch in batches:
+        flat = batch["action"].reshape(-1) if algo == "dqn" else batch["action"].reshape(-1, 2)
+        shielded, _ = env_shield.shield(*_state(batch), flat)
+        # the env's shield would execute the recorded action (a fixed point of the rule); the
+        # move away from the belief mean is recomputed over another batch shape: float32 sums
+        # in another order, so continuous actions agree to 1e-5
+        if algo == "dqn":
+            assert torch.equal(shielded, flat)
+        else:
+            torch.testing.assert_close(shielded, flat, rtol=0.0, atol=1e-5)
+
+
+def test_the_shield_setting_round_trips_through_the_saved_config(tmp_path):
+    cfg = radio_config("dqn", tmp_path, *MASK, "task.shield.safe_distance_m=12.5")
+    assert cfg.task.shield == ShieldConfig(enabled=True, mode="mask", threshold=0.0, safe_distance_m=12.5)
+    assert config_from_saved(config_to_dict(cfg)) == cfg
+    path = tmp_path / "cfg.yaml"
+    save_config(cfg, path)
+    assert load_train_config("dqn", path) == cfg
+    assert built_in_config("dqn", []).task.shield.enabled is False  # off unless asked for
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("task.shield.threshold=1.0", "ShieldConfig.threshold"),
+        ("task.shield.threshold=-0.1", "ShieldConfig.threshold"),
+        ("task.shield.threshold=yes", "ShieldConfig.threshold"),
+        ("task.shield.mode=block", "ShieldConfig.mode"),
+        ("task.shield.enabled=3", "ShieldConfig.enabled"),
+        ("task.shield.safe_distance_m=0", "ShieldConfig.safe_distance_m"),
+        ("task.shield.safe_distance_m=100000.0", "task.shield.safe_distance_m"),
+        ("task.shield.radius=3", "radius"),
+    ],
+)
+def test_bad_shield_values_are_refused_naming_the_field(override, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        built_in_config("dqn", ["task.shield.enabled=true", override])
+
+
+def test_the_mask_with_a_continuous_learner_and_the_shield_on_gym_tasks_are_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"task\.shield\.mode='mask' needs a discrete-action algorithm"):
+        radio_config("td3", tmp_path, *MASK)
+    with pytest.raises(ValueError, match=r"task\.shield\.enabled=true applies to the radiolocation task only"):
+        gym_config("dqn", tmp_path, "task.shield.enabled=true")
+
+
+@pytest.mark.parametrize("extra", [MASK, REPLACE])
+def test_a_shielded_runs_policy_is_loaded_and_evaluated_with_the_same_shield(extra, tmp_path):
+    cfg = radio_config("dqn", tmp_path, *extra, "task.shield.safe_distance_m=12.0")
+    trainer = OffPolicyTrainer(cfg)
+    run_iterations(trainer, 2)
+    trainer.save_checkpoint()
+    trainer.close()
+    out = policy_io.export_policy(trainer.run_dir, tmp_path / "policy.pt")
+    for source in (trainer.run_dir, out):
+        loaded = policy_io.load_policy(source)
+        assert loaded.needs_state and loaded.config.task.shield == cfg.task.shield
+        (shield,) = [t for t in loaded.make_transform().transforms if isinstance(t, SafetyShield)]
+        assert shield.threshold == 0.0 and shield.config.safe_distance_m == 12.0
+        assert shield.mask_key == (MASK_KEY if "task.shield.mode=mask" in extra else None)
+        prepared = prepare_policy(str(source), cfg.env)
+        assert prepared.needs_state and "shield" in prepared.description
+        env, _ = make_eval_env(prepared, batch=3, seed=4)
+        rollout = env.rollout(5, prepared.make_module(0))
+        assert _env_shield(env).decisions == 3 * 5  # the shield judged every evaluation step
+        if shield.mask_key is not None:  # the greedy action keeps to the mask at evaluation too
+            mask = rollout[MASK_KEY].reshape(-1, cfg.env.n_actions)
+            assert bool(mask.gather(-1, rollout["action"].reshape(-1, 1)).all())
+
+
+def test_an_unshielded_run_exports_a_policy_without_a_shield(tmp_path):
+    cfg = radio_config("dqn", tmp_path)
+    trainer = OffPolicyTrainer(cfg)
+    run_iterations(trainer, 1)
+    trainer.save_checkpoint()
+    trainer.close()
+    loaded = policy_io.load_policy(trainer.run_dir)
+    assert not loaded.needs_state
+    assert not isinstance(trainer.collector.policy, TensorDictSequential) or not any(
+        isinstance(m, ShieldActions) for m in trainer.collector.policy.modules()
+    )
+    parts = getattr(loaded.make_transform(), "transforms", [])
+    assert not any(isinstance(t, SafetyShield) for t in parts)
