@@ -1,5 +1,5 @@
-"""Smoke test of the issue-2 throughput benchmark: it runs on a tiny grid and prints the
-expected table rows (no timing asserts: the machine is shared)."""
+"""Smoke test of the simulator throughput benchmark (``bearingrl bench env``): it runs on a
+tiny grid and prints the expected table rows (no timing asserts: the machine is shared)."""
 
 import re
 
@@ -45,7 +45,8 @@ def test_bench_env_command_writes_the_table(tmp_path, capsys):
     text = out.read_text()
     table = _table_rows(text)
     assert [row[3] for row in table] == ["bare_sim", "naive_loop"]
-    assert re.search(r"\| 1 \| 2 \| 30 \| bare_sim \| [0-9.]+ \| [0-9.]+ \|", text)
+    cell = r"[0-9.]+ \([0-9.]+-[0-9.]+\)\*?"  # median (min-max), * when noisy
+    assert re.search(rf"\| 1 \| 2 \| 30 \| bare_sim \| {cell} \| {cell} \|", text)
     assert text in capsys.readouterr().out
 
 
@@ -53,13 +54,3 @@ def test_bench_without_a_name_explains_the_choices(capsys):
     assert cli_main(["bench"]) == 2
     assert "env" in capsys.readouterr().out
 
-
-def test_benchmark_script_has_a_main():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "env_throughput.py"
-    spec = importlib.util.spec_from_file_location("bench_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert callable(module.main)

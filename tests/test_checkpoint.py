@@ -1,4 +1,4 @@
-"""Checkpoints: exact round trip, exact resume, atomic files, and the ``load_policy`` contract."""
+"""Checkpoints: exact round trip, exact resume, atomic files; policy files: the ``load_policy`` contract."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from train_utils import gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
+from bearingrl.files import atomic_torch_save
 from bearingrl.training import checkpoint as ckpt
+from bearingrl.training import policy_io
 from bearingrl.training.trainer import OffPolicyTrainer
 
 
@@ -41,7 +43,7 @@ def test_round_trip_restores_parameters_optimisers_and_counters_exactly(tmp_path
         assert state["num_updates"] == saved_algo["num_updates"] > 0
         assert resumed.counters.frames == saved_counters.frames == 96
         assert resumed.counters.iterations == 3 and resumed.counters.evals == saved_counters.evals
-        assert resumed.collector._frames == 96
+        assert resumed.collector.state_dict()["frames"] == 96
         assert len(resumed.buffer) == 96
         restored = resumed.buffer.storage.get(torch.arange(96)).exclude("index")
         assert (restored == saved_buffer).all()
@@ -116,7 +118,7 @@ def test_saves_are_atomic_and_old_checkpoints_pruned(tmp_path):
 
 def test_a_failed_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     target = tmp_path / "ckpt_0000000001.pt"
-    ckpt.atomic_save({"format": 1, "v": torch.ones(2)}, target)
+    atomic_torch_save({"format": 1, "v": torch.ones(2)}, target)
 
     def broken(obj, f, *a, **k):
         open(f, "wb").write(b"partial")
@@ -124,7 +126,7 @@ def test_a_failed_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
 
     monkeypatch.setattr(torch, "save", broken)
     with pytest.raises(OSError):
-        ckpt.atomic_save({"format": 1, "v": torch.zeros(2)}, target)
+        atomic_torch_save({"format": 1, "v": torch.zeros(2)}, target)
     monkeypatch.undo()
     assert torch.equal(torch.load(target, weights_only=True)["v"], torch.ones(2))
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt_0000000001.pt"]
@@ -139,7 +141,7 @@ def test_load_policy_gives_a_deterministic_policy_for_the_evaluator(algo, tmp_pa
     trained = trainer.algo.policy
     trainer.close()
 
-    loaded = ckpt.load_policy(trainer.run_dir)
+    loaded = policy_io.load_policy(trainer.run_dir)
     assert isinstance(loaded.env_config, EnvConfig) and loaded.env_config == cfg.env
     assert isinstance(loaded.name, str) and algo in loaded.name
     assert loaded.frames == 64
@@ -169,8 +171,8 @@ def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monk
     assert bearingrl_main(["export", str(trainer.run_dir), str(out)]) == 0
     assert "tiny.pt" in capsys.readouterr().out
     assert out.stat().st_size < path.stat().st_size / 3
-    assert torch.load(out, weights_only=True)["format"] == ckpt.POLICY_FORMAT
-    from_ckpt, exported = ckpt.load_policy(path), ckpt.load_policy(out)
+    assert torch.load(out, weights_only=True)["format"] == policy_io.POLICY_FORMAT
+    from_ckpt, exported = policy_io.load_policy(path), policy_io.load_policy(out)
     assert exported.frames == from_ckpt.frames == 64 and exported.name == from_ckpt.name
     assert exported.env_config == from_ckpt.env_config
     assert _tensors_equal(dict(exported.policy.state_dict()), dict(from_ckpt.policy.state_dict()))
@@ -179,7 +181,7 @@ def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monk
         td = env.reset()
         assert torch.equal(exported.policy(td.clone())["action"], from_ckpt.policy(td.clone())["action"])
     # "pretrained:<name>" resolves to a shipped policy; an unknown name lists what exists
-    monkeypatch.setattr(ckpt, "PRETRAINED_DIR", out.parent)
+    monkeypatch.setattr(policy_io, "PRETRAINED_DIR", out.parent)
     spec = parse_policy_spec("pretrained:tiny")
     assert spec.kind == "checkpoint" and spec.name == str(out) and spec.label == "pretrained:tiny"
     with pytest.raises(ValueError, match=r"no pretrained policy 'nope'; available: \['tiny'\]"):
@@ -194,7 +196,7 @@ def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_epis
     load with the current code and, on the same 16 seeded episodes of the default world, have a lower mean tracking
     error after burn-in than the random policy (100-episode figures: about 5 m against 12.9 m;
     docs/results.md), so a change of features, specs or loading that breaks them fails here."""
-    from bearingrl.demo import shipped_policies
+    from bearingrl.cli.demo import shipped_policies
     from bearingrl.evaluation.evaluate import evaluate
 
     assert {"dqn", "ddpg", "td3"} <= set(shipped_policies())

@@ -19,10 +19,12 @@ from bearingrl.evaluation.metrics import (
     episode_metrics,
     mean_ci,
     median_ci_censored,
+    paired_difference,
+    step_fraction_ci,
     student_t_quantile,
     wilson_ci,
 )
-from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec
+from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec, prepare_policy
 
 SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=25)
 
@@ -110,6 +112,50 @@ def test_wilson_interval_on_a_known_share():
     assert wilson_ci(0, 10).low == 0.0 and wilson_ci(10, 10).high == 1.0
 
 
+def test_paired_t_interval_on_a_known_sample():
+    reference = np.array([1.0, 2.0, 2.0, 3.0, 4.0, 9.0])
+    values = np.array([3.0, 5.0, 4.0, 6.0, 7.0, np.nan])  # the NaN pair is dropped
+    est = paired_difference(values, reference)
+    # d = [2, 3, 2, 3, 3]: mean 2.6, s = sqrt(0.3), t_{0.975, 4} = 2.776445: half width 0.680087
+    assert (est.value, est.n) == (pytest.approx(2.6), 5)
+    assert (est.low, est.high) == (pytest.approx(1.919913, abs=1e-6), pytest.approx(3.280087, abs=1e-6))
+    # unpaired, the same samples give a far wider interval (the episodes' spread does not cancel)
+    assert mean_ci(values[:5]).high - mean_ci(values[:5]).low > 2 * (est.high - est.low)
+
+
+def test_a_constant_paired_difference_has_a_zero_width_interval_at_its_value():
+    reference = np.array([0.5, 7.0, 3.25, 12.0])
+    est = paired_difference(reference - 0.25, reference)
+    assert est.value == est.low == est.high == -0.25
+    with pytest.raises(ValueError, match="same length|one length"):
+        paired_difference([1.0, 2.0], [1.0])
+
+
+def test_a_step_fraction_with_no_steps_has_an_upper_bound_above_zero():
+    est = step_fraction_ci(np.zeros(20), steps_per_episode=100)
+    # no spread to estimate a design effect from: Wilson on the 2000 pooled steps, z^2 / (n + z^2)
+    z2 = 1.959964**2
+    assert (est.value, est.low, est.n) == (0.0, 0.0, 20)
+    assert est.high == pytest.approx(z2 / (2000 + z2), rel=1e-5) and est.high > 0.0
+    assert aggregate(episode_metrics(_records(np.ones((20, 100)))), 100)["near_collision_step_fraction"].high > 0
+
+
+def test_the_step_fraction_interval_counts_correlated_steps_less():
+    # whole episodes near collision or not: the steps of an episode carry one draw between them
+    # (design effect at its bound T), so the interval is the Wilson interval of 5 in 20 episodes
+    whole = np.array([1.0] * 5 + [0.0] * 15)
+    est = step_fraction_ci(whole, steps_per_episode=50)
+    assert est.as_tuple() == pytest.approx(wilson_ci(5, 20).as_tuple(), abs=1e-12)
+    # the same share spread evenly over the episodes: no design effect, Wilson on all 1000 steps
+    even = step_fraction_ci(np.full(20, 0.25), steps_per_episode=50)
+    assert even.as_tuple() == pytest.approx(wilson_ci(250, 1000).as_tuple(), abs=1e-12)
+    assert even.high - even.low < est.high - est.low
+    # unknown episode length: every episode counts as one trial
+    assert step_fraction_ci(whole).as_tuple() == pytest.approx(wilson_ci(5, 20).as_tuple(), abs=1e-12)
+    with pytest.raises(ValueError, match="steps_per_episode"):
+        step_fraction_ci(whole, steps_per_episode=0)
+
+
 def test_median_interval_uses_binomial_ranks():
     est = median_ci_censored(np.arange(1.0, 101.0))
     # n = 100: P(B <= 39) = 0.0176 <= 0.025 < P(B <= 40), so ranks 40 and 61.
@@ -136,6 +182,19 @@ def test_policy_specs_parse():
     assert [s.label for s in parse_policy_list("random, greedy")] == ["random", "greedy"]
     with pytest.raises(ValueError, match="unique"):
         parse_policy_list("random,random")
+
+
+def test_the_env_emits_the_state_keys_exactly_for_policies_whose_in_keys_read_them():
+    """Derived from each module's ``in_keys``: the greedy planner reads ``("state", ...)``,
+    the random one and a module reading only the observation do not."""
+    assert prepare_policy("greedy:K=1", SMALL).needs_state is True
+    assert prepare_policy("random", SMALL).needs_state is False
+    assert prepare_policy(Raising(), SMALL).needs_state is False
+
+    class ReadsParticles(Raising):
+        in_keys = [("state", "particles")]
+
+    assert prepare_policy(ReadsParticles(), SMALL).needs_state is True
 
 
 # ----------------------------------------------------------------------------- the harness
@@ -175,7 +234,8 @@ def test_a_raising_policy_gives_an_error_naming_it():
 
 
 def test_an_invalid_action_gives_an_error_naming_the_policy():
-    with pytest.raises(PolicyError, match=r"policy 'OutOfRange': returned action 99, outside \[0, 24\]"):
+    message = r"policy 'OutOfRange': action must be in \[0, 24\] \(n_headings \+ null\), got 99"
+    with pytest.raises(PolicyError, match=message):
         evaluate(OutOfRange(), SMALL, episodes=2, seed=0)
 
 
@@ -195,11 +255,25 @@ def test_latency_and_recorded_episodes():
     assert lat["batch_size"] == 4 and lat["ms_per_env"] == pytest.approx(lat["ms_per_call"] / 4)
     ep = record_episode("random", SMALL, seed=3, steps=5)
     assert len(ep["frames"]) == 6 and ep["frames"][0]["particles"].shape == (200, 4)
+    assert ep["episode_label"] == "env seed 3"
+
+
+def test_an_episode_panel_labels_the_safe_distance_circle_and_the_estimate():
+    from bearingrl.evaluation.episode_plot import draw_snapshot, pyplot
+
+    ep = record_episode("random", SMALL, seed=3, steps=2)
+    fig, ax = pyplot().subplots()
+    draw_snapshot(ax, ep, 2)
+    labels = ax.get_legend_handles_labels()[1]
+    pyplot().close(fig)
+    assert f"safe distance d = {SMALL.safe_distance_m:g} m" in labels and r"estimate $E[b]$" in labels
 
 
 @pytest.mark.parametrize("algo", ["dqn", "td3"])
 def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
-    train_utils = pytest.importorskip("train_utils", reason="needs the issue 4 training package")
+    import train_utils
+
+    from bearingrl.algorithms import ALGORITHMS
     from bearingrl.training.trainer import OffPolicyTrainer
 
     trainer = OffPolicyTrainer(train_utils.radio_config(algo, tmp_path, "task.features.mean_cov=true"))
@@ -208,7 +282,24 @@ def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
     trainer.close()
     result = evaluate(str(trainer.run_dir), SMALL, episodes=2, seed=1)
     # The world is the evaluation set's; the action interface is the policy's own.
-    assert result.env_config.action_space == train_utils.ACTION_SPACE[algo]
+    assert result.env_config.action_space == ALGORITHMS[algo].action_space
     assert result.env_config.horizon == SMALL.horizon
     assert result.records.tracking_error_m.shape == (2, SMALL.horizon)
     assert algo in result.description
+
+
+def test_evaluation_never_imports_the_training_loop():
+    """Arrows point one way: evaluation may load a trained policy (``training.policy_io``) but
+    never needs ``bearingrl.training.trainer``, even to evaluate a shipped learned policy."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import bearingrl.evaluation.compare, bearingrl.evaluation.report, bearingrl.evaluation.episode_plot\n"
+        "from bearingrl import EnvConfig\n"
+        "from bearingrl.evaluation.policy_spec import prepare_policy\n"
+        "prepare_policy('pretrained:dqn', EnvConfig())\n"
+        "assert 'bearingrl.training.trainer' not in sys.modules, 'evaluation imported the trainer'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

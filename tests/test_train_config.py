@@ -2,42 +2,95 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
+from bearingrl.algorithms import ALGORITHMS
 from bearingrl.cli import main as bearingrl_main
 from bearingrl.training import factory
 from bearingrl.training.config import (
-    TRAIN_CONFIGS,
+    TrainConfig,
     config_from_saved,
     config_to_dict,
     load_train_config,
+    shipped_config_names,
+    train_config_from_dict,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "bearingrl" / "configs"
 SHIPPED = [
-    ("dqn", "configs/dqn.yaml"),
-    ("ddpg", "configs/ddpg.yaml"),
-    ("td3", "configs/td3.yaml"),
-    ("dqn", "configs/sanity/dqn_cartpole.yaml"),
-    ("ddpg", "configs/sanity/ddpg_pendulum.yaml"),
-    ("td3", "configs/sanity/td3_pendulum.yaml"),
+    ("dqn", "dqn.yaml"),
+    ("ddpg", "ddpg.yaml"),
+    ("td3", "td3.yaml"),
+    ("dqn", "sanity/dqn_cartpole.yaml"),
+    ("ddpg", "sanity/ddpg_pendulum.yaml"),
+    ("td3", "sanity/td3_pendulum.yaml"),
 ]
 
 
 @pytest.mark.parametrize("algo, path", SHIPPED, ids=[p for _, p in SHIPPED])
 def test_shipped_configs_load_and_round_trip(algo, path):
-    cfg = load_train_config(algo, ROOT / path)
+    cfg = load_train_config(algo, CONFIGS / path)
     assert cfg.algorithm == algo and cfg.threads == 1
     assert config_from_saved(config_to_dict(cfg)) == cfg
 
 
-@pytest.mark.parametrize("algo, space", [("dqn", "discrete"), ("ddpg", "continuous"), ("td3", "continuous")])
-def test_without_a_file_the_defaults_apply_and_the_action_space_follows_the_algorithm(algo, space):
+def _shipped_yaml(name: str) -> dict:
+    return yaml.safe_load((CONFIGS / f"{name}.yaml").read_text())
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_without_a_config_the_shipped_settings_apply(algo):
     cfg = load_train_config(algo, None, ["env.n_particles=500"])
+    assert cfg == load_train_config(algo, CONFIGS / f"{algo}.yaml", ["env.n_particles=500"])
+    shipped = _shipped_yaml(algo)
+    assert cfg.task.reward_loc == shipped["task"]["reward_loc"] != 0  # the settings that learn
+    assert cfg.model.grid_encoder == shipped["model"]["grid_encoder"]
+    assert cfg.env.backend == shipped["env"]["backend"] and cfg.env.n_particles == 500
+
+
+@pytest.mark.parametrize("algo, space", [("dqn", "discrete"), ("ddpg", "continuous"), ("td3", "continuous")])
+def test_on_the_dataclass_defaults_the_action_space_follows_the_algorithm(algo, space):
+    cfg = train_config_from_dict(algo, {"env": {"n_particles": 500}})
     assert cfg.env.action_space == space and cfg.env.n_particles == 500
     assert cfg.threads == 1 and cfg.logger.wandb_mode == "offline" and cfg.buffer.prioritized is False
+
+
+def test_a_config_is_found_by_shipped_name_or_by_path_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert "sanity/dqn_cartpole" in shipped_config_names() and "td3" in shipped_config_names()
+    by_path = load_train_config("dqn", CONFIGS / "sanity" / "dqn_cartpole.yaml")
+    assert load_train_config("dqn", "sanity/dqn_cartpole") == by_path
+    assert load_train_config("dqn", "sanity/dqn_cartpole.yaml") == by_path
+    (tmp_path / "mine.yaml").write_text("seed: 7\n")
+    assert load_train_config("dqn", "mine.yaml").seed == 7  # a file wins; the rest are dataclass defaults
+    with pytest.raises(FileNotFoundError, match=r"'nope' is neither a file nor a shipped config; shipped: \[.*'dqn'"):
+        load_train_config("dqn", "nope")
+
+
+def test_bearingrl_train_check_in_an_empty_folder_prints_the_shipped_settings(tmp_path):
+    """What a pip-installed user gets: no repository, no --config, the packaged dqn.yaml."""
+    run = subprocess.run(
+        [sys.executable, "-m", "bearingrl.cli", "train", "dqn", "--check"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert run.returncode == 0, run.stderr
+    printed, shipped = yaml.safe_load(run.stdout), _shipped_yaml("dqn")
+    keys = [("task", "reward_loc"), ("task", "reward_scale"), ("model", "grid_encoder"), ("env", "backend")]
+    for section, key in keys:
+        assert printed[section][key] == shipped[section][key], (section, key)
+    assert printed["algo"]["gamma"] == shipped["algo"]["gamma"]
+    assert list(tmp_path.iterdir()) == []  # --check writes nothing
 
 
 @pytest.mark.parametrize(
@@ -51,7 +104,7 @@ def test_without_a_file_the_defaults_apply_and_the_action_space_follows_the_algo
 )
 def test_an_unknown_key_fails_with_the_valid_keys(override, message):
     with pytest.raises(ValueError, match=message):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", [override])
 
 
 @pytest.mark.parametrize(
@@ -73,17 +126,17 @@ def test_an_unknown_key_fails_with_the_valid_keys(override, message):
 )
 def test_an_invalid_value_names_the_field(override, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", [override])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", [override])
 
 
 def test_no_grid_encoder_without_belief_features_is_refused():
     with pytest.raises(ValueError, match=r"model\.grid_encoder='none' .* needs task\.features\.mean_cov=true"):
-        load_train_config("dqn", ROOT / "configs/dqn.yaml", ["model.grid_encoder=none", "task.features.mean_cov=false"])
+        load_train_config("dqn", CONFIGS / "dqn.yaml", ["model.grid_encoder=none", "task.features.mean_cov=false"])
 
 
 def test_a_config_for_another_algorithm_is_refused():
     with pytest.raises(ValueError, match="for algorithm 'td3', not 'ddpg'"):
-        load_train_config("ddpg", ROOT / "configs/td3.yaml")
+        load_train_config("ddpg", CONFIGS / "td3.yaml")
 
 
 def test_an_invalid_config_fails_before_any_training_starts(tmp_path, monkeypatch, capsys):
@@ -92,7 +145,7 @@ def test_an_invalid_config_fails_before_any_training_starts(tmp_path, monkeypatc
 
     monkeypatch.setattr("bearingrl.training.trainer.OffPolicyTrainer.__init__", no_training)
     code = bearingrl_main(
-        ["train", "td3", "--config", str(ROOT / "configs/td3.yaml"), "algo.policy_delay=0", f"run_dir={tmp_path}"]
+        ["train", "td3", "--config", str(CONFIGS / "td3.yaml"), "algo.policy_delay=0", f"run_dir={tmp_path}"]
     )
     assert code == 2
     assert "TD3Config.policy_delay must be an integer >= 1, got 0" in capsys.readouterr().err
@@ -106,9 +159,34 @@ def test_prioritized_replay_without_the_compiled_extension_explains_itself(monke
         factory.make_replay_buffer(cfg)
 
 
-def test_every_algorithm_has_a_config_class():
-    from bearingrl.algorithms import ALGORITHMS
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_the_algo_section_and_the_action_space_come_from_the_registered_algorithm(algo):
+    learner = ALGORITHMS[algo]
+    cfg = load_train_config(algo, None, ["algo.gamma=0.9"])
+    assert type(cfg.algo) is learner.config_class and cfg.algo.gamma == 0.9
+    assert cfg.env.action_space == learner.action_space
+    built = TrainConfig(algorithm=algo)
+    assert type(built.algo) is learner.config_class and built.algo == learner.config_class()
 
-    assert set(TRAIN_CONFIGS) == set(ALGORITHMS)
-    for name, cls in TRAIN_CONFIGS.items():
-        assert cls().algorithm == name
+
+def test_an_unregistered_algorithm_or_a_mismatched_algo_section_is_refused():
+    with pytest.raises(ValueError, match=r"unknown algorithm 'ppo'; choose one of \['ddpg', 'dqn', 'td3'\]"):
+        load_train_config("ppo")
+    with pytest.raises(ValueError, match=r"TrainConfig\.algorithm must be one of \['ddpg', 'dqn', 'td3'\]"):
+        TrainConfig(algorithm="ppo")
+    with pytest.raises(ValueError, match=r"TrainConfig\.algo must be a DQNConfig"):
+        TrainConfig(algorithm="dqn", algo=ALGORITHMS["td3"].config_class())
+    with pytest.raises(ValueError, match=r"dqn config\.algo must be a mapping, got 3"):
+        load_train_config("dqn", None, ["algo=3"])
+
+
+def test_every_shipped_config_is_package_data():
+    """A pip-installed copy has every config ``shipped_config_names`` lists (pyproject's globs)."""
+    import tomllib
+    from pathlib import PurePosixPath
+
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = setuptools["package-data"]["bearingrl"]
+    for name in shipped_config_names():
+        rel = PurePosixPath(f"configs/{name}.yaml")
+        assert any(rel.match(p) and len(rel.parts) == len(PurePosixPath(p).parts) for p in patterns), rel

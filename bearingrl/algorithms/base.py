@@ -9,7 +9,6 @@ deterministic policy used for evaluation and saved for ``bearingrl evaluate``.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -21,19 +20,12 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
 from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
+from bearingrl.validation import check, check_choice, check_int, is_number
 
 TARGET_UPDATES = ("soft", "hard")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+OPTIMIZER_IMPLS = ("fused", "foreach", "for_loop")
 NOISE_TYPES = ("gaussian", "ou")
-
-
-def _check(cls: str, name: str, ok: bool, allowed: str, value: Any) -> None:
-    if not ok:
-        raise ValueError(f"{cls}.{name} must be {allowed}, got {value!r}")
-
-
-def _num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 @dataclass
@@ -47,41 +39,25 @@ class AlgorithmConfig:
     hard_update_interval: int = 50  # in gradient updates
     grad_clip_norm: float | None = None
     weight_decay: float = 0.0
+    # Adam's implementation: "fused" (one kernel for all parameters: 3-5x faster steps on CPU for
+    # small networks, docs/performance.md) | "foreach" | "for_loop" (torch's CPU default before).
+    optimizer_impl: str = "fused"
 
     def __post_init__(self) -> None:
         self.validate()
 
     def validate(self) -> None:
         c = type(self).__name__
-        _check(c, "gamma", _num(self.gamma) and 0 <= self.gamma < 1, "in [0, 1)", self.gamma)
-        _check(
-            c,
-            "loss_function",
-            self.loss_function in LOSS_FUNCTIONS,
-            f"one of {list(LOSS_FUNCTIONS)}",
-            self.loss_function,
-        )
-        _check(
-            c,
-            "target_update",
-            self.target_update in TARGET_UPDATES,
-            f"one of {list(TARGET_UPDATES)}",
-            self.target_update,
-        )
-        _check(c, "tau", _num(self.tau) and 0 < self.tau <= 1, "in (0, 1]", self.tau)
-        iv = self.hard_update_interval
-        _check(
-            c,
-            "hard_update_interval",
-            isinstance(iv, int) and not isinstance(iv, bool) and iv >= 1,
-            "an integer >= 1",
-            iv,
-        )
+        check(is_number(self.gamma) and 0 <= self.gamma < 1, f"{c}.gamma", "in [0, 1)", self.gamma)
+        check_choice(f"{c}.loss_function", self.loss_function, LOSS_FUNCTIONS)
+        check_choice(f"{c}.target_update", self.target_update, TARGET_UPDATES)
+        check(is_number(self.tau) and 0 < self.tau <= 1, f"{c}.tau", "in (0, 1]", self.tau)
+        check_int(f"{c}.hard_update_interval", self.hard_update_interval, 1)
         g = self.grad_clip_norm
-        _check(c, "grad_clip_norm", g is None or (_num(g) and g > 0), "null or a number > 0", g)
-        _check(
-            c, "weight_decay", _num(self.weight_decay) and self.weight_decay >= 0, "a number >= 0", self.weight_decay
-        )
+        check(g is None or (is_number(g) and g > 0), f"{c}.grad_clip_norm", "null or a number > 0", g)
+        w = self.weight_decay
+        check(is_number(w) and w >= 0, f"{c}.weight_decay", "a number >= 0", w)
+        check_choice(f"{c}.optimizer_impl", self.optimizer_impl, OPTIMIZER_IMPLS)
 
 
 @dataclass
@@ -102,15 +78,12 @@ class ActorCriticConfig(AlgorithmConfig):
         c = type(self).__name__
         for name in ("actor_lr", "critic_lr", "noise_std", "ou_theta"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and v > 0, "a number > 0", v)
-        _check(c, "noise", self.noise in NOISE_TYPES, f"one of {list(NOISE_TYPES)}", self.noise)
+            check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
+        check_choice(f"{c}.noise", self.noise, NOISE_TYPES)
         for name in ("noise_scale_init", "noise_scale_end"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and v >= 0, "a number >= 0", v)
-        n = self.noise_annealing_frames
-        _check(
-            c, "noise_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
-        )
+            check(is_number(v) and v >= 0, f"{c}.{name}", "a number >= 0", v)
+        check_int(f"{c}.noise_annealing_frames", self.noise_annealing_frames, 1)
 
 
 def action_half_range(action_spec) -> float:
@@ -159,18 +132,30 @@ class Algorithm(ABC):
         layout: the observation keys and shapes the networks read.
         action_spec: the env's *unbatched* action spec.
         device: where the networks live.
+        action_mask_key: where the env writes a safe-action mask ``bool [*B, A]`` (discrete
+            learners only): the greedy action and the exploration keep to it, and so does the
+            target's choice of next action. ``None``: no mask.
     """
 
-    name: ClassVar[str]
+    name: ClassVar[str]  # the key in ``bearingrl.algorithms.registry.ALGORITHMS``
     config_class: ClassVar[type[AlgorithmConfig]]
-    action_kinds: ClassVar[tuple[str, ...]]  # "discrete" and/or "continuous"
+    action_space: ClassVar[str]  # "discrete" | "continuous" (``action_kind`` of the env's action spec)
 
     def __init__(
-        self, cfg: AlgorithmConfig, model_cfg: ModelConfig, layout: ObservationLayout, action_spec, device="cpu"
+        self,
+        cfg: AlgorithmConfig,
+        model_cfg: ModelConfig,
+        layout: ObservationLayout,
+        action_spec,
+        device="cpu",
+        action_mask_key: str | None = None,
     ):
         kind = action_kind(action_spec)
-        if kind not in self.action_kinds:
-            raise ValueError(f"{self.name} needs a {' or '.join(self.action_kinds)} action space; the env's is {kind}")
+        if kind != self.action_space:
+            raise ValueError(f"{self.name} needs a {self.action_space} action space; the env's is {kind}")
+        if action_mask_key is not None and self.action_space != "discrete":
+            raise ValueError(f"{self.name}: an action mask (action_mask_key) needs a discrete action space")
+        self.action_mask_key = action_mask_key
         self.cfg = cfg
         self.model_cfg = model_cfg
         self.layout = layout
@@ -181,8 +166,9 @@ class Algorithm(ABC):
         self.loss = self.make_loss().to(self.device)
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.target_updater = make_target_updater(self.loss, cfg)
+        impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}
         self.optimizers = {
-            group: torch.optim.Adam(list(params), lr=lr, weight_decay=cfg.weight_decay)
+            group: torch.optim.Adam(list(params), lr=lr, weight_decay=cfg.weight_decay, **impl[cfg.optimizer_impl])
             for group, (params, lr) in self.parameter_groups().items()
         }
         self.num_updates = 0

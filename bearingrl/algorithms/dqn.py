@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import Algorithm, AlgorithmConfig, _check, _num
+from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
 from bearingrl.algorithms.networks import make_qvalue_actor
+from bearingrl.validation import check, check_bool, check_int, is_number
 
 
 @dataclass
@@ -24,15 +25,12 @@ class DQNConfig(AlgorithmConfig):
     def validate(self) -> None:
         super().validate()
         c = type(self).__name__
-        _check(c, "lr", _num(self.lr) and self.lr > 0, "a number > 0", self.lr)
-        _check(c, "double_dqn", isinstance(self.double_dqn, bool), "true or false", self.double_dqn)
+        check(is_number(self.lr) and self.lr > 0, f"{c}.lr", "a number > 0", self.lr)
+        check_bool(f"{c}.double_dqn", self.double_dqn)
         for name in ("eps_init", "eps_end"):
             v = getattr(self, name)
-            _check(c, name, _num(v) and 0 <= v <= 1, "in [0, 1]", v)
-        n = self.eps_annealing_frames
-        _check(
-            c, "eps_annealing_frames", isinstance(n, int) and not isinstance(n, bool) and n >= 1, "an integer >= 1", n
-        )
+            check(is_number(v) and 0 <= v <= 1, f"{c}.{name}", "in [0, 1]", v)
+        check_int(f"{c}.eps_annealing_frames", self.eps_annealing_frames, 1)
 
 
 class DQN(Algorithm):
@@ -40,21 +38,28 @@ class DQN(Algorithm):
 
     name = "dqn"
     config_class = DQNConfig
-    action_kinds = ("discrete",)
+    action_space = "discrete"
     cfg: DQNConfig
 
     def make_policy(self):
-        return make_qvalue_actor(self.layout, self.action_spec, self.model_cfg)
+        return make_qvalue_actor(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
 
     def make_exploration(self):
         from torchrl.modules import EGreedyModule
 
         c = self.cfg
         return EGreedyModule(
-            self.action_spec, eps_init=c.eps_init, eps_end=c.eps_end, annealing_num_steps=c.eps_annealing_frames
+            self.action_spec,
+            eps_init=c.eps_init,
+            eps_end=c.eps_end,
+            annealing_num_steps=c.eps_annealing_frames,
+            action_mask_key=self.action_mask_key,  # random actions drawn from the allowed ones
         )
 
     def make_loss(self):
+        """``DQNLoss`` over the policy. With an action mask the target keeps to the next state's
+        mask: the value network's ``QValueModule`` masks the Q-values before its argmax, so the
+        max (DQN) or the online network's choice (double DQN) is over the allowed next actions."""
         from torchrl.objectives import DQNLoss
 
         return DQNLoss(

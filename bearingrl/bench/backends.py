@@ -1,22 +1,23 @@
-"""Simulator backends head to head (issue 5): eager, compiled and fused, and the TorchRL wrapper's cost.
+"""Simulator backends head to head (bearingrl bench backends): eager, compiled, fused; the TorchRL wrapper's cost.
 
 All numbers of one table come from one process, round-robin, so ratios compare like with
-like on a shared machine. Each cell is the median over repetitions of the mean step time.
+like on a shared machine. Each cell is the median over repetitions of the mean step time,
+with the min-max range next to it and a ``*`` where that range exceeds half the median
+(``bearingrl.bench.timing``).
 The bare step advances its own state (as the env does), from the state right after reset.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
+import sys
 import time
 from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import timed
-
-ALL_BACKENDS = ("eager", "compiled", "fused")
+from bearingrl.bench.timing import measure, spread_note
+from bearingrl.sim import BACKENDS
 
 
 def _machine() -> str:
@@ -59,22 +60,21 @@ def _contenders(b: int, n: int, backend: str, device: str):
     return first_call_s, bare, wrapped
 
 
-def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=ALL_BACKENDS) -> list[dict]:
-    """Rows of ``{B, N, backend, first_call_s, step_ms, env_step_ms, env_steps_s, mpu_s, wrapper_overhead}``."""
+def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS) -> list[dict]:
+    """Rows of ``{B, N, backend, first_call_s, step_ms, step_cpu_ms, env_step_ms, env_steps_s, mpu_s,
+    wrapper_overhead}`` (medians) and the ``Timing`` of each measurement, ``step_timing`` and ``env_timing``."""
     rows = []
     for n in particles:
         for b in batches:
             inner = max(3, min(300, int(2e6 // (b * n))))
             contenders = {name: _contenders(b, n, name, device) for name in backends}
-            measured: dict[tuple[str, str], list[tuple[float, float]]] = {}
-            for _ in range(reps):  # round-robin so noise hits every variant alike
-                for name, (_, bare, wrapped) in contenders.items():
-                    measured.setdefault((name, "bare"), []).append(timed(bare, inner))
-                    measured.setdefault((name, "env"), []).append(timed(wrapped, inner))
+            fns = {}
+            for name, (_, bare, wrapped) in contenders.items():
+                fns[(name, "bare")], fns[(name, "env")] = bare, wrapped
+            measured = measure(fns, reps, inner)  # round-robin so noise hits every variant alike
             for name, (first_call_s, _, _) in contenders.items():
-                step = statistics.median(t for t, _ in measured[(name, "bare")])
-                step_cpu = statistics.median(c for _, c in measured[(name, "bare")])
-                env_step = statistics.median(t for t, _ in measured[(name, "env")])
+                bare_timing, env_timing = measured[(name, "bare")], measured[(name, "env")]
+                step, step_cpu, env_step = bare_timing.median, bare_timing.cpu_median, env_timing.median
                 rows.append(
                     dict(
                         B=b,
@@ -87,6 +87,8 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
                         env_steps_s=b / step,
                         mpu_s=b * n / step / 1e6,
                         wrapper_overhead=env_step / step - 1.0,
+                        step_timing=bare_timing,
+                        env_timing=env_timing,
                     )
                 )
     return rows
@@ -102,17 +104,22 @@ def format_table(rows: list[dict]) -> str:
     for r in rows:
         base = eager.get((r["B"], r["N"]))
         ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
+        bare, env = r.get("step_timing"), r.get("env_timing")
+        step = bare.cell() if bare is not None else f"{r['step_ms']:.3f}"
+        step_cpu = bare.cell(cpu=True) if bare is not None else f"{r['step_cpu_ms']:.3f}"
+        env_step = env.cell() if env is not None else f"{r['env_step_ms']:.3f}"
         lines.append(
-            f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {r['step_ms']:.3f} | "
-            f"{r['step_cpu_ms']:.3f} | "
-            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {r['env_step_ms']:.3f} | "
+            f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {step} | {step_cpu} | "
+            f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {env_step} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\n" + spread_note() + " Rates, ratios and the overhead use the medians."
+
 
 
 def check_targets(rows: list[dict]) -> list[str]:
-    """Issue 5's targets for the fused backend, each as a line with the measured number."""
+    """The fused backend's speed targets (docs/performance.md, "Fast backends"), each as a line with the
+    measured number."""
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     out = []
     for r in rows:
@@ -141,18 +148,22 @@ def check_targets(rows: list[dict]) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes")
-    parser.add_argument("--particles", default="2000,5000", help="comma-separated particle counts")
-    parser.add_argument("--backends", default=",".join(ALL_BACKENDS), help="comma-separated backends")
-    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell (median)")
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes (default: %(default)s)")
+    parser.add_argument(
+        "--particles", default="2000,5000", help="comma-separated particle counts (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--backends", default=",".join(BACKENDS), help="comma-separated backends (default: %(default)s)"
+    )
+    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
+    parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(getattr(args, "threads", 1) or 1)
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
-    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(ALL_BACKENDS)).split(","))
+    backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends)
     text = f"Machine: {_machine()}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
@@ -167,13 +178,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bearingrl.bench.backends``: the ``bench backends`` options, ``--threads`` and ``--out``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", default=None)
-    raise SystemExit(run(parser.parse_args()))
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

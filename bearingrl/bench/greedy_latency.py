@@ -1,4 +1,4 @@
-"""Greedy planner latency (issue 3): milliseconds per decision for K samples and N particles.
+"""Greedy planner latency (bearingrl bench greedy): milliseconds per decision for K samples and N particles.
 
 Each cell times ``GreedyPolicy.__call__`` on the TensorDict of a ``B``-env
 ``RadiolocationEnv(emit_state=True)`` a few steps into an episode (so the belief is no longer
@@ -6,24 +6,25 @@ the prior). Next to it, in the same process and round-robin with it, one env ste
 ``N`` and ``B`` is timed: on a shared machine absolute times move with the load, the ratio
 "decision / env step" much less. A cell is the median over repetitions of the mean call time
 of a repetition (each at least ``min_time`` seconds), after warm-up calls. ``--compile`` adds
-the ``GreedyPolicy(compile=True)`` time of every cell (compiled during warm-up, not timed);
+the ``GreedyPolicy(backend="compiled")`` time of every cell (compiled during warm-up, not timed);
 ``--fused`` the ``GreedyPolicy(backend="fused")`` time (the numba kernel, compiled or loaded
 from numba's disk cache during warm-up) and its speed-up over the eager decision, and the
 ``GreedyPolicy(backend="fused", fused_rng="counter")`` time (the kernel draws its own random
-numbers; not the eager planner's draws, the same quantity).
+numbers; not the eager planner's draws, the same quantity). Every time is shown with its min-max
+range over the repetitions, ``*`` where that range exceeds half the median (``bearingrl.bench.timing``).
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+
+from bearingrl.bench.timing import Timing, measure, spread_note
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -49,7 +50,7 @@ def make_cell(
     for _ in range(5):
         td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
     policy = GreedyPolicy(cfg, samples=samples, seed=seed)
-    compiled = GreedyPolicy(cfg, samples=samples, seed=seed, compile=True) if compile else None
+    compiled = GreedyPolicy(cfg, samples=samples, seed=seed, backend="compiled") if compile else None
     fast = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused") if fused else None
     counter = GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter") if fused else None
     actions = torch.randint(0, cfg.n_actions, (batch,), generator=gen)
@@ -80,12 +81,15 @@ def make_cell(
     return tuple(fns)
 
 
-def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0) -> dict:
-    """Milliseconds per decision inside a rollout (``--rollout``): ``env.step`` then
-    ``policy(td)`` on the fresh TensorDict of every step, as in a collector, timing only the
-    policy call (median over ``reps`` rollouts of ``steps`` decisions, round-robin over the
-    planners, after 20 untimed steps each). Unlike the main table, every decision sees new
-    tensors just written by the env step (no cached views, caches shared with the env)."""
+def rollout_latency(
+    samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0
+) -> dict[str, Timing]:
+    """Seconds per decision inside a rollout (``--rollout``): ``env.step`` then ``policy(td)``
+    on the fresh TensorDict of every step, as in a collector, timing only the policy call (one
+    sample per rollout of ``steps`` decisions, a tenth of them for the slow eager planner;
+    ``reps`` rollouts round-robin over the planners, after 20 untimed steps each). Unlike the
+    main table, every decision sees new tensors just written by the env step (no cached views,
+    caches shared with the env)."""
     from bearingrl.config import EnvConfig
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
@@ -96,33 +100,22 @@ def rollout_latency(samples: int, particles: int, batch: int, steps: int = 200, 
         "fused": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused"),
         "fused counter RNG": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused", fused_rng="counter"),
     }
-    envs = {name: RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True) for name in planners}
-    tds = {name: env.reset() for name, env in envs.items()}
-    out: dict[str, list[float]] = {name: [] for name in planners}
-    for rep in range(reps + 1):
-        for name, policy in planners.items():
-            td, env, total = tds[name], envs[name], 0.0
-            n = 20 if rep == 0 else max(1, steps // 10 if name == "eager" else steps)
-            for _ in range(n):
-                start = time.perf_counter()
-                td = policy(td)
-                total += time.perf_counter() - start
-                td = env.step(td)["next"]
-            tds[name] = td
-            if rep:
-                out[name].append(1e3 * total / n)
-    return {name: statistics.median(v) for name, v in out.items()}
+    decide, next_td = {}, {}
+    for name, policy in planners.items():
+        env = RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True)
+        box = {"td": env.reset(), "decided": False}
 
+        def step_env(env=env, box=box):  # the untimed env step before each decision
+            if box["decided"]:
+                box["td"], box["decided"] = env.step(box["td"])["next"], False
+            return box["td"]
 
-def _time(fn: Callable[[], None], min_time: float) -> tuple[float, float]:
-    """Mean wall and process-CPU seconds per call over at least ``min_time`` seconds."""
-    calls, start, cpu_start = 0, time.perf_counter(), time.process_time()
-    while True:
-        fn()
-        calls += 1
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_time:
-            return elapsed / calls, (time.process_time() - cpu_start) / calls
+        def call(td, policy=policy, box=box) -> None:
+            box["td"], box["decided"] = policy(td), True
+
+        decide[name], next_td[name] = call, step_env
+    inner = {name: max(1, steps // 10 if name == "eager" else steps) for name in planners}
+    return measure(decide, reps, inner, warmup=20, setup=next_td)
 
 
 def run_benchmark(
@@ -131,36 +124,33 @@ def run_benchmark(
     cells = {
         (k, n, b): make_cell(k, n, b, compile=compile, fused=fused) for b in batch for n in particles for k in samples
     }
-    for fns in cells.values():
-        for _ in range(warmup):
-            for fn in fns:
-                fn()
-    times = {key: tuple([] for _ in fns) for key, fns in cells.items()}
-    for rep in range(reps):
-        for key, fns in cells.items():
-            for fn, out in zip(fns, times[key]):
-                out.append(_time(fn, min_time))
-        if progress:
-            progress(f"repetition {rep + 1}/{reps} done")
-    def median(pairs, i):
-        return statistics.median(p[i] for p in pairs)
-
+    timed = measure(
+        {(key, i): fn for key, fns in cells.items() for i, fn in enumerate(fns)},
+        reps,
+        min_time=min_time,
+        warmup=warmup,
+        on_repetition=(lambda r: progress(f"repetition {r}/{reps} done")) if progress else None,
+    )
     rows = []
-    for (k, n, b), measured in times.items():
-        d, s = median(measured[0], 0), median(measured[1], 0)
-        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "cpu_ms_per_decision": 1e3 * median(measured[0], 1)}
-        row.update(ms_per_env_step=1e3 * s, ratio=d / s)
+    for key, fns in cells.items():
+        k, n, b = key
+        measured = [timed[(key, i)] for i in range(len(fns))]
+        d, s = measured[0].median, measured[1].median
+        row = {"K": k, "N": n, "B": b, "ms_per_decision": 1e3 * d, "cpu_ms_per_decision": 1e3 * measured[0].cpu_median}
+        row.update(ms_per_env_step=1e3 * s, ratio=d / s, timing_decision=measured[0], timing_env_step=measured[1])
         if compile:
-            row["ms_per_decision_compiled"] = 1e3 * median(measured[2], 0)
-            row["cpu_ms_per_decision_compiled"] = 1e3 * median(measured[2], 1)
+            row["ms_per_decision_compiled"] = 1e3 * measured[2].median
+            row["cpu_ms_per_decision_compiled"] = 1e3 * measured[2].cpu_median
+            row["timing_compiled"] = measured[2]
         if fused:
-            f, c = median(measured[-2], 0), median(measured[-1], 0)
+            f, c = measured[-2].median, measured[-1].median
             row["ms_per_decision_fused"] = 1e3 * f
-            row["cpu_ms_per_decision_fused"] = 1e3 * median(measured[-2], 1)
+            row["cpu_ms_per_decision_fused"] = 1e3 * measured[-2].cpu_median
             row["fused_speedup"] = d / f
             row["ms_per_decision_fused_counter"] = 1e3 * c
-            row["cpu_ms_per_decision_fused_counter"] = 1e3 * median(measured[-1], 1)
+            row["cpu_ms_per_decision_fused_counter"] = 1e3 * measured[-1].cpu_median
             row["fused_counter_speedup"] = d / c
+            row["timing_fused"], row["timing_fused_counter"] = measured[-2], measured[-1]
         rows.append(row)
     return rows
 
@@ -180,29 +170,40 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
         "|" + "---|" * len(header),
     ]
     for r in rows:
-        cells = [r["K"], r["N"], r["B"], f"{r['ms_per_decision']:.3f}", f"{r['cpu_ms_per_decision']:.3f}"]
-        cells += [f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
+        cells = [r["K"], r["N"], r["B"], *_wall_cpu(r, "timing_decision", "ms_per_decision", "cpu_ms_per_decision")]
+        env = r.get("timing_env_step")
+        cells += [env.cell() if env is not None else f"{r['ms_per_env_step']:.3f}", f"{r['ratio']:.1f}"]
         if compiled:
-            cells += [f"{r['ms_per_decision_compiled']:.3f}", f"{r['cpu_ms_per_decision_compiled']:.3f}"]
+            cells += _wall_cpu(r, "timing_compiled", "ms_per_decision_compiled", "cpu_ms_per_decision_compiled")
         if fused:
-            cells += [f"{r['ms_per_decision_fused']:.3f}", f"{r['cpu_ms_per_decision_fused']:.3f}"]
+            cells += _wall_cpu(r, "timing_fused", "ms_per_decision_fused", "cpu_ms_per_decision_fused")
             cells.append(f"{r['fused_speedup']:.1f}x")
-            cells += [f"{r['ms_per_decision_fused_counter']:.3f}", f"{r['cpu_ms_per_decision_fused_counter']:.3f}"]
+            cells += _wall_cpu(
+                r, "timing_fused_counter", "ms_per_decision_fused_counter", "cpu_ms_per_decision_fused_counter"
+            )
             cells.append(f"{r['fused_counter_speedup']:.1f}x")
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + spread_note() + " Ratios and speed-ups use the medians.\n"
+
+
+def _wall_cpu(row: dict, timing: str, wall: str, cpu: str) -> list[str]:
+    """The wall and CPU cells of one measurement: with its spread when the row has its ``Timing``."""
+    t = row.get(timing)
+    if t is None:
+        return [f"{row[wall]:.3f}", f"{row[cpu]:.3f}"]
+    return [t.cell(), t.cell(cpu=True)]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="a one-cell smoke run (K 1, N 1000)")
-    parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default {FULL['samples']})")
-    parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default {FULL['particles']})")
-    parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default {FULL['batch']})")
-    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default {FULL['reps']})")
-    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default {FULL['warmup']})")
-    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default {FULL['min_time']})")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(compile=True)")
+    parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default: {FULL['samples']})")
+    parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default: {FULL['particles']})")
+    parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default: {FULL['batch']})")
+    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default: {FULL['reps']})")
+    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
+    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default: {FULL['min_time']})")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(backend='compiled')")
     parser.add_argument(
         "--fused",
         action="store_true",
@@ -214,7 +215,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also time eager / fused / fused counter-RNG decisions inside a rollout (fresh TensorDicts)",
     )
-    parser.add_argument("--out", default=None, help="also write the Markdown table to this file")
+    parser.add_argument("--out", default=None, help="also write the Markdown table to this file (default: print only)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -247,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         lines += ["| K | N | B | eager | fused | fused counter RNG |", "|---|---|---|---|---|---|"]
         for r in rows:
             t = rollout_latency(r["K"], r["N"], r["B"])
-            lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(f"{v:.3f}" for v in t.values()) + " |")
+            lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(v.cell() for v in t.values()) + " |")
         text += "\n".join(lines) + "\n"
     print(text)
     if args.out:

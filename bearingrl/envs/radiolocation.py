@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 
 from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounded, new_tensordict
 from bearingrl.config import EnvConfig
+from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
 
 _TABLE_WIDTH = len(TABLE_COLUMNS)
@@ -34,6 +35,13 @@ def discrete_directions(n_headings: int) -> torch.Tensor:
     return torch.cat((table, torch.zeros(1, 2, dtype=torch.float64))).to(torch.float32)
 
 
+def reads_state(module) -> bool:
+    """Whether a TensorDict module (a planner, a policy) reads the privileged ``("state", ...)``
+    keys, judged by its ``in_keys``: its env must then be built with ``emit_state=True``."""
+    keys = getattr(module, "in_keys", None) or []
+    return any((key if isinstance(key, tuple) else (key,))[0] == "state" for key in keys)
+
+
 class RadiolocationEnv(EnvBase):
     """Bearing-only radiolocation with a particle-filter belief, batched over ``batch_size``.
 
@@ -44,6 +52,11 @@ class RadiolocationEnv(EnvBase):
         seed: seeds the env's own ``torch.Generator``; ``None`` draws one from torch's RNG.
         emit_state: also output the privileged particles, weights, target and raw seeker pose.
         validate_actions: check every action's shape, finiteness and range (clear errors).
+            ``False`` skips the finiteness and range checks (not the shape): the simulator then
+            reads a continuous action with a NaN or an infinity as the null action on every
+            backend, and a discrete index outside ``[0, n_headings]`` raises ``IndexError``
+            (a negative one counts from the end, as numpy indexing does). No backend reads or
+            writes out of bounds whatever the action (docs/model.md, section 6).
     """
 
     batch_locked = True
@@ -77,7 +90,7 @@ class RadiolocationEnv(EnvBase):
         self._velocities = self._directions * config.seeker_speed_mps  # [n_actions, 2] m/s
         # CPU: discrete actions are checked and looked up in numpy (a torch call costs 3-8 us here).
         self._velocities_np = self._velocities.numpy() if self.device.type == "cpu" else None
-        self._state: SimState | None = None
+        self._sim_state: SimState | None = None
         self._steps = torch.zeros(self._n_envs, dtype=torch.int64, device=self.device)
         self._make_specs()
         if seed is None:
@@ -145,16 +158,21 @@ class RadiolocationEnv(EnvBase):
         """The env's own random number generator (all sim randomness comes from it)."""
         return self._rng
 
-    # ------------------------------------------------------------------ state access
+    # ------------------------------------------------------------------ simulator state, resume snapshots
 
     @property
     def sim_state(self) -> SimState:
         """The current simulator state (privileged: particles and the true target)."""
-        if self._state is None:
+        if self._sim_state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before reading the state")
-        return self._state
+        return self._sim_state
 
-    def get_runtime_state(self) -> dict:
+    @property
+    def is_reset(self) -> bool:
+        """Whether ``reset()`` has run (so there is a simulator state to read or snapshot)."""
+        return self._sim_state is not None
+
+    def get_resume_snapshot(self) -> dict:
         """A copy of everything an episode in progress needs to continue exactly: the simulator
         state, the step counts and the generator state (for checkpoints)."""
         st = self.sim_state
@@ -167,24 +185,24 @@ class RadiolocationEnv(EnvBase):
             "generator": self._rng.get_state(),
         }
 
-    def set_runtime_state(self, state: dict) -> None:
-        """Restore what ``get_runtime_state`` returned (shapes must match this env)."""
-        n, particles = self._n_envs, state["particles"]
+    def restore_resume_snapshot(self, snapshot: dict) -> None:
+        """Restore what ``get_resume_snapshot`` returned (shapes must match this env)."""
+        n, particles = self._n_envs, snapshot["particles"]
         if tuple(particles.shape) != (4, n, self.config.n_particles):
             raise ValueError(
-                f"runtime state has particles of shape {list(particles.shape)}, "
+                f"resume snapshot has particles of shape {list(particles.shape)}, "
                 f"this env needs {[4, n, self.config.n_particles]}"
             )
         dev = self.device
-        logw = state.get("logw")
-        self._state = SimState(
-            state["seeker"].to(dev).clone(),
-            state["target"].to(dev).clone(),
+        logw = snapshot.get("logw")
+        self._sim_state = SimState(
+            snapshot["seeker"].to(dev).clone(),
+            snapshot["target"].to(dev).clone(),
             particles.to(dev).clone(),
             None if logw is None else logw.to(dev).clone(),
         )
-        self._steps = state["steps"].to(dev).clone()
-        self._rng.set_state(state["generator"])
+        self._steps = snapshot["steps"].to(dev).clone()
+        self._rng.set_state(snapshot["generator"])
 
     @property
     def step_counts(self) -> torch.Tensor:
@@ -194,60 +212,48 @@ class RadiolocationEnv(EnvBase):
     # ------------------------------------------------------------------ actions
 
     def action_to_velocity(self, action: torch.Tensor) -> torch.Tensor:
-        """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s)."""
+        """Map a batch of actions (``[n_envs]`` indices or ``[n_envs, 2]``) to velocities (m/s).
+
+        A continuous action is scaled into the unit disc (``a / max(|a|, 1)``) and times
+        ``seeker_speed_mps``, for any finite magnitude: the norm is taken of ``a / m`` with
+        ``m = max(max_i |a_i|, 1)``, so it cannot overflow (``|a|^2`` does in float32 beyond
+        about 1e19). Actions inside the unit square give the same bits as the plain formula.
+        """
         if self.config.action_space == "discrete":
             return self._velocities[action]
         speed = self.config.seeker_speed_mps
-        scale = torch.linalg.vector_norm(action, dim=-1, keepdim=True).clamp(min=1.0)
-        return action * (speed / scale)
+        largest = action.abs().amax(-1, keepdim=True).clamp(min=1.0)
+        unit = action / largest  # exact (division by 1) inside the unit square
+        # |a| / m = |unit| and max(|a|, 1) / m = max(|unit|, 1 / m): a / max(|a|, 1) = unit / that
+        norm = torch.maximum(torch.linalg.vector_norm(unit, dim=-1, keepdim=True), largest.reciprocal())
+        return unit * (speed / norm)
 
     def _check_action(self, action: torch.Tensor) -> torch.Tensor:
-        bs = self.batch_size
+        """The action as ``[n_envs]`` int64 or ``[n_envs, 2]`` float (``bearingrl.envs.actions``;
+        ``validate_actions=False`` skips the range and finiteness checks, not the shape)."""
         if self.config.action_space == "discrete":
-            action = self._check_discrete_shape(action)
+            action = check_discrete_shape(action, self.batch_size)
             if self.validate_actions:
                 low, high = (int(x) for x in torch.aminmax(action))
-                self._check_discrete_range(low, high)
+                check_discrete_range(low, high, self.config.n_actions)
             return action.reshape(self._n_envs).long()
-        if action.shape != (*bs, 2):
-            raise ValueError(f"action must have shape {[*bs, 2]}, got {list(action.shape)}")
-        if not action.dtype.is_floating_point:
-            action = action.float()
-        if self.validate_actions and not bool(torch.isfinite(action).all()):
-            raise ValueError("action must be finite (got NaN or inf)")
-        return action.reshape(self._n_envs, 2)
-
-    def _check_discrete_shape(self, action: torch.Tensor) -> torch.Tensor:
-        bs = self.batch_size
-        if action.dtype.is_floating_point or action.dtype == torch.bool:
-            raise ValueError(f"action must be an integer tensor of shape {list(bs)}, got dtype {action.dtype}")
-        if action.shape == (*bs, 1):
-            action = action.squeeze(-1)
-        if action.shape != bs:
-            raise ValueError(f"action must have shape {list(bs)} (or {[*bs, 1]}), got {list(action.shape)}")
-        return action
-
-    def _check_discrete_range(self, low: int, high: int) -> None:
-        n = self.config.n_actions
-        if low < 0 or high >= n:
-            bad = low if low < 0 else high
-            raise ValueError(f"action must be in [0, {n - 1}] (n_headings + null), got {bad}")
+        return check_continuous(action, self.batch_size, finite=self.validate_actions).reshape(self._n_envs, 2)
 
     def _step_velocity(self, action: torch.Tensor) -> torch.Tensor:
         """The checked action's velocity ``[n_envs, 2]`` (m/s). Discrete actions on the CPU are
         checked and looked up in numpy: one torch call instead of five."""
         if self._velocities_np is None or self.config.action_space != "discrete" or action.requires_grad:
             return self.action_to_velocity(self._check_action(action))
-        index = self._check_discrete_shape(action).numpy().reshape(self._n_envs)
+        index = check_discrete_shape(action, self.batch_size).numpy().reshape(self._n_envs)
         if not self.validate_actions:
             return torch.from_numpy(self._velocities_np[index])
         low = int(index.min())
         if low < 0:  # numpy would wrap a negative index
-            self._check_discrete_range(low, int(index.max()))
+            check_discrete_range(low, int(index.max()), self.config.n_actions)
         try:  # the lookup checks the upper bound
             return torch.from_numpy(self._velocities_np[index])
         except IndexError:
-            self._check_discrete_range(low, int(index.max()))  # raises the named ValueError
+            check_discrete_range(low, int(index.max()), self.config.n_actions)  # raises the named ValueError
             raise
 
     # ------------------------------------------------------------------ reset / step
@@ -258,23 +264,23 @@ class RadiolocationEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n)
-        if self._state is None or mask is None:
-            self._state = fresh
+        if self._sim_state is None or mask is None:
+            self._sim_state = fresh
             self._steps.zero_()
         else:
-            self._state = self._state.where(mask, fresh)
+            self._sim_state = self._sim_state.where(mask, fresh)
             self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
-        summary = self.simulator.summarise(self._state)
+        summary = self.simulator.summarise(self._sim_state)
         out = self._observation(summary)
         false = torch.zeros(*self.batch_size, 3, dtype=torch.bool, device=self.device)
         out["done"], out["terminated"], out["truncated"] = false.split(1, -1)
         return new_tensordict(out, self.batch_size, self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._state is None:
+        if self._sim_state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before step()")
         velocity = self._step_velocity(tensordict.get("action"))
-        self._state, _, summary = self.simulator.step_and_summarise(self._state, velocity, self._rng)
+        self._sim_state, _, summary = self.simulator.step_and_summarise(self._sim_state, velocity, self._rng)
         self._steps = self._steps + 1
         out = self._observation(summary, with_reward=True)
         truncated = self._column(self._steps >= self.config.horizon)
@@ -289,7 +295,7 @@ class RadiolocationEnv(EnvBase):
 
     def _observation(self, summary: BeliefSummary, with_reward: bool = False) -> dict:
         bs = self.batch_size
-        st = self._state
+        st = self._sim_state
         table = summary.table if summary.table is not None else step_table(st, summary, self.simulator.params)
         # Every small key is a view of one [*B, 10] table (TABLE_COLUMNS): one split, no op per key.
         entropy, tracking, collision, error, entropy_norm, reward, seeker = table.view(*bs, _TABLE_WIDTH).split(

@@ -6,7 +6,9 @@ policy is reported by name and the others still run.
 
 Output folder: ``table.md``, ``table.csv`` (bit-identical for the same seed), ``episodes.csv``,
 ``latency.csv``, ``policies/<policy>.json`` and the figures ``episodes.png``,
-``time_series.png``, ``tradeoff.png``.
+``time_series.png``, ``tradeoff.png``. A folder describes one run: ``run_comparison`` first
+removes these files of an earlier report in the same folder (``REPORT_FILES``, and every
+``policies/*.json``), and nothing else in it.
 """
 
 from __future__ import annotations
@@ -19,6 +21,25 @@ from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
 from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
+
+REPORT_FILES = (
+    "table.md", "table.csv", "episodes.csv", "latency.csv", "episodes.png", "time_series.png", "tradeoff.png"
+)
+
+
+def clear_report(out: Path) -> list[Path]:
+    """Remove the files an earlier ``run_comparison`` wrote into ``out`` (``REPORT_FILES`` and
+    ``policies/*.json``; an emptied ``policies`` folder too); returns what was removed."""
+    out = Path(out)
+    removed = [out / name for name in REPORT_FILES if (out / name).is_file()]
+    policies = out / "policies"
+    if policies.is_dir():
+        removed += sorted(p for p in policies.glob("*.json") if p.is_file())
+    for path in removed:
+        path.unlink()
+    if policies.is_dir() and not any(policies.iterdir()):
+        policies.rmdir()
+    return removed
 
 
 @dataclass
@@ -48,10 +69,13 @@ def write_tables(
     command: str | None,
     latency_batches: Sequence[int],
     figures: Sequence[Path] = (),
+    reference: str | None = None,
 ) -> None:
+    """Write ``table.csv``, ``episodes.csv``, ``latency.csv`` and ``table.md`` for the results
+    so far (paired differences against the label ``reference``)."""
     results = comparison.results
     files = comparison.files
-    files["table.csv"] = report.write_table_csv(results, out / "table.csv")
+    files["table.csv"] = report.write_table_csv(results, out / "table.csv", reference)
     files["episodes.csv"] = report.write_episodes_csv(results, out / "episodes.csv")
     if latency_batches:
         files["latency.csv"] = report.write_latency_csv(results, out / "latency.csv")
@@ -62,6 +86,7 @@ def write_tables(
         comparison.failures,
         [str(f) for f in figures],
         latency_batches,
+        reference,
     )
 
 
@@ -105,6 +130,11 @@ def evaluate_on_set(
     return result
 
 
+def _label(spec) -> str:
+    """The label a spec string, ``PolicySpec`` or prepared policy is reported under."""
+    return spec.strip() if isinstance(spec, str) else spec.label  # a spec's label is its stripped text
+
+
 def run_comparison(
     specs: Sequence[str | PolicySpec],
     eval_set: EvalSet,
@@ -115,10 +145,20 @@ def run_comparison(
     progress: bool = True,
     command: str | None = None,
     log: Callable[[str], None] = print,
+    reference: str | None = None,
 ) -> Comparison:
-    """Evaluate every policy in ``specs`` on ``eval_set`` and write the report into ``out``."""
+    """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
+    on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
+
+    The paired differences are taken against the policy labelled ``reference`` (default:
+    ``greedy`` if listed, else the first policy); ``ValueError`` before any work when it is not
+    one of ``specs``."""
+    reference = report.reference_label([_label(spec) for spec in specs], reference)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    removed = clear_report(out)
+    if removed:
+        log(f"removed the previous report in {out} ({len(removed)} files)")
     comparison = Comparison()
     for spec in specs:
         try:
@@ -126,7 +166,7 @@ def run_comparison(
         except PolicyError as err:
             comparison.failures.append(str(err))
             log(f"error: {err}")
-            write_tables(out, comparison, eval_set, command, latency_batches)
+            write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
             continue
         comparison.results.append(result)
         s = result.summary["tracking_error_burn_in_m"]
@@ -137,13 +177,13 @@ def run_comparison(
         comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(
             result, out / "policies" / f"{result.slug}.json"
         )
-        write_tables(out, comparison, eval_set, command, latency_batches)
+        write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
     if figures and comparison.results:
         paths = write_figures(out, comparison.results, eval_set)
         for p in paths:
             comparison.files[p.name] = p
-        write_tables(out, comparison, eval_set, command, latency_batches, paths)
+        write_tables(out, comparison, eval_set, command, latency_batches, paths, reference)
     return comparison
 
 
-__all__ = ["Comparison", "run_comparison", "write_figures", "write_tables"]
+__all__ = ["REPORT_FILES", "Comparison", "clear_report", "run_comparison", "write_figures", "write_tables"]

@@ -1,4 +1,4 @@
-"""Run a policy on the fixed evaluation episodes and measure it (SPEC section 8).
+"""Run a policy on the fixed evaluation episodes and measure it (docs/model.md, section 5: the metrics).
 
 ``evaluate(policy, env_config, episodes, seed)`` simulates the episodes in batched
 ``RadiolocationEnv``s of ``chunk_size`` episodes (chunk seeds from ``chunk_seeds``). The env
@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from bearingrl.config import EnvConfig
+from bearingrl.envs.actions import check_action as check_env_action
 from bearingrl.evaluation.eval_set import chunk_seeds
 from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
@@ -55,28 +56,17 @@ class EvaluationResult:
 
 
 def check_action(label: str, td, config: EnvConfig, batch_shape: torch.Size) -> None:
-    """Raise ``PolicyError`` naming the policy unless ``td["action"]`` is valid for the env."""
+    """Raise ``PolicyError`` naming the policy unless ``td["action"]`` is a valid action for the
+    env (the env's own rule: ``bearingrl.envs.actions.check_action``)."""
     action = td.get("action", None) if hasattr(td, "get") else None
     if action is None:
         raise PolicyError(label, "wrote no 'action' into the TensorDict")
     if not isinstance(action, torch.Tensor):
         raise PolicyError(label, f"'action' must be a tensor, got {type(action).__name__}")
-    if config.action_space == "discrete":
-        if action.dtype.is_floating_point or action.dtype.is_complex or action.dtype == torch.bool:
-            raise PolicyError(label, f"discrete 'action' must be an integer tensor, got dtype {action.dtype}")
-        if tuple(action.shape) not in (tuple(batch_shape), (*batch_shape, 1)):
-            raise PolicyError(label, f"'action' must have shape {list(batch_shape)}, got {list(action.shape)}")
-        bad = (action < 0) | (action >= config.n_actions)
-        if bool(bad.any()):
-            value = int(action[bad].flatten()[0])
-            raise PolicyError(label, f"returned action {value}, outside [0, {config.n_actions - 1}]")
-    else:
-        if not action.dtype.is_floating_point:
-            raise PolicyError(label, f"continuous 'action' must be a float tensor, got dtype {action.dtype}")
-        if tuple(action.shape) != (*batch_shape, 2):
-            raise PolicyError(label, f"'action' must have shape {[*batch_shape, 2]}, got {list(action.shape)}")
-        if not bool(torch.isfinite(action).all()):
-            raise PolicyError(label, "returned a non-finite action (NaN or inf)")
+    try:
+        check_env_action(action, config, batch_shape)
+    except ValueError as err:
+        raise PolicyError(label, str(err)) from None
 
 
 def act(label: str, module, td, config: EnvConfig):
@@ -117,7 +107,8 @@ def _frame(base, row: int) -> dict[str, np.ndarray]:
     }
 
 
-_RECORD_KEYS = {
+# StepRecords field -> the env key it is read from (under "next": the state after each step)
+RECORD_KEYS = {
     "entropy": ("reward_terms", "entropy"),
     "tracking": ("reward_terms", "tracking"),
     "collision": ("reward_terms", "collision"),
@@ -127,12 +118,20 @@ _RECORD_KEYS = {
 }
 
 
+def step_records(rollout) -> StepRecords:
+    """The ``StepRecords`` ``[E, T]`` of a rollout TensorDict ``[E, T]`` of a radiolocation env
+    (``env.rollout`` of a batched env: every step's ``("next", ...)`` keys)."""
+    nxt = rollout.get("next")
+    shape = tuple(rollout.batch_size)
+    return StepRecords(**{name: nxt.get(key).reshape(shape).cpu().numpy() for name, key in RECORD_KEYS.items()})
+
+
 def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=None):
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
     env, base = make_eval_env(prepared, batch, seed)
     config = prepared.env_config
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in _RECORD_KEYS}
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in RECORD_KEYS}
     frames = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
@@ -142,7 +141,7 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
             td = act(prepared.label, module, td, config)
             td = env.step(td)
             nxt = td.get("next")
-            for name, key in _RECORD_KEYS.items():
+            for name, key in RECORD_KEYS.items():
                 rows[name].append(nxt.get(key).reshape(batch).numpy().copy())
             if record_episode:
                 frames.append(_frame(base, 0))
@@ -197,7 +196,12 @@ def evaluate(
             records, frames = _run_chunk(prepared, module, size, env_seed, record_episode and index == 0, bar)
             parts.append(records)
             if frames:
-                episode = {"config": prepared.env_config, "frames": frames, "label": prepared.label}
+                episode = {
+                    "config": prepared.env_config,
+                    "frames": frames,
+                    "label": prepared.label,
+                    "episode_label": f"episode 0 of {episodes} (chunk seed {env_seed})",
+                }
     finally:
         if bar is not None:
             bar.close()
@@ -213,7 +217,7 @@ def evaluate(
         env_config=prepared.env_config,
         seeds=seeds,
         per_episode=per_episode,
-        summary=aggregate(per_episode),
+        summary=aggregate(per_episode, records.steps),
         records=records,
         episode=episode,
         wall_s=time.perf_counter() - start,
@@ -227,7 +231,8 @@ def record_episode(
     steps: int | None = None,
 ) -> dict[str, Any]:
     """Run one episode (env seed ``seed``, B = 1) and keep every state for figures and GIFs:
-    ``{"config", "label", "frames", "tracking_error", "entropy_norm"}`` (see ``episode_plot``).
+    ``{"config", "label", "episode_label", "frames", "tracking_error", "entropy_norm"}`` (see
+    ``episode_plot``).
     The policy's own generator is seeded with ``seed`` too."""
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
@@ -235,6 +240,7 @@ def record_episode(
     return {
         "config": prepared.env_config,
         "label": prepared.label,
+        "episode_label": f"env seed {seed}",
         "frames": frames,
         "tracking_error": records.tracking_error_m[0].tolist(),
         "entropy_norm": records.entropy_norm[0].tolist(),
@@ -282,4 +288,14 @@ def measure_latency(
     }
 
 
-__all__ = ["EvaluationResult", "act", "check_action", "evaluate", "make_eval_env", "measure_latency", "record_episode"]
+__all__ = [
+    "RECORD_KEYS",
+    "EvaluationResult",
+    "act",
+    "check_action",
+    "evaluate",
+    "make_eval_env",
+    "measure_latency",
+    "record_episode",
+    "step_records",
+]

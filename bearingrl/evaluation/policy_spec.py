@@ -4,7 +4,8 @@ turned into what the evaluator runs.
 
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
-loaded with ``bearingrl.training.checkpoint.load_policy`` (the issue 4 contract).
+loaded with ``bearingrl.training.policy_io.load_policy``.
+Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``).
 """
 
 from __future__ import annotations
@@ -53,6 +54,19 @@ class PolicySpec:
         return keep.strip("_.") or "policy"
 
 
+def spec_kinds() -> str:
+    """What a policy spec may be, with the names available here (for error messages)."""
+    from bearingrl.policies import PLANNERS
+    from bearingrl.training.policy_io import pretrained_names
+
+    shipped = ", ".join(f"pretrained:{n}" for n in pretrained_names()) or "none shipped"
+    return (
+        f"a policy spec is a planner ({', '.join(PLANNERS)}; parameters as name:key=value), "
+        f"a shipped policy ({shipped}), or a checkpoint path (a ckpt_*.pt file, a run directory "
+        f"or an exported policy file, ending in {', '.join(CHECKPOINT_SUFFIXES)})"
+    )
+
+
 def _is_checkpoint(text: str) -> bool:
     return "/" in text or text.endswith(CHECKPOINT_SUFFIXES) or Path(text).exists()
 
@@ -62,10 +76,19 @@ def parse_policy_spec(text: str) -> PolicySpec:
     text = text.strip()
     if not text:
         raise ValueError("empty policy spec")
-    if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
-        from bearingrl.training.checkpoint import pretrained_path
+    from bearingrl.evaluation.shielded import split_shield
 
-        return PolicySpec(text=text, kind="checkpoint", name=str(pretrained_path(text[len(PRETRAINED_PREFIX) :])))
+    if (shielded := split_shield(text)) is not None:  # "<spec>+shield[:key=value...]"
+        parse_policy_spec(shielded[0])
+        return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
+    if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
+        from bearingrl.training.policy_io import pretrained_path
+
+        try:
+            path = pretrained_path(text[len(PRETRAINED_PREFIX) :])
+        except ValueError as err:
+            raise ValueError(f"{err}; {spec_kinds()}") from None
+        return PolicySpec(text=text, kind="checkpoint", name=str(path))
     if _is_checkpoint(text):
         return PolicySpec(text=text, kind="checkpoint", name=text)
     name, *items = text.split(":")
@@ -110,43 +133,61 @@ class PreparedPolicy:
 
 def _load_checkpoint(spec: PolicySpec):
     try:
-        from bearingrl.training.checkpoint import load_policy
+        from bearingrl.training.policy_io import load_policy
     except ImportError as err:
         raise PolicyError(
             spec.label,
-            "evaluating a checkpoint needs bearingrl.training.checkpoint.load_policy (issue 4), "
+            "evaluating a checkpoint needs bearingrl.training.policy_io.load_policy, "
             f"which could not be imported ({err})",
         ) from err
+    if not Path(spec.name).exists():
+        raise PolicyError(spec.label, f"no such file or directory; {spec_kinds()}")
     try:
         return load_policy(spec.name)
-    except Exception as err:  # a broken or missing checkpoint
+    except Exception as err:  # a broken checkpoint
         raise PolicyError(spec.label, f"could not load the checkpoint: {type(err).__name__}: {err}") from err
 
 
 def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> PreparedPolicy:
-    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; it
-    needs the state keys if one of its ``in_keys`` starts with ``"state"``)."""
+    """Resolve a spec string, a ``PolicySpec``, or a ready TensorDict module (used as is; a
+    ``PreparedPolicy`` is returned unchanged, so a caller may prepare every policy first). A
+    planner or module needs the state keys if one of its ``in_keys`` is ``("state", ...)``
+    (``bearingrl.envs.reads_state``)."""
+    from bearingrl.envs.radiolocation import reads_state
+
     if isinstance(policy, str):
         policy = parse_policy_spec(policy)
+    if isinstance(policy, PreparedPolicy):
+        return policy
     if not isinstance(policy, PolicySpec):
         module = policy
-        in_keys = [k if isinstance(k, tuple) else (k,) for k in getattr(module, "in_keys", [])]
         label = type(module).__name__
         return PreparedPolicy(
             label=label,
             slug=label,
             make_module=lambda seed: module,
             env_config=env_config,
-            needs_state=any(k[0] == "state" for k in in_keys),
+            needs_state=reads_state(module),
             description=repr(module),
         )
+    if policy.kind == "shielded":
+        from bearingrl.evaluation.shielded import prepare_shielded
+
+        inner = prepare_policy(policy.name, env_config)
+        try:
+            return prepare_shielded(policy, inner)
+        except ValueError as err:
+            raise PolicyError(policy.label, str(err)) from None
     if policy.kind == "planner":
-        from bearingrl.policies import NEEDS_STATE, make_planner
+        from bearingrl.policies import PLANNERS, make_planner
+
+        if policy.name not in PLANNERS:
+            raise PolicyError(policy.label, f"unknown policy {policy.name!r}: {spec_kinds()}")
 
         params = dict(policy.params)
         seed_offset = int(params.pop("seed", 0))
         try:
-            make_planner(policy.name, env_config, 0, **params)  # fail early on bad names or params
+            first = make_planner(policy.name, env_config, seed_offset, **params)  # bad names or params fail here
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
 
@@ -158,8 +199,8 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             slug=policy.slug,
             make_module=make_module,
             env_config=env_config,
-            needs_state=NEEDS_STATE[policy.name],
-            description=repr(make_module(0)),
+            needs_state=reads_state(first),
+            description=repr(first),
         )
     loaded = _load_checkpoint(policy)
     own = getattr(loaded, "env_config", None)
@@ -173,9 +214,9 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         slug=policy.slug,
         make_module=lambda seed: loaded.policy,
         env_config=config,
-        needs_state=False,
+        needs_state=bool(getattr(loaded, "needs_state", False)),  # trained with the shield: evaluated with it
         make_transform=loaded.make_transform,
-        description=f"checkpoint {name}",
+        description=f"checkpoint {name}" + (" (trained shield on)" if getattr(loaded, "needs_state", False) else ""),
     )
 
 
@@ -187,4 +228,5 @@ __all__ = [
     "parse_policy_list",
     "parse_policy_spec",
     "prepare_policy",
+    "spec_kinds",
 ]

@@ -1,6 +1,6 @@
 """Planners that are not learned, with the TensorDict interface of a learned policy.
 
-``RandomPolicy`` and ``GreedyPolicy`` read the env's TensorDict and write ``"action"``, so a
+``RandomPolicy``, ``GreedyPolicy`` and ``MCTSPolicy`` read the env's TensorDict and write ``"action"``, so a
 torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
 ``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
 """
@@ -11,11 +11,10 @@ import inspect
 
 from bearingrl.config import EnvConfig
 from bearingrl.policies.greedy import GreedyPolicy
+from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.random_policy import RandomPolicy
 
-PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy}
-# Which planners read the privileged ("state", ...) keys (the env needs emit_state=True).
-NEEDS_STATE = {"random": False, "greedy": True}
+PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}}
 
@@ -36,4 +35,19 @@ def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
     return cls(config, seed=seed, **params)
 
 
-__all__ = ["GreedyPolicy", "NEEDS_STATE", "PLANNERS", "RandomPolicy", "make_planner"]
+def describe_planners() -> str:
+    """One line per planner: its spec name and constructor parameters with their defaults
+    (and the short aliases), for ``--help`` texts."""
+    lines = []
+    for name, cls in PLANNERS.items():
+        aliases = {v: k for k, v in ALIASES.get(name, {}).items()}
+        params = [
+            f"{p.name}{'|' + aliases[p.name] if p.name in aliases else ''}={p.default!r}"
+            for p in inspect.signature(cls).parameters.values()
+            if p.name not in ("config", "device")
+        ]
+        lines.append(f"  {name}: " + ", ".join(params))
+    return "\n".join(lines)
+
+
+__all__ = ["GreedyPolicy", "MCTSPolicy", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]

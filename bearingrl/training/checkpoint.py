@@ -1,58 +1,47 @@
-"""Checkpoints: atomic saves, exact resume, and loading a learned policy for evaluation.
+"""Checkpoints: the run layout, the replay buffer's file and the env snapshot for exact resume.
 
 A checkpoint is ``<run>/checkpoints/ckpt_<frames>.pt`` (a plain ``torch.save`` of tensors
 and containers, loadable with ``weights_only=True``) holding the resolved config, the policy,
 the algorithm state (parameters and targets through the loss, optimisers, exploration,
-counters), the trainer counters, the global torch RNG, the collector's state and, for the
-radiolocation env, the simulator state, the env generator and the collector's current
-step data, so a resumed run continues the very same episodes. The replay buffer goes to a
-sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file implies a complete
-buffer file), which ``load_policy`` never reads.
+counters), the trainer counters, the global RNGs (``bearingrl.training.rng``), the collector's
+state and, for the radiolocation env, the simulator state, the env generator and the
+collector's current step data, so a resumed run continues the very same episodes. The replay
+buffer goes to a sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkpoint file
+implies a complete buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
 
-Every file is written to a temporary name and renamed, so a run killed mid-save leaves the
-previous checkpoint intact.
+Every file is written atomically (``bearingrl.files``), so a run killed mid-save leaves the
+previous checkpoint intact; the checkpoint records its buffer file's size, and
+``load_checkpoint`` of a run directory skips (with a warning) checkpoints that do not read
+back whole, resuming from the newest intact one.
 """
 
 from __future__ import annotations
 
-import os
 import re
-from dataclasses import dataclass
+import warnings
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from bearingrl.config import EnvConfig
+from bearingrl._compat import collector_carrier, load_replay_writer_state, replay_writer_state
+from bearingrl.files import atomic_torch_save
 
 FORMAT_VERSION = 1
-POLICY_FORMAT = "bearingrl-policy-1"  # an exported policy (``export_policy``)
 CHECKPOINT_DIR = "checkpoints"
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "data" / "policies"
 _NAME = re.compile(r"^ckpt_(\d+)\.pt$")
 
 
 # --------------------------------------------------------------------------- files
 
 
-def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to ``path`` via a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def checkpoint_path(run_dir: Path, frames: int) -> Path:
+    """``<run>/checkpoints/ckpt_<frames, 10 digits>.pt``."""
     return Path(run_dir) / CHECKPOINT_DIR / f"ckpt_{frames:010d}.pt"
 
 
 def buffer_path(checkpoint: Path) -> Path:
+    """The replay-buffer file beside a checkpoint: ``ckpt_<frames>.buffer.pt``."""
     return checkpoint.with_name(checkpoint.name.replace(".pt", ".buffer.pt"))
 
 
@@ -84,17 +73,74 @@ def run_dir_of(checkpoint: Path) -> Path:
     return checkpoint.parent.parent if checkpoint.parent.name == CHECKPOINT_DIR else checkpoint.parent
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint (tensors and containers only: ``weights_only=True``)."""
-    path = resolve_checkpoint(path)
-    data = torch.load(path, map_location="cpu", weights_only=True)
+_REQUIRED = ("algorithm", "config", "policy", "algorithm_state", "counters", "rng", "collector")
+
+
+def read_checkpoint_file(path: Path) -> dict[str, Any]:
+    """Read and verify one checkpoint file: it loads (``weights_only=True``; a truncated or
+    foreign file does not), has this format and every part a resume needs, and its buffer
+    file, if it has one, exists with the size recorded in the checkpoint. ``ValueError``
+    saying what is wrong otherwise."""
+    path = Path(path)
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # empty, truncated, text, or not a torch file at all
+        first = (str(err).splitlines() or [""])[0][:120]
+        raise ValueError(f"{path} cannot be read ({type(err).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT_VERSION:
         raise ValueError(f"{path} is not a bearingrl checkpoint (format {FORMAT_VERSION})")
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise ValueError(f"{path} is incomplete (missing {missing})")
+    if data.get("buffer_file"):
+        buffer = path.with_name(data["buffer_file"])
+        if not buffer.is_file():
+            raise ValueError(f"{path}: its replay-buffer file {buffer.name} is missing")
+        expected = data.get("buffer_bytes")
+        size = buffer.stat().st_size
+        if expected is not None and size != expected:
+            raise ValueError(f"{path}: its replay-buffer file {buffer.name} has {size} bytes, not {expected}")
     data["path"] = str(path)
     return data
 
 
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint (tensors and containers only: ``weights_only=True``), verified by
+    ``read_checkpoint_file``. A checkpoint file is read as given. For a run directory, the
+    newest intact checkpoint: a corrupt newer one is skipped with a warning naming it, and
+    ``ValueError`` lists every checkpoint and what is wrong with it when none is intact."""
+    path = Path(path)
+    if path.is_file():
+        return read_checkpoint_file(path)
+    resolve_checkpoint(path)  # FileNotFoundError for a missing path or a folder without checkpoints
+    found = list_checkpoints(path) or list_checkpoints(path.parent)
+    problems = []
+    for candidate in reversed(found):
+        try:
+            data = read_checkpoint_file(candidate)
+        except ValueError as err:
+            problems.append(str(err))
+            continue
+        for problem in problems:
+            warnings.warn(f"skipping a corrupt checkpoint: {problem}; using {candidate.name}", stacklevel=2)
+        return data
+    raise ValueError(f"no intact checkpoint under {path}: " + "; ".join(problems))
+
+
+def remove_stale_temporaries(run_dir: Path) -> list[Path]:
+    """Remove the temporary files of saves that were interrupted (``.<name>.tmp-<pid>...`` under
+    ``<run>/checkpoints``, left by a process that was killed mid-write); returns them."""
+    folder = Path(run_dir) / CHECKPOINT_DIR
+    if not folder.is_dir():
+        return []
+    stale = [p for p in folder.iterdir() if p.name.startswith(".") and ".tmp-" in p.name and p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
 def prune_checkpoints(run_dir: Path, keep: int) -> None:
+    """Delete all but the ``keep`` newest checkpoints (and their buffer files)."""
     for old in list_checkpoints(run_dir)[:-keep]:
         buffer_path(old).unlink(missing_ok=True)
         old.unlink(missing_ok=True)
@@ -113,12 +159,11 @@ def save_buffer(buffer, path: Path) -> None:
     """Uniform buffers: only the filled part of the storage and the writer's cursor (a full
     ``state_dict`` would include every preallocated, empty slot). Prioritized: ``state_dict``."""
     if _is_prioritized(buffer):
-        atomic_save({"kind": "state_dict", "state": buffer.state_dict()}, path)
+        atomic_torch_save({"kind": "state_dict", "state": buffer.state_dict()}, path)
         return
     n = len(buffer)
     data = buffer.storage.get(torch.arange(n)).exclude("index").to_dict() if n else None
-    # torchrl 0.15 keeps the writer (cursor, write count) private
-    atomic_save({"kind": "filled", "size": n, "data": data, "writer": buffer._writer.state_dict()}, path)
+    atomic_torch_save({"kind": "filled", "size": n, "data": data, "writer": replay_writer_state(buffer)}, path)
 
 
 def load_buffer(buffer, path: Path) -> None:
@@ -134,46 +179,10 @@ def load_buffer(buffer, path: Path) -> None:
         return
     if saved["data"] is not None:
         buffer.extend(TensorDict(saved["data"], batch_size=[saved["size"]]))
-    buffer._writer.load_state_dict(saved["writer"])
+    load_replay_writer_state(buffer, saved["writer"])
 
 
-# --------------------------------------------------------------------------- global RNGs
-
-
-def capture_rng() -> dict[str, Any]:
-    """torch's, numpy's (prioritized replay samples with it) and Python's global RNG states."""
-    import random
-
-    import numpy as np
-
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": {
-            "keys": torch.from_numpy(keys.astype(np.int64)),
-            "pos": int(pos),
-            "has_gauss": int(has_gauss),
-            "cached": float(cached),
-        },
-        "python": random.getstate(),
-    }
-
-
-def restore_rng(state: dict[str, Any]) -> None:
-    import random
-
-    import numpy as np
-
-    torch.set_rng_state(state["torch"])
-    if "numpy" in state:
-        n = state["numpy"]
-        np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
-    if "python" in state:
-        version, internal, gauss = state["python"]
-        random.setstate((version, tuple(internal), gauss))
-
-
-# --------------------------------------------------------------------------- env runtime state
+# --------------------------------------------------------------------------- env snapshot
 
 
 def _radiolocation_base(env):
@@ -183,141 +192,41 @@ def _radiolocation_base(env):
     return base if isinstance(base, RadiolocationEnv) else None
 
 
-def capture_env_runtime(env, collector) -> dict[str, Any] | None:
-    """The simulator state, episode step counts, env generator and the collector's current
-    step data; ``None`` for envs whose state cannot be read back (gymnasium)."""
+def capture_env_snapshot(env, collector) -> dict[str, Any] | None:
+    """The env's resume snapshot (simulator state, episode step counts, env generator) and the
+    collector's next-step data; ``None`` for envs whose state cannot be read back (gymnasium)
+    or that were never reset."""
     base = _radiolocation_base(env)
-    carrier = getattr(collector, "_carrier", None)  # torchrl 0.15: the data of the next step
-    if base is None or carrier is None or base._state is None:  # not reset yet: nothing to keep
+    if base is None or not base.is_reset:
         return None
-    return {**base.get_runtime_state(), "carrier": carrier.exclude("collector").to_dict()}
+    return {**base.get_resume_snapshot(), "carrier": collector_carrier(collector).exclude("collector").to_dict()}
 
 
-def restore_env_runtime(env, collector, state: dict[str, Any] | None) -> bool:
-    """Put back what ``capture_env_runtime`` saved; returns False (episodes restart) if it can't."""
+def restore_env_snapshot(env, collector, snapshot: dict[str, Any] | None) -> bool:
+    """Put back what ``capture_env_snapshot`` saved; returns False (episodes restart) if it can't."""
     from tensordict import TensorDict
 
     base = _radiolocation_base(env)
-    if state is None or base is None or getattr(collector, "_carrier", None) is None:
+    if snapshot is None or base is None:
         return False
-    base.set_runtime_state(state)
-    carrier = TensorDict(state["carrier"], batch_size=collector._carrier.batch_size, device=collector._carrier.device)
-    collector._carrier.update(carrier)
+    base.restore_resume_snapshot(snapshot)
+    carrier = collector_carrier(collector)
+    carrier.update(TensorDict(snapshot["carrier"], batch_size=carrier.batch_size, device=carrier.device))
     return True
 
 
-# --------------------------------------------------------------------------- policies for evaluation
-
-
-@dataclass
-class LoadedPolicy:
-    """A trained policy, ready for ``bearingrl evaluate`` / ``compare``.
-
-    ``policy`` writes ``"action"`` (deterministic: it holds no exploration module);
-    ``make_transform()`` gives the observation transforms to put over a base
-    ``RadiolocationEnv(env_config)`` before the policy reads it (an empty ``Compose`` when the
-    policy reads the raw observation).
-    """
-
-    policy: Any
-    env_config: EnvConfig
-    name: str
-    config: Any  # the TrainConfig it was trained with
-    frames: int
-
-    def make_transform(self):
-        from bearingrl.training.factory import observation_transform
-
-        return observation_transform(self.env_config, self.config.task.features)
-
-
-def build_policy(cfg, device: str = "cpu"):
-    """A fresh (untrained) policy for ``cfg``, built from the specs of a one-env radiolocation
-    env with the config's observation transforms (or a one-env gymnasium env)."""
-    from torchrl.envs import TransformedEnv
-
-    from bearingrl.training.factory import make_algorithm, make_env, observation_transform
-
-    if cfg.task.is_radiolocation:
-        from bearingrl.envs.radiolocation import RadiolocationEnv
-
-        env = TransformedEnv(
-            RadiolocationEnv(cfg.env, batch_size=[1], seed=0), observation_transform(cfg.env, cfg.task.features)
-        )
-    else:
-        env = make_env(cfg, seed=0, num_envs=1)
-    algo = make_algorithm(cfg, env)
-    env.close()
-    return algo.policy.to(device)
-
-
-def _load_policy_data(path: str | Path) -> dict[str, Any]:
-    """``{"config", "policy", "name", "frames"}`` of an exported policy or a training checkpoint."""
-    file = Path(path)
-    if file.is_file():
-        data = torch.load(file, map_location="cpu", weights_only=True)
-        if isinstance(data, dict) and data.get("format") == POLICY_FORMAT:
-            return data
-    data = load_checkpoint(path)
-    return {
-        "config": data["config"],
-        "policy": data["policy"],
-        "name": data.get("run_name", Path(data["path"]).stem),
-        "frames": int(data["counters"]["frames"]),
-    }
-
-
-def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
-    """Write the policy of a training checkpoint (or of a run directory's latest) to ``out``:
-    its weights, the resolved training config and the frame count, without the optimisers,
-    target networks, replay buffer, RNG and env state a checkpoint carries for resuming (about
-    a tenth of the size). ``load_policy`` and ``bearingrl compare`` read it like a checkpoint.
-    Written atomically; loadable with ``weights_only=True``."""
-    data = _load_policy_data(checkpoint)
-    payload = {"format": POLICY_FORMAT, **{k: data[k] for k in ("config", "policy", "name", "frames")}}
-    out = Path(out)
-    atomic_save(payload, out)
-    return out
-
-
-def pretrained_path(name: str) -> Path:
-    """The shipped policy ``name`` (``bearingrl/data/policies/<name>.pt``); ``ValueError``
-    listing the available names otherwise."""
-    path = PRETRAINED_DIR / f"{name}.pt"
-    if not path.is_file():
-        available = sorted(p.stem for p in PRETRAINED_DIR.glob("*.pt")) if PRETRAINED_DIR.is_dir() else []
-        raise ValueError(f"no pretrained policy {name!r}; available: {available}")
-    return path
-
-
-def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
-    """Load a learned policy: a training checkpoint (a ``ckpt_*.pt`` file or a run
-    directory) or a policy written by ``export_policy``."""
-    from bearingrl.training.config import config_from_saved
-
-    data = _load_policy_data(path)
-    cfg = config_from_saved(data["config"])
-    policy = build_policy(cfg, device)
-    policy.load_state_dict(data["policy"])
-    policy.eval()
-    name = f"{cfg.algorithm}:{data['name']}"
-    return LoadedPolicy(policy=policy, env_config=cfg.env, name=name, config=cfg, frames=int(data["frames"]))
-
-
 __all__ = [
-    "POLICY_FORMAT",
-    "PRETRAINED_DIR",
-    "LoadedPolicy",
-    "atomic_save",
-    "export_policy",
-    "pretrained_path",
-    "build_policy",
-    "capture_env_runtime",
+    "buffer_path",
+    "capture_env_snapshot",
     "checkpoint_path",
     "list_checkpoints",
     "load_checkpoint",
-    "load_policy",
     "resolve_checkpoint",
-    "restore_env_runtime",
+    "load_buffer",
+    "prune_checkpoints",
+    "read_checkpoint_file",
+    "remove_stale_temporaries",
+    "restore_env_snapshot",
     "run_dir_of",
+    "save_buffer",
 ]

@@ -1,41 +1,57 @@
 """Training configuration: one dataclass per concern, one ``TrainConfig`` per algorithm.
 
-``load_train_config("td3", "configs/td3.yaml", ["collector.total_frames=5000"])`` returns a
-validated ``TD3TrainConfig``; an unknown key anywhere raises ``ValueError`` listing the valid
-keys of its section, and an invalid value names the field and its allowed range. Everything
-is checked before any env, network or logger is built.
+``load_train_config("td3", None, ["collector.total_frames=5000"])`` returns a validated
+``TrainConfig`` (its ``algo`` section a ``TD3Config``) from the shipped
+``bearingrl/configs/td3.yaml`` (the settings that learn) with the override applied; a config may
+also be named (``"sanity/td3_pendulum"``) or given as a path. An unknown key anywhere raises
+``ValueError`` listing the valid keys of its section, and an invalid value names the field and
+its allowed range. Everything is checked before any env, network or logger is built.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from bearingrl.algorithms.ddpg import DDPGConfig
-from bearingrl.algorithms.dqn import DQNConfig
+from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
-from bearingrl.algorithms.td3 import TD3Config
-from bearingrl.config import EnvConfig, deep_merge, from_dict, parse_overrides, to_dict
+from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
+from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
 from bearingrl.envs.features import FeaturesConfig
+from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"  # the shipped configs (package data)
 WANDB_MODES = ("offline", "online", "disabled")
+SHIELD_MODES = ("mask", "replace")
 
 
-def _int(v: Any, low: int) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= low
+@dataclass
+class ShieldConfig:
+    """The safety shield during training and evaluation (``bearingrl.envs.SafetyShield``,
+    docs/training.md, "Training with the shield").
 
+    ``mode``: ``"mask"`` (discrete learners only: the env writes the safe-action mask
+    ``"action_mask"`` and the greedy action, the epsilon-greedy exploration and the warm-up
+    random actions all keep to it) or ``"replace"`` (any learner: the shield replaces an unsafe
+    action after the policy and its exploration; the replay buffer holds the executed action).
+    ``threshold``: the largest predicted collision mass an action may have; ``safe_distance_m``:
+    the shield's ``d`` (null: the world's ``env.safe_distance_m``).
+    """
 
-def _finite(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    enabled: bool = False
+    mode: str = "replace"
+    threshold: float = 0.05
+    safe_distance_m: float | None = None
 
-
-def _fail(where: str, allowed: str, value: Any) -> None:
-    raise ValueError(f"{where} must be {allowed}, got {value!r}")
+    def __post_init__(self) -> None:
+        check_bool("ShieldConfig.enabled", self.enabled)
+        check_choice("ShieldConfig.mode", self.mode, SHIELD_MODES)
+        v = self.threshold
+        check(is_number(v) and 0 <= v < 1, "ShieldConfig.threshold", "in [0, 1)", v)
+        v = self.safe_distance_m
+        check(v is None or (is_number(v) and v > 0), "ShieldConfig.safe_distance_m", "null or a number > 0", v)
 
 
 @dataclass
@@ -52,25 +68,26 @@ class TaskConfig:
     reward_loc: float = 0.0
     reward_scale: float = 1.0
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    shield: ShieldConfig = field(default_factory=ShieldConfig)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            _fail("TaskConfig.name", "'radiolocation' or a gymnasium id", self.name)
-        if not _int(self.num_envs, 1):
-            _fail("TaskConfig.num_envs", "an integer >= 1", self.num_envs)
-        if not isinstance(self.reward, str):
-            _fail("TaskConfig.reward", "a reward-shaping name", self.reward)
-        if not isinstance(self.reward_params, dict):
-            _fail("TaskConfig.reward_params", "a mapping", self.reward_params)
-        if self.name != RADIOLOCATION and (self.reward != "none" or self.reward_params):
-            _fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
-        if not _finite(self.reward_loc):
-            _fail("TaskConfig.reward_loc", "a finite number", self.reward_loc)
-        if not _finite(self.reward_scale) or self.reward_scale <= 0:
-            _fail("TaskConfig.reward_scale", "a finite number > 0", self.reward_scale)
-        if self.name != RADIOLOCATION and (self.reward_loc != 0 or self.reward_scale != 1):
+        name_ok = isinstance(self.name, str) and bool(self.name)
+        check(name_ok, "TaskConfig.name", "'radiolocation' or a gymnasium id", self.name)
+        check_int("TaskConfig.num_envs", self.num_envs, 1)
+        check(isinstance(self.reward, str), "TaskConfig.reward", "a reward-shaping name", self.reward)
+        check(isinstance(self.reward_params, dict), "TaskConfig.reward_params", "a mapping", self.reward_params)
+        gym = self.name != RADIOLOCATION
+        if gym and (self.reward != "none" or self.reward_params):
+            fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
+        # |r| <= 3 LAMBDA_MAX, so (r - loc) * scale stays finite in float32 within these ranges
+        v = self.reward_loc
+        allowed = f"in [-{LAMBDA_MAX:g}, {LAMBDA_MAX:g}]"
+        check(is_number(v) and abs(v) <= LAMBDA_MAX, "TaskConfig.reward_loc", allowed, v)
+        v = self.reward_scale
+        check(is_number(v) and 1e-6 <= v <= 1e6, "TaskConfig.reward_scale", "in [1e-06, 1e+06]", v)
+        if gym and (self.reward_loc != 0 or self.reward_scale != 1):
             pair = (self.reward_loc, self.reward_scale)
-            _fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
+            fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
 
     @property
     def is_radiolocation(self) -> bool:
@@ -86,12 +103,10 @@ class CollectorConfig:
 
     def __post_init__(self) -> None:
         for name in ("total_frames", "frames_per_batch"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"CollectorConfig.{name}", "an integer >= 1", getattr(self, name))
-        if not _int(self.init_random_frames, 0):
-            _fail("CollectorConfig.init_random_frames", "an integer >= 0", self.init_random_frames)
-        if self.learning_starts is not None and not _int(self.learning_starts, 0):
-            _fail("CollectorConfig.learning_starts", "null or an integer >= 0", self.learning_starts)
+            check_int(f"CollectorConfig.{name}", getattr(self, name), 1)
+        check_int("CollectorConfig.init_random_frames", self.init_random_frames, 0)
+        v = self.learning_starts
+        check(v is None or (is_int(v) and v >= 0), "CollectorConfig.learning_starts", "null or an integer >= 0", v)
 
 
 @dataclass
@@ -105,15 +120,12 @@ class BufferConfig:
 
     def __post_init__(self) -> None:
         for name in ("size", "batch_size"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"BufferConfig.{name}", "an integer >= 1", getattr(self, name))
+            check_int(f"BufferConfig.{name}", getattr(self, name), 1)
         for name in ("prioritized", "in_checkpoint"):
-            if not isinstance(getattr(self, name), bool):
-                _fail(f"BufferConfig.{name}", "true or false", getattr(self, name))
+            check_bool(f"BufferConfig.{name}", getattr(self, name))
         for name in ("alpha", "beta"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0 <= v <= 1:
-                _fail(f"BufferConfig.{name}", "in [0, 1]", v)
+            check(is_number(v) and 0 <= v <= 1, f"BufferConfig.{name}", "in [0, 1]", v)
 
 
 @dataclass
@@ -122,8 +134,7 @@ class UpdateConfig:
 
     def __post_init__(self) -> None:
         v = self.utd_ratio
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0 < v <= 64:
-            _fail("UpdateConfig.utd_ratio", "in (0, 64]", v)
+        check(is_number(v) and 0 < v <= 64, "UpdateConfig.utd_ratio", "in (0, 64]", v)
 
 
 @dataclass
@@ -132,17 +143,14 @@ class EvalConfig:
     episodes: int = 16  # radiolocation: one batched env of this size; gym: sequential episodes
     seed_offset: int = 1_000  # the evaluation env is seeded seed + seed_offset, every time
     max_steps: int = 1_000  # per gym episode (radiolocation episodes last env.horizon steps)
-    burn_in_steps: int = 20  # tracking error is also reported after this many steps (SPEC 8)
+    burn_in_steps: int = 20  # tracking error is also reported after this many steps (docs/model.md, section 5)
 
     def __post_init__(self) -> None:
-        if not _int(self.interval_frames, 0):
-            _fail("EvalConfig.interval_frames", "an integer >= 0", self.interval_frames)
+        check_int("EvalConfig.interval_frames", self.interval_frames, 0)
         for name in ("episodes", "max_steps"):
-            if not _int(getattr(self, name), 1):
-                _fail(f"EvalConfig.{name}", "an integer >= 1", getattr(self, name))
+            check_int(f"EvalConfig.{name}", getattr(self, name), 1)
         for name in ("seed_offset", "burn_in_steps"):
-            if not _int(getattr(self, name), 0):
-                _fail(f"EvalConfig.{name}", "an integer >= 0", getattr(self, name))
+            check_int(f"EvalConfig.{name}", getattr(self, name), 0)
 
 
 @dataclass
@@ -154,8 +162,7 @@ class LoggerConfig:
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
-        if self.wandb_mode not in WANDB_MODES:
-            _fail("LoggerConfig.wandb_mode", f"one of {list(WANDB_MODES)}", self.wandb_mode)
+        check_choice("LoggerConfig.wandb_mode", self.wandb_mode, WANDB_MODES)
 
 
 @dataclass
@@ -164,17 +171,42 @@ class CheckpointConfig:
     keep: int = 3  # most recent checkpoints kept (plus latest.pt)
 
     def __post_init__(self) -> None:
-        if not _int(self.interval_frames, 0):
-            _fail("CheckpointConfig.interval_frames", "an integer >= 0", self.interval_frames)
-        if not _int(self.keep, 1):
-            _fail("CheckpointConfig.keep", "an integer >= 1", self.keep)
+        check_int("CheckpointConfig.interval_frames", self.interval_frames, 0)
+        check_int("CheckpointConfig.keep", self.keep, 1)
+
+
+RUN_NAME_RULE = "null or a plain name (no '/' or '\\', not '.' or '..', at most 200 characters)"
+
+
+def is_run_name(name: Any) -> bool:
+    """``None`` or a plain folder name: ``run_dir/name`` can never leave ``run_dir``."""
+    if name is None:
+        return True
+    bad = not isinstance(name, str) or not name.strip() or name in (".", "..") or len(name) > 200
+    return not bad and not any(c in name for c in "/\\\0")
+
+
+def _is_device(device: Any) -> bool:
+    if not isinstance(device, str):
+        return False
+    import torch
+
+    try:
+        torch.device(device)
+    except (RuntimeError, ValueError):
+        return False
+    return True
 
 
 @dataclass
 class TrainConfig:
-    """Everything a training run needs; the resolved copy is saved with the run and its checkpoints."""
+    """Everything a training run needs; the resolved copy is saved with the run and its checkpoints.
 
-    algorithm: str = ""
+    ``algorithm`` names a learner of ``bearingrl.algorithms.registry.ALGORITHMS``; ``algo`` holds
+    its hyper-parameters (that learner's ``config_class``; its defaults when not given).
+    """
+
+    algorithm: str = "dqn"
     seed: int = 0
     threads: int = 1  # torch intra-op threads (one is often fastest on small shared CPUs)
     device: str = "cpu"
@@ -189,49 +221,30 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    algo: AlgorithmConfig | None = None
 
     def __post_init__(self) -> None:
-        if not _int(self.seed, 0):
-            _fail("TrainConfig.seed", "an integer >= 0", self.seed)
-        if not _int(self.threads, 1):
-            _fail("TrainConfig.threads", "an integer >= 1", self.threads)
-        if self.name is not None and (not isinstance(self.name, str) or "/" in self.name or not self.name):
-            _fail("TrainConfig.name", "null or a non-empty name without '/'", self.name)
-        if self.buffer.batch_size > self.buffer.size:
-            _fail("BufferConfig.batch_size", f"at most buffer.size={self.buffer.size}", self.buffer.batch_size)
-        b = self.task.num_envs
-        if self.collector.frames_per_batch % b:
-            _fail(
-                "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", self.collector.frames_per_batch
-            )
-
-
-@dataclass
-class DQNTrainConfig(TrainConfig):
-    algorithm: str = "dqn"
-    algo: DQNConfig = field(default_factory=DQNConfig)
-
-
-@dataclass
-class DDPGTrainConfig(TrainConfig):
-    algorithm: str = "ddpg"
-    algo: DDPGConfig = field(default_factory=DDPGConfig)
-
-
-@dataclass
-class TD3TrainConfig(TrainConfig):
-    algorithm: str = "td3"
-    algo: TD3Config = field(default_factory=TD3Config)
-
-
-TRAIN_CONFIGS: dict[str, type[TrainConfig]] = {"dqn": DQNTrainConfig, "ddpg": DDPGTrainConfig, "td3": TD3TrainConfig}
-ACTION_SPACES = {"dqn": "discrete", "ddpg": "continuous", "td3": "continuous"}
+        check_choice("TrainConfig.algorithm", self.algorithm, sorted(ALGORITHMS))
+        config_class = ALGORITHMS[self.algorithm].config_class
+        if self.algo is None:
+            self.algo = config_class()
+        check(isinstance(self.algo, config_class), "TrainConfig.algo", f"a {config_class.__name__}", self.algo)
+        check_int("TrainConfig.seed", self.seed, 0)
+        check_int("TrainConfig.threads", self.threads, 1)
+        check(is_run_name(self.name), "TrainConfig.name", RUN_NAME_RULE, self.name)
+        run_dir = self.run_dir
+        check(isinstance(run_dir, str) and bool(run_dir), "TrainConfig.run_dir", "a folder path", run_dir)
+        check(_is_device(self.device), "TrainConfig.device", "a torch device such as cpu, cuda or cuda:0", self.device)
+        size, batch = self.buffer.size, self.buffer.batch_size
+        check(batch <= size, "BufferConfig.batch_size", f"at most buffer.size={size}", batch)
+        b, frames = self.task.num_envs, self.collector.frames_per_batch
+        check(frames % b == 0, "CollectorConfig.frames_per_batch", f"a multiple of task.num_envs={b}", frames)
 
 
 def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
-    """Validate a nested dict into the algorithm's ``TrainConfig``."""
-    if algorithm not in TRAIN_CONFIGS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(TRAIN_CONFIGS)}")
+    """Validate a nested dict into a ``TrainConfig`` for ``algorithm`` (its ``algo`` section
+    becomes that algorithm's ``config_class``)."""
+    learner = get_algorithm(algorithm)
     data = dict(data)
     given = data.get("algorithm", algorithm)
     if given != algorithm:
@@ -239,30 +252,52 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
     data["algorithm"] = algorithm
     env = data.get("env")
     if env is None or isinstance(env, dict):  # the action space follows the algorithm unless given
-        data["env"] = {"action_space": ACTION_SPACES[algorithm], **(env or {})}
-    cfg = from_dict(TRAIN_CONFIGS[algorithm], data, where=f"{algorithm} config")
+        data["env"] = {"action_space": learner.action_space, **(env or {})}
+    algo = data.get("algo")
+    if algo is not None and not isinstance(algo, dict):
+        raise ValueError(f"{algorithm} config.algo must be a mapping, got {algo!r}")
+    data["algo"] = from_dict(learner.config_class, algo, where=f"{algorithm} config.algo")
+    cfg = from_dict(TrainConfig, data, where=f"{algorithm} config")
     check_compatible(cfg)
     return cfg
 
 
+def shipped_config_names() -> list[str]:
+    """The configs shipped in ``bearingrl/configs`` by name: ``"dqn"``, ``"sanity/dqn_cartpole"``, ..."""
+    names = (p.relative_to(CONFIG_DIR).with_suffix("").as_posix() for p in CONFIG_DIR.rglob("*.yaml"))
+    return sorted(n for n in names if not n.startswith("sweeps/"))  # sweep files are not training configs
+
+
+def resolve_config(config: str | Path | None, algorithm: str) -> Path:
+    """The YAML file meant by ``config``: an existing file (from any folder), else a shipped
+    config by name (``"td3"``, ``"sanity/td3_pendulum"``, with or without ``.yaml``); ``None``
+    is the algorithm's shipped config (``bearingrl/configs/<algorithm>.yaml``).
+    ``FileNotFoundError`` listing the shipped names otherwise."""
+    if config is None:
+        config = algorithm
+    elif Path(config).is_file():
+        return Path(config)
+    name, shipped = str(config).removesuffix(".yaml"), shipped_config_names()
+    if name in shipped:
+        return CONFIG_DIR / f"{name}.yaml"
+    raise FileNotFoundError(f"config {str(config)!r} is neither a file nor a shipped config; shipped: {shipped}")
+
+
 def load_train_config(
-    algorithm: str, path: str | Path | None = None, overrides: list[str] | None = None
+    algorithm: str, config: str | Path | None = None, overrides: list[str] | None = None
 ) -> TrainConfig:
-    """YAML file (optional) + dotted ``key=value`` overrides -> a validated ``TrainConfig``."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        loaded = yaml.safe_load(Path(path).read_text()) or {}
-        if not isinstance(loaded, dict):
-            raise ValueError(f"{path}: the top level must be a mapping")
-        data = loaded
-    data = deep_merge(data, parse_overrides(overrides))
-    return train_config_from_dict(algorithm, data)
+    """A YAML config (a path or a shipped name, see ``resolve_config``; default: the shipped
+    ``bearingrl/configs/<algorithm>.yaml``, the settings that learn) + dotted ``key=value``
+    overrides -> a validated ``TrainConfig``. Keys the file leaves out keep the dataclass
+    defaults (``train_config_from_dict(algorithm, {})`` is those defaults alone)."""
+    get_algorithm(algorithm)  # an unknown name fails before any file is looked for
+    return train_config_from_dict(algorithm, read_config_data(resolve_config(config, algorithm), overrides))
 
 
 def check_compatible(cfg: TrainConfig) -> None:
     """Cross-section checks that need no env (the action space against the algorithm)."""
     if cfg.task.is_radiolocation:
-        needed = ACTION_SPACES[cfg.algorithm]
+        needed = ALGORITHMS[cfg.algorithm].action_space
         if cfg.env.action_space != needed:
             raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
         if cfg.model.grid_encoder == "none" and not cfg.task.features.mean_cov:
@@ -270,8 +305,27 @@ def check_compatible(cfg: TrainConfig) -> None:
                 "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
                 "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
             )
+        check_shield_compatible(cfg)
     elif cfg.task.features != FeaturesConfig():
         raise ValueError("task.features apply to the radiolocation task only")
+    elif cfg.task.shield.enabled:
+        raise ValueError("task.shield.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
+
+
+def check_shield_compatible(cfg: TrainConfig) -> None:
+    """``task.shield`` against the algorithm and the world (radiolocation tasks)."""
+    shield = cfg.task.shield
+    if not shield.enabled:
+        return
+    space = ALGORITHMS[cfg.algorithm].action_space
+    if shield.mode == "mask" and space != "discrete":
+        raise ValueError(
+            f"task.shield.mode='mask' needs a discrete-action algorithm (dqn); {cfg.algorithm} is {space}: "
+            "use task.shield.mode='replace'"
+        )
+    d, size = shield.safe_distance_m, cfg.env.domain_size_m
+    if d is not None and d >= size:
+        fail("task.shield.safe_distance_m", f"null or in (0, env.domain_size_m={size:g})", d)
 
 
 def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
@@ -281,6 +335,11 @@ def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
 def config_from_saved(data: dict[str, Any]) -> TrainConfig:
     """Rebuild a config saved by ``config_to_dict`` (it names its algorithm)."""
     return train_config_from_dict(data["algorithm"], data)
+
+
+def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainConfig:
+    """The config saved with a checkpoint, with ``key=value`` overrides applied on top."""
+    return config_from_saved(apply_overrides(saved, overrides))
 
 
 def flat_config(cfg: TrainConfig) -> dict[str, Any]:
@@ -299,22 +358,26 @@ def flat_config(cfg: TrainConfig) -> dict[str, Any]:
 
 
 __all__ = [
+    "CONFIG_DIR",
     "BufferConfig",
     "CheckpointConfig",
     "CollectorConfig",
-    "DDPGTrainConfig",
-    "DQNTrainConfig",
     "EvalConfig",
     "LoggerConfig",
-    "TD3TrainConfig",
-    "TRAIN_CONFIGS",
+    "SHIELD_MODES",
+    "ShieldConfig",
     "TaskConfig",
     "TrainConfig",
     "UpdateConfig",
     "check_compatible",
+    "check_shield_compatible",
+    "is_run_name",
     "config_from_saved",
     "config_to_dict",
     "flat_config",
     "load_train_config",
+    "resolve_config",
+    "resumed_config",
+    "shipped_config_names",
     "train_config_from_dict",
 ]

@@ -8,17 +8,18 @@ useful charts (listed in ``docs/dashboards.md``).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
+
+from bearingrl.files import atomic_write_text
 
 # (metric, summary) pairs; the order is the order of the panels in docs/dashboards.md
 PANELS: tuple[tuple[str, str], ...] = (
     ("eval/return_raw", "max"),
     ("eval/return", "max"),
-    ("eval/tracking_error_m", "min"),
-    ("eval/tracking_error_after_burn_in_m", "min"),
-    ("eval/near_collision_rate", "min"),
+    ("eval/tracking_error_all_m", "min"),
+    ("eval/tracking_error_burn_in_m", "min"),
+    ("eval/near_collision_step_fraction", "min"),
     ("eval/entropy_norm_final", "max"),
     ("train/episode_return_raw", "max"),
     ("train/episode_return", "max"),
@@ -28,7 +29,8 @@ PANELS: tuple[tuple[str, str], ...] = (
     ("train/exploration", "last"),
     ("loss/loss_value", "last"),
     ("loss/loss_actor", "last"),
-    ("time/fps", "mean"),
+    ("time/fps", "last"),  # one batch's rate; the run's rate is time/fps_overall
+    ("time/fps_overall", "last"),  # all frames over all wall time so far
 )
 
 
@@ -36,18 +38,18 @@ def trim_csv_scalars(csv_dir: Path, last_step: int) -> int:
     """Drop the rows logged after ``last_step`` from every ``<csv_dir>/scalars/**/*.csv``
     (``step,value`` lines). A run resumed from the checkpoint at ``last_step`` frames logs those
     steps again; without this, a run killed between two checkpoints would leave each of them
-    twice. Each file is rewritten atomically (a temporary file, then ``os.replace``). Returns
+    twice. Each file is rewritten atomically (``bearingrl.files.atomic_write_text``). Returns
     the number of rows dropped."""
     dropped = 0
     for path in sorted((Path(csv_dir) / "scalars").rglob("*.csv")):
+        if path.name.startswith("."):  # a temporary file left by a crash, not a metric
+            continue
         lines = path.read_text().splitlines()
         kept = [line for line in lines if line and int(float(line.split(",", 1)[0])) <= last_step]
         if len(kept) == len(lines):
             continue
         dropped += len(lines) - len(kept)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, path)
+        atomic_write_text(path, "".join(line + "\n" for line in kept))
     return dropped
 
 
@@ -119,3 +121,62 @@ class RunLogger:
         if self.wandb is not None:
             self.wandb.experiment.finish()
             self.wandb = None
+
+
+TORCHRL_LOGGER = "torchrl"  # the name torchrl logs under (torchrl._utils.logger)
+
+
+class ProgressBar:
+    """A tqdm bar over the run's frames with fps, the last episode return and the last
+    evaluation's return (a line every 30 s when stderr is not a terminal); a no-op when
+    ``enabled`` is false.
+
+    While the bar is open torchrl's logger passes warnings and errors only: its INFO lines
+    (the replay storage announcing its shape at the first write, ...) would break into the bar.
+    ``close`` restores the level; with the bar off torchrl logs as it is configured."""
+
+    def __init__(self, enabled: bool, total: int, initial: int, desc: str):
+        self.bar = None
+        self._torchrl_level: int | None = None
+        if enabled:
+            import logging
+            import sys
+
+            from tqdm import tqdm
+
+            tty = sys.stderr.isatty()
+            self.bar = tqdm(
+                total=total,
+                initial=initial,
+                unit="frame",
+                unit_scale=True,
+                dynamic_ncols=True,
+                mininterval=0.5 if tty else 30.0,
+                desc=desc,
+            )
+            torchrl_logger = logging.getLogger(TORCHRL_LOGGER)
+            self._torchrl_level = torchrl_logger.level
+            if torchrl_logger.getEffectiveLevel() < logging.WARNING:
+                torchrl_logger.setLevel(logging.WARNING)
+
+    def update(self, frames: int, metrics: dict[str, float], last_eval: dict[str, float]) -> None:
+        """Advance by ``frames`` and show this iteration's ``metrics`` and the last evaluation."""
+        if self.bar is None:
+            return
+        post = {"fps": f"{metrics['time/fps']:.0f}"}
+        ret = metrics.get("train/episode_return_raw", metrics.get("train/episode_return"))
+        if ret is not None:
+            post["return"] = f"{ret:.1f}"
+        if last_eval:
+            post["eval"] = f"{last_eval.get('eval/return_raw', last_eval['eval/return']):.1f}"
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.update(frames)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            import logging
+
+            self.bar.close()
+            self.bar = None
+            logging.getLogger(TORCHRL_LOGGER).setLevel(self._torchrl_level)
+

@@ -1,0 +1,171 @@
+"""``bearingrl train {dqn,ddpg,td3} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
+
+Also the entry point of the thin ``experiments/<algorithm>.py`` scripts (``main_for``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+ALGORITHMS = ("dqn", "ddpg", "td3")
+
+
+def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:
+    """The ``train`` options; ``algorithm=False`` leaves out the positional algorithm (the
+    experiment scripts fix it) and ``default_config`` is the config used without ``--config``."""
+    if algorithm:
+        parser.add_argument("algorithm", choices=ALGORITHMS, help="which learner to train")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="key=value",
+        help="dotted overrides, e.g. collector.total_frames=20000 env.n_particles=500 algo.tau=0.01",
+    )
+    # nargs="+" so that overrides may also follow the path: --config PATH key=value ...
+    parser.add_argument(
+        "--config",
+        nargs="+",
+        metavar=("CONFIG", "key=value"),
+        help="a shipped config name (dqn, ddpg, td3) or a YAML path, then optional overrides "
+        f"(default: {default_config or 'the built-in defaults'})",
+    )
+    parser.add_argument(
+        "--resume",
+        nargs="+",
+        metavar=("PATH", "key=value"),
+        help="continue a run from a checkpoint file or a run directory (its saved config is used; "
+        "overrides apply on top, e.g. collector.total_frames=400000)",
+    )
+    parser.add_argument(
+        "--wandb", choices=("offline", "online", "disabled"), help="wandb mode (default: logger.wandb_mode, offline)"
+    )
+    parser.add_argument("--check", action="store_true", help="validate the config, print it and exit")
+    parser.set_defaults(_default_config=default_config)
+
+
+def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]:
+    """(config path, resume path, all overrides) from the three places overrides may appear."""
+    overrides = list(args.overrides or [])
+    config = resume = None
+    if args.config:
+        config, overrides = args.config[0], overrides + args.config[1:]
+    if args.resume:
+        resume, overrides = args.resume[0], overrides + args.resume[1:]
+    if config is None and resume is None:
+        config = getattr(args, "_default_config", None)
+    return config, resume, overrides
+
+
+def _fail(err: BaseException) -> int:
+    message = str(err) if isinstance(err, (ValueError, FileNotFoundError)) else f"{type(err).__name__}: {err}"
+    print(f"bearingrl train: {message.splitlines()[0] if message else type(err).__name__}", file=sys.stderr)
+    return 2
+
+
+def _check_device(device: str) -> None:
+    """``ValueError`` for a device this machine does not have (``cuda:7`` on one GPU)."""
+    import torch
+
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (dev.index or 0) >= count:
+            allowed = f"a device of this machine ({count} CUDA devices)"
+            raise ValueError(f"TrainConfig.device must be {allowed}, got {device!r}")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"TrainConfig.device must be a device of this machine (no MPS), got {device!r}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate the config and build the whole run (env, transforms, networks, loss, buffer,
+    collector) without writing anything; ``--check`` then prints the config, otherwise the run
+    trains (or resumes) and prints its summary as JSON. Every error before training is one
+    line on stderr and exit status 2, with no run directory created or changed."""
+    from bearingrl.training.config import RADIOLOCATION, config_to_dict, load_train_config
+
+    config, resume, overrides = _split(args)
+    try:
+        if resume:
+            from bearingrl.training.checkpoint import load_checkpoint
+            from bearingrl.training.trainer import resumed_config
+
+            saved = load_checkpoint(resume)
+            if saved["algorithm"] != args.algorithm:
+                raise ValueError(f"{resume} is a {saved['algorithm']} run, not {args.algorithm}")
+            if args.config:
+                print(f"note: --resume uses the checkpoint's config; ignoring --config {config}", file=sys.stderr)
+            cfg = resumed_config(saved["config"], overrides)
+        else:
+            cfg = load_train_config(args.algorithm, config, overrides)
+        _check_device(cfg.device)
+    except (ValueError, FileNotFoundError, OSError) as err:
+        return _fail(err)
+    import torch
+
+    from bearingrl.training.trainer import OffPolicyTrainer, RunExistsError
+
+    torch.set_num_threads(cfg.threads)
+    try:  # builds everything; writes nothing (the run directory is made when training starts)
+        if resume:
+            trainer = OffPolicyTrainer(resume=resume, overrides=overrides, wandb_mode=args.wandb)
+        else:
+            trainer = OffPolicyTrainer(cfg, wandb_mode=args.wandb)
+    except RunExistsError as err:  # a new run never writes into another run's directory
+        return _fail(err)
+    except Exception as err:  # a config the dataclasses accept but the run cannot be built from
+        where = f"cannot resume {resume}" if resume else "the run cannot be built"
+        detail = str(err) if isinstance(err, ValueError) else f"{type(err).__name__}: {err}"
+        return _fail(ValueError(f"{where}: {detail}"))
+    if args.check:
+        import yaml
+
+        trainer.close()
+        print(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+        return 0
+    try:
+        trainer.start()
+    except (ValueError, OSError) as err:  # the name is taken (RunExistsError), or run_dir unwritable
+        trainer.close()
+        return _fail(err)
+    print(f"run directory: {trainer.run_dir}", file=sys.stderr)
+    try:
+        summary = trainer.run()
+    except KeyboardInterrupt:  # a half-done iteration is not saved: resume from the last checkpoint
+        print(f"\ninterrupted; continue from the last checkpoint with --resume {trainer.run_dir}", file=sys.stderr)
+        return 130
+    finally:
+        trainer.close()
+    last = {k: round(v, 3) for k, v in summary["last_eval"].items() if isinstance(v, float)}
+    print(
+        json.dumps(
+            {"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}
+        )
+    )
+    print(next_steps(summary["run_dir"], args.algorithm, cfg.task.name == RADIOLOCATION), file=sys.stderr)
+    return 0
+
+
+def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True) -> str:
+    """The lines ``train`` ends with (on stderr, after the JSON summary on stdout): where the
+    run is and the commands that use it. Evaluation, comparison and export need a
+    radiolocation run; resuming works for every run."""
+    lines = [f"run saved in {run_dir} (config.yaml, checkpoints/, csv/). Next:"]
+    if radiolocation:
+        lines += [
+            f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # latest checkpoint, v1 episodes",
+            f"  bearingrl compare --policies greedy,{run_dir} --out {run_dir}/compare",
+            f"  bearingrl export {run_dir} {algorithm}_policy.pt  # the policy alone",
+        ]
+    lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")
+    return "\n".join(lines)
+
+
+def main_for(algorithm: str, argv: list[str] | None = None, default_config: str | None = None) -> int:
+    """Entry point of the thin ``experiments/<algorithm>.py`` scripts."""
+    parser = argparse.ArgumentParser(prog=f"experiments/{algorithm}.py", description=f"train {algorithm.upper()}")
+    add_arguments(parser, algorithm=False, default_config=default_config)
+    args = parser.parse_args(argv)
+    args.algorithm = algorithm
+    return run(args)
