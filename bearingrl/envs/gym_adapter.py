@@ -194,7 +194,31 @@ def action_tensor(action: Any, discrete: bool, batch_shape: list[int]) -> torch.
     return torch.from_numpy(np.ascontiguousarray(array))
 
 
-class RadiolocationGymEnv(gymnasium.Env):
+def gym_action_space(config: EnvConfig) -> spaces.Space:
+    """One env's action space: ``Discrete(n_actions)`` for the discrete headings, else the
+    continuous heading, a ``Box(-1, 1, (2,))``."""
+    if config.action_space == "discrete":
+        return spaces.Discrete(config.n_actions)
+    return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+class HorizonSpec:
+    """``spec`` for the gymnasium envs here: ``gymnasium.make``/``make_vec`` record the registered
+    spec (``max_episode_steps`` None: the env truncates itself, so no ``TimeLimit`` is stacked on
+    top); it reports the horizon of this env's ``config``."""
+
+    _spec = None
+
+    @property
+    def spec(self):
+        return self._spec
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self._spec = None if value is None else dataclasses.replace(value, max_episode_steps=self.config.horizon)
+
+
+class RadiolocationGymEnv(HorizonSpec, gymnasium.Env):
     """Gymnasium adapter over one (unbatched) ``RadiolocationEnv`` and its transforms.
 
     Args:
@@ -204,7 +228,6 @@ class RadiolocationGymEnv(gymnasium.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
-    _spec = None
 
     def __init__(self, render_mode: str | None = None, device: str = "cpu", **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -215,24 +238,11 @@ class RadiolocationGymEnv(gymnasium.Env):
         self._view = ObservationView(self._env.observation_spec, self.options)
         self.observation_space = self._view.space
         self._discrete = self.config.action_space == "discrete"
-        if self._discrete:
-            self.action_space = spaces.Discrete(self.config.n_actions)
-        else:
-            self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = gym_action_space(self.config)
         self._td = None
         self._ended = False
         self._frames: list[dict[str, np.ndarray]] = []
         self._figure = None
-
-    # gymnasium.make records the registered spec (max_episode_steps None: the env truncates
-    # itself, so no TimeLimit is stacked on top); report the horizon of this env's config.
-    @property
-    def spec(self):
-        return self._spec
-
-    @spec.setter
-    def spec(self, value) -> None:
-        self._spec = None if value is None else dataclasses.replace(value, max_episode_steps=self.config.horizon)
 
     @property
     def torchrl_env(self):
@@ -319,9 +329,11 @@ class RadiolocationGymEnv(gymnasium.Env):
 __all__ = [
     "GYM_OPTIONS",
     "GymOptions",
+    "HorizonSpec",
     "ObservationView",
     "RadiolocationGymEnv",
     "action_tensor",
+    "gym_action_space",
     "make_torchrl_env",
     "split_options",
     "step_info",

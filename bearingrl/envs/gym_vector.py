@@ -15,7 +15,6 @@ with fresh draws from the same stream.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import gymnasium
@@ -26,8 +25,10 @@ from gymnasium.vector.utils import batch_space
 
 from bearingrl.envs.gym_adapter import (
     RENDER_FPS,
+    HorizonSpec,
     ObservationView,
     action_tensor,
+    gym_action_space,
     make_torchrl_env,
     split_options,
     step_info,
@@ -42,7 +43,7 @@ def _with_masks(info: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.n
     return out
 
 
-class RadiolocationVectorEnv(VectorEnv):
+class RadiolocationVectorEnv(HorizonSpec, VectorEnv):
     """``num_envs`` radiolocation episodes as one gymnasium ``VectorEnv`` (see the module docstring).
 
     Args:
@@ -54,7 +55,6 @@ class RadiolocationVectorEnv(VectorEnv):
     """
 
     metadata = {"render_modes": [], "render_fps": RENDER_FPS, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    _spec = None
 
     def __init__(
         self,
@@ -89,22 +89,10 @@ class RadiolocationVectorEnv(VectorEnv):
         self.single_observation_space = self._view.space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._discrete = self.config.action_space == "discrete"
-        if self._discrete:
-            self.single_action_space = gymnasium.spaces.Discrete(self.config.n_actions)
-        else:
-            self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.single_action_space = gym_action_space(self.config)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._td = None
         self._ended = np.zeros(num_envs, dtype=bool)
-
-    # as for the single env: make_vec records the registered spec; report this env's horizon
-    @property
-    def spec(self):
-        return self._spec
-
-    @spec.setter
-    def spec(self, value) -> None:
-        self._spec = None if value is None else dataclasses.replace(value, max_episode_steps=self.config.horizon)
 
     @property
     def torchrl_env(self):
