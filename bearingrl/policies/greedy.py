@@ -61,6 +61,37 @@ from bearingrl.sim.world import seeker_step
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
 
 
+def read_belief_state(tensordict: TensorDictBase, planner: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(particles [*B, N, 4], weights [*B, N], seeker [*B, 3])`` from the env's ``"state"``
+    entry; ``KeyError`` saying how to build the env when one is missing (``planner`` names the
+    policy that needs them)."""
+    state = tensordict.get("state", None)  # one nested lookup, then plain keys (cheaper)
+    particles, weights, seeker = (
+        (None, None, None) if state is None else (state.get(key[1], None) for key in STATE_KEYS)
+    )
+    if particles is None or weights is None or seeker is None:
+        raise KeyError(
+            f"{planner} reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
+            f"so the TensorDict holds {list(STATE_KEYS)}"
+        )
+    return particles, weights, seeker
+
+
+def planner_sensor(cfg: EnvConfig):
+    """The planner's sensor model, the filter's: with model mismatch (``filter_sigma_deg`` or
+    ``filter_p_correct`` set) it must not know the true noise either."""
+    model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
+    model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
+    return make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
+
+
+def planner_lambdas(cfg: EnvConfig, lambdas: tuple[float, float, float] | None) -> tuple[float, ...]:
+    """``lambdas`` as floats, or the env config's eq. 10 weights when ``None``."""
+    if lambdas is not None:
+        return tuple(float(x) for x in lambdas)
+    return (cfg.lambda_entropy, cfg.lambda_tracking, cfg.lambda_collision)
+
+
 class GreedyPolicy(TensorDictModuleBase):
     """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward.
 
@@ -114,20 +145,8 @@ class GreedyPolicy(TensorDictModuleBase):
         self.device = torch.device(device)
         cfg = self.config
         self.params = make_simulator(cfg).params
-        # The planner's sensor model is the filter's: with model mismatch (filter_sigma_deg set)
-        # it must not know the true noise either.
-        model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
-        model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
-        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
-        self.lambdas = (
-            tuple(float(x) for x in lambdas)
-            if lambdas is not None
-            else (
-                cfg.lambda_entropy,
-                cfg.lambda_tracking,
-                cfg.lambda_collision,
-            )
-        )
+        self.sensor = planner_sensor(cfg)
+        self.lambdas = planner_lambdas(cfg, lambdas)
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.max_branch_elements = int(max_branch_elements)
@@ -276,15 +295,7 @@ class GreedyPolicy(TensorDictModuleBase):
     # ------------------------------------------------------------------ module interface
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = tensordict.get("state", None)  # one nested lookup, then plain keys (cheaper)
-        particles, weights, seeker = (None, None, None) if state is None else (
-            state.get(key[1], None) for key in STATE_KEYS
-        )
-        if particles is None or weights is None or seeker is None:
-            raise KeyError(
-                "GreedyPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
-                f"so the TensorDict holds {list(STATE_KEYS)}"
-            )
+        particles, weights, seeker = read_belief_state(tensordict, "GreedyPolicy")
         batch_shape = weights.shape[:-1]
         n = weights.shape[-1]
         if self._fused is not None and weights.dim() == 2:  # no reshapes, argmax in the kernel's glue

@@ -67,11 +67,10 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
-from bearingrl.policies.greedy import STATE_KEYS
+from bearingrl.policies.greedy import STATE_KEYS, planner_lambdas, planner_sensor, read_belief_state
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
 from bearingrl.sim.filter import FilterParams, gather_particles, predict, stratified_resample_indices
-from bearingrl.sim.sensors import make_sensor
 from bearingrl.sim.world import seeker_step
 
 ROLLOUTS = ("greedy", "random")
@@ -192,14 +191,8 @@ class MCTSPolicy(TensorDictModuleBase):
                 "inject_fraction": 0.0,
             }
         )
-        model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
-        model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
-        self.sensor = make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
-        self.lambdas = (
-            tuple(float(x) for x in lambdas)
-            if lambdas is not None
-            else (cfg.lambda_entropy, cfg.lambda_tracking, cfg.lambda_collision)
-        )
+        self.sensor = planner_sensor(cfg)
+        self.lambdas = planner_lambdas(cfg, lambdas)
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.generator = torch.Generator(device=self.device)
@@ -383,15 +376,7 @@ class MCTSPolicy(TensorDictModuleBase):
     # ------------------------------------------------------------------ module interface
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = tensordict.get("state", None)
-        particles, weights, seeker = (
-            (None, None, None) if state is None else (state.get(key[1], None) for key in STATE_KEYS)
-        )
-        if particles is None or weights is None or seeker is None:
-            raise KeyError(
-                "MCTSPolicy reads the particles: build the env with RadiolocationEnv(..., emit_state=True) "
-                f"so the TensorDict holds {list(STATE_KEYS)}"
-            )
+        particles, weights, seeker = read_belief_state(tensordict, "MCTSPolicy")
         batch_shape = weights.shape[:-1]
         n = weights.shape[-1]
         with torch.no_grad():
