@@ -2,29 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from bearingrl.algorithms.base import Algorithm
 from bearingrl.algorithms.networks import ObservationLayout
 from bearingrl.algorithms.registry import get_algorithm
 from bearingrl.config import EnvConfig
-from bearingrl.envs.features import FeaturesConfig, make_observation_transform, observation_keys, observation_transforms
+from bearingrl.envs.features import FeaturesConfig, make_observation_transform, observation_keys
+from bearingrl.envs.make import radiolocation_transforms
 from bearingrl.training.config import TrainConfig
 from bearingrl.training.episodes import GYM_SUMS, RADIOLOCATION_SUMS, EpisodeSums
 from bearingrl.training.shielding import ShieldedEnv, make_shield, mask_key, shielded_collection_policy
-
-
-def reward_transforms(name: str, params: dict[str, Any], loc: float = 0.0, scale: float = 1.0) -> list:
-    """``KeepRawReward`` (eq. 10 kept under ``"reward_raw"``), the named shaping, then
-    ``AffineReward(loc, scale)`` unless it is the identity."""
-    try:
-        from bearingrl.envs.transforms import AffineReward, KeepRawReward, make_reward_transform
-    except ImportError as err:  # pragma: no cover - the module ships with the package
-        raise ImportError(f"reward shaping needs bearingrl.envs.transforms ({err})") from err
-    parts = [KeepRawReward(), make_reward_transform(name, **params)]
-    if loc != 0.0 or scale != 1.0:
-        parts.append(AffineReward(loc, scale))
-    return parts
 
 
 def observation_transform(env_config: EnvConfig, features: FeaturesConfig):
@@ -50,8 +36,8 @@ def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):
         t = cfg.task
         shield = make_shield(cfg.env, t.shield)
         base = RadiolocationEnv(cfg.env, batch_size=[b], device=cfg.device, seed=seed, emit_state=shield is not None)
-        parts = [InitTracker(), *reward_transforms(t.reward, t.reward_params, t.reward_loc, t.reward_scale)]
-        parts += observation_transforms(cfg.task.features, cfg.env)
+        reward = (t.reward, t.reward_params, t.reward_loc, t.reward_scale)
+        parts = [InitTracker(), *radiolocation_transforms(cfg.env, t.features, *reward)]
         if shield is None:
             return TransformedEnv(base, Compose(*parts, EpisodeSums(RADIOLOCATION_SUMS)))
         parts.append(shield)
