@@ -14,6 +14,8 @@ a policy failed while running (the others' results are written).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import Any
 
 from bearingrl.cli.common import (
     UsageError,
@@ -59,43 +61,23 @@ def run(args: argparse.Namespace) -> int:
     if args.eval_set == SUITE_NAME:
         return run_suite_command(args)
     from bearingrl.evaluation.compare import run_comparison
-    from bearingrl.evaluation.report import reference_label
 
     # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
     policies = policies_from_args(args.policies, "--policies", eval_set.env)
-    try:
-        reference_label([p.label for p in policies], args.reference)
-    except ValueError as err:
-        raise UsageError("--reference", str(err)) from None
-    out = writable_folder(args.out, "--out")
-    comparison = run_comparison(
-        policies,
-        eval_set,
-        out,
-        latency_batches=args.latency_batches,
-        figures=not args.no_figures,
-        progress=not args.no_progress,
-        command=command_line(args),
-        reference=args.reference,
-    )
+    out = _reference_checked_out_folder([p.label for p in policies], args)
+    comparison = run_comparison(policies, eval_set, out, **_report_options(args))
     print(f"table: {comparison.files.get('table.md')}  (CSV: {comparison.files.get('table.csv')})")
     figures = [str(p) for name, p in comparison.files.items() if name.endswith(".png")]
     if figures:
         print("figures: " + ", ".join(figures))
-    if comparison.failures:
-        print(f"{len(comparison.failures)} policy(ies) failed:")
-        for f in comparison.failures:
-            print(f"  {f}")
-        return 1
-    return 0
+    return _exit_status(comparison.failures, "policy(ies)")
 
 
 def run_suite_command(args: argparse.Namespace) -> int:
     """``compare --eval-set suite``: every policy on every scenario of the suite; exit status 1
     if a policy failed on some scenario (its summary row says why), 2 for a spec that runs on none."""
     from bearingrl.config import parse_overrides
-    from bearingrl.evaluation.report import reference_label
     from bearingrl.evaluation.suite import SUITE_SETS, load_suite, run_suite, unusable_specs
 
     if args.seed is not None:
@@ -113,26 +95,41 @@ def run_suite_command(args: argparse.Namespace) -> int:
         raise UsageError("--policies", str(err)) from None
     if bad:
         raise UsageError("--policies", next(iter(bad.values())))
-    try:
-        reference_label(specs, args.reference)
-    except ValueError as err:
-        raise UsageError("--reference", str(err)) from None
-    out = writable_folder(args.out, "--out")
-    suite = run_suite(
-        specs,
-        eval_sets,
-        out,
-        latency_batches=args.latency_batches,
-        figures=not args.no_figures,
-        progress=not args.no_progress,
-        command=command_line(args),
-        reference=args.reference,
-    )
+    out = _reference_checked_out_folder(specs, args)
+    suite = run_suite(specs, eval_sets, out, **_report_options(args))
     print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
     print("tables: " + ", ".join(str(out / s.name / "table.md") for s in eval_sets))
-    if suite.failures:
-        print(f"{len(suite.failures)} policy x scenario row(s) failed:")
-        for f in suite.failures:
+    return _exit_status(suite.failures, "policy x scenario row(s)")
+
+
+def _reference_checked_out_folder(labels: list[str], args: argparse.Namespace) -> Path:
+    """``--reference`` checked against the policies' ``labels``, then the ``--out`` folder
+    created and proved writable; ``UsageError`` naming the flag otherwise."""
+    from bearingrl.evaluation.report import reference_label
+
+    try:
+        reference_label(labels, args.reference)
+    except ValueError as err:
+        raise UsageError("--reference", str(err)) from None
+    return writable_folder(args.out, "--out")
+
+
+def _report_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments ``run_comparison`` and ``run_suite`` both take from the command line."""
+    return {
+        "latency_batches": args.latency_batches,
+        "figures": not args.no_figures,
+        "progress": not args.no_progress,
+        "command": command_line(args),
+        "reference": args.reference,
+    }
+
+
+def _exit_status(failures: list, what: str) -> int:
+    """1 after listing the ``failures`` (``what`` says what failed), 0 when there are none."""
+    if failures:
+        print(f"{len(failures)} {what} failed:")
+        for f in failures:
             print(f"  {f}")
         return 1
     return 0
