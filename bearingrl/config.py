@@ -24,6 +24,9 @@ T = TypeVar("T")
 LAMBDA_MAX = 1e6  # |lambda_*|: the reward (a weighted sum of three terms in [0, 1]) stays far from float32's 3.4e38
 
 
+# The backends of the simulator and of the greedy planner (the one list; ``bearingrl.sim`` re-exports it).
+BACKENDS = ("eager", "compiled", "fused")
+
 @dataclass
 class EnvConfig:
     """Parameters of the radiolocation world, sensor, filter and reward (docs/model.md, sections 2-5;
@@ -133,7 +136,7 @@ class EnvConfig:
             between(name, -LAMBDA_MAX, LAMBDA_MAX)  # each reward term is in [0, 1]
         check_choice(f"{c}.action_space", self.action_space, ("discrete", "continuous"))
         integer("n_headings", 1, 3600)
-        check_choice(f"{c}.backend", self.backend, ("eager", "compiled", "fused"))
+        check_choice(f"{c}.backend", self.backend, BACKENDS)
         self._validate_starts()
 
     def _validate_starts(self) -> None:

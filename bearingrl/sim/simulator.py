@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import torch
 
+from bearingrl.config import BACKENDS  # the one list, next to the config field that picks one
 from bearingrl.sim import belief as B
 from bearingrl.sim.filter import draw_filter_noise, filter_update, predict, sample_prior
 from bearingrl.sim.sensors import Sensor
@@ -100,8 +101,6 @@ def _step_summarise_table(
     return new_state, z, summary
 
 
-# The backends of the simulator and of the greedy planner (``GreedyPolicy(backend=...)``).
-BACKENDS = ("eager", "compiled", "fused")
 # What ``backend="fused"`` runs where the numba kernels cannot (both the simulator and the planner).
 FUSED_FALLBACK = "compiled"
 
