@@ -92,6 +92,33 @@ def planner_lambdas(cfg: EnvConfig, lambdas: tuple[float, float, float] | None) 
     return (cfg.lambda_entropy, cfg.lambda_tracking, cfg.lambda_collision)
 
 
+def expected_error(predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
+    """Posterior expected distance ``E_w |x_i - E_w[x]|`` (m) per branch: shared predicted
+    particles ``[4, B, N]``, per-branch weights ``post [B, branches, N]`` -> ``[B, branches]``.
+
+    Positions are centred on the predicted mean first, so float32 keeps centimetres.
+    """
+    pos = predicted[:2]
+    centred = pos - pos.mean(-1, keepdim=True)  # [2, B, N]
+    mean = torch.bmm(post, centred.permute(1, 2, 0))  # [B, branches, 2]
+    dn = centred[0][:, None, :] - mean[..., 0:1]
+    de = centred[1][:, None, :] - mean[..., 1:2]
+    dist = dn.square_().addcmul_(de, de).sqrt_()
+    return dist.mul_(post).sum(-1)
+
+
+def near_mass(
+    predicted: torch.Tensor, seekers: torch.Tensor, post: torch.Tensor, safe_distance_m: float
+) -> torch.Tensor:
+    """Posterior mass within ``d`` of each moved seeker: predicted particles ``[4, B, N]``,
+    ``seekers [B, S, 3]``, ``post [B*S, K, N]`` (``K`` weightings per seeker) -> ``[B*S, K]``."""
+    batch, s, _ = seekers.shape
+    dn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, S, N]
+    de = predicted[1][:, None, :] - seekers[..., 1:2]
+    inside = dn.square_().addcmul_(de, de).lt_(safe_distance_m**2)  # float, in place
+    return torch.bmm(post, inside.view(batch * s, -1, 1)).squeeze(-1)
+
+
 class GreedyPolicy(TensorDictModuleBase):
     """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward.
 
@@ -249,11 +276,11 @@ class GreedyPolicy(TensorDictModuleBase):
 
         # 5. Branch statistics, each [B, A, K].
         entropy = belief_fns.entropy_norm(self._branch_histograms(predicted, post)).view(batch, a, k)
-        tracking = 1.0 - self._expected_error(predicted, post).view(batch, a, k) / (size * math.sqrt(2.0))
-        near_mass = self._near_mass(predicted, seekers, post.view(batch * a, k, n)).view(batch, a, k)
+        tracking = 1.0 - expected_error(predicted, post).view(batch, a, k) / (size * math.sqrt(2.0))
+        near = near_mass(predicted, seekers, post.view(batch * a, k, n), p.safe_distance_m).view(batch, a, k)
 
         l1, l2, l3 = self.lambdas
-        reward = l1 * entropy + l2 * tracking.clamp_(0.0, 1.0) + l3 * (1.0 - near_mass)
+        reward = l1 * entropy + l2 * tracking.clamp_(0.0, 1.0) + l3 * (1.0 - near)
         return reward.mean(-1)
 
     def _branch_histograms(self, predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
@@ -269,28 +296,6 @@ class GreedyPolicy(TensorDictModuleBase):
         cell = row.mul_(bins).add_(col)[:, None, :].expand(batch, branches, n)
         hist = torch.zeros(batch, branches, bins * bins, dtype=post.dtype, device=post.device)
         return hist.scatter_add_(2, cell, post).view(batch * branches, bins, bins)
-
-    @staticmethod
-    def _expected_error(predicted: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
-        """Posterior expected distance ``E_w |x_i - E_w[x]|`` (m) per branch, ``[B, branches]``.
-
-        Positions are centred on the predicted mean first, so float32 keeps centimetres.
-        """
-        pos = predicted[:2]
-        centred = pos - pos.mean(-1, keepdim=True)  # [2, B, N]
-        mean = torch.bmm(post, centred.permute(1, 2, 0))  # [B, branches, 2]
-        dn = centred[0][:, None, :] - mean[..., 0:1]
-        de = centred[1][:, None, :] - mean[..., 1:2]
-        dist = dn.square_().addcmul_(de, de).sqrt_()
-        return dist.mul_(post).sum(-1)
-
-    def _near_mass(self, predicted: torch.Tensor, seekers: torch.Tensor, post: torch.Tensor) -> torch.Tensor:
-        """Posterior mass within ``d`` of each action's moved seeker: ``post [B*A, K, N]`` -> ``[B*A, K]``."""
-        batch, a, _ = seekers.shape
-        dn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, A, N]
-        de = predicted[1][:, None, :] - seekers[..., 1:2]
-        inside = dn.square_().addcmul_(de, de).lt_(self.params.safe_distance_m**2)
-        return torch.bmm(post, inside.view(batch * a, -1, 1)).squeeze(-1)
 
     # ------------------------------------------------------------------ module interface
 

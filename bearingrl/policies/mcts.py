@@ -67,7 +67,14 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
-from bearingrl.policies.greedy import STATE_KEYS, planner_lambdas, planner_sensor, read_belief_state
+from bearingrl.policies.greedy import (
+    STATE_KEYS,
+    expected_error,
+    near_mass,
+    planner_lambdas,
+    planner_sensor,
+    read_belief_state,
+)
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
 from bearingrl.sim.filter import FilterParams, gather_particles, predict, stratified_resample_indices
@@ -214,14 +221,9 @@ class MCTSPolicy(TensorDictModuleBase):
         p = self.params
         size = p.domain_size_m
         entropy = sparse_entropy_norm(belief_fns.bin_index(predicted, size, p.bins), p.bins, weights)
-        pos = predicted[:2]
-        centred = (pos - pos.mean(-1, keepdim=True))[:, :, None, :]  # [2, R, 1, n]; float32 keeps cm
-        mean = (centred * weights).sum(-1, keepdim=True)  # [2, R, X, 1]
-        error = (centred - mean).square_().sum(0).sqrt_().mul_(weights).sum(-1)
-        tracking = (1.0 - error / (size * math.sqrt(2.0))).clamp_(0.0, 1.0)
-        dn = predicted[0][:, None, :] - seekers[..., 0:1]
-        de = predicted[1][:, None, :] - seekers[..., 1:2]
-        near = dn.square_().addcmul_(de, de).lt_(p.safe_distance_m**2).mul_(weights).sum(-1)
+        rows, x, n = weights.shape
+        tracking = (1.0 - expected_error(predicted, weights) / (size * math.sqrt(2.0))).clamp_(0.0, 1.0)
+        near = near_mass(predicted, seekers, weights.reshape(rows * x, 1, n), p.safe_distance_m).view(rows, x)
         l1, l2, l3 = self.lambdas
         return l1 * entropy + l2 * tracking + l3 * (1.0 - near)
 
