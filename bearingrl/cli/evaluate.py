@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation import report
-    from bearingrl.evaluation.compare import evaluate_on_set
+    from bearingrl.evaluation.compare import evaluate_on_set, report_meta
     from bearingrl.evaluation.policy_spec import PolicyError
 
     eval_set = eval_set_from_args(args)
@@ -48,14 +48,7 @@ def run(args: argparse.Namespace) -> int:
     except PolicyError as err:
         print(f"error: {err}")
         return 1
-    meta = {
-        "eval_set": eval_set.name,
-        "episodes": eval_set.episodes,
-        "seed": eval_set.seed,
-        "chunk_size": eval_set.chunk_size,
-        "burn_in_steps": eval_set.burn_in_steps,
-        "command": command_line(args),
-    }
+    meta = report_meta(eval_set, command_line(args))
     paths = [
         report.write_result_json(result, out / f"{result.slug}.json"),
         report.write_episodes_csv([result], out / "episodes.csv"),

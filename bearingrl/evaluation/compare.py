@@ -51,7 +51,8 @@ class Comparison:
     files: dict[str, Path] = field(default_factory=dict)
 
 
-def _meta(eval_set: EvalSet, command: str | None) -> dict:
+def report_meta(eval_set: EvalSet, command: str | None) -> dict:
+    """The evaluation set and command line a report's ``table.md`` records (``report.write_table_md``)."""
     return {
         "eval_set": eval_set.name,
         "episodes": eval_set.episodes,
@@ -82,7 +83,7 @@ def write_tables(
     files["table.md"] = report.write_table_md(
         results,
         out / "table.md",
-        _meta(eval_set, command),
+        report_meta(eval_set, command),
         comparison.failures,
         [str(f) for f in figures],
         latency_batches,
@@ -186,4 +187,12 @@ def run_comparison(
     return comparison
 
 
-__all__ = ["REPORT_FILES", "Comparison", "clear_report", "run_comparison", "write_figures", "write_tables"]
+__all__ = [
+    "REPORT_FILES",
+    "Comparison",
+    "clear_report",
+    "report_meta",
+    "run_comparison",
+    "write_figures",
+    "write_tables",
+]

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 from bearingrl.evaluation.compare import Comparison, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
-from bearingrl.evaluation.report import fmt
+from bearingrl.evaluation.report import _md_cell, fmt
 from bearingrl.files import atomic_write_text
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
@@ -124,17 +123,6 @@ def summary_csv(rows: Sequence[Mapping[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _md_estimate(est, scale: float, pattern: str) -> str:
-    def one(x: float) -> str:
-        return "n/a" if math.isnan(x) else pattern.format(x * scale)
-
-    if est is None:
-        return "-"
-    if math.isnan(est.low):
-        return one(est.value)
-    return f"{one(est.value)} [{one(est.low)}, {one(est.high)}]"
-
-
 def summary_markdown(
     rows: Sequence[Mapping[str, Any]], eval_sets: Sequence[EvalSet], command: str | None = None
 ) -> str:
@@ -149,7 +137,10 @@ def summary_markdown(
     lines += ["", "| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in rows:
         cells = [row["scenario"], row["policy"], str(row["episodes"])]
-        cells += [_md_estimate(row[key], scale, pattern) for key, _, _, scale, pattern in SUMMARY_COLUMNS]
+        cells += [
+            "-" if row[key] is None else _md_cell(row[key], scale, pattern)
+            for key, _, _, scale, pattern in SUMMARY_COLUMNS
+        ]
         cells.append(row["note"].replace("|", "/"))
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
