@@ -10,6 +10,7 @@ config exactly as ``bearingrl train`` does; ``read_curve`` reads a logged metric
 from __future__ import annotations
 
 import csv
+import math
 import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -143,11 +144,20 @@ def table_columns() -> Iterable[tuple[str, str, str, float, str]]:
     return COLUMNS
 
 
-def mean_ci(values):
-    """Mean and Student-t 95% interval (the estimator of the comparison tables)."""
+def mean_ci(values, low: float = -math.inf, high: float = math.inf):
+    """Mean and Student-t 95% interval clipped to ``[low, high]`` (the estimator of the
+    comparison tables)."""
     from bearingrl.evaluation.metrics import mean_ci as _mean_ci
 
-    return _mean_ci(values)
+    return _mean_ci(values, low=low, high=high)
+
+
+def per_step_mean_ci(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and Student-t 95% interval over the rows of ``[N, T]`` per column (the mean
+    itself as both bounds with one row)."""
+    from bearingrl.evaluation.metrics import per_step_mean_ci as _per_step_mean_ci
+
+    return _per_step_mean_ci(values)
 
 
 def fmt(x: float) -> str:

@@ -72,10 +72,7 @@ def _bounds(key: str) -> tuple[float, float]:
 
 def _estimate(key: str, values: list[float]):
     low, high = _bounds(key)
-    est = adapter.mean_ci(values)
-    if math.isnan(est.low):
-        return est
-    return type(est)(est.value, max(low, est.low), min(high, est.high), est.n)
+    return adapter.mean_ci(values, low=low, high=high)
 
 
 def _last_error(trial_dir: Path, state: dict[str, Any]) -> str | None:
@@ -280,12 +277,7 @@ def seed_band(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, 
         last = {float(s): float(v) for s, v in zip(steps, values)}  # a repeated step keeps its last value
         stacked.append([last[float(s)] for s in common])
     table = np.asarray(stacked, dtype=np.float64).reshape(len(curves), len(common))
-    mean = table.mean(0)
-    low, high = mean.copy(), mean.copy()
-    if len(curves) > 1:
-        for j in range(len(common)):
-            est = adapter.mean_ci(table[:, j])
-            low[j], high[j] = est.low, est.high
+    mean, low, high = adapter.per_step_mean_ci(table)
     return common, mean, low, high
 
 

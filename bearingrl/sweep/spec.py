@@ -37,6 +37,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from bearingrl.validation import is_int
+
 SEARCHES = ("grid", "random")
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
 SEED_KEY = "seed"
@@ -245,7 +247,7 @@ def _check_distribution(where: str, dist: Any, search: str) -> None:
 
 
 def _int_field(where: str, value: Any, low: int) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
+    if not is_int(value) or value < low:
         _fail(where, f"must be an integer >= {low}, got {value!r}")
     return value
 
@@ -309,7 +311,7 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
             _check_distribution(at, values, search)
     if SEED_KEY in space:
         seeds = space[SEED_KEY]
-        if not isinstance(seeds, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        if not isinstance(seeds, list) or not all(is_int(s) for s in seeds):
             _fail(f"{where}: space key 'seed'", f"must be a list of integers, got {seeds!r}")
     evaluation = _parse_section(f"{where}: evaluation", data.get("evaluation") or {}, Evaluation, EVALUATION_KEYS)
     max_failures = _int_field(f"{where}: max_failures", data.get("max_failures", 2), 0)
