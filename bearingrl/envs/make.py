@@ -11,7 +11,6 @@ composes the same transforms (plus its own bookkeeping).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,21 +18,18 @@ import torch
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.features import FeaturesConfig, observation_transforms
+from bearingrl.validation import check, check_choice, is_number
 
 
 def check_reward_options(reward: str, reward_params: Mapping[str, Any] | None, reward_loc: float, reward_scale: float):
     """Raise ``ValueError`` naming the field for a bad reward option (before anything is built)."""
     from bearingrl.envs.transforms import REWARD_TRANSFORMS
 
-    if not isinstance(reward, str) or reward not in REWARD_TRANSFORMS:
-        raise ValueError(f"reward must be one of {list(REWARD_TRANSFORMS)}, got {reward!r}")
-    if reward_params is not None and not isinstance(reward_params, Mapping):
-        raise ValueError(f"reward_params must be a mapping of parameter names to values, got {reward_params!r}")
-    for name, value, low in (("reward_loc", reward_loc, None), ("reward_scale", reward_scale, 0.0)):
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        if not ok or (low is not None and value <= low):
-            allowed = "a finite number > 0" if low is not None else "a finite number"
-            raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    check_choice("reward", reward, REWARD_TRANSFORMS)
+    ok = reward_params is None or isinstance(reward_params, Mapping)
+    check(ok, "reward_params", "a mapping of parameter names to values", reward_params)
+    check(is_number(reward_loc), "reward_loc", "a finite number", reward_loc)
+    check(is_number(reward_scale) and reward_scale > 0, "reward_scale", "a finite number > 0", reward_scale)
 
 
 def reward_transforms(

@@ -68,12 +68,11 @@ from bearingrl.kernels.fastmath import (
     f32,
     fast_exp,
     fast_log,
-    fast_sincos_2pi,
     fmax,
 )
 from bearingrl.kernels.filter import EXP_CUT, LOG_WEIGHT_FLOOR
 from bearingrl.kernels.params import FP, IP, SENSOR_BEARING, as_numpy, pack_params, sensor_code
-from bearingrl.kernels.rng import env_key, normals, uniform, uniform_open
+from bearingrl.kernels.rng import env_key, normal, normals, uniform
 from bearingrl.kernels.world import fold, measure, particle_loglik, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
@@ -310,9 +309,7 @@ def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
         else:
             anc[b, k] = min(np.int64(u * f32(n)), n - 1)
         if sensor == SENSOR_BEARING:
-            r = np.sqrt(f32(-2.0) * fast_log(uniform_open(k, 5, k0, k1)))
-            c, _ = fast_sincos_2pi(uniform(k, 6, k0, k1))
-            obs[b, k] = r * c
+            obs[b, k] = normal(k, 5, k0, k1)
         else:
             obs[b, k] = uniform(k, 7, k0, k1)
 

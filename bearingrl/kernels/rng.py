@@ -112,8 +112,14 @@ def normals(i, k0, k1):
 
 
 @njit(**INLINE)
+def normal(i, s, k0, k1):
+    """One standard normal from streams ``s`` and ``s + 1`` of ``i`` (Box-Muller, cosine half)."""
+    r = np.sqrt(f32(-2.0) * fast_log(uniform_open(i, s, k0, k1)))
+    c, _ = fast_sincos_2pi(uniform(i, s + 1, k0, k1))
+    return r * c
+
+
+@njit(**INLINE)
 def obs_normal(k0, k1):
     """The observation normal of an env (streams 0 and 1 of ``OBS_INDEX``)."""
-    r = np.sqrt(f32(-2.0) * fast_log(uniform_open(OBS_INDEX, 0, k0, k1)))
-    c, _ = fast_sincos_2pi(uniform(OBS_INDEX, 1, k0, k1))
-    return r * c
+    return normal(OBS_INDEX, 0, k0, k1)
