@@ -311,7 +311,6 @@ class MCTSPolicy(TensorDictModuleBase):
         children = torch.full((batch, nodes, a_count, w_count), -1, dtype=torch.int64, device=device)
         visits = torch.zeros((batch, nodes, a_count), device=device)
         value = torch.zeros((batch, nodes, a_count), device=device)
-        node_visits = torch.zeros((batch, nodes), device=device)
         n_nodes = torch.ones(batch, dtype=torch.int64, device=device)
         c = self.exploration
 
@@ -327,13 +326,14 @@ class MCTSPolicy(TensorDictModuleBase):
                     node_rank[e, node] = self._ranks(self.one_step_rewards(belief[:, e], pose[e]))
                     ranked[e, node] = True
                 q, nv = value[rows, cur], visits[rows, cur]  # [B, A]
+                node_visits = nv.sum(-1)  # a node's visits are its actions' visits (exact counts)
                 tried = nv > 0
                 rank = node_rank[rows, cur]
-                allowed = rank < self._widened(node_visits[rows, cur])[:, None]
+                allowed = rank < self._widened(node_visits)[:, None]
                 q_lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
                 q_hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
                 span = (q_hi - q_lo).clamp_min(1e-6)
-                bonus = c * span * (node_visits[rows, cur].clamp_min(1.0).log()[:, None] / nv.clamp_min(1.0)).sqrt()
+                bonus = c * span * (node_visits.clamp_min(1.0).log()[:, None] / nv.clamp_min(1.0)).sqrt()
                 jitter = torch.rand((batch, a_count), generator=gen, device=device)
                 score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 - rank)
                 action = torch.where(allowed, score, -math.inf).argmax(-1)
@@ -372,7 +372,6 @@ class MCTSPolicy(TensorDictModuleBase):
                 count = visits[e, node, act] + 1.0
                 visits[e, node, act] = count
                 value[e, node, act] += (ret[e] - value[e, node, act]) / count
-                node_visits[e, node] += 1.0
         return value[:, 0], visits[:, 0]
 
     # ------------------------------------------------------------------ module interface
