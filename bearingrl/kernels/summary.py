@@ -146,7 +146,7 @@ def table_row(b, ecm, seeker, fp, table):
     the reward terms, the tracking error, eq. 10 with the ``FP.LAMBDA_*`` and the seeker's pose."""
     entropy, err = ecm[0, b], ecm[1, b]
     tracking = min(max(ONE - err * fp[FP.INV_DIAGONAL], ZERO), ONE)
-    collision = ONE - ecm[2, b]
+    collision = min(max(ONE - ecm[2, b], ZERO), ONE)  # a mass summed in float32 may pass 1 by a rounding
     table[b, 0] = entropy
     table[b, 1] = tracking
     table[b, 2] = collision

@@ -90,7 +90,8 @@ class BeliefSummary:
     def reward_terms(self, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The three terms of eq. 10, each in [0, 1]: entropy, tracking, collision."""
         tracking = torch.add(1.0, self.tracking_error_m, alpha=-1.0 / (domain_size_m * math.sqrt(2.0))).clamp_(0.0, 1.0)
-        return self.entropy_norm, tracking, 1.0 - self.collision_fraction
+        collision = torch.sub(1.0, self.collision_fraction).clamp_(0.0, 1.0)  # a float32 mass may pass 1 by a rounding
+        return self.entropy_norm, tracking, collision
 
 
 # The per-env scalars of a step, as the columns of one ``[B, 10]`` table
