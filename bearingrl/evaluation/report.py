@@ -157,7 +157,7 @@ def write_latency_csv(results: Sequence[EvaluationResult], path: str | Path) -> 
     return atomic_write_text(path, _csv_text(rows, header))
 
 
-def _md_cell(est, scale: float, pattern: str, horizon: int | None = None) -> str:
+def md_cell(est, scale: float, pattern: str, horizon: int | None = None) -> str:
     def one(x: float) -> str:
         if math.isnan(x):
             return "n/a"
@@ -185,9 +185,9 @@ def markdown_table(
         horizon = r.env_config.horizon
         cells = [r.label, str(len(r.per_episode["return_eq10"]))]
         for key, _, _, scale, pattern in COLUMNS:
-            cells.append(_md_cell(r.summary[key], scale, pattern, horizon))
+            cells.append(md_cell(r.summary[key], scale, pattern, horizon))
         for key, _, _, scale, pattern in PAIRED_COLUMNS if diffs else ():
-            cells.append("(reference)" if r.label == reference else _md_cell(diffs[r.label][key], scale, pattern))
+            cells.append("(reference)" if r.label == reference else md_cell(diffs[r.label][key], scale, pattern))
         for b in latency_batches:
             entry = r.latency.get(str(b))
             cells.append(
@@ -264,6 +264,7 @@ __all__ = [
     "COLUMNS",
     "DEFAULT_REFERENCE",
     "PAIRED_COLUMNS",
+    "md_cell",
     "fmt",
     "markdown_table",
     "paired_differences",

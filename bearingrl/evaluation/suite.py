@@ -22,7 +22,7 @@ from typing import Any
 from bearingrl.evaluation.compare import Comparison, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
-from bearingrl.evaluation.report import _md_cell, fmt
+from bearingrl.evaluation.report import fmt, md_cell
 from bearingrl.files import atomic_write_text
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
@@ -138,7 +138,7 @@ def summary_markdown(
     for row in rows:
         cells = [row["scenario"], row["policy"], str(row["episodes"])]
         cells += [
-            "-" if row[key] is None else _md_cell(row[key], scale, pattern)
+            "-" if row[key] is None else md_cell(row[key], scale, pattern)
             for key, _, _, scale, pattern in SUMMARY_COLUMNS
         ]
         cells.append(row["note"].replace("|", "/"))
