@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
+import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
 
 from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
 from bearingrl.algorithms.networks import make_qvalue_actor
-from bearingrl.validation import check, check_bool, check_int, is_number
+from bearingrl.validation import check, check_bool, check_choice, check_int, is_number
 
 
 @dataclass
@@ -21,6 +24,11 @@ class DQNConfig(AlgorithmConfig):
     eps_init: float = 1.0
     eps_end: float = 0.05
     eps_annealing_frames: int = 250_000
+    # How a gradient update is computed: "direct" (the same double-DQN TD(0) loss on the batch's
+    # tensors, about 3x cheaper per update on CPU for small networks, docs/performance.md) or
+    # "torchrl" (``torchrl.objectives.DQNLoss`` through tensordict). Equal to float rounding
+    # (tests/test_dqn_direct.py); checkpoints load with either.
+    update_impl: str = "direct"
 
     def validate(self) -> None:
         super().validate()
@@ -31,6 +39,11 @@ class DQNConfig(AlgorithmConfig):
             v = getattr(self, name)
             check(is_number(v) and 0 <= v <= 1, f"{c}.{name}", "in [0, 1]", v)
         check_int(f"{c}.eps_annealing_frames", self.eps_annealing_frames, 1)
+        check_choice(f"{c}.update_impl", self.update_impl, UPDATE_IMPLS)
+
+
+UPDATE_IMPLS = ("direct", "torchrl")
+LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}
 
 
 class DQN(Algorithm):
@@ -70,11 +83,80 @@ class DQN(Algorithm):
         return {"value": (self.loss.value_network_params.values(True, True), self.cfg.lr)}
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
-        out = self.loss(batch)
-        self._optimise(out["loss"], ["value"])
-        self.target_updater.step()
+        if self.cfg.update_impl == "torchrl":
+            loss = self.loss(batch)["loss"]
+        else:
+            loss = self._direct_loss(batch)
+        self._optimise(loss, ["value"])
+        if self.cfg.update_impl == "direct" and self.cfg.target_update == "soft":
+            self._soft_update()
+        else:
+            self.target_updater.step()
         self.num_updates += 1
-        return {"loss_value": float(out["loss"].detach())}
+        return {"loss_value": float(loss.detach())}
+
+    # ------------------------------------------------------------------ the direct update
+
+    def _direct_parts(self) -> tuple[torch.nn.Module, dict[str, torch.Tensor], list, list]:
+        """The Q-network, its target parameters by name, and the online / target tensors in the
+        same order (for the soft update). Read from the loss each time the loss's state is
+        replaced (``load_state_dict``), so they never go stale."""
+        if getattr(self, "_parts", None) is None:
+            net = self.policy.module[0].module  # QValueActor -> TensorDictModule -> ObservationNet
+            prefix = "module.0.module."
+            online = dict(self.loss.value_network_params.flatten_keys(".").items())
+            target = dict(self.loss.target_value_network_params.flatten_keys(".").items())
+            names = [k for k in online if k.startswith(prefix)]
+            self._parts = (
+                net,
+                {k[len(prefix) :]: target[k] for k in names},
+                [online[k] for k in names],
+                [target[k] for k in names],
+            )
+        return self._parts
+
+    def _direct_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        """``DQNLoss`` (TD(0), ``delay_value``, double or plain DQN) computed on the batch's
+        tensors: ``Q(s)[a]`` against ``r + gamma (1 - terminated) Q'(s')[a*]``, with ``a*`` the
+        online (double DQN) or target network's best next action, kept to the next state's
+        action mask when there is one. Writes ``"td_error"`` (the squared TD error) like
+        ``DQNLoss``; prioritized replay's ``"priority_weight"`` weights the mean."""
+        net, target_params, _, _ = self._direct_parts()
+        keys = self.layout.in_keys
+        q = net(*(batch.get(k) for k in keys))
+        action = batch.get("action")
+        if action.dim() == q.dim():  # one-hot actions
+            action = action.argmax(-1)
+        pred = q.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
+        nxt = batch.get("next")
+        with torch.no_grad():
+            next_inputs = tuple(nxt.get(k) for k in keys)
+            next_target = torch.func.functional_call(net, target_params, next_inputs)
+            chooser = net(*next_inputs) if self.cfg.double_dqn else next_target
+            if self.action_mask_key is not None:
+                mask = nxt.get(self.action_mask_key, default=None)
+                if mask is not None:
+                    chooser = chooser.masked_fill(~mask, torch.finfo(chooser.dtype).min)
+            next_value = next_target.gather(-1, chooser.argmax(-1, keepdim=True)).squeeze(-1)
+            not_terminated = (~nxt.get("terminated")).squeeze(-1).to(next_value.dtype)
+            target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
+            batch.set("td_error", (pred - target).pow(2).unsqueeze(-1))
+        loss = LOSSES[self.cfg.loss_function](pred, target, reduction="none")
+        weights = batch.get("priority_weight", default=None)
+        if weights is None:
+            return loss.mean()
+        weights = weights.reshape(loss.shape)
+        return (loss * weights).sum() / weights.sum()
+
+    def _soft_update(self) -> None:
+        """``target <- target + tau (online - target)`` on every parameter in one call."""
+        _, _, online, target = self._direct_parts()
+        with torch.no_grad():
+            torch._foreach_lerp_(target, [p.detach() for p in online], self.cfg.tau)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self._parts = None
 
     @property
     def exploration_level(self) -> float:

@@ -1,10 +1,11 @@
 """``bearingrl demo`` (what ``make demo`` runs): compare the planners and the shipped learners.
 
-Evaluates the random and greedy planners and the policies shipped in ``bearingrl/data/policies``
-(DQN, DDPG and TD3 trained with the shipped configs, read as ``pretrained:<name>``) on the
-same 32 seeded episodes of the default world (evaluation set v1, a smaller sample), writes the
-table and figures, renders one greedy episode as a GIF, and prints where everything is. About a
-minute on one core of a small machine.
+Evaluates the random and greedy planners, the tree planner (``mcts``, its best setting on the
+default world) and the policies shipped in ``bearingrl/data/policies`` (read as
+``pretrained:<name>``, docs/results.md says how each was trained) on the same 32 seeded
+episodes of the default world (evaluation set v1, a smaller sample), writes the table and
+figures, renders one greedy episode as a GIF, and prints where everything is. About a minute on
+one core of a small machine.
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ from pathlib import Path
 
 from bearingrl.cli.common import add_threads_argument, describe, set_threads
 
+# the baselines the learners are shown against: random, greedy (K = 4) and the tree planner
+PLANNERS = ("random", "greedy", "mcts:iterations=10:depth=3")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = describe(__doc__)
@@ -22,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--policies",
         default=None,
-        help="policy specs (default: random,greedy and every shipped policy as pretrained:<name>)",
+        help=f"policy specs (default: {','.join(PLANNERS)} and every shipped policy as pretrained:<name>)",
     )
     parser.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     add_threads_argument(parser)
@@ -35,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from bearingrl.evaluation.policy_spec import parse_policy_list
 
     if args.policies is None:
-        args.policies = ",".join(["random", "greedy", *(f"pretrained:{name}" for name in shipped_policies())])
+        args.policies = ",".join([*PLANNERS, *(f"pretrained:{name}" for name in shipped_policies())])
     out = Path(args.out)
     eval_set = load_eval_set("v1").with_overrides(episodes=args.episodes, chunk_size=args.episodes)
     print(

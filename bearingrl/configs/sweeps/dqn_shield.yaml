@@ -1,0 +1,20 @@
+# DQN trained and evaluated with the safety shield as an action mask (docs/training.md, "Training
+# with the shield"): two shield settings, three seeds each, every trial's final policy scored with
+# its own shield on the 100 episodes of evaluation set v1 (docs/results.md, "A shielded DQN").
+#   bearingrl sweep --config dqn_shield && bearingrl sweep-report dqn_shield
+name: dqn_shield
+algorithm: dqn
+config: dqn
+overrides:
+  - task.shield.enabled=true
+  - task.shield.mode=mask
+search: grid
+space:
+  # [threshold, d]: the default shield, and a stricter one with a 3 m margin
+  "task.shield.threshold, task.shield.safe_distance_m": [[0.05, 15.0], [0.02, 18.0]]
+  seed: [0, 1, 2]
+evaluation:
+  set: v1
+max_failures: 2
+cpus_per_trial: 1
+asha: null
