@@ -1,8 +1,9 @@
 # DQN on the radiolocation belief MDP: 24 headings + the null action (docs/model.md, sections 5-6).
 # Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
-# reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets. About
-# 16 min on one core for 154k frames; 4.08 m [3.27, 4.88] after burn-in on the 100-episode set
-# (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
+# reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets, a
+# quarter of an update per frame on batches of 512 (docs/performance.md, "Training throughput":
+# about 2.3 CPU minutes for 154k frames, 0.30x the previous settings at the same tracking error).
+# docs/results.md has its 3-seed row on the 100 episodes of evaluation set v1.
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train dqn collector.total_frames=50000 env.n_particles=1000   (this file is the default)
@@ -48,19 +49,19 @@ model:
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 153600      # 16 min on one core; 102400 (11 min) gave 4.71 m
+  total_frames: 153600      # about 2.3 min of one core
   frames_per_batch: 1024    # 64 steps of 16 envs
   init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
 buffer:
   size: 100000
-  batch_size: 256
+  batch_size: 512           # with utd_ratio 0.25: each frame is sampled about as often as at 256 x 0.5
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
   in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
 update:
-  utd_ratio: 1.0            # gradient updates per collected frame
+  utd_ratio: 0.25           # gradient updates per collected frame (1.0 before: 3.3x the CPU, same tracking error)
 algo:
   gamma: 0.95               # 0.99 learned slower in one run (10.1 m against 8.0 m at 61k frames)
   loss_function: l2
@@ -68,7 +69,7 @@ algo:
   double_dqn: true
   target_update: soft       # hard | soft
   hard_update_interval: 500 # gradient updates between target copies
-  tau: 0.01                 # soft updates only
+  tau: 0.04                 # soft updates only; 4x the old 0.01 for 4x fewer updates
   eps_init: 1.0
   eps_end: 0.05
   eps_annealing_frames: 50000
