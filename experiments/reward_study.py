@@ -7,8 +7,8 @@ Reads each training run's in-training evaluations (``csv/scalars/eval/*.csv``, t
 seeded episodes at every evaluation) and draws, against frames: the return of the reward the
 run was trained on (shaped and rescaled as the learner saw it, minus its first evaluation, so
 runs with different rewards share an axis), the belief concentration H_n = 1 - H(b) / log M at
-the last step and the tracking error after burn-in. Prints a Markdown table of the first and last evaluation of
-each run.
+the last step, the tracking error after burn-in and the share of near-collision steps. Prints a
+Markdown table of the first and last evaluation of each run.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ SERIES = {
     "return": "return of the trained reward, minus its first evaluation",
     "entropy_norm_final": "belief concentration H_n = 1 - H/log M, last step",
     "tracking_error_burn_in_m": "tracking error after burn-in (m)",
+    "near_collision_step_fraction": "near-collision steps (share)",
 }
 
 
@@ -39,7 +40,7 @@ def read_series(run: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def parse_run(text: str) -> tuple[str, Path]:
-    label, sep, path = text.partition("=")
+    label, sep, path = text.rpartition("=")
     if not sep or not label or not path:
         raise argparse.ArgumentTypeError(f"--run must be LABEL=RUN_FOLDER, got {text!r}")
     return label, Path(path)
@@ -52,8 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     data = {label: {name: read_series(run, name) for name in SERIES} for label, run in args.run}
 
-    print("| run | frames | return (trained reward) | H_n, last step | tracking error after burn-in (m) |")
-    print("|---|---|---|---|---|")
+    heads = ["return of the trained reward", *list(SERIES.values())[1:]]
+    print("| run | frames | " + " | ".join(heads) + " |")
+    print("|---|---|" + "---|" * len(SERIES))
     for label, series in data.items():
         for i in (0, -1):
             frames = int(series["return"][0][i])
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, len(SERIES), figsize=(4.2 * len(SERIES), 3.4))
+        fig, axes = plt.subplots(1, len(SERIES), figsize=(3.6 * len(SERIES), 3.3))
         for label, series in data.items():
             for ax, name in zip(axes, SERIES, strict=True):
                 frames, values = series[name]
