@@ -37,11 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from bearingrl.sweep.runner import MissingRay, import_tune, run_sweep, validate
     from bearingrl.sweep.spec import SweepError, load_sweep
+    from bearingrl.validation import is_number
 
     try:
         spec = load_sweep(args.config)
-        if args.cpus_per_trial is not None and not args.cpus_per_trial > 0:
-            raise SweepError(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
+        if args.cpus_per_trial is not None and not (is_number(args.cpus_per_trial) and args.cpus_per_trial > 0):
+            raise SweepError(f"--cpus-per-trial must be a finite number > 0, got {args.cpus_per_trial}")
         if args.check:
             from pathlib import Path
 

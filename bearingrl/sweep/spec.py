@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from bearingrl.validation import is_int
+from bearingrl.validation import is_int, is_number
 
 SEARCHES = ("grid", "random")
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
@@ -237,12 +237,12 @@ def _check_distribution(where: str, dist: Any, search: str) -> None:
         if not isinstance(args, list) or not args:
             _fail(where, f"choice needs a non-empty list, got {args!r}")
         return
-    ok = isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) for a in args)
+    ok = isinstance(args, list) and len(args) == 2 and all(is_number(a) for a in args)  # finite, not bool
     if not ok or not args[0] < args[1]:
         _fail(where, f"{kind} needs [low, high] with low < high, got {args!r}")
     if kind == "loguniform" and args[0] <= 0:
         _fail(where, f"loguniform needs low > 0, got {args!r}")
-    if kind == "randint" and not all(isinstance(a, int) for a in args):
+    if kind == "randint" and not all(is_int(a) for a in args):
         _fail(where, f"randint needs integer bounds, got {args!r}")
 
 
@@ -316,8 +316,8 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
     evaluation = _parse_section(f"{where}: evaluation", data.get("evaluation") or {}, Evaluation, EVALUATION_KEYS)
     max_failures = _int_field(f"{where}: max_failures", data.get("max_failures", 2), 0)
     cpus = data.get("cpus_per_trial", 1)
-    if not isinstance(cpus, (int, float)) or isinstance(cpus, bool) or not cpus > 0:
-        _fail(f"{where}: cpus_per_trial", f"must be a number > 0, got {cpus!r}")
+    if not is_number(cpus) or not cpus > 0:
+        _fail(f"{where}: cpus_per_trial", f"must be a finite number > 0, got {cpus!r}")
     asha = data.get("asha")
     if asha is not None:
         asha = _parse_section(f"{where}: asha", asha, Asha, ASHA_KEYS)
