@@ -221,3 +221,18 @@ def test_export_writes_a_loadable_policy(tmp_path, policy_file):
     assert cli.main(["export", str(policy_file), str(out)]) == 0
     written, source = torch.load(out, weights_only=True), torch.load(policy_file, weights_only=True)
     assert written["frames"] == source["frames"] and written["name"] == source["name"]
+
+
+def test_a_reused_evaluate_out_holds_only_the_new_runs_result(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.json").write_text('{"mine": true}')
+    assert cli.main(["evaluate", "--policy", "random:seed=1", "--out", str(out), *TINY, "--latency-batches", ""]) == 0
+    assert (out / "random_seed_1.json").is_file()
+    assert cli.main(["evaluate", "--policy", "random", "--out", str(out), *TINY, "--latency-batches", ""]) == 0
+    expected = ["episodes.csv", "notes.json", "random.json", "table.csv", "table.md"]
+    assert sorted(p.name for p in out.iterdir()) == expected
+    assert (out / "notes.json").read_text() == '{"mine": true}'  # not a result file: it stays
+    rows = (out / "table.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[0] for r in rows] == ["random"]
+

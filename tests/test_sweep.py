@@ -116,7 +116,7 @@ def test_keys_listed_together_change_together():
         ({"cpus_per_trial": True}, "cpus_per_trial"),
         ({"search": "random", "space": {"algo.lr": {"uniform": [False, True]}}}, "'algo.lr'"),  # bools are not bounds
         ({"search": "random", "space": {"algo.lr": {"uniform": [0.0, float("inf")]}}}, "'algo.lr'"),
-        ({"search": "random", "space": {"seed": [0], "collector.init_random_frames": {"randint": [True, 5]}}}, "randint"),
+        ({"search": "random", "space": {"collector.init_random_frames": {"randint": [True, 5]}}}, "randint"),
     ],
 )
 def test_bad_sweep_files_fail_with_one_line_naming_the_key(tmp_path, changes, named):

@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation import report
-    from bearingrl.evaluation.compare import evaluate_on_set, report_meta
+    from bearingrl.evaluation.compare import clear_report, evaluate_on_set, report_meta
     from bearingrl.evaluation.policy_spec import PolicyError
 
     eval_set = eval_set_from_args(args)
@@ -49,6 +49,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {err}")
         return 1
     meta = report_meta(eval_set, command_line(args))
+    # a reused --out holds this run's report only: an earlier run's tables and result files go
+    # (files the report did not write stay), as with `bearingrl compare`
+    clear_report(out)
+    for stale in out.glob("*.json"):
+        if report.is_result_json(stale):
+            stale.unlink()
     paths = [
         report.write_result_json(result, out / f"{result.slug}.json"),
         report.write_episodes_csv([result], out / "episodes.csv"),

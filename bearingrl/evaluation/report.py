@@ -255,6 +255,18 @@ def result_json(result: EvaluationResult) -> dict[str, Any]:
     }
 
 
+RESULT_KEYS = ("policy", "episodes", "chunk_seeds", "env", "summary")
+
+
+def is_result_json(path: str | Path) -> bool:
+    """Whether ``path`` is a file ``write_result_json`` wrote (a JSON object with its keys)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(data, dict) and all(k in data for k in RESULT_KEYS)
+
+
 def write_result_json(result: EvaluationResult, path: str | Path) -> Path:
     text = json.dumps(result_json(result), indent=2, allow_nan=True)
     return atomic_write_text(path, text + "\n")
@@ -266,6 +278,7 @@ __all__ = [
     "PAIRED_COLUMNS",
     "md_cell",
     "fmt",
+    "is_result_json",
     "markdown_table",
     "paired_differences",
     "reference_label",
