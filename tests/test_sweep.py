@@ -16,6 +16,8 @@ import pytest
 import yaml
 
 from bearingrl.cli import main as bearingrl_main
+from bearingrl.sweep import adapter
+from bearingrl.sweep.report import CURVES
 from bearingrl.sweep.runner import FAIL_ENV, run_trial, validate
 from bearingrl.sweep.spec import SweepError, load_sweep, parse_sweep
 
@@ -33,6 +35,7 @@ TINY = [
     "update.utd_ratio=0.25",
     "eval.episodes=2",
     "eval.interval_frames=64",
+    "eval.burn_in_steps=5",  # shorter than the 20-step episodes, so the tracking curve is defined
     "checkpoint.interval_frames=64",
     "model.hidden=[16]",
     "model.embedding_dim=8",
@@ -231,6 +234,8 @@ def test_every_trial_keeps_its_config_checkpoints_csv_and_offline_wandb_run_in_t
         assert cfg["logger"]["group"] == "tiny"  # one wandb group per sweep
         assert list((trial_dir / "checkpoints").glob("ckpt_*.pt"))
         assert (trial_dir / "csv" / "scalars" / "eval" / "return_raw.csv").is_file()
+        for metric, _ in CURVES:  # every curve the report draws is one the trainer logs
+            assert adapter.read_curve(trial_dir, metric) is not None, metric
         assert list((trial_dir / "wandb").glob("offline-run-*"))
         assert json.loads((trial_dir / "evaluation.json").read_text())["episodes"] == TINY_EVAL["episodes"]
 
@@ -262,6 +267,12 @@ def test_the_report_holds_every_finished_trial_names_the_failed_one_and_equals_t
                 est = mean_ci(values)
                 assert rows[setting][f"{stem}_ci_high"] == fmt(est.high)
     assert (report / "tradeoff.png").stat().st_size > 0 and (report / "curves.png").stat().st_size > 0
+    trial_lines = [line for line in md.split("## Trials")[1].splitlines() if line.startswith("| s0")]
+    assert sorted(line.split(" | ")[0].strip("| ") for line in trial_lines) == ["s00-seed0", "s00-seed1", "s01-seed0"]
+    first = json.loads((outcome.sweep_dir / "trials" / "s00-seed0" / "evaluation.json").read_text())
+    est = first["summary"]["tracking_error_burn_in_m"]
+    (line,) = [line for line in trial_lines if line.startswith("| s00-seed0")]
+    assert f"{est['value']:.2f} [{est['ci_low']:.2f}, {est['ci_high']:.2f}]" in line
 
 
 def test_the_same_sweep_started_again_resumes_without_rerunning_finished_trials(first_run, ray_local):

@@ -124,7 +124,7 @@ def summary_metrics(evaluation) -> dict[str, float]:
 
 
 def read_curve(run_dir: Path, metric: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """(frames, values) of a logged metric such as ``"eval/tracking_error_after_burn_in_m"``,
+    """(frames, values) of a logged metric such as ``"eval/tracking_error_burn_in_m"``,
     from the run's CSV log; None when the run has not logged it."""
     path = Path(run_dir) / "csv" / "scalars" / f"{metric}.csv"
     if not path.is_file():

@@ -31,9 +31,16 @@ from bearingrl.sweep import adapter
 # Metrics whose across-seed interval is clipped to [0, 1] (shares) or [0, inf) (distances, times).
 SHARES = ("near_collision_step_fraction", "any_near_collision", "reached_confidence")
 UNBOUNDED = ("return_eq10",)
+# (the trainer's metric names, docs/training.md; tests check that a trial logs each of them)
 CURVES = (
-    ("eval/tracking_error_after_burn_in_m", "tracking error after burn-in (m)"),
+    ("eval/tracking_error_burn_in_m", "tracking error after burn-in (m)"),
+    ("eval/near_collision_step_fraction", "near-collision steps (share)"),
     ("eval/return_raw", "return (eq. 10)"),
+)
+TRIAL_COLUMNS = (  # the per-trial table: (summary key, header, scale, format)
+    ("tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
+    ("near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
+    ("return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
 )
 
 
@@ -48,6 +55,8 @@ class SettingRow:
     seeds: list[int | None] = field(default_factory=list)
     per_seed: dict[str, list[float]] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)  # metric -> Estimate
+    per_trial: dict[str, dict[str, Any]] = field(default_factory=dict)  # trial -> its evaluation's summary
+    wall_s: dict[str, float] = field(default_factory=dict)  # trial -> training wall seconds, all attempts
 
 
 @dataclass
@@ -85,6 +94,20 @@ def _last_error(trial_dir: Path, state: dict[str, Any]) -> str | None:
     return state.get("error") or (lines[-1].strip() if lines else "failed")
 
 
+def _training_wall_s(trial_dir: Path) -> float | None:
+    """Training wall seconds of a trial over all its attempts (``attempts.jsonl``), or None."""
+    log = trial_dir / "attempts.jsonl"
+    if not log.is_file():
+        return None
+    walls = []
+    for line in log.read_text().splitlines():
+        try:
+            walls.append(float(json.loads(line)["wall_s"]))
+        except (ValueError, KeyError, TypeError):
+            continue
+    return sum(walls) if walls else None
+
+
 def collect(sweep_dir: str | Path) -> SweepResults:
     """Every trial of the sweep in ``sweep_dir``, grouped by setting."""
     sweep_dir = Path(sweep_dir)
@@ -108,6 +131,10 @@ def collect(sweep_dir: str | Path) -> SweepResults:
             row.seeds.append(trial["seed"])
             for key, est in result["summary"].items():
                 row.per_seed.setdefault(key, []).append(float(est["value"]))
+            row.per_trial[trial["name"]] = result["summary"]
+            wall = _training_wall_s(trial_dir)
+            if wall is not None:
+                row.wall_s[trial["name"]] = wall
             continue
         error = _last_error(trial_dir, states.get(trial["name"], {}))
         if error is not None:
@@ -186,6 +213,28 @@ def markdown_table(results: SweepResults) -> str:
     return "\n".join(lines) + "\n"
 
 
+def trials_table(results: SweepResults) -> str:
+    """One row per finished trial: its seed, its mean [95% CI over episodes] of the main metrics
+    and its training wall time."""
+    headers = ["trial", "setting", "seed"] + [c[1] for c in TRIAL_COLUMNS] + ["training wall (s)"]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for row in results.rows:
+        for trial, seed in zip(row.trials, row.seeds, strict=True):
+            summary = row.per_trial.get(trial, {})
+            cells = [trial, row.label, "" if seed is None else str(seed)]
+            for key, _, scale, pattern in TRIAL_COLUMNS:
+                est = summary.get(key)
+                if est is None:
+                    cells.append("n/a")
+                    continue
+                value, low, high = (pattern.format(float(est[k]) * scale) for k in ("value", "ci_low", "ci_high"))
+                cells.append(f"{value} [{low}, {high}]")
+            wall = row.wall_s.get(trial)
+            cells.append("n/a" if wall is None else f"{wall:.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(results: SweepResults, command: str | None, figures: list[Path]) -> str:
     s = results.sweep
     lines = [
@@ -199,6 +248,12 @@ def markdown(results: SweepResults, command: str | None, figures: list[Path]) ->
         "`bearingrl compare`). Intervals need two seeds or more.",
         "",
         markdown_table(results),
+        "## Trials",
+        "",
+        "Each finished trial: mean [95% CI over its evaluation episodes] and its training wall time "
+        "(all attempts; trials ran side by side, so wall time depends on the machine's load).",
+        "",
+        trials_table(results),
     ]
     if results.failed:
         lines += ["## Failed trials", ""] + [f"- {name}: {err}" for name, err in results.failed.items()] + [""]
