@@ -192,17 +192,17 @@ def test_an_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, monk
 
 
 def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_episodes():
-    """``pretrained:dqn``, ``pretrained:ddpg`` and ``pretrained:td3`` (what ``make demo`` shows)
-    load with the current code and, on the same 16 seeded episodes of the default world, have a lower mean tracking
-    error after burn-in than the random policy (100-episode figures: about 5 m against 12.9 m;
-    docs/results.md), so a change of features, specs or loading that breaks them fails here."""
+    """Every shipped policy (``pretrained:<name>``, what ``make demo`` shows) loads with the
+    current code and, on the same 16 seeded episodes of the default world, has a lower mean
+    tracking error after burn-in than the random policy (100-episode figures: 3.5-5 m against
+    12.7 m; docs/results.md), so a change of features, specs or loading that breaks one fails here."""
     from bearingrl.cli.demo import shipped_policies
     from bearingrl.evaluation.evaluate import evaluate
 
     assert {"dqn", "ddpg", "td3"} <= set(shipped_policies())
     world = EnvConfig()  # the world they were trained on (eval set v1)
     errors = {}
-    for spec in ["random", "pretrained:dqn", "pretrained:ddpg", "pretrained:td3"]:
+    for spec in ["random", *(f"pretrained:{name}" for name in shipped_policies())]:
         result = evaluate(spec, world, episodes=16, seed=77, chunk_size=16, record_episode=False)
         errors[spec] = float(result.per_episode["tracking_error_burn_in_m"].mean())
     assert all(errors[s] < errors["random"] for s in errors if s != "random"), errors
