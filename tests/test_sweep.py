@@ -168,7 +168,9 @@ def test_a_trial_restarted_after_an_interruption_continues_from_its_last_checkpo
     trial = spec.trials()[0]
     from bearingrl.sweep.runner import trial_context, trial_overrides
 
-    overrides = [*trial_overrides(spec, trial, trials_dir), "logger.wandb_mode=disabled"]
+    # 192 frames: the evaluation at 128 is an in-training one (the one at the end of the budget is
+    # not reported; the final evaluation is)
+    overrides = [*trial_overrides(spec, trial, trials_dir), "logger.wandb_mode=disabled", "collector.total_frames=192"]
     context = trial_context(spec, trials_dir)
     seen: list[dict] = []
 
@@ -182,8 +184,9 @@ def test_a_trial_restarted_after_an_interruption_continues_from_its_last_checkpo
     reports: list[dict] = []
     run_trial(context, {"name": trial.name, "overrides": overrides}, reports.append)
     attempts = [json.loads(line) for line in (trials_dir / trial.name / "attempts.jsonl").read_text().splitlines()]
-    assert attempts[-1]["started_from_frames"] == 64 and attempts[-1]["frames"] == 128
-    assert reports[-1]["done"] and reports[-1]["frames"] == 128
+    assert attempts[-1]["started_from_frames"] == 64 and attempts[-1]["frames"] == 192
+    assert reports[-1]["done"] and reports[-1]["frames"] == 192
+    assert [r["frames"] for r in reports[:-1]] == [128]  # 64 came before the interruption; 192 is the final one
     steps = [row[0] for row in csv.reader((trials_dir / trial.name / "csv/scalars/eval/return_raw.csv").open())]
     assert steps == sorted(set(steps), key=float)  # 64 logged once, not again by the resumed attempt
 
@@ -299,3 +302,29 @@ def test_a_changed_sweep_file_under_an_existing_name_is_refused(first_run, ray_l
     changed = load_sweep(tiny_sweep(ray_local / "changed.yaml", max_failures=3))
     with pytest.raises(SweepError, match="max_failures"):
         run_sweep(changed, ray_local / "out", verbose=0, log=lambda _: None)
+
+
+def test_an_asha_search_runs_end_to_end_and_every_trial_is_finished_or_stopped(ray_local):
+    """ASHA on the in-training evaluation: 4 settings x 1 seed, a grace period of one evaluation.
+    Every trial ends finished (with its final evaluation) or stopped (without one), none fails,
+    and the report lists the stopped ones as unfinished, never in the table."""
+    from bearingrl.sweep.runner import run_sweep
+
+    lrs = [1e-4, 3e-4, 1e-3, 3e-3]
+    path = tiny_sweep(
+        ray_local / "asha.yaml",
+        name="asha",
+        space={"algo.lr": lrs, "seed": [0]},
+        asha={"metric": "eval/return_raw", "mode": "max", "grace_period_frames": 64, "reduction_factor": 2},
+    )
+    outcome = run_sweep(load_sweep(path), ray_local / "out", verbose=0, log=lambda _: None)
+    names = [f"s{i:02d}-seed0" for i in range(len(lrs))]
+    assert not outcome.failed
+    assert sorted(outcome.finished + outcome.stopped) == names and outcome.finished
+    for name in outcome.stopped:
+        assert not (outcome.sweep_dir / "trials" / name / "evaluation.json").exists()
+    assert bearingrl_main(["sweep-report", str(outcome.sweep_dir)]) == 0
+    rows = list(csv.DictReader((outcome.sweep_dir / "report" / "table.csv").open()))
+    assert sorted(t for r in rows for t in r["trials"].split()) == sorted(outcome.finished)
+    md = (outcome.sweep_dir / "report" / "table.md").read_text()
+    assert all(name in md.split("## Unfinished trials")[1] for name in outcome.stopped)

@@ -150,10 +150,24 @@ def _append(path: Path, text: str) -> None:
         f.write(text)
 
 
+def last_in_training_evaluation(trial_dir: Path) -> dict[str, float]:
+    """The last logged value of every in-training evaluation metric of a trial
+    (``csv/scalars/eval/<name>.csv`` -> ``eval/<name>``)."""
+    out = {}
+    for path in sorted((Path(trial_dir) / "csv" / "scalars" / "eval").glob("*.csv")):
+        curve = adapter.read_curve(trial_dir, f"eval/{path.stem}")
+        if curve is not None and len(curve[1]):
+            out[f"eval/{path.stem}"] = float(curve[1][-1])
+    return out
+
+
 def final_metrics(evaluation_file: Path, frames: int | None = None) -> dict[str, Any]:
-    """What a finished trial reports to Tune: ``final/<metric>`` of its evaluation file."""
+    """What a finished trial reports to Tune: ``final/<metric>`` of its evaluation file, with
+    the last in-training evaluation's ``eval/<metric>`` values (a scheduler such as ASHA
+    requires its metric in every report, the last one included)."""
     data = json.loads(evaluation_file.read_text())
-    out: dict[str, Any] = {f"final/{k}": v["value"] for k, v in data["summary"].items()}
+    out: dict[str, Any] = last_in_training_evaluation(evaluation_file.parent)
+    out.update({f"final/{k}": v["value"] for k, v in data["summary"].items()})
     out["done"] = True
     if frames is not None:
         out["frames"] = frames
@@ -180,7 +194,11 @@ def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[
         )
 
         def on_eval(metrics: dict[str, float]) -> bool:
-            report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
+            # the in-training evaluation at the end of the budget is not reported: ASHA stops a
+            # trial that reports at its max_t, which would cut it off before the final
+            # evaluation below (what makes it a finished trial)
+            if metrics.get("frames", 0) < cfg.collector.total_frames:
+                report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
             return False
 
         outcome = adapter.train_and_evaluate(cfg, eval_set, on_eval)
@@ -368,6 +386,7 @@ __all__ = [
     "MissingRay",
     "SweepOutcome",
     "import_tune",
+    "last_in_training_evaluation",
     "run_sweep",
     "run_trial",
     "validate",
