@@ -37,6 +37,10 @@ CURVES = (
     ("eval/near_collision_step_fraction", "near-collision steps (share)"),
     ("eval/return_raw", "return (eq. 10)"),
 )
+CURVE_BOUNDS = {  # a seed band never leaves the metric's range
+    "eval/tracking_error_burn_in_m": (0.0, math.inf),
+    "eval/near_collision_step_fraction": (0.0, 1.0),
+}
 TRIAL_COLUMNS = (  # the per-trial table: (summary key, header, scale, format)
     ("tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
     ("near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
@@ -347,7 +351,10 @@ def plot_curves(results: SweepResults, path: Path) -> Path | None:
             curves = [adapter.read_curve(results.sweep_dir / "trials" / t, metric) for t in row.trials]
             curves = [c for c in curves if c is not None and len(c[0])]
             if curves:
-                per_setting.append((row, seed_band(curves), len(curves)))
+                frames, mean, low, high = seed_band(curves)
+                lo, hi = CURVE_BOUNDS.get(metric, (-math.inf, math.inf))
+                band = (frames, mean, np.clip(low, lo, hi), np.clip(high, lo, hi))
+                per_setting.append((row, band, len(curves)))
         if per_setting:
             panels.append((label, per_setting))
     if not panels:
