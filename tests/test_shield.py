@@ -178,3 +178,28 @@ def test_it_reads_no_true_target_and_bad_input_is_refused():
         SafetyShield(CONT, mask_key="action_mask")
     with pytest.raises(KeyError, match="emit_state"):
         SafetyShield(CFG).inv(TensorDict({"action": torch.tensor([0])}, [1]))
+
+
+def test_the_collision_mass_is_the_same_floats_as_the_definition_on_random_beliefs():
+    """``predicted_collision_mass`` computes the squared distances per coordinate (no [B, C, N, 2]
+    temporary); the floats equal the direct formula's (differences over a size-2 axis, squared
+    and summed) exactly, so shielded runs and their tables do not move."""
+    from bearingrl.envs.shield import predicted_collision_mass
+    from bearingrl.sim.world import reflect_in_domain, seeker_step
+
+    cfg = EnvConfig()
+    gen = torch.Generator().manual_seed(5)
+    for batch in (1, 7):
+        particles = torch.rand(batch, 2000, 4, generator=gen) * torch.tensor([200.0, 200.0, 4.0, 4.0])
+        particles[..., 2:] -= 2.0
+        weights = torch.rand(batch, 2000, generator=gen)
+        weights = weights / weights.sum(-1, keepdim=True)
+        seeker = torch.cat([torch.rand(batch, 2, generator=gen) * 200.0, torch.rand(batch, 1, generator=gen)], -1)
+        velocities = torch.randn(batch, 25, 2, generator=gen) * 5.0
+        pos, _ = reflect_in_domain(particles[..., :2] + particles[..., 2:] * cfg.dt_s, particles[..., 2:], 200.0)
+        moved = seeker_step(seeker.repeat_interleave(25, 0), velocities.reshape(-1, 2), cfg.dt_s, 200.0, None)
+        d2 = (pos[:, None] - moved.view(batch, 25, 3)[:, :, None, :2]).square().sum(-1)
+        expected = (d2 < cfg.safe_distance_m**2).float().mul(weights[:, None]).sum(-1)
+        got = predicted_collision_mass(particles, weights, seeker, velocities, cfg)
+        assert bool((expected > 0).any())  # some candidates do have mass nearby
+        assert torch.equal(got, expected)

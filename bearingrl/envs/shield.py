@@ -70,8 +70,12 @@ def predicted_collision_mass(
     max_turn = None if config.max_turn_deg is None else math.radians(config.max_turn_deg)
     moved = seeker_step(seeker.repeat_interleave(c, 0), velocities.reshape(-1, 2), config.dt_s, size, max_turn)
     moved = moved.view(batch, c, 3)
-    d2 = (pos[:, None, :, :] - moved[:, :, None, 0:2]).square().sum(-1)  # [B, C, N]
-    return (d2 < config.safe_distance_m**2).to(weights.dtype).mul(weights[:, None, :]).sum(-1)
+    # squared distances [B, C, N] from the two coordinates separately: the same floats as the
+    # sum over a size-2 axis, with no [B, C, N, 2] temporary (1.4-1.9x faster, docs/performance.md)
+    dx = pos[:, None, :, 0] - moved[:, :, None, 0]
+    dy = pos[:, None, :, 1] - moved[:, :, None, 1]
+    d2 = dx * dx + dy * dy
+    return torch.where(d2 < config.safe_distance_m**2, weights[:, None, :], 0.0).sum(-1)
 
 
 def _angle_gap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
