@@ -74,9 +74,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def shipped_policies() -> list[str]:
-    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs), DQN,
-    DDPG and TD3 first."""
+    """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs): the
+    shielded DQN (the best learner, docs/results.md), then DQN, TD3 and DDPG, then the others."""
     from bearingrl.training.policy_io import pretrained_names
 
-    order = {"dqn": 0, "ddpg": 1, "td3": 2}
+    order = {"dqn_entropy_shield": 0, "dqn": 1, "td3": 2, "ddpg": 3}
     return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))
