@@ -1,0 +1,17 @@
+# dqn_entropy_shield with the strict shield (threshold 0.01, d = 20 m: a 5 m margin), seeds 0-2
+# (docs/results.md, "Where the learners stand"): fewer near collisions, more tracking error.
+#   bearingrl sweep --config dqn_entropy_shield_strict && bearingrl sweep-report dqn_entropy_shield_strict
+name: dqn_entropy_shield_strict
+algorithm: dqn
+config: dqn_entropy_shield
+overrides:
+  - task.shield.threshold=0.01
+  - task.shield.safe_distance_m=20.0
+search: grid
+space:
+  seed: [0, 1, 2]
+evaluation:
+  set: v1
+max_failures: 2
+cpus_per_trial: 1
+asha: null
