@@ -328,3 +328,20 @@ def test_an_asha_search_runs_end_to_end_and_every_trial_is_finished_or_stopped(r
     assert sorted(t for r in rows for t in r["trials"].split()) == sorted(outcome.finished)
     md = (outcome.sweep_dir / "report" / "table.md").read_text()
     assert all(name in md.split("## Unfinished trials")[1] for name in outcome.stopped)
+
+
+SHIPPED_SWEEPS = sorted(
+    p.stem for p in (Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "sweeps").glob("*.yaml")
+)
+
+
+@pytest.mark.parametrize("name", SHIPPED_SWEEPS)
+def test_every_shipped_sweep_loads_by_name_and_every_trial_config_is_valid(name, tmp_path):
+    """The sweeps behind docs/results.md (``bearingrl sweep --config <name>``) stay runnable:
+    each loads by name and every trial's training config and the evaluation set check out."""
+    spec = load_sweep(name)
+    assert spec.name == name
+    resolved = validate(spec, tmp_path / "trials")
+    assert len(resolved) == len(spec.trials()) >= 3
+    seeds = {cfg["seed"] for cfg in resolved.values()}
+    assert len(seeds) >= 2  # every shipped sweep repeats its settings over seeds
