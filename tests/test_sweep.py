@@ -345,3 +345,27 @@ def test_every_shipped_sweep_loads_by_name_and_every_trial_config_is_valid(name,
     assert len(resolved) == len(spec.trials()) >= 3
     seeds = {cfg["seed"] for cfg in resolved.values()}
     assert len(seeds) >= 2  # every shipped sweep repeats its settings over seeds
+
+
+def test_a_cluster_that_cannot_be_joined_is_one_error_naming_address_and_nothing_is_written(tmp_path, monkeypatch):
+    """``--address`` with no cluster there: a ``SweepError`` naming ``--address``, raised before
+    the sweep folder exists (the Ray call is replaced by one that fails as Ray does)."""
+    from bearingrl.sweep import runner
+
+    _, tune = runner.import_tune()
+
+    class NoCluster:
+        @staticmethod
+        def is_initialized() -> bool:
+            return False
+
+        @staticmethod
+        def init(address=None, **_):
+            raise ConnectionError("Could not find any running Ray instance.\nmore detail")
+
+    monkeypatch.setattr(runner, "import_tune", lambda: (NoCluster, tune))
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    with pytest.raises(SweepError, match=r"--address 'auto': no Ray cluster could be joined \(Could not find") as err:
+        runner.run_sweep(spec, tmp_path / "out", address="auto", verbose=0, log=lambda _: None)
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "out").exists()

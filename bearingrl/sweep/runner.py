@@ -269,13 +269,22 @@ def _trial_records(spec: SweepSpec, trials: list[Trial], trials_dir: Path) -> li
 
 
 def _ray_init(ray, address: str | None) -> None:
+    """Start local Ray, or join the cluster at ``address``; a cluster that cannot be joined is
+    a ``SweepError`` naming ``--address`` (raised before the sweep writes anything)."""
     if ray.is_initialized():
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if address:
-        ray.init(address=address)
-    else:
+    if not address:
         ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False)
+        return
+    try:
+        ray.init(address=address)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise SweepError(
+            f"--address {address!r}: no Ray cluster could be joined ({reason}); start one with "
+            "`ray start --head` or leave out --address to run on this machine"
+        ) from err
 
 
 def run_sweep(
@@ -299,6 +308,7 @@ def run_sweep(
     resolved = validate(spec, trials_dir)
     trials = spec.trials()
     resumed = _check_same_sweep(sweep_dir, spec)
+    _ray_init(ray, address)  # before anything is written: a cluster that cannot be joined writes nothing
     records = _trial_records(spec, trials, trials_dir)
     _write(sweep_dir / "sweep.yaml", yaml.safe_dump(spec.to_dict(), sort_keys=False))
     sweep_json = sweep_dir / "sweep.json"
@@ -312,7 +322,6 @@ def run_sweep(
     }
     cpus = float(cpus_per_trial if cpus_per_trial is not None else spec.cpus_per_trial)
     trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
-    _ray_init(ray, address)
     tune_dir = sweep_dir / "tune"
     if resumed and tune.Tuner.can_restore(str(tune_dir)):
         log(f"resuming sweep {spec.name} from {tune_dir}")
