@@ -152,6 +152,13 @@ def mean_ci(values, low: float = -math.inf, high: float = math.inf):
     return _mean_ci(values, low=low, high=high)
 
 
+def estimate_from_json(entry: dict[str, Any]):
+    """An ``Estimate`` from its ``evaluation.json`` form ``{"value", "ci_low", "ci_high", "n"}``."""
+    from bearingrl.evaluation.metrics import Estimate
+
+    return Estimate(float(entry["value"]), float(entry["ci_low"]), float(entry["ci_high"]), int(entry["n"]))
+
+
 def per_step_mean_ci(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and Student-t 95% interval over the rows of ``[N, T]`` per column (the mean
     itself as both bounds with one row)."""

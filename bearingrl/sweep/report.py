@@ -30,22 +30,14 @@ from bearingrl.sweep import adapter
 
 # Metrics whose across-seed interval is clipped to [0, 1] (shares) or [0, inf) (distances, times).
 SHARES = ("near_collision_step_fraction", "any_near_collision", "reached_confidence")
-UNBOUNDED = ("return_eq10",)
+UNBOUNDED = ("return_eq10", "return_raw")
 # (the trainer's metric names, docs/training.md; tests check that a trial logs each of them)
 CURVES = (
     ("eval/tracking_error_burn_in_m", "tracking error after burn-in (m)"),
     ("eval/near_collision_step_fraction", "near-collision steps (share)"),
     ("eval/return_raw", "return (eq. 10)"),
 )
-CURVE_BOUNDS = {  # a seed band never leaves the metric's range
-    "eval/tracking_error_burn_in_m": (0.0, math.inf),
-    "eval/near_collision_step_fraction": (0.0, 1.0),
-}
-TRIAL_COLUMNS = (  # the per-trial table: (summary key, header, scale, format)
-    ("tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
-    ("near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
-    ("return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
-)
+TRIAL_KEYS = ("tracking_error_burn_in_m", "near_collision_step_fraction", "return_eq10")  # per-trial table
 
 
 @dataclass
@@ -220,19 +212,16 @@ def markdown_table(results: SweepResults) -> str:
 def trials_table(results: SweepResults) -> str:
     """One row per finished trial: its seed, its mean [95% CI over episodes] of the main metrics
     and its training wall time."""
-    headers = ["trial", "setting", "seed"] + [c[1] for c in TRIAL_COLUMNS] + ["training wall (s)"]
+    columns = [c for key in TRIAL_KEYS for c in adapter.table_columns() if c[0] == key]
+    headers = ["trial", "setting", "seed"] + [c[2] for c in columns] + ["training wall (s)"]
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in results.rows:
         for trial, seed in zip(row.trials, row.seeds, strict=True):
             summary = row.per_trial.get(trial, {})
             cells = [trial, row.label, "" if seed is None else str(seed)]
-            for key, _, scale, pattern in TRIAL_COLUMNS:
+            for key, _, _, scale, pattern in columns:
                 est = summary.get(key)
-                if est is None:
-                    cells.append("n/a")
-                    continue
-                value, low, high = (pattern.format(float(est[k]) * scale) for k in ("value", "ci_low", "ci_high"))
-                cells.append(f"{value} [{low}, {high}]")
+                cells.append(_cell(None if est is None else adapter.estimate_from_json(est), scale, pattern))
             wall = row.wall_s.get(trial)
             cells.append("n/a" if wall is None else f"{wall:.0f}")
             lines.append("| " + " | ".join(cells) + " |")
@@ -294,6 +283,13 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def plot_tradeoff(results: SweepResults, path: Path) -> Path | None:
     """Tracking error after burn-in (y) against near-collision steps in % (x), per setting."""
     from bearingrl.evaluation.figures import style
@@ -319,10 +315,7 @@ def plot_tradeoff(results: SweepResults, path: Path) -> Path | None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(f"sweep {results.name}: lower left is better; bars: 95% CI across seeds", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def seed_band(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -352,7 +345,7 @@ def plot_curves(results: SweepResults, path: Path) -> Path | None:
             curves = [c for c in curves if c is not None and len(c[0])]
             if curves:
                 frames, mean, low, high = seed_band(curves)
-                lo, hi = CURVE_BOUNDS.get(metric, (-math.inf, math.inf))
+                lo, hi = _bounds(metric.removeprefix("eval/"))  # a band never leaves the metric's range
                 band = (frames, mean, np.clip(low, lo, hi), np.clip(high, lo, hi))
                 per_setting.append((row, band, len(curves)))
         if per_setting:
@@ -371,10 +364,7 @@ def plot_curves(results: SweepResults, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(f"sweep {results.name}: in-training evaluation, mean over seeds, band: 95% CI", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def write_sweep_report(
