@@ -19,7 +19,7 @@ from bearingrl.cli import main as bearingrl_main
 from bearingrl.sweep import adapter
 from bearingrl.sweep.report import CURVES
 from bearingrl.sweep.runner import FAIL_ENV, run_trial, validate
-from bearingrl.sweep.spec import SweepError, load_sweep, parse_sweep
+from bearingrl.sweep.spec import SHIPPED_DIR, SweepError, load_sweep, parse_sweep
 
 TINY = [
     "env.n_particles=100",
@@ -330,9 +330,7 @@ def test_an_asha_search_runs_end_to_end_and_every_trial_is_finished_or_stopped(r
     assert all(name in md.split("## Unfinished trials")[1] for name in outcome.stopped)
 
 
-SHIPPED_SWEEPS = sorted(
-    p.stem for p in (Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "sweeps").glob("*.yaml")
-)
+SHIPPED_SWEEPS = sorted(p.stem for p in SHIPPED_DIR.glob("*.yaml"))
 
 
 @pytest.mark.parametrize("name", SHIPPED_SWEEPS)
