@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
@@ -24,6 +25,8 @@ from bearingrl.validation import check, check_choice, check_int, is_number
 
 TARGET_UPDATES = ("soft", "hard")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}  # elementwise, as torchrl's
+UPDATE_IMPLS = ("direct", "torchrl")  # how DQN and TD3 compute an update (their ``update_impl``)
 OPTIMIZER_IMPLS = ("fused", "foreach", "for_loop")
 NOISE_TYPES = ("gaussian", "ou")
 
@@ -91,12 +94,79 @@ def action_half_range(action_spec) -> float:
     return float(((action_spec.space.high - action_spec.space.low) / 2).mean())
 
 
+class SoftTargetUpdate:
+    """Polyak averaging of every target parameter of a TorchRL loss in one call:
+    ``target <- target + tau (online - target)``, the update of ``torchrl.objectives.SoftUpdate``
+    (same pairs, same arithmetic; tests/test_direct_updates.py) without its per-network
+    tensordict plumbing.
+
+    The pairs are the loss's ``target_<name>_params`` and ``<name>_params`` entries that are
+    distinct tensors (as ``SoftUpdate`` pairs them); they are looked up again after ``reset``,
+    which ``Algorithm.load_state_dict`` calls.
+    """
+
+    def __init__(self, loss, tau: float):
+        self.loss = loss
+        self.tau = float(tau)
+        self._pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
+        associated = getattr(loss, "_has_update_associated", {})  # silences the loss's "no updater" warning
+        for key in associated:
+            associated[key] = True
+        if not self.pairs()[0]:
+            raise ValueError(f"{type(loss).__name__} has no target parameters to update")
+
+    def pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """``(online, target)``: the paired tensors, in the same order."""
+        if self._pairs is None:
+            online, target = [], []
+            for name, module in self.loss.named_children():
+                if not (name.startswith("target_") and name.endswith("_params")):
+                    continue
+                source = dict(getattr(self.loss, name[len("target_") :]).flatten_keys(".").items())
+                for key, t in module.flatten_keys(".").items():
+                    s = source.get(key)
+                    if s is not None and s.requires_grad and not t.is_set_to(s.data):
+                        online.append(s)
+                        target.append(t.data)
+            self._pairs = (online, target)
+        return self._pairs
+
+    def step(self) -> None:
+        online, target = self.pairs()
+        with torch.no_grad():
+            torch._foreach_lerp_(target, [p.detach() for p in online], self.tau)
+
+    def reset(self) -> None:
+        """Forget the cached pairs (after the loss's tensors were replaced)."""
+        self._pairs = None
+
+
 def make_target_updater(loss, cfg: AlgorithmConfig):
-    from torchrl.objectives import HardUpdate, SoftUpdate
+    """``SoftTargetUpdate`` (``target_update: soft``) or TorchRL's ``HardUpdate``."""
+    from torchrl.objectives import HardUpdate
 
     if cfg.target_update == "hard":
         return HardUpdate(loss, value_network_update_interval=cfg.hard_update_interval)
-    return SoftUpdate(loss, tau=cfg.tau)
+    return SoftTargetUpdate(loss, cfg.tau)
+
+
+def module_params(params, module: nn.Module, inside: nn.Module) -> dict[str, torch.Tensor]:
+    """The entries of a loss's parameter tensordict ``params`` (taken from ``module``) that
+    belong to its sub-module ``inside``, named as in ``inside`` (for ``functional_call``)."""
+    prefix = next(name for name, m in module.named_modules() if m is inside)
+    prefix = f"{prefix}." if prefix else ""
+    flat = params.flatten_keys(".")
+    return {k[len(prefix) :]: v for k, v in flat.items() if k.startswith(prefix)}
+
+
+def weighted_mean(loss: torch.Tensor, batch: TensorDictBase) -> torch.Tensor:
+    """The mean of a per-sample loss, weighted by prioritized replay's ``"priority_weight"``
+    when the batch has it (``sum(w l) / sum(w)``, as TorchRL's losses reduce)."""
+    weights = batch.get("priority_weight", default=None)
+    if weights is None:
+        return loss.mean()
+    weights = weights.reshape(loss.shape)
+    return (loss * weights).sum() / weights.sum()
 
 
 def make_continuous_exploration(cfg: ActorCriticConfig, action_spec) -> nn.Module:
@@ -245,6 +315,8 @@ class Algorithm(ABC):
         self.num_updates = int(state["num_updates"])
         if state.get("target_updater_counter") is not None:
             self.target_updater.counter = state["target_updater_counter"]
+        if hasattr(self.target_updater, "reset"):
+            self.target_updater.reset()
 
 
 def action_kind(action_spec) -> str:
@@ -266,4 +338,7 @@ __all__ = [
     "action_kind",
     "make_continuous_exploration",
     "make_target_updater",
+    "module_params",
+    "SoftTargetUpdate",
+    "weighted_mean",
 ]

@@ -6,10 +6,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
+from bearingrl.algorithms.base import LOSSES, UPDATE_IMPLS, Algorithm, AlgorithmConfig, module_params, weighted_mean
 from bearingrl.algorithms.networks import make_qvalue_actor
 from bearingrl.validation import check, check_bool, check_choice, check_int, is_number
 
@@ -27,7 +26,7 @@ class DQNConfig(AlgorithmConfig):
     # How a gradient update is computed: "direct" (the same double-DQN TD(0) loss on the batch's
     # tensors, about 3x cheaper per update on CPU for small networks, docs/performance.md) or
     # "torchrl" (``torchrl.objectives.DQNLoss`` through tensordict). Equal to float rounding
-    # (tests/test_dqn_direct.py); checkpoints load with either.
+    # (tests/test_direct_updates.py); checkpoints load with either.
     update_impl: str = "direct"
 
     def validate(self) -> None:
@@ -40,10 +39,6 @@ class DQNConfig(AlgorithmConfig):
             check(is_number(v) and 0 <= v <= 1, f"{c}.{name}", "in [0, 1]", v)
         check_int(f"{c}.eps_annealing_frames", self.eps_annealing_frames, 1)
         check_choice(f"{c}.update_impl", self.update_impl, UPDATE_IMPLS)
-
-
-UPDATE_IMPLS = ("direct", "torchrl")
-LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}
 
 
 class DQN(Algorithm):
@@ -88,31 +83,19 @@ class DQN(Algorithm):
         else:
             loss = self._direct_loss(batch)
         self._optimise(loss, ["value"])
-        if self.cfg.update_impl == "direct" and self.cfg.target_update == "soft":
-            self._soft_update()
-        else:
-            self.target_updater.step()
+        self.target_updater.step()
         self.num_updates += 1
         return {"loss_value": float(loss.detach())}
 
     # ------------------------------------------------------------------ the direct update
 
-    def _direct_parts(self) -> tuple[torch.nn.Module, dict[str, torch.Tensor], list, list]:
-        """The Q-network, its target parameters by name, and the online / target tensors in the
-        same order (for the soft update). Read from the loss each time the loss's state is
-        replaced (``load_state_dict``), so they never go stale."""
+    def _direct_parts(self) -> tuple[torch.nn.Module, dict[str, torch.Tensor]]:
+        """The Q-network and its target parameters by name. Read from the loss each time the
+        loss's state is replaced (``load_state_dict``), so they never go stale."""
         if getattr(self, "_parts", None) is None:
             net = self.policy.module[0].module  # QValueActor -> TensorDictModule -> ObservationNet
-            prefix = "module.0.module."
-            online = dict(self.loss.value_network_params.flatten_keys(".").items())
-            target = dict(self.loss.target_value_network_params.flatten_keys(".").items())
-            names = [k for k in online if k.startswith(prefix)]
-            self._parts = (
-                net,
-                {k[len(prefix) :]: target[k] for k in names},
-                [online[k] for k in names],
-                [target[k] for k in names],
-            )
+            target = module_params(self.loss.target_value_network_params, self.loss.value_network, net)
+            self._parts = (net, target)
         return self._parts
 
     def _direct_loss(self, batch: TensorDictBase) -> torch.Tensor:
@@ -121,7 +104,7 @@ class DQN(Algorithm):
         online (double DQN) or target network's best next action, kept to the next state's
         action mask when there is one. Writes ``"td_error"`` (the squared TD error) like
         ``DQNLoss``; prioritized replay's ``"priority_weight"`` weights the mean."""
-        net, target_params, _, _ = self._direct_parts()
+        net, target_params = self._direct_parts()
         keys = self.layout.in_keys
         q = net(*(batch.get(k) for k in keys))
         action = batch.get("action")
@@ -141,18 +124,7 @@ class DQN(Algorithm):
             not_terminated = (~nxt.get("terminated")).squeeze(-1).to(next_value.dtype)
             target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
             batch.set("td_error", (pred - target).pow(2).unsqueeze(-1))
-        loss = LOSSES[self.cfg.loss_function](pred, target, reduction="none")
-        weights = batch.get("priority_weight", default=None)
-        if weights is None:
-            return loss.mean()
-        weights = weights.reshape(loss.shape)
-        return (loss * weights).sum() / weights.sum()
-
-    def _soft_update(self) -> None:
-        """``target <- target + tau (online - target)`` on every parameter in one call."""
-        _, _, online, target = self._direct_parts()
-        with torch.no_grad():
-            torch._foreach_lerp_(target, [p.detach() for p in online], self.cfg.tau)
+        return weighted_mean(LOSSES[self.cfg.loss_function](pred, target, reduction="none"), batch)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
+import torch
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, action_half_range, make_continuous_exploration
+from bearingrl.algorithms.base import (
+    LOSSES,
+    UPDATE_IMPLS,
+    ActorCriticConfig,
+    Algorithm,
+    action_half_range,
+    make_continuous_exploration,
+    module_params,
+    weighted_mean,
+)
 from bearingrl.algorithms.ddpg import exploration_std
 from bearingrl.algorithms.networks import make_actor, make_critic
-from bearingrl.validation import check, check_int, is_number
+from bearingrl.validation import check, check_choice, check_int, is_number
 
 
 @dataclass
@@ -21,6 +32,10 @@ class TD3Config(ActorCriticConfig):
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     num_qvalue_nets: int = 2
+    # "direct": ``TD3Loss``'s value and actor losses computed on the batch's tensors (the same
+    # numbers, tests/test_direct_updates.py; docs/performance.md for the speed) | "torchrl":
+    # ``torchrl.objectives.TD3Loss`` through tensordict. Checkpoints load with either.
+    update_impl: str = "direct"
 
     def validate(self) -> None:
         super().validate()
@@ -30,6 +45,7 @@ class TD3Config(ActorCriticConfig):
             v = getattr(self, name)
             check(is_number(v) and v >= 0, f"{c}.{name}", "a number >= 0", v)
         check_int(f"{c}.num_qvalue_nets", self.num_qvalue_nets, 1)
+        check_choice(f"{c}.update_impl", self.update_impl, UPDATE_IMPLS)
 
 
 class TD3(Algorithm):
@@ -72,18 +88,94 @@ class TD3(Algorithm):
         }
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
-        value_loss, meta = self.loss.value_loss(batch)
+        direct = self.cfg.update_impl == "direct"
+        if direct:
+            value_loss, td_error = self._direct_value_loss(batch)
+        else:
+            value_loss, meta = self.loss.value_loss(batch)
+            td_error = meta["td_error"].detach()
         self._optimise(value_loss, ["critic"])
-        td_error = meta["td_error"].detach()
         batch.set("td_error", td_error.max(0)[0] if td_error.dim() > 1 else td_error)
         self.num_updates += 1
         metrics = {"loss_value": float(value_loss.detach())}
         if self.num_updates % self.cfg.policy_delay == 0:
-            actor_loss, _ = self.loss.actor_loss(batch)
+            actor_loss = self._direct_actor_loss(batch) if direct else self.loss.actor_loss(batch)[0]
             self._optimise(actor_loss, ["actor"])
             self.target_updater.step()
             metrics["loss_actor"] = float(actor_loss.detach())
         return metrics
+
+    # ------------------------------------------------------------------ the direct update
+
+    def _direct_parts(self) -> dict[str, Any]:
+        """The actor and critic networks, the action bounds and the loss's parameters by name
+        (critics stacked ``[num_qvalue_nets, ...]``). Read again after ``load_state_dict``."""
+        if getattr(self, "_parts", None) is None:
+            loss = self.loss
+            actor = self.policy.module[0].module  # TensorDictSequential -> TensorDictModule -> ObservationNet
+            critic = loss.qvalue_network.module  # ValueOperator -> ObservationNet
+            self._parts = {
+                "actor": actor,
+                "critic": critic,
+                "actor_params": module_params(loss.actor_network_params, loss.actor_network, actor),
+                "target_actor_params": module_params(loss.target_actor_network_params, loss.actor_network, actor),
+                "critic_params": module_params(loss.qvalue_network_params, loss.qvalue_network, critic),
+                "target_critic_params": module_params(loss.target_qvalue_network_params, loss.qvalue_network, critic),
+                "low": loss.min_action,
+                "high": loss.max_action,
+            }
+        return self._parts
+
+    def _act(self, params: dict[str, torch.Tensor], obs: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """The actor's action: ``tanh`` of its output mapped onto the action bounds."""
+        parts = self._direct_parts()
+        squashed = torch.func.functional_call(parts["actor"], params, obs).tanh()
+        return parts["low"] + (parts["high"] - parts["low"]) * (squashed + 1) / 2
+
+    def _critics(self, params: dict[str, torch.Tensor], obs: tuple[torch.Tensor, ...], action, n: int):
+        """``[n, B]``: the first ``n`` critics' values of ``(obs, action)``."""
+        critic = self._direct_parts()["critic"]
+        inputs = (*obs, action)
+        return torch.stack(
+            [torch.func.functional_call(critic, {k: v[i] for k, v in params.items()}, inputs) for i in range(n)]
+        ).squeeze(-1)
+
+    def _direct_value_loss(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """``TD3Loss.value_loss``: every critic against ``r + gamma (1 - terminated) min_i
+        Q'_i(s', a')``, with ``a'`` the target actor's action plus clipped Gaussian noise
+        (drawn first, as ``TD3Loss`` draws it), kept to the action bounds. Returns the loss
+        (the per-critic losses summed, then the weighted mean) and the squared TD errors
+        ``[num_qvalue_nets, B]``."""
+        parts = self._direct_parts()
+        keys = self.layout.in_keys
+        loss = self.loss
+        action = batch.get("action")
+        noise = (torch.randn_like(action) * loss.policy_noise).clamp(-loss.noise_clip, loss.noise_clip)
+        n = self.cfg.num_qvalue_nets
+        nxt = batch.get("next")
+        with torch.no_grad():
+            next_obs = tuple(nxt.get(k) for k in keys)
+            next_action = (self._act(parts["target_actor_params"], next_obs) + noise).clamp(parts["low"], parts["high"])
+            next_value = self._critics(parts["target_critic_params"], next_obs, next_action, n).min(0)[0]
+            not_terminated = (~nxt.get("terminated")).squeeze(-1).to(next_value.dtype)
+            target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
+        current = self._critics(parts["critic_params"], tuple(batch.get(k) for k in keys), action, n)
+        td_error = (current - target).pow(2).detach()
+        per_sample = LOSSES[self.cfg.loss_function](current, target.expand_as(current), reduction="none").sum(0)
+        return weighted_mean(per_sample, batch), td_error
+
+    def _direct_actor_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        """``TD3Loss.actor_loss``: ``-Q_1(s, actor(s))`` through the first critic's detached
+        parameters, the weighted mean over the batch."""
+        parts = self._direct_parts()
+        obs = tuple(batch.get(k) for k in self.layout.in_keys)
+        frozen = {k: v.detach() for k, v in parts["critic_params"].items()}
+        value = self._critics(frozen, obs, self._act(parts["actor_params"], obs), 1)[0]
+        return weighted_mean(-value, batch)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self._parts = None
 
     @property
     def exploration_level(self) -> float:
