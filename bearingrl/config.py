@@ -26,6 +26,13 @@ LAMBDA_MAX = 1e6  # |lambda_*|: the reward (a weighted sum of three terms in [0,
 
 # The backends of the simulator and of the greedy planner (the one list; ``bearingrl.sim`` re-exports it).
 BACKENDS = ("eager", "compiled", "fused")
+# What ``EnvConfig.randomize`` may draw per episode, and the range each value may take.
+RANDOMIZE_RANGES = {
+    "sigma_deg": (1e-3, 90.0),  # the true bearing noise
+    "target_speed_mps": (0.0, 1e4),  # the true target speed (the filter's prior range follows it)
+    "filter_sigma_ratio": (0.05, 20.0),  # the filter's assumed bearing noise / the true one
+}
+
 
 @dataclass
 class EnvConfig:
@@ -70,6 +77,9 @@ class EnvConfig:
     # Implementation
     backend: str = "eager"  # "eager" (reference) | "compiled" (torch.compile; compiles once per batch shape)
     # | "fused" (numba kernel, CPU; falls back to "compiled" where it cannot run)
+    # Domain randomization: {name: [low, high]} for names in RANDOMIZE_RANGES; every episode of
+    # every env draws each uniformly (None: the fixed values above). docs/model.md, section 8.
+    randomize: dict[str, list[float]] | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -138,6 +148,7 @@ class EnvConfig:
         integer("n_headings", 1, 3600)
         check_choice(f"{c}.backend", self.backend, BACKENDS)
         self._validate_starts()
+        self._validate_randomize()
 
     def _validate_starts(self) -> None:
         size = self.domain_size_m
@@ -153,6 +164,49 @@ class EnvConfig:
                 check(abs(v[2]) <= 1e6, where, "a heading h_deg in [-1e6, 1e6]", v)
             else:
                 check(abs(v[2]) <= 1e4 and abs(v[3]) <= 1e4, where, "velocity components in [-1e4, 1e4] m/s", v)
+
+    def _validate_randomize(self) -> None:
+        r, where = self.randomize, "EnvConfig.randomize"
+        if r is None:
+            return
+        allowed = f"null or a mapping of {list(RANDOMIZE_RANGES)} to [low, high]"
+        check(isinstance(r, dict) and len(r) > 0 and set(r) <= set(RANDOMIZE_RANGES), where, allowed, r)
+        for name, value in r.items():
+            lo, hi = RANDOMIZE_RANGES[name]
+            ok = isinstance(value, (list, tuple)) and len(value) == 2 and all(is_number(x) for x in value)
+            ok = ok and lo <= value[0] <= value[1] <= hi
+            check(ok, f"{where}.{name}", f"[low, high] with {lo:g} <= low <= high <= {hi:g}", value)
+        if self.sensor != "bearing" and {"sigma_deg", "filter_sigma_ratio"} & set(r):
+            fail(f"{where}", "no bearing-noise key with sensor 'front_back'", r)
+        ok = self.backend == "eager"
+        check(
+            ok, "EnvConfig.backend", "'eager' with randomize (the other backends run one world per batch)", self.backend
+        )
+        if "filter_sigma_ratio" in r:
+            check(
+                self.filter_sigma_deg is None,
+                "EnvConfig.filter_sigma_deg",
+                "None with randomize.filter_sigma_ratio",
+                self.filter_sigma_deg,
+            )
+            sigma_high = r.get("sigma_deg", [self.sigma_deg] * 2)[1]
+            high = sigma_high * r["filter_sigma_ratio"][1]
+            check(
+                high <= 90.0,
+                f"{where}.filter_sigma_ratio",
+                f"at most {90.0 / sigma_high:g} (the filter's noise <= 90 deg)",
+                r["filter_sigma_ratio"],
+            )
+        if "target_speed_mps" in r:
+            check(
+                self.target_start is None,
+                "EnvConfig.target_start",
+                "None with randomize.target_speed_mps",
+                self.target_start,
+            )
+            v = self.target_speed_max_mps
+            ok = v is None or v >= r["target_speed_mps"][1]
+            check(ok, "EnvConfig.target_speed_max_mps", "None or at least randomize.target_speed_mps's high", v)
 
     @property
     def n_actions(self) -> int:

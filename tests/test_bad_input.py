@@ -44,6 +44,7 @@ INVALID_FIELDS = [
     ("action_space", ["box", "", None]),
     ("n_headings", [0, -1, 2.5, 3601]),
     ("backend", ["numba", ""]),
+    ("randomize", [{"sigma": [1.0, 2.0]}, {"sigma_deg": [5.0, 1.0]}, {"sigma_deg": [NAN, 1.0]}, [1.0, 2.0], "x", {}]),
 ]
 
 
@@ -239,6 +240,9 @@ VALID_ISH = {  # mostly valid values; interplay (e.g. safe_distance_m vs domain_
     "action_space": st.sampled_from(["discrete", "continuous"]),
     "n_headings": st.integers(1, 64),
     "backend": st.just("eager"),
+    "randomize": st.one_of(
+        st.none(), st.just({"sigma_deg": [2.0, 20.0], "target_speed_mps": [0.5, 3.0], "filter_sigma_ratio": [0.5, 2.0]})
+    ),
 }
 FIELDS = sorted(VALID_ISH)
 

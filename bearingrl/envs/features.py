@@ -5,6 +5,9 @@
 - ``EgocentricBelief`` writes ``"belief_ego"`` ``[*B, m_obs, m_obs]``: the belief histogram
   resampled in the seeker's frame (row axis = forward, column axis = right, the seeker at the
   centre), so the same picture means the same manoeuvre wherever the seeker is.
+- ``FilterParameters`` writes ``"filter_params"`` ``[*B, 2]``: what the filter of each env's
+  episode assumes (its bearing noise and prior speed range), the input a policy needs to act
+  across randomized worlds (``EnvConfig.randomize``).
 - Frame stacking (``frame_stack = K > 1``) uses torchrl's ``CatFrames``: the grid becomes
   ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
 
@@ -45,15 +48,17 @@ class FeaturesConfig:
     """Which observation features the agent sees (radiolocation tasks only).
 
     ``mean_cov`` adds ``"belief_features"``; ``egocentric`` makes the network read
-    ``"belief_ego"`` instead of ``"belief"``; ``frame_stack`` stacks the last K observations.
+    ``"belief_ego"`` instead of ``"belief"``; ``filter_params`` adds ``"filter_params"`` (the
+    filter's assumed noise and speed range); ``frame_stack`` stacks the last K observations.
     """
 
     mean_cov: bool = False
     egocentric: bool = False
     frame_stack: int = 1
+    filter_params: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("mean_cov", "egocentric"):
+        for name in ("mean_cov", "egocentric", "filter_params"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"FeaturesConfig.{name} must be true or false, got {getattr(self, name)!r}")
         k = self.frame_stack
@@ -65,6 +70,7 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
     """``(grid_key, vector_keys)`` a network reads for these features."""
     grid = "belief_ego" if features.egocentric else "belief"
     vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
+    vectors += ["filter_params"] if features.filter_params else []
     return grid, vectors
 
 
@@ -163,6 +169,40 @@ class BeliefMeanCovariance(Transform):
         return observation_spec
 
 
+def base_radiolocation_env(transform: Transform, who: str):
+    """The ``RadiolocationEnv`` under ``transform`` (clear error when there is none)."""
+    parent = transform.parent
+    base = getattr(parent, "base_env", parent)
+    if base is None or not hasattr(base, "sim_state"):
+        raise RuntimeError(f"{who} needs a RadiolocationEnv below it")
+    return base
+
+
+class FilterParameters(Transform):
+    """Adds ``"filter_params"`` ``[*B, 2]``: the base env's ``filter_parameters`` (the filter's
+    assumed bearing noise / 10 deg and prior speed range / 5 m/s for each env's episode). Not
+    privileged: the filter's settings are the agent's own; the true noise is never read."""
+
+    def __init__(self, out_key: str = "filter_params"):
+        super().__init__(in_keys=["seeker"], out_keys=[out_key])
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        values = base_radiolocation_env(self, "FilterParameters").filter_parameters
+        seeker = next_tensordict.get("seeker")
+        next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 2).to(seeker.dtype))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        seeker = observation_spec["seeker"]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*seeker.shape[:-1], 2), dtype=torch.float32, device=seeker.device
+        )
+        return observation_spec
+
+
 def egocentric_grid(seeker_obs: torch.Tensor, out_bins: int, extent: float) -> torch.Tensor:
     """Sampling grid ``[S, m, m, 2]`` for ``grid_sample`` (x = east, y = north, in [-1, 1]).
 
@@ -237,6 +277,8 @@ def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> l
         parts.append(BeliefMeanCovariance(env_config))
     if features.egocentric:
         parts.append(EgocentricBelief(env_config.obs_bins))
+    if features.filter_params:
+        parts.append(FilterParameters())
     grid, vectors = observation_keys(features)
     parts += frame_stack_transforms(grid, vectors, features.frame_stack)
     return parts
@@ -252,6 +294,7 @@ __all__ = [
     "BeliefMeanCovariance",
     "EgocentricBelief",
     "FeaturesConfig",
+    "FilterParameters",
     "egocentric_grid",
     "frame_stack_transforms",
     "make_observation_transform",

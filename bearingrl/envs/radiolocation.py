@@ -22,6 +22,13 @@ from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounde
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
+from bearingrl.sim.randomize import (
+    EpisodeParams,
+    draw_episode_params,
+    episode_simulator,
+    filter_parameters,
+    fixed_episode_params,
+)
 
 _TABLE_WIDTH = len(TABLE_COLUMNS)
 _TABLE_SPLIT = (1, 1, 1, 1, 1, 1, 4)  # 6 scalar columns, then the 4 of the "seeker" observation
@@ -81,7 +88,9 @@ class RadiolocationEnv(EnvBase):
             raise ValueError(f"batch_size must be [] or [B] with B >= 1, got {list(batch_size)}")
         super().__init__(device=device, batch_size=batch_size)
         self.config = config
-        self.simulator = make_simulator(config)
+        self.simulator = self._base_simulator = make_simulator(config)
+        # config.randomize: each episode's world, per env (drawn at every reset; docs/model.md, section 8)
+        self._episode: EpisodeParams | None = None
         self.emit_state = emit_state
         self.validate_actions = validate_actions
         self._n_envs = batch_size.numel() if len(batch_size) else 1
@@ -174,7 +183,8 @@ class RadiolocationEnv(EnvBase):
 
     def get_resume_snapshot(self) -> dict:
         """A copy of everything an episode in progress needs to continue exactly: the simulator
-        state, the step counts and the generator state (for checkpoints)."""
+        state, the step counts, the generator state and each env's randomized world (for
+        checkpoints)."""
         st = self.sim_state
         return {
             "seeker": st.seeker.clone(),
@@ -183,6 +193,7 @@ class RadiolocationEnv(EnvBase):
             "logw": None if st.logw is None else st.logw.clone(),
             "steps": self._steps.clone(),
             "generator": self._rng.get_state(),
+            "episode_params": None if self._episode is None else self._episode.state_dict(),
         }
 
     def restore_resume_snapshot(self, snapshot: dict) -> None:
@@ -203,6 +214,25 @@ class RadiolocationEnv(EnvBase):
         )
         self._steps = snapshot["steps"].to(dev).clone()
         self._rng.set_state(snapshot["generator"])
+        episode = snapshot.get("episode_params")
+        if (episode is None) != (self.config.randomize is None):
+            raise ValueError("resume snapshot and env disagree on EnvConfig.randomize (one randomizes, one does not)")
+        if episode is not None:
+            self._set_episode(EpisodeParams.from_state_dict(episode, dev))
+
+    @property
+    def filter_parameters(self) -> torch.Tensor:
+        """``[*batch_size, 2]``: what the filter of each env's episode assumes (its bearing noise
+        and prior speed range, ``sim.randomize.FILTER_PARAMETER_NAMES``); constant columns
+        unless ``config.randomize`` is set."""
+        episode = self._episode
+        if episode is None:
+            episode = fixed_episode_params(self.config, self._n_envs, self.device)
+        return filter_parameters(episode).view(*self.batch_size, 2)
+
+    def _set_episode(self, episode: EpisodeParams) -> None:
+        self._episode = episode
+        self.simulator = episode_simulator(self._base_simulator, episode)
 
     @property
     def step_counts(self) -> torch.Tensor:
@@ -260,10 +290,13 @@ class RadiolocationEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         n = self._n_envs
-        fresh = self.simulator.initial_state(n, self._rng, self.device)
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(n)
+        if self.config.randomize is not None:  # new worlds for the envs that start an episode
+            drawn = draw_episode_params(self.config, n, self._rng, self.device)
+            self._set_episode(drawn if self._episode is None or mask is None else self._episode.where(mask, drawn))
+        fresh = self.simulator.initial_state(n, self._rng, self.device)
         if self._sim_state is None or mask is None:
             self._sim_state = fresh
             self._steps.zero_()

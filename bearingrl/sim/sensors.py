@@ -39,10 +39,16 @@ class BearingSensor:
     normal are below exp(-2 pi^2 / sigma^2) ~ 3e-4 relative, so one term is kept.
     """
 
-    def __init__(self, sigma_rad: float, filter_sigma_rad: float | None = None):
-        self.sigma_rad = float(sigma_rad)
-        self.filter_sigma_rad = float(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
-        self._half_inv_var = 0.5 / self.filter_sigma_rad**2
+    def __init__(self, sigma_rad: float | torch.Tensor, filter_sigma_rad: float | torch.Tensor | None = None):
+        # Tensors ``[B]`` give every env of a batch its own noise (domain randomization); the
+        # likelihood's factor is then ``[B, 1]``, one per row of particles.
+        def value(x):
+            return x if isinstance(x, torch.Tensor) else float(x)
+
+        self.sigma_rad = value(sigma_rad)
+        self.filter_sigma_rad = value(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
+        half_inv_var = 0.5 / self.filter_sigma_rad**2
+        self._half_inv_var = half_inv_var[:, None] if isinstance(half_inv_var, torch.Tensor) else half_inv_var
 
     @property
     def half_inv_var(self) -> float:
