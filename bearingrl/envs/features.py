@@ -119,13 +119,32 @@ def mean_cov_features(
     )
 
 
-class BeliefMeanCovariance(Transform):
+class _VectorFeature(Transform):
+    """A transform that adds one flat float vector ``[*B, width]`` next to ``"seeker"`` at every
+    step and reset (``_call`` computes it)."""
+
+    width: int
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        seeker = observation_spec["seeker"]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*seeker.shape[:-1], self.width), dtype=torch.float32, device=seeker.device
+        )
+        return observation_spec
+
+
+class BeliefMeanCovariance(_VectorFeature):
     """Adds ``"belief_features"`` ``[*B, 11]`` (``FEATURE_NAMES``) computed from the particles.
 
     The particles come from ``("state", "particles")`` when the env emits them, otherwise from
     the base ``RadiolocationEnv``'s current ``sim_state``; the belief is not privileged (the
     true target is never read).
     """
+
+    width = len(FEATURE_NAMES)
 
     def __init__(self, env_config: EnvConfig, out_key: str = "belief_features"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
@@ -158,16 +177,6 @@ class BeliefMeanCovariance(Transform):
         next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], len(FEATURE_NAMES)))
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec):
-        seeker = observation_spec["seeker"]
-        observation_spec[self.out_keys[0]] = Unbounded(
-            shape=(*seeker.shape[:-1], len(FEATURE_NAMES)), dtype=torch.float32, device=seeker.device
-        )
-        return observation_spec
-
 
 def base_radiolocation_env(transform: Transform, who: str):
     """The ``RadiolocationEnv`` under ``transform`` (clear error when there is none)."""
@@ -178,10 +187,12 @@ def base_radiolocation_env(transform: Transform, who: str):
     return base
 
 
-class FilterParameters(Transform):
+class FilterParameters(_VectorFeature):
     """Adds ``"filter_params"`` ``[*B, 2]``: the base env's ``filter_parameters`` (the filter's
     assumed bearing noise / 10 deg and prior speed range / 5 m/s for each env's episode). Not
     privileged: the filter's settings are the agent's own; the true noise is never read."""
+
+    width = 2
 
     def __init__(self, out_key: str = "filter_params"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
@@ -191,16 +202,6 @@ class FilterParameters(Transform):
         seeker = next_tensordict.get("seeker")
         next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 2).to(seeker.dtype))
         return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec):
-        seeker = observation_spec["seeker"]
-        observation_spec[self.out_keys[0]] = Unbounded(
-            shape=(*seeker.shape[:-1], 2), dtype=torch.float32, device=seeker.device
-        )
-        return observation_spec
 
 
 def egocentric_grid(seeker_obs: torch.Tensor, out_bins: int, extent: float) -> torch.Tensor:
