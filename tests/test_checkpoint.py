@@ -206,3 +206,47 @@ def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_epis
         result = evaluate(spec, world, episodes=16, seed=77, chunk_size=16, record_episode=False)
         errors[spec] = float(result.per_episode["tracking_error_burn_in_m"].mean())
     assert all(errors[s] < errors["random"] for s in errors if s != "random"), errors
+
+
+def test_export_average_writes_the_mean_of_the_last_checkpoints_weights(tmp_path, capsys):
+    from bearingrl.cli import main as bearingrl_main
+
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "task.features.mean_cov=true"))
+    saved = []
+    try:
+        for _ in range(4):
+            run_iterations(trainer, 1)
+            saved.append(trainer.save_checkpoint())
+    finally:
+        trainer.close()
+    out = tmp_path / "avg3.pt"
+    assert bearingrl_main(["export", str(trainer.run_dir), str(out), "--average", "3"]) == 0
+    averaged = policy_io.load_policy(out)
+    states = [policy_io.load_policy(p).policy.state_dict() for p in saved[1:]]
+    expected = {k: sum(s[k] for s in states) / 3 for k, v in states[-1].items() if v.is_floating_point()}
+    got = averaged.policy.state_dict()
+    assert not torch.allclose(states[0]["module.0.module.head.0.weight"], states[-1]["module.0.module.head.0.weight"])
+    for k, v in expected.items():
+        torch.testing.assert_close(got[k], v)
+    data = torch.load(out, weights_only=True)
+    frames = [policy_io.load_policy(p).frames for p in saved[1:]]  # (the run keeps its last 3)
+    assert data["averaged_frames"] == frames and averaged.frames == frames[-1] > frames[0]
+    assert averaged.name.endswith("_avg3")
+    # the second-latest checkpoint averages with the ones before it
+    older = policy_io.last_checkpoints(saved[2], 2)
+    assert [p.name for p in older] == [saved[1].name, saved[2].name]
+    # too few checkpoints, or K < 1: a one-line usage error and no file
+    for k in ("5", "0"):
+        target = tmp_path / f"bad{k}.pt"
+        assert bearingrl_main(["export", str(trainer.run_dir), str(target), "--average", k]) == 2
+        assert "--average" in capsys.readouterr().err and not target.exists()
+    other = OffPolicyTrainer(
+        radio_config("dqn", tmp_path, "task.features.mean_cov=true", "model.hidden=[16]", name="other")
+    )
+    try:
+        run_iterations(other, 1)
+        foreign = other.save_checkpoint()
+    finally:
+        other.close()
+    with pytest.raises(ValueError, match="not a checkpoint of the same run"):
+        policy_io.average_policy_data([foreign, saved[-1]])

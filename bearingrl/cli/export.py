@@ -3,8 +3,10 @@
 The file holds the policy's weights, its training config and the frame count (not the
 optimisers, targets, replay buffer or env state a checkpoint keeps for resuming);
 ``bearingrl compare --policies random,<file>`` and ``load_policy`` read it like a checkpoint.
-It never overwrites a training checkpoint (or its buffer), nor any existing file without
-``--force``; the file is written atomically.
+``--average K`` writes the mean of the weights of the run's last K checkpoints instead
+(weight averaging: it smooths the checkpoint-to-checkpoint noise of a final policy). It never
+overwrites a training checkpoint (or its buffer), nor any existing file without ``--force``;
+the file is written atomically.
 """
 
 from __future__ import annotations
@@ -21,15 +23,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("out", help="where to write the policy (e.g. policies/dqn.pt); never a training checkpoint")
     parser.add_argument("--force", action="store_true", help="replace an existing file at OUT")
+    parser.add_argument(
+        "--average",
+        type=int,
+        default=1,
+        metavar="K",
+        help="average the weights of the run's last K checkpoints up to CHECKPOINT (1: that one alone)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from bearingrl.training.policy_io import check_export_target, export_policy, load_policy, pretrained_path
+    from bearingrl.training.policy_io import (
+        check_export_target,
+        export_policy,
+        last_checkpoints,
+        load_policy,
+        pretrained_path,
+    )
 
     source = args.checkpoint
+    if args.average < 1:
+        raise UsageError("--average", f"must be an integer >= 1, got {args.average}")
     if source.startswith("pretrained:"):
+        if args.average != 1:
+            raise UsageError("--average", "needs a run's checkpoints; a pretrained policy has none")
         try:
             source = str(pretrained_path(source[len("pretrained:") :]))
         except ValueError as err:
@@ -39,9 +58,14 @@ def run(args: argparse.Namespace) -> int:
         out = check_export_target(source, args.out, args.force)
     except ValueError as err:
         raise UsageError("out", str(err)) from None
+    if args.average > 1:
+        try:
+            last_checkpoints(source, args.average)  # enough checkpoints, before anything is written
+        except (FileNotFoundError, ValueError) as err:
+            raise UsageError("--average", str(err)) from None
     writable_file(out, "out")
     try:
-        export_policy(source, out, force=args.force)
+        export_policy(source, out, force=args.force, average=args.average)
     except (FileNotFoundError, ValueError) as err:
         raise UsageError("checkpoint", str(err)) from None
     try:

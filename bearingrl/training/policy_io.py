@@ -18,7 +18,14 @@ import torch
 
 from bearingrl.config import EnvConfig
 from bearingrl.files import atomic_torch_save
-from bearingrl.training.checkpoint import CHECKPOINT_DIR, FORMAT_VERSION, load_checkpoint
+from bearingrl.training.checkpoint import (
+    CHECKPOINT_DIR,
+    FORMAT_VERSION,
+    list_checkpoints,
+    load_checkpoint,
+    resolve_checkpoint,
+    run_dir_of,
+)
 
 POLICY_FORMAT = "bearingrl-policy-1"  # an exported policy (``export_policy``)
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "data" / "policies"
@@ -139,16 +146,66 @@ def check_export_target(checkpoint: str | Path, out: str | Path, force: bool = F
     return out
 
 
-def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False) -> Path:
+def last_checkpoints(checkpoint: str | Path, count: int) -> list[Path]:
+    """The ``count`` latest checkpoints of a run, oldest first, ending at ``checkpoint`` (a
+    ``ckpt_*.pt`` file: it and the ones before it; a run directory: its latest). ``ValueError``
+    when the run keeps fewer (``checkpoint.keep`` sets how many a run keeps)."""
+    last = resolve_checkpoint(checkpoint)
+    found = list_checkpoints(run_dir_of(last))
+    if last.resolve() not in [p.resolve() for p in found]:
+        raise ValueError(f"{last} is not one of its run's checkpoints ({run_dir_of(last)}/checkpoints/ckpt_*.pt)")
+    upto = [p for p in found if p.resolve() != last.resolve() and p.name < last.name] + [last]
+    if len(upto) < count:
+        raise ValueError(
+            f"average={count} needs {count} checkpoints; {run_dir_of(last)} has {len(upto)} up to {last.name}"
+        )
+    return upto[-count:]
+
+
+def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
+    """The policy whose every floating-point weight is the mean of the policies in ``paths``
+    (checkpoints of one run: the same config and network shapes; ``ValueError`` otherwise),
+    named ``<run>_avg<K>``, with the latest one's config and frame count. Averaging the last
+    few checkpoints of a run (weight averaging) smooths the checkpoint-to-checkpoint noise of
+    a final policy (docs/results.md)."""
+    datas = [_read_policy_data(p) for p in paths]
+    last = datas[-1]
+    for path, data in zip(paths, datas, strict=True):
+        same = data["config"] == last["config"] and data["policy"].keys() == last["policy"].keys()
+        same = same and all(data["policy"][k].shape == v.shape for k, v in last["policy"].items())
+        if not same:
+            raise ValueError(f"{path} is not a checkpoint of the same run as {paths[-1]} (config or shapes differ)")
+    policy = {
+        k: torch.stack([d["policy"][k].double() for d in datas]).mean(0).to(v.dtype) if v.is_floating_point() else v
+        for k, v in last["policy"].items()
+    }
+    return {
+        "config": last["config"],
+        "policy": policy,
+        "name": f"{last['name']}_avg{len(datas)}",
+        "frames": last["frames"],
+        "averaged_frames": [int(d["frames"]) for d in datas],
+    }
+
+
+def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False, average: int = 1) -> Path:
     """Write the policy of a training checkpoint (or of a run directory's latest) to ``out``:
     its weights, the resolved training config and the frame count, without the optimisers,
     target networks, replay buffer, RNG and env state a checkpoint carries for resuming (about
     a tenth of the size). ``load_policy`` and ``bearingrl compare`` read it like a checkpoint.
-    Never overwrites a training checkpoint, nor any existing file unless ``force``
-    (``check_export_target``). Written atomically; loadable with ``weights_only=True``."""
+    ``average=K > 1`` writes the mean of the weights of the run's last ``K`` checkpoints up to
+    that one instead (``average_policy_data``). Never overwrites a training checkpoint, nor any
+    existing file unless ``force`` (``check_export_target``). Written atomically; loadable
+    with ``weights_only=True``."""
+    if isinstance(average, bool) or not isinstance(average, int) or average < 1:
+        raise ValueError(f"average must be an integer >= 1, got {average!r}")
     out = check_export_target(checkpoint, out, force)
-    data = _read_policy_data(checkpoint)
-    payload = {"format": POLICY_FORMAT, **{k: data[k] for k in _POLICY_KEYS}}
+    if average == 1:
+        data = _read_policy_data(checkpoint)
+        payload = {"format": POLICY_FORMAT, **{k: data[k] for k in _POLICY_KEYS}}
+    else:
+        data = average_policy_data(last_checkpoints(checkpoint, average))
+        payload = {"format": POLICY_FORMAT, **data}
     atomic_torch_save(payload, out)
     return out
 
@@ -187,8 +244,10 @@ __all__ = [
     "is_training_file",
     "PRETRAINED_DIR",
     "LoadedPolicy",
+    "average_policy_data",
     "build_policy",
     "export_policy",
+    "last_checkpoints",
     "load_policy",
     "pretrained_names",
     "pretrained_path",
