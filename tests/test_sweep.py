@@ -114,6 +114,7 @@ def test_keys_listed_together_change_together():
         ({"space": {"env.lambda_collision": []}}, "'env.lambda_collision'"),
         ({"space": {"algo.lr": {"uniform": [1e-4, 1e-3]}}}, "'algo.lr'"),  # a distribution in a grid search
         ({"evaluation": {"episode": 4}}, "'episode'"),
+        ({"evaluation": {**TINY_EVAL, "average": 0}}, "evaluation.average"),
         ({"asha": {"metric": "eval/return_raw"}, "space": {"seed": [0, 1]}}, "asha"),
         ({"cpus_per_trial": float("inf")}, "cpus_per_trial"),
         ({"cpus_per_trial": True}, "cpus_per_trial"),
@@ -189,6 +190,42 @@ def test_a_trial_restarted_after_an_interruption_continues_from_its_last_checkpo
     assert [r["frames"] for r in reports[:-1]] == [128]  # 64 came before the interruption; 192 is the final one
     steps = [row[0] for row in csv.reader((trials_dir / trial.name / "csv/scalars/eval/return_raw.csv").open())]
     assert steps == sorted(set(steps), key=float)  # 64 logged once, not again by the resumed attempt
+
+
+def test_evaluation_average_scores_the_mean_of_each_trials_last_checkpoints(tmp_path):
+    from bearingrl.evaluation.compare import evaluate_on_set
+    from bearingrl.sweep.runner import trial_context, trial_overrides
+    from bearingrl.training import policy_io
+
+    too_many = load_sweep(tiny_sweep(tmp_path / "many.yaml", evaluation={**TINY_EVAL, "average": 3}))
+    with pytest.raises(SweepError, match=r"evaluation\.average: trial s00-seed0: needs 3 checkpoints"):
+        validate(too_many, tmp_path / "none")  # 128 frames, a checkpoint every 64: two
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml", evaluation={**TINY_EVAL, "average": 2}))
+    trials_dir = tmp_path / "trials"
+    validate(spec, trials_dir)
+    trial = spec.trials()[0]
+    overrides = [*trial_overrides(spec, trial, trials_dir), "logger.wandb_mode=disabled"]
+    reports: list[dict] = []
+    run_trial(trial_context(spec, trials_dir), {"name": trial.name, "overrides": overrides}, reports.append)
+    folder = trials_dir / trial.name
+    averaged = folder / "policy_avg2.pt"
+    saved = json.loads((folder / "evaluation.json").read_text())
+    assert Path(saved["policy"]).resolve() == averaged.resolve()
+    assert torch_load(averaged)["averaged_frames"] == [64, 128]
+    assert policy_io.load_policy(averaged).frames == 128
+    eval_set = adapter.make_eval_set("v1", TINY_EVAL["env"], 4, None, 4, 5)
+    direct = evaluate_on_set(str(averaged), eval_set, latency_batches=(), record_episode=False)
+    assert saved["summary"]["return_eq10"]["value"] == pytest.approx(direct.summary["return_eq10"].value)
+    mean_weights = policy_io.load_policy(averaged).policy.state_dict()
+    last_weights = policy_io.load_policy(folder).policy.state_dict()
+    assert any(not bool((mean_weights[k] == v).all()) for k, v in last_weights.items())  # not the last one alone
+    assert reports[-1]["done"]
+
+
+def torch_load(path):
+    import torch
+
+    return torch.load(path, weights_only=True)
 
 
 # --------------------------------------------------------------------------- the tiny sweep on Ray

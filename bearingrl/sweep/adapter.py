@@ -83,9 +83,26 @@ def _clear_leftovers(run_dir: Path) -> None:
             child.unlink()
 
 
-def train_and_evaluate(cfg, eval_set, on_eval: Callable[[dict[str, float]], bool] | None = None) -> TrialOutcome:
+def cannot_average(cfg, average: int) -> str | None:
+    """Why a run of ``cfg`` will not keep ``average`` checkpoints to average (``None``: it will)."""
+    if average == 1:
+        return None
+    c = cfg.checkpoint
+    if c.interval_frames <= 0 or cfg.collector.total_frames < average * c.interval_frames:
+        saved = f"checkpoint.interval_frames={c.interval_frames} over {cfg.collector.total_frames} frames saves fewer"
+        return f"needs {average} checkpoints; {saved}"
+    if c.keep < average:
+        return f"needs {average} checkpoints; the run keeps checkpoint.keep={c.keep}"
+    return None
+
+
+def train_and_evaluate(
+    cfg, eval_set, on_eval: Callable[[dict[str, float]], bool] | None = None, average: int = 1
+) -> TrialOutcome:
     """Train ``cfg`` into ``cfg.run_dir/cfg.name`` (resuming from its last checkpoint when there
-    is one), then evaluate the final policy on ``eval_set``.
+    is one), then evaluate the final policy on ``eval_set``: the last checkpoint's, or with
+    ``average = K > 1`` the mean of the weights of the last K (written to the trial's folder as
+    ``policy_avg<K>.pt``, as ``bearingrl export --average K`` writes it).
 
     ``on_eval`` is called with each in-training evaluation's metrics (``frames`` included);
     returning True stops training early. Exceptions propagate (the tuner retries the trial).
@@ -107,7 +124,12 @@ def train_and_evaluate(cfg, eval_set, on_eval: Callable[[dict[str, float]], bool
         summary = trainer.run()
     finally:
         trainer.close()
-    evaluation = evaluate_on_set(str(run_dir), eval_set, latency_batches=(), record_episode=False)
+    policy = str(run_dir)
+    if average > 1:
+        from bearingrl.training.policy_io import export_policy
+
+        policy = str(export_policy(run_dir, run_dir / f"policy_avg{average}.pt", force=True, average=average))
+    evaluation = evaluate_on_set(policy, eval_set, latency_batches=(), record_episode=False)
     return TrialOutcome(evaluation, summary, started)
 
 

@@ -126,6 +126,8 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
             values = ", ".join(trial.overrides[len(spec.overrides) :])
             raise SweepError(f"{where}: trial {trial.name} ({values}): {err}") from None
         resolved[trial.name] = adapter.config_dict(cfg)
+        if (reason := adapter.cannot_average(cfg, spec.evaluation.average)) is not None:
+            raise SweepError(f"{where}: evaluation.average: trial {trial.name}: {reason}")
     e = spec.evaluation
     try:
         adapter.make_eval_set(e.set, e.env, e.episodes, e.seed, e.chunk_size, e.burn_in_steps)
@@ -201,7 +203,7 @@ def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[
                 report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
             return False
 
-        outcome = adapter.train_and_evaluate(cfg, eval_set, on_eval)
+        outcome = adapter.train_and_evaluate(cfg, eval_set, on_eval, average=e.get("average", 1))
     except Exception as err:
         _append(trial_dir / "errors.log", f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}\n{traceback.format_exc()}")
         _append(trial_dir / "attempts.jsonl", json.dumps({"time": time.time(), "error": repr(err)}) + "\n")

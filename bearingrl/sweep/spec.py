@@ -56,7 +56,7 @@ TOP_KEYS = (
     "cpus_per_trial",
     "asha",
 )
-EVALUATION_KEYS = ("set", "episodes", "seed", "chunk_size", "burn_in_steps", "env")
+EVALUATION_KEYS = ("set", "episodes", "seed", "chunk_size", "burn_in_steps", "env", "average")
 ASHA_KEYS = ("metric", "mode", "grace_period_frames", "reduction_factor")
 
 
@@ -74,6 +74,9 @@ class Evaluation:
     chunk_size: int | None = None
     burn_in_steps: int | None = None
     env: dict[str, Any] = field(default_factory=dict)  # EnvConfig fields changed in the set's scenario
+    # K > 1: score the mean of the weights of each trial's last K checkpoints (``bearingrl export
+    # --average K``) instead of its final checkpoint alone
+    average: int = 1
 
 
 @dataclass
@@ -314,6 +317,7 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
         if not isinstance(seeds, list) or not all(is_int(s) for s in seeds):
             _fail(f"{where}: space key 'seed'", f"must be a list of integers, got {seeds!r}")
     evaluation = _parse_section(f"{where}: evaluation", data.get("evaluation") or {}, Evaluation, EVALUATION_KEYS)
+    _int_field(f"{where}: evaluation.average", evaluation.average, 1)
     max_failures = _int_field(f"{where}: max_failures", data.get("max_failures", 2), 0)
     cpus = data.get("cpus_per_trial", 1)
     if not is_number(cpus) or not cpus > 0:
