@@ -1,8 +1,9 @@
 # TD3 on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
-# Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
-# reads the pose and belief_features), reward centred and scaled, gamma 0.95. About 15 min on
-# one core for 154k frames; 4.78 m [4.04, 5.52] after burn-in on the 100-episode set
-# (random 12.85 m [10.94, 14.76], greedy 3.88 m [3.10, 4.65]).
+# Shipped settings: no belief grid (the network reads the pose and belief_features), reward
+# centred and scaled, gamma 0.95, the direct update (algo.update_impl), UTD 0.15 with faster
+# learning rates and targets. About 2 CPU minutes for 154k frames, a quarter of the previous
+# settings (UTD 0.5: td3_seeds_utd05); docs/performance.md has the side-by-side table and
+# docs/results.md the 3-seed rows (bearingrl sweep --config td3_seeds).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train td3 collector.total_frames=50000 env.n_particles=1000   (this file is the default)
@@ -47,7 +48,7 @@ model:
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 153600      # 15 min on one core; 102400 (10 min) gave 5.40 m
+  total_frames: 153600      # about 2 CPU minutes with the direct update at UTD 0.15
   frames_per_batch: 1024    # 64 steps of 16 envs
   init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
@@ -59,14 +60,14 @@ buffer:
   beta: 0.4
   in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
 update:
-  utd_ratio: 0.5            # gradient updates per collected frame (1.0 ran 2.2x slower, worse at 10-20k frames)
+  utd_ratio: 0.15           # gradient updates per collected frame (0.5 before: 4x the CPU; docs/performance.md)
 algo:
   gamma: 0.95               # as for DQN, where 0.99 learned slower in one run
   loss_function: l2
   target_update: soft
-  tau: 0.01
-  actor_lr: 1.0e-4          # a slow actor: with 3.0e-4 and the raw reward it saturated to a corner
-  critic_lr: 5.0e-4
+  tau: 0.03                 # with fewer updates the targets move faster (0.01 at UTD 0.5 before)
+  actor_lr: 2.0e-4          # 1.0e-4 / 5.0e-4 at UTD 0.5 before; at UTD 0.25 those never learned (16.9 m)
+  critic_lr: 1.0e-3
   noise: gaussian           # gaussian | ou
   noise_std: 0.2            # x the action half-range (1 here)
   noise_scale_init: 1.0     # the noise std is scaled linearly from init to end
