@@ -1,4 +1,4 @@
-"""The angle and motion conventions of SPEC section 1-2: compass bearings east of north,
+"""The angle and motion conventions of docs/model.md, sections 1-2: compass bearings east of north,
 relative bearing = bearing - heading, wrap to (-pi, pi], and how actions move the seeker."""
 
 import math

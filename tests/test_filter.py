@@ -1,4 +1,4 @@
-"""The batched particle filter (SPEC section 4).
+"""The batched particle filter (docs/model.md, section 4).
 
 1. A slow, per-environment, per-particle Python reference of one simulator step, fed the same
    noise tensors as ``sim_step`` (``StepNoise`` / ``FilterNoise``), agrees with the batched

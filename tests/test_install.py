@@ -1,5 +1,5 @@
 """The installed environment: torchrl's compiled extension loads (prioritized replay needs
-it) and the public names of SPEC section 9 import."""
+it) and the public names of the package (docs/architecture.md) import."""
 
 import subprocess
 import sys

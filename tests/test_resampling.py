@@ -1,4 +1,4 @@
-"""Stratified resampling (SPEC section 4): validity, unbiasedness, numerical safety, and
+"""Stratified resampling (docs/model.md, section 4): validity, unbiasedness, numerical safety, and
 agreement with slow, obviously-correct references fed the same uniforms."""
 
 import math

@@ -1,4 +1,4 @@
-"""The reward of eq. 5-10 (SPEC section 6), recomputed independently in numpy from the
+"""The reward of eq. 5-10 (docs/model.md, section 5), recomputed independently in numpy from the
 particles the env exposes with ``emit_state=True``."""
 
 import math

@@ -1,4 +1,4 @@
-"""Sensor statistics (SPEC section 3).
+"""Sensor statistics (docs/model.md, section 3).
 
 Tolerances: every statistical check uses a fixed seed and a bound of about 5 standard
 errors of the estimate, so a correct sensor fails with probability < 1e-6 for a fresh seed

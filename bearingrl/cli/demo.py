@@ -75,8 +75,9 @@ def run(args: argparse.Namespace) -> int:
 
 def shipped_policies() -> list[str]:
     """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs): the
-    shielded DQN (the best learner, docs/results.md), then DQN, TD3 and DDPG, then the others."""
+    weight-averaged shielded DQN (the best learner, docs/results.md), the shielded DQN, then DQN,
+    TD3 and DDPG, then the others."""
     from bearingrl.training.policy_io import pretrained_names
 
-    order = {"dqn_entropy_shield": 0, "dqn": 1, "td3": 2, "ddpg": 3}
+    order = {"dqn_entropy_shield_avg5": 0, "dqn_entropy_shield": 1, "dqn": 2, "td3": 3, "ddpg": 4}
     return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))

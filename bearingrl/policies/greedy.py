@@ -1,4 +1,5 @@
-"""The greedy planner: one-step lookahead over the discrete headings (SPEC section 7).
+"""The greedy planner: one-step lookahead over the discrete headings (docs/results.md, "How the
+greedy planner scores an action").
 
 For every env ``b`` and every discrete action ``a`` (``n_headings`` headings and the null
 action, 25 by default), the planner estimates the expected eq. 10 reward of the next step,
