@@ -404,3 +404,17 @@ def test_a_cluster_that_cannot_be_joined_is_one_error_naming_address_and_nothing
         runner.run_sweep(spec, tmp_path / "out", address="auto", verbose=0, log=lambda _: None)
     assert "\n" not in str(err.value)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_sweep_saved_before_an_evaluation_key_existed_still_resumes(tmp_path):
+    from bearingrl.sweep.runner import _check_same_sweep
+
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    saved = spec.to_dict()
+    del saved["evaluation"]["average"]  # as sweep.yaml was written before evaluation.average
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
+    assert _check_same_sweep(tmp_path, spec)
+    saved["evaluation"]["average"] = 2  # a real change is still refused
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(SweepError, match="evaluation"):
+        _check_same_sweep(tmp_path, spec)

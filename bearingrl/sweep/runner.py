@@ -31,7 +31,7 @@ from typing import Any
 import yaml
 
 from bearingrl.sweep import adapter
-from bearingrl.sweep.spec import SEED_KEY, SweepError, SweepSpec, Trial, override, split_keys
+from bearingrl.sweep.spec import SEED_KEY, Evaluation, SweepError, SweepSpec, Trial, override, split_keys
 
 INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (or: pip install "ray[tune]")'
 # Comma-separated trial names that raise at start: checks a set-up's retry and report path.
@@ -247,6 +247,8 @@ def _check_same_sweep(sweep_dir: Path, spec: SweepSpec) -> bool:
     if not saved.is_file():
         return False
     before = yaml.safe_load(saved.read_text())
+    # evaluation keys added since a sweep was started take their defaults (it still resumes)
+    before["evaluation"] = {**vars(Evaluation()), **(before.get("evaluation") or {})}
     if before != spec.to_dict():
         changed = sorted(k for k in spec.to_dict() if before.get(k) != spec.to_dict()[k])
         raise SweepError(
