@@ -86,11 +86,14 @@ def trial_overrides(spec: SweepSpec, trial: Trial, trials_dir: Path) -> list[str
 
 def trial_context(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
     """What every trial of the sweep shares (plain values: it travels to the Ray workers)."""
+    evaluation = dict(vars(spec.evaluation))
+    if evaluation["average"] == 1:  # left out at its default: Tune restores a sweep only with the same keys
+        del evaluation["average"]
     return {
         "algorithm": spec.algorithm,
         "config": spec.config,
         "trials_dir": str(trials_dir),
-        "evaluation": dict(vars(spec.evaluation)),
+        "evaluation": evaluation,
     }
 
 
