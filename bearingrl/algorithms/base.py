@@ -242,6 +242,7 @@ class Algorithm(ABC):
             for group, (params, lr) in self.parameter_groups().items()
         }
         self.num_updates = 0
+        self._parts: Any = None  # a direct update's cached views of the loss's tensors (None: rebuild)
         self._collection_policy = TensorDictSequential(self.policy, self.exploration)
 
     # ------------------------------------------------------------------ what differs
@@ -317,6 +318,7 @@ class Algorithm(ABC):
             self.target_updater.counter = state["target_updater_counter"]
         if hasattr(self.target_updater, "reset"):
             self.target_updater.reset()
+        self._parts = None  # a direct update's views of the loss's tensors: rebuilt on next use
 
 
 def action_kind(action_spec) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -92,7 +91,7 @@ class DQN(Algorithm):
     def _direct_parts(self) -> tuple[torch.nn.Module, dict[str, torch.Tensor]]:
         """The Q-network and its target parameters by name. Read from the loss each time the
         loss's state is replaced (``load_state_dict``), so they never go stale."""
-        if getattr(self, "_parts", None) is None:
+        if self._parts is None:
             net = self.policy.module[0].module  # QValueActor -> TensorDictModule -> ObservationNet
             target = module_params(self.loss.target_value_network_params, self.loss.value_network, net)
             self._parts = (net, target)
@@ -125,10 +124,6 @@ class DQN(Algorithm):
             target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
             batch.set("td_error", (pred - target).pow(2).unsqueeze(-1))
         return weighted_mean(LOSSES[self.cfg.loss_function](pred, target, reduction="none"), batch)
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self._parts = None
 
     @property
     def exploration_level(self) -> float:

@@ -110,7 +110,7 @@ class TD3(Algorithm):
     def _direct_parts(self) -> dict[str, Any]:
         """The actor and critic networks, the action bounds and the loss's parameters by name
         (critics stacked ``[num_qvalue_nets, ...]``). Read again after ``load_state_dict``."""
-        if getattr(self, "_parts", None) is None:
+        if self._parts is None:
             loss = self.loss
             actor = self.policy.module[0].module  # TensorDictSequential -> TensorDictModule -> ObservationNet
             critic = loss.qvalue_network.module  # ValueOperator -> ObservationNet
@@ -172,10 +172,6 @@ class TD3(Algorithm):
         frozen = {k: v.detach() for k, v in parts["critic_params"].items()}
         value = self._critics(frozen, obs, self._act(parts["actor_params"], obs), 1)[0]
         return weighted_mean(-value, batch)
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self._parts = None
 
     @property
     def exploration_level(self) -> float:

@@ -159,13 +159,7 @@ class BeliefMeanCovariance(_VectorFeature):
             return particles.reshape(-1, *particles.shape[-2:]), None if weights is None else weights.reshape(
                 -1, weights.shape[-1]
             )
-        parent = self.parent
-        base = getattr(parent, "base_env", parent)
-        state = getattr(base, "sim_state", None) if base is not None else None
-        if state is None:
-            raise RuntimeError(
-                "BeliefMeanCovariance needs a RadiolocationEnv below it (or ('state', 'particles') keys)"
-            )
+        state = base_radiolocation_env(self, "BeliefMeanCovariance (without ('state', 'particles') keys)").sim_state
         particles = state.particles.permute(1, 2, 0)  # [B, N, 4]
         weights = None if state.logw is None else torch.softmax(state.logw, -1)
         return particles, weights

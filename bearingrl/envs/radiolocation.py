@@ -91,6 +91,7 @@ class RadiolocationEnv(EnvBase):
         self.simulator = self._base_simulator = make_simulator(config)
         # config.randomize: each episode's world, per env (drawn at every reset; docs/model.md, section 8)
         self._episode: EpisodeParams | None = None
+        self._fixed_filter_parameters: torch.Tensor | None = None  # without randomize: computed once
         self.emit_state = emit_state
         self.validate_actions = validate_actions
         self._n_envs = batch_size.numel() if len(batch_size) else 1
@@ -225,10 +226,12 @@ class RadiolocationEnv(EnvBase):
         """``[*batch_size, 2]``: what the filter of each env's episode assumes (its bearing noise
         and prior speed range, ``sim.randomize.FILTER_PARAMETER_NAMES``); constant columns
         unless ``config.randomize`` is set."""
-        episode = self._episode
-        if episode is None:
-            episode = fixed_episode_params(self.config, self._n_envs, self.device)
-        return filter_parameters(episode).view(*self.batch_size, 2)
+        if self._episode is not None:
+            return filter_parameters(self._episode).view(*self.batch_size, 2)
+        if self._fixed_filter_parameters is None:
+            fixed = fixed_episode_params(self.config, self._n_envs, self.device)
+            self._fixed_filter_parameters = filter_parameters(fixed).view(*self.batch_size, 2)
+        return self._fixed_filter_parameters
 
     def _set_episode(self, episode: EpisodeParams) -> None:
         self._episode = episode

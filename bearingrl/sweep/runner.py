@@ -252,8 +252,9 @@ def _check_same_sweep(sweep_dir: Path, spec: SweepSpec) -> bool:
     before = yaml.safe_load(saved.read_text())
     # evaluation keys added since a sweep was started take their defaults (it still resumes)
     before["evaluation"] = {**vars(Evaluation()), **(before.get("evaluation") or {})}
-    if before != spec.to_dict():
-        changed = sorted(k for k in spec.to_dict() if before.get(k) != spec.to_dict()[k])
+    now = spec.to_dict()
+    if before != now:
+        changed = sorted(k for k in now if before.get(k) != now[k])
         raise SweepError(
             f"sweep {spec.name!r} in {sweep_dir} was started with a different sweep file (changed: {changed}); "
             "give the new sweep another name, or remove the folder"

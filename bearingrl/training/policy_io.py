@@ -151,10 +151,10 @@ def last_checkpoints(checkpoint: str | Path, count: int) -> list[Path]:
     ``ckpt_*.pt`` file: it and the ones before it; a run directory: its latest). ``ValueError``
     when the run keeps fewer (``checkpoint.keep`` sets how many a run keeps)."""
     last = resolve_checkpoint(checkpoint)
-    found = list_checkpoints(run_dir_of(last))
-    if last.resolve() not in [p.resolve() for p in found]:
+    found = [p.resolve() for p in list_checkpoints(run_dir_of(last))]  # oldest first
+    if last.resolve() not in found:
         raise ValueError(f"{last} is not one of its run's checkpoints ({run_dir_of(last)}/checkpoints/ckpt_*.pt)")
-    upto = [p for p in found if p.resolve() != last.resolve() and p.name < last.name] + [last]
+    upto = found[: found.index(last.resolve()) + 1]
     if len(upto) < count:
         raise ValueError(
             f"average={count} needs {count} checkpoints; {run_dir_of(last)} has {len(upto)} up to {last.name}"
