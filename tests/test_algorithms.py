@@ -54,8 +54,9 @@ def test_two_collector_iterations_on_the_radiolocation_env_give_finite_losses(al
         ["task.features.egocentric=true", "task.features.frame_stack=3", "task.features.mean_cov=false"],
         ["algo.noise=ou", "buffer.prioritized=true"],
         ["model.grid_encoder=none", "task.features.mean_cov=true", "task.reward_loc=2.5", "task.reward_scale=4.0"],
+        ["model.grid_encoder=set", "task.features.particle_set=8", "model.set_hidden=[8]"],
     ],
-    ids=["mlp-encoder", "egocentric-framestack", "ou-noise-prioritized", "no-grid-affine-reward"],
+    ids=["mlp-encoder", "egocentric-framestack", "ou-noise-prioritized", "no-grid-affine-reward", "particle-set"],
 )
 @pytest.mark.parametrize("algo", ["dqn", "td3"])
 def test_encoders_features_and_options_train(algo, extra, tmp_path):

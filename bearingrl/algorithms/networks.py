@@ -3,7 +3,8 @@
 Every network reads an optional *grid* key (the belief histogram ``[*, m, m]``, or
 ``[*, K, m, m]`` with frame stacking) and any number of flat *vector* keys (``[*, D_i]``,
 e.g. the seeker pose and belief features, or gymnasium's ``"observation"``). The grid goes
-through an encoder (an MLP on the flattened grid, or a small CNN), the result is joined with
+through an encoder (an MLP on the flattened grid, or a small CNN; a particle set ``[*, M, D]``
+goes through a DeepSets encoder), the result is joined with
 the vectors (and the action, for critics) and an MLP head produces the output.
 """
 
@@ -17,7 +18,7 @@ from torch import nn
 from bearingrl.validation import check, check_choice, check_positive_ints, is_int
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
-GRID_ENCODERS = ("mlp", "cnn", "none")  # "none": the network reads the vector keys only
+GRID_ENCODERS = ("mlp", "cnn", "set", "none")  # "set": a particle set; "none": the vector keys only
 
 
 @dataclass
@@ -26,9 +27,10 @@ class ModelConfig:
     ``grid_encoder="none"`` drops the grid (the network reads only the vector keys, e.g. the
     seeker pose and ``"belief_features"``), which makes each update many times cheaper."""
 
-    grid_encoder: str = "cnn"  # "mlp" (flattened grid) | "cnn" | "none" (no grid input)
+    grid_encoder: str = "cnn"  # "mlp" (flattened grid) | "cnn" | "set" (DeepSets) | "none" (no grid input)
     grid_hidden: list[int] = field(default_factory=lambda: [256])  # MLP encoder layers
     cnn_channels: list[int] = field(default_factory=lambda: [16, 32])  # one 3x3 conv (stride 2) each
+    set_hidden: list[int] = field(default_factory=lambda: [32, 32])  # DeepSets per-element layers
     embedding_dim: int = 128  # size of the grid embedding
     hidden: list[int] = field(default_factory=lambda: [256, 256])  # head layers
     activation: str = "relu"
@@ -37,7 +39,7 @@ class ModelConfig:
     def __post_init__(self) -> None:
         check_choice("ModelConfig.grid_encoder", self.grid_encoder, GRID_ENCODERS)
         check_choice("ModelConfig.activation", self.activation, sorted(ACTIVATIONS))
-        for name in ("grid_hidden", "cnn_channels", "hidden"):
+        for name in ("grid_hidden", "cnn_channels", "set_hidden", "hidden"):
             check_positive_ints(f"ModelConfig.{name}", getattr(self, name))
         d = self.embedding_dim
         check(is_int(d) and d >= 1, "ModelConfig.embedding_dim", "a positive integer", d)
@@ -89,11 +91,35 @@ def mlp(in_features: int, hidden: list[int], out_features: int, activation: type
     return nn.Sequential(*layers)
 
 
+class SetEncoder(nn.Module):
+    """DeepSets: ``[S, M, D] -> [S, embedding_dim]``, invariant to the order of the M elements.
+
+    Each element goes through the same MLP (the ``set_hidden`` layers, each with its
+    activation); the mean and the max over elements, side by side, go through one linear layer
+    to ``embedding_dim``. The per-element layers are kept narrow: they run M times per sample."""
+
+    def __init__(self, set_shape: tuple[int, ...], cfg: ModelConfig):
+        super().__init__()
+        if len(set_shape) != 2:
+            raise ValueError(f"model.grid_encoder='set' needs a set input [M, D], got shape {list(set_shape)}")
+        act = ACTIVATIONS[cfg.activation]
+        self.in_shape = tuple(set_shape)
+        *inner, width = cfg.set_hidden
+        self.phi = nn.Sequential(mlp(set_shape[1], inner, width, act), act())
+        self.rho = nn.Sequential(nn.Linear(2 * width, cfg.embedding_dim), act())
+
+    def forward(self, elements: torch.Tensor) -> torch.Tensor:
+        h = self.phi(elements.reshape(-1, *self.in_shape).to(torch.float32))  # [S, M, width]
+        return self.rho(torch.cat((h.mean(-2), h.amax(-2)), dim=-1))
+
+
 class GridEncoder(nn.Module):
     """``[S, C, m, m] -> [S, embedding_dim]``: an MLP on the flattened grid or a small CNN."""
 
     def __init__(self, grid_shape: tuple[int, ...], cfg: ModelConfig):
         super().__init__()
+        if len(grid_shape) not in (2, 3):
+            raise ValueError(f"a grid encoder needs a grid [m, m] or [K, m, m], got shape {list(grid_shape)}")
         channels, m1, m2 = (1, *grid_shape) if len(grid_shape) == 2 else grid_shape
         act = ACTIVATIONS[cfg.activation]
         if cfg.grid_encoder == "mlp":
@@ -128,7 +154,8 @@ class ObservationNet(nn.Module):
         act = ACTIVATIONS[cfg.activation]
         self.has_grid = layout.grid_shape is not None
         self.grid_ndim = len(layout.grid_shape) if self.has_grid else 0
-        self.encoder = GridEncoder(layout.grid_shape, cfg) if self.has_grid else None
+        encoder = SetEncoder if cfg.grid_encoder == "set" else GridEncoder
+        self.encoder = encoder(layout.grid_shape, cfg) if self.has_grid else None
         width = (cfg.embedding_dim if self.has_grid else 0) + sum(layout.vector_dims) + action_dim
         self.head = mlp(width, cfg.hidden, out_features, act)
 
@@ -183,6 +210,7 @@ __all__ = [
     "ModelConfig",
     "ObservationLayout",
     "ObservationNet",
+    "SetEncoder",
     "make_actor",
     "make_critic",
     "make_qvalue_actor",

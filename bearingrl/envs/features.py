@@ -5,6 +5,9 @@
 - ``EgocentricBelief`` writes ``"belief_ego"`` ``[*B, m_obs, m_obs]``: the belief histogram
   resampled in the seeker's frame (row axis = forward, column axis = right, the seeker at the
   centre), so the same picture means the same manoeuvre wherever the seeker is.
+- ``ParticleSubsample`` writes ``"particle_set"`` ``[*B, M, 4]``: M particles drawn from the
+  belief by deterministic systematic resampling, each as its offset and velocity in the seeker's
+  frame (forward, right), for set encoders (``ModelConfig.grid_encoder = "set"``).
 - ``FilterParameters`` writes ``"filter_params"`` ``[*B, 2]``: what the filter of each env's
   episode assumes (its bearing noise and prior speed range), the input a policy needs to act
   across randomized worlds (``EnvConfig.randomize``).
@@ -28,6 +31,7 @@ from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTran
 from bearingrl._compat import Unbounded
 from bearingrl.config import EnvConfig
 
+MAX_PARTICLE_SET = 1024
 FEATURE_NAMES = (
     "mean_n/L",
     "mean_e/L",
@@ -49,13 +53,16 @@ class FeaturesConfig:
 
     ``mean_cov`` adds ``"belief_features"``; ``egocentric`` makes the network read
     ``"belief_ego"`` instead of ``"belief"``; ``filter_params`` adds ``"filter_params"`` (the
-    filter's assumed noise and speed range); ``frame_stack`` stacks the last K observations.
+    filter's assumed noise and speed range); ``particle_set = M > 0`` makes the network read
+    ``"particle_set"`` (M particles of the belief, ``ParticleSubsample``) in place of a grid;
+    ``frame_stack`` stacks the last K observations.
     """
 
     mean_cov: bool = False
     egocentric: bool = False
     frame_stack: int = 1
     filter_params: bool = False
+    particle_set: int = 0  # M particles for a set encoder; 0 = off
 
     def __post_init__(self) -> None:
         for name in ("mean_cov", "egocentric", "filter_params"):
@@ -64,11 +71,24 @@ class FeaturesConfig:
         k = self.frame_stack
         if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= 16:
             raise ValueError(f"FeaturesConfig.frame_stack must be an integer in [1, 16], got {k!r}")
+        m = self.particle_set
+        if not isinstance(m, int) or isinstance(m, bool) or not 0 <= m <= MAX_PARTICLE_SET:
+            raise ValueError(
+                f"FeaturesConfig.particle_set must be 0 (off) or an integer in [1, {MAX_PARTICLE_SET}], got {m!r}"
+            )
+        if m and self.egocentric:
+            raise ValueError(
+                "FeaturesConfig.particle_set > 0 replaces the grid, so egocentric must be false; "
+                f"got particle_set={m}, egocentric=true"
+            )
+        if m and k > 1:
+            raise ValueError(f"FeaturesConfig.particle_set > 0 needs frame_stack = 1, got frame_stack={k}")
 
 
 def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
-    """``(grid_key, vector_keys)`` a network reads for these features."""
-    grid = "belief_ego" if features.egocentric else "belief"
+    """``(grid_key, vector_keys)`` a network reads for these features; the "grid" is the
+    particle set ``"particle_set"`` ``[M, 4]`` when ``features.particle_set > 0``."""
+    grid = "particle_set" if features.particle_set else "belief_ego" if features.egocentric else "belief"
     vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
     vectors += ["filter_params"] if features.filter_params else []
     return grid, vectors
@@ -152,24 +172,27 @@ class BeliefMeanCovariance(_VectorFeature):
         vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
         self.speed_ref = max(float(vmax), 0.1)
 
-    def _particles(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
-        if ("state", "particles") in td.keys(True):
-            particles = td.get(("state", "particles"))
-            weights = td.get(("state", "weights"), None)
-            return particles.reshape(-1, *particles.shape[-2:]), None if weights is None else weights.reshape(
-                -1, weights.shape[-1]
-            )
-        state = base_radiolocation_env(self, "BeliefMeanCovariance (without ('state', 'particles') keys)").sim_state
-        particles = state.particles.permute(1, 2, 0)  # [B, N, 4]
-        weights = None if state.logw is None else torch.softmax(state.logw, -1)
-        return particles, weights
-
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         seeker = next_tensordict.get("seeker")
-        particles, weights = self._particles(next_tensordict)
+        particles, weights = belief_particles(self, next_tensordict)
         feats = mean_cov_features(particles, weights, seeker.reshape(-1, 4), self.domain_size_m, self.speed_ref)
         next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], len(FEATURE_NAMES)))
         return next_tensordict
+
+
+def belief_particles(transform: Transform, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The belief's particles ``[S, N, 4]`` and weights ``[S, N]`` (None = uniform): from
+    ``("state", "particles")`` when ``td`` has them, otherwise from the base env's ``sim_state``."""
+    if ("state", "particles") in td.keys(True):
+        particles = td.get(("state", "particles"))
+        weights = td.get(("state", "weights"), None)
+        flat_w = None if weights is None else weights.reshape(-1, weights.shape[-1])
+        return particles.reshape(-1, *particles.shape[-2:]), flat_w
+    who = f"{type(transform).__name__} (without ('state', 'particles') keys)"
+    state = base_radiolocation_env(transform, who).sim_state
+    particles = state.particles.permute(1, 2, 0)  # [B, N, 4]
+    weights = None if state.logw is None else torch.softmax(state.logw, -1)
+    return particles, weights
 
 
 def base_radiolocation_env(transform: Transform, who: str):
@@ -196,6 +219,74 @@ class FilterParameters(_VectorFeature):
         seeker = next_tensordict.get("seeker")
         next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 2).to(seeker.dtype))
         return next_tensordict
+
+
+def systematic_subsample(weights: torch.Tensor | None, n_particles: int, m: int, batch: int) -> torch.Tensor:
+    """Indices ``[S, m]`` of ``m`` particles drawn by systematic resampling with the fixed
+    offsets ``(k + 0.5) / m`` (deterministic: no random numbers). Uniform weights (``None``)
+    give evenly strided indices."""
+    u = (torch.arange(m, dtype=torch.float64) + 0.5) / m
+    if weights is None:
+        idx = (u * n_particles).to(torch.int64).clamp_(max=n_particles - 1)
+        return idx.expand(batch, m)
+    cdf = weights.to(torch.float64).cumsum(-1)
+    cdf = cdf / cdf[..., -1:].clamp_min(1e-300)
+    idx = torch.searchsorted(cdf, u.to(cdf.device).expand(cdf.shape[0], m).contiguous())
+    return idx.clamp_(max=n_particles - 1)
+
+
+def particle_set_features(
+    particles: torch.Tensor, seeker_obs: torch.Tensor, domain_size_m: float, speed_ref: float
+) -> torch.Tensor:
+    """Particles ``[S, M, 4]`` (n, e, vn, ve) in the seeker's frame: ``[S, M, 4]`` =
+    (forward offset / L, right offset / L, forward velocity / v, right velocity / v), with
+    ``seeker_obs [S, 4] = [n/L, e/L, sin h, cos h]``."""
+    sin_h, cos_h = seeker_obs[:, 2:3], seeker_obs[:, 3:4]
+    rel_n = particles[..., 0] / domain_size_m - seeker_obs[:, 0:1]
+    rel_e = particles[..., 1] / domain_size_m - seeker_obs[:, 1:2]
+    vn, ve = particles[..., 2] / speed_ref, particles[..., 3] / speed_ref
+    return torch.stack(
+        (
+            rel_n * cos_h + rel_e * sin_h,
+            -rel_n * sin_h + rel_e * cos_h,
+            vn * cos_h + ve * sin_h,
+            -vn * sin_h + ve * cos_h,
+        ),
+        dim=-1,
+    )
+
+
+class ParticleSubsample(Transform):
+    """Adds ``"particle_set"`` ``[*B, M, 4]``: ``M`` particles of the belief (systematic
+    resampling with fixed offsets, so the same belief gives the same set) in the seeker's
+    frame (``particle_set_features``). Not privileged: the filter's particles only."""
+
+    def __init__(self, m: int, env_config: EnvConfig, out_key: str = "particle_set"):
+        super().__init__(in_keys=["seeker"], out_keys=[out_key])
+        self.m = int(m)
+        self.domain_size_m = float(env_config.domain_size_m)
+        vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
+        self.speed_ref = max(float(vmax), 0.1)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        seeker = next_tensordict.get("seeker")
+        particles, weights = belief_particles(self, next_tensordict)
+        s, n = particles.shape[0], particles.shape[1]
+        idx = systematic_subsample(weights, n, self.m, s).to(particles.device)
+        chosen = particles.gather(1, idx.unsqueeze(-1).expand(s, self.m, 4))
+        feats = particle_set_features(chosen, seeker.reshape(-1, 4), self.domain_size_m, self.speed_ref)
+        next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], self.m, 4).to(seeker.dtype))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        seeker = observation_spec["seeker"]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            shape=(*seeker.shape[:-1], self.m, 4), dtype=torch.float32, device=seeker.device
+        )
+        return observation_spec
 
 
 def egocentric_grid(seeker_obs: torch.Tensor, out_bins: int, extent: float) -> torch.Tensor:
@@ -274,6 +365,8 @@ def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> l
         parts.append(EgocentricBelief(env_config.obs_bins))
     if features.filter_params:
         parts.append(FilterParameters())
+    if features.particle_set:
+        parts.append(ParticleSubsample(features.particle_set, env_config))
     grid, vectors = observation_keys(features)
     parts += frame_stack_transforms(grid, vectors, features.frame_stack)
     return parts
@@ -290,10 +383,15 @@ __all__ = [
     "EgocentricBelief",
     "FeaturesConfig",
     "FilterParameters",
+    "MAX_PARTICLE_SET",
+    "ParticleSubsample",
+    "belief_particles",
     "egocentric_grid",
     "frame_stack_transforms",
     "make_observation_transform",
     "mean_cov_features",
     "observation_keys",
     "observation_transforms",
+    "particle_set_features",
+    "systematic_subsample",
 ]

@@ -18,7 +18,7 @@ from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
 from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
-from bearingrl.envs.features import FeaturesConfig
+from bearingrl.envs.features import MAX_PARTICLE_SET, FeaturesConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
@@ -305,11 +305,27 @@ def check_compatible(cfg: TrainConfig) -> None:
                 "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
                 "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
             )
+        check_encoder_compatible(cfg)
         check_shield_compatible(cfg)
     elif cfg.task.features != FeaturesConfig():
         raise ValueError("task.features apply to the radiolocation task only")
     elif cfg.task.shield.enabled:
         raise ValueError("task.shield.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
+
+
+def check_encoder_compatible(cfg: TrainConfig) -> None:
+    """The set encoder reads the particle set, and the particle set is read only by it."""
+    encoder, m = cfg.model.grid_encoder, cfg.task.features.particle_set
+    if encoder == "set" and not m:
+        raise ValueError(
+            "model.grid_encoder='set' reads a particle set: set task.features.particle_set to M in "
+            f"[1, {MAX_PARTICLE_SET}] (e.g. 32), got 0"
+        )
+    if m and encoder != "set":
+        raise ValueError(
+            f"task.features.particle_set={m} needs model.grid_encoder='set' (the particle set replaces the grid), "
+            f"got {encoder!r}"
+        )
 
 
 def check_shield_compatible(cfg: TrainConfig) -> None:
