@@ -31,6 +31,10 @@ RANDOMIZE_RANGES = {
     "sigma_deg": (1e-3, 90.0),  # the true bearing noise
     "target_speed_mps": (0.0, 1e4),  # the true target speed (the filter's prior range follows it)
     "filter_sigma_ratio": (0.05, 20.0),  # the filter's assumed bearing noise / the true one
+    # the probability that an episode uses the boolean front/back sensor (p_correct) instead of
+    # the bearing sensor: drawn from [low, high], then the sensor by that probability; [p, p] is a
+    # fixed share p of the episodes
+    "front_back_prob": (0.0, 1.0),
 }
 
 
@@ -176,8 +180,8 @@ class EnvConfig:
             ok = isinstance(value, (list, tuple)) and len(value) == 2 and all(is_number(x) for x in value)
             ok = ok and lo <= value[0] <= value[1] <= hi
             check(ok, f"{where}.{name}", f"[low, high] with {lo:g} <= low <= high <= {hi:g}", value)
-        if self.sensor != "bearing" and {"sigma_deg", "filter_sigma_ratio"} & set(r):
-            fail(f"{where}", "no bearing-noise key with sensor 'front_back'", r)
+        if self.sensor != "bearing" and {"sigma_deg", "filter_sigma_ratio", "front_back_prob"} & set(r):
+            fail(f"{where}", "no bearing-noise or sensor-mix key with sensor 'front_back'", r)
         ok = self.backend == "eager"
         check(
             ok, "EnvConfig.backend", "'eager' with randomize (the other backends run one world per batch)", self.backend

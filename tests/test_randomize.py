@@ -123,7 +123,7 @@ def test_the_filter_params_feature_reads_the_filters_own_settings_of_each_episod
     wrapped = TransformedEnv(env, make_observation_transform(features, env.config))
     td = wrapped.reset()
     ep = env._episode
-    expected = torch.stack((torch.rad2deg(ep.filter_sigma_rad) / 10.0, ep.speed_max_mps / 5.0), -1)
+    expected = torch.stack((torch.rad2deg(ep.filter_sigma_rad) / 10.0, ep.speed_max_mps / 5.0, torch.zeros(5)), -1)
     torch.testing.assert_close(td["filter_params"], expected)
     assert "filter_params" in wrapped.observation_spec.keys()
     fixed = TransformedEnv(
@@ -133,6 +133,73 @@ def test_the_filter_params_feature_reads_the_filters_own_settings_of_each_episod
     out = fixed.rollout(3)
     torch.testing.assert_close(out["filter_params"][..., 0], torch.ones(3, 3))  # 10 deg / 10, every step
     torch.testing.assert_close(out["filter_params"][..., 1], torch.full((3, 3), 1.25 * 1.7 / 5.0))
+    torch.testing.assert_close(out["filter_params"][..., 2], torch.zeros(3, 3))  # the bearing sensor
+    boolean = TransformedEnv(
+        RadiolocationEnv(EnvConfig(**SMALL, sensor="front_back"), batch_size=[3]),
+        make_observation_transform(features, env.config),
+    )
+    torch.testing.assert_close(boolean.rollout(2)["filter_params"][..., 2], torch.ones(3, 2))
+
+
+def _mixed_env(batch: int, prob: float = 0.3, seed: int = 0, **changes) -> RadiolocationEnv:
+    cfg = EnvConfig(**{**SMALL, "randomize": {"front_back_prob": [prob, prob]}, **changes})
+    return RadiolocationEnv(cfg, batch_size=[batch], seed=seed)
+
+
+def test_the_sensor_mix_gives_the_boolean_sensor_to_its_share_of_the_episodes():
+    env = _mixed_env(batch=2000, n_particles=4, bins=4, obs_bins=2)
+    env.reset()
+    share = float(env._episode.front_back.mean())
+    assert abs(share - 0.3) < 4 * math.sqrt(0.3 * 0.7 / 2000)
+    torch.testing.assert_close(env.filter_parameters[:, 2], env._episode.front_back)
+    env.step(TensorDict({"action": torch.zeros(2000, dtype=torch.int64)}, batch_size=[2000]))
+    fb = env._episode.front_back > 0.5
+    measured = env.simulator.sensor.sample(env.sim_state.seeker, env.sim_state.target, torch.Generator().manual_seed(1))
+    assert set(measured[fb].unique().tolist()) <= {0.0, 1.0}
+    assert len(set(measured[~fb].tolist())) == int((~fb).sum())  # bearings: continuous values
+
+
+def test_each_row_of_the_mixed_sensor_measures_and_weighs_as_its_own_sensor():
+    env = _mixed_env(batch=6, prob=0.5, seed=2)
+    env.reset()
+    fb = env._episode.front_back > 0.5
+    assert 0 < int(fb.sum()) < 6
+    sensor, state = env.simulator.sensor, env.sim_state
+    noise = torch.randn(6, generator=torch.Generator().manual_seed(4))
+    z = sensor.measure(state.seeker, state.target, noise)
+    loglik = sensor.log_likelihood(z, state.seeker, state.particles)
+    bearing = make_simulator(replace(env.config, randomize=None)).sensor
+    boolean = make_simulator(replace(env.config, randomize=None, sensor="front_back")).sensor
+    uniform = 0.5 * (1.0 + torch.erf(noise / math.sqrt(2.0)))
+    for b in range(6):
+        one, row = (boolean, uniform) if fb[b] else (bearing, noise)
+        args = (state.seeker[b : b + 1], state.target[b : b + 1])
+        z_b = one.measure(*args, row[b : b + 1])
+        torch.testing.assert_close(z[b : b + 1], z_b)
+        torch.testing.assert_close(
+            loglik[b : b + 1], one.log_likelihood(z_b, state.seeker[b : b + 1], state.particles[:, b : b + 1])
+        )
+
+
+def test_the_normal_noise_becomes_a_uniform_for_the_boolean_rows():
+    # the boolean sensor is wrong where the uniform is >= p_correct: a share 1 - p of the draws
+    noise = torch.randn(20000, generator=torch.Generator().manual_seed(0))
+    uniform = 0.5 * (1.0 + torch.erf(noise / math.sqrt(2.0)))
+    wrong = float((uniform >= 0.9).double().mean())
+    assert abs(wrong - 0.1) < 4 * math.sqrt(0.1 * 0.9 / 20000)
+    assert abs(float(uniform.mean()) - 0.5) < 4 * math.sqrt(1 / 12 / 20000)
+
+
+def test_a_snapshot_from_before_the_sensor_mix_resumes_with_the_bearing_sensor():
+    env = _env(batch=6)
+    env.reset()
+    snapshot = env.get_resume_snapshot()
+    snapshot["episode_params"] = {"values": snapshot["episode_params"]["values"][:4]}  # the old 4-row layout
+    other = _env(batch=6, seed=7)
+    other.reset()
+    other.restore_resume_snapshot(snapshot)
+    torch.testing.assert_close(other._episode.sigma_rad, env._episode.sigma_rad)
+    torch.testing.assert_close(other._episode.front_back, torch.zeros(6))
 
 
 @pytest.mark.parametrize(
@@ -145,6 +212,8 @@ def test_the_filter_params_feature_reads_the_filters_own_settings_of_each_episod
         (dict(randomize={"target_speed_mps": [1.0]}), "EnvConfig.randomize.target_speed_mps"),
         (dict(randomize={"sigma_deg": [3, 12]}, backend="fused"), "EnvConfig.backend"),
         (dict(randomize={"sigma_deg": [3, 12]}, sensor="front_back"), "EnvConfig.randomize"),
+        (dict(randomize={"front_back_prob": [0.5, 0.5]}, sensor="front_back"), "EnvConfig.randomize"),
+        (dict(randomize={"front_back_prob": [0.2, 1.5]}), "EnvConfig.randomize.front_back_prob"),
         (dict(randomize={"filter_sigma_ratio": [0.5, 2]}, filter_sigma_deg=5.0), "EnvConfig.filter_sigma_deg"),
         (
             dict(randomize={"sigma_deg": [3, 60], "filter_sigma_ratio": [1, 2]}),

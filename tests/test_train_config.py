@@ -99,7 +99,10 @@ def test_bearingrl_train_check_in_an_empty_folder_prints_the_shipped_settings(tm
         ("bogus=1", r"unknown key\(s\) \['bogus'\] in dqn config; valid keys: \['algorithm', 'seed'"),
         ("algo.epsilon=0.1", r"unknown key\(s\) \['epsilon'\] in dqn config.algo; valid keys: .*'eps_init'"),
         ("env.n_particle=10", r"in dqn config.env; valid keys: .*'n_particles'"),
-        ("task.features.stack=2", r"valid keys: \['mean_cov', 'egocentric', 'frame_stack', 'filter_params'\]"),
+        (
+            "task.features.stack=2",
+            r"valid keys: \['mean_cov', 'egocentric', 'frame_stack', 'filter_params', 'particle_set'\]",
+        ),
     ],
 )
 def test_an_unknown_key_fails_with_the_valid_keys(override, message):

@@ -8,8 +8,8 @@
 - ``ParticleSubsample`` writes ``"particle_set"`` ``[*B, M, 4]``: M particles drawn from the
   belief by deterministic systematic resampling, each as its offset and velocity in the seeker's
   frame (forward, right), for set encoders (``ModelConfig.grid_encoder = "set"``).
-- ``FilterParameters`` writes ``"filter_params"`` ``[*B, 2]``: what the filter of each env's
-  episode assumes (its bearing noise and prior speed range), the input a policy needs to act
+- ``FilterParameters`` writes ``"filter_params"`` ``[*B, 3]``: what the filter of each env's
+  episode assumes (its bearing noise, prior speed range and sensor), the input a policy needs to act
   across randomized worlds (``EnvConfig.randomize``).
 - Frame stacking (``frame_stack = K > 1``) uses torchrl's ``CatFrames``: the grid becomes
   ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
@@ -30,6 +30,7 @@ from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTran
 
 from bearingrl._compat import Unbounded
 from bearingrl.config import EnvConfig
+from bearingrl.sim.randomize import FILTER_PARAMETER_NAMES
 
 MAX_PARTICLE_SET = 1024
 FEATURE_NAMES = (
@@ -205,11 +206,12 @@ def base_radiolocation_env(transform: Transform, who: str):
 
 
 class FilterParameters(_VectorFeature):
-    """Adds ``"filter_params"`` ``[*B, 2]``: the base env's ``filter_parameters`` (the filter's
-    assumed bearing noise / 10 deg and prior speed range / 5 m/s for each env's episode). Not
-    privileged: the filter's settings are the agent's own; the true noise is never read."""
+    """Adds ``"filter_params"`` ``[*B, 3]``: the base env's ``filter_parameters`` (the filter's
+    assumed bearing noise / 10 deg, prior speed range / 5 m/s and 1.0 where its sensor is the
+    front/back one, for each env's episode). Not privileged: the filter's settings are the
+    agent's own; the true noise is never read."""
 
-    width = 2
+    width = len(FILTER_PARAMETER_NAMES)
 
     def __init__(self, out_key: str = "filter_params"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
@@ -217,7 +219,7 @@ class FilterParameters(_VectorFeature):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         values = base_radiolocation_env(self, "FilterParameters").filter_parameters
         seeker = next_tensordict.get("seeker")
-        next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 2).to(seeker.dtype))
+        next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], self.width).to(seeker.dtype))
         return next_tensordict
 
 

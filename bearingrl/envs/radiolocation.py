@@ -23,12 +23,14 @@ from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
 from bearingrl.sim.randomize import (
+    FILTER_PARAMETER_NAMES,
     EpisodeParams,
     draw_episode_params,
     episode_simulator,
     filter_parameters,
     fixed_episode_params,
 )
+from bearingrl.sim.sensors import FrontBackSensor
 
 _TABLE_WIDTH = len(TABLE_COLUMNS)
 _TABLE_SPLIT = (1, 1, 1, 1, 1, 1, 4)  # 6 scalar columns, then the 4 of the "seeker" observation
@@ -92,6 +94,8 @@ class RadiolocationEnv(EnvBase):
         # config.randomize: each episode's world, per env (drawn at every reset; docs/model.md, section 8)
         self._episode: EpisodeParams | None = None
         self._fixed_filter_parameters: torch.Tensor | None = None  # without randomize: computed once
+        mixed = "front_back_prob" in (config.randomize or {})  # the sensor type drawn per episode
+        self._front_back_sensor = FrontBackSensor(config.p_correct, config.filter_p_correct) if mixed else None
         self.emit_state = emit_state
         self.validate_actions = validate_actions
         self._n_envs = batch_size.numel() if len(batch_size) else 1
@@ -223,19 +227,20 @@ class RadiolocationEnv(EnvBase):
 
     @property
     def filter_parameters(self) -> torch.Tensor:
-        """``[*batch_size, 2]``: what the filter of each env's episode assumes (its bearing noise
-        and prior speed range, ``sim.randomize.FILTER_PARAMETER_NAMES``); constant columns
-        unless ``config.randomize`` is set."""
+        """``[*batch_size, 3]``: what the filter of each env's episode assumes (its bearing noise,
+        prior speed range and sensor, ``sim.randomize.FILTER_PARAMETER_NAMES``); constant
+        columns unless ``config.randomize`` is set."""
+        width = len(FILTER_PARAMETER_NAMES)
         if self._episode is not None:
-            return filter_parameters(self._episode).view(*self.batch_size, 2)
+            return filter_parameters(self._episode).view(*self.batch_size, width)
         if self._fixed_filter_parameters is None:
             fixed = fixed_episode_params(self.config, self._n_envs, self.device)
-            self._fixed_filter_parameters = filter_parameters(fixed).view(*self.batch_size, 2)
+            self._fixed_filter_parameters = filter_parameters(fixed).view(*self.batch_size, width)
         return self._fixed_filter_parameters
 
     def _set_episode(self, episode: EpisodeParams) -> None:
         self._episode = episode
-        self.simulator = episode_simulator(self._base_simulator, episode)
+        self.simulator = episode_simulator(self._base_simulator, episode, self._front_back_sensor)
 
     @property
     def step_counts(self) -> torch.Tensor:

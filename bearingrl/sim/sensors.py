@@ -128,6 +128,38 @@ class FrontBackSensor:
         return torch.where(agree, self._log_right, self._log_wrong).to(particles.dtype)
 
 
+class MixedSensor:
+    """One sensor per env of a batch: the front/back sensor where ``front_back [B]`` is true,
+    the bearing sensor elsewhere (domain randomization over the sensor type).
+
+    The noise is one standard normal per env: the bearing rows use it as it is, the front/back
+    rows through the normal CDF (a uniform, as ``FrontBackSensor`` draws). ``z`` is a bearing
+    in radians or a 0.0 / 1.0, per row; the likelihood is each row's own sensor's.
+    """
+
+    def __init__(self, bearing_sensor: BearingSensor, front_back_sensor: FrontBackSensor, front_back: torch.Tensor):
+        self.bearing = bearing_sensor
+        self.front_back_sensor = front_back_sensor
+        self.front_back = front_back.to(torch.bool)
+
+    def draw_noise(self, shape, generator, device="cpu") -> torch.Tensor:
+        return torch.randn(shape, generator=generator, device=device)
+
+    def measure(self, seeker, target, noise) -> torch.Tensor:
+        uniform = 0.5 * (1.0 + torch.erf(noise / math.sqrt(2.0)))
+        z_bearing = self.bearing.measure(seeker, target, noise)
+        z_front = self.front_back_sensor.measure(seeker, target, uniform)
+        return torch.where(self.front_back, z_front, z_bearing)
+
+    def sample(self, seeker, target, generator) -> torch.Tensor:
+        return self.measure(seeker, target, self.draw_noise(seeker.shape[:-1], generator, seeker.device))
+
+    def log_likelihood(self, z, seeker, particles) -> torch.Tensor:
+        ll_bearing = self.bearing.log_likelihood(z, seeker, particles)
+        ll_front = self.front_back_sensor.log_likelihood(z, seeker, particles)
+        return torch.where(self.front_back[:, None], ll_front, ll_bearing)
+
+
 def make_sensor(
     name: str,
     sigma_rad: float,
