@@ -167,6 +167,28 @@ def test_building_a_trainer_touches_neither_the_disk_nor_the_process_random_stre
         torch.set_num_threads(threads)
 
 
+def test_two_trainers_stepped_batch_by_batch_in_one_process_learn_the_same(tmp_path):
+    """``train_on_batch`` without ``start()`` starts the run, so the updates draw from the run's
+    seeded streams: two trainers of one config give the same losses whatever ran before."""
+    cfg = radio_config("dqn", tmp_path, "collector.init_random_frames=32", name="first")
+    first = OffPolicyTrainer(cfg)
+    try:
+        batches = [next(iter(first.collector)) for _ in range(3)]
+        got_first = [first.train_on_batch(b.clone()) for b in batches]
+    finally:
+        first.close()
+    torch.manual_seed(999)  # the caller's stream, somewhere else
+    torch.rand(17)
+    second = OffPolicyTrainer(radio_config("dqn", tmp_path, "collector.init_random_frames=32", name="second"))
+    try:
+        got_second = [second.train_on_batch(b.clone()) for b in batches]
+    finally:
+        second.close()
+    keys = [k for k in got_first[-1] if k.startswith("loss/")]
+    assert keys, "no update ran"
+    assert [{k: m.get(k) for k in keys} for m in got_first] == [{k: m.get(k) for k in keys} for m in got_second]
+
+
 def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_episodes(tmp_path):
     """The eval/ tracking metrics are ``bearingrl.evaluation.metrics`` on the evaluation episodes
     (one definition: the burn-in excludes exactly the first ``eval.burn_in_steps`` steps)."""

@@ -246,7 +246,10 @@ class OffPolicyTrainer:
 
     def train_on_batch(self, data: TensorDictBase) -> dict[str, float]:
         """Everything done with one collected batch except evaluation, logging and checkpoints:
-        count its frames, anneal the exploration, extend the buffer, update, sync the collector."""
+        count its frames, anneal the exploration, extend the buffer, update, sync the collector.
+        Starts the run first if it has not started (``start``), so the updates draw from the
+        run's seeded random streams, not the caller's."""
+        self.start()
         n = data.numel()
         self.counters.frames += n
         self.counters.iterations += 1
