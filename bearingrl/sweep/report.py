@@ -299,6 +299,7 @@ def plot_tradeoff(results: SweepResults, path: Path) -> Path | None:
         return None
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    lowest = 0.0  # the x axis starts just left of 0 or of the lowest interval end, whichever is lower
     for i, row in enumerate(rows):
         s = style(i)
         err, near = row.summary["tracking_error_burn_in_m"], row.summary["near_collision_step_fraction"]
@@ -306,11 +307,13 @@ def plot_tradeoff(results: SweepResults, path: Path) -> Path | None:
         has_ci = not math.isnan(err.low)
         xerr = [[100 * (near.value - near.low)], [100 * (near.high - near.value)]] if has_ci else None
         yerr = [[err.value - err.low], [err.high - err.value]] if has_ci else None
+        lowest = min(lowest, 100 * near.low) if has_ci else min(lowest, x)
         label = f"{row.label} ({len(row.trials)} seeds)"
         ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt=s["marker"], color=s["color"], ms=8, capsize=3, label=label)
     ax.set_xlabel("near-collision steps (%) (true target within d)")
     ax.set_ylabel("tracking error after burn-in (m)")
-    ax.set_xlim(left=-1)
+    right = ax.get_xlim()[1]
+    ax.set_xlim(left=lowest - 0.03 * (right - lowest), right=right)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
