@@ -181,6 +181,17 @@ def test_each_row_of_the_mixed_sensor_measures_and_weighs_as_its_own_sensor():
         )
 
 
+def test_the_sensor_type_feature_is_the_episodes_sensor_alone():
+    env = _mixed_env(batch=40, prob=0.5, seed=3)
+    wrapped = TransformedEnv(env, make_observation_transform(FeaturesConfig(sensor_type=True), env.config))
+    td = wrapped.reset()
+    assert td["sensor_type"].shape == (40, 1)
+    torch.testing.assert_close(td["sensor_type"][:, 0], env._episode.front_back)
+    assert 0 < int(env._episode.front_back.sum()) < 40
+    out = wrapped.rollout(3, break_when_any_done=False)
+    torch.testing.assert_close(out["next", "sensor_type"][..., 0], env._episode.front_back[:, None].expand(40, 3))
+
+
 def test_the_normal_noise_becomes_a_uniform_for_the_boolean_rows():
     # the boolean sensor is wrong where the uniform is >= p_correct: a share 1 - p of the draws
     noise = torch.randn(20000, generator=torch.Generator().manual_seed(0))

@@ -11,6 +11,9 @@
 - ``FilterParameters`` writes ``"filter_params"`` ``[*B, 3]``: what the filter of each env's
   episode assumes (its bearing noise, prior speed range and sensor), the input a policy needs to act
   across randomized worlds (``EnvConfig.randomize``).
+- ``SensorType`` writes ``"sensor_type"`` ``[*B, 1]``: 1.0 where the episode's sensor is the
+  boolean front/back one (``filter_params``'s last column alone), for policies trained on a
+  sensor mix that should not read the noise and speed columns.
 - Frame stacking (``frame_stack = K > 1``) uses torchrl's ``CatFrames``: the grid becomes
   ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
 
@@ -54,7 +57,8 @@ class FeaturesConfig:
 
     ``mean_cov`` adds ``"belief_features"``; ``egocentric`` makes the network read
     ``"belief_ego"`` instead of ``"belief"``; ``filter_params`` adds ``"filter_params"`` (the
-    filter's assumed noise and speed range); ``particle_set = M > 0`` makes the network read
+    filter's assumed noise, speed range and sensor); ``sensor_type`` adds ``"sensor_type"``
+    (the sensor alone); ``particle_set = M > 0`` makes the network read
     ``"particle_set"`` (M particles of the belief, ``ParticleSubsample``) in place of a grid;
     ``frame_stack`` stacks the last K observations.
     """
@@ -64,9 +68,10 @@ class FeaturesConfig:
     frame_stack: int = 1
     filter_params: bool = False
     particle_set: int = 0  # M particles for a set encoder; 0 = off
+    sensor_type: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("mean_cov", "egocentric", "filter_params"):
+        for name in ("mean_cov", "egocentric", "filter_params", "sensor_type"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"FeaturesConfig.{name} must be true or false, got {getattr(self, name)!r}")
         k = self.frame_stack
@@ -92,6 +97,7 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
     grid = "particle_set" if features.particle_set else "belief_ego" if features.egocentric else "belief"
     vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
     vectors += ["filter_params"] if features.filter_params else []
+    vectors += ["sensor_type"] if features.sensor_type else []
     return grid, vectors
 
 
@@ -220,6 +226,22 @@ class FilterParameters(_VectorFeature):
         values = base_radiolocation_env(self, "FilterParameters").filter_parameters
         seeker = next_tensordict.get("seeker")
         next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], self.width).to(seeker.dtype))
+        return next_tensordict
+
+
+class SensorType(_VectorFeature):
+    """Adds ``"sensor_type"`` ``[*B, 1]``: 1.0 where the base env's episode has the front/back
+    sensor, 0.0 with the bearing one (the last column of ``filter_parameters``)."""
+
+    width = 1
+
+    def __init__(self, out_key: str = "sensor_type"):
+        super().__init__(in_keys=["seeker"], out_keys=[out_key])
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        values = base_radiolocation_env(self, "SensorType").filter_parameters[..., -1:]
+        seeker = next_tensordict.get("seeker")
+        next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 1).to(seeker.dtype))
         return next_tensordict
 
 
@@ -367,6 +389,8 @@ def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> l
         parts.append(EgocentricBelief(env_config.obs_bins))
     if features.filter_params:
         parts.append(FilterParameters())
+    if features.sensor_type:
+        parts.append(SensorType())
     if features.particle_set:
         parts.append(ParticleSubsample(features.particle_set, env_config))
     grid, vectors = observation_keys(features)
@@ -387,6 +411,7 @@ __all__ = [
     "FilterParameters",
     "MAX_PARTICLE_SET",
     "ParticleSubsample",
+    "SensorType",
     "belief_particles",
     "egocentric_grid",
     "frame_stack_transforms",
