@@ -146,6 +146,13 @@ def mean_cov_features(
     )
 
 
+def feature_scales(env_config: EnvConfig) -> tuple[float, float]:
+    """``(L, v_ref)``: the domain size and the prior's speed range (at least 0.1 m/s) that
+    positions and velocities of the belief features are divided by."""
+    vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
+    return float(env_config.domain_size_m), max(float(vmax), 0.1)
+
+
 class _VectorFeature(Transform):
     """A transform that adds one flat float vector ``[*B, width]`` next to ``"seeker"`` at every
     step and reset (``_call`` computes it)."""
@@ -175,9 +182,7 @@ class BeliefMeanCovariance(_VectorFeature):
 
     def __init__(self, env_config: EnvConfig, out_key: str = "belief_features"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
-        self.domain_size_m = float(env_config.domain_size_m)
-        vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
-        self.speed_ref = max(float(vmax), 0.1)
+        self.domain_size_m, self.speed_ref = feature_scales(env_config)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         seeker = next_tensordict.get("seeker")
@@ -288,9 +293,7 @@ class ParticleSubsample(Transform):
     def __init__(self, m: int, env_config: EnvConfig, out_key: str = "particle_set"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
         self.m = int(m)
-        self.domain_size_m = float(env_config.domain_size_m)
-        vmax = env_config.target_speed_max_mps or 1.25 * env_config.target_speed_mps
-        self.speed_ref = max(float(vmax), 0.1)
+        self.domain_size_m, self.speed_ref = feature_scales(env_config)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         seeker = next_tensordict.get("seeker")
@@ -414,6 +417,7 @@ __all__ = [
     "SensorType",
     "belief_particles",
     "egocentric_grid",
+    "feature_scales",
     "frame_stack_transforms",
     "make_observation_transform",
     "mean_cov_features",
