@@ -88,10 +88,8 @@ def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the
     np.testing.assert_array_equal(env.reset(), first)  # SB3's seed() replays the same starts
 
 
-@pytest.mark.slow
-def test_sb3_dqn_beats_random_on_the_fixed_episodes():
-    # 40k frames of 16 batched envs, one update of 128 per 8 frames: about 35 s on a free core
-    # (2 minutes when the 2 cores are shared by a dozen processes), hence "slow".
+def _train_sb3_dqn(seed: int):
+    # 40k frames of 16 batched envs, one update of 128 per 8 frames: about 35 s on a free core.
     # Centred, scaled rewards and a short horizon (gamma 0.9), fast soft targets (tau 0.15 per
     # vector step = 0.01 per frame) and exploration over the first 30% make DQN learn this fast.
     env = make_sb3_vec(16, backend="fused", **OPTIONS)
@@ -108,18 +106,33 @@ def test_sb3_dqn_beats_random_on_the_fixed_episodes():
         learning_starts=1000,
         exploration_fraction=0.3,
         policy_kwargs=dict(net_arch=[128, 128]),
-        seed=0,
+        seed=seed,
     )
     model.learn(total_timesteps=40_000)
+    return model, env
+
+
+@pytest.mark.slow
+def test_sb3_dqn_beats_random_on_the_fixed_episodes():
+    # Two seeds, about 70 s on a free core (several minutes when the 2 cores are shared), hence
+    # "slow". One seed is not enough: the run is deterministic on one machine, but the floats
+    # differ between CPUs (docs/results.md, "Which CPU"), and one seed that learned on an Intel
+    # Xeon (seed 0: trained 6.9 m, random 12.2 m, paired lower bound 3.8 m) barely learned on an
+    # AMD EPYC (10.8 m against 12.4 m, bound -1.7 m), where seeds 1 and 2 gave bounds of 4.4 and
+    # 3.7 m. The claim tested is about the training procedure, so the gain is averaged over the
+    # seeds' policies, episode by episode.
     config = load_eval_set("v1").env
     key = "tracking_error_burn_in_m"
-    trained = evaluate(gym_policy(model, env_config=config, **OPTIONS), config, episodes=50).per_episode[key]
     random = evaluate("random", config, episodes=50).per_episode[key]
-    # Both policies play the same 50 episodes (same starts, same sensor noise), so the per-episode
-    # gains are paired. The bound is the one-sided 95% Student-t lower bound of the mean gain: a
-    # policy no better than random passes it with probability <= 5%. The run is deterministic
-    # (fixed seed, one thread): with seed 0 the bound is 3.8 m (trained 6.9 m, random 12.2 m, gain
-    # 5.3 m), far enough from 0 for float drift between versions; seeds 1 and 2 gave bounds of 1.4
-    # and 1.8 m (gains 4.1 and 3.8 m), so the margin is what these settings give, not one lucky seed.
-    gain = mean_ci(random - trained, confidence=0.90)
-    assert gain.low > 0.0, f"trained {trained.mean():.2f} m, random {random.mean():.2f} m, gain {gain}"
+    trained = []
+    for seed in (0, 1):
+        model, env = _train_sb3_dqn(seed)
+        trained.append(evaluate(gym_policy(model, env_config=config, **OPTIONS), config, episodes=50).per_episode[key])
+    trained_mean = np.mean(trained, axis=0)
+    # Every policy plays the same 50 episodes (same starts, same sensor noise), so the
+    # per-episode gains are paired. The bound is the one-sided 95% Student-t lower bound of the
+    # mean gain: a procedure whose policies are no better than random passes it with
+    # probability <= 5%.
+    gain = mean_ci(random - trained_mean, confidence=0.90)
+    means = ", ".join(f"{t.mean():.2f}" for t in trained)
+    assert gain.low > 0.0, f"trained {means} m, random {random.mean():.2f} m, gain {gain}"
