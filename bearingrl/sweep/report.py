@@ -283,8 +283,8 @@ def _pyplot():
     return plt
 
 
-def _save(plt, fig, path: Path) -> Path:
-    fig.tight_layout()
+def _save(plt, fig, path: Path, rect: tuple[float, float, float, float] = (0, 0, 1, 1)) -> Path:
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -356,7 +356,11 @@ def plot_curves(results: SweepResults, path: Path) -> Path | None:
     if not panels:
         return None
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    n_settings = max(len(per_setting) for _, per_setting in panels)
+    columns = 1 if n_settings == 1 else 2
+    legend_rows = math.ceil(n_settings / columns)
+    height = 4 + 0.22 * legend_rows  # one legend under the panels: long setting names fit
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), height), squeeze=False)
     for ax, (label, per_setting) in zip(axes[0], panels):
         for i, (row, (frames, mean, low, high), n) in enumerate(per_setting):
             s = style(i)
@@ -365,9 +369,10 @@ def plot_curves(results: SweepResults, path: Path) -> Path | None:
         ax.set_xlabel("frames")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=columns, fontsize=7, frameon=False)
     fig.suptitle(f"sweep {results.name}: in-training evaluation, mean over seeds, band: 95% CI", fontsize=9)
-    return _save(plt, fig, path)
+    return _save(plt, fig, path, rect=(0, (0.22 * legend_rows + 0.1) / height, 1, 0.96))
 
 
 def write_sweep_report(
