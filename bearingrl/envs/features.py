@@ -33,6 +33,7 @@ from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTran
 
 from bearingrl._compat import Unbounded
 from bearingrl.config import EnvConfig
+from bearingrl.sim.filter import systematic_indices
 from bearingrl.sim.randomize import FILTER_PARAMETER_NAMES
 
 MAX_PARTICLE_SET = 1024
@@ -101,6 +102,13 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
     return grid, vectors
 
 
+def seeker_frame(
+    n: torch.Tensor, e: torch.Tensor, sin_h: torch.Tensor, cos_h: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A (north, east) vector in the seeker's frame: ``(forward, right)`` for heading ``h``."""
+    return n * cos_h + e * sin_h, -n * sin_h + e * cos_h
+
+
 def mean_cov_features(
     particles: torch.Tensor,
     weights: torch.Tensor | None,
@@ -125,9 +133,7 @@ def mean_cov_features(
     size = domain_size_m
     rel_n = mean[..., 0] / size - seeker_obs[..., 0]
     rel_e = mean[..., 1] / size - seeker_obs[..., 1]
-    sin_h, cos_h = seeker_obs[..., 2], seeker_obs[..., 3]
-    forward = rel_n * cos_h + rel_e * sin_h
-    right = -rel_n * sin_h + rel_e * cos_h
+    forward, right = seeker_frame(rel_n, rel_e, seeker_obs[..., 2], seeker_obs[..., 3])
     return torch.stack(
         (
             mean[..., 0] / size,
@@ -220,48 +226,38 @@ class FilterParameters(_VectorFeature):
     """Adds ``"filter_params"`` ``[*B, 3]``: the base env's ``filter_parameters`` (the filter's
     assumed bearing noise / 10 deg, prior speed range / 5 m/s and 1.0 where its sensor is the
     front/back one, for each env's episode). Not privileged: the filter's settings are the
-    agent's own; the true noise is never read."""
+    agent's own; the true noise is never read. ``columns`` keeps some of them
+    (``SensorType``: the last alone)."""
 
-    width = len(FILTER_PARAMETER_NAMES)
-
-    def __init__(self, out_key: str = "filter_params"):
+    def __init__(self, out_key: str = "filter_params", columns: slice = slice(None)):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
+        self.columns = columns
+        self.width = len(FILTER_PARAMETER_NAMES[columns])
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        values = base_radiolocation_env(self, "FilterParameters").filter_parameters
+        values = base_radiolocation_env(self, type(self).__name__).filter_parameters[..., self.columns]
         seeker = next_tensordict.get("seeker")
         next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], self.width).to(seeker.dtype))
         return next_tensordict
 
 
-class SensorType(_VectorFeature):
+class SensorType(FilterParameters):
     """Adds ``"sensor_type"`` ``[*B, 1]``: 1.0 where the base env's episode has the front/back
     sensor, 0.0 with the bearing one (the last column of ``filter_parameters``)."""
 
-    width = 1
-
     def __init__(self, out_key: str = "sensor_type"):
-        super().__init__(in_keys=["seeker"], out_keys=[out_key])
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        values = base_radiolocation_env(self, "SensorType").filter_parameters[..., -1:]
-        seeker = next_tensordict.get("seeker")
-        next_tensordict.set(self.out_keys[0], values.reshape(*seeker.shape[:-1], 1).to(seeker.dtype))
-        return next_tensordict
+        super().__init__(out_key, columns=slice(-1, None))
 
 
 def systematic_subsample(weights: torch.Tensor | None, n_particles: int, m: int, batch: int) -> torch.Tensor:
     """Indices ``[S, m]`` of ``m`` particles drawn by systematic resampling with the fixed
-    offsets ``(k + 0.5) / m`` (deterministic: no random numbers). Uniform weights (``None``)
-    give evenly strided indices."""
-    u = (torch.arange(m, dtype=torch.float64) + 0.5) / m
+    offset 0.5 (deterministic: no random numbers; ``sim.filter.systematic_indices`` in float64).
+    Uniform weights (``None``) give evenly strided indices."""
     if weights is None:
-        idx = (u * n_particles).to(torch.int64).clamp_(max=n_particles - 1)
-        return idx.expand(batch, m)
-    cdf = weights.to(torch.float64).cumsum(-1)
-    cdf = cdf / cdf[..., -1:].clamp_min(1e-300)
-    idx = torch.searchsorted(cdf, u.to(cdf.device).expand(cdf.shape[0], m).contiguous())
-    return idx.clamp_(max=n_particles - 1)
+        u = (torch.arange(m, dtype=torch.float64) + 0.5) / m
+        return (u * n_particles).to(torch.int64).clamp_(max=n_particles - 1).expand(batch, m)
+    half = torch.full((weights.shape[0],), 0.5, dtype=torch.float64, device=weights.device)
+    return systematic_indices(weights.to(torch.float64), m, half)
 
 
 def particle_set_features(
@@ -274,15 +270,7 @@ def particle_set_features(
     rel_n = particles[..., 0] / domain_size_m - seeker_obs[:, 0:1]
     rel_e = particles[..., 1] / domain_size_m - seeker_obs[:, 1:2]
     vn, ve = particles[..., 2] / speed_ref, particles[..., 3] / speed_ref
-    return torch.stack(
-        (
-            rel_n * cos_h + rel_e * sin_h,
-            -rel_n * sin_h + rel_e * cos_h,
-            vn * cos_h + ve * sin_h,
-            -vn * sin_h + ve * cos_h,
-        ),
-        dim=-1,
-    )
+    return torch.stack((*seeker_frame(rel_n, rel_e, sin_h, cos_h), *seeker_frame(vn, ve, sin_h, cos_h)), dim=-1)
 
 
 class ParticleSubsample(Transform):
@@ -424,5 +412,6 @@ __all__ = [
     "observation_keys",
     "observation_transforms",
     "particle_set_features",
+    "seeker_frame",
     "systematic_subsample",
 ]

@@ -77,7 +77,13 @@ from bearingrl.policies.greedy import (
 )
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
-from bearingrl.sim.filter import FilterParams, gather_particles, predict, stratified_resample_indices
+from bearingrl.sim.filter import (
+    FilterParams,
+    gather_particles,
+    predict,
+    stratified_resample_indices,
+    systematic_indices,
+)
 from bearingrl.sim.world import seeker_step
 
 ROLLOUTS = ("greedy", "random")
@@ -100,11 +106,7 @@ def _check_float(name: str, value, low: float, high: float, open_low: bool = Fal
 def systematic_subsample(particles: torch.Tensor, weights: torch.Tensor, n: int, u: torch.Tensor) -> torch.Tensor:
     """``n`` equally weighted particles drawn by weight: ``particles [B, N, 4]``, ``weights
     [B, N]``, one uniform per row ``u [B]`` -> ``[4, B, n]`` (systematic resampling)."""
-    cdf = torch.cumsum(weights, -1)
-    cdf = cdf / cdf[:, -1:]
-    points = (torch.arange(n, device=weights.device, dtype=weights.dtype)[None] + u[:, None]) / n
-    index = torch.searchsorted(cdf, points).clamp_(max=weights.shape[-1] - 1)
-    return gather_particles(particles.permute(2, 0, 1), index)
+    return gather_particles(particles.permute(2, 0, 1), systematic_indices(weights, n, u))
 
 
 def sparse_entropy_norm(cells: tuple[torch.Tensor, torch.Tensor], bins: int, weights: torch.Tensor) -> torch.Tensor:

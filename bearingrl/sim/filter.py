@@ -70,6 +70,16 @@ def stabilise_log_weights(logw: torch.Tensor) -> torch.Tensor:
     return logw.sub_(logw.amax(-1, keepdim=True))
 
 
+def systematic_indices(weights: torch.Tensor, n: int, u: torch.Tensor) -> torch.Tensor:
+    """Systematic resampling: ``n`` ancestor indices per row of ``weights [B, N]`` (positive row
+    sums, unnormalised is fine) at the points ``(k + u[b]) / n`` of the normalised CDF, one
+    offset ``u [B]`` in [0, 1) per row. Computed in the dtype of ``weights``; ``int64 [B, n]``."""
+    cdf = torch.cumsum(weights, -1)
+    cdf = cdf / cdf[:, -1:]
+    points = (torch.arange(n, device=weights.device, dtype=weights.dtype)[None] + u[:, None]) / n
+    return torch.searchsorted(cdf, points).clamp_(max=weights.shape[-1] - 1)
+
+
 def stratified_resample_indices(weights: torch.Tensor, uniforms: torch.Tensor) -> torch.Tensor:
     """Stratified resampling in O(N) per row, without binary search.
 
