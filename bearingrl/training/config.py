@@ -19,6 +19,7 @@ from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
 from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
 from bearingrl.envs.features import MAX_PARTICLE_SET, FeaturesConfig
+from bearingrl.training.constraint import ConstraintConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
@@ -69,6 +70,8 @@ class TaskConfig:
     reward_scale: float = 1.0
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
     shield: ShieldConfig = field(default_factory=ShieldConfig)
+    # a Lagrangian on the near-collision rate (bearingrl.training.constraint)
+    constraint: ConstraintConfig = field(default_factory=ConstraintConfig)
 
     def __post_init__(self) -> None:
         name_ok = isinstance(self.name, str) and bool(self.name)
@@ -311,6 +314,8 @@ def check_compatible(cfg: TrainConfig) -> None:
         raise ValueError("task.features apply to the radiolocation task only")
     elif cfg.task.shield.enabled:
         raise ValueError("task.shield.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
+    elif cfg.task.constraint.enabled:
+        raise ValueError("task.constraint.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
 
 
 def check_encoder_compatible(cfg: TrainConfig) -> None:
@@ -378,6 +383,7 @@ __all__ = [
     "BufferConfig",
     "CheckpointConfig",
     "CollectorConfig",
+    "ConstraintConfig",
     "EvalConfig",
     "LoggerConfig",
     "SHIELD_MODES",

@@ -31,6 +31,7 @@ from bearingrl.config import save_config
 from bearingrl.files import atomic_torch_save, atomic_write_text
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
+from bearingrl.training.constraint import make_constraint
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
 from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer
@@ -161,6 +162,9 @@ class OffPolicyTrainer:
         self.algo = make_algorithm(cfg, self.env)
         self.buffer = make_replay_buffer(cfg)
         self.collector = make_collector(cfg, self.env, self.algo.collection_policy)
+        # task.constraint: the near-collision Lagrangian (None when off)
+        radio = cfg.task.is_radiolocation
+        self.constraint = make_constraint(cfg.task.constraint, cfg.task.reward_scale) if radio else None
         self._buffer_keys = self._transition_keys()
 
     def start(self) -> None:
@@ -254,6 +258,8 @@ class OffPolicyTrainer:
         self.counters.frames += n
         self.counters.iterations += 1
         self.algo.exploration_step(n)
+        if self.constraint is not None:  # the dual step on this batch's near-collision rate
+            self.constraint.observe(data)
         with self.clock("buffer_extend"):
             self.buffer.extend(data.select(*self._buffer_keys, strict=False).reshape(-1))
         started = time.perf_counter()
@@ -265,6 +271,8 @@ class OffPolicyTrainer:
         metrics["train/updates"] = float(self.algo.num_updates)
         metrics["train/exploration"] = self.algo.exploration_level
         metrics["train/buffer_size"] = float(len(self.buffer))
+        if self.constraint is not None:
+            metrics["train/constraint_multiplier"] = self.constraint.multiplier
         metrics.update(batch_metrics(data))
         return metrics
 
@@ -283,6 +291,8 @@ class OffPolicyTrainer:
         for _ in range(n_updates):
             with self.clock("sample"):
                 batch = self.buffer.sample().to(cfg.device)
+                if self.constraint is not None:  # priced at the current multiplier
+                    batch = self.constraint.penalize(batch)
             with self.clock("update"):
                 metrics = self.algo.update(batch)
             for k, v in metrics.items():
@@ -361,6 +371,7 @@ class OffPolicyTrainer:
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "buffer_bytes": None if buffer_file is None else buffer_file.stat().st_size,
             "wandb_id": self.logger.wandb_id,
+            "constraint": None if self.constraint is None else self.constraint.state_dict(),
         }
         atomic_torch_save(payload, path)
         ckpt.prune_checkpoints(self.run_dir, self.cfg.checkpoint.keep)
@@ -376,6 +387,8 @@ class OffPolicyTrainer:
         self.checkpoint_every.next_at = counters.pop("next_checkpoint")
         self.counters = Counters(**counters)
         self.collector.load_state_dict(saved["collector"])
+        if self.constraint is not None and saved.get("constraint") is not None:
+            self.constraint.load_state_dict(saved["constraint"])
         if saved.get("buffer_file"):
             ckpt.load_buffer(self.buffer, Path(saved["path"]).with_name(saved["buffer_file"]))
         self.resumed_exactly = ckpt.restore_env_snapshot(self.env, self.collector, saved.get("env_runtime"))
@@ -393,11 +406,14 @@ class OffPolicyTrainer:
 
     def _transition_keys(self) -> list:
         """What the losses read: observations and action at t, observations, reward and done at t+1
-        (the safe-action mask too, at t and t+1, when the learner keeps to one)."""
+        (the safe-action mask too, at t and t+1, when the learner keeps to one; the near-collision
+        cost at t+1 under ``task.constraint``)."""
         obs = list(self.algo.layout.in_keys)
         if self.algo.action_mask_key is not None:
             obs.append(self.algo.action_mask_key)
         nxt = [("next", k) for k in [*obs, "reward", "done", "terminated", "truncated"]]
+        if self.constraint is not None:
+            nxt.append(("next", *self.constraint.cost_key))
         return [*obs, "action", *nxt]
 
     def summary(self, stopped: bool = False) -> dict[str, Any]:
