@@ -63,8 +63,12 @@ def test_the_penalty_is_the_multiplier_in_the_agents_reward_units_where_a_step_h
 
 def test_training_keeps_the_cost_in_the_buffer_and_prices_it_at_the_current_multiplier(tmp_path):
     # target 0: any near collision raises the multiplier; a close safe distance makes them common
-    extra = ["task.constraint.enabled=true", "task.constraint.target_rate=0.0", "task.constraint.lr=10.0",
-             "env.safe_distance_m=60.0"]
+    extra = [
+        "task.constraint.enabled=true",
+        "task.constraint.target_rate=0.0",
+        "task.constraint.lr=10.0",
+        "env.safe_distance_m=60.0",
+    ]
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, *extra))
     metrics = run_iterations(trainer, 4)
     sampled = trainer.buffer.sample()
@@ -82,8 +86,12 @@ def test_training_keeps_the_cost_in_the_buffer_and_prices_it_at_the_current_mult
 
 
 def test_the_multiplier_resumes_from_the_checkpoint(tmp_path):
-    extra = ["task.constraint.enabled=true", "task.constraint.target_rate=0.0", "task.constraint.lr=10.0",
-             "env.safe_distance_m=60.0"]
+    extra = [
+        "task.constraint.enabled=true",
+        "task.constraint.target_rate=0.0",
+        "task.constraint.lr=10.0",
+        "env.safe_distance_m=60.0",
+    ]
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, *extra))
     run_iterations(trainer, 3)
     path = trainer.save_checkpoint()
@@ -108,8 +116,13 @@ def test_without_the_constraint_training_is_unchanged_and_keeps_no_cost(tmp_path
 def test_every_gradient_update_learns_from_the_penalised_rewards(tmp_path, algo):
     # a large multiplier that barely moves: eq. 10's rewards lie in [0, 3], so a near-collision
     # step's reward the learner sees is below 3 - 49 exactly when the penalty reached it
-    extra = ["task.constraint.enabled=true", "task.constraint.multiplier_init=50.0", "task.constraint.lr=0.01",
-             "task.constraint.target_rate=0.99", "env.safe_distance_m=60.0"]
+    extra = [
+        "task.constraint.enabled=true",
+        "task.constraint.multiplier_init=50.0",
+        "task.constraint.lr=0.01",
+        "task.constraint.target_rate=0.99",
+        "env.safe_distance_m=60.0",
+    ]
     trainer = OffPolicyTrainer(radio_config(algo, tmp_path, *extra))
     seen = []
     update = trainer.algo.update

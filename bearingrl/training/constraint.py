@@ -101,4 +101,3 @@ class NearCollisionConstraint:
 def make_constraint(cfg: ConstraintConfig, reward_scale: float) -> NearCollisionConstraint | None:
     """The constraint of ``task.constraint``, or ``None`` when it is off."""
     return NearCollisionConstraint(cfg, reward_scale) if cfg.enabled else None
-
