@@ -11,6 +11,14 @@ from train_utils import gym_config, radio_config, run_iterations
 from bearingrl.training.constraint import ConstraintConfig, NearCollisionConstraint
 from bearingrl.training.trainer import OffPolicyTrainer
 
+# target 0: any near collision raises the multiplier; a wide safe distance makes them common
+RISING = [
+    "task.constraint.enabled=true",
+    "task.constraint.target_rate=0.0",
+    "task.constraint.lr=10.0",
+    "env.safe_distance_m=60.0",
+]
+
 
 def _batch(near: list[bool], reward: float = 1.0) -> TensorDict:
     n = len(near)
@@ -62,13 +70,7 @@ def test_the_penalty_is_the_multiplier_in_the_agents_reward_units_where_a_step_h
 
 
 def test_training_keeps_the_cost_in_the_buffer_and_prices_it_at_the_current_multiplier(tmp_path):
-    # target 0: any near collision raises the multiplier; a close safe distance makes them common
-    extra = [
-        "task.constraint.enabled=true",
-        "task.constraint.target_rate=0.0",
-        "task.constraint.lr=10.0",
-        "env.safe_distance_m=60.0",
-    ]
+    extra = RISING
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, *extra))
     metrics = run_iterations(trainer, 4)
     sampled = trainer.buffer.sample()
@@ -86,12 +88,7 @@ def test_training_keeps_the_cost_in_the_buffer_and_prices_it_at_the_current_mult
 
 
 def test_the_multiplier_resumes_from_the_checkpoint(tmp_path):
-    extra = [
-        "task.constraint.enabled=true",
-        "task.constraint.target_rate=0.0",
-        "task.constraint.lr=10.0",
-        "env.safe_distance_m=60.0",
-    ]
+    extra = RISING
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, *extra))
     run_iterations(trainer, 3)
     path = trainer.save_checkpoint()
