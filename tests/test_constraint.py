@@ -136,3 +136,14 @@ def test_every_gradient_update_learns_from_the_penalised_rewards(tmp_path, algo)
     assert near.any() and (~near).any()
     assert (reward[near] < 3.0 - 49.0).all()
     assert (reward[~near] >= 0.0).all()
+
+
+def test_the_constraint_trains_beside_the_shield_as_a_mask(tmp_path):
+    shield = ["task.shield.enabled=true", "task.shield.mode=mask", "task.shield.threshold=0.02"]
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, *RISING, *shield))
+    assert trainer.algo.action_mask_key in trainer._buffer_keys
+    assert ("next", "info", "near_collision") in trainer._buffer_keys
+    metrics = run_iterations(trainer, 3)
+    trainer.close()
+    rates = [m["train/near_collision_rate"] for m in metrics]
+    assert metrics[-1]["train/constraint_multiplier"] == pytest.approx(10.0 * sum(rates))
