@@ -162,9 +162,8 @@ class OffPolicyTrainer:
         self.algo = make_algorithm(cfg, self.env)
         self.buffer = make_replay_buffer(cfg)
         self.collector = make_collector(cfg, self.env, self.algo.collection_policy)
-        # task.constraint: the near-collision Lagrangian (None when off)
-        radio = cfg.task.is_radiolocation
-        self.constraint = make_constraint(cfg.task.constraint, cfg.task.reward_scale) if radio else None
+        # task.constraint: the near-collision Lagrangian (None when off; refused on gymnasium tasks)
+        self.constraint = make_constraint(cfg.task.constraint, cfg.task.reward_scale)
         self._buffer_keys = self._transition_keys()
 
     def start(self) -> None:
@@ -291,8 +290,8 @@ class OffPolicyTrainer:
         for _ in range(n_updates):
             with self.clock("sample"):
                 batch = self.buffer.sample().to(cfg.device)
-                if self.constraint is not None:  # priced at the current multiplier
-                    batch = self.constraint.penalize(batch)
+            if self.constraint is not None:  # priced at the current multiplier
+                batch = self.constraint.penalize(batch)
             with self.clock("update"):
                 metrics = self.algo.update(batch)
             for k, v in metrics.items():
