@@ -4,6 +4,11 @@ Example: ``bearingrl compare --policies random,greedy --episodes 100 --out resul
 ``--eval-set suite`` runs every scenario of the suite (v1, noisy, fast, front_back) into
 ``--out/<scenario>/`` and writes ``--out/summary.md`` and ``summary.csv`` (one row per policy
 and scenario); each set keeps its own seed (no ``--seed``), ``--episodes`` and ``--set`` apply to all.
+``--eval-set suite-v2`` runs the high-power test sets (2,000 episodes in each of four worlds,
+fused backend, paired tests with Holm-corrected markers; score a policy on them once, after its
+choices are frozen), ``suite-v2-val`` the validation sets (1,000 episodes a world) for every
+choice made while developing. A killed v2 run resumes: the same command continues from the
+finished chunks (``--out/<scenario>/chunks``) and writes the same tables.
 Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons),
 ``pretrained:dqn`` or a checkpoint path. Every argument, policy and the output folder are
 checked first (exit status 2 with one line naming the flag); a report already in ``--out``
@@ -29,7 +34,8 @@ from bearingrl.cli.common import (
     writable_folder,
 )
 
-SUITE_NAME = "suite"  # bearingrl.evaluation.suite.SUITE_NAME, without importing torch for --help
+# bearingrl.evaluation.suite.SUITES' names, without importing torch for --help
+SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
-    if args.eval_set == SUITE_NAME:
+    if args.eval_set in SUITE_NAMES:
         return run_suite_command(args)
     from bearingrl.evaluation.compare import run_comparison
 
@@ -78,14 +84,17 @@ def run_suite_command(args: argparse.Namespace) -> int:
     """``compare --eval-set suite``: every policy on every scenario of the suite; exit status 1
     if a policy failed on some scenario (its summary row says why), 2 for a spec that runs on none."""
     from bearingrl.config import parse_overrides
-    from bearingrl.evaluation.suite import SUITE_SETS, load_suite, run_suite, unusable_specs
+    from bearingrl.evaluation.suite import SUITES, load_suite, run_suite, unusable_specs
 
+    names = SUITES[args.eval_set]
     if args.seed is not None:
         raise UsageError(
-            "--seed", f"each set of the suite ({', '.join(SUITE_SETS)}) has its own seed; give one set with --eval-set"
+            "--seed", f"each set of the suite ({', '.join(names)}) has its own seed; give one set with --eval-set"
         )
     try:
-        eval_sets = load_suite(parse_overrides(args.env_overrides), episodes=args.episodes, chunk_size=args.chunk_size)
+        eval_sets = load_suite(
+            parse_overrides(args.env_overrides), args.eval_set, episodes=args.episodes, chunk_size=args.chunk_size
+        )
     except ValueError as err:
         raise UsageError("--set", str(err)) from None
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]

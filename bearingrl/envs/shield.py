@@ -50,6 +50,22 @@ from bearingrl.sim.world import reflect_in_domain, seeker_step
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
 
 
+def _fused_kernels() -> bool:
+    """Whether numba imports (the fused kernels run); cached after the first call."""
+    global _FUSED_OK
+    if _FUSED_OK is None:
+        try:
+            import bearingrl.kernels.shield  # noqa: F401
+        except ImportError:
+            _FUSED_OK = False
+        else:
+            _FUSED_OK = True
+    return _FUSED_OK
+
+
+_FUSED_OK: bool | None = None
+
+
 def predicted_collision_mass(
     particles: torch.Tensor,
     weights: torch.Tensor,
@@ -60,7 +76,9 @@ def predicted_collision_mass(
     """Predicted mass within ``d`` of the moved seeker, per candidate velocity.
 
     ``particles [B, N, 4]``, ``weights [B, N]`` (sum to one), ``seeker [B, 3]``, commanded
-    ``velocities [B, C, 2]`` (m/s, (n, e)) -> ``[B, C]``.
+    ``velocities [B, C, 2]`` (m/s, (n, e)) -> ``[B, C]``. In a world with ``backend="fused"``
+    (on the CPU, numba importable) one numba kernel computes it (``kernels.shield``: the same
+    quantity to float32 rounding, skipping the particles no candidate can reach).
     """
     batch, c, _ = velocities.shape
     size = config.domain_size_m
@@ -70,6 +88,10 @@ def predicted_collision_mass(
     max_turn = None if config.max_turn_deg is None else math.radians(config.max_turn_deg)
     moved = seeker_step(seeker.repeat_interleave(c, 0), velocities.reshape(-1, 2), config.dt_s, size, max_turn)
     moved = moved.view(batch, c, 3)
+    if config.backend == "fused" and particles.device.type == "cpu" and _fused_kernels():
+        from bearingrl.kernels.shield import collision_mass
+
+        return collision_mass(particles, weights, seeker, moved, config.dt_s, size, config.safe_distance_m)
     # squared distances [B, C, N] from the two coordinates separately: the same floats as the
     # sum over a size-2 axis, with no [B, C, N, 2] temporary (1.4-1.9x faster, docs/performance.md)
     dx = pos[:, None, :, 0] - moved[:, :, None, 0]

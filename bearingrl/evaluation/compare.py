@@ -21,10 +21,19 @@ from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
 from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
+from bearingrl.files import atomic_write_text
 
 REPORT_FILES = (
-    "table.md", "table.csv", "episodes.csv", "latency.csv", "episodes.png", "time_series.png", "tradeoff.png"
+    "table.md",
+    "table.csv",
+    "paired.csv",
+    "episodes.csv",
+    "latency.csv",
+    "episodes.png",
+    "time_series.png",
+    "tradeoff.png",
 )
+CHUNKS_FOLDER = "chunks"  # finished chunks of a resumable evaluation (evaluation.chunks)
 
 
 def clear_report(out: Path) -> list[Path]:
@@ -54,7 +63,8 @@ class Comparison:
 def report_meta(eval_set: EvalSet, command: str | None) -> dict:
     """The evaluation set and command line a report's ``table.md`` records (``report.write_table_md``)."""
     return {
-        "eval_set": eval_set.name,
+        "eval_set": eval_set.name + (f" ({eval_set.role} set)" if eval_set.role else ""),
+        "description": eval_set.description,
         "episodes": eval_set.episodes,
         "seed": eval_set.seed,
         "chunk_size": eval_set.chunk_size,
@@ -80,6 +90,22 @@ def write_tables(
     files["episodes.csv"] = report.write_episodes_csv(results, out / "episodes.csv")
     if latency_batches:
         files["latency.csv"] = report.write_latency_csv(results, out / "latency.csv")
+    from bearingrl.evaluation import paired_report
+
+    table = paired_report.table_of(results, reference)
+    files["paired.csv"] = atomic_write_text(out / "paired.csv", paired_report.paired_csv(table))
+    extra = ""
+    if results:
+        extra = "## Heavy tails\n\n" + paired_report.distribution_markdown(results)
+    if table is not None:
+        extra += (
+            "\n## Paired against "
+            + table.reference
+            + "\n\n"
+            + paired_report.paired_explanation(table)
+            + "\n\n"
+            + paired_report.paired_markdown(results, table)
+        )
     files["table.md"] = report.write_table_md(
         results,
         out / "table.md",
@@ -88,6 +114,7 @@ def write_tables(
         [str(f) for f in figures],
         latency_batches,
         reference,
+        extra,
     )
 
 
@@ -105,10 +132,18 @@ def write_figures(out: Path, results: Sequence[EvaluationResult], eval_set: Eval
 
 
 def evaluate_on_set(
-    spec, eval_set: EvalSet, latency_batches=(1,), *, record_episode: bool = True, progress: bool = False
+    spec,
+    eval_set: EvalSet,
+    latency_batches=(1,),
+    *,
+    record_episode: bool = True,
+    progress=False,
+    chunk_cache: Path | None = None,
 ) -> EvaluationResult:
     """Prepare the policy ``spec`` for ``eval_set``'s world, run it on the set's episodes and
-    measure its decision latency at each batch size in ``latency_batches``.
+    measure its decision latency at each batch size in ``latency_batches``. With a set whose
+    chunks are independent (``chunk_policy_seeds``), finished chunks go to ``chunk_cache``
+    (a folder) and are loaded from it on a rerun.
 
     Raises ``PolicyError`` (naming the policy) when it cannot be built or misbehaves.
     """
@@ -123,6 +158,8 @@ def evaluate_on_set(
         confidence_threshold=eval_set.confidence_threshold,
         record_episode=record_episode,
         progress=progress,
+        chunk_policy_seeds=eval_set.chunk_policy_seeds,
+        chunk_cache=chunk_cache if eval_set.chunk_policy_seeds else None,
     )
     for batch in latency_batches:
         result.latency[str(batch)] = measure_latency(
@@ -147,13 +184,16 @@ def run_comparison(
     command: str | None = None,
     log: Callable[[str], None] = print,
     reference: str | None = None,
+    progress_bar=None,
 ) -> Comparison:
     """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
     on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
 
     The paired differences are taken against the policy labelled ``reference`` (default:
     ``greedy`` if listed, else the first policy); ``ValueError`` before any work when it is not
-    one of ``specs``."""
+    one of ``specs``. ``progress_bar``: a caller's bar (``update(n)`` in env steps) to advance
+    instead of one bar per policy. With a resumable set (``chunk_policy_seeds``) finished chunks
+    are kept in ``out/chunks`` and a rerun continues from them."""
     reference = report.reference_label([_label(spec) for spec in specs], reference)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -163,7 +203,13 @@ def run_comparison(
     comparison = Comparison()
     for spec in specs:
         try:
-            result = evaluate_on_set(spec, eval_set, latency_batches, progress=progress)
+            result = evaluate_on_set(
+                spec,
+                eval_set,
+                latency_batches,
+                progress=progress_bar if progress_bar is not None else progress,
+                chunk_cache=out / CHUNKS_FOLDER,
+            )
         except PolicyError as err:
             comparison.failures.append(str(err))
             log(f"error: {err}")

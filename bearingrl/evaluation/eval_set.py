@@ -19,9 +19,13 @@ import yaml
 from bearingrl.config import EnvConfig, from_dict, to_dict
 
 
+ROLES = ("", "test", "validation")
+
+
 @dataclass
 class EvalSet:
-    """A versioned evaluation set (see ``bearingrl/data/eval_set_v1.yaml``)."""
+    """A versioned evaluation set (see ``bearingrl/data/eval_set_v1.yaml`` and, for suite v2,
+    ``eval_set_v2_default.yaml``)."""
 
     name: str = "v1"
     description: str = ""
@@ -30,6 +34,11 @@ class EvalSet:
     chunk_size: int = 50
     burn_in_steps: int = 20
     confidence_threshold: float = 0.5
+    # "test" (score a frozen policy once), "validation" (make choices on it) or "" (v1's sets)
+    role: str = ""
+    # True: each chunk's policy is built afresh with the chunk's seed, so chunks are
+    # independent (resumable, order-free); False (v1): one policy runs through every chunk.
+    chunk_policy_seeds: bool = False
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def __post_init__(self) -> None:
@@ -40,6 +49,10 @@ class EvalSet:
                 raise ValueError(f"EvalSet.{name} must be an integer >= {low}, got {v!r}")
         if not 0.0 < float(self.confidence_threshold) <= 1.0:
             raise ValueError(f"EvalSet.confidence_threshold must be in (0, 1], got {self.confidence_threshold!r}")
+        if self.role not in ROLES:
+            raise ValueError(f"EvalSet.role must be one of {list(ROLES)}, got {self.role!r}")
+        if not isinstance(self.chunk_policy_seeds, bool):
+            raise ValueError(f"EvalSet.chunk_policy_seeds must be true or false, got {self.chunk_policy_seeds!r}")
 
     def with_overrides(self, **changes: Any) -> EvalSet:
         """A copy with some fields replaced (``None`` values are ignored)."""
@@ -90,4 +103,4 @@ def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any]
     return EvalSet(**data, env=from_dict(EnvConfig, env, "EvalSet.env"))
 
 
-__all__ = ["EvalSet", "chunk_seeds", "eval_set_path", "load_eval_set"]
+__all__ = ["ROLES", "EvalSet", "chunk_seeds", "eval_set_path", "load_eval_set"]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,7 @@ class EvaluationResult:
     episode: dict[str, Any] | None = None
     latency: dict[str, float] = field(default_factory=dict)
     wall_s: float = 0.0
+    privileged: bool = False  # the policy reads the true target: a reference, not a baseline
 
 
 # --------------------------------------------------------------------------- acting
@@ -152,6 +154,22 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
     return records, frames
 
 
+def _progress_bar(progress, total: int, label: str):
+    """``(bar, owned)``: a new tqdm bar when ``progress`` is True, the caller's bar (anything
+    with ``update(n)``) as is, or ``None``."""
+    if progress is False or progress is None:
+        return None, False
+    if progress is not True:
+        return progress, False
+    import sys
+
+    from tqdm.auto import tqdm
+
+    # In a log file (not a terminal) a bar line every 30 s, not every 0.1 s.
+    interval = 0.1 if sys.stderr.isatty() else 30.0
+    return tqdm(total=total, desc=label, unit="env-step", leave=False, mininterval=interval), True
+
+
 def evaluate(
     policy: str | PolicySpec | PreparedPolicy | Any,
     env_config: EnvConfig | None = None,
@@ -162,51 +180,64 @@ def evaluate(
     burn_in_steps: int = 20,
     confidence_threshold: float = 0.5,
     record_episode: bool = True,
-    progress: bool = False,
+    progress: Any = False,
+    chunk_policy_seeds: bool = False,
+    chunk_cache: str | Path | None = None,
 ) -> EvaluationResult:
     """Evaluate one policy on ``episodes`` seeded episodes; see the module docstring.
 
     ``policy`` is a spec (``"random"``, ``"greedy:K=4"``, a checkpoint path), a ``PolicySpec``,
     a ``PreparedPolicy`` or a TensorDict module writing ``"action"``. Raises ``PolicyError``
     (naming the policy) if the policy raises or returns an invalid action.
+
+    ``chunk_policy_seeds``: build the policy afresh for every chunk, seeded with the chunk's
+    seed (chunks are then independent); otherwise one policy, seeded with ``seed``, runs through
+    every chunk (evaluation set v1). ``chunk_cache`` (a folder; only with
+    ``chunk_policy_seeds``): finished chunks are stored there and loaded instead of rerun
+    (``evaluation.chunks``), so a killed evaluation resumes. ``progress``: ``True`` for a bar
+    of its own, or a caller's bar (anything with ``update(n)``) advanced by env steps.
     """
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
+    if chunk_cache is not None and not chunk_policy_seeds:
+        raise ValueError("evaluate: chunk_cache needs chunk_policy_seeds=True (chunks must be independent)")
     seeds = chunk_seeds(seed, episodes, chunk_size)
-    module = prepared.make_module(seed)
-    bar = None
-    if progress:
-        import sys
+    module = None if chunk_policy_seeds else prepared.make_module(seed)
+    horizon = prepared.env_config.horizon
+    cache = None
+    if chunk_cache is not None:
+        from bearingrl.evaluation.chunks import ChunkCache
 
-        from tqdm.auto import tqdm
-
-        # In a log file (not a terminal) a bar line every 30 s, not every 0.1 s.
-        interval = 0.1 if sys.stderr.isatty() else 30.0
-        bar = tqdm(
-            total=episodes * prepared.env_config.horizon,
-            desc=prepared.label,
-            unit="env-step",
-            leave=False,
-            mininterval=interval,
-        )
+        cache = ChunkCache(chunk_cache, prepared.slug, prepared.label, prepared.fingerprint, prepared.env_config)
+    bar, owned = _progress_bar(progress, episodes * horizon, prepared.label)
     start = time.perf_counter()
     parts, episode = [], None
     try:
         for index, (env_seed, size) in enumerate(seeds):
-            records, frames = _run_chunk(prepared, module, size, env_seed, record_episode and index == 0, bar)
+            want_frames = record_episode and index == 0
+            loaded = cache.load(index, env_seed, size, want_frames) if cache is not None else None
+            if loaded is not None:
+                records, frames = loaded
+                if bar is not None:
+                    bar.update(size * horizon)
+            else:
+                chunk_module = prepared.make_module(env_seed) if chunk_policy_seeds else module
+                records, frames = _run_chunk(prepared, chunk_module, size, env_seed, want_frames, bar)
+                if cache is not None:
+                    cache.save(index, env_seed, size, records, frames)
             parts.append(records)
             if frames:
                 episode = {
                     "config": prepared.env_config,
                     "frames": frames,
                     "label": prepared.label,
-                    "episode_label": f"episode 0 of {episodes} (chunk seed {env_seed})",
+                    "episode_label": f"episode 1 of {episodes}",
                 }
     finally:
-        if bar is not None:
+        if bar is not None and owned:
             bar.close()
     records = StepRecords.concatenate(parts)
-    per_episode = episode_metrics(records, burn_in_steps, confidence_threshold)
+    per_episode = episode_metrics(records, burn_in_steps, confidence_threshold, prepared.env_config.safe_distance_m)
     if episode is not None:
         episode["tracking_error"] = records.tracking_error_m[0].tolist()
         episode["entropy_norm"] = records.entropy_norm[0].tolist()
@@ -221,6 +252,7 @@ def evaluate(
         records=records,
         episode=episode,
         wall_s=time.perf_counter() - start,
+        privileged=prepared.privileged,
     )
 
 

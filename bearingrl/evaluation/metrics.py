@@ -98,10 +98,21 @@ def student_t_quantile(p: float, df: float) -> float:
 
 
 def binomial_cdf(k: int, n: int, p: float = 0.5) -> float:
-    """``P(X <= k)`` for ``X ~ Binomial(n, p)``."""
+    """``P(X <= k)`` for ``X ~ Binomial(n, p)`` (summed in log space: exact to float rounding
+    for any ``n``, no overflow of the binomial coefficients)."""
     if k < 0:
         return 0.0
-    return float(sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i) for i in range(0, min(k, n) + 1)))
+    if k >= n:
+        return 1.0
+    return float(binomial_cdf_table(n, p)[k])
+
+
+def binomial_cdf_table(n: int, p: float = 0.5) -> np.ndarray:
+    """``[P(X <= k) for k in 0..n]`` for ``X ~ Binomial(n, p)``, ``0 < p < 1``."""
+    k = np.arange(n + 1, dtype=np.float64)
+    lg = np.vectorize(math.lgamma, otypes=[np.float64])
+    log_pmf = lg(n + 1.0) - lg(k + 1.0) - lg(n - k + 1.0) + k * math.log(p) + (n - k) * math.log1p(-p)
+    return np.minimum(np.cumsum(np.exp(log_pmf)), 1.0)
 
 
 # --------------------------------------------------------------------------- intervals
@@ -206,12 +217,36 @@ def median_ci_censored(times, confidence: float = 0.95) -> Estimate:
         a, b = float(x[n // 2 - 1]), float(x[n // 2])
         median = math.inf if math.isinf(b) else 0.5 * (a + b)
     alpha = (1.0 - confidence) / 2.0
-    rank = 0
-    while binomial_cdf(rank, n) <= alpha:  # P(B <= rank) <= alpha  ->  l = rank + 1 is allowed
-        rank += 1
+    allowed = np.nonzero(binomial_cdf_table(n, 0.5) <= alpha)[0]  # P(B <= rank) <= alpha -> l = rank + 1
+    rank = int(allowed[-1]) + 1 if allowed.size else 0
     if rank == 0:
         return Estimate(median, math.nan, math.nan, n)
     return Estimate(median, float(x[rank - 1]), float(x[n - rank]), n)
+
+
+def quantile_ci(values, q: float, confidence: float = 0.95) -> Estimate:
+    """The ``q``-quantile of ``values`` (NaN dropped; numpy's default, linear interpolation)
+    with a distribution-free interval from order statistics: ``[X_(l), X_(u)]`` with ``l`` the
+    largest rank with ``P(B <= l - 1) <= a`` and ``u`` the smallest with ``P(B >= u) <= a``,
+    ``B ~ Binomial(n, q)``, ``a = (1 - confidence) / 2``. Its coverage is at least
+    ``confidence`` for any continuous distribution; NaN bounds where ``n`` is too small."""
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"q must be in (0, 1), got {q}")
+    x = np.asarray(values, dtype=np.float64)
+    x = np.sort(x[~np.isnan(x)])
+    n = int(x.size)
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    value = float(np.quantile(x, q))
+    alpha = (1.0 - confidence) / 2.0
+    cdf = binomial_cdf_table(n, q)  # cdf[k] = P(B <= k)
+    lows = np.nonzero(cdf <= alpha)[0]  # P(B <= l - 1) <= alpha  <=>  l - 1 in lows
+    l_rank = int(lows[-1]) + 1 if lows.size else 0
+    ups = np.nonzero(1.0 - np.concatenate(([0.0], cdf[:-1])) <= alpha)[0]  # P(B >= u) = 1 - cdf[u - 1]
+    u_rank = int(ups[0]) if ups.size else n + 1
+    low = float(x[l_rank - 1]) if 1 <= l_rank <= n else math.nan
+    high = float(x[u_rank - 1]) if 1 <= u_rank <= n else math.nan
+    return Estimate(value, low, high, n)
 
 
 # --------------------------------------------------------------------------- episodes
@@ -252,11 +287,19 @@ EPISODE_METRICS = (
     "any_near_collision",
     "time_to_confidence_steps",
     "reached_confidence",
+    "lost_track",
 )
+# An episode has lost the track when the tracking error exceeds LOST_MULTIPLE x d (the safe
+# distance) at every one of its last LOST_STEPS steps (docs/model.md, "Metrics").
+LOST_MULTIPLE = 1.0
+LOST_STEPS = 10
 
 
 def episode_metrics(
-    records: StepRecords, burn_in_steps: int = 20, confidence_threshold: float = 0.5
+    records: StepRecords,
+    burn_in_steps: int = 20,
+    confidence_threshold: float = 0.5,
+    safe_distance_m: float = 15.0,
 ) -> dict[str, np.ndarray]:
     """Per-episode metrics ``[E]`` each (names in ``EPISODE_METRICS``).
 
@@ -267,7 +310,9 @@ def episode_metrics(
     - ``near_collision_step_fraction``: share of steps with the true target within ``d``;
       ``any_near_collision``: at least one such step;
     - ``time_to_confidence_steps``: the first step with ``H_n >= confidence_threshold``
-      (``inf`` if never: censored at the horizon); ``reached_confidence``.
+      (``inf`` if never: censored at the horizon); ``reached_confidence``;
+    - ``lost_track``: the error exceeds ``LOST_MULTIPLE * safe_distance_m`` at every one of the
+      last ``LOST_STEPS`` steps (all steps when the episode is shorter).
     """
     err = records.tracking_error_m.astype(np.float64)
     steps = records.steps
@@ -288,6 +333,7 @@ def episode_metrics(
         "any_near_collision": near.any(axis=1),
         "time_to_confidence_steps": first,
         "reached_confidence": reached,
+        "lost_track": (err[:, -LOST_STEPS:] > LOST_MULTIPLE * safe_distance_m).all(axis=1),
     }
 
 
@@ -302,7 +348,12 @@ def aggregate(per_episode: dict[str, np.ndarray], steps_per_episode: int | None 
     out["near_collision_step_fraction"] = step_fraction_ci(
         per_episode["near_collision_step_fraction"], steps_per_episode
     )
-    for name in ("any_near_collision", "reached_confidence"):
+    burn_in = per_episode["tracking_error_burn_in_m"]
+    out["tracking_error_burn_in_median_m"] = quantile_ci(burn_in, 0.5)
+    out["tracking_error_burn_in_p90_m"] = quantile_ci(burn_in, 0.9)
+    for name in ("any_near_collision", "reached_confidence", "lost_track"):
+        if name not in per_episode:  # results written before the metric existed
+            continue
         flags = np.asarray(per_episode[name], dtype=bool)
         out[name] = wilson_ci(int(flags.sum()), int(flags.size))
     out["time_to_confidence_steps"] = median_ci_censored(per_episode["time_to_confidence_steps"])
@@ -325,13 +376,17 @@ __all__ = [
     "Estimate",
     "StepRecords",
     "aggregate",
+    "LOST_MULTIPLE",
+    "LOST_STEPS",
     "binomial_cdf",
+    "binomial_cdf_table",
     "episode_metrics",
     "incomplete_beta",
     "mean_ci",
     "median_ci_censored",
     "paired_difference",
     "per_step_mean_ci",
+    "quantile_ci",
     "step_fraction_ci",
     "student_t_cdf",
     "student_t_quantile",

@@ -119,7 +119,11 @@ class PreparedPolicy:
     ``make_module(seed)`` builds a fresh module (planners get their own seeded generator);
     ``make_transform()`` a fresh transform to put over the base env (or ``None``);
     ``env_config`` the evaluation world adapted to the policy's interface;
-    ``needs_state`` whether the env must emit the privileged ``("state", ...)`` keys.
+    ``needs_state`` whether the env must emit the privileged ``("state", ...)`` keys;
+    ``fingerprint`` identifies the policy for the chunk cache (``evaluation.chunks``: the
+    planner and its parameters, or a hash of the checkpoint's bytes; empty for a module handed
+    over in Python, which is then never cached); ``privileged`` whether it reads the true
+    target (a reference, not a baseline).
     """
 
     label: str
@@ -129,6 +133,15 @@ class PreparedPolicy:
     needs_state: bool = False
     make_transform: Callable[[], Any] | None = None
     description: str = ""
+    fingerprint: str = ""
+    privileged: bool = False
+
+
+def file_digest(path: str | Path) -> str:
+    """``evaluation.chunks.file_digest`` (imported lazily)."""
+    from bearingrl.evaluation.chunks import file_digest as digest
+
+    return digest(path)
 
 
 def _load_checkpoint(spec: PolicySpec):
@@ -201,6 +214,8 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             env_config=env_config,
             needs_state=reads_state(first),
             description=repr(first),
+            fingerprint=f"planner {policy.name} {sorted(params.items())} seed+{seed_offset} {first!r}",
+            privileged=bool(getattr(first, "privileged", False)),
         )
     loaded = _load_checkpoint(policy)
     own = getattr(loaded, "env_config", None)
@@ -215,8 +230,9 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         make_module=lambda seed: loaded.policy,
         env_config=config,
         needs_state=bool(getattr(loaded, "needs_state", False)),  # trained with the shield: evaluated with it
-        make_transform=loaded.make_transform,
+        make_transform=lambda: loaded.make_transform(backend=config.backend),
         description=f"checkpoint {name}" + (" (trained shield on)" if getattr(loaded, "needs_state", False) else ""),
+        fingerprint=f"checkpoint {file_digest(policy.name)}",
     )
 
 

@@ -205,9 +205,10 @@ def write_table_md(
     figures: Sequence[str] = (),
     latency_batches: Sequence[int] = (),
     reference: str | None = None,
+    extra: str = "",
 ) -> Path:
-    """``table.md``: the set and command, how every interval is computed, the table, failed
-    policies and figures."""
+    """``table.md``: the set and command, how every interval is computed, the table, the
+    ``extra`` Markdown (the heavy-tail and paired sections), failed policies and figures."""
     paired = (
         f"Columns marked Δ are paired: the mean over episodes of the per-episode difference policy - {reference} "
         "(every policy runs on the same seeded episodes), with a paired Student-t 95% CI; below 0 is lower than "
@@ -217,6 +218,8 @@ def write_table_md(
     )
     lines = [
         f"# Policy comparison on evaluation set {meta.get('eval_set', '?')}",
+        "",
+        f"World: {meta['description']}" if meta.get("description") else "",
         "",
         f"`{meta.get('command', '')}`" if meta.get("command") else "",
         "",
@@ -233,6 +236,8 @@ def write_table_md(
         "",
         markdown_table(results, latency_batches, reference),
     ]
+    if extra:
+        lines += [extra]
     if failures:
         lines += ["## Failed policies", ""] + [f"- {f}" for f in failures] + [""]
     if figures:

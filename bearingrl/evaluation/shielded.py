@@ -67,6 +67,7 @@ def prepare_shielded(spec, inner):
         needs_state=True,
         make_transform=make_transform,
         description=f"{inner.description} + {SafetyShield(inner.env_config, **spec.params)!r}",
+        fingerprint=f"{inner.fingerprint} + shield {sorted(spec.params.items())}" if inner.fingerprint else "",
     )
 
 

@@ -22,18 +22,32 @@ from typing import Any
 from bearingrl.evaluation.compare import Comparison, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
-from bearingrl.evaluation.report import fmt, md_cell
+from bearingrl.evaluation.report import fmt, md_cell, reference_label
 from bearingrl.files import atomic_write_text
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
-SUMMARY_FILES = ("summary.md", "summary.csv")
+V2_WORLDS = ("default", "noisy", "fast", "front_back")
+# Every suite by its --eval-set name: v1's (100 episodes a world), and suite v2's test sets
+# (2,000 episodes a world, scored once per frozen policy) and validation sets (1,000 a world,
+# for every choice made while developing).
+SUITES = {
+    SUITE_NAME: SUITE_SETS,
+    "suite-v2": tuple(f"v2_{w}" for w in V2_WORLDS),
+    "suite-v2-val": tuple(f"v2val_{w}" for w in V2_WORLDS),
+}
+SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
 SUMMARY_COLUMNS = (
     ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
     ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
     ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
     ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
+)
+# Suite v2's summary adds these (summary key, CSV stem, Markdown header, scale, format).
+V2_COLUMNS = (
+    ("tracking_error_burn_in_median_m", "median_error_m", "median error (m)", 1.0, "{:.2f}"),
+    ("lost_track", "lost_track", "lost track (%)", 100.0, "{:.1f}"),
 )
 
 
@@ -51,11 +65,16 @@ class SuiteResult:
         return [f"{r['scenario']}: {r['note']}" for r in self.rows if r["status"] != "ok"]
 
 
-def load_suite(env_overrides: Mapping[str, Any] | None = None, **changes: Any) -> list[EvalSet]:
-    """The evaluation sets of ``SUITE_SETS``; ``env_overrides`` (``EnvConfig`` fields) change
-    every scenario's world, ``changes`` (``episodes``, ``chunk_size``, ...; ``None`` ignored)
-    every set (``EvalSet.with_overrides``)."""
-    return [load_eval_set(name, dict(env_overrides or {})).with_overrides(**changes) for name in SUITE_SETS]
+def load_suite(
+    env_overrides: Mapping[str, Any] | None = None, suite: str = SUITE_NAME, **changes: Any
+) -> list[EvalSet]:
+    """The evaluation sets of the suite ``suite`` (a key of ``SUITES``; default v1's
+    ``SUITE_SETS``); ``env_overrides`` (``EnvConfig`` fields) change every scenario's world,
+    ``changes`` (``episodes``, ``chunk_size``, ...; ``None`` ignored) every set
+    (``EvalSet.with_overrides``)."""
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; suites: {list(SUITES)}")
+    return [load_eval_set(name, dict(env_overrides or {})).with_overrides(**changes) for name in SUITES[suite]]
 
 
 def unusable_specs(specs: Sequence[str], eval_sets: Sequence[EvalSet]) -> dict[str, str]:
@@ -151,6 +170,48 @@ def summary_markdown(
     return "\n".join(lines) + "\n"
 
 
+def _reference(comparison: Comparison) -> str | None:
+    labels = [r.label for r in comparison.results]
+    return reference_label(labels) if labels else None
+
+
+def paired_sections(suite: SuiteResult, eval_sets: Sequence[EvalSet], reference: str | None = None) -> str:
+    """Per scenario, the heavy-tail table and the paired table with its corrected markers and
+    power footer (``evaluation.paired_report``), for ``summary.md``."""
+    from bearingrl.evaluation import paired_report
+
+    parts = []
+    for eval_set in eval_sets:
+        comparison = suite.comparisons.get(eval_set.name)
+        if comparison is None or not comparison.results:
+            continue
+        ref = reference if reference in {r.label for r in comparison.results} else _reference(comparison)
+        parts.append(f"\n## {eval_set.name} ({eval_set.episodes} episodes)\n\n")
+        parts.append(paired_report.distribution_markdown(comparison.results))
+        table = paired_report.table_of(comparison.results, ref)
+        if table is not None:
+            parts.append("\n" + paired_report.paired_markdown(comparison.results, table))
+    if parts:
+        parts.insert(0, "\n# Heavy tails and paired comparisons\n\nEach scenario's table.md says how to read them.\n")
+    return "".join(parts)
+
+
+def paired_summary_csv(suite: SuiteResult, eval_sets: Sequence[EvalSet], reference: str | None = None) -> str:
+    """Every scenario's ``paired.csv`` rows with a ``scenario`` column first."""
+    from bearingrl.evaluation import paired_report
+
+    header = ["scenario", *paired_report.PAIRED_CSV_HEADER]
+    lines = [",".join(header)]
+    for eval_set in eval_sets:
+        comparison = suite.comparisons.get(eval_set.name)
+        if comparison is None or not comparison.results:
+            continue
+        ref = reference if reference in {r.label for r in comparison.results} else _reference(comparison)
+        body = paired_report.paired_csv(paired_report.table_of(comparison.results, ref)).splitlines()[1:]
+        lines += [f"{eval_set.name},{line}" for line in body]
+    return "\n".join(lines) + "\n"
+
+
 def run_suite(
     specs: Sequence[str],
     eval_sets: Sequence[EvalSet],
@@ -173,11 +234,38 @@ def run_suite(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     suite = SuiteResult()
+    bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
+    try:
+        _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
+    finally:
+        if bar is not None:
+            bar.close()
+    return suite
+
+
+def _suite_bar(eval_sets: Sequence[EvalSet], n_policies: int):
+    """One progress bar (with its ETA) over every policy x episode x step of the suite."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    total = n_policies * sum(s.episodes * s.env.horizon for s in eval_sets)
+    interval = 0.5 if sys.stderr.isatty() else 30.0  # a log file gets a line every 30 s
+    return tqdm(total=total, desc="suite", unit="env-step", unit_scale=True, mininterval=interval, smoothing=0.05)
+
+
+def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options) -> None:
     for eval_set in eval_sets:
         log(f"scenario {eval_set.name}: {eval_set.description}")
         try:
             comparison = run_comparison(
-                list(specs), eval_set, out / eval_set.name, command=command, log=log, **compare_options
+                list(specs),
+                eval_set,
+                out / eval_set.name,
+                command=command,
+                log=log,
+                progress_bar=bar,
+                **compare_options,
             )
         except Exception as err:  # a whole scenario failed: its rows say so, the others run
             why = f"the scenario failed: {type(err).__name__}: {err}"
@@ -189,16 +277,20 @@ def run_suite(
         done_rows = [r for r in suite.rows if r["scenario"] in suite.comparisons]
         suite.files["summary.csv"] = atomic_write_text(out / "summary.csv", summary_csv(done_rows))
         suite.files["summary.md"] = atomic_write_text(
-            out / "summary.md", summary_markdown(done_rows, finished, command)
+            out / "summary.md", summary_markdown(done_rows, finished, command) + paired_sections(suite, finished)
+        )
+        suite.files["paired_summary.csv"] = atomic_write_text(
+            out / "paired_summary.csv", paired_summary_csv(suite, finished)
         )
         for name, path in comparison.files.items():
             suite.files[f"{eval_set.name}/{name}"] = path
-    return suite
 
 
 __all__ = [
     "SUITE_NAME",
+    "SUITES",
     "SUITE_SETS",
+    "V2_WORLDS",
     "SUMMARY_COLUMNS",
     "SUMMARY_FILES",
     "SuiteResult",

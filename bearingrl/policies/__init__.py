@@ -3,6 +3,8 @@
 ``RandomPolicy``, ``GreedyPolicy`` and ``MCTSPolicy`` read the env's TensorDict and write ``"action"``, so a
 torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
 ``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
+``OrbitReference`` (``orbit``) is privileged: it reads the true target, a reference for how much
+a world leaves to win, never a baseline.
 """
 
 from __future__ import annotations
@@ -12,11 +14,12 @@ import inspect
 from bearingrl.config import EnvConfig
 from bearingrl.policies.greedy import GreedyPolicy
 from bearingrl.policies.mcts import MCTSPolicy
+from bearingrl.policies.orbit import OrbitReference
 from bearingrl.policies.random_policy import RandomPolicy
 
-PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy}
+PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy, "orbit": OrbitReference}
 # Short parameter names accepted in specs like "greedy:K=4".
-ALIASES = {"greedy": {"K": "samples"}}
+ALIASES = {"greedy": {"K": "samples"}, "orbit": {"r": "radius_m"}}
 
 
 def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
@@ -50,4 +53,4 @@ def describe_planners() -> str:
     return "\n".join(lines)
 
 
-__all__ = ["GreedyPolicy", "MCTSPolicy", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]
+__all__ = ["GreedyPolicy", "MCTSPolicy", "OrbitReference", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]

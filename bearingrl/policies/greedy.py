@@ -130,8 +130,8 @@ class GreedyPolicy(TensorDictModuleBase):
         lambdas: ``(l1, l2, l3)``; default: the config's.
         max_branch_elements: at most this many ``env x action x sample x particle`` elements are
             held at once; larger batches are planned in chunks of envs (bounds memory).
-        backend: one of ``bearingrl.sim.BACKENDS``: ``"eager"`` (the default and the
-            reference); ``"compiled"``: the deterministic part of a decision through
+        backend: one of ``bearingrl.sim.BACKENDS``, default (``None``) the world's
+            (``config.backend``): ``"eager"`` (the reference); ``"compiled"``: the deterministic part of a decision through
             ``torch.compile`` (random numbers are drawn outside it), the same numbers to float
             rounding, 2-4x faster on CPU, but the first decision for every new chunk shape
             compiles (10-30 s); or ``"fused"``: one numba kernel per decision
@@ -140,8 +140,9 @@ class GreedyPolicy(TensorDictModuleBase):
             Where it cannot run (numba missing, a device other than the CPU, another sensor) it
             warns once and runs ``bearingrl.sim.FUSED_FALLBACK`` (``"compiled"``), as the
             simulator does.
-        fused_rng: with ``backend="fused"``: ``"torch"`` (the default: the eager planner's
-            random numbers, the same decisions one for one) or ``"counter"`` (the process noise
+        fused_rng: with ``backend="fused"``: ``"torch"`` (the eager planner's random numbers,
+            the same decisions one for one; the default when ``backend`` is given) or
+            ``"counter"`` (the default when the backend is the world's ``"fused"``) (the process noise
             drawn inside the kernel by the counter-based RNG of ``bearingrl.kernels.rng``, from one
             key drawn from the generator: faster, the same quantity, but not the eager planner's
             draws).
@@ -160,8 +161,8 @@ class GreedyPolicy(TensorDictModuleBase):
         lambdas: tuple[float, float, float] | None = None,
         max_branch_elements: int = 1 << 20,
         device: torch.device | str = "cpu",
-        backend: str = "eager",
-        fused_rng: str = "torch",
+        backend: str | None = None,
+        fused_rng: str | None = None,
     ):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
@@ -178,6 +179,9 @@ class GreedyPolicy(TensorDictModuleBase):
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2]
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.max_branch_elements = int(max_branch_elements)
+        if fused_rng is None:  # the fast draws where the backend comes from a fused world
+            fused_rng = "counter" if backend is None and cfg.backend == "fused" else "torch"
+        backend = cfg.backend if backend is None else backend
         if backend not in BACKENDS:
             raise ValueError(f"GreedyPolicy.backend must be one of {list(BACKENDS)}, got {backend!r}")
         if fused_rng not in ("torch", "counter") or (fused_rng != "torch" and backend != "fused"):

@@ -10,7 +10,7 @@ with ``weights_only=True``; the replay buffer is never read.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,12 +54,17 @@ class LoadedPolicy:
         """Whether ``make_transform()`` holds a shield (the base env needs ``emit_state=True``)."""
         return bool(self.config.task.is_radiolocation and self.config.task.shield.enabled)
 
-    def make_transform(self):
+    def make_transform(self, backend: str | None = None):
+        """The transforms (see the class docstring); ``backend`` (an ``EnvConfig.backend``) is
+        the world's the shield computes in, default the training world's: a ``"fused"`` world
+        gets the shield's numba kernel (``kernels.shield``)."""
         from bearingrl.training.factory import observation_transform
         from bearingrl.training.shielding import make_shield
 
         features = observation_transform(self.env_config, self.config.task.features)
-        shield = make_shield(self.env_config, self.config.task.shield) if self.needs_state else None
+        # the shield reads no randomized field: its world is one config whatever the training mix
+        world = self.env_config if backend is None else replace(self.env_config, backend=backend, randomize=None)
+        shield = make_shield(world, self.config.task.shield) if self.needs_state else None
         if shield is None:
             return features
         from torchrl.envs import Compose

@@ -1,0 +1,107 @@
+"""Finished chunks of an evaluation on disk, so that a killed evaluation resumes.
+
+An evaluation set with ``chunk_policy_seeds: true`` (suite v2) runs each chunk of episodes
+with a policy built afresh from the chunk's seed, so a chunk's per-step records depend only on
+the policy, the world, the chunk's seed and its size. ``ChunkCache`` stores them, one ``.npz``
+per chunk (written atomically: a kill leaves the chunk whole or absent), under a name that
+holds a hash of all four; a rerun of the same command loads every finished chunk and runs
+only the others, so it gives the same per-episode numbers, and so the same tables, as an
+uninterrupted run. A chunk of another policy version (a retrained checkpoint file, other
+planner parameters, another package version) has another hash and is recomputed.
+
+The files hold numeric arrays only (``numpy.load(allow_pickle=False)``): nothing read back
+can run code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bearingrl.config import EnvConfig, to_dict
+from bearingrl.evaluation.metrics import StepRecords
+from bearingrl.files import atomic_write_bytes
+
+CHUNK_FORMAT = 1
+FRAME_FIELDS = ("particles", "seeker", "target")
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, or of a folder's file names, sizes and bytes (a run folder)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*.pt") if p.is_file())
+    for file in files:
+        digest.update(str(file.relative_to(path) if file != path else file.name).encode())
+        with file.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+class ChunkCache:
+    """The finished chunks of one policy in ``folder`` (``folder/<slug>/chunk<index>-<hash>.npz``).
+
+    ``fingerprint`` identifies the policy (``PreparedPolicy.fingerprint``); with an empty one
+    nothing is cached (a module handed over in Python cannot be identified).
+    """
+
+    def __init__(self, folder: str | Path, slug: str, label: str, fingerprint: str, env_config: EnvConfig):
+        from bearingrl import __version__
+
+        self.folder = Path(folder) / slug
+        self.enabled = bool(fingerprint)
+        self._base = {
+            "format": CHUNK_FORMAT,
+            "version": __version__,
+            "policy": label,
+            "fingerprint": fingerprint,
+            "env": to_dict(env_config),
+        }
+
+    def path(self, index: int, env_seed: int, size: int) -> Path:
+        key = json.dumps({**self._base, "env_seed": env_seed, "size": size}, sort_keys=True, default=str)
+        digest = hashlib.sha256(key.encode()).hexdigest()[:20]
+        return self.folder / f"chunk{index:05d}-{digest}.npz"
+
+    def load(self, index: int, env_seed: int, size: int, frames: bool) -> tuple[StepRecords, list] | None:
+        """The chunk's records (and its first episode's frames when ``frames``), or ``None`` when
+        it is not finished (or its file is unreadable: then it is recomputed)."""
+        if not self.enabled:
+            return None
+        path = self.path(index, env_seed, size)
+        if not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                records = StepRecords(**{name: data[name] for name in StepRecords.__dataclass_fields__})
+                if records.tracking_error_m.shape[0] != size:
+                    return None
+                if not frames:
+                    return records, []
+                if "frame_particles" not in data:
+                    return None
+                stacked = {name: data[f"frame_{name}"] for name in FRAME_FIELDS}
+        except (OSError, ValueError, KeyError):
+            return None
+        steps = stacked["seeker"].shape[0]
+        return records, [{name: stacked[name][t] for name in FRAME_FIELDS} for t in range(steps)]
+
+    def save(self, index: int, env_seed: int, size: int, records: StepRecords, frames: list[dict[str, Any]]) -> None:
+        """Store a finished chunk atomically (``frames``: the recorded first episode, or empty)."""
+        if not self.enabled:
+            return
+        arrays = {name: getattr(records, name) for name in StepRecords.__dataclass_fields__}
+        if frames:
+            arrays.update({f"frame_{name}": np.stack([f[name] for f in frames]) for name in FRAME_FIELDS})
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        atomic_write_bytes(self.path(index, env_seed, size), buf.getvalue())
+
+
+__all__ = ["CHUNK_FORMAT", "ChunkCache", "file_digest"]
