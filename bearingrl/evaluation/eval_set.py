@@ -18,7 +18,6 @@ import yaml
 
 from bearingrl.config import EnvConfig, from_dict, to_dict
 
-
 ROLES = ("", "test", "validation")
 
 

@@ -277,7 +277,9 @@ def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_o
         done_rows = [r for r in suite.rows if r["scenario"] in suite.comparisons]
         suite.files["summary.csv"] = atomic_write_text(out / "summary.csv", summary_csv(done_rows))
         suite.files["summary.md"] = atomic_write_text(
-            out / "summary.md", summary_markdown(done_rows, finished, command) + paired_sections(suite, finished)
+            out / "summary.md",
+            summary_markdown(done_rows, finished, command)
+            + (paired_sections(suite, finished) if any(s.role for s in finished) else ""),  # suite v2's
         )
         suite.files["paired_summary.csv"] = atomic_write_text(
             out / "paired_summary.csv", paired_summary_csv(suite, finished)

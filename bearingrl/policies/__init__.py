@@ -53,4 +53,12 @@ def describe_planners() -> str:
     return "\n".join(lines)
 
 
-__all__ = ["GreedyPolicy", "MCTSPolicy", "OrbitReference", "PLANNERS", "RandomPolicy", "describe_planners", "make_planner"]
+__all__ = [
+    "GreedyPolicy",
+    "MCTSPolicy",
+    "OrbitReference",
+    "PLANNERS",
+    "RandomPolicy",
+    "describe_planners",
+    "make_planner",
+]

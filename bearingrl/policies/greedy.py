@@ -131,7 +131,8 @@ class GreedyPolicy(TensorDictModuleBase):
         max_branch_elements: at most this many ``env x action x sample x particle`` elements are
             held at once; larger batches are planned in chunks of envs (bounds memory).
         backend: one of ``bearingrl.sim.BACKENDS``, default (``None``) the world's
-            (``config.backend``): ``"eager"`` (the reference); ``"compiled"``: the deterministic part of a decision through
+            (``config.backend``): ``"eager"`` (the reference);
+            ``"compiled"``: the deterministic part of a decision through
             ``torch.compile`` (random numbers are drawn outside it), the same numbers to float
             rounding, 2-4x faster on CPU, but the first decision for every new chunk shape
             compiles (10-30 s); or ``"fused"``: one numba kernel per decision
