@@ -116,7 +116,6 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n\n" + spread_note() + " Rates, ratios and the overhead use the medians."
 
 
-
 def check_targets(rows: list[dict]) -> list[str]:
     """The fused backend's speed targets (docs/performance.md, "Fast backends"), each as a line with the
     measured number."""

@@ -208,7 +208,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fused",
         action="store_true",
         help='also time GreedyPolicy(backend="fused") (the numba kernel) and its speed-up over eager, '
-        'with the eager-compatible and the counter RNG',
+        "with the eager-compatible and the counter RNG",
     )
     parser.add_argument(
         "--rollout",

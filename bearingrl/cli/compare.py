@@ -58,6 +58,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_eval_set_arguments(parser)
     add_latency_batches_argument(parser)
+    parser.add_argument(
+        "--worlds",
+        default=None,
+        help="with a suite: only these of its worlds, comma-separated (e.g. front_back; default: all)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="write tables only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -66,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     if args.eval_set in SUITE_NAMES:
         return run_suite_command(args)
+    if args.worlds is not None:
+        raise UsageError("--worlds", f"needs a suite as --eval-set ({', '.join(SUITE_NAMES)}), got {args.eval_set!r}")
     from bearingrl.evaluation.compare import run_comparison
 
     # Every argument and the output folder are checked before the first episode runs.
@@ -97,6 +104,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
         )
     except ValueError as err:
         raise UsageError("--set", str(err)) from None
+    eval_sets = _only_worlds(eval_sets, args.worlds)
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]
     try:
         bad = unusable_specs(specs, eval_sets)
@@ -109,6 +117,19 @@ def run_suite_command(args: argparse.Namespace) -> int:
     print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
     print("tables: " + ", ".join(str(out / s.name / "table.md") for s in eval_sets))
     return _exit_status(suite.failures, "policy x scenario row(s)")
+
+
+def _only_worlds(eval_sets: list, worlds: str | None) -> list:
+    """The sets of ``eval_sets`` whose world is listed in ``worlds`` (a set's world is its
+    name, or the part after ``v2_`` / ``v2val_``); all of them when ``worlds`` is None."""
+    if worlds is None:
+        return eval_sets
+    wanted = [w.strip() for w in worlds.split(",") if w.strip()]
+    by_world = {s.name.split("_", 1)[1] if s.name.startswith("v2") else s.name: s for s in eval_sets}
+    unknown = [w for w in wanted if w not in by_world]
+    if unknown or not wanted:
+        raise UsageError("--worlds", f"must name worlds of the suite {list(by_world)}, got {worlds!r}")
+    return [by_world[w] for w in wanted]
 
 
 def _reference_checked_out_folder(labels: list[str], args: argparse.Namespace) -> Path:

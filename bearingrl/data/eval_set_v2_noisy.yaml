@@ -1,7 +1,8 @@
 # bearingrl evaluation suite v2, the test set of the world "noisy".
 #
 # Suite v2 (`--eval-set suite-v2` for the test sets, `suite-v2-val` for the validation sets):
-# four worlds (default, noisy, fast, front_back), each with a test set of 2,000 episodes and a
+# four worlds (default, noisy, fast, front_back), each with a test set of 2,000 episodes (4,000 in
+# the default world, so that its mean tracking error resolves 0.25 m at 80 % power) and a
 # validation set of 1,000 episodes with its own seed. Every choice made while developing a
 # policy (checkpoint, averaging, thresholds, hyper-parameters) is made on the validation sets;
 # a test set scores a policy once, after its choices are frozen (docs/evaluation.md).

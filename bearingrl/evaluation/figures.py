@@ -70,7 +70,14 @@ def _tradeoff_points(ax, results: Sequence[EvaluationResult], legend: bool) -> N
         xerr = [[100 * (near.value - near.low)], [100 * (near.high - near.value)]]
         yerr = [[err.value - err.low], [err.high - err.value]]
         ax.errorbar(
-            x, y, xerr=xerr, yerr=yerr, fmt=s["marker"], color=s["color"], ms=8, capsize=3,
+            x,
+            y,
+            xerr=xerr,
+            yerr=yerr,
+            fmt=s["marker"],
+            color=s["color"],
+            ms=8,
+            capsize=3,
             label=r.label if legend else None,
         )
 

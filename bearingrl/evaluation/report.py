@@ -67,9 +67,7 @@ def reference_label(labels: Sequence[str], reference: str | None = None) -> str 
     return labels[0] if labels else None
 
 
-def paired_differences(
-    results: Sequence[EvaluationResult], reference: str | None
-) -> dict[str, dict[str, Estimate]]:
+def paired_differences(results: Sequence[EvaluationResult], reference: str | None) -> dict[str, dict[str, Estimate]]:
     """Label -> metric -> the paired difference to the reference's result (``PAIRED_COLUMNS``);
     empty when the reference is not among ``results`` (it failed, or none was named)."""
     by_label = {r.label: r for r in results}
@@ -77,8 +75,7 @@ def paired_differences(
         return {}
     ref = by_label[reference].per_episode
     return {
-        r.label: {key: paired_difference(r.per_episode[key], ref[key]) for key, *_ in PAIRED_COLUMNS}
-        for r in results
+        r.label: {key: paired_difference(r.per_episode[key], ref[key]) for key, *_ in PAIRED_COLUMNS} for r in results
     }
 
 

@@ -43,10 +43,7 @@ SUMMARY_COLUMNS = (
     ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
     ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
     ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
-)
-# Suite v2's summary adds these (summary key, CSV stem, Markdown header, scale, format).
-V2_COLUMNS = (
-    ("tracking_error_burn_in_median_m", "median_error_m", "median error (m)", 1.0, "{:.2f}"),
+    ("tracking_error_burn_in_median_m", "tracking_error_burn_in_median_m", "median error (m)", 1.0, "{:.2f}"),
     ("lost_track", "lost_track", "lost track (%)", 100.0, "{:.1f}"),
 )
 

@@ -332,8 +332,34 @@ def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
 
 @njit(**STRICT)
 def _greedy_kernel(
-    prior, weights, has_w, seeker, noise, key_arr, counter, ancestors, obs_noise, velocities, fp, ip, lam,
-    q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out, best_out,
+    prior,
+    weights,
+    has_w,
+    seeker,
+    noise,
+    key_arr,
+    counter,
+    ancestors,
+    obs_noise,
+    velocities,
+    fp,
+    ip,
+    lam,
+    q,
+    cen,
+    lp,
+    w,
+    srt,
+    islot,
+    hist,
+    cellslot,
+    targets,
+    seek_in,
+    seek_out,
+    tgt_in,
+    tgt_out,
+    out,
+    best_out,
 ):
     """Expected reward ``out [B, A]`` of every action for every env (see the module docstring),
     and its argmax ``best_out [B]`` int64 (the first on ties, as ``torch.argmax``).
@@ -423,9 +449,7 @@ class FusedPlanner:
     decisions. ``last_key`` is the key of the last decision.
     """
 
-    def __init__(
-        self, params: SimParams, sensor: Sensor, velocities: torch.Tensor, lambdas, rng: str = "torch"
-    ):
+    def __init__(self, params: SimParams, sensor: Sensor, velocities: torch.Tensor, lambdas, rng: str = "torch"):
         # The fused step's parameter vectors, so the world and sensor helpers are shared.
         self.fp, self.ip = pack_params(params, sensor)  # ValueError where the kernel cannot run
         if rng not in RNGS:
@@ -570,12 +594,34 @@ class FusedPlanner:
         has_w, anc = self._draw(weights_np, weights, generator, samples)
         counter = self.rng == "counter"
         _greedy_kernel(
-            self._np_obj(particles, True), weights_np if has_w or counter else self._dummy_w, has_w,
-            self._np_obj(seeker, False), self._noise_np, self._key_np, counter, anc, self._obs_np,
-            self.velocities, self.fp, self.ip, self.lam,
-            self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
+            self._np_obj(particles, True),
+            weights_np if has_w or counter else self._dummy_w,
+            has_w,
+            self._np_obj(seeker, False),
+            self._noise_np,
+            self._key_np,
+            counter,
+            anc,
+            self._obs_np,
+            self.velocities,
+            self.fp,
+            self.ip,
+            self.lam,
+            self._q,
+            self._cen,
+            self._lp,
+            self._w,
+            self._srt,
+            self._islot,
+            self._hist,
+            self._cellslot,
             self._targets(samples),
-            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], self._out, best,
+            self._seek[0],
+            self._seek[1],
+            self._tgt[0],
+            self._tgt[1],
+            self._out,
+            best,
         )
         return self._out
 
@@ -601,12 +647,33 @@ class FusedPlanner:
         if anc.dtype != np.int64 or not anc.flags.c_contiguous:
             anc = np.ascontiguousarray(anc, dtype=np.int64)
         _greedy_kernel(
-            as_numpy(prior), self._dummy_w if weights is None else as_numpy(weights), weights is not None,
-            as_numpy(seeker), as_numpy(process_noise), self._key_np, False, anc,
+            as_numpy(prior),
+            self._dummy_w if weights is None else as_numpy(weights),
+            weights is not None,
+            as_numpy(seeker),
+            as_numpy(process_noise),
+            self._key_np,
+            False,
+            anc,
             as_numpy(obs_noise.reshape(batch, -1)),
-            self.velocities, self.fp, self.ip, self.lam,
-            self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist, self._cellslot,
+            self.velocities,
+            self.fp,
+            self.ip,
+            self.lam,
+            self._q,
+            self._cen,
+            self._lp,
+            self._w,
+            self._srt,
+            self._islot,
+            self._hist,
+            self._cellslot,
             self._targets(ancestors.shape[1]),
-            self._seek[0], self._seek[1], self._tgt[0], self._tgt[1], out, np.empty(batch, dtype=np.int64),
+            self._seek[0],
+            self._seek[1],
+            self._tgt[0],
+            self._tgt[1],
+            out,
+            np.empty(batch, dtype=np.int64),
         )
         return torch.from_numpy(out)

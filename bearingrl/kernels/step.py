@@ -70,9 +70,31 @@ _RESHIFT = f32(-5.0)  # below this maximum log-weight, exp is redone with the sh
 
 @njit(**STRICT)
 def _step_kernel(
-    particles, logw_in, carry, seeker, target, vel, key_arr, fp, ip,
-    fscratch, iscratch, cells, counts, ocounts, hist,
-    out, logw_out, seeker_out, target_out, z_out, ecm, mean, near, belief, table,
+    particles,
+    logw_in,
+    carry,
+    seeker,
+    target,
+    vel,
+    key_arr,
+    fp,
+    ip,
+    fscratch,
+    iscratch,
+    cells,
+    counts,
+    ocounts,
+    hist,
+    out,
+    logw_out,
+    seeker_out,
+    target_out,
+    z_out,
+    ecm,
+    mean,
+    near,
+    belief,
+    table,
 ):
     """The whole step for every env.
 
@@ -250,16 +272,41 @@ class FusedStep:
         carry = state.logw is not None
         logw = np.empty((batch, n), dtype=np.float32) if self.ess else self._dummy
         _step_kernel(
-            particles, self._numpy(state.logw) if carry else self._dummy, carry,
-            self._numpy(state.seeker), self._numpy(state.target), as_numpy(velocity_ne), key_np,
-            self.fp, self.ip,
-            self._fscratch, self._iscratch, self._cells, self._counts, self._ocounts, self._hist,
-            out, logw, seeker, target, z, ecm, mean, near, belief, table,
+            particles,
+            self._numpy(state.logw) if carry else self._dummy,
+            carry,
+            self._numpy(state.seeker),
+            self._numpy(state.target),
+            as_numpy(velocity_ne),
+            key_np,
+            self.fp,
+            self.ip,
+            self._fscratch,
+            self._iscratch,
+            self._cells,
+            self._counts,
+            self._ocounts,
+            self._hist,
+            out,
+            logw,
+            seeker,
+            target,
+            z,
+            ecm,
+            mean,
+            near,
+            belief,
+            table,
         )
         tensor = torch.from_numpy
         summary = BeliefSummary(
-            entropy_norm=tensor(ecm[0]), tracking_error_m=tensor(ecm[1]), collision_fraction=tensor(ecm[2]),
-            near_collision=tensor(near), mean=tensor(mean), belief=tensor(belief), table=tensor(table),
+            entropy_norm=tensor(ecm[0]),
+            tracking_error_m=tensor(ecm[1]),
+            collision_fraction=tensor(ecm[2]),
+            near_collision=tensor(near),
+            mean=tensor(mean),
+            belief=tensor(belief),
+            table=tensor(table),
         )
         views: dict = {}
         new_state = SimState(

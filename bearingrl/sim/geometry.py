@@ -35,9 +35,7 @@ def wrap_to_2pi(angle: torch.Tensor) -> torch.Tensor:
     return torch.where(wrapped >= TWO_PI, wrapped - TWO_PI, wrapped)
 
 
-def bearing(
-    from_n: torch.Tensor, from_e: torch.Tensor, to_n: torch.Tensor, to_e: torch.Tensor
-) -> torch.Tensor:
+def bearing(from_n: torch.Tensor, from_e: torch.Tensor, to_n: torch.Tensor, to_e: torch.Tensor) -> torch.Tensor:
     """Absolute bearing east of north (radians, in (-pi, pi]) from one point to another.
 
     All arguments broadcast; north component first.

@@ -14,9 +14,7 @@ import torch
 from bearingrl.sim.geometry import TWO_PI, direction_to_ne, wrap_to_pi
 
 
-def reflect_in_domain(
-    pos: torch.Tensor, vel: torch.Tensor, domain_size_m: float
-) -> tuple[torch.Tensor, torch.Tensor]:
+def reflect_in_domain(pos: torch.Tensor, vel: torch.Tensor, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Fold positions that left ``[0, L]`` back inside and flip their velocity component.
 
     Elementwise on any shape (``pos`` and ``vel`` of the same shape, one coordinate per

@@ -179,4 +179,3 @@ class ProgressBar:
             self.bar.close()
             self.bar = None
             logging.getLogger(TORCHRL_LOGGER).setLevel(self._torchrl_level)
-

@@ -465,4 +465,3 @@ def batch_metrics(data: TensorDictBase) -> dict[str, float]:
             else:
                 out[f"train/episode_return_{name}"] = float(values.mean())
     return out
-

@@ -1,0 +1,67 @@
+"""``bearingrl tables``: regenerate the results tables of README.md and docs/results.md.
+
+Each document holds blocks between ``<!-- tables:NAME:begin -->`` and ``<!-- tables:NAME:end -->``;
+every block is rebuilt from a suite's result files (``summary.csv`` and ``paired_summary.csv``,
+as ``bearingrl compare --eval-set suite-v2`` writes them). The shipped files are in
+``docs/results/<source>/``. ``--check`` writes nothing and exits 1 when a document is not what
+its files give (the test suite runs it), so no number in the docs can drift from its file.
+
+Example, after a new suite run: copy its summary.csv and paired_summary.csv into
+docs/results/suite-v2/, then ``bearingrl tables``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bearingrl.cli.common import UsageError, describe
+
+DEFAULT_DOCUMENTS = ("README.md", "docs/results.md")
+DEFAULT_SOURCES = ("suite-v2=docs/results/suite-v2", "suite-v2-tree=docs/results/suite-v2-tree")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = describe(__doc__)
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("--root", default=".", help="the repository folder (default: .)")
+    parser.add_argument(
+        "--documents", nargs="+", default=list(DEFAULT_DOCUMENTS), help="documents to update, relative to --root"
+    )
+    parser.add_argument(
+        "--source",
+        action="append",
+        default=None,
+        metavar="NAME=FOLDER",
+        help=f"a result folder by the name its blocks use (default: {', '.join(DEFAULT_SOURCES)})",
+    )
+    parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a document would change")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bearingrl.evaluation.tables import update
+
+    root = Path(args.root)
+    sources = {}
+    for item in args.source or DEFAULT_SOURCES:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise UsageError("--source", f"must look like NAME=FOLDER, got {item!r}")
+        path = root / folder
+        if not path.is_dir():
+            raise UsageError("--source", f"{path} is not a folder")
+        sources[name] = path
+    documents = [root / d for d in args.documents]
+    missing = [str(d) for d in documents if not d.is_file()]
+    if missing:
+        raise UsageError("--documents", f"no such file: {', '.join(missing)}")
+    try:
+        changed = update(documents, sources, check=args.check)
+    except ValueError as err:
+        raise UsageError("--documents", str(err)) from None
+    if args.check:
+        for doc in changed:
+            print(f"{doc}: its tables differ from the result files (run `bearingrl tables`)")
+        return 1 if changed else 0
+    print("updated: " + (", ".join(map(str, changed)) if changed else "nothing (already up to date)"))
+    return 0

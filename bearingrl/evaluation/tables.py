@@ -1,0 +1,232 @@
+"""The results tables of README.md and docs/results.md, generated from suite v2's result files.
+
+``bearingrl tables`` reads the ``summary.csv`` and ``paired_summary.csv`` that
+``bearingrl compare --eval-set suite-v2`` wrote (the shipped copies live in
+``docs/results/suite-v2/``), renders the tables and writes each between its markers in the
+documents::
+
+    <!-- tables:NAME:begin -->
+    ...generated...
+    <!-- tables:NAME:end -->
+
+so no number in README or docs can drift from its file. ``--check`` writes nothing and exits 1
+when a document differs from what its files give (a test runs it).
+
+Blocks: ``readme`` (the mean tracking error per world of the main policies, with the corrected
+markers against greedy), ``results-NAME`` for each scenario folder given (every policy's
+heavy-tail metrics and paired differences with markers and the power footer).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from bearingrl.evaluation.power import PAIRED_METRICS
+
+BEGIN = "<!-- tables:{name}:begin -->"
+END = "<!-- tables:{name}:end -->"
+WORLD_TITLES = {"default": "default", "noisy": "noisy", "fast": "fast", "front_back": "front_back"}
+PRIVILEGED_PREFIXES = ("orbit",)  # planners that read the true target (references, not baselines)
+
+
+@dataclass
+class SuiteFiles:
+    """One suite run's result rows: ``summary`` (scenario -> policy -> CSV row) and ``paired``
+    (scenario -> policy -> metric -> CSV row; the ``(minimum detectable)`` rows under that name)."""
+
+    summary: dict[str, dict[str, dict[str, str]]]
+    paired: dict[str, dict[str, dict[str, dict[str, str]]]]
+    scenarios: list[str]
+
+    @staticmethod
+    def read(folder: str | Path) -> SuiteFiles:
+        folder = Path(folder)
+        summary: dict[str, dict[str, dict[str, str]]] = {}
+        scenarios: list[str] = []
+        for path in ("summary.csv", "paired_summary.csv"):
+            if not (folder / path).is_file():
+                raise ValueError(f"{folder}: no {path} (the output folder of `bearingrl compare --eval-set suite-v2`)")
+        with open(folder / "summary.csv", newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh):
+                if row["scenario"] not in summary:
+                    scenarios.append(row["scenario"])
+                summary.setdefault(row["scenario"], {})[row["policy"]] = row
+        paired: dict[str, dict[str, dict[str, dict[str, str]]]] = {}
+        with open(folder / "paired_summary.csv", newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh):
+                paired.setdefault(row["scenario"], {}).setdefault(row["policy"], {})[row["metric"]] = row
+        return SuiteFiles(summary, paired, scenarios)
+
+
+def _num(text: str) -> float:
+    return math.nan if text in ("", None) else float(text)
+
+
+def _ci(row: Mapping[str, str], stem: str, scale: float = 1.0, digits: int = 2) -> str:
+    value, low, high = (_num(row.get(f"{stem}{s}", "")) for s in ("", "_ci_low", "_ci_high"))
+    if math.isnan(value):
+        return "n/a"
+    if math.isnan(low):
+        return f"{value * scale:.{digits}f}"
+    return f"{value * scale:.{digits}f} [{low * scale:.{digits}f}, {high * scale:.{digits}f}]"
+
+
+def _world(scenario: str) -> str:
+    return scenario.split("_", 1)[1] if "_" in scenario else scenario
+
+
+def _label(policy: str) -> str:
+    mark = " *(privileged)*" if policy.startswith(PRIVILEGED_PREFIXES) else ""
+    return f"`{policy}`{mark}"
+
+
+def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> str:
+    """Mean tracking error after burn-in per world (rows: ``policies``, default all), each
+    non-reference cell with its Holm-corrected marker against the reference, and the episodes
+    and detectable differences per world."""
+    scenarios = files.scenarios
+    first = files.summary[scenarios[0]]
+    policies = list(policies or first)
+    header = ["policy"] + [WORLD_TITLES.get(_world(s), _world(s)) for s in scenarios]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for policy in policies:
+        cells = [_label(policy)]
+        for s in scenarios:
+            row = files.summary.get(s, {}).get(policy)
+            if row is None or row.get("status") != "ok":
+                cells.append("-")
+                continue
+            cell = _ci(row, "tracking_error_burn_in_m")
+            mark = files.paired.get(s, {}).get(policy, {}).get("d_mean_error", {}).get("marker", "")
+            cells.append(f"**{cell} ({mark})**" if mark else cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    episodes = ["episodes"] + [next(iter(files.summary[s].values()))["episodes"] for s in scenarios]
+    mde = ["detectable Δ (80 % power)"]
+    for s in scenarios:
+        row = files.paired.get(s, {}).get("(minimum detectable)", {}).get("d_mean_error")
+        mde.append("n/a" if row is None else f"{_num(row['value']):.2f} m")
+    lines.append("| " + " | ".join(episodes) + " |")
+    lines.append("| " + " | ".join(mde) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def scenario_tables(files: SuiteFiles, scenario: str) -> str:
+    """Every policy of ``scenario``: the heavy-tail metrics, then the paired differences against
+    the reference with their corrected p-values and markers, and the power footer."""
+    summary = files.summary[scenario]
+    paired = files.paired.get(scenario, {})
+    header = [
+        "policy",
+        "mean error (m)",
+        "median error (m)",
+        "lost track (%)",
+        "near-collision steps (%)",
+        "episodes with a near collision (%)",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for policy, row in summary.items():
+        if row.get("status") != "ok":
+            lines.append(f"| {_label(policy)} | failed: {row.get('note', '')} |" + " |" * (len(header) - 2))
+            continue
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    _label(policy),
+                    _ci(row, "tracking_error_burn_in_m"),
+                    _ci(row, "tracking_error_burn_in_median_m"),
+                    _ci(row, "lost_track", 100.0, 1),
+                    _ci(row, "near_collision_step_fraction", 100.0),
+                    _ci(row, "episodes_with_near_collision", 100.0, 1),
+                ]
+            )
+            + " |"
+        )
+    reference = next((m["reference"] for rows in paired.values() for m in rows.values()), None)
+    if reference is None:
+        return "\n".join(lines) + "\n"
+    lines += [
+        "",
+        f"Paired against `{reference}` (Holm-corrected p-values; **better**/**worse** only where p < 0.05):",
+        "",
+    ]
+    head = ["policy"] + [c[3] for c in PAIRED_METRICS]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for policy in summary:
+        rows = paired.get(policy)
+        if policy == reference or rows is None:
+            continue
+        cells = [_label(policy)]
+        for _, _, stem, _, scale, _ in PAIRED_METRICS:
+            r = rows.get(stem)
+            if r is None:
+                cells.append("n/a")
+                continue
+            digits = 2 if scale == 1.0 or stem == "d_near_collision_steps" else 1
+            v, lo, hi = (_num(r[k]) * scale for k in ("value", "ci_low", "ci_high"))
+            cell = f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}], p = {_num(r['p_holm']):.2g}"
+            cells.append(f"**{cell} {r['marker']}**" if r["marker"] else cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    mde = paired.get("(minimum detectable)", {})
+    cells = ["detectable Δ (80 % power; at α/m)"]
+    for _, _, stem, _, scale, _ in PAIRED_METRICS:
+        r = mde.get(stem)
+        digits = 2 if scale == 1.0 or stem == "d_near_collision_steps" else 1
+        cells.append(
+            "n/a" if r is None else f"{_num(r['value']) * scale:.{digits}f} ({_num(r['p_holm']) * scale:.{digits}f})"
+        )
+    lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def replace_block(text: str, name: str, body: str) -> str:
+    """``text`` with the block ``name`` replaced by ``body``; ``ValueError`` when its markers
+    are missing."""
+    begin, end = BEGIN.format(name=name), END.format(name=name)
+    pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
+    if not pattern.search(text):
+        raise ValueError(f"no block {name!r}: add the lines {begin!r} and {end!r}")
+    return pattern.sub(lambda _: f"{begin}\n{body}{end}", text, count=1)
+
+
+def blocks_in(text: str) -> list[str]:
+    """The names of the blocks in ``text``."""
+    return re.findall(r"<!-- tables:(\S+?):begin -->", text)
+
+
+def render_block(name: str, sources: Mapping[str, SuiteFiles]) -> str:
+    """The body of block ``name``: ``SOURCE`` or ``SOURCE:policy,policy`` for a README table of a
+    source (``readme`` = ``suite-v2``), ``SOURCE/SCENARIO`` for a scenario's tables."""
+    if "/" in name:
+        source, scenario = name.split("/", 1)
+        return scenario_tables(sources[source], scenario)
+    source, _, policies = name.partition(":")
+    return readme_table(sources[source], [p for p in policies.split(",") if p] or None)
+
+
+def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], check: bool = False) -> list[Path]:
+    """Regenerate every block of ``documents`` from ``sources`` (name -> result folder); returns
+    the documents that changed (with ``check``: that would change; nothing is written)."""
+    files = {name: SuiteFiles.read(folder) for name, folder in sources.items()}
+    changed = []
+    for doc in map(Path, documents):
+        text = doc.read_text(encoding="utf-8")
+        new = text
+        for name in blocks_in(text):
+            source = name.split("/", 1)[0].split(":", 1)[0]
+            if source not in files:
+                raise ValueError(f"{doc}: block {name!r} names the unknown source {source!r}; sources: {list(files)}")
+            new = replace_block(new, name, render_block(name, files))
+        if new != text:
+            changed.append(doc)
+            if not check:
+                doc.write_text(new, encoding="utf-8")
+    return changed
+
+
+__all__ = ["SuiteFiles", "blocks_in", "readme_table", "render_block", "replace_block", "scenario_tables", "update"]

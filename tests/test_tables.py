@@ -1,0 +1,67 @@
+"""The results tables of README.md and docs/results.md come from the shipped result files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bearingrl.cli import main
+from bearingrl.evaluation.tables import SuiteFiles, readme_table, replace_block, scenario_tables, update
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SUMMARY = """scenario,policy,episodes,status,tracking_error_burn_in_m,tracking_error_burn_in_m_ci_low,tracking_error_burn_in_m_ci_high,near_collision_step_fraction,near_collision_step_fraction_ci_low,near_collision_step_fraction_ci_high,episodes_with_near_collision,episodes_with_near_collision_ci_low,episodes_with_near_collision_ci_high,return_eq10,return_eq10_ci_low,return_eq10_ci_high,tracking_error_burn_in_median_m,tracking_error_burn_in_median_m_ci_low,tracking_error_burn_in_median_m_ci_high,lost_track,lost_track_ci_low,lost_track_ci_high,note
+v2_default,greedy,10,ok,3.5,3,4,0.01,0.005,0.02,0.1,0.05,0.2,270,269,271,2.5,2.2,2.8,0.01,0,0.05,
+v2_default,orbit:r=22,10,ok,3.1,2.8,3.4,0.008,0.004,0.016,0.12,0.06,0.2,271,270,272,2.3,2.1,2.5,0,0,0.03,
+"""
+PAIRED = """scenario,policy,metric,reference,n,value,ci_low,ci_high,p,p_holm,marker
+v2_default,orbit:r=22,d_mean_error,greedy,10,-0.4,-0.7,-0.1,0.004,0.02,better
+v2_default,orbit:r=22,d_lost_track,greedy,10,-0.01,-0.03,0.01,0.3,0.6,
+v2_default,(minimum detectable),d_mean_error,greedy,2,0.33,,,,0.41,
+"""
+
+
+@pytest.fixture
+def suite_folder(tmp_path):
+    folder = tmp_path / "suite"
+    folder.mkdir()
+    (folder / "summary.csv").write_text(SUMMARY)
+    (folder / "paired_summary.csv").write_text(PAIRED)
+    return folder
+
+
+def test_the_readme_table_shows_the_corrected_marker_and_the_detectable_difference(suite_folder):
+    text = readme_table(SuiteFiles.read(suite_folder))
+    assert "| `greedy` | 3.50 [3.00, 4.00] |" in text
+    assert "| `orbit:r=22` *(privileged)* | **3.10 [2.80, 3.40] (better)** |" in text
+    assert "| detectable Δ (80 % power) | 0.33 m |" in text and "| episodes | 10 |" in text
+
+
+def test_the_scenario_tables_list_every_metric_and_mark_only_corrected_differences(suite_folder):
+    text = scenario_tables(SuiteFiles.read(suite_folder), "v2_default")
+    assert "| `orbit:r=22` *(privileged)* | 3.10 [2.80, 3.40] | 2.30 [2.10, 2.50] | 0.0 [0.0, 3.0] |" in text
+    assert "**-0.40 [-0.70, -0.10], p = 0.02 better**" in text
+    assert "-1.0 [-3.0, +1.0], p = 0.6 |" in text  # lost track: no marker
+
+
+def test_update_rewrites_blocks_and_check_reports_drift(suite_folder, tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- tables:s:greedy:begin -->\nstale\n<!-- tables:s:greedy:end -->\nafter\n")
+    assert update([doc], {"s": suite_folder}, check=True) == [doc]
+    assert "stale" in doc.read_text()  # check writes nothing
+    assert update([doc], {"s": suite_folder}) == [doc]
+    assert "stale" not in doc.read_text() and doc.read_text().endswith("after\n")
+    assert update([doc], {"s": suite_folder}, check=True) == []
+    with pytest.raises(ValueError, match="no block 'x'"):
+        replace_block("no markers", "x", "")
+
+
+def test_shipped_docs_match_their_result_files(capsys):
+    # README.md and docs/results.md hold generated blocks; regenerate them and compare.
+    assert main(["tables", "--root", str(ROOT), "--check"]) == 0, capsys.readouterr().out
+
+
+def test_tables_names_a_missing_source_folder(tmp_path, capsys):
+    assert main(["tables", "--root", str(tmp_path), "--source", "x=nowhere"]) == 2
+    assert "--source" in capsys.readouterr().err
