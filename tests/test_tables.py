@@ -11,7 +11,25 @@ from bearingrl.evaluation.tables import SuiteFiles, readme_table, replace_block,
 
 ROOT = Path(__file__).resolve().parent.parent
 
-SUMMARY = """scenario,policy,episodes,status,tracking_error_burn_in_m,tracking_error_burn_in_m_ci_low,tracking_error_burn_in_m_ci_high,near_collision_step_fraction,near_collision_step_fraction_ci_low,near_collision_step_fraction_ci_high,episodes_with_near_collision,episodes_with_near_collision_ci_low,episodes_with_near_collision_ci_high,return_eq10,return_eq10_ci_low,return_eq10_ci_high,tracking_error_burn_in_median_m,tracking_error_burn_in_median_m_ci_low,tracking_error_burn_in_median_m_ci_high,lost_track,lost_track_ci_low,lost_track_ci_high,note
+STEMS = (
+    "tracking_error_burn_in_m",
+    "near_collision_step_fraction",
+    "episodes_with_near_collision",
+    "return_eq10",
+    "tracking_error_burn_in_median_m",
+    "lost_track",
+)
+HEADER = ",".join(
+    [
+        "scenario",
+        "policy",
+        "episodes",
+        "status",
+        *(f"{s}{x}" for s in STEMS for x in ("", "_ci_low", "_ci_high")),
+        "note",
+    ]
+)
+SUMMARY = f"""{HEADER}
 v2_default,greedy,10,ok,3.5,3,4,0.01,0.005,0.02,0.1,0.05,0.2,270,269,271,2.5,2.2,2.8,0.01,0,0.05,
 v2_default,orbit:r=22,10,ok,3.1,2.8,3.4,0.008,0.004,0.016,0.12,0.06,0.2,271,270,272,2.3,2.1,2.5,0,0,0.03,
 """
