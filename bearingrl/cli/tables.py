@@ -18,7 +18,11 @@ from pathlib import Path
 from bearingrl.cli.common import UsageError, describe
 
 DEFAULT_DOCUMENTS = ("README.md", "docs/results.md")
-DEFAULT_SOURCES = ("suite-v2=docs/results/suite-v2", "suite-v2-tree=docs/results/suite-v2-tree")
+DEFAULT_SOURCES = (
+    "suite-v2=docs/results/suite-v2",
+    "suite-v2-tree=docs/results/suite-v2-tree",
+    "suite-v2-tree-fb=docs/results/suite-v2-tree-fb",
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

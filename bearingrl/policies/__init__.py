@@ -19,7 +19,7 @@ from bearingrl.policies.random_policy import RandomPolicy
 
 PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy, "orbit": OrbitReference}
 # Short parameter names accepted in specs like "greedy:K=4".
-ALIASES = {"greedy": {"K": "samples"}, "orbit": {"r": "radius_m"}}
+ALIASES = {"greedy": {"K": "samples"}, "orbit": {"r": "radius_m", "b": "offset_deg"}}
 
 
 def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):

@@ -19,6 +19,12 @@ the point of the circle of radius ``radius_m`` around it one step of arc ahead o
 current angle (counter-clockwise as seen from above: north then east), and flies there: the
 discrete action whose moved seeker lands closest to that point (the null action included), or
 the continuous action towards it (full speed, shorter when the point is nearer).
+
+With ``offset_deg = b > 0`` it flies a zig-zag about that circle instead, for the front/back
+sensor: the heading is the tangent turned by ``b`` towards the target while the seeker is outside
+the circle and away from it while inside. The target is then in front by ``r sin b`` on the way
+in and behind by as much on the way out, so the bit is right with the sensor's probability and
+each cut passes at a known margin on alternating sides of the target, instead of through it.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ class OrbitReference(TensorDictModuleBase):
         config: the env's config (speeds, ``dt_s``, the domain, the action space).
         radius_m: the orbit's radius in metres; default ``1.5 * safe_distance_m``. Must exceed
             ``safe_distance_m``.
+        offset_deg: 0 (the circle) or the zig-zag's angle to the tangent, in (0, 90) degrees.
         seed: unused (the policy is deterministic); accepted like every planner's.
 
     Reads ``("state", "target") [*B, 4]`` and ``("state", "seeker") [*B, 3]``; writes
@@ -55,6 +62,7 @@ class OrbitReference(TensorDictModuleBase):
         self,
         config: EnvConfig | None = None,
         radius_m: float | None = None,
+        offset_deg: float = 0.0,
         seed: int = 0,
         device: torch.device | str = "cpu",
     ):
@@ -69,6 +77,10 @@ class OrbitReference(TensorDictModuleBase):
                 f"domain_size_m={cfg.domain_size_m}), got {radius_m!r}"
             )
         self.radius_m = float(radius)
+        ok = isinstance(offset_deg, (int, float)) and not isinstance(offset_deg, bool)
+        if not ok or not 0.0 <= offset_deg < 90.0:
+            raise ValueError(f"orbit.offset_deg must be in [0, 90), got {offset_deg!r}")
+        self.offset_rad = math.radians(offset_deg)
         self.in_keys = list(STATE_KEYS)
         self.out_keys = ["action"]
         self.device = torch.device(device)
@@ -86,6 +98,17 @@ class OrbitReference(TensorDictModuleBase):
         circle = torch.stack((torch.cos(angle), torch.sin(angle)), -1) * self.radius_m
         return ahead + circle
 
+    def zigzag_point(self, target: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """One step of the zig-zag (``offset_deg > 0``): ``[B, 4], [B, 3] -> [B, 2]``."""
+        cfg = self.config
+        los = target[:, 0:2] - seeker[:, 0:2]
+        r = los.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        u = los / r
+        tangent = torch.stack((u[:, 1], -u[:, 0]), -1)  # counter-clockwise about the target
+        side = torch.where(r > self.radius_m, 1.0, -1.0)  # towards the target outside, away inside
+        heading = tangent * math.cos(self.offset_rad) + u * (side * math.sin(self.offset_rad))
+        return seeker[:, 0:2] + heading * (cfg.seeker_speed_mps * cfg.dt_s)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         target = tensordict.get(STATE_KEYS[0], None)
         seeker = tensordict.get(STATE_KEYS[1], None)
@@ -97,7 +120,7 @@ class OrbitReference(TensorDictModuleBase):
         batch_shape = seeker.shape[:-1]
         target, seeker = target.reshape(-1, 4), seeker.reshape(-1, 3)
         cfg = self.config
-        goal = self.waypoint(target, seeker)  # [B, 2]
+        goal = self.waypoint(target, seeker) if self.offset_rad == 0.0 else self.zigzag_point(target, seeker)
         if cfg.action_space == "discrete":
             b, a = seeker.shape[0], self.unit_directions.shape[0]
             velocities = (self.unit_directions * cfg.seeker_speed_mps).repeat(b, 1)
@@ -111,7 +134,8 @@ class OrbitReference(TensorDictModuleBase):
         return tensordict
 
     def __repr__(self) -> str:
-        return f"OrbitReference(radius_m={self.radius_m:g}, privileged)"
+        offset = f", offset_deg={math.degrees(self.offset_rad):g}" if self.offset_rad else ""
+        return f"OrbitReference(radius_m={self.radius_m:g}{offset}, privileged)"
 
 
 __all__ = ["OrbitReference"]
