@@ -206,3 +206,28 @@ def test_the_orbit_needs_the_state_keys():
     env = RadiolocationEnv(dataclasses.replace(TINY, backend="eager"), batch_size=[1], seed=0)
     with pytest.raises(KeyError, match="emit_state=True"):
         OrbitReference(TINY)(env.reset())
+
+
+def test_the_zigzag_puts_the_target_in_front_and_behind_by_a_margin():
+    cfg = dataclasses.replace(
+        EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=80),
+        target_start=[100.0, 100.0, 0.0, 0.0],
+        seeker_start=[60.0, 100.0, 0.0],
+    )
+    policy = make_planner("orbit", cfg, r=22, b=35)
+    env = RadiolocationEnv(cfg, batch_size=[1], seed=0, emit_state=True)
+    td = env.reset()
+    sides, distances = [], []
+    for t in range(80):
+        td = env.step(policy(td))["next"]
+        seeker, target = td["state", "seeker"][0], td["state", "target"][0]
+        los = target[0:2] - seeker[0:2]
+        heading = torch.stack((torch.cos(seeker[2]), torch.sin(seeker[2])))
+        if t >= 20:
+            sides.append(float((heading * los).sum() / los.norm()))  # cos of the target's angle off the heading
+            distances.append(float(los.norm()))
+    sides = np.array(sides)
+    assert (sides > 0.2).any() and (sides < -0.2).any()  # in front on the way in, behind on the way out
+    assert min(distances) > cfg.safe_distance_m
+    with pytest.raises(ValueError, match=r"orbit.offset_deg must be in \[0, 90\)"):
+        make_planner("orbit", cfg, b=90)
