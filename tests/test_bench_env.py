@@ -18,8 +18,8 @@ def test_benchmark_function_yields_one_row_per_path_and_cell():
     rows = run_benchmark(batches=[1, 3], particles=[40], threads=[1], reps=1, warmup=1, min_rep_s=0.0)
     assert [(r.batch, r.particles, r.path) for r in rows] == [(b, 40, p) for b in (1, 3) for p in PATHS]
     for r in rows:
-        assert r.step_s > 0 and r.env_steps_per_s > 0 and r.particle_updates_per_s == pytest.approx(
-            r.env_steps_per_s * 40
+        assert (
+            r.step_s > 0 and r.env_steps_per_s > 0 and r.particle_updates_per_s == pytest.approx(r.env_steps_per_s * 40)
         )
         assert r.speedup is not None and r.speedup > 0
     text = format_markdown(rows, dict(reps=1, warmup=1, min_rep_s=0.0), machine_info())
@@ -38,8 +38,23 @@ def test_unknown_paths_are_rejected():
 def test_bench_env_command_writes_the_table(tmp_path, capsys):
     out = tmp_path / "bench.md"
     code = cli_main(
-        ["bench", "env", "--quick", "--batch", "2", "--particles", "30", "--reps", "1", "--min-time", "0",
-         "--paths", "bare_sim,naive_loop", "--out", str(out)]
+        [
+            "bench",
+            "env",
+            "--quick",
+            "--batch",
+            "2",
+            "--particles",
+            "30",
+            "--reps",
+            "1",
+            "--min-time",
+            "0",
+            "--paths",
+            "bare_sim,naive_loop",
+            "--out",
+            str(out),
+        ]
     )
     assert code == 0
     text = out.read_text()
@@ -53,4 +68,3 @@ def test_bench_env_command_writes_the_table(tmp_path, capsys):
 def test_bench_without_a_name_explains_the_choices(capsys):
     assert cli_main(["bench"]) == 2
     assert "env" in capsys.readouterr().out
-

@@ -67,8 +67,12 @@ def test_time_calls_passes_the_setup_value_and_counts_calls():
 
 @pytest.mark.parametrize(
     "kwargs, field",
-    [(dict(inner=0), "inner"), (dict(inner=1.5), "inner"), (dict(min_time=-1.0), "min_time"),
-     (dict(min_time=math.nan), "min_time")],
+    [
+        (dict(inner=0), "inner"),
+        (dict(inner=1.5), "inner"),
+        (dict(min_time=-1.0), "min_time"),
+        (dict(min_time=math.nan), "min_time"),
+    ],
 )
 def test_time_calls_rejects_bad_settings(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -87,8 +91,28 @@ def _rows(text: str, first: str) -> list[str]:
 
 def test_bench_env_table_shows_spreads(tmp_path):
     out = tmp_path / "env.md"
-    code = cli_main(["bench", "env", "--batch", "2", "--particles", "30", "--threads", "1", "--reps", "2",
-                     "--warmup", "1", "--min-time", "0", "--paths", "bare_sim,naive_loop", "--out", str(out)])
+    code = cli_main(
+        [
+            "bench",
+            "env",
+            "--batch",
+            "2",
+            "--particles",
+            "30",
+            "--threads",
+            "1",
+            "--reps",
+            "2",
+            "--warmup",
+            "1",
+            "--min-time",
+            "0",
+            "--paths",
+            "bare_sim,naive_loop",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     text = out.read_text()
     rows = _rows(text, "| 1 | 2 | 30 |")
@@ -113,8 +137,12 @@ def test_bench_greedy_and_planners_tables_show_spreads(tmp_path):
     assert cli_main(["bench", "greedy", "--quick", "--particles", "40", "--min-time", "0", "--out", str(greedy)]) == 0
     (row,) = _rows(greedy.read_text(), "| 1 | 40 | 1 |")
     assert re.search(rf"\| {CELL} \| {CELL} \| {CELL} \| [0-9.]+ \|$", row)
-    assert cli_main(["bench", "planners", "--policies", "greedy:K=1", "--batch", "1,2", "--reps", "2",
-                     "--out", str(planners)]) == 0
+    assert (
+        cli_main(
+            ["bench", "planners", "--policies", "greedy:K=1", "--batch", "1,2", "--reps", "2", "--out", str(planners)]
+        )
+        == 0
+    )
     text = planners.read_text()
     (row,) = _rows(text, "| `greedy:K=1` |")
     assert re.search(rf"^\| `greedy:K=1` \| {CELL} \| {CELL} \| {CELL} \| {CELL} \|$", row)

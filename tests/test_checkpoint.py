@@ -250,3 +250,52 @@ def test_export_average_writes_the_mean_of_the_last_checkpoints_weights(tmp_path
         other.close()
     with pytest.raises(ValueError, match="not a checkpoint of the same run"):
         policy_io.average_policy_data([foreign, saved[-1]])
+
+
+class _Payload:
+    """Unpickling this runs code: it writes a marker file (what a crafted buffer file could do)."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_a_crafted_prioritized_buffer_file_cannot_run_code_on_resume(tmp_path):
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "buffer.prioritized=true"))
+    run_iterations(trainer, 2)
+    path = trainer.save_checkpoint()
+    trainer.close()
+    marker = tmp_path / "pwned"
+    torch.save({"kind": "state_dict", "state": _Payload(marker)}, ckpt.buffer_path(path))  # a pickle, not tensors
+    with pytest.raises(Exception):  # refused: the file holds more than tensors and containers
+        OffPolicyTrainer(resume=path).close()
+    assert not marker.exists()  # the payload never ran
+
+
+def test_a_prioritized_buffer_comes_back_with_its_priorities(tmp_path):
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
+
+    def buffer():
+        return TensorDictReplayBuffer(
+            storage=LazyTensorStorage(50), sampler=PrioritizedSampler(50, alpha=0.6, beta=0.4)
+        )
+
+    original = buffer()
+    original.extend(TensorDict({"x": torch.arange(20.0)}, batch_size=[20]))
+    original.update_priority(torch.arange(5), torch.tensor([3.0, 0.5, 2.0, 9.0, 0.1]))
+    ckpt.save_buffer(original, tmp_path / "b.pt")
+    restored = buffer()
+    ckpt.load_buffer(restored, tmp_path / "b.pt")
+    index = torch.arange(20)
+    assert torch.equal(restored.sampler._sum_tree[index], original.sampler._sum_tree[index])
+    assert torch.equal(restored.sampler._min_tree[index], original.sampler._min_tree[index])
+    assert [float(x) for x in restored.sampler._max_priority] == [float(x) for x in original.sampler._max_priority]
+    import numpy as np
+
+    torch.manual_seed(0), np.random.seed(0)  # the sampler draws with numpy's global generator
+    a = original.sample(8)["x"]
+    torch.manual_seed(0), np.random.seed(0)
+    assert torch.equal(restored.sample(8)["x"], a)

@@ -125,4 +125,3 @@ def test_render_writes_an_animated_gif(tmp_path, capsys):
     assert "render greedy:K=1" in capsys.readouterr().err  # the bar over the frames
     assert cli.main([*argv, "--no-progress"]) == 0
     assert "render greedy:K=1" not in capsys.readouterr().err
-

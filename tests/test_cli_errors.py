@@ -235,4 +235,3 @@ def test_a_reused_evaluate_out_holds_only_the_new_runs_result(tmp_path):
     assert (out / "notes.json").read_text() == '{"mine": true}'  # not a result file: it stays
     rows = (out / "table.csv").read_text().splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == ["random"]
-

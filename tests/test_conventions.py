@@ -68,8 +68,18 @@ def test_relative_bearing_subtracts_the_heading(heading_deg, d_n, d_e, expected_
 
 @pytest.mark.parametrize(
     ("angle_deg", "expected_deg"),
-    [(180.0, 180.0), (-180.0, 180.0), (181.0, -179.0), (-181.0, 179.0), (540.0, 180.0), (-540.0, 180.0),
-     (359.0, -1.0), (0.0, 0.0), (720.5, 0.5), (-179.5, -179.5)],
+    [
+        (180.0, 180.0),
+        (-180.0, 180.0),
+        (181.0, -179.0),
+        (-181.0, 179.0),
+        (540.0, 180.0),
+        (-540.0, 180.0),
+        (359.0, -1.0),
+        (0.0, 0.0),
+        (720.5, 0.5),
+        (-179.5, -179.5),
+    ],
 )
 def test_wrap_to_pi_is_half_open_at_plus_minus_180(angle_deg, expected_deg):
     out = wrap_to_pi(torch.tensor(angle_deg * DEG, dtype=torch.float64))

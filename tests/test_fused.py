@@ -132,7 +132,7 @@ def test_counter_rng_normals_pass_basic_statistical_checks(key):
     envs = np.corrcoef(process[0])  # between envs
     assert np.abs(envs - np.eye(envs.shape[0])).max() < 5 * 4 * se
     erf = np.vectorize(math.erf)
-    sub = x[:: 8]  # KS on 100k draws keeps the sort fast
+    sub = x[::8]  # KS on 100k draws keeps the sort fast
     d = _ks_statistic(sub, lambda v: 0.5 * (1.0 + erf(v / math.sqrt(2.0))))
     assert d < 1.95 / math.sqrt(sub.size)
     assert np.abs(x).max() < 6.0  # Box-Muller from 23-bit uniforms caps at 5.77

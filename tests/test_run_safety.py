@@ -20,11 +20,26 @@ from bearingrl.training.trainer import free_run_name
 
 # Tiny: 50 particles, 2 envs, 16-frame batches, 8-unit networks; three checkpoints in 48 frames.
 TINY = [
-    "env.n_particles=50", "env.bins=10", "env.obs_bins=5", "env.horizon=10", "task.num_envs=2",
-    "collector.frames_per_batch=16", "collector.total_frames=48", "collector.init_random_frames=16",
-    "buffer.size=200", "buffer.batch_size=8", "eval.episodes=1", "eval.interval_frames=32",
-    "checkpoint.interval_frames=16", "checkpoint.keep=3", "model.hidden=[8]", "model.embedding_dim=4",
-    "model.cnn_channels=[2]", "model.grid_hidden=[8]", "logger.wandb_mode=disabled", "logger.progress_bar=false",
+    "env.n_particles=50",
+    "env.bins=10",
+    "env.obs_bins=5",
+    "env.horizon=10",
+    "task.num_envs=2",
+    "collector.frames_per_batch=16",
+    "collector.total_frames=48",
+    "collector.init_random_frames=16",
+    "buffer.size=200",
+    "buffer.batch_size=8",
+    "eval.episodes=1",
+    "eval.interval_frames=32",
+    "checkpoint.interval_frames=16",
+    "checkpoint.keep=3",
+    "model.hidden=[8]",
+    "model.embedding_dim=4",
+    "model.cnn_channels=[2]",
+    "model.grid_hidden=[8]",
+    "logger.wandb_mode=disabled",
+    "logger.progress_bar=false",
 ]
 
 
@@ -179,8 +194,12 @@ def test_a_folder_given_as_config_is_one_line(tmp_path, capsys):
 _SECTIONS = ["env", "task", "model", "collector", "buffer", "update", "eval", "logger", "checkpoint", "algo"]
 _KEYS = _SECTIONS + ["name", "seed", "device", "threads", "run_dir", "n_particles", "features", "reward", "bogus"]
 _leaf = st.one_of(
-    st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=4), st.lists(st.integers(-2, 2), max_size=3),
+    st.none(),
+    st.booleans(),
+    st.integers(-3, 3),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
+    st.lists(st.integers(-2, 2), max_size=3),
 )
 _nested = st.recursive(_leaf, lambda inner: st.dictionaries(st.sampled_from(_KEYS), inner, max_size=3), max_leaves=6)
 

@@ -55,8 +55,24 @@ def test_suite_changes_apply_to_every_set():
 
 
 def _suite(out, policies="random,greedy:K=1", extra=()):
-    argv = ["compare", "--eval-set", "suite", "--policies", policies, "--episodes", "2", "--chunk-size", "2",
-            "--latency-batches", "1", "--no-progress", "--out", str(out), *SMALL, *extra]
+    argv = [
+        "compare",
+        "--eval-set",
+        "suite",
+        "--policies",
+        policies,
+        "--episodes",
+        "2",
+        "--chunk-size",
+        "2",
+        "--latency-batches",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        *SMALL,
+        *extra,
+    ]
     return cli.main(argv)
 
 

@@ -63,9 +63,7 @@ _NON_FINITE_SCRIPT = textwrap.dedent(
 
 
 def test_non_finite_continuous_actions_are_the_null_action_on_every_backend_without_validation():
-    proc = subprocess.run(
-        [sys.executable, "-c", _NON_FINITE_SCRIPT], capture_output=True, text=True, timeout=600
-    )
+    proc = subprocess.run([sys.executable, "-c", _NON_FINITE_SCRIPT], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr[-3000:]}"
     for line in ("null-action eager", "null-action fused", "nan-state survived"):
         assert line in proc.stdout
@@ -140,16 +138,43 @@ def test_reward_affine_terms_that_would_overflow_are_rejected(field, value):
 
 # Both ends of every float field's range (the others at their defaults), and all ends at once.
 _LOW = dict(
-    domain_size_m=1.0, dt_s=1e-3, seeker_speed_mps=1e-3, max_turn_deg=1e-3, target_speed_mps=0.0,
-    sigma_deg=1e-3, filter_sigma_deg=1e-3, pos_noise_m=0.0, vel_noise_mps=0.0, ess_fraction=1e-300,
-    inject_fraction=0.0, safe_distance_m=1e-300, lambda_entropy=-LAMBDA_MAX, lambda_tracking=-LAMBDA_MAX,
-    lambda_collision=-LAMBDA_MAX, p_correct=0.5 + 1e-12, filter_p_correct=0.5 + 1e-12,
+    domain_size_m=1.0,
+    dt_s=1e-3,
+    seeker_speed_mps=1e-3,
+    max_turn_deg=1e-3,
+    target_speed_mps=0.0,
+    sigma_deg=1e-3,
+    filter_sigma_deg=1e-3,
+    pos_noise_m=0.0,
+    vel_noise_mps=0.0,
+    ess_fraction=1e-300,
+    inject_fraction=0.0,
+    safe_distance_m=1e-300,
+    lambda_entropy=-LAMBDA_MAX,
+    lambda_tracking=-LAMBDA_MAX,
+    lambda_collision=-LAMBDA_MAX,
+    p_correct=0.5 + 1e-12,
+    filter_p_correct=0.5 + 1e-12,
 )
 _HIGH = dict(
-    domain_size_m=1e6, dt_s=100.0, seeker_speed_mps=1e4, max_turn_deg=180.0, target_speed_mps=1e4,
-    target_speed_max_mps=1e4, sigma_deg=90.0, filter_sigma_deg=90.0, pos_noise_m=1e6, vel_noise_mps=1e4,
-    ess_fraction=1.0, inject_fraction=0.999999, safe_distance_m=1e6 * (1 - 1e-9), lambda_entropy=LAMBDA_MAX,
-    lambda_tracking=LAMBDA_MAX, lambda_collision=LAMBDA_MAX, p_correct=1 - 1e-12, filter_p_correct=1 - 1e-12,
+    domain_size_m=1e6,
+    dt_s=100.0,
+    seeker_speed_mps=1e4,
+    max_turn_deg=180.0,
+    target_speed_mps=1e4,
+    target_speed_max_mps=1e4,
+    sigma_deg=90.0,
+    filter_sigma_deg=90.0,
+    pos_noise_m=1e6,
+    vel_noise_mps=1e4,
+    ess_fraction=1.0,
+    inject_fraction=0.999999,
+    safe_distance_m=1e6 * (1 - 1e-9),
+    lambda_entropy=LAMBDA_MAX,
+    lambda_tracking=LAMBDA_MAX,
+    lambda_collision=LAMBDA_MAX,
+    p_correct=1 - 1e-12,
+    filter_p_correct=1 - 1e-12,
 )
 _CASES = [(f"{name}={ends[name]:g}", {name: ends[name]}) for ends in (_LOW, _HIGH) for name in ends]
 _CASES += [
@@ -186,8 +211,13 @@ def test_every_float_field_at_the_ends_of_its_range_keeps_rewards_and_observatio
     gen = torch.Generator().manual_seed(0)
     for name, kwargs in _CASES:
         cfg = EnvConfig(
-            **_fields_ok(kwargs), n_particles=16, bins=4, obs_bins=2, sensor=sensor,
-            action_space="continuous", backend=backend,
+            **_fields_ok(kwargs),
+            n_particles=16,
+            bins=4,
+            obs_bins=2,
+            sensor=sensor,
+            action_space="continuous",
+            backend=backend,
         )
         env = RadiolocationEnv(cfg, batch_size=[2], seed=1, emit_state=True)
         td = env.reset()
@@ -198,6 +228,13 @@ def test_every_float_field_at_the_ends_of_its_range_keeps_rewards_and_observatio
 
 
 _CHECKED_KEYS = (
-    "belief", "seeker", "reward", ("reward_terms", "entropy"), ("reward_terms", "tracking"),
-    ("reward_terms", "collision"), ("info", "tracking_error"), ("state", "particles"), ("state", "weights"),
+    "belief",
+    "seeker",
+    "reward",
+    ("reward_terms", "entropy"),
+    ("reward_terms", "tracking"),
+    ("reward_terms", "collision"),
+    ("info", "tracking_error"),
+    ("state", "particles"),
+    ("state", "weights"),
 )

@@ -22,6 +22,7 @@ DEFAULT_SOURCES = (
     "suite-v2=docs/results/suite-v2",
     "suite-v2-tree=docs/results/suite-v2-tree",
     "suite-v2-tree-fb=docs/results/suite-v2-tree-fb",
+    "orbit-val=docs/results/orbit-val",
 )
 
 

@@ -155,30 +155,62 @@ def _is_prioritized(buffer) -> bool:
     return isinstance(buffer.sampler, PrioritizedSampler)
 
 
+def _sampler_state(buffer, n: int) -> dict[str, Any]:
+    """A prioritized sampler's state as plain tensors: the leaves of its sum and min trees for
+    the ``n`` filled slots, its running maximum priority and its exponents. (Its own
+    ``state_dict`` holds torchrl's compiled segment-tree objects, which only a full unpickle
+    restores; these leaves restore the same trees with ``weights_only=True``.)"""
+    sampler = buffer.sampler
+    index = torch.arange(n)
+    value, where = sampler._max_priority
+    return {
+        "sum_tree": sampler._sum_tree[index] if n else torch.zeros(0),
+        "min_tree": sampler._min_tree[index] if n else torch.zeros(0),
+        "max_priority": None if value is None else torch.as_tensor(value),
+        "max_priority_index": None if where is None else torch.as_tensor(where),
+        "alpha": float(sampler._alpha),
+        "beta": float(sampler._beta),
+        "eps": float(sampler._eps),
+    }
+
+
+def _load_sampler_state(buffer, state: dict[str, Any], n: int) -> None:
+    sampler = buffer.sampler
+    if n:
+        index = torch.arange(n)
+        sampler._sum_tree[index] = state["sum_tree"]
+        sampler._min_tree[index] = state["min_tree"]
+    sampler._max_priority = (state["max_priority"], state["max_priority_index"])
+    sampler._alpha, sampler._beta, sampler._eps = state["alpha"], state["beta"], state["eps"]
+
+
 def save_buffer(buffer, path: Path) -> None:
-    """Uniform buffers: only the filled part of the storage and the writer's cursor (a full
-    ``state_dict`` would include every preallocated, empty slot). Prioritized: ``state_dict``."""
-    if _is_prioritized(buffer):
-        atomic_torch_save({"kind": "state_dict", "state": buffer.state_dict()}, path)
-        return
+    """The filled part of the storage and the writer's cursor (a full ``state_dict`` would
+    include every preallocated, empty slot), and for a prioritized buffer its sampler's
+    priorities as tensors: tensors and containers only, so ``load_buffer`` reads the file with
+    ``weights_only=True`` and a file that is not what it claims cannot run code."""
     n = len(buffer)
     data = buffer.storage.get(torch.arange(n)).exclude("index").to_dict() if n else None
-    atomic_torch_save({"kind": "filled", "size": n, "data": data, "writer": replay_writer_state(buffer)}, path)
+    saved = {"kind": "filled", "size": n, "data": data, "writer": replay_writer_state(buffer)}
+    if _is_prioritized(buffer):
+        saved["sampler"] = _sampler_state(buffer, n)
+    atomic_torch_save(saved, path)
 
 
 def load_buffer(buffer, path: Path) -> None:
-    """Refill an empty buffer from ``save_buffer``'s file."""
+    """Refill an empty buffer from ``save_buffer``'s file (read with ``weights_only=True``:
+    nothing in it can choose code to run)."""
     from tensordict import TensorDict
 
-    # A prioritized buffer's state holds torchrl's segment-tree objects, which only a full
-    # unpickle restores: load buffer files you wrote yourself.
-    prioritized = _is_prioritized(buffer)
-    saved = torch.load(path, map_location="cpu", weights_only=not prioritized)
-    if saved["kind"] == "state_dict":
-        buffer.load_state_dict(saved["state"])
-        return
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    if saved.get("kind") != "filled":
+        raise ValueError(f"{path}: not a replay buffer file of this version (kind {saved.get('kind')!r})")
     if saved["data"] is not None:
         buffer.extend(TensorDict(saved["data"], batch_size=[saved["size"]]))
+    if _is_prioritized(buffer):
+        if "sampler" not in saved:
+            raise ValueError(f"{path}: a prioritized buffer's file without its priorities")
+        _load_sampler_state(buffer, saved["sampler"], saved["size"])
     load_replay_writer_state(buffer, saved["writer"])
 
 
