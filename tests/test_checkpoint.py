@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import pytest
 import torch
 from torchrl.envs import TransformedEnv
@@ -262,15 +264,17 @@ class _Payload:
         return (open, (str(self.marker), "w"))
 
 
-def test_a_crafted_prioritized_buffer_file_cannot_run_code_on_resume(tmp_path):
-    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "buffer.prioritized=true"))
-    run_iterations(trainer, 2)
-    path = trainer.save_checkpoint()
-    trainer.close()
+def test_a_crafted_prioritized_buffer_file_cannot_run_code(tmp_path):
+    # The checkpoint records its buffer file's size, but whoever crafts a run folder can write
+    # that too: the loader itself must refuse anything but tensors and containers.
+    from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
+
     marker = tmp_path / "pwned"
-    torch.save({"kind": "state_dict", "state": _Payload(marker)}, ckpt.buffer_path(path))  # a pickle, not tensors
-    with pytest.raises(Exception):  # refused: the file holds more than tensors and containers
-        OffPolicyTrainer(resume=path).close()
+    crafted = tmp_path / "ckpt.buffer.pt"
+    torch.save({"kind": "state_dict", "state": _Payload(marker)}, crafted)  # a pickle, not tensors
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10), sampler=PrioritizedSampler(10, alpha=0.6, beta=0.4))
+    with pytest.raises(pickle.UnpicklingError, match="Weights only load failed"):
+        ckpt.load_buffer(buffer, crafted)
     assert not marker.exists()  # the payload never ran
 
 
