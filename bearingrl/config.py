@@ -18,6 +18,7 @@ import yaml
 
 from bearingrl.files import atomic_write_text
 from bearingrl.validation import check, check_choice, check_int, fail, is_number
+from bearingrl.yamlio import load_yaml
 
 T = TypeVar("T")
 
@@ -285,7 +286,7 @@ def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:
         if "=" not in item:
             raise ValueError(f"override {item!r} must look like key.sub=value")
         key, raw = item.split("=", 1)
-        value = yaml.safe_load(raw) if raw != "" else None
+        value = load_yaml(raw) if raw != "" else None
         node = out
         parts = key.strip().split(".")
         for part in parts[:-1]:
@@ -318,7 +319,7 @@ def read_config_data(path: str | Path | None = None, overrides: list[str] | None
     data: dict[str, Any] = {}
     if path is not None:
         try:
-            loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+            loaded = load_yaml(Path(path).read_text(encoding="utf-8")) or {}
         except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a binary file
             raise ValueError(f"{path}: cannot be read as a YAML file ({type(err).__name__}: {err})") from None
         except yaml.YAMLError as err:

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from bearingrl.config import EnvConfig, from_dict, to_dict
+from bearingrl.yamlio import load_yaml
 
 ROLES = ("", "test", "validation")
 
@@ -90,7 +90,7 @@ def eval_set_path(name_or_path: str | Path) -> Path:
 def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any] | None = None) -> EvalSet:
     """Load an eval set; ``env_overrides`` (``EnvConfig`` fields) change its scenario."""
     path = eval_set_path(name_or_path)
-    data = yaml.safe_load(path.read_text()) or {}
+    data = load_yaml(path.read_text()) or {}
     if not isinstance(data, dict):
         raise ValueError(f"{path}: the top level must be a mapping")
     env = dict(data.pop("env", None) or {})

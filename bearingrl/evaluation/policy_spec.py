@@ -15,9 +15,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from bearingrl.config import EnvConfig
+from bearingrl.yamlio import load_yaml
 
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
 PRETRAINED_PREFIX = "pretrained:"  # "pretrained:dqn" = bearingrl/data/policies/dqn.pt
@@ -97,7 +96,7 @@ def parse_policy_spec(text: str) -> PolicySpec:
         if "=" not in item:
             raise ValueError(f"policy spec {text!r}: parameter {item!r} must look like key=value")
         key, raw = item.split("=", 1)
-        params[key.strip()] = yaml.safe_load(raw)
+        params[key.strip()] = load_yaml(raw)
     return PolicySpec(text=text, kind="planner", name=name.strip(), params=params)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-import yaml
+from bearingrl.yamlio import load_yaml
 
 SHIELD_MARK = "+shield"
 SHIELD_PARAMS = {"threshold": "threshold", "d": "safe_distance_m"}
@@ -32,7 +32,7 @@ def split_shield(text: str) -> tuple[str, dict[str, Any]] | None:
             raise ValueError(
                 f"policy spec {text!r}: shield parameter {item!r} must be key=value with key in {list(SHIELD_PARAMS)}"
             )
-        params[SHIELD_PARAMS[key.strip()]] = yaml.safe_load(raw)
+        params[SHIELD_PARAMS[key.strip()]] = load_yaml(raw)
     return inner.strip(), params
 
 

@@ -32,6 +32,7 @@ import yaml
 
 from bearingrl.sweep import adapter
 from bearingrl.sweep.spec import SEED_KEY, Evaluation, SweepError, SweepSpec, Trial, override, split_keys
+from bearingrl.yamlio import load_yaml
 
 INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (or: pip install "ray[tune]")'
 # Comma-separated trial names that raise at start: checks a set-up's retry and report path.
@@ -249,7 +250,7 @@ def _check_same_sweep(sweep_dir: Path, spec: SweepSpec) -> bool:
     saved = sweep_dir / "sweep.yaml"
     if not saved.is_file():
         return False
-    before = yaml.safe_load(saved.read_text())
+    before = load_yaml(saved.read_text())
     # evaluation keys added since a sweep was started take their defaults (it still resumes)
     before["evaluation"] = {**vars(Evaluation()), **(before.get("evaluation") or {})}
     now = spec.to_dict()

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from bearingrl.validation import is_int, is_number
+from bearingrl.yamlio import load_yaml
 
 SEARCHES = ("grid", "random")
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
@@ -373,7 +374,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise SweepError(f"no such sweep file: {path} (shipped sweeps: {names})")
         path = shipped
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except yaml.YAMLError as err:
         raise SweepError(f"sweep file {path}: not valid YAML ({str(err).splitlines()[0]})") from None
     return parse_sweep(data, str(path), path.parent)
