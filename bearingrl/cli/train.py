@@ -130,13 +130,24 @@ def run(args: argparse.Namespace) -> int:
         trainer.close()
         return _fail(err)
     print(f"run directory: {trainer.run_dir}", file=sys.stderr)
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: trainer.request_stop())
     try:
         summary = trainer.run()
     except KeyboardInterrupt:  # a half-done iteration is not saved: resume from the last checkpoint
         print(f"\ninterrupted; continue from the last checkpoint with --resume {trainer.run_dir}", file=sys.stderr)
         return 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         trainer.close()
+    if summary.get("preempted"):
+        print(
+            f"stopped by SIGTERM at {summary['frames']} frames, checkpoint saved; continue with "
+            f"bearingrl train {args.algorithm} --resume {trainer.run_dir}",
+            file=sys.stderr,
+        )
+        return 143
     last = {k: round(v, 3) for k, v in summary["last_eval"].items() if isinstance(v, float)}
     print(
         json.dumps(

@@ -134,6 +134,8 @@ class OffPolicyTrainer:
         # the saved config names the run as it is: its resolved name and folder, never null
         self.cfg = cfg = replace(cfg, name=self.name, run_dir=str(self.run_dir.parent))
         self.stop_on_eval = stop_on_eval
+        self.stop_requested = False  # set by request_stop (a signal handler): checkpoint, then stop
+        self.preempted = False
         self.wandb_mode = wandb_mode or cfg.logger.wandb_mode
         self.counters = Counters()
         self.evaluate_every = Every(cfg.eval.interval_frames, next_at=cfg.eval.interval_frames)
@@ -227,13 +229,23 @@ class OffPolicyTrainer:
                 bar.update(data.numel(), metrics, self.counters.last_eval)
                 if self.checkpoint_every.due(self.frames):
                     self.save_checkpoint()
+                if self.stop_requested:  # preemption: keep every finished frame, then stop
+                    if self._saved_at != self.frames:
+                        self.save_checkpoint()
+                    self.preempted = True
+                    break
                 if stopped or iteration == max_iterations:
                     break
-            if stopped or self.frames >= self.cfg.collector.total_frames:
+            if not self.preempted and (stopped or self.frames >= self.cfg.collector.total_frames):
                 self._finish()
         finally:
             bar.close()
         return self.summary(stopped)
+
+    def request_stop(self) -> None:
+        """Ask ``run`` to stop after the batch in progress, with a checkpoint of it (what a
+        SIGTERM handler calls: SLURM and Kubernetes send it before they kill)."""
+        self.stop_requested = True
 
     def _batches(self) -> Iterator[tuple[TensorDictBase, float]]:
         """The collector's batches, each with the time its collection started."""
@@ -424,6 +436,7 @@ class OffPolicyTrainer:
             "eval_s": self.counters.eval_s,
             "phase_s": dict(self.clock.seconds),  # this process's wall seconds per loop phase
             "stopped_early": stopped,
+            "preempted": self.preempted,
             "last_eval": dict(self.counters.last_eval),
             "evals": [list(e) for e in self.counters.evals],
         }
