@@ -80,3 +80,56 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
 
 
 __all__ = ["atomic_torch_save", "atomic_write", "atomic_write_bytes", "atomic_write_text", "temporary_path"]
+
+
+class FolderBusyError(OSError):
+    """Another process is writing into the folder (it holds the folder's lock)."""
+
+
+class FolderLock:
+    """One writer per folder: an exclusive, non-blocking ``flock`` on ``folder/.lock``.
+
+    ``acquire()`` takes it or raises ``FolderBusyError`` naming the folder and the holder's pid;
+    ``release()`` (or the end of the process, even by kill -9: the operating system drops the
+    lock with the file descriptor, so no stale lock is ever left) gives it back. The lock file
+    itself stays (it holds the last holder's pid).
+    """
+
+    NAME = ".lock"
+
+    def __init__(self, folder: str | Path, what: str = "folder"):
+        self.folder = Path(folder)
+        self.what = what
+        self._fd: int | None = None
+
+    def acquire(self) -> FolderLock:
+        import fcntl
+
+        if self._fd is not None:
+            return self
+        path = self.folder / self.NAME
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise FolderBusyError(
+                f"{self.what} {self.folder} is in use by another process (pid {holder}); "
+                "wait for it to finish or stop it, then run this again"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

@@ -68,6 +68,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bearingrl.files import FolderBusyError
+
+    try:
+        return _run(args)
+    except FolderBusyError as err:  # another compare writes into --out
+        raise UsageError("--out", str(err)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     if args.eval_set in SUITE_NAMES:
         return run_suite_command(args)

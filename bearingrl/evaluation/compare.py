@@ -21,7 +21,7 @@ from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
 from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
-from bearingrl.files import atomic_write_text
+from bearingrl.files import FolderLock, atomic_write_text
 
 REPORT_FILES = (
     "table.md",
@@ -197,6 +197,12 @@ def run_comparison(
     reference = report.reference_label([_label(spec) for spec in specs], reference)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out, "output folder"):  # one writer at a time (FolderBusyError otherwise)
+        return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
+                               progress_bar)  # fmt: skip
+
+
+def _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference, progress_bar):
     removed = clear_report(out)
     if removed:
         log(f"removed the previous report in {out} ({len(removed)} files)")

@@ -23,7 +23,7 @@ from bearingrl.evaluation.compare import Comparison, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
 from bearingrl.evaluation.report import fmt, md_cell, reference_label
-from bearingrl.files import atomic_write_text
+from bearingrl.files import FolderLock, atomic_write_text
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
@@ -231,12 +231,14 @@ def run_suite(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     suite = SuiteResult()
+    lock = FolderLock(out, "output folder").acquire()  # one writer at a time, before any work
     bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
     try:
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
         if bar is not None:
             bar.close()
+        lock.release()
     return suite
 
 

@@ -28,7 +28,7 @@ import yaml
 from tensordict import TensorDictBase
 
 from bearingrl.config import save_config
-from bearingrl.files import atomic_torch_save, atomic_write_text
+from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.constraint import make_constraint
@@ -68,7 +68,7 @@ def check_new_run_dir(run_dir: Path) -> None:
     """``RunExistsError`` if ``run_dir`` exists and is not an empty folder: a new run never
     writes into another run's directory (continue that one with ``--resume``)."""
     run_dir = Path(run_dir)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    if run_dir.exists() and (not run_dir.is_dir() or any(p.name != FolderLock.NAME for p in run_dir.iterdir())):
         raise RunExistsError(
             f"run directory {run_dir} already exists; continue that run with --resume {run_dir}, "
             "or give this one another name (name=...)"
@@ -144,6 +144,7 @@ class OffPolicyTrainer:
         self.last_metrics: dict[str, float] = {}
         self.clock = PhaseClock()  # wall seconds per phase of the loop (bench train)
         self.logger: RunLogger | None = None
+        self._lock: FolderLock | None = None  # the run directory's one-writer lock, from start()
         self._saved = saved
         self._iterator = None
         self._saved_at: int | None = None
@@ -183,7 +184,9 @@ class OffPolicyTrainer:
                 self.run_dir.mkdir()
             except FileExistsError:
                 check_new_run_dir(self.run_dir)  # raises unless it is empty
-        else:
+            self._lock = FolderLock(self.run_dir, "run directory").acquire()
+        else:  # one writer at a time: a second --resume of a running run is refused here
+            self._lock = FolderLock(self.run_dir, "run directory").acquire()
             ckpt.remove_stale_temporaries(self.run_dir)
         save_config(cfg, self.run_dir / "config.yaml")
         provenance = collect_provenance()
@@ -444,6 +447,8 @@ class OffPolicyTrainer:
     def close(self) -> None:
         if self.logger is not None:
             self.logger.close()
+        if self._lock is not None:
+            self._lock.release()
         self.collector.shutdown()
         for env in (self.env, self.eval_env):
             if not env.is_closed:
