@@ -303,3 +303,16 @@ def test_a_prioritized_buffer_comes_back_with_its_priorities(tmp_path):
     a = original.sample(8)["x"]
     torch.manual_seed(0), np.random.seed(0)
     assert torch.equal(restored.sample(8)["x"], a)
+
+
+def test_a_buffer_file_changed_in_place_is_caught_by_its_hash(tmp_path):
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path))
+    run_iterations(trainer, 2)
+    path = trainer.save_checkpoint()
+    trainer.close()
+    buffer = ckpt.buffer_path(path)
+    data = bytearray(buffer.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte: the size is right, the content is not
+    buffer.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="does not match its recorded SHA-256"):
+        ckpt.read_checkpoint_file(path)

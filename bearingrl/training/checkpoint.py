@@ -10,7 +10,7 @@ buffer goes to a sibling ``ckpt_<frames>.buffer.pt`` (written first, so a checkp
 implies a complete buffer file), which ``bearingrl.training.policy_io.load_policy`` never reads.
 
 Every file is written atomically (``bearingrl.files``), so a run killed mid-save leaves the
-previous checkpoint intact; the checkpoint records its buffer file's size, and
+previous checkpoint intact; the checkpoint records its buffer file's size and SHA-256, and
 ``load_checkpoint`` of a run directory skips (with a warning) checkpoints that do not read
 back whole, resuming from the newest intact one.
 """
@@ -76,10 +76,21 @@ def run_dir_of(checkpoint: Path) -> Path:
 _REQUIRED = ("algorithm", "config", "policy", "algorithm_state", "counters", "rng", "collector")
 
 
+def sha256_of(path: Path) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def read_checkpoint_file(path: Path) -> dict[str, Any]:
     """Read and verify one checkpoint file: it loads (``weights_only=True``; a truncated or
     foreign file does not), has this format and every part a resume needs, and its buffer
-    file, if it has one, exists with the size recorded in the checkpoint. ``ValueError``
+    file, if it has one, exists with the size and SHA-256 recorded in the checkpoint. ``ValueError``
     saying what is wrong otherwise."""
     path = Path(path)
     try:
@@ -100,6 +111,9 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
         size = buffer.stat().st_size
         if expected is not None and size != expected:
             raise ValueError(f"{path}: its replay-buffer file {buffer.name} has {size} bytes, not {expected}")
+        digest = data.get("buffer_sha256")
+        if digest is not None and sha256_of(buffer) != digest:
+            raise ValueError(f"{path}: its replay-buffer file {buffer.name} does not match its recorded SHA-256")
     data["path"] = str(path)
     return data
 

@@ -384,6 +384,7 @@ class OffPolicyTrainer:
             "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),  # the key of format-1 files
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "buffer_bytes": None if buffer_file is None else buffer_file.stat().st_size,
+            "buffer_sha256": None if buffer_file is None else ckpt.sha256_of(buffer_file),
             "wandb_id": self.logger.wandb_id,
             "constraint": None if self.constraint is None else self.constraint.state_dict(),
         }
