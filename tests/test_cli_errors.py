@@ -157,7 +157,8 @@ def test_a_reused_compare_out_holds_only_the_new_runs_report(tmp_path):
     assert (out / "latency.csv").is_file() and (out / "tradeoff.png").is_file()
     second = ["compare", "--policies", "random", "--out", str(out), *TINY, "--latency-batches", "", "--no-figures"]
     assert cli.main(second) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "notes.txt", "policies", "table.csv", "table.md"]
+    expected = [".lock", "episodes.csv", "notes.txt", "paired.csv", "policies", "table.csv", "table.md"]
+    assert sorted(p.name for p in out.iterdir()) == expected  # .lock: the one-writer lock
     assert [p.name for p in (out / "policies").iterdir()] == ["random.json"]
     assert (out / "notes.txt").read_text() == "mine"  # files the report did not write stay
     rows = (out / "table.csv").read_text().splitlines()[1:]
