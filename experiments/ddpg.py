@@ -1,7 +1,7 @@
 """Train DDPG on the radiolocation env (same as `bearingrl train ddpg`).
 
-    OMP_NUM_THREADS=1 python experiments/ddpg.py [--config bearingrl/configs/ddpg.yaml] [key=value ...]
-        [--resume RUN_DIR]
+OMP_NUM_THREADS=1 python experiments/ddpg.py [--config bearingrl/configs/ddpg.yaml] [key=value ...]
+    [--resume RUN_DIR]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Train DQN on the radiolocation env (same as `bearingrl train dqn`).
 
-    OMP_NUM_THREADS=1 python experiments/dqn.py [--config bearingrl/configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
+OMP_NUM_THREADS=1 python experiments/dqn.py [--config bearingrl/configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Train TD3 on the radiolocation env (same as `bearingrl train td3`).
 
-    OMP_NUM_THREADS=1 python experiments/td3.py [--config bearingrl/configs/td3.yaml] [key=value ...] [--resume RUN_DIR]
+OMP_NUM_THREADS=1 python experiments/td3.py [--config bearingrl/configs/td3.yaml] [key=value ...] [--resume RUN_DIR]
 """
 
 from __future__ import annotations
