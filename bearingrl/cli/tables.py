@@ -21,8 +21,9 @@ DEFAULT_DOCUMENTS = ("README.md", "docs/results.md")
 DEFAULT_SOURCES = (
     "suite-v2=docs/results/suite-v2",
     "suite-v2-tree=docs/results/suite-v2-tree",
-    "suite-v2-tree-fb=docs/results/suite-v2-tree-fb",
     "orbit-val=docs/results/orbit-val",
+    "tree-val=docs/results/tree-val",
+    "tree-fb-test=docs/results/tree-fb-test",
 )
 
 

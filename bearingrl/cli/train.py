@@ -100,6 +100,10 @@ def run(args: argparse.Namespace) -> int:
         else:
             cfg = load_train_config(args.algorithm, config, overrides)
         _check_device(cfg.device)
+        from bearingrl.training.config import schedule_warnings
+
+        for line in schedule_warnings(cfg):
+            print(f"warning: {line}", file=sys.stderr)
     except (ValueError, FileNotFoundError, OSError) as err:
         return _fail(err)
     import torch

@@ -349,6 +349,39 @@ def check_shield_compatible(cfg: TrainConfig) -> None:
         fail("task.shield.safe_distance_m", f"null or in (0, env.domain_size_m={size:g})", d)
 
 
+def schedule_warnings(cfg: TrainConfig) -> list[str]:
+    """One line per schedule that the run's ``collector.total_frames`` cuts short: exploration
+    still annealing when training ends, or random actions for every frame. Such a run trains,
+    but the policy it ends with is not what its config describes (a DQN at
+    ``total_frames=20480`` with the shipped 50,000-frame schedule tracks worse than random)."""
+    total = cfg.collector.total_frames
+    out = []
+    algo = cfg.algo
+    annealing = getattr(algo, "eps_annealing_frames", None)
+    if annealing is not None and annealing > total and getattr(algo, "eps_init", 0) != getattr(algo, "eps_end", 0):
+        eps = algo.eps_init + (algo.eps_end - algo.eps_init) * total / annealing
+        out.append(
+            f"algo.eps_annealing_frames={annealing} is more than collector.total_frames={total}: epsilon is still "
+            f"{eps:.2f} (not {algo.eps_end}) when training ends; lower algo.eps_annealing_frames or train longer"
+        )
+    noise = getattr(algo, "noise_annealing_frames", None)
+    if (
+        noise is not None
+        and noise > total
+        and getattr(algo, "noise_scale_init", 1) != getattr(algo, "noise_scale_end", 1)
+    ):
+        out.append(
+            f"algo.noise_annealing_frames={noise} is more than collector.total_frames={total}: the exploration "
+            "noise is still annealing when training ends; lower it or train longer"
+        )
+    if cfg.collector.init_random_frames >= total:
+        out.append(
+            f"collector.init_random_frames={cfg.collector.init_random_frames} is at least collector.total_frames="
+            f"{total}: every frame is a random action"
+        )
+    return out
+
+
 def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return to_dict(cfg)
 
