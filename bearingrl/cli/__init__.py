@@ -1,4 +1,4 @@
-"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | tables | demo``.
+"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | zoo | tables | demo``.
 
 One module per sub-command in this package (``bearingrl.cli.train``, ``.evaluate``, ...); each
 exposes ``add_arguments(parser)`` and ``run(args) -> int``. A module is imported only when its
@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bearingrl.cli.bench", "throughput and latency benchmarks, printed as tables"),
     "sweep": ("bearingrl.cli.sweep", "grid or random search of training settings and seeds on Ray Tune"),
     "sweep-report": ("bearingrl.cli.sweep_report", "a sweep's table across seeds (Markdown + CSV) and figures"),
+    "zoo": ("bearingrl.cli.zoo", "the shipped policies and their model cards"),
     "tables": ("bearingrl.cli.tables", "regenerate the results tables of README and docs from result files"),
     "demo": ("bearingrl.cli.demo", "a short, self-explaining run for newcomers (what `make demo` runs)"),
 }

@@ -3,11 +3,11 @@
 Each document holds blocks between ``<!-- tables:NAME:begin -->`` and ``<!-- tables:NAME:end -->``;
 every block is rebuilt from a suite's result files (``summary.csv`` and ``paired_summary.csv``,
 as ``bearingrl compare --eval-set suite-v2`` writes them). The shipped files are in
-``docs/results/<source>/``. ``--check`` writes nothing and exits 1 when a document is not what
+``bearingrl/data/results/<source>/``. ``--check`` writes nothing and exits 1 when a document is not what
 its files give (the test suite runs it), so no number in the docs can drift from its file.
 
 Example, after a new suite run: copy its summary.csv and paired_summary.csv into
-docs/results/suite-v2/, then ``bearingrl tables``.
+bearingrl/data/results/suite-v2/, then ``bearingrl tables``.
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ from bearingrl.cli.common import UsageError, describe
 
 DEFAULT_DOCUMENTS = ("README.md", "docs/results.md")
 DEFAULT_SOURCES = (
-    "suite-v2=docs/results/suite-v2",
-    "suite-v2-tree=docs/results/suite-v2-tree",
-    "orbit-val=docs/results/orbit-val",
-    "tree-val=docs/results/tree-val",
-    "tree-fb-test=docs/results/tree-fb-test",
+    "suite-v2=bearingrl/data/results/suite-v2",
+    "suite-v2-tree=bearingrl/data/results/suite-v2-tree",
+    "orbit-val=bearingrl/data/results/orbit-val",
+    "tree-val=bearingrl/data/results/tree-val",
+    "tree-fb-test=bearingrl/data/results/tree-fb-test",
 )
 
 

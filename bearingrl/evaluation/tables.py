@@ -2,7 +2,7 @@
 
 ``bearingrl tables`` reads the ``summary.csv`` and ``paired_summary.csv`` that
 ``bearingrl compare --eval-set suite-v2`` wrote (the shipped copies live in
-``docs/results/suite-v2/``), renders the tables and writes each between its markers in the
+``bearingrl/data/results/suite-v2/``), renders the tables and writes each between its markers in the
 documents::
 
     <!-- tables:NAME:begin -->

@@ -1,0 +1,35 @@
+# The model cards of the shipped policies (bearingrl zoo). Everything a card shows besides these
+# fields comes from the policy file itself (algorithm, frames, trained worlds, shield) or from the
+# suite-v2 result files in bearingrl/data/results/suite-v2 (scores).
+dqn_entropy_shield_avg5:
+  config: dqn_entropy_shield
+  trains_it: "bearingrl sweep --config dqn_entropy_shield_avg5_seeds (seed 0), then bearingrl export runs/<run> dqn_entropy_shield_avg5.pt --average 5"
+  use_for: "the bearing sensor with the target at 1.7 m/s: greedy's mean error with fewer near collisions and lost tracks"
+dqn_entropy_shield_sensor_noise_avg5:
+  config: dqn_entropy_shield_sensor_noise
+  trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_noise_seeds (seed 0), then bearingrl export ... --average 5"
+  use_for: "a learned policy for both sensors: ahead of greedy on front/back, ties it with bearings; more near collisions with a fast target"
+dqn_entropy_shield_sensor_flag_avg5:
+  config: dqn_entropy_shield_sensor_flag
+  trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_flag_seeds (seed 0), then bearingrl export ... --average 5"
+  use_for: "superseded by dqn_entropy_shield_sensor_noise_avg5 (ties greedy on front/back where that one leads)"
+dqn_entropy_shield:
+  config: dqn_entropy_shield
+  trains_it: "bearingrl train dqn --config dqn_entropy_shield (seed 0; the final checkpoint)"
+  use_for: "comparison with its weight-averaged version (dqn_entropy_shield_avg5), which is better"
+dqn:
+  config: dqn
+  trains_it: "bearingrl train dqn (seed 0)"
+  use_for: "the plain DQN baseline: no shield, eq. 10 reward; behind greedy"
+dqn_utd1:
+  config: "an earlier version of bearingrl/configs/dqn.yaml"
+  trains_it: "bearingrl train dqn name=learn_d3 with that earlier config (docs/results.md, 'The shipped policies')"
+  use_for: "history only: an earlier DQN setting, behind greedy"
+td3:
+  config: "an earlier setting of td3 (UTD 0.5)"
+  trains_it: "bearingrl sweep --config td3_seeds_utd05 reproduces its settings (the file is an earlier run, learn_t4)"
+  use_for: "history only: behind greedy on tracking and near collisions in every world"
+ddpg:
+  config: ddpg
+  trains_it: "bearingrl train ddpg name=learn_p1"
+  use_for: "the continuous-action baseline; behind greedy on tracking and near collisions in every world"

@@ -1,0 +1,139 @@
+"""The model zoo: a card for every shipped policy (``bearingrl zoo``).
+
+A card joins three sources: the policy file (``bearingrl/data/policies/<name>.pt``: algorithm,
+frames, the training world and its randomized ranges, the shield), its entry in
+``bearingrl/data/policies/zoo.yaml`` (the config that trains it, the command, what to use it
+for) and its suite-v2 scores (``bearingrl/data/results/suite-v2``: mean tracking error per
+world with the corrected marker against greedy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bearingrl.yamlio import load_yaml
+
+DATA = Path(__file__).resolve().parent.parent / "data"
+ZOO_FILE = DATA / "policies" / "zoo.yaml"
+RESULTS = DATA / "results" / "suite-v2"
+
+
+@dataclass
+class ModelCard:
+    """What a user needs to pick a shipped policy."""
+
+    name: str
+    algorithm: str
+    frames: int
+    trained_on: str
+    shield: bool
+    config: str
+    trains_it: str
+    use_for: str
+    scores: dict[str, str] = field(default_factory=dict)  # world -> "3.58 [3.47, 3.69] (better)"
+
+
+RANGE_WORDS = {  # randomize key -> how a card says it
+    "front_back_prob": "the front/back sensor in a share {low:g}-{high:g} of episodes",
+    "sigma_deg": "bearing noise {low:g}-{high:g} deg",
+    "target_speed_mps": "target speed {low:g}-{high:g} m/s",
+}
+
+
+def _trained_on(env: dict[str, Any]) -> str:
+    sensor = env.get("sensor", "bearing")
+    parts = [f"{sensor} sensor"]
+    for key, (low, high) in (env.get("randomize") or {}).items():
+        words = RANGE_WORDS.get(key, key + " in [{low:g}, {high:g}]")
+        parts.append(words.format(low=low, high=high).replace(f"{low:g}-{low:g}", f"{low:g}"))
+    if env.get("target_speed_mps", 1.7) != 1.7:
+        parts.append(f"target {env['target_speed_mps']:g} m/s")
+    return ", ".join(parts)
+
+
+def _scores(name: str) -> dict[str, str]:
+    from bearingrl.evaluation.tables import SuiteFiles
+
+    if not RESULTS.is_dir():
+        return {}
+    files = SuiteFiles.read(RESULTS)
+    label = f"pretrained:{name}"
+    out = {}
+    for scenario in files.scenarios:
+        row = files.summary[scenario].get(label)
+        if row is None or row.get("status") != "ok":
+            continue
+        mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
+        value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
+        out[scenario.split("_", 1)[1]] = f"{value:.2f} [{low:.2f}, {high:.2f}]" + (f" ({mark})" if mark else "")
+    return out
+
+
+def model_cards() -> list[ModelCard]:
+    """A card per shipped policy, by name; ``ValueError`` naming a policy without a zoo entry
+    (or an entry without a file)."""
+    import torch
+
+    from bearingrl.training.policy_io import pretrained_names, pretrained_path
+
+    entries = load_yaml(ZOO_FILE.read_text(encoding="utf-8")) or {}
+    names = pretrained_names()
+    missing = sorted(set(names) - set(entries))
+    extra = sorted(set(entries) - set(names))
+    if missing or extra:
+        raise ValueError(f"{ZOO_FILE}: no card for {missing}, or a card without a policy file for {extra}")
+    cards = []
+    for name in names:
+        data = torch.load(pretrained_path(name), map_location="cpu", weights_only=True)
+        cfg = data["config"]
+        entry = entries[name]
+        cards.append(
+            ModelCard(
+                name=name,
+                algorithm=cfg["algorithm"].upper(),
+                frames=int(data.get("frames", 0)),
+                trained_on=_trained_on(cfg.get("env", {})),
+                shield=bool(cfg.get("task", {}).get("shield", {}).get("enabled", False)),
+                config=str(entry["config"]),
+                trains_it=str(entry["trains_it"]),
+                use_for=str(entry["use_for"]),
+                scores=_scores(name),
+            )
+        )
+    return cards
+
+
+def zoo_table(cards: list[ModelCard]) -> str:
+    """One Markdown row per card: name, algorithm, trained on, frames, default-world and
+    front_back mean error (suite v2), use for."""
+    lines = [
+        "| policy | algorithm | trained on | frames | default (m) | front_back (m) | use for |",
+        "|---|---|---|---:|---|---|---|",
+    ]
+    for c in cards:
+        algo = c.algorithm + (" + shield" if c.shield else "")
+        default, fb = c.scores.get("default", "-"), c.scores.get("front_back", "-")
+        lines.append(
+            f"| `pretrained:{c.name}` | {algo} | {c.trained_on} | {c.frames:,} | {default} | {fb} | {c.use_for} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def card_text(card: ModelCard) -> str:
+    """The whole card of one policy, as text."""
+    lines = [
+        f"pretrained:{card.name}",
+        f"  algorithm:   {card.algorithm}" + (" with the safety shield" if card.shield else ""),
+        f"  trained on:  {card.trained_on}, {card.frames:,} frames",
+        f"  config:      {card.config}",
+        f"  trains it:   {card.trains_it}",
+        f"  use for:     {card.use_for}",
+        "  suite v2 (test sets), mean tracking error after burn-in, m [95 % CI] (marker vs greedy):",
+    ]
+    lines += [f"    {world:11s} {score}" for world, score in card.scores.items()] or ["    (not scored)"]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["ModelCard", "card_text", "model_cards", "zoo_table"]

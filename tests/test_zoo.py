@@ -1,0 +1,32 @@
+"""The model zoo: every shipped policy has a card, and the cards say what the files hold."""
+
+from __future__ import annotations
+
+import torch
+
+from bearingrl.cli import main
+from bearingrl.evaluation.zoo import model_cards
+from bearingrl.training.policy_io import pretrained_names, pretrained_path
+
+
+def test_every_shipped_policy_has_a_card_read_from_its_file():
+    cards = {c.name: c for c in model_cards()}
+    assert sorted(cards) == pretrained_names()
+    for name, card in cards.items():
+        data = torch.load(pretrained_path(name), map_location="cpu", weights_only=True)
+        assert card.algorithm == data["config"]["algorithm"].upper()
+        assert card.frames == data["frames"]
+        assert card.use_for and card.trains_it and card.config
+    mixed = cards["dqn_entropy_shield_sensor_noise_avg5"]
+    assert mixed.shield and "front/back sensor in a share 0.3" in mixed.trained_on and "4-11 deg" in mixed.trained_on
+    assert set(mixed.scores) == {"default", "noisy", "fast", "front_back"}
+
+
+def test_zoo_lists_every_policy_and_shows_one_card(capsys):
+    assert main(["zoo"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"`pretrained:{name}`" in out for name in pretrained_names())
+    assert main(["zoo", "pretrained:dqn"]) == 0
+    assert "trains it:" in capsys.readouterr().out
+    assert main(["zoo", "nothing"]) == 2
+    assert "no shipped policy 'nothing'" in capsys.readouterr().err
