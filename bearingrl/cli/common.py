@@ -172,12 +172,45 @@ def scenario_from_args(args: argparse.Namespace) -> EvalSet:
 
 
 def eval_set_from_args(args: argparse.Namespace) -> EvalSet:
-    """``scenario_from_args`` with ``--episodes``, ``--seed`` and ``--chunk-size`` applied."""
+    """``scenario_from_args`` with ``--episodes``, ``--seed`` and ``--chunk-size`` applied, and
+    its records checked against the machine's memory (``check_records_fit``)."""
     base = scenario_from_args(args)
     try:
-        return base.with_overrides(episodes=args.episodes, seed=args.seed, chunk_size=args.chunk_size)
+        eval_set = base.with_overrides(episodes=args.episodes, seed=args.seed, chunk_size=args.chunk_size)
     except ValueError as err:  # argparse checked each one; the set's own checks have the last word
         raise UsageError("--episodes/--seed/--chunk-size", str(err)) from None
+    check_records_fit([eval_set])
+    return eval_set
+
+
+# Per-step records an evaluation keeps per episode and step: six float32/bool fields, and the
+# float64 metrics computed from them (a generous 64 bytes).
+RECORD_BYTES_PER_STEP = 64
+
+
+def physical_memory_bytes() -> int | None:
+    """This machine's physical memory, or None where the OS does not say."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_records_fit(eval_sets) -> None:
+    """``UsageError`` naming ``--episodes`` when one policy's per-step records of the largest
+    set would not fit in half this machine's memory (checked before the output folder is made)."""
+    memory = physical_memory_bytes()
+    if memory is None:
+        return
+    need = max(s.episodes * s.env.horizon * RECORD_BYTES_PER_STEP for s in eval_sets)
+    if need > memory // 2:
+        raise UsageError(
+            "--episodes",
+            f"{max(s.episodes for s in eval_sets):,} episodes need about {need / 2**30:.1f} GiB of per-step "
+            f"records per policy; this machine has {memory / 2**30:.1f} GiB (use at most half of it)",
+        )
 
 
 def writable_folder(path: str | Path, flag: str) -> Path:

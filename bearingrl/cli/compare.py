@@ -26,6 +26,7 @@ from bearingrl.cli.common import (
     UsageError,
     add_eval_set_arguments,
     add_latency_batches_argument,
+    check_records_fit,
     command_line,
     describe,
     eval_set_from_args,
@@ -114,6 +115,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError("--set", str(err)) from None
     eval_sets = _only_worlds(eval_sets, args.worlds)
+    check_records_fit(eval_sets)
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]
     try:
         bad = unusable_specs(specs, eval_sets)
