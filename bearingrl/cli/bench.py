@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+from pathlib import Path
 
-from bearingrl.cli.common import LazyParser
+from bearingrl.cli.common import LazyParser, UsageError, writable_file, writable_folder
 
 # name -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
@@ -50,4 +51,21 @@ def run(args: argparse.Namespace) -> int:
     if module is None:
         print(f"bearingrl bench: choose a benchmark, one of {list(BENCHMARKS)} (see bearingrl bench --help)")
         return 2
+    check_common_arguments(args)
     return int(importlib.import_module(module).run(args) or 0)
+
+
+def check_common_arguments(args: argparse.Namespace) -> None:
+    """The options several benchmarks share, checked before any timing: ``--reps`` and the
+    other counts at least 1, ``--out`` writable (a file, or the sanity benchmark's folder)."""
+    for flag in ("reps", "warmup", "decisions", "repeats"):
+        value = getattr(args, flag, None)
+        low = 0 if flag == "warmup" else 1
+        if value is not None and (not isinstance(value, int) or value < low):
+            raise UsageError(f"--{flag}", f"must be an integer >= {low}, got {value!r}")
+    out = getattr(args, "out", None)
+    if out not in (None, ""):
+        if isinstance(out, Path) or getattr(args, "benchmark", "") == "sanity":
+            writable_folder(out, "--out")
+        else:
+            writable_file(out, "--out")
