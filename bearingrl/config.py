@@ -286,7 +286,11 @@ def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:
         if "=" not in item:
             raise ValueError(f"override {item!r} must look like key.sub=value")
         key, raw = item.split("=", 1)
-        value = load_yaml(raw) if raw != "" else None
+        try:
+            value = load_yaml(raw) if raw != "" else None
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem", None) or type(err).__name__
+            raise ValueError(f"override {item!r}: the value {raw!r} is not valid YAML ({mark})") from None
         node = out
         parts = key.strip().split(".")
         for part in parts[:-1]:

@@ -3,6 +3,8 @@ line naming --episodes, and no output folder is made."""
 
 from __future__ import annotations
 
+import pytest
+
 from bearingrl.cli import main
 
 
@@ -26,3 +28,28 @@ def test_bench_checks_its_counts_and_out_before_any_timing(tmp_path, capsys):
     blocker.write_text("")
     assert main(["bench", "planners", "--out", str(blocker / "table.md")]) == 2
     assert "is a file, not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("name: x\nenv: 5\n", "env must be a mapping of EnvConfig fields, got 5"),
+        ("name: x\nconfidence_threshold: null\n", "EvalSet.confidence_threshold must be in (0, 1], got None"),
+        ("name: [x\n", "not valid YAML at line 2"),
+        (b"\x00\x01\xff", "not"),
+    ],
+    ids=["env-not-a-mapping", "threshold-null", "broken-yaml", "binary"],
+)
+def test_a_malformed_eval_set_is_one_line_naming_the_file(text, expected, tmp_path, capsys):
+    path = tmp_path / "set.yaml"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    assert main(["compare", "--eval-set", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_override_that_is_not_yaml_is_one_line(capsys):
+    assert main(["train", "dqn", "env.sigma_deg=[1", "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "override 'env.sigma_deg=[1': the value '[1' is not valid YAML" in err and "Traceback" not in err

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from bearingrl.config import EnvConfig, from_dict, to_dict
 from bearingrl.yamlio import load_yaml
@@ -46,7 +47,8 @@ class EvalSet:
             low = 0 if name in ("seed", "burn_in_steps") else 1
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
                 raise ValueError(f"EvalSet.{name} must be an integer >= {low}, got {v!r}")
-        if not 0.0 < float(self.confidence_threshold) <= 1.0:
+        c = self.confidence_threshold
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < float(c) <= 1.0:
             raise ValueError(f"EvalSet.confidence_threshold must be in (0, 1], got {self.confidence_threshold!r}")
         if self.role not in ROLES:
             raise ValueError(f"EvalSet.role must be one of {list(ROLES)}, got {self.role!r}")
@@ -90,10 +92,21 @@ def eval_set_path(name_or_path: str | Path) -> Path:
 def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any] | None = None) -> EvalSet:
     """Load an eval set; ``env_overrides`` (``EnvConfig`` fields) change its scenario."""
     path = eval_set_path(name_or_path)
-    data = load_yaml(path.read_text()) or {}
+    try:
+        data = load_yaml(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (an evaluation set is YAML)") from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        why = str(getattr(err, "problem", None) or err).splitlines()[0]
+        raise ValueError(f"{path}: not valid YAML{where} ({why})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: the top level must be a mapping")
-    env = dict(data.pop("env", None) or {})
+    env = data.pop("env", None)
+    if env is not None and not isinstance(env, dict):
+        raise ValueError(f"{path}: env must be a mapping of EnvConfig fields, got {env!r}")
+    env = dict(env or {})
     env.update(env_overrides or {})
     valid = [f.name for f in dataclasses.fields(EvalSet) if f.name != "env"]
     unknown = sorted(set(data) - set(valid))
