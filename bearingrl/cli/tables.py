@@ -23,6 +23,7 @@ DEFAULT_SOURCES = (
     "suite-v2-tree=bearingrl/data/results/suite-v2-tree",
     "orbit-val=bearingrl/data/results/orbit-val",
     "tree-val=bearingrl/data/results/tree-val",
+    "tree-val-b=bearingrl/data/results/tree-val-b",
     "tree-fb-test=bearingrl/data/results/tree-fb-test",
 )
 
