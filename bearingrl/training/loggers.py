@@ -86,6 +86,17 @@ class RunLogger:
             self.csv = CSVLogger(exp_name="csv", log_dir=str(run_dir))
             self.csv.log_hparams(flat if flat is not None else config)
             self.loggers.append(self.csv)
+        if wandb_mode == "online":
+            problem = wandb_online_problem()
+            if problem is not None:  # fail fast, not after a long wait: log offline, sync later
+                import sys
+
+                print(
+                    f"warning: wandb online: {problem}; logging offline instead "
+                    f"(`wandb sync {run_dir}/wandb/offline-run-*` once the server can be reached)",
+                    file=sys.stderr,
+                )
+                wandb_mode = "offline"
         if wandb_mode != "disabled":
             from torchrl.record.loggers import WandbLogger
 
@@ -121,6 +132,33 @@ class RunLogger:
         if self.wandb is not None:
             self.wandb.experiment.finish()
             self.wandb = None
+
+
+def wandb_online_problem(timeout_s: float = 3.0) -> str | None:
+    """Why an online wandb run cannot start here, or None: no API key (``WANDB_API_KEY`` or a
+    ``wandb login`` entry in ~/.netrc; checked without the network), or the server (``WANDB_BASE_URL``,
+    default api.wandb.ai) not reachable within ``timeout_s`` seconds."""
+    import netrc
+    import os
+    import socket
+    from urllib.parse import urlparse
+
+    base = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")
+    host = urlparse(base).hostname or "api.wandb.ai"
+    key = os.environ.get("WANDB_API_KEY")
+    if not key:
+        try:
+            key = (netrc.netrc().authenticators(host) or (None, None, None))[2]
+        except (OSError, netrc.NetrcParseError):
+            key = None
+    if not key:
+        return "no API key (set WANDB_API_KEY or run `wandb login`)"
+    port = urlparse(base).port or (443 if base.startswith("https") else 80)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return None
+    except OSError as err:
+        return f"cannot reach {host}:{port} within {timeout_s:g} s ({err.strerror or err})"
 
 
 TORCHRL_LOGGER = "torchrl"  # the name torchrl logs under (torchrl._utils.logger)
