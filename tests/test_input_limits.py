@@ -53,3 +53,9 @@ def test_an_override_that_is_not_yaml_is_one_line(capsys):
     assert main(["train", "dqn", "env.sigma_deg=[1", "--check"]) == 2
     err = capsys.readouterr().err
     assert "override 'env.sigma_deg=[1': the value '[1' is not valid YAML" in err and "Traceback" not in err
+
+
+def test_a_replay_buffer_larger_than_memory_is_refused_by_check(capsys):
+    assert main(["train", "dqn", "buffer.size=2000000000", "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "buffer.size=2000000000 transitions of about" in err and "GiB" in err and "Traceback" not in err

@@ -75,6 +75,46 @@ def check_new_run_dir(run_dir: Path) -> None:
         )
 
 
+def transition_bytes(env, keys: list) -> int:
+    """Bytes of one stored transition: the ``keys`` the buffer keeps (``("next", k)`` read
+    from the spec of ``k``), per env of the batch, from ``env``'s specs."""
+    batch = max(1, int(torch.Size(env.batch_size).numel()))
+    specs = env.full_observation_spec.clone()
+    specs.update(env.full_action_spec)
+    specs.update(env.full_reward_spec)
+    specs.update(env.full_done_spec)
+    total = 0
+    for key in keys:
+        key = key if isinstance(key, tuple) else (key,)
+        if key[0] == "next":
+            key = key[1:]
+        try:
+            leaf = specs[key if len(key) > 1 else key[0]]
+        except KeyError:
+            continue
+        numel = max(1, int(torch.Size(leaf.shape).numel()) // batch)
+        total += numel * torch.empty((), dtype=leaf.dtype).element_size()
+    return total
+
+
+def check_buffer_fits(cfg: TrainConfig, env, keys: list) -> None:
+    """``ValueError`` naming ``buffer.size`` when the replay buffer would not fit in this
+    machine's memory (checked when the run is built, before its first write allocates it)."""
+    import os
+
+    try:
+        memory = int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return
+    per = transition_bytes(env, keys)
+    need = cfg.buffer.size * per
+    if need > 0.8 * memory:
+        raise ValueError(
+            f"buffer.size={cfg.buffer.size} transitions of about {per:,} bytes each need about "
+            f"{need / 2**30:.1f} GiB; this machine has {memory / 2**30:.1f} GiB: lower buffer.size"
+        )
+
+
 def free_run_name(run_dir: Path, name: str) -> str:
     """``name``, or ``name-2``, ``name-3``, ... if a run of that name exists (default names only:
     two runs started in the same second)."""
@@ -168,6 +208,7 @@ class OffPolicyTrainer:
         # task.constraint: the near-collision Lagrangian (None when off; refused on gymnasium tasks)
         self.constraint = make_constraint(cfg.task.constraint, cfg.task.reward_scale)
         self._buffer_keys = self._transition_keys()
+        check_buffer_fits(cfg, self.env, self._buffer_keys)  # before the first write allocates it
 
     def start(self) -> None:
         """Create the run directory (``config.yaml``, CSV and wandb loggers), set the torch
