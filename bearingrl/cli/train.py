@@ -100,10 +100,6 @@ def run(args: argparse.Namespace) -> int:
         else:
             cfg = load_train_config(args.algorithm, config, overrides)
         _check_device(cfg.device)
-        from bearingrl.training.config import schedule_warnings
-
-        for line in schedule_warnings(cfg):
-            print(f"warning: {line}", file=sys.stderr)
     except (ValueError, FileNotFoundError, OSError) as err:
         return _fail(err)
     import torch
@@ -122,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
         where = f"cannot resume {resume}" if resume else "the run cannot be built"
         detail = str(err) if isinstance(err, ValueError) else f"{type(err).__name__}: {err}"
         return _fail(ValueError(f"{where}: {detail}"))
+    from bearingrl.training.config import schedule_warnings
+
+    for line in schedule_warnings(trainer.cfg):  # the run can be built: say what it will not do
+        print(f"warning: {line}", file=sys.stderr)
     if args.check:
         import yaml
 

@@ -63,7 +63,10 @@ def resolve_checkpoint(path: str | Path) -> Path:
         found = list_checkpoints(path) or list_checkpoints(path.parent)
         if found:
             return found[-1]
-        raise FileNotFoundError(f"no checkpoints under {path} (expected {path}/{CHECKPOINT_DIR}/ckpt_*.pt)")
+        hint = ""
+        if (path / "config.yaml").is_file():  # a run that stopped before its first checkpoint
+            hint = f"; it stopped before its first checkpoint: start it again under its name (name={path.name})"
+        raise FileNotFoundError(f"no checkpoints under {path} (expected {path}/{CHECKPOINT_DIR}/ckpt_*.pt){hint}")
     raise FileNotFoundError(f"checkpoint {path} does not exist")
 
 

@@ -15,6 +15,7 @@ loggers and seeds the process, so training draws exactly what it drew when both 
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -64,10 +65,40 @@ class RunExistsError(ValueError):
     """A new run was given the name of an existing run directory."""
 
 
-def check_new_run_dir(run_dir: Path) -> None:
-    """``RunExistsError`` if ``run_dir`` exists and is not an empty folder: a new run never
-    writes into another run's directory (continue that one with ``--resume``)."""
+# What a start leaves before its first checkpoint: a new run of the same name may clear these.
+START_FILES = ("config.yaml", "provenance.yaml", "csv", "wandb", ckpt.CHECKPOINT_DIR, FolderLock.NAME)
+
+
+def is_abandoned_start(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds only what a run writes before its first checkpoint (its config,
+    logs and temporary files): a start that was stopped early, neither resumable nor a result."""
     run_dir = Path(run_dir)
+    if not run_dir.is_dir() or ckpt.list_checkpoints(run_dir):
+        return False
+    return (run_dir / "config.yaml").is_file() and all(p.name in START_FILES for p in run_dir.iterdir())
+
+
+def clear_abandoned_start(run_dir: Path) -> bool:
+    """Remove what an abandoned start left (``is_abandoned_start``; the caller holds the lock);
+    True when there was one."""
+    import shutil
+
+    if not is_abandoned_start(run_dir):
+        return False
+    for p in Path(run_dir).iterdir():
+        if p.name == FolderLock.NAME:
+            continue
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    return True
+
+
+def check_new_run_dir(run_dir: Path) -> None:
+    """``RunExistsError`` if ``run_dir`` exists and is not an empty folder or an abandoned start
+    (``is_abandoned_start``): a new run never writes into another run's directory (continue
+    that one with ``--resume``)."""
+    run_dir = Path(run_dir)
+    if is_abandoned_start(run_dir):
+        return
     if run_dir.exists() and (not run_dir.is_dir() or any(p.name != FolderLock.NAME for p in run_dir.iterdir())):
         raise RunExistsError(
             f"run directory {run_dir} already exists; continue that run with --resume {run_dir}, "
@@ -224,8 +255,13 @@ class OffPolicyTrainer:
             try:
                 self.run_dir.mkdir()
             except FileExistsError:
-                check_new_run_dir(self.run_dir)  # raises unless it is empty
+                check_new_run_dir(self.run_dir)  # raises unless it is empty or never checkpointed
             self._lock = FolderLock(self.run_dir, "run directory").acquire()
+            if clear_abandoned_start(self.run_dir):
+                print(
+                    f"run directory {self.run_dir} held a start that never saved a checkpoint: starting it afresh",
+                    file=sys.stderr,
+                )
         else:  # one writer at a time: a second --resume of a running run is refused here
             self._lock = FolderLock(self.run_dir, "run directory").acquire()
             ckpt.remove_stale_temporaries(self.run_dir)
