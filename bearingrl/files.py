@@ -10,6 +10,7 @@ Pillow) work unchanged.
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -56,10 +57,29 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
         write(tmp)
         _fsync_file(tmp)
         os.replace(tmp, path)
+    except OSError as err:
+        if err.errno == errno.ENOSPC:
+            raise no_space(path) from None
+        raise
+    except RuntimeError as err:  # torch's zip writer on a full disk: "unexpected pos N vs M"
+        if "unexpected pos" in str(err):
+            raise no_space(path) from None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
     _fsync_folder(path.parent)
     return path
+
+
+def no_space(path: Path) -> OSError:
+    """The ``OSError(ENOSPC)`` for a write of ``path`` that ran out of disk, saying how much is free."""
+    import shutil
+
+    try:
+        free = f"{shutil.disk_usage(path.parent).free / 2**20:.1f} MiB free"
+    except OSError:
+        free = "free space unknown"
+    return OSError(errno.ENOSPC, f"no space left on the device to write {path} ({free}); the previous file is intact")
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -59,3 +59,24 @@ def test_a_replay_buffer_larger_than_memory_is_refused_by_check(capsys):
     assert main(["train", "dqn", "buffer.size=2000000000", "--check"]) == 2
     err = capsys.readouterr().err
     assert "buffer.size=2000000000 transitions of about" in err and "GiB" in err and "Traceback" not in err
+
+
+def test_a_full_disk_during_a_checkpoint_is_one_line_and_the_run_stays_resumable(tmp_path, monkeypatch, capsys):
+    import torch
+
+    from bearingrl.files import atomic_torch_save
+
+    def full_disk(obj, f, *args, **kwargs):  # what torch's zip writer raises when the disk fills up
+        open(f, "wb").write(b"partial")
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 217088 vs 216976")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    with pytest.raises(OSError, match="no space left on the device to write"):
+        atomic_torch_save({"x": 1}, tmp_path / "ckpt.pt")
+    assert list(tmp_path.iterdir()) == []  # no temporary file left behind
+    from train_utils import RADIO
+
+    args = ["train", "dqn", *RADIO, f"run_dir={tmp_path}", "name=full", "checkpoint.interval_frames=32"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "no space left on the device" in err and f"--resume {tmp_path / 'full'}" in err and "Traceback" not in err

@@ -142,6 +142,13 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # a half-done iteration is not saved: resume from the last checkpoint
         print(f"\ninterrupted; continue from the last checkpoint with --resume {trainer.run_dir}", file=sys.stderr)
         return 130
+    except OSError as err:  # a full disk, a folder made read-only under the run: one line, resumable
+        print(
+            f"bearingrl train: {err.strerror or err}; continue from the last checkpoint with "
+            f"--resume {trainer.run_dir} once that is fixed",
+            file=sys.stderr,
+        )
+        return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
         trainer.close()
