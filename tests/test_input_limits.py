@@ -80,3 +80,11 @@ def test_a_full_disk_during_a_checkpoint_is_one_line_and_the_run_stays_resumable
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "no space left on the device" in err and f"--resume {tmp_path / 'full'}" in err and "Traceback" not in err
+
+
+def test_a_binary_sweep_file_is_one_line(tmp_path, capsys):
+    path = tmp_path / "sweep.yaml"
+    path.write_bytes(b"\x00\x01\xff")
+    assert main(["sweep", "--config", str(path), "--check"]) == 2
+    err = capsys.readouterr().err
+    assert "not a text file" in err and "Traceback" not in err

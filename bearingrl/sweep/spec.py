@@ -374,7 +374,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise SweepError(f"no such sweep file: {path} (shipped sweeps: {names})")
         path = shipped
     try:
-        data = load_yaml(path.read_text())
+        data = load_yaml(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise SweepError(f"sweep file {path}: not a text file (a sweep file is YAML)") from None
     except yaml.YAMLError as err:
         raise SweepError(f"sweep file {path}: not valid YAML ({str(err).splitlines()[0]})") from None
     return parse_sweep(data, str(path), path.parent)
