@@ -231,3 +231,26 @@ def test_the_zigzag_puts_the_target_in_front_and_behind_by_a_margin():
     assert min(distances) > cfg.safe_distance_m
     with pytest.raises(ValueError, match=r"orbit.offset_deg must be in \[0, 90\)"):
         make_planner("orbit", cfg, b=90)
+
+
+def test_a_learned_policy_off_its_training_world_is_named_and_its_mix_counts():
+    import warnings
+
+    from bearingrl.evaluation.compare import evaluate_on_set
+    from bearingrl.evaluation.policy_spec import outside_training
+
+    trained = EnvConfig(randomize={"front_back_prob": [0.3, 0.3], "sigma_deg": [4.0, 11.0]})
+    assert outside_training(trained, EnvConfig(sensor="front_back")) == ""  # the mix had the sensor
+    assert outside_training(trained, EnvConfig(sigma_deg=10.0)) == ""  # inside the trained range
+    assert outside_training(trained, EnvConfig(sigma_deg=20.0)) == "sigma_deg=20.0 (trained on 4-11)"
+    assert outside_training(EnvConfig(), EnvConfig(target_speed_mps=2.5)) == "target_speed_mps=2.5 (trained on 1.7)"
+    eval_set = dataclasses.replace(
+        load_eval_set("v2_front_back", {"n_particles": 200, "bins": 25, "horizon": 25}),
+        episodes=2,
+        chunk_size=2,
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = evaluate_on_set("pretrained:dqn_entropy_shield_avg5", eval_set, latency_batches=())
+    assert "sensor=front_back (trained on bearing)" in result.outside_training
+    assert any("runs outside the world it was trained on" in str(w.message) for w in caught)

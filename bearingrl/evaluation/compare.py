@@ -148,6 +148,13 @@ def evaluate_on_set(
     Raises ``PolicyError`` (naming the policy) when it cannot be built or misbehaves.
     """
     prepared = prepare_policy(spec, eval_set.env)
+    if prepared.outside_training:
+        import warnings
+
+        warnings.warn(
+            f"policy {prepared.label!r} runs outside the world it was trained on: {prepared.outside_training}",
+            stacklevel=2,
+        )
     result = evaluate(
         prepared,
         eval_set.env,
@@ -161,6 +168,7 @@ def evaluate_on_set(
         chunk_policy_seeds=eval_set.chunk_policy_seeds,
         chunk_cache=chunk_cache if eval_set.chunk_policy_seeds else None,
     )
+    result.outside_training = prepared.outside_training
     for batch in latency_batches:
         result.latency[str(batch)] = measure_latency(
             prepared, eval_set.env, batch, decisions=20 if batch == 1 else 5, seed=eval_set.seed

@@ -52,6 +52,7 @@ class EvaluationResult:
     latency: dict[str, float] = field(default_factory=dict)
     wall_s: float = 0.0
     privileged: bool = False  # the policy reads the true target: a reference, not a baseline
+    outside_training: str = ""  # a learned policy off its training world: how (compare fills it)
 
 
 # --------------------------------------------------------------------------- acting

@@ -35,8 +35,10 @@ PAIRED_CSV_HEADER = ["policy", "metric", "reference", "n", "value", "ci_low", "c
 
 
 def display_label(result: EvaluationResult) -> str:
-    """The policy's label, marked when it is privileged."""
-    return f"{result.label} ({PRIVILEGED_NOTE})" if getattr(result, "privileged", False) else result.label
+    """The policy's label, marked when it is privileged or runs outside its training world."""
+    label = f"{result.label} ({PRIVILEGED_NOTE})" if getattr(result, "privileged", False) else result.label
+    outside = getattr(result, "outside_training", "")
+    return f"{label} (outside its training world: {outside})" if outside else label
 
 
 def table_of(results: Sequence[EvaluationResult], reference: str | None) -> PairedTable | None:

@@ -134,6 +134,47 @@ class PreparedPolicy:
     description: str = ""
     fingerprint: str = ""
     privileged: bool = False
+    outside_training: str = ""  # a learned policy evaluated outside its training world: how
+
+
+# World fields a learned policy's training and evaluation worlds are compared on.
+WORLD_FIELDS = (
+    "sensor",
+    "sigma_deg",
+    "p_correct",
+    "target_speed_mps",
+    "seeker_speed_mps",
+    "domain_size_m",
+    "safe_distance_m",
+    "dt_s",
+    "horizon",
+    "n_particles",
+)
+
+
+def outside_training(trained, world) -> str:
+    """How the evaluation ``world`` (``EnvConfig``) differs from the ``trained`` one, counting
+    the training's randomized ranges and sensor mix as covered; ``""`` when it does not."""
+    ranges = dict(trained.randomize or {})
+    mixed = ranges.get("front_back_prob", [0.0, 0.0])[1] > 0.0
+    diffs = []
+    for name in WORLD_FIELDS:
+        want, got = getattr(trained, name), getattr(world, name)
+        if want == got:
+            continue
+        if name == "sensor" and mixed:
+            continue
+        if name in ranges and ranges[name][0] <= got <= ranges[name][1]:
+            continue
+        if name == "p_correct" and world.sensor != "front_back" and trained.sensor != "front_back" and not mixed:
+            continue  # the bearing sensor does not read it
+        if name == "sigma_deg" and world.sensor == "front_back":
+            continue
+        covered = (
+            f" (trained on {ranges[name][0]:g}-{ranges[name][1]:g})" if name in ranges else f" (trained on {want})"
+        )
+        diffs.append(f"{name}={got}{covered}")
+    return ", ".join(diffs)
 
 
 def file_digest(path: str | Path) -> str:
@@ -232,6 +273,7 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         make_transform=lambda: loaded.make_transform(backend=config.backend),
         description=f"checkpoint {name}" + (" (trained shield on)" if getattr(loaded, "needs_state", False) else ""),
         fingerprint=f"checkpoint {file_digest(policy.name)}",
+        outside_training="" if own is None else outside_training(own, config),
     )
 
 
