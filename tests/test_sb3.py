@@ -1,73 +1,18 @@
-"""stable-baselines3 on the gymnasium door: a small SB3 VecEnv adapter over the batched vector env
-reports episode ends as SB3 expects, and SB3's DQN trained through it beats the random policy on
-the fixed evaluation episodes."""
+"""stable-baselines3 on the gymnasium door: the package's SB3 VecEnv adapter over the batched
+vector env (``bearingrl.envs.sb3``) reports episode ends as SB3 expects, and SB3's DQN trained
+through it beats the random policy on the fixed evaluation episodes."""
 
-import gymnasium
 import numpy as np
 import pytest
 from stable_baselines3 import DQN
-from stable_baselines3.common.vec_env import VecEnv
 
-import bearingrl
+from bearingrl.envs.sb3 import make_sb3_vec_env as make_sb3_vec
 from bearingrl.evaluation.eval_set import load_eval_set
 from bearingrl.evaluation.evaluate import evaluate
 from bearingrl.evaluation.gym_policy import gym_policy
 from bearingrl.evaluation.metrics import mean_ci
 
 OPTIONS = dict(mean_cov=True, belief_grid=False, flatten=True, reward_loc=2.5, reward_scale=5.0)
-
-
-class SB3VecEnv(VecEnv):
-    """SB3's ``VecEnv`` API over a gymnasium ``VectorEnv`` in ``SameStep`` autoreset mode (SB3's
-    own convention: an ended sub-env already holds its next episode's first observation, and its
-    last one is ``info["terminal_observation"]``). Truncation at the horizon is flagged
-    ``"TimeLimit.truncated"`` so the replay buffer bootstraps through it."""
-
-    def __init__(self, venv: gymnasium.vector.VectorEnv):
-        if venv.metadata["autoreset_mode"] != gymnasium.vector.AutoresetMode.SAME_STEP:
-            raise ValueError(f"venv must use autoreset_mode='SameStep', got {venv.metadata['autoreset_mode']}")
-        self.venv = venv
-        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
-
-    def reset(self):
-        seed = self._seeds[0] if self._seeds else None  # one generator drives the whole batch
-        obs, _ = self.venv.reset(seed=seed)
-        self._reset_seeds()
-        return obs
-
-    def step_async(self, actions) -> None:
-        self._actions = actions
-
-    def step_wait(self):
-        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
-        done = terminated | truncated
-        infos = [{} for _ in range(self.num_envs)]
-        for i in np.flatnonzero(done):
-            infos[i] = {
-                "terminal_observation": info["final_obs"][i],
-                "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
-            }
-        return obs, reward.astype(np.float32), done, infos
-
-    def close(self) -> None:
-        self.venv.close()
-
-    def get_attr(self, attr_name, indices=None):
-        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
-
-    def set_attr(self, attr_name, value, indices=None):
-        raise NotImplementedError("the batched env has no per-sub-env attributes")
-
-    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-        raise NotImplementedError("the batched env has no per-sub-env methods")
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False] * len(self._get_indices(indices))
-
-
-def make_sb3_vec(num_envs: int, **options) -> SB3VecEnv:
-    mode = dict(vectorization_mode="vector_entry_point", autoreset_mode="SameStep")
-    return SB3VecEnv(gymnasium.make_vec(bearingrl.GYM_ID, num_envs=num_envs, **mode, **options))
 
 
 def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the_next_episode():
