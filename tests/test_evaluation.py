@@ -303,3 +303,25 @@ def test_evaluation_never_imports_the_training_loop():
         "assert 'bearingrl.training.trainer' not in sys.modules, 'evaluation imported the trainer'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+def test_a_module_that_reads_features_is_evaluated_with_its_transform():
+    from tensordict.nn import TensorDictModule
+
+    from bearingrl.envs.features import BeliefMeanCovariance
+
+    class Towards(torch.nn.Module):  # fly towards the belief mean: heading index from the features
+        def forward(self, features):
+            return torch.zeros(features.shape[:-1], dtype=torch.int64)
+
+    policy = TensorDictModule(Towards(), in_keys=["belief_features"], out_keys=["action"])
+    with pytest.raises(PolicyError, match="pass their transform"):
+        evaluate(policy, SMALL, episodes=2, chunk_size=2, record_episode=False)
+    result = evaluate(
+        policy, SMALL, episodes=2, chunk_size=2, record_episode=False, transform=BeliefMeanCovariance(SMALL)
+    )
+    assert result.per_episode["tracking_error_burn_in_m"].shape == (2,)
+    by_factory = evaluate(
+        policy, SMALL, episodes=2, chunk_size=2, record_episode=False, transform=lambda: BeliefMeanCovariance(SMALL)
+    )
+    np.testing.assert_array_equal(by_factory.per_episode["return_eq10"], result.per_episode["return_eq10"])

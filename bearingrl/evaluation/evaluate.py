@@ -79,7 +79,13 @@ def act(label: str, module, td, config: EnvConfig):
     except PolicyError:
         raise
     except Exception as err:
-        raise PolicyError(label, f"raised {type(err).__name__}: {err}") from err
+        hint = ""
+        if "None" in str(err) or isinstance(err, KeyError):
+            hint = (
+                "; if it reads observation features (e.g. 'belief_features'), pass their transform: "
+                "evaluate(policy, config, transform=BeliefMeanCovariance(config))"
+            )
+        raise PolicyError(label, f"raised {type(err).__name__}: {err}{hint}") from err
     out = td if out is None else out
     check_action(label, out, config, td.batch_size)
     return out
@@ -155,6 +161,27 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
     return records, frames
 
 
+def with_transform(prepared: PreparedPolicy, transform: Any) -> PreparedPolicy:
+    """``prepared`` with ``transform`` (a TorchRL ``Transform``, copied for every env, or a
+    function returning one) put over its evaluation envs, before any transform of its own."""
+    import copy
+    import dataclasses
+
+    make = transform if callable(transform) and not hasattr(transform, "transform_observation_spec") else None
+    if make is None:
+        template = transform
+
+        def make():
+            return copy.deepcopy(template)
+
+    own = prepared.make_transform
+    if own is None:
+        return dataclasses.replace(prepared, make_transform=make)
+    from torchrl.envs import Compose
+
+    return dataclasses.replace(prepared, make_transform=lambda: Compose(make(), own()))
+
+
 def _progress_bar(progress, total: int, label: str):
     """``(bar, owned)``: a new tqdm bar when ``progress`` is True, the caller's bar (anything
     with ``update(n)``) as is, or ``None``."""
@@ -184,12 +211,17 @@ def evaluate(
     progress: Any = False,
     chunk_policy_seeds: bool = False,
     chunk_cache: str | Path | None = None,
+    transform: Any = None,
 ) -> EvaluationResult:
     """Evaluate one policy on ``episodes`` seeded episodes; see the module docstring.
 
     ``policy`` is a spec (``"random"``, ``"greedy:K=4"``, a checkpoint path), a ``PolicySpec``,
     a ``PreparedPolicy`` or a TensorDict module writing ``"action"``. Raises ``PolicyError``
     (naming the policy) if the policy raises or returns an invalid action.
+
+    ``transform``: for a policy handed over as a module, the observation transform(s) it reads
+    (e.g. ``BeliefMeanCovariance(config)`` for ``"belief_features"``), put over every
+    evaluation env: a TorchRL ``Transform`` (copied per env) or a function returning one.
 
     ``chunk_policy_seeds``: build the policy afresh for every chunk, seeded with the chunk's
     seed (chunks are then independent); otherwise one policy, seeded with ``seed``, runs through
@@ -200,6 +232,8 @@ def evaluate(
     """
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
+    if transform is not None:
+        prepared = with_transform(prepared, transform)
     if chunk_cache is not None and not chunk_policy_seeds:
         raise ValueError("evaluate: chunk_cache needs chunk_policy_seeds=True (chunks must be independent)")
     seeds = chunk_seeds(seed, episodes, chunk_size)
@@ -330,5 +364,6 @@ __all__ = [
     "make_eval_env",
     "measure_latency",
     "record_episode",
+    "with_transform",
     "step_records",
 ]
