@@ -325,3 +325,12 @@ def test_a_module_that_reads_features_is_evaluated_with_its_transform():
         policy, SMALL, episodes=2, chunk_size=2, record_episode=False, transform=lambda: BeliefMeanCovariance(SMALL)
     )
     np.testing.assert_array_equal(by_factory.per_episode["return_eq10"], result.per_episode["return_eq10"])
+
+
+def test_twelve_policies_get_distinct_colour_and_marker_pairs():
+    from bearingrl.evaluation.figures import is_precursor_world, style
+
+    pairs = {(style(i)["color"], style(i)["marker"]) for i in range(49)}
+    assert len(pairs) == 49
+    assert is_precursor_world(EnvConfig()) and is_precursor_world(EnvConfig(backend="fused"))
+    assert not is_precursor_world(EnvConfig(sensor="front_back")) and not is_precursor_world(SMALL)

@@ -90,7 +90,7 @@ def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     """Write ``fig`` to ``path`` atomically (the format from the suffix) and close it."""
     try:
-        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight"))  # legends outside stay
     finally:
         pyplot().close(fig)
 
