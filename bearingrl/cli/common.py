@@ -188,19 +188,11 @@ def eval_set_from_args(args: argparse.Namespace) -> EvalSet:
 RECORD_BYTES_PER_STEP = 64
 
 
-def physical_memory_bytes() -> int | None:
-    """This machine's physical memory, or None where the OS does not say."""
-    import os
-
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
 def check_records_fit(eval_sets) -> None:
     """``UsageError`` naming ``--episodes`` when one policy's per-step records of the largest
     set would not fit in half this machine's memory (checked before the output folder is made)."""
+    from bearingrl.files import physical_memory_bytes
+
     memory = physical_memory_bytes()
     if memory is None:
         return

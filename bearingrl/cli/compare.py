@@ -135,8 +135,10 @@ def _only_worlds(eval_sets: list, worlds: str | None) -> list:
     name, or the part after ``v2_`` / ``v2val_``); all of them when ``worlds`` is None."""
     if worlds is None:
         return eval_sets
+    from bearingrl.evaluation.eval_set import world_name
+
     wanted = [w.strip() for w in worlds.split(",") if w.strip()]
-    by_world = {s.name.split("_", 1)[1] if s.name.startswith("v2") else s.name: s for s in eval_sets}
+    by_world = {world_name(s.name): s for s in eval_sets}
     unknown = [w for w in wanted if w not in by_world]
     if unknown or not wanted:
         raise UsageError("--worlds", f"must name worlds of the suite {list(by_world)}, got {worlds!r}")

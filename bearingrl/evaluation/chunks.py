@@ -25,23 +25,20 @@ import numpy as np
 
 from bearingrl.config import EnvConfig, to_dict
 from bearingrl.evaluation.metrics import StepRecords
-from bearingrl.files import atomic_write_bytes
+from bearingrl.files import atomic_write_bytes, sha256_file
 
 CHUNK_FORMAT = 1
 FRAME_FIELDS = ("particles", "seeker", "target")
 
 
 def file_digest(path: str | Path) -> str:
-    """SHA-256 of a file's bytes, or of a folder's file names, sizes and bytes (a run folder)."""
+    """SHA-256 of a file's bytes, or of a folder's ``*.pt`` files, names and hashes (a run folder)."""
     path = Path(path)
-    digest = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*.pt") if p.is_file())
-    for file in files:
-        digest.update(str(file.relative_to(path) if file != path else file.name).encode())
-        with file.open("rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
+    if path.is_file():
+        return sha256_file(path)
+    files = sorted(p for p in path.rglob("*.pt") if p.is_file())
+    listing = "\n".join(f"{p.relative_to(path)} {sha256_file(p)}" for p in files)
+    return hashlib.sha256(listing.encode()).hexdigest()
 
 
 class ChunkCache:

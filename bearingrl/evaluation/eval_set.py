@@ -65,6 +65,13 @@ class EvalSet:
         return out
 
 
+def world_name(set_name: str) -> str:
+    """The world an evaluation set's name stands for: ``"v2_front_back"`` and
+    ``"v2val_front_back"`` -> ``"front_back"``; other names (v1's sets) are their own world."""
+    prefix, sep, rest = set_name.partition("_")
+    return rest if sep and prefix in ("v2", "v2val") else set_name
+
+
 def chunk_seeds(seed: int, episodes: int, chunk_size: int) -> list[tuple[int, int]]:
     """``[(env_seed, n_episodes), ...]``: the batched envs that make up ``episodes`` episodes."""
     n_chunks = -(-episodes // chunk_size)
@@ -115,4 +122,4 @@ def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any]
     return EvalSet(**data, env=from_dict(EnvConfig, env, "EvalSet.env"))
 
 
-__all__ = ["ROLES", "EvalSet", "chunk_seeds", "eval_set_path", "load_eval_set"]
+__all__ = ["ROLES", "EvalSet", "world_name", "chunk_seeds", "eval_set_path", "load_eval_set"]

@@ -177,13 +177,6 @@ def outside_training(trained, world) -> str:
     return ", ".join(diffs)
 
 
-def file_digest(path: str | Path) -> str:
-    """``evaluation.chunks.file_digest`` (imported lazily)."""
-    from bearingrl.evaluation.chunks import file_digest as digest
-
-    return digest(path)
-
-
 def _load_checkpoint(spec: PolicySpec):
     try:
         from bearingrl.training.policy_io import load_policy
@@ -264,6 +257,8 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         config = replace(env_config, **{k: getattr(own, k) for k in INTERFACE_FIELDS})
         config.validate()
     name = getattr(loaded, "name", None) or Path(policy.name).stem
+    from bearingrl.evaluation.chunks import file_digest
+
     return PreparedPolicy(
         label=policy.label,
         slug=policy.slug,

@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from bearingrl.evaluation.eval_set import world_name
 from bearingrl.evaluation.power import PAIRED_METRICS
 
 BEGIN = "<!-- tables:{name}:begin -->"
@@ -76,10 +77,6 @@ def _ci(row: Mapping[str, str], stem: str, scale: float = 1.0, digits: int = 2) 
     return f"{value * scale:.{digits}f} [{low * scale:.{digits}f}, {high * scale:.{digits}f}]"
 
 
-def _world(scenario: str) -> str:
-    return scenario.split("_", 1)[1] if "_" in scenario else scenario
-
-
 def _label(policy: str) -> str:
     mark = " *(privileged)*" if policy.startswith(PRIVILEGED_PREFIXES) else ""
     return f"`{policy}`{mark}"
@@ -92,7 +89,7 @@ def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> st
     scenarios = files.scenarios
     first = files.summary[scenarios[0]]
     policies = list(policies or first)
-    header = ["policy"] + [WORLD_TITLES.get(_world(s), _world(s)) for s in scenarios]
+    header = ["policy"] + [WORLD_TITLES.get(world_name(s), world_name(s)) for s in scenarios]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for policy in policies:
         cells = [_label(policy)]

@@ -54,6 +54,7 @@ def _trained_on(env: dict[str, Any]) -> str:
 
 
 def _scores(name: str) -> dict[str, str]:
+    from bearingrl.evaluation.eval_set import world_name
     from bearingrl.evaluation.tables import SuiteFiles
 
     if not RESULTS.is_dir():
@@ -67,7 +68,7 @@ def _scores(name: str) -> dict[str, str]:
             continue
         mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
         value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
-        out[scenario.split("_", 1)[1]] = f"{value:.2f} [{low:.2f}, {high:.2f}]" + (f" ({mark})" if mark else "")
+        out[world_name(scenario)] = f"{value:.2f} [{low:.2f}, {high:.2f}]" + (f" ({mark})" if mark else "")
     return out
 
 

@@ -25,7 +25,7 @@ from typing import Any
 import torch
 
 from bearingrl._compat import collector_carrier, load_replay_writer_state, replay_writer_state
-from bearingrl.files import atomic_torch_save
+from bearingrl.files import atomic_torch_save, sha256_file
 
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = "checkpoints"
@@ -79,17 +79,6 @@ def run_dir_of(checkpoint: Path) -> Path:
 _REQUIRED = ("algorithm", "config", "policy", "algorithm_state", "counters", "rng", "collector")
 
 
-def sha256_of(path: Path) -> str:
-    """The SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
-    import hashlib
-
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def read_checkpoint_file(path: Path) -> dict[str, Any]:
     """Read and verify one checkpoint file: it loads (``weights_only=True``; a truncated or
     foreign file does not), has this format and every part a resume needs, and its buffer
@@ -115,7 +104,7 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
         if expected is not None and size != expected:
             raise ValueError(f"{path}: its replay-buffer file {buffer.name} has {size} bytes, not {expected}")
         digest = data.get("buffer_sha256")
-        if digest is not None and sha256_of(buffer) != digest:
+        if digest is not None and sha256_file(buffer) != digest:
             raise ValueError(f"{path}: its replay-buffer file {buffer.name} does not match its recorded SHA-256")
     data["path"] = str(path)
     return data

@@ -29,7 +29,7 @@ import yaml
 from tensordict import TensorDictBase
 
 from bearingrl.config import save_config
-from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text
+from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text, physical_memory_bytes, sha256_file
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
 from bearingrl.training.constraint import make_constraint
@@ -131,11 +131,8 @@ def transition_bytes(env, keys: list) -> int:
 def check_buffer_fits(cfg: TrainConfig, env, keys: list) -> None:
     """``ValueError`` naming ``buffer.size`` when the replay buffer would not fit in this
     machine's memory (checked when the run is built, before its first write allocates it)."""
-    import os
-
-    try:
-        memory = int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
+    memory = physical_memory_bytes()
+    if memory is None:
         return
     per = transition_bytes(env, keys)
     need = cfg.buffer.size * per
@@ -461,7 +458,7 @@ class OffPolicyTrainer:
             "env_runtime": ckpt.capture_env_snapshot(self.env, self.collector),  # the key of format-1 files
             "buffer_file": None if buffer_file is None else buffer_file.name,
             "buffer_bytes": None if buffer_file is None else buffer_file.stat().st_size,
-            "buffer_sha256": None if buffer_file is None else ckpt.sha256_of(buffer_file),
+            "buffer_sha256": None if buffer_file is None else sha256_file(buffer_file),
             "wandb_id": self.logger.wandb_id,
             "constraint": None if self.constraint is None else self.constraint.state_dict(),
         }
