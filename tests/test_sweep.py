@@ -210,7 +210,8 @@ def test_evaluation_average_scores_the_mean_of_each_trials_last_checkpoints(tmp_
     folder = trials_dir / trial.name
     averaged = folder / "policy_avg2.pt"
     saved = json.loads((folder / "evaluation.json").read_text())
-    assert Path(saved["policy"]).resolve() == averaged.resolve()
+    assert saved["policy"] == "policy_avg2.pt"  # named from the trial's folder, which can move
+    assert (folder / saved["policy"]).resolve() == averaged.resolve()
     assert torch_load(averaged)["averaged_frames"] == [64, 128]
     assert policy_io.load_policy(averaged).frames == 128
     eval_set = adapter.make_eval_set("v1", TINY_EVAL["env"], 4, None, 4, 5)

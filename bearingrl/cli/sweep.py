@@ -1,4 +1,4 @@
-"""``bearingrl sweep --config SWEEP.yaml [--address auto] [--cpus-per-trial N]``: run or resume a sweep.
+"""``bearingrl sweep --config SWEEP.yaml [--address auto --storage DIR_OR_URI] [--cpus-per-trial N]``: run or resume a sweep.
 
 Every trial's config is validated before Ray starts; a sweep started again with the same name
 resumes (finished trials are not rerun). Exit status: 0 when every trial finished, 1 when some
@@ -28,6 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="join a running Ray cluster: 'auto' or 'ray://host:port' (default: start Ray on this machine's cores)",
     )
     parser.add_argument(
+        "--storage",
+        default=None,
+        metavar="DIR_OR_URI",
+        help="where Ray Tune keeps the experiment and the trials' run folders: on a cluster, a folder "
+        "every node mounts or a URI such as s3://bucket/sweeps (default: OUT/<name>/tune, one machine)",
+    )
+    parser.add_argument(
         "--cpus-per-trial", type=float, default=None, help="CPUs reserved per trial (default: the sweep file's, 1)"
     )
     parser.add_argument("--check", action="store_true", help="validate every trial's config, list the trials, exit")
@@ -53,7 +60,12 @@ def run(args: argparse.Namespace) -> int:
             return 0
         import_tune()
         outcome = run_sweep(
-            spec, args.out, address=args.address, cpus_per_trial=args.cpus_per_trial, verbose=0 if args.quiet else 1
+            spec,
+            args.out,
+            address=args.address,
+            storage=args.storage,
+            cpus_per_trial=args.cpus_per_trial,
+            verbose=0 if args.quiet else 1,
         )
     except SweepError as err:
         print(f"bearingrl sweep: {err}", file=sys.stderr)

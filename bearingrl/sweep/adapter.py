@@ -97,7 +97,11 @@ def cannot_average(cfg, average: int) -> str | None:
 
 
 def train_and_evaluate(
-    cfg, eval_set, on_eval: Callable[[dict[str, float]], bool] | None = None, average: int = 1
+    cfg,
+    eval_set,
+    on_eval: Callable[[dict[str, float]], bool] | None = None,
+    average: int = 1,
+    on_checkpoint: Callable[[Path], None] | None = None,
 ) -> TrialOutcome:
     """Train ``cfg`` into ``cfg.run_dir/cfg.name`` (resuming from its last checkpoint when there
     is one), then evaluate the final policy on ``eval_set``: the last checkpoint's, or with
@@ -105,7 +109,8 @@ def train_and_evaluate(
     ``policy_avg<K>.pt``, as ``bearingrl export --average K`` writes it).
 
     ``on_eval`` is called with each in-training evaluation's metrics (``frames`` included);
-    returning True stops training early. Exceptions propagate (the tuner retries the trial).
+    returning True stops training early; ``on_checkpoint`` with each checkpoint's path once it
+    is on disk. Exceptions propagate (the tuner retries the trial).
     """
     import torch
 
@@ -115,10 +120,10 @@ def train_and_evaluate(
     run_dir = Path(cfg.run_dir) / cfg.name
     torch.set_num_threads(cfg.threads)
     if _has_checkpoint(run_dir):
-        trainer = OffPolicyTrainer(resume=run_dir, stop_on_eval=on_eval)
+        trainer = OffPolicyTrainer(resume=run_dir, stop_on_eval=on_eval, on_checkpoint=on_checkpoint)
     else:
         _clear_leftovers(run_dir)
-        trainer = OffPolicyTrainer(cfg, stop_on_eval=on_eval)
+        trainer = OffPolicyTrainer(cfg, stop_on_eval=on_eval, on_checkpoint=on_checkpoint)
     started = trainer.frames
     try:
         summary = trainer.run()

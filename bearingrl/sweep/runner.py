@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -90,12 +91,15 @@ def trial_context(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
     evaluation = dict(vars(spec.evaluation))
     if evaluation["average"] == 1:  # left out at its default: Tune restores a sweep only with the same keys
         del evaluation["average"]
-    return {
+    context = {
         "algorithm": spec.algorithm,
         "config": spec.config,
         "trials_dir": str(trials_dir),
         "evaluation": evaluation,
     }
+    if spec.asha is not None:  # left out without one: Tune restores a sweep only with the same keys
+        context["required_metric"] = spec.asha.metric
+    return context
 
 
 def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
@@ -180,40 +184,82 @@ def final_metrics(evaluation_file: Path, frames: int | None = None) -> dict[str,
     return out
 
 
-def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[dict[str, Any]], None]) -> None:
+def run_trial(
+    context: dict[str, Any],
+    trial: dict[str, Any],
+    report: Callable[[dict[str, Any]], None],
+    *,
+    work_dir: str | Path | None = None,
+    save: Callable[[dict[str, Any], Path], None] | None = None,
+) -> None:
     """Train and evaluate one trial (``trial``: name and overrides; ``context``: the sweep's
     algorithm, base config, evaluation set and folder), calling ``report`` with each in-training
     evaluation and, last, the final evaluation. A trial whose evaluation file exists is not run
-    again; one with a checkpoint continues from it."""
-    trial_dir = Path(context["trials_dir"]) / trial["name"]
-    evaluation_file = trial_dir / "evaluation.json"
+    again; one with a checkpoint continues from it.
+
+    ``work_dir`` is the trial's run folder (default: ``<trials_dir>/<name>``, the sweep's own).
+    With ``save``, the folder is also handed to ``save(metrics, work_dir)`` after each trainer
+    checkpoint and after a failed attempt, and the final report goes through ``save`` instead
+    of ``report``: what a Tune trial uses to copy its run folder into the tuner's storage (a
+    retried attempt, on whatever node, starts from the last folder saved).
+    """
+    work_dir = Path(work_dir) if work_dir is not None else Path(context["trials_dir"]) / trial["name"]
+    evaluation_file = work_dir / "evaluation.json"
+    finish = report if save is None else (lambda metrics: save(metrics, work_dir))
     if evaluation_file.is_file():
-        report(final_metrics(evaluation_file))
+        finish(final_metrics(evaluation_file))
         return
+    required = context.get("required_metric")  # a scheduler's metric: every report needs it
+    last_eval: dict[str, Any] = {}
+    total_frames = 0
+
+    def saved_metrics(frames: int | None) -> dict[str, Any] | None:
+        """What goes with a saved folder: the last evaluation's metrics where they are of
+        ``frames`` (None: whatever came last), else the frames alone; None where a scheduler's
+        metric would be missing."""
+        if frames is None or last_eval.get("frames") == frames:
+            metrics = dict(last_eval) or {"frames": 0}
+        else:
+            metrics = {"frames": frames}
+        return None if required is not None and required not in metrics else metrics
+
+    def on_checkpoint(path: Path) -> None:
+        frames = int(path.stem.split("_")[-1])
+        if save is not None and frames < total_frames and (metrics := saved_metrics(frames)) is not None:
+            save(metrics, work_dir)  # the final checkpoint travels with the final report
+
     try:
         if trial["name"] in os.environ.get(FAIL_ENV, "").split(","):
             raise TrialFailedOnPurpose(f"trial {trial['name']} fails on purpose ({FAIL_ENV} names it)")
-        cfg = adapter.trial_config(context["algorithm"], context["config"], trial["overrides"])
+        overrides = [*trial["overrides"], override("run_dir", str(work_dir.parent)), override("name", work_dir.name)]
+        cfg = adapter.trial_config(context["algorithm"], context["config"], overrides)
+        total_frames = cfg.collector.total_frames
         e = context["evaluation"]
         eval_set = adapter.make_eval_set(
             e["set"], e["env"], e["episodes"], e["seed"], e["chunk_size"], e["burn_in_steps"]
         )
 
         def on_eval(metrics: dict[str, float]) -> bool:
+            last_eval.clear()
+            last_eval.update({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
             # the in-training evaluation at the end of the budget is not reported: ASHA stops a
             # trial that reports at its max_t, which would cut it off before the final
             # evaluation below (what makes it a finished trial)
             if metrics.get("frames", 0) < cfg.collector.total_frames:
-                report({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
+                report(dict(last_eval))
             return False
 
-        outcome = adapter.train_and_evaluate(cfg, eval_set, on_eval, average=e.get("average", 1))
+        outcome = adapter.train_and_evaluate(
+            cfg, eval_set, on_eval, average=e.get("average", 1), on_checkpoint=on_checkpoint
+        )
     except Exception as err:
-        _append(trial_dir / "errors.log", f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}\n{traceback.format_exc()}")
-        _append(trial_dir / "attempts.jsonl", json.dumps({"time": time.time(), "error": repr(err)}) + "\n")
+        _append(work_dir / "errors.log", f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}\n{traceback.format_exc()}")
+        _append(work_dir / "attempts.jsonl", json.dumps({"time": time.time(), "error": repr(err)}) + "\n")
+        if save is not None and (metrics := saved_metrics(None)) is not None:
+            save(metrics, work_dir)  # the record of this attempt reaches the driver too
         raise
     _append(
-        trial_dir / "attempts.jsonl",
+        work_dir / "attempts.jsonl",
         json.dumps(
             {
                 "time": time.time(),
@@ -224,15 +270,38 @@ def run_trial(context: dict[str, Any], trial: dict[str, Any], report: Callable[[
         )
         + "\n",
     )
-    adapter.write_evaluation(outcome.evaluation, evaluation_file)
-    report(final_metrics(evaluation_file, outcome.summary["frames"]))
+    # the policy is named from the trial's folder (``.`` or ``policy_avg<K>.pt``): the folder
+    # moves (from a node's scratch space to the driver's sweep folder) and stays self-contained
+    evaluation = replace(outcome.evaluation, label=os.path.relpath(outcome.evaluation.label, work_dir))
+    adapter.write_evaluation(evaluation, evaluation_file)
+    finish(final_metrics(evaluation_file, outcome.summary["frames"]))
 
 
 def tune_trainable(config: dict[str, Any]) -> None:
-    """The Tune function trainable: ``run_trial`` reporting through ``ray.tune.report``."""
+    """The Tune function trainable: ``run_trial`` in a scratch folder of the node it runs on,
+    reporting through ``ray.tune.report``. The run folder reaches the driver only through
+    Tune's storage: a copy goes with each trainer checkpoint, a failed attempt and the final
+    report (a Tune checkpoint), and a retried attempt starts from the last copy
+    (``tune.get_checkpoint``), wherever it runs; nothing is read from or written to the
+    driver's disk."""
+    import tempfile
+
     from ray import tune
 
-    run_trial(config["sweep"], config["trial"], lambda metrics: tune.report(metrics))
+    name = config["trial"]["name"]
+    scratch = Path(tempfile.mkdtemp(prefix=f"bearingrl-{name}-"))
+    work_dir = scratch / name
+    try:
+        checkpoint = tune.get_checkpoint()
+        if checkpoint is not None:
+            checkpoint.to_directory(str(work_dir))
+
+        def save(metrics: dict[str, Any], folder: Path) -> None:
+            tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(folder)))
+
+        run_trial(config["sweep"], config["trial"], lambda metrics: tune.report(metrics), work_dir=work_dir, save=save)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -301,6 +370,7 @@ def run_sweep(
     out: str | Path = "runs/sweeps",
     *,
     address: str | None = None,
+    storage: str | None = None,
     cpus_per_trial: float | None = None,
     verbose: int = 1,
     log: Callable[[str], None] = print,
@@ -309,6 +379,10 @@ def run_sweep(
 
     ``address``: None starts a local Ray with the machine's cores (unless Ray is already
     initialised in this process); ``"auto"`` or ``"ray://host:port"`` joins a cluster.
+    ``storage``: where Tune keeps the experiment and every trial's run folder (its
+    ``storage_path``): a folder every node can reach (a shared file system) or a URI such as
+    ``s3://bucket/sweeps``; None keeps it in the sweep folder, enough for one machine. The
+    trials' folders are copied from there into ``<out>/<name>/trials`` when the sweep ends.
     ``cpus_per_trial`` overrides the sweep file's.
     """
     ray, tune = import_tune()
@@ -331,11 +405,12 @@ def run_sweep(
     }
     cpus = float(cpus_per_trial if cpus_per_trial is not None else spec.cpus_per_trial)
     trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
-    tune_dir = sweep_dir / "tune"
-    if resumed and tune.Tuner.can_restore(str(tune_dir)):
+    storage_path, experiment = (str(sweep_dir), "tune") if storage is None else (storage, spec.name)
+    tune_dir = f"{storage_path.rstrip('/')}/{experiment}"
+    if resumed and tune.Tuner.can_restore(tune_dir):
         log(f"resuming sweep {spec.name} from {tune_dir}")
         tuner = tune.Tuner.restore(
-            str(tune_dir), trainable=trainable, resume_unfinished=True, resume_errored=True, param_space=param_space
+            tune_dir, trainable=trainable, resume_unfinished=True, resume_errored=True, param_space=param_space
         )
     else:
         log(f"sweep {spec.name}: {len(trials)} trials into {sweep_dir}")
@@ -349,16 +424,20 @@ def run_sweep(
                 trial_dirname_creator=_trial_name,
             ),
             run_config=tune.RunConfig(
-                name=tune_dir.name,
-                storage_path=str(sweep_dir),
+                name=experiment,
+                storage_path=storage_path,
                 failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+                checkpoint_config=tune.CheckpointConfig(num_to_keep=1),  # each holds the whole run folder
                 verbose=verbose,
             ),
         )
     results = tuner.fit()
     outcome = SweepOutcome(sweep_dir, resumed=resumed)
+    fetched: dict[str, str] = {}
     for result in results:
         name = result.config["trial"]["name"]
+        if (source := fetch_trial_folder(result.checkpoint, trials_dir / name, states.get(name, {}))) is not None:
+            fetched[name] = source
         if result.error is not None:
             outcome.failed[name] = _last_line(result.error)
         elif (trials_dir / name / "evaluation.json").is_file():
@@ -368,8 +447,31 @@ def run_sweep(
     states = {n: {"state": "finished"} for n in outcome.finished}
     states.update({n: {"state": "failed", "error": e} for n, e in outcome.failed.items()})
     states.update({n: {"state": "stopped"} for n in outcome.stopped})
+    for name, source in fetched.items():
+        states[name]["from"] = source
     _write(sweep_json, json.dumps({"sweep": spec.to_dict(), "trials": records, "states": states}, indent=2))
     return outcome
+
+
+def fetch_trial_folder(checkpoint, folder: Path, state: dict[str, Any]) -> str | None:
+    """Copy a trial's run folder from its last Tune checkpoint into ``folder`` (the sweep's
+    ``trials/<name>``), replacing what was there only once the copy is whole. Returns the
+    checkpoint's path, or None: no checkpoint, or this one was fetched before (``state["from"]``
+    names it and the folder is there)."""
+    if checkpoint is None:
+        return None
+    source = str(checkpoint.path)
+    if state.get("from") == source and folder.is_dir():
+        return source
+    incoming, old = folder.with_name(f".{folder.name}.incoming"), folder.with_name(f".{folder.name}.old")
+    for leftover in (incoming, old):
+        shutil.rmtree(leftover, ignore_errors=True)
+    checkpoint.to_directory(str(incoming))
+    if folder.exists():
+        folder.rename(old)
+    incoming.rename(folder)
+    shutil.rmtree(old, ignore_errors=True)
+    return source
 
 
 def _trial_name(trial) -> str:

@@ -177,6 +177,8 @@ class OffPolicyTrainer:
         overrides: ``key=value`` changes to a resumed config (e.g. more ``collector.total_frames``).
         wandb_mode: overrides ``cfg.logger.wandb_mode``.
         stop_on_eval: called with each evaluation's metrics; returning True ends training.
+        on_checkpoint: called with each checkpoint's path once it is on disk (a sweep trial
+            copies its run folder to the tuner's storage there).
     """
 
     def __init__(
@@ -186,6 +188,7 @@ class OffPolicyTrainer:
         overrides: list[str] | None = None,
         wandb_mode: str | None = None,
         stop_on_eval: Callable[[dict[str, float]], bool] | None = None,
+        on_checkpoint: Callable[[Path], None] | None = None,
     ):
         saved = None
         if resume is not None:
@@ -202,6 +205,7 @@ class OffPolicyTrainer:
         # the saved config names the run as it is: its resolved name and folder, never null
         self.cfg = cfg = replace(cfg, name=self.name, run_dir=str(self.run_dir.parent))
         self.stop_on_eval = stop_on_eval
+        self.on_checkpoint = on_checkpoint
         self.stop_requested = False  # set by request_stop (a signal handler): checkpoint, then stop
         self.preempted = False
         self.wandb_mode = wandb_mode or cfg.logger.wandb_mode
@@ -433,7 +437,10 @@ class OffPolicyTrainer:
         """Write ``ckpt_<frames>.pt`` (and its buffer file) atomically; prune old ones."""
         self.start()
         with self.clock("checkpoint"):
-            return self._write_checkpoint()
+            path = self._write_checkpoint()
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(path)
+        return path
 
     def _write_checkpoint(self) -> Path:
         path = ckpt.checkpoint_path(self.run_dir, self.frames)
