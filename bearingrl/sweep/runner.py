@@ -38,6 +38,11 @@ from bearingrl.yamlio import load_yaml
 INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (or: pip install "ray[tune]")'
 # Comma-separated trial names that raise at start: checks a set-up's retry and report path.
 FAIL_ENV = "BEARINGRL_SWEEP_FAIL"
+# A folder: each trial, once its first checkpoint is in Tune's storage, leaves a file there named
+# after itself and its node, then waits until a file ``release`` appears (a test of the
+# multi-node path stops a node while every trial is known to have a checkpoint). Once per trial.
+HOLD_ENV = "BEARINGRL_SWEEP_HOLD"
+HOLD_TIMEOUT_S = 300.0
 # Keys the sweep sets itself in every trial's config.
 SWEEP_OWNED = ("run_dir", "name", "logger.group", "logger.progress_bar")
 
@@ -191,6 +196,7 @@ def run_trial(
     *,
     work_dir: str | Path | None = None,
     save: Callable[[dict[str, Any], Path], None] | None = None,
+    attempt: dict[str, Any] | None = None,
 ) -> None:
     """Train and evaluate one trial (``trial``: name and overrides; ``context``: the sweep's
     algorithm, base config, evaluation set and folder), calling ``report`` with each in-training
@@ -201,7 +207,8 @@ def run_trial(
     With ``save``, the folder is also handed to ``save(metrics, work_dir)`` after each trainer
     checkpoint and after a failed attempt, and the final report goes through ``save`` instead
     of ``report``: what a Tune trial uses to copy its run folder into the tuner's storage (a
-    retried attempt, on whatever node, starts from the last folder saved).
+    retried attempt, on whatever node, starts from the last folder saved). ``attempt``: more
+    to record in the attempt's line of ``attempts.jsonl`` (the Tune trial names its node).
     """
     work_dir = Path(work_dir) if work_dir is not None else Path(context["trials_dir"]) / trial["name"]
     evaluation_file = work_dir / "evaluation.json"
@@ -254,7 +261,9 @@ def run_trial(
         )
     except Exception as err:
         _append(work_dir / "errors.log", f"--- {time.strftime('%Y-%m-%d %H:%M:%S')}\n{traceback.format_exc()}")
-        _append(work_dir / "attempts.jsonl", json.dumps({"time": time.time(), "error": repr(err)}) + "\n")
+        _append(
+            work_dir / "attempts.jsonl", json.dumps({"time": time.time(), **(attempt or {}), "error": repr(err)}) + "\n"
+        )
         if save is not None and (metrics := saved_metrics(None)) is not None:
             save(metrics, work_dir)  # the record of this attempt reaches the driver too
         raise
@@ -263,6 +272,7 @@ def run_trial(
         json.dumps(
             {
                 "time": time.time(),
+                **(attempt or {}),
                 "started_from_frames": outcome.started_from_frames,
                 "frames": outcome.summary["frames"],
                 "wall_s": outcome.summary["wall_s"],
@@ -277,6 +287,17 @@ def run_trial(
     finish(final_metrics(evaluation_file, outcome.summary["frames"]))
 
 
+def _hold(name: str, node: str) -> None:
+    """``HOLD_ENV``: the first time this trial saves, say so and wait for ``release``."""
+    folder = os.environ.get(HOLD_ENV)
+    if not folder or any(Path(folder).glob(f"{name}@*")):
+        return
+    (Path(folder) / f"{name}@{node}").touch()
+    deadline = time.monotonic() + HOLD_TIMEOUT_S
+    while not (Path(folder) / "release").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+
+
 def tune_trainable(config: dict[str, Any]) -> None:
     """The Tune function trainable: ``run_trial`` in a scratch folder of the node it runs on,
     reporting through ``ray.tune.report``. The run folder reaches the driver only through
@@ -286,9 +307,11 @@ def tune_trainable(config: dict[str, Any]) -> None:
     driver's disk."""
     import tempfile
 
+    import ray
     from ray import tune
 
     name = config["trial"]["name"]
+    node = ray.get_runtime_context().get_node_id()
     scratch = Path(tempfile.mkdtemp(prefix=f"bearingrl-{name}-"))
     work_dir = scratch / name
     try:
@@ -298,8 +321,16 @@ def tune_trainable(config: dict[str, Any]) -> None:
 
         def save(metrics: dict[str, Any], folder: Path) -> None:
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(folder)))
+            _hold(name, node)
 
-        run_trial(config["sweep"], config["trial"], lambda metrics: tune.report(metrics), work_dir=work_dir, save=save)
+        run_trial(
+            config["sweep"],
+            config["trial"],
+            lambda metrics: tune.report(metrics),
+            work_dir=work_dir,
+            save=save,
+            attempt={"node": node},
+        )
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -502,6 +533,7 @@ def _scheduler(spec: SweepSpec, max_frames: int):
 
 __all__ = [
     "FAIL_ENV",
+    "HOLD_ENV",
     "INSTALL_HINT",
     "MissingRay",
     "SweepOutcome",

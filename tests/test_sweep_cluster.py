@@ -1,0 +1,169 @@
+"""A sweep over several machines, on this one: Ray's ``cluster_utils.Cluster`` starts a head and
+two worker nodes, each a raylet of its own with its own CPUs. The tiny sweep's four trials spread
+over the two workers; once every trial has its first checkpoint in Tune's storage, one worker
+node is killed. The sweep must still finish every trial exactly once, the killed node's trials
+continuing from their checkpoints on the other node, with the same report as a one-node run of
+the same seeds. The trials' folders reach the driver only through the storage folder
+(``--storage``): they work in scratch folders of their own.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from sweep_utils import tiny_sweep
+
+from bearingrl.cli import main as bearingrl_main
+from bearingrl.sweep.runner import FAIL_ENV, HOLD_ENV, run_sweep
+from bearingrl.sweep.spec import load_sweep
+
+pytestmark = pytest.mark.slow
+
+TRIALS = ["s00-seed0", "s00-seed1", "s01-seed0", "s01-seed1"]
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+def report_rows(sweep_dir: Path) -> list[dict[str, str]]:
+    assert bearingrl_main(["sweep-report", str(sweep_dir)]) == 0
+    return list(csv.DictReader((sweep_dir / "report" / "table.csv").open()))
+
+
+def summaries(sweep_dir: Path) -> dict[str, dict]:
+    return {t: json.loads((sweep_dir / "trials" / t / "evaluation.json").read_text())["summary"] for t in TRIALS}
+
+
+def attempts(sweep_dir: Path, trial: str) -> list[dict]:
+    return [json.loads(line) for line in (sweep_dir / "trials" / trial / "attempts.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def ray_modules(monkeypatch_module):
+    ray = pytest.importorskip("ray")
+    pytest.importorskip("ray.tune")
+    monkeypatch_module.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    monkeypatch_module.delenv(FAIL_ENV, raising=False)  # no trial fails on purpose here
+    assert not ray.is_initialized()
+    return ray
+
+
+@pytest.fixture(scope="module")
+def one_node(ray_modules, tmp_path_factory):
+    """The reference: the same sweep on one local Ray."""
+    ray = ray_modules
+    root = tmp_path_factory.mktemp("one-node")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        outcome = run_sweep(load_sweep(tiny_sweep(root / "tiny.yaml")), root / "out", verbose=0, log=quiet)
+    finally:
+        ray.shutdown()
+    return outcome
+
+
+@pytest.fixture(scope="module")
+def three_nodes(ray_modules, one_node, tmp_path_factory, monkeypatch_module):
+    """The sweep on a head (no CPUs for trials) and two 2-CPU workers, one killed mid-sweep."""
+    from ray.cluster_utils import Cluster
+
+    ray = ray_modules
+    root = tmp_path_factory.mktemp("cluster")
+    hold = root / "hold"
+    hold.mkdir()
+    monkeypatch_module.setenv(HOLD_ENV, str(hold))  # the raylets' workers inherit it
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={
+            "num_cpus": 0,
+            "include_dashboard": False,
+            "_system_config": {"health_check_period_ms": 500, "health_check_failure_threshold": 4},
+        },
+    )
+    workers = [cluster.add_node(num_cpus=2) for _ in range(2)]
+    ray.init(address=cluster.address, log_to_driver=False)
+    ids = {w.node_id for w in workers}
+    spec = load_sweep(tiny_sweep(root / "tiny.yaml"))
+    storage = root / "storage"  # what a shared file system or an s3:// URI would be on a real cluster
+    box: dict = {}
+
+    def sweep() -> None:
+        try:
+            box["outcome"] = run_sweep(spec, root / "out", storage=str(storage), verbose=0, log=quiet)
+        except BaseException as err:  # noqa: BLE001 - handed to the test below
+            box["error"] = err
+
+    driver = threading.Thread(target=sweep, daemon=True)
+    driver.start()
+    deadline = time.monotonic() + 240
+    while len(list(hold.glob("*@*"))) < len(TRIALS) and driver.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    placed = {p.name.split("@")[0]: p.name.split("@")[1] for p in hold.glob("*@*")}
+    killed = next(w for w in workers if w.node_id == placed.get(TRIALS[0]))
+    cluster.remove_node(killed, allow_graceful=False)  # a machine lost, not a clean shutdown
+    (hold / "release").touch()
+    driver.join(timeout=420)
+    try:
+        assert not driver.is_alive(), "the sweep did not finish within 7 minutes of the node's loss"
+        if "error" in box:
+            raise box["error"]
+        yield box["outcome"], placed, killed.node_id, ids, storage
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    with pytest.MonkeyPatch.context() as mp:
+        yield mp
+
+
+def test_the_trials_spread_over_both_worker_nodes(three_nodes):
+    _, placed, _, ids, _ = three_nodes
+    assert sorted(placed) == TRIALS
+    assert set(placed.values()) == ids  # both workers ran trials, the head (no CPUs) none
+
+
+def test_after_a_node_is_lost_every_trial_finishes_exactly_once(three_nodes):
+    outcome, *_ = three_nodes
+    assert sorted(outcome.finished) == TRIALS and not outcome.failed and not outcome.stopped
+    for trial in TRIALS:
+        steps = [r[0] for r in csv.reader((outcome.sweep_dir / "trials" / trial / "csv/scalars/eval/return_raw.csv").open())]
+        assert steps == sorted(set(steps), key=float) and float(steps[-1]) == 128  # each step logged once
+
+
+def test_the_lost_nodes_trials_continue_from_their_checkpoints_on_the_other_node(three_nodes):
+    outcome, placed, killed, ids, _ = three_nodes
+    (survivor,) = ids - {killed}
+    lost = [t for t, node in placed.items() if node == killed]
+    assert lost
+    for trial in TRIALS:
+        (last,) = [a for a in attempts(outcome.sweep_dir, trial) if "frames" in a]  # one finished attempt each
+        # the checkpoint at 64 frames was in the storage when the node went
+        assert (trial, last["started_from_frames"], last["frames"]) == (trial, 64 if trial in lost else 0, 128)
+        assert last["node"] == (survivor if trial in lost else placed[trial])
+
+
+def test_the_report_equals_a_one_node_run_of_the_same_seeds(three_nodes, one_node):
+    outcome, *_ = three_nodes
+    assert summaries(outcome.sweep_dir) == summaries(one_node.sweep_dir)
+    assert report_rows(outcome.sweep_dir) == report_rows(one_node.sweep_dir)
+
+
+def test_the_trials_reach_the_driver_through_the_storage_folder(three_nodes):
+    outcome, _, _, _, storage = three_nodes
+    assert not (outcome.sweep_dir / "tune").exists()  # Tune's experiment lives in the storage folder
+    state = json.loads((outcome.sweep_dir / "sweep.json").read_text())["states"]
+    for trial in TRIALS:
+        source = Path(state[trial]["from"])
+        assert storage in source.parents  # fetched from the trial's last Tune checkpoint there
+        assert (source / "evaluation.json").read_bytes() == (
+            outcome.sweep_dir / "trials" / trial / "evaluation.json"
+        ).read_bytes()
