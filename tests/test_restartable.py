@@ -55,3 +55,86 @@ def test_an_abandoned_start_held_by_a_live_process_is_not_cleared(tmp_path):
         finally:
             trainer.close()
     assert (run_dir / "config.yaml").is_file()
+
+
+# --------------------------------------------------------------------------- through the CLI
+
+OOM = "[enforce fail at alloc_cpu.cpp:117] data. DefaultCPUAllocator: can't allocate memory: you tried to allocate 8 GB"
+
+
+def _train(tmp_path, *extra: str) -> int:
+    from train_utils import RADIO
+
+    from bearingrl import cli
+
+    return cli.main(["train", "dqn", *RADIO, f"run_dir={tmp_path}", "name=job", *extra])
+
+
+def _fail_buffer_write(monkeypatch, at_call: int, error: BaseException) -> None:
+    """The replay buffer's ``at_call``-th write raises ``error`` (what the allocator does when
+    the buffer's storage cannot be had)."""
+    from bearingrl.training import trainer as trainer_module
+
+    real = trainer_module.make_replay_buffer
+
+    def failing(cfg):
+        buffer = real(cfg)
+        extend, calls = buffer.extend, []
+
+        def extend_or_fail(data):
+            calls.append(1)
+            if len(calls) == at_call:
+                raise error
+            return extend(data)
+
+        buffer.extend = extend_or_fail
+        return buffer
+
+    monkeypatch.setattr(trainer_module, "make_replay_buffer", failing)
+
+
+def _one_line(capsys) -> str:
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("bearingrl train:")]
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+@pytest.mark.parametrize("error", [RuntimeError(OOM), MemoryError()], ids=["torch allocator", "MemoryError"])
+def test_an_allocation_failure_at_the_first_buffer_write_is_one_line_and_the_run_starts_again(
+    tmp_path, monkeypatch, capsys, error
+):
+    _fail_buffer_write(monkeypatch, 1, error)
+    assert _train(tmp_path, "collector.total_frames=64") == 1
+    line = _one_line(capsys)
+    assert "out of memory" in line and "buffer.size" in line
+    assert "nothing to resume: start it again with the same command" in line
+    assert is_abandoned_start(tmp_path / "job")
+    monkeypatch.undo()
+    assert _train(tmp_path, "collector.total_frames=64") == 0  # the same command, the same name
+    saved = [p.name for p in ckpt.list_checkpoints(tmp_path / "job")]
+    assert saved == [ckpt.checkpoint_path(tmp_path / "job", 64).name]
+
+
+def test_an_allocation_failure_after_a_checkpoint_says_resume_and_the_resume_finishes(tmp_path, monkeypatch, capsys):
+    _fail_buffer_write(monkeypatch, 3, RuntimeError(OOM))  # batches 1 and 2 are in; checkpoint at 64
+    assert _train(tmp_path, "collector.total_frames=128", "checkpoint.interval_frames=64") == 1
+    line = _one_line(capsys)
+    assert "out of memory" in line and f"--resume {tmp_path / 'job'}" in line
+    monkeypatch.undo()
+    from bearingrl import cli
+
+    assert cli.main(["train", "dqn", "--resume", str(tmp_path / "job")]) == 0
+    assert ckpt.list_checkpoints(tmp_path / "job")[-1].name == ckpt.checkpoint_path(tmp_path / "job", 128).name
+
+
+def test_an_error_that_is_not_about_memory_is_not_called_one(tmp_path, monkeypatch):
+    _fail_buffer_write(monkeypatch, 1, RuntimeError("shape mismatch"))
+    with pytest.raises(RuntimeError, match="shape mismatch"):
+        _train(tmp_path, "collector.total_frames=64")
+
+
+def test_ctrl_c_before_the_first_checkpoint_says_start_again_not_resume(tmp_path, monkeypatch, capsys):
+    _fail_buffer_write(monkeypatch, 1, KeyboardInterrupt())
+    assert _train(tmp_path, "collector.total_frames=64") == 130
+    err = capsys.readouterr().err
+    assert "start it again with the same command" in err and "--resume" not in err

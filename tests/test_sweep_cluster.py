@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import threading
 import time
 from pathlib import Path
@@ -135,7 +134,8 @@ def test_after_a_node_is_lost_every_trial_finishes_exactly_once(three_nodes):
     outcome, *_ = three_nodes
     assert sorted(outcome.finished) == TRIALS and not outcome.failed and not outcome.stopped
     for trial in TRIALS:
-        steps = [r[0] for r in csv.reader((outcome.sweep_dir / "trials" / trial / "csv/scalars/eval/return_raw.csv").open())]
+        log = outcome.sweep_dir / "trials" / trial / "csv/scalars/eval/return_raw.csv"
+        steps = [r[0] for r in csv.reader(log.open())]
         assert steps == sorted(set(steps), key=float) and float(steps[-1]) == 128  # each step logged once
 
 

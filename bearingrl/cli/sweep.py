@@ -1,4 +1,4 @@
-"""``bearingrl sweep --config SWEEP.yaml [--address auto --storage DIR_OR_URI] [--cpus-per-trial N]``: run or resume a sweep.
+"""``bearingrl sweep --config SWEEP.yaml [--address auto --storage DIR] [--cpus-per-trial N]``: run or resume a sweep.
 
 Every trial's config is validated before Ray starts; a sweep started again with the same name
 resumes (finished trials are not rerun). Exit status: 0 when every trial finished, 1 when some

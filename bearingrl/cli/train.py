@@ -64,6 +64,30 @@ def _fail(err: BaseException) -> int:
     return 2
 
 
+def _next_step(trainer, algorithm: str) -> str:
+    """What to do with an interrupted run, by what it left: resume it, or start it again."""
+    from bearingrl.training.checkpoint import list_checkpoints
+
+    if list_checkpoints(trainer.run_dir):
+        return f"continue from the last checkpoint with bearingrl train {algorithm} --resume {trainer.run_dir}"
+    return (
+        f"no checkpoint was saved, so there is nothing to resume: start it again with the same command "
+        f"(run {trainer.name} in {trainer.run_dir.parent} starts afresh)"
+    )
+
+
+def _allocation_failure(err: BaseException) -> str | None:
+    """The first line of an out-of-memory error (Python's, torch's CPU or CUDA allocator's), or None."""
+    text = str(err).strip()
+    line = text.splitlines()[0] if text else type(err).__name__
+    if isinstance(err, MemoryError):
+        return line
+    markers = ("can't allocate memory", "CUDA out of memory", "out of memory", "DefaultCPUAllocator")
+    if isinstance(err, RuntimeError) and any(m in text for m in markers):
+        return next((ln for ln in text.splitlines() if any(m in ln for m in markers)), line).strip()
+    return None
+
+
 def _check_device(device: str) -> None:
     """``ValueError`` for a device this machine does not have (``cuda:7`` on one GPU)."""
     import torch
@@ -140,12 +164,20 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = trainer.run()
     except KeyboardInterrupt:  # a half-done iteration is not saved: resume from the last checkpoint
-        print(f"\ninterrupted; continue from the last checkpoint with --resume {trainer.run_dir}", file=sys.stderr)
+        print(f"\ninterrupted; {_next_step(trainer, args.algorithm)}", file=sys.stderr)
         return 130
     except OSError as err:  # a full disk, a folder made read-only under the run: one line, resumable
         print(
-            f"bearingrl train: {err.strerror or err}; continue from the last checkpoint with "
-            f"--resume {trainer.run_dir} once that is fixed",
+            f"bearingrl train: {err.strerror or err}; once that is fixed, {_next_step(trainer, args.algorithm)}",
+            file=sys.stderr,
+        )
+        return 1
+    except (MemoryError, RuntimeError) as err:  # the allocator said no: one line, resumable or restartable
+        if (line := _allocation_failure(err)) is None:
+            raise
+        print(
+            f"bearingrl train: out of memory ({line}); lower buffer.size, task.num_envs or env.n_particles, "
+            f"or free memory, then {_next_step(trainer, args.algorithm)}",
             file=sys.stderr,
         )
         return 1
