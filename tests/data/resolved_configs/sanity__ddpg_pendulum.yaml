@@ -1,0 +1,123 @@
+algorithm: ddpg
+seed: 0
+threads: 1
+device: cpu
+run_dir: runs/sanity
+name: null
+env:
+  domain_size_m: 200.0
+  dt_s: 1.0
+  horizon: 100
+  seeker_speed_mps: 5.0
+  max_turn_deg: null
+  target_speed_mps: 1.7
+  seeker_start: null
+  target_start: null
+  sensor: bearing
+  sigma_deg: 5.0
+  filter_sigma_deg: null
+  p_correct: 0.9
+  filter_p_correct: null
+  n_particles: 2000
+  target_speed_max_mps: null
+  pos_noise_m: 1.0
+  vel_noise_mps: 0.05
+  ess_fraction: null
+  inject_fraction: 0.0
+  bins: 50
+  obs_bins: 25
+  safe_distance_m: 15.0
+  lambda_entropy: 1.0
+  lambda_tracking: 1.0
+  lambda_collision: 1.0
+  action_space: continuous
+  n_headings: 24
+  backend: eager
+  randomize: null
+task:
+  name: Pendulum-v1
+  num_envs: 1
+  reward: none
+  reward_params: {}
+  reward_loc: 0.0
+  reward_scale: 1.0
+  features:
+    mean_cov: false
+    egocentric: false
+    frame_stack: 1
+    filter_params: false
+    particle_set: 0
+    sensor_type: false
+  shield:
+    enabled: false
+    mode: replace
+    threshold: 0.05
+    safe_distance_m: null
+  constraint:
+    enabled: false
+    target_rate: 0.01
+    lr: 50.0
+    multiplier_init: 0.0
+    multiplier_max: 100.0
+model:
+  grid_encoder: cnn
+  grid_hidden:
+  - 256
+  cnn_channels:
+  - 16
+  - 32
+  set_hidden:
+  - 32
+  - 32
+  embedding_dim: 128
+  hidden:
+  - 256
+  - 256
+  activation: relu
+  extra_keys: []
+collector:
+  total_frames: 10000
+  frames_per_batch: 200
+  init_random_frames: 1000
+  learning_starts: null
+buffer:
+  size: 100000
+  batch_size: 256
+  prioritized: false
+  alpha: 0.6
+  beta: 0.4
+  in_checkpoint: true
+update:
+  utd_ratio: 1.0
+eval:
+  interval_frames: 1000
+  episodes: 5
+  seed_offset: 1000
+  max_steps: 200
+  burn_in_steps: 20
+logger:
+  csv: true
+  wandb_mode: disabled
+  project: bearingrl
+  group: null
+  progress_bar: true
+checkpoint:
+  interval_frames: 0
+  keep: 3
+algo:
+  gamma: 0.99
+  loss_function: l2
+  target_update: soft
+  tau: 0.005
+  hard_update_interval: 50
+  grad_clip_norm: null
+  weight_decay: 0.0
+  optimizer_impl: fused
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  noise: gaussian
+  noise_std: 0.1
+  noise_scale_init: 1.0
+  noise_scale_end: 1.0
+  noise_annealing_frames: 100000
+  ou_theta: 0.15
