@@ -10,12 +10,14 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
+from bearingrl.compose import COMMAND_LINE, Layer, file_layers, merge, resolve
 from bearingrl.files import atomic_write_text
 from bearingrl.validation import check, check_choice, check_int, fail, is_number
 from bearingrl.yamlio import load_yaml
@@ -301,40 +303,30 @@ def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    """Recursive dict merge; ``extra`` wins."""
-    out = dict(base)
-    for k, v in extra.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = deep_merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
 def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
     """``data`` with dotted ``key=value`` overrides merged in (the overrides win)."""
-    return deep_merge(data, parse_overrides(overrides))
+    return merge(data, parse_overrides(overrides))
+
+
+def config_layers(
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    find_base: Callable[[str, Path], Path] | None = None,
+    label: Callable[[Path], str] = lambda p: p.as_posix(),
+) -> list[Layer]:
+    """The layers of a config: a YAML file's (its ``base:`` files first, see ``bearingrl.compose``)
+    and the command line's overrides, in the order they merge."""
+    layers = file_layers(path, find_base, label) if path is not None else []
+    if overrides:
+        layers.append(Layer(COMMAND_LINE, parse_overrides(overrides)))
+    return layers
 
 
 def read_config_data(path: str | Path | None = None, overrides: list[str] | None = None) -> dict[str, Any]:
-    """The nested dict of a YAML file (optional; its top level must be a mapping) with dotted
-    ``key=value`` overrides merged in. Nothing is validated yet: ``from_dict`` does that."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        try:
-            loaded = load_yaml(Path(path).read_text(encoding="utf-8")) or {}
-        except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a binary file
-            raise ValueError(f"{path}: cannot be read as a YAML file ({type(err).__name__}: {err})") from None
-        except yaml.YAMLError as err:
-            where = getattr(err, "problem_mark", None)
-            at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
-            problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-            raise ValueError(f"{path}: not valid YAML{at}: {problem}") from None
-        if not isinstance(loaded, dict):
-            raise ValueError(f"{path}: the top level must be a mapping")
-        data = loaded
-    return apply_overrides(data, overrides)
+    """The nested dict of a YAML file (optional; its top level must be a mapping; its ``base:``
+    files merged under it) with dotted ``key=value`` overrides merged in. Nothing is validated
+    yet: ``from_dict`` does that."""
+    return resolve(config_layers(path, overrides))
 
 
 def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
@@ -356,6 +348,6 @@ __all__ = [
     "load_config",
     "save_config",
     "parse_overrides",
-    "deep_merge",
+    "config_layers",
     "field",
 ]

@@ -76,6 +76,10 @@ def _next_step(trainer, algorithm: str) -> str:
     )
 
 
+def _override_keys(overrides: list[str]) -> list[tuple[str, ...]]:
+    return [tuple(item.split("=", 1)[0].strip().split(".")) for item in overrides if "=" in item]
+
+
 def _allocation_failure(err: BaseException) -> str | None:
     """The first line of an out-of-memory error (Python's, torch's CPU or CUDA allocator's), or None."""
     text = str(err).strip()
@@ -107,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
     collector) without writing anything; ``--check`` then prints the config, otherwise the run
     trains (or resumes) and prints its summary as JSON. Every error before training is one
     line on stderr and exit status 2, with no run directory created or changed."""
-    from bearingrl.training.config import RADIOLOCATION, config_to_dict, load_train_config
+    from bearingrl.compose import COMMAND_LINE
+    from bearingrl.training.config import RADIOLOCATION, config_to_dict, load_train_config_sources
 
     config, resume, overrides = _split(args)
     try:
@@ -121,8 +126,11 @@ def run(args: argparse.Namespace) -> int:
             if args.config:
                 print(f"note: --resume uses the checkpoint's config; ignoring --config {config}", file=sys.stderr)
             cfg = resumed_config(saved["config"], overrides)
+            known = {".".join(k): COMMAND_LINE for k in _override_keys(overrides)}
+            known_default = f"checkpoint {saved['path']}"
         else:
-            cfg = load_train_config(args.algorithm, config, overrides)
+            cfg, known = load_train_config_sources(args.algorithm, config, overrides)
+            known_default = None
         _check_device(cfg.device)
     except (ValueError, FileNotFoundError, OSError) as err:
         return _fail(err)
@@ -146,11 +154,11 @@ def run(args: argparse.Namespace) -> int:
 
     for line in schedule_warnings(trainer.cfg):  # the run can be built: say what it will not do
         print(f"warning: {line}", file=sys.stderr)
-    if args.check:
-        import yaml
+    if args.check:  # the resolved config, each value with where it came from
+        from bearingrl.compose import annotated_yaml
 
         trainer.close()
-        print(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+        print(annotated_yaml(config_to_dict(cfg), known, default=known_default))
         return 0
     try:
         trainer.start()

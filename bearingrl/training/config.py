@@ -17,7 +17,8 @@ from typing import Any
 from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
-from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, from_dict, read_config_data, to_dict
+from bearingrl.compose import Layer, resolve, sources
+from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, config_layers, from_dict, to_dict
 from bearingrl.envs.features import MAX_PARTICLE_SET, FeaturesConfig
 from bearingrl.training.constraint import ConstraintConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
@@ -286,6 +287,43 @@ def resolve_config(config: str | Path | None, algorithm: str) -> Path:
     raise FileNotFoundError(f"config {str(config)!r} is neither a file nor a shipped config; shipped: {shipped}")
 
 
+def config_label(path: Path) -> str:
+    """A config file as the sources name it: a shipped one by its name, any other by its path."""
+    try:
+        return Path(path).resolve().relative_to(CONFIG_DIR.resolve()).with_suffix("").as_posix()
+    except ValueError:
+        return Path(path).as_posix()
+
+
+def find_base(name: str, including: Path) -> Path:
+    """The file a ``base:`` entry names: a file next to the including one, else a shipped
+    config by name (as ``--config`` takes them)."""
+    for candidate in (including.parent / name, including.parent / f"{name}.yaml"):
+        if candidate.is_file():
+            return candidate
+    try:
+        return resolve_config(name, "")
+    except FileNotFoundError as err:
+        raise FileNotFoundError(f"{config_label(including)}: base {name!r}: {err}") from None
+
+
+def train_config_layers(
+    algorithm: str, config: str | Path | None = None, overrides: list[str] | None = None
+) -> list[Layer]:
+    """The layers ``load_train_config`` merges: the config file's bases, the file, the command line."""
+    get_algorithm(algorithm)  # an unknown name fails before any file is looked for
+    return config_layers(resolve_config(config, algorithm), overrides, find_base, config_label)
+
+
+def load_train_config_sources(
+    algorithm: str, config: str | Path | None = None, overrides: list[str] | None = None
+) -> tuple[TrainConfig, dict[str, str]]:
+    """``load_train_config`` and where each value came from (dotted key -> ``base dqn``,
+    ``file dqn_entropy_shield``, ``command line``; keys no layer sets are the defaults)."""
+    layers = train_config_layers(algorithm, config, overrides)
+    return train_config_from_dict(algorithm, resolve(layers)), sources(layers)
+
+
 def load_train_config(
     algorithm: str, config: str | Path | None = None, overrides: list[str] | None = None
 ) -> TrainConfig:
@@ -293,8 +331,7 @@ def load_train_config(
     ``bearingrl/configs/<algorithm>.yaml``, the settings that learn) + dotted ``key=value``
     overrides -> a validated ``TrainConfig``. Keys the file leaves out keep the dataclass
     defaults (``train_config_from_dict(algorithm, {})`` is those defaults alone)."""
-    get_algorithm(algorithm)  # an unknown name fails before any file is looked for
-    return train_config_from_dict(algorithm, read_config_data(resolve_config(config, algorithm), overrides))
+    return load_train_config_sources(algorithm, config, overrides)[0]
 
 
 def check_compatible(cfg: TrainConfig) -> None:
