@@ -45,12 +45,15 @@ def test_every_shipped_config_resolves_byte_for_byte_to_the_full_file_it_replace
 def test_every_shipped_sweep_trial_resolves_to_the_config_it_had():
     from bearingrl.sweep import adapter
     from bearingrl.sweep.runner import trial_overrides
-    from bearingrl.sweep.spec import SHIPPED_DIR, load_sweep
+    from bearingrl.sweep.spec import SHIPPED_DIR, load_sweep, with_seeds
 
     expected = load_yaml((DATA / "resolved_sweeps.yaml").read_text())
+    specs = [load_sweep(path.stem) for path in sorted(SHIPPED_DIR.glob("*.yaml"))]
+    # the five-seed sweeps are no longer files of their own: --seeds 0-4 --name ...
+    for name in ("dqn_entropy_shield_avg5_seeds", "dqn_entropy_shield_sensor_noise_seeds"):
+        specs.append(with_seeds(load_sweep(name), [0, 1, 2, 3, 4], f"{name}5"))
     got = {}
-    for path in sorted(SHIPPED_DIR.glob("*.yaml")):
-        spec = load_sweep(path.stem)
+    for spec in specs:
         for trial in spec.trials():
             overrides = trial_overrides(spec, trial, Path("runs/sweeps") / spec.name / "trials")
             cfg = adapter.config_dict(adapter.trial_config(spec.algorithm, spec.config, overrides))

@@ -37,7 +37,8 @@ def test_random_search_gives_every_seed_the_same_drawn_values_and_repeats_with_t
         "algorithm": "dqn",
         "search": "random",
         "num_samples": 3,
-        "space": {"algo.lr": {"loguniform": [1e-4, 1e-2]}, "seed": [0, 1]},
+        "seeds": [0, 1],
+        "space": {"algo.lr": {"loguniform": [1e-4, 1e-2]}},
     }
     spec = parse_sweep(data)
     trials = spec.trials()
@@ -49,6 +50,30 @@ def test_random_search_gives_every_seed_the_same_drawn_values_and_repeats_with_t
     lrs = [next(iter(v)) for v in by_setting.values()]
     assert len(set(lrs)) == 3 and all(1e-4 <= lr <= 1e-2 for lr in lrs)
     assert [s.values for s in parse_sweep(data).settings()] == [s.values for s in spec.settings()]
+
+
+def test_seeds_given_on_the_command_line_make_a_sweep_of_their_own_name(tmp_path, capsys):
+    from bearingrl.sweep.spec import parse_seeds, with_seeds
+
+    assert (
+        parse_seeds("0-4") == [0, 1, 2, 3, 4]
+        and parse_seeds("0,2,7") == [0, 2, 7]
+        and parse_seeds("0-1,5") == [0, 1, 5]
+    )
+    for bad in ("a", "1,1", "-1", "", "3-1"):
+        with pytest.raises(SweepError, match="--seeds"):
+            parse_seeds(bad)
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    five = with_seeds(spec, parse_seeds("0-4"))
+    assert five.name == "tiny-seeds0-4" and five.seeds == [0, 1, 2, 3, 4]
+    assert [t.name for t in five.trials()][:5] == ["s00-seed0", "s00-seed1", "s00-seed2", "s00-seed3", "s00-seed4"]
+    assert with_seeds(spec, [3, 7]).name == "tiny-seeds3_7" and with_seeds(spec, [0, 1], "mine").name == "mine"
+    args = ["sweep", "--config", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "out"), "--check"]
+    assert bearingrl_main([*args, "--seeds", "0-2"]) == 0
+    out = capsys.readouterr().out
+    assert "6 trials" in out and "s01-seed2" in out
+    assert bearingrl_main([*args, "--name", "x"]) == 2  # a name of its own only with other seeds
+    assert "--name goes with --seeds" in capsys.readouterr().err
 
 
 def test_keys_listed_together_change_together():
@@ -65,12 +90,16 @@ def test_keys_listed_together_change_together():
     "changes, named",
     [
         ({"spaces": {"seed": [0]}}, "'spaces'"),
-        ({"space": {}}, "space"),
+        ({"space": {}, "seeds": None}, "varies nothing"),
+        ({"space": {"seed": [0, 1]}}, "seeds are a field of their own"),
+        ({"seeds": [0, 0]}, "seeds"),
+        ({"seeds": [-1]}, "seeds"),
+        ({"seeds": "0-4"}, "seeds"),
         ({"space": {"env.lambda_collision": []}}, "'env.lambda_collision'"),
         ({"space": {"algo.lr": {"uniform": [1e-4, 1e-3]}}}, "'algo.lr'"),  # a distribution in a grid search
         ({"evaluation": {"episode": 4}}, "'episode'"),
         ({"evaluation": {**TINY_EVAL, "average": 0}}, "evaluation.average"),
-        ({"asha": {"metric": "eval/return_raw"}, "space": {"seed": [0, 1]}}, "asha"),
+        ({"asha": {"metric": "eval/return_raw"}, "space": {}}, "asha"),
         ({"cpus_per_trial": float("inf")}, "cpus_per_trial"),
         ({"cpus_per_trial": True}, "cpus_per_trial"),
         ({"search": "random", "space": {"algo.lr": {"uniform": [False, True]}}}, "'algo.lr'"),  # bools are not bounds
@@ -307,7 +336,8 @@ def test_an_asha_search_runs_end_to_end_and_every_trial_is_finished_or_stopped(r
     path = tiny_sweep(
         ray_local / "asha.yaml",
         name="asha",
-        space={"algo.lr": lrs, "seed": [0]},
+        seeds=[0],
+        space={"algo.lr": lrs},
         asha={"metric": "eval/return_raw", "mode": "max", "grace_period_frames": 64, "reduction_factor": 2},
     )
     outcome = run_sweep(load_sweep(path), ray_local / "out", verbose=0, log=lambda _: None)

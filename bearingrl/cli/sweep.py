@@ -37,17 +37,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--cpus-per-trial", type=float, default=None, help="CPUs reserved per trial (default: the sweep file's, 1)"
     )
+    parser.add_argument(
+        "--seeds",
+        default=None,
+        metavar="LIST",
+        help="other seeds than the sweep file's: 0-4, or 0,1,2; the sweep then runs under its own name "
+        "(default: <name>-seeds0-4; see --name)",
+    )
+    parser.add_argument("--name", default=None, help="the sweep's name (its folder under OUT) with --seeds")
     parser.add_argument("--check", action="store_true", help="validate every trial's config, list the trials, exit")
     parser.add_argument("--quiet", action="store_true", help="no Tune progress table")
 
 
 def run(args: argparse.Namespace) -> int:
     from bearingrl.sweep.runner import MissingRay, import_tune, run_sweep, validate
-    from bearingrl.sweep.spec import SweepError, load_sweep
+    from bearingrl.sweep.spec import SweepError, load_sweep, parse_seeds, with_seeds
     from bearingrl.validation import is_number
 
     try:
         spec = load_sweep(args.config)
+        if args.seeds is not None:
+            spec = with_seeds(spec, parse_seeds(args.seeds), args.name)
+        elif args.name is not None:
+            raise SweepError("--name goes with --seeds (a sweep file's own seeds run under its own name)")
         if args.cpus_per_trial is not None and not (is_number(args.cpus_per_trial) and args.cpus_per_trial > 0):
             raise SweepError(f"--cpus-per-trial must be a finite number > 0, got {args.cpus_per_trial}")
         if args.check:

@@ -112,7 +112,7 @@ def validate(spec: SweepSpec, trials_dir: Path) -> dict[str, Any]:
     before anything runs. Returns ``{trial name: resolved config dict}``; ``SweepError`` names
     the key (and the trial) that fails."""
     where = f"sweep file {spec.source}"
-    for key in [*spec.config_keys, *([SEED_KEY] if SEED_KEY in spec.space else [])]:
+    for key in [*spec.config_keys, *([SEED_KEY] if spec.seeds is not None else [])]:
         if key in SWEEP_OWNED:
             raise SweepError(f"{where}: space key {key!r} is set by the sweep itself; it cannot be swept")
     for item in spec.overrides:
@@ -353,6 +353,9 @@ def _check_same_sweep(sweep_dir: Path, spec: SweepSpec) -> bool:
     before = load_yaml(saved.read_text())
     # evaluation keys added since a sweep was started take their defaults (it still resumes)
     before["evaluation"] = {**vars(Evaluation()), **(before.get("evaluation") or {})}
+    if "seeds" not in before:  # saved when the seeds were a space key: the same sweep
+        space = dict(before.get("space") or {})
+        before = {**before, "seeds": space.pop(SEED_KEY, None), "space": space}
     now = spec.to_dict()
     if before != now:
         changed = sorted(k for k in now if before.get(k) != now[k])

@@ -9,10 +9,10 @@ A sweep file (YAML, see ``docs/sweeps.md``)::
     overrides: []                  # key=value applied to every trial
     search: grid                   # grid | random
     num_samples: 1                 # random: settings drawn (search_seed makes the draw reproducible)
-    space:                         # any dotted key of the training config
+    seeds: [0, 1, 2]               # every setting runs with every seed (bearingrl sweep --seeds changes them)
+    space:                         # any dotted key of the training config (may be empty with seeds)
       env.lambda_collision: [1.0, 5.0, 10.0]   # a list: every value (crossed with the other lists)
       algo.lr: {loguniform: [1.0e-4, 1.0e-3]}  # random search only: uniform | loguniform | randint | choice
-      seed: [0, 1, 2]              # seeds: every setting runs with every seed
       "task.reward_params.l3, task.reward_loc": [[5.0, 6.42], [10.0, 11.32]]  # keys that change together
     evaluation: {set: v1}          # the fixed evaluation set of the final evaluation
     max_failures: 2                # retries of a crashing trial
@@ -51,6 +51,7 @@ TOP_KEYS = (
     "search",
     "num_samples",
     "search_seed",
+    "seeds",
     "space",
     "evaluation",
     "max_failures",
@@ -127,6 +128,7 @@ class SweepSpec:
     search: str
     num_samples: int
     search_seed: int
+    seeds: list[int] | None  # None = the base config's seed (the sweep does not vary it)
     space: dict[str, Any]
     evaluation: Evaluation
     max_failures: int
@@ -135,13 +137,9 @@ class SweepSpec:
     source: str = ""  # the sweep file
 
     @property
-    def seeds(self) -> list[int] | None:
-        return None if SEED_KEY not in self.space else list(self.space[SEED_KEY])
-
-    @property
     def swept_keys(self) -> list[str]:
-        """The entries of ``space`` other than ``seed`` (an entry may name several keys)."""
-        return [k for k in self.space if k != SEED_KEY]
+        """The entries of ``space`` (an entry may name several keys)."""
+        return list(self.space)
 
     @property
     def config_keys(self) -> list[str]:
@@ -189,6 +187,7 @@ class SweepSpec:
             "search": self.search,
             "num_samples": self.num_samples,
             "search_seed": self.search_seed,
+            "seeds": None if self.seeds is None else list(self.seeds),
             "space": self.space,
             "evaluation": dict(vars(self.evaluation)),
             "max_failures": self.max_failures,
@@ -266,11 +265,11 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
     unknown = sorted(set(data) - set(TOP_KEYS))
     if unknown:
         _fail(where, f"unknown key {unknown[0]!r}; valid keys: {list(TOP_KEYS)}")
-    for key in ("name", "algorithm", "space"):
+    for key in ("name", "algorithm"):
         if key not in data:
             _fail(where, f"missing key {key!r}")
     name = data["name"]
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+    if not _is_name(name):
         _fail(f"{where}: name", f"must be a folder name without '/', got {name!r}")
     config = data.get("config")
     if config is not None:
@@ -294,9 +293,18 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
     if search == "grid" and num_samples != 1:
         _fail(f"{where}: num_samples", "applies to search: random only")
     search_seed = _int_field(f"{where}: search_seed", data.get("search_seed", 0), 0)
-    space = data["space"]
-    if not isinstance(space, dict) or not space:
-        _fail(f"{where}: space", "the search space is empty; give at least one dotted key with values")
+    space = data.get("space") or {}
+    if not isinstance(space, dict):
+        _fail(f"{where}: space", f"must be a mapping of dotted keys to values, got {space!r}")
+    if SEED_KEY in space:
+        _fail(f"{where}: space key 'seed'", "seeds are a field of their own: write seeds: [0, 1, 2] beside space")
+    seeds = data.get("seeds")
+    if seeds is not None:
+        ok = isinstance(seeds, list) and seeds and all(is_int(s) and s >= 0 for s in seeds)
+        if not ok or len(set(seeds)) != len(seeds):
+            _fail(f"{where}: seeds", f"must be a list of distinct integers >= 0, got {seeds!r}")
+    if not space and seeds is None:
+        _fail(f"{where}: space", "the sweep varies nothing; give seeds, or at least one dotted key with values")
     for key, values in space.items():
         at = f"{where}: space key {key!r}"
         names = split_keys(str(key))
@@ -313,10 +321,6 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
                 _fail(at, f"repeats a value: {values!r}")
         else:
             _check_distribution(at, values, search)
-    if SEED_KEY in space:
-        seeds = space[SEED_KEY]
-        if not isinstance(seeds, list) or not all(is_int(s) for s in seeds):
-            _fail(f"{where}: space key 'seed'", f"must be a list of integers, got {seeds!r}")
     evaluation = _parse_section(f"{where}: evaluation", data.get("evaluation") or {}, Evaluation, EVALUATION_KEYS)
     _int_field(f"{where}: evaluation.average", evaluation.average, 1)
     max_failures = _int_field(f"{where}: max_failures", data.get("max_failures", 2), 0)
@@ -326,7 +330,7 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
     asha = data.get("asha")
     if asha is not None:
         asha = _parse_section(f"{where}: asha", asha, Asha, ASHA_KEYS)
-        if not [k for k in space if k != SEED_KEY]:
+        if not space:
             _fail(f"{where}: asha", "early stopping is for hyper-parameter searches; this sweep varies only 'seed'")
         if asha.mode not in ("min", "max"):
             _fail(f"{where}: asha.mode", f"must be 'min' or 'max', got {asha.mode!r}")
@@ -342,6 +346,7 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
         search=search,
         num_samples=num_samples,
         search_seed=search_seed,
+        seeds=None if seeds is None else [int(x) for x in seeds],
         space=space,
         evaluation=evaluation,
         max_failures=max_failures,
@@ -349,6 +354,42 @@ def parse_sweep(data: Any, source: str = "<sweep>", base_dir: Path | None = None
         asha=asha,
         source=source,
     )
+
+
+def _is_name(name: Any) -> bool:
+    return isinstance(name, str) and bool(name) and "/" not in name and not name.startswith(".")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` or ``"0,1,2"`` (or both: ``"0-2,7"``) -> the seeds; ``SweepError`` otherwise."""
+    out: list[int] = []
+    try:
+        for part in str(text).split(","):
+            first, _, last = part.strip().partition("-")
+            out += list(range(int(first), int(last or first) + 1))
+    except ValueError:
+        raise SweepError(f"--seeds must look like 0-4 or 0,1,2 (integers >= 0), got {text!r}") from None
+    if not out or len(set(out)) != len(out) or min(out) < 0:
+        raise SweepError(f"--seeds must name distinct integers >= 0, got {text!r}")
+    return out
+
+
+def with_seeds(spec: SweepSpec, seeds: list[int], name: str | None = None) -> SweepSpec:
+    """The sweep with other seeds, under ``name`` (default: ``<name>-seeds<list>``, so that it
+    gets a folder of its own; its trials keep their names, so finished trial folders copied
+    into it are not trained again)."""
+    from dataclasses import replace
+
+    if name is None:
+        contiguous = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+        name = (
+            f"{spec.name}-seeds{seeds[0]}-{seeds[-1]}"
+            if contiguous and len(seeds) > 1
+            else (f"{spec.name}-seeds{'_'.join(map(str, seeds))}")
+        )
+    if not _is_name(name):
+        raise SweepError(f"--name must be a folder name without '/', got {name!r}")
+    return replace(spec, seeds=list(seeds), name=name)
 
 
 def _parse_section(where: str, data: Any, cls: type, keys: tuple[str, ...]):
@@ -390,5 +431,7 @@ __all__ = [
     "SweepSpec",
     "Trial",
     "load_sweep",
+    "parse_seeds",
     "parse_sweep",
+    "with_seeds",
 ]

@@ -10,9 +10,9 @@ overrides:
   - task.constraint.enabled=true
   - task.constraint.lr=50.0
 search: grid
+seeds: [0, 1, 2]
 space:
   task.constraint.target_rate: [0.01, 0.005]
-  seed: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

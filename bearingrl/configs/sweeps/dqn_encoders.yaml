@@ -14,10 +14,10 @@ config: dqn_entropy_shield
 overrides:
   - collector.total_frames=76800
 search: grid
+seeds: [0, 1, 2]
 space:
   "model.grid_encoder, task.features.egocentric, task.features.particle_set":
     [[none, false, 0], [cnn, false, 0], [cnn, true, 0], [set, false, 64]]
-  seed: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

@@ -10,8 +10,7 @@ algorithm: dqn
 config: dqn_entropy_shield
 overrides: []
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
   average: 5

@@ -7,8 +7,7 @@ algorithm: dqn
 config: dqn_entropy_shield_dr
 overrides: []
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

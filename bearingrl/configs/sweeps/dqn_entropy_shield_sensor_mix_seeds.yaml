@@ -8,8 +8,7 @@ algorithm: dqn
 config: dqn_entropy_shield_sensor_mix
 overrides: []
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
   average: 5

@@ -12,8 +12,7 @@ config: dqn_entropy_shield_sensor_noise
 overrides:
   - "env.randomize.target_speed_mps=[1.2, 2.8]"
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
   average: 5

@@ -8,8 +8,7 @@ overrides:
   - task.shield.threshold=0.01
   - task.shield.safe_distance_m=20.0
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

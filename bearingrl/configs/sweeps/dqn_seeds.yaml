@@ -7,8 +7,7 @@ algorithm: dqn
 config: dqn                   # a shipped training config (or a path)
 overrides: []
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1                     # the packaged fixed evaluation set (100 episodes)
 max_failures: 2               # a crashing trial is retried twice, from its last checkpoint

@@ -1,6 +1,6 @@
 # The previous shipped DQN settings (UTD 1, batch 256, tau 0.01), 3 seeds: the side-by-side
 # baseline of the time-to-quality table (docs/performance.md, "Training throughput").
-# (This session's table ran seeds 1-2 as a sweep; seed 0 was the timed run of the table.)
+# (In that table seeds 1-2 ran as this sweep; seed 0 was the timed run.)
 #   bearingrl sweep --config dqn_seeds_utd1 && bearingrl sweep-report dqn_seeds_utd1
 name: dqn_seeds_utd1
 algorithm: dqn
@@ -10,8 +10,7 @@ overrides:
   - buffer.batch_size=256
   - algo.tau=0.01
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

@@ -10,10 +10,10 @@ overrides:
   - task.reward=weighted
   - "task.reward_params={l1: 1.0, l2: 1.0, l3: 1.0}"
 search: grid
+seeds: [0, 1, 2]
 space:
   # keys that change together: one setting per [l3, reward_loc] pair
   "task.reward_params.l3, task.reward_loc": [[1.0, 2.5], [5.0, 6.42], [10.0, 11.32], [30.0, 30.92]]
-  seed: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

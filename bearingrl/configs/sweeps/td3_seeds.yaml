@@ -6,8 +6,7 @@ algorithm: td3
 config: td3
 overrides: []
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2

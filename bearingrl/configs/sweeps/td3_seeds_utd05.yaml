@@ -11,8 +11,7 @@ overrides:
   - algo.actor_lr=1.0e-4
   - algo.critic_lr=5.0e-4
 search: grid
-space:
-  seed: [0, 1, 2]
+seeds: [0, 1, 2]
 evaluation:
   set: v1
 max_failures: 2
