@@ -404,3 +404,17 @@ def test_a_sweep_saved_before_an_evaluation_key_existed_still_resumes(tmp_path):
     (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(SweepError, match="evaluation"):
         _check_same_sweep(tmp_path, spec)
+
+
+def test_a_sweep_saved_when_seeds_were_a_space_key_still_resumes(tmp_path):
+    from bearingrl.sweep.runner import _check_same_sweep
+
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    saved = spec.to_dict()
+    saved["space"] = {**saved["space"], "seed": saved.pop("seeds")}  # sweep.yaml as it was written then
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
+    assert _check_same_sweep(tmp_path, spec)
+    saved["space"]["seed"] = [0, 1, 2]  # other seeds are another sweep
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(SweepError, match="seeds"):
+        _check_same_sweep(tmp_path, spec)
