@@ -123,9 +123,25 @@ def test_bench_env_table_shows_spreads(tmp_path):
 
 def test_bench_backends_table_shows_spreads(tmp_path, capsys):
     out = tmp_path / "backends.md"
-    from bearingrl.bench.backends import main
-
-    assert main(["--batch", "2", "--particles", "30", "--backends", "eager", "--reps", "2", "--out", str(out)]) == 0
+    assert (
+        cli_main(
+            [
+                "bench",
+                "backends",
+                "--batch",
+                "2",
+                "--particles",
+                "30",
+                "--backends",
+                "eager",
+                "--reps",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = out.read_text()
     (row,) = _rows(text, "| 2 | 30 | eager |")
     assert re.search(rf"\| {CELL} \| {CELL} \| .* \| {CELL} \| [-+0-9]+% \|$", row)

@@ -51,13 +51,13 @@ def test_every_benchmark_option_shows_its_default(benchmark):
 
 
 @pytest.mark.parametrize("benchmark", sorted(BENCHMARKS))
-def test_every_benchmark_module_runs_as_a_script(benchmark):
-    """``python -m bearingrl.bench.NAME`` is the same benchmark without the ``bearingrl`` CLI."""
+def test_every_benchmark_runs_through_the_cli_only(benchmark, capsys):
+    """``bearingrl bench NAME`` is the one way to run a benchmark: no module keeps a parser of its own."""
     module = importlib.import_module(BENCHMARKS[benchmark][0])
-    assert callable(module.main) and callable(module.run)
+    assert callable(module.run) and callable(module.add_arguments) and not hasattr(module, "main")
     with pytest.raises(SystemExit) as exit_info:
-        module.main(["--help"])
-    assert exit_info.value.code == 0
+        cli.main(["bench", benchmark, "--help"])
+    assert exit_info.value.code == 0 and benchmark in capsys.readouterr().out
 
 
 def test_top_level_without_a_command_prints_help_and_fails(capsys):

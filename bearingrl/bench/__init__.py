@@ -8,8 +8,8 @@
 - ``sanity`` (:mod:`bearingrl.bench.sanity`): the learners on Pendulum-v1 and CartPole-v1;
 - ``planners`` (:mod:`bearingrl.bench.planner_latency`): ms per decision of planner specs.
 
-Each module exposes ``add_arguments(parser)``, ``run(args) -> int`` and ``main()`` (so
-``python -m bearingrl.bench.NAME`` works too); the registry is ``BENCHMARKS`` in
-:mod:`bearingrl.cli.bench`. ``cuda_check.sh`` here is the prepared GPU check (CUDA tests and
+Each module exposes ``add_arguments(parser)`` and ``run(args) -> int``; the one way to run
+them is ``bearingrl bench NAME`` (the registry is ``BENCHMARKS`` in :mod:`bearingrl.cli.bench`,
+which checks the options they share). ``cuda_check.sh`` here is the prepared GPU check (CUDA tests and
 throughput on a GPU machine).
 """

@@ -10,7 +10,6 @@ The bare step advances its own state (as the env does), from the state right aft
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -156,6 +155,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
     parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,16 +176,3 @@ def run(args: argparse.Namespace) -> int:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(text + "\n")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m bearingrl.bench.backends``: the ``bench backends`` options, ``--threads`` and ``--out``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
-    parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -200,15 +200,3 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(Path(args.out), table + "\n")
         print(f"table: {args.out}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="bench-train", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main())

@@ -1,8 +1,8 @@
 """``bearingrl bench NAME [options]``: run one of the registered benchmarks.
 
 ``BENCHMARKS`` is the registry (the one place that lists them). Every benchmark module, in
-``bearingrl/bench/``, exposes ``add_arguments(parser)`` and ``run(args) -> int`` (and a
-``main()`` for ``python -m bearingrl.bench.NAME``); add a new one with a line here. A
+``bearingrl/bench/``, exposes ``add_arguments(parser)`` and ``run(args) -> int``; add a new
+one with a line here. A
 benchmark's module (and torch) is imported only when that benchmark is parsed.
 """
 
