@@ -33,6 +33,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "bearingrl.bench.sanity",
         "the learners on Pendulum-v1 (DDPG, TD3) and CartPole-v1 (DQN): frames to a return threshold",
     ),
+    "update": (
+        "bearingrl.bench.update",
+        "ms per gradient update: the direct loss, TorchRL's loss module, and it under torch.compile",
+    ),
     "planners": ("bearingrl.bench.planner_latency", "ms per decision at B = 1 and per env at B = 64 for planner specs"),
 }
 

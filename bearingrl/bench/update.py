@@ -1,0 +1,151 @@
+"""One gradient update (bearingrl bench update): ms per update of each way to compute it.
+
+For each learner (``--algos``, default dqn and td3) with its shipped config, one process builds
+one run per way to compute the update and fills its replay buffer with the same random-policy
+frames, then times ``algo.update(batch)`` (loss, backward, optimiser step, target update where
+due) on freshly sampled batches (sampling is not timed), round-robin over the ways:
+
+- ``direct``: the loss computed on the batch's tensors (``update_impl: direct``);
+- ``torchrl``: TorchRL's own loss module through tensordict (``update_impl: torchrl``);
+- ``torchrl+compile``: the same loss module's forward (DQN) or ``value_loss``/``actor_loss``
+  (TD3) wrapped in ``torch.compile`` (compiled on the untimed warm-up calls).
+
+The table gives ms per update (median and range over the repetitions) and each way's ratio to
+``direct``; the rule of docs/performance.md: TorchRL's path becomes the only one where it comes
+within 10 % of the direct one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from typing import Any
+
+DEFAULTS = dict(algos="dqn,td3", reps=7, inner=50, warmup=20, threads=1)
+WAYS = ("direct", "torchrl", "torchrl+compile")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algos", default=DEFAULTS["algos"], help="learners, comma-separated (default: %(default)s)")
+    parser.add_argument(
+        "--ways", default=",".join(WAYS), help=f"ways to compute the update, from {list(WAYS)} (default: %(default)s)"
+    )
+    parser.add_argument("--reps", type=int, default=DEFAULTS["reps"], help="repetitions (default: %(default)s)")
+    parser.add_argument(
+        "--inner", type=int, default=DEFAULTS["inner"], help="updates per repetition (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--warmup", type=int, default=DEFAULTS["warmup"], help="untimed updates first (default: %(default)s)"
+    )
+    parser.add_argument("--threads", type=int, default=DEFAULTS["threads"], help="torch threads (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="also write the table to this Markdown file (default: print only)")
+
+
+def _trainer(algorithm: str, way: str, run_dir: str):
+    """A run of the shipped config whose buffer holds ``buffer.batch_size`` x 8 random frames."""
+    from bearingrl.training.config import load_train_config
+    from bearingrl.training.trainer import OffPolicyTrainer
+
+    impl = "direct" if way == "direct" else "torchrl"
+    probe = load_train_config(algorithm)
+    frames = probe.buffer.batch_size * 8
+    cfg = load_train_config(
+        algorithm,
+        None,
+        [
+            f"algo.update_impl={impl}",
+            f"collector.init_random_frames={frames}",
+            f"collector.total_frames={frames}",
+            "eval.interval_frames=0",
+            "checkpoint.interval_frames=0",
+            "logger.wandb_mode=disabled",
+            "logger.csv=false",
+            "logger.progress_bar=false",
+            f"run_dir={run_dir}",
+            f"name={algorithm}-{way.replace('+', '-')}",
+        ],
+    )
+    trainer = OffPolicyTrainer(cfg)
+    batches = frames // cfg.collector.frames_per_batch
+    trainer.run(max_iterations=batches)  # random frames only: no update before init_random_frames
+    if way == "torchrl+compile":
+        _compile_loss(trainer.algo)
+    return trainer
+
+
+def _compile_loss(algo) -> None:
+    """``torch.compile`` on the loss module's computations, as TorchRL's own scripts do."""
+    import torch
+
+    loss = algo.loss
+    if algo.name == "td3":
+        loss.value_loss = torch.compile(loss.value_loss)
+        loss.actor_loss = torch.compile(loss.actor_loss)
+    else:
+        loss.forward = torch.compile(loss.forward)
+
+
+def measure_updates(algorithm: str, ways: list[str], reps: int, inner: int, warmup: int) -> dict[str, Any]:
+    """``{way: Timing}`` of one update of ``algorithm`` (seconds per update)."""
+    from bearingrl.bench.timing import measure
+
+    with tempfile.TemporaryDirectory(prefix="bearingrl-bench-update-") as tmp:
+        trainers = {way: _trainer(algorithm, way, tmp) for way in ways}
+        try:
+            contenders = {way: t.algo.update for way, t in trainers.items()}
+            setups = {way: t.buffer.sample for way, t in trainers.items()}
+            return measure(contenders, reps=reps, inner=inner, warmup=warmup, setup=setups)
+        finally:
+            for t in trainers.values():
+                t.close()
+
+
+def render_table(timings: dict[str, dict[str, Any]], header: str) -> str:
+    from bearingrl.bench.timing import spread_note
+
+    lines = [header, "", "| learner | way | ms per update | x direct |", "|---|---|---|---|"]
+    for algorithm, by_way in timings.items():
+        base = by_way.get("direct")
+        for way, timing in by_way.items():
+            ratio = f"{timing.median / base.median:.2f}" if base is not None else "-"
+            lines.append(f"| {algorithm} | {way} | {timing.cell(1e3, 3)} | {ratio} |")
+    return "\n".join([*lines, "", spread_note()])
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from bearingrl.algorithms.registry import ALGORITHMS
+    from bearingrl.bench.env_throughput import machine_info
+
+    algos = [a.strip() for a in args.algos.split(",") if a.strip()]
+    ways = [w.strip() for w in args.ways.split(",") if w.strip()]
+    bad = [a for a in algos if a not in ALGORITHMS or a == "ddpg"] + [w for w in ways if w not in WAYS]
+    if not algos or not ways or bad or args.threads < 1:
+        print(
+            f"bearingrl bench update: --algos from ['dqn', 'td3'], --ways from {list(WAYS)}, --threads >= 1; "
+            f"got {bad or algos or ways}"
+        )
+        return 2
+    torch.set_num_threads(args.threads)
+    timings = {}
+    for algorithm in algos:
+        timings[algorithm] = measure_updates(algorithm, ways, args.reps, args.inner, args.warmup)
+        print(f"{algorithm}: " + ", ".join(f"{w} {t.median * 1e3:.3f} ms" for w, t in timings[algorithm].items()))
+    info = machine_info()
+    header = (
+        f"One gradient update of the shipped configs ({args.reps} repetitions of {args.inner} updates, "
+        f"{args.warmup} warm-up, round-robin). Machine: {info['cpu']}, {info['cores']}; {info['software']}; "
+        f"torch threads {args.threads}; load {info['load']}."
+    )
+    table = render_table(timings, header)
+    print(table)
+    if args.out:
+        from pathlib import Path
+
+        from bearingrl.files import atomic_write_text
+
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(Path(args.out), table + "\n")
+        print(f"table: {args.out}")
+    return 0
