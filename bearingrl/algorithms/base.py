@@ -150,6 +150,17 @@ def make_target_updater(loss, cfg: AlgorithmConfig):
     return SoftTargetUpdate(loss, cfg.tau)
 
 
+def observation_net(module: nn.Module) -> nn.Module:
+    """The one ``ObservationNet`` inside a policy or critic (found by type through
+    ``nn.Module.modules``, not by its position in TorchRL's wrappers)."""
+    from bearingrl.algorithms.networks import ObservationNet
+
+    found = [m for m in module.modules() if isinstance(m, ObservationNet)]
+    if len(found) != 1:
+        raise ValueError(f"expected one ObservationNet inside {type(module).__name__}, found {len(found)}")
+    return found[0]
+
+
 def module_params(params, module: nn.Module, inside: nn.Module) -> dict[str, torch.Tensor]:
     """The entries of a loss's parameter tensordict ``params`` (taken from ``module``) that
     belong to its sub-module ``inside``, named as in ``inside`` (for ``functional_call``)."""
@@ -333,6 +344,7 @@ def detach_metrics(td: TensorDictBase | dict, keys: Iterable[str]) -> dict[str, 
 
 
 __all__ = [
+    "observation_net",
     "ActorCriticConfig",
     "Algorithm",
     "AlgorithmConfig",

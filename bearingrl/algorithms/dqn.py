@@ -7,7 +7,15 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import LOSSES, UPDATE_IMPLS, Algorithm, AlgorithmConfig, module_params, weighted_mean
+from bearingrl.algorithms.base import (
+    LOSSES,
+    UPDATE_IMPLS,
+    Algorithm,
+    AlgorithmConfig,
+    module_params,
+    observation_net,
+    weighted_mean,
+)
 from bearingrl.algorithms.networks import make_qvalue_actor
 from bearingrl.validation import check, check_bool, check_choice, check_int, is_number
 
@@ -23,7 +31,8 @@ class DQNConfig(AlgorithmConfig):
     eps_end: float = 0.05
     eps_annealing_frames: int = 250_000
     # How a gradient update is computed: "direct" (the same double-DQN TD(0) loss on the batch's
-    # tensors, about 3x cheaper per update on CPU for small networks, docs/performance.md) or
+    # tensors, cheaper per update on CPU for small networks: ``bearingrl bench update``, the
+    # table in docs/performance.md) or
     # "torchrl" (``torchrl.objectives.DQNLoss`` through tensordict). Equal to float rounding
     # (tests/test_direct_updates.py); checkpoints load with either.
     update_impl: str = "direct"
@@ -92,7 +101,7 @@ class DQN(Algorithm):
         """The Q-network and its target parameters by name. Read from the loss each time the
         loss's state is replaced (``load_state_dict``), so they never go stale."""
         if self._parts is None:
-            net = self.policy.module[0].module  # QValueActor -> TensorDictModule -> ObservationNet
+            net = observation_net(self.policy)
             target = module_params(self.loss.target_value_network_params, self.loss.value_network, net)
             self._parts = (net, target)
         return self._parts

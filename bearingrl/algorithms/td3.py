@@ -16,6 +16,7 @@ from bearingrl.algorithms.base import (
     action_half_range,
     make_continuous_exploration,
     module_params,
+    observation_net,
     weighted_mean,
 )
 from bearingrl.algorithms.ddpg import exploration_std
@@ -112,8 +113,8 @@ class TD3(Algorithm):
         (critics stacked ``[num_qvalue_nets, ...]``). Read again after ``load_state_dict``."""
         if self._parts is None:
             loss = self.loss
-            actor = self.policy.module[0].module  # TensorDictSequential -> TensorDictModule -> ObservationNet
-            critic = loss.qvalue_network.module  # ValueOperator -> ObservationNet
+            actor = observation_net(self.policy)
+            critic = observation_net(loss.qvalue_network)
             self._parts = {
                 "actor": actor,
                 "critic": critic,
