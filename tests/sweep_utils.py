@@ -26,6 +26,7 @@ TINY = [
     "model.embedding_dim=8",
     "model.cnn_channels=[2]",
     "model.grid_hidden=[16]",
+    "algo.compile=false",  # DQN's loss eagerly: a compile costs seconds per trial
 ]
 TINY_EVAL = {
     "set": "v1",

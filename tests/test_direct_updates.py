@@ -1,8 +1,9 @@
-"""The direct updates (``algo.update_impl: direct``) compute TorchRL's losses: DQN's equals
-``DQNLoss`` and TD3's equals ``TD3Loss`` (loss, gradients, TD errors on the same replay batch,
-with and without double DQN, the shield's action mask, prioritized weights, each loss function,
-several critics), and the one-call soft target update equals ``SoftUpdate`` for every
-algorithm."""
+"""The update's losses: DQN's ``DQNLoss`` compiled (``algo.compile``) equals it run eagerly, and
+TD3's direct update (``algo.update_impl: direct``) equals ``TD3Loss`` (loss, gradients, TD
+errors on the same replay batch, with and without double DQN, the shield's action mask,
+prioritized weights, each loss function, several critics); the one-call soft target update
+equals ``SoftUpdate`` for every algorithm; and a seeded 2,048-frame run of each learner ends with
+the weights it had when DQN's update was a hand-written copy of ``DQNLoss`` (tests/data)."""
 
 from __future__ import annotations
 
@@ -29,27 +30,22 @@ def _trainer_with_data(tmp_path, *extra: str, algorithm: str = "dqn") -> OffPoli
     return trainer
 
 
-def _loss_and_grads(algo, batch, impl: str):
+def _loss_and_grads(algo, batch, compiled: bool):
     params = list(algo.loss.value_network_params.values(True, True))
-    if impl == "torchrl":
-        loss = algo.loss(batch)["loss"]
-    else:
-        loss = algo._direct_loss(batch)
+    algo.cfg.compile = compiled
+    loss = algo._loss_value(batch)
     grads = torch.autograd.grad(loss, params)
     return loss.detach(), grads, batch["td_error"].clone()
 
 
-CASES = {
-    "double-l2": (),
-    "plain-dqn": ("algo.double_dqn=false",),
-    "smooth-l1": ("algo.loss_function=smooth_l1",),
-    "l1-prioritized": ("algo.loss_function=l1", "buffer.prioritized=true"),
-    "shield-mask": MASK,
+CASES = {  # each compiles a graph of its own (seconds): two cover the branches
+    "double-l2-shield-mask": MASK,
+    "plain-dqn-l1-prioritized": ("algo.double_dqn=false", "algo.loss_function=l1", "buffer.prioritized=true"),
 }
 
 
 @pytest.mark.parametrize("extra", list(CASES.values()), ids=list(CASES))
-def test_the_direct_loss_equals_torchrls_dqn_loss_with_its_gradients_and_td_errors(extra, tmp_path):
+def test_the_compiled_dqn_loss_equals_the_eager_one_with_its_gradients_and_td_errors(extra, tmp_path):
     trainer = _trainer_with_data(tmp_path, *extra)
     try:
         algo = trainer.algo
@@ -63,8 +59,9 @@ def test_the_direct_loss_equals_torchrls_dqn_loss_with_its_gradients_and_td_erro
             assert not torch.allclose(batch["priority_weight"], batch["priority_weight"][:1])  # weights matter
         if MASK[0] in extra:
             assert not bool(batch["next", MASK_KEY].all())  # some next actions are forbidden
-        ref_loss, ref_grads, ref_td = _loss_and_grads(algo, batch.clone(), "torchrl")
-        loss, grads, td = _loss_and_grads(algo, batch.clone(), "direct")
+        ref_loss, ref_grads, ref_td = _loss_and_grads(algo, batch.clone(), compiled=False)
+        loss, grads, td = _loss_and_grads(algo, batch.clone(), compiled=True)
+        assert algo._compiled is not None and not algo._eager  # it did compile
     finally:
         trainer.close()
     assert float(ref_loss) > 0
@@ -74,23 +71,66 @@ def test_the_direct_loss_equals_torchrls_dqn_loss_with_its_gradients_and_td_erro
         torch.testing.assert_close(g, ref, rtol=1e-4, atol=1e-7)
 
 
-def test_a_mask_that_forbids_each_rows_best_next_action_changes_the_target_as_in_torchrl(tmp_path):
+def test_a_mask_that_forbids_each_rows_best_next_action_changes_the_dqn_target(tmp_path):
+    from bearingrl.algorithms.base import observation_net
+
     trainer = _trainer_with_data(tmp_path, *MASK)
     try:
         algo = trainer.algo
         batch = trainer.buffer.sample()
-        net = algo.policy.module[0].module
+        net = observation_net(algo.policy)
         with torch.no_grad():
             best = net(*(batch["next", k] for k in algo.layout.in_keys)).argmax(-1, keepdim=True)
         batch["next", MASK_KEY] = torch.ones_like(batch["next", MASK_KEY]).scatter(-1, best, False)
-        masked = algo._direct_loss(batch.clone()).detach()
-        ref_masked = algo.loss(batch.clone())["loss"].detach()
+        masked = algo._loss_value(batch.clone()).detach()
         batch["next", MASK_KEY] = torch.ones_like(batch["next", MASK_KEY])
-        opened = algo._direct_loss(batch.clone()).detach()
+        opened = algo._loss_value(batch.clone()).detach()
     finally:
         trainer.close()
     assert not torch.allclose(masked, opened)
-    torch.testing.assert_close(masked, ref_masked, rtol=1e-5, atol=1e-7)
+
+
+def test_a_compiled_dqn_loss_uses_the_parameters_of_a_state_loaded_after_it_compiled(tmp_path):
+    first = _trainer_with_data(tmp_path / "a", "algo.compile=true")
+    second = _trainer_with_data(tmp_path / "b", "algo.compile=true", "seed=7")
+    try:
+        batch = first.buffer.sample()
+        second.algo._loss_value(batch.clone())  # compiled, with its own parameters
+        second.algo.load_state_dict(first.algo.state_dict())
+        first.algo.cfg.compile = False
+        expected = first.algo._loss_value(batch.clone()).detach()
+        got = second.algo._loss_value(batch.clone()).detach()
+    finally:
+        first.close()
+        second.close()
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-7)
+
+
+def test_a_machine_that_cannot_compile_runs_the_dqn_loss_eagerly_with_one_warning(tmp_path, monkeypatch):
+    trainer = _trainer_with_data(tmp_path, "algo.compile=false")
+    try:
+        algo = trainer.algo
+        algo.cfg.compile, algo.num_updates = True, 0
+
+        def no_compiler(fn):
+            def fails(*args, **kwargs):
+                raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
+
+            return fails
+
+        monkeypatch.setattr(torch, "compile", no_compiler)
+        with pytest.warns(UserWarning, match="torch.compile of DQNLoss failed .*C\\+\\+ compiler"):
+            loss = algo._loss_value(trainer.buffer.sample())
+        assert algo._eager and torch.isfinite(loss)
+    finally:
+        trainer.close()
+
+
+def test_compile_must_be_a_bool():
+    from bearingrl.algorithms import DQNConfig
+
+    with pytest.raises(ValueError, match="compile"):
+        DQNConfig(compile="yes")
 
 
 @pytest.mark.parametrize("algorithm", ["dqn", "ddpg", "td3"])
@@ -122,38 +162,6 @@ def test_the_one_call_soft_update_equals_torchrls_soft_update(algorithm, tmp_pat
                 torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-8)
     finally:
         trainer.close()
-
-
-def test_after_loading_a_state_the_direct_loss_uses_the_loaded_parameters(tmp_path):
-    first = _trainer_with_data(tmp_path / "a")
-    second = _trainer_with_data(tmp_path / "b", "seed=7")
-    try:
-        batch = first.buffer.sample()
-        second.algo._direct_loss(batch.clone())  # caches its parameter lists before the load
-        second.algo.load_state_dict(first.algo.state_dict())
-        expected = first.algo._direct_loss(batch.clone()).detach()
-        got = second.algo._direct_loss(batch.clone()).detach()
-        second.algo.target_updater.step()  # and the soft update moves the loaded target tensors
-        first.algo.target_updater.step()
-        moved = [t.clone() for t in second.algo.loss.target_value_network_params.values(True, True)]
-        ref = list(first.algo.loss.target_value_network_params.values(True, True))
-    finally:
-        first.close()
-        second.close()
-    torch.testing.assert_close(got, expected)
-    for a, b in zip(moved, ref, strict=True):
-        torch.testing.assert_close(a, b)
-
-
-def test_both_implementations_train_to_finite_losses_and_an_unknown_one_is_refused(tmp_path):
-    from bearingrl.algorithms import DQNConfig
-
-    for impl in ("direct", "torchrl"):
-        trainer = _trainer_with_data(tmp_path / impl, f"algo.update_impl={impl}")
-        trainer.close()
-        assert torch.isfinite(torch.tensor(trainer.last_metrics.get("loss/loss_value", 0.0)))
-    with pytest.raises(ValueError, match="update_impl"):
-        DQNConfig(update_impl="compiled")
 
 
 # ---------------------------------------------------------------------------------------- TD3
@@ -225,3 +233,29 @@ def test_td3_trains_the_same_with_either_implementation_from_the_same_seed(tmp_p
 
     with pytest.raises(ValueError, match="update_impl"):
         TD3Config(update_impl="compiled")
+
+
+# ------------------------------------------------------------------------- the same weights
+
+
+@pytest.mark.parametrize("algorithm", ["dqn", "td3"])
+def test_a_seeded_2048_frame_run_ends_with_the_weights_of_before(algorithm, tmp_path):
+    """``tests/data/weights_2048_frames.pt``: the policy weights after 2,048 frames (1,024
+    updates) with seed 0, recorded when DQN's update was the direct one. DQN now computes
+    ``DQNLoss`` under ``torch.compile``: equal within float rounding carried over 1,024 updates
+    (atol 1e-4 on weights of O(0.1)); TD3's update did not change: equal within 1e-6."""
+    from pathlib import Path
+
+    expected = torch.load(Path(__file__).parent / "data" / "weights_2048_frames.pt", weights_only=True)[algorithm]
+    extra = ("algo.compile=true",) if algorithm == "dqn" else ()
+    trainer = OffPolicyTrainer(radio_config(algorithm, tmp_path, "collector.total_frames=2048", *extra))
+    try:
+        trainer.run()
+        got = trainer.algo.policy.state_dict()
+        assert trainer.algo.num_updates == 1024
+    finally:
+        trainer.close()
+    tol = 1e-4 if algorithm == "dqn" else 1e-6
+    assert set(got) == set(expected)
+    for key, value in expected.items():
+        torch.testing.assert_close(got[key], value, rtol=tol, atol=tol, msg=key)

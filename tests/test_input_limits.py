@@ -76,7 +76,8 @@ def test_a_full_disk_during_a_checkpoint_is_one_line_and_the_run_stays_resumable
     assert list(tmp_path.iterdir()) == []  # no temporary file left behind
     from train_utils import RADIO
 
-    args = ["train", "dqn", *RADIO, f"run_dir={tmp_path}", "name=full", "checkpoint.interval_frames=32"]
+    args = ["train", "dqn", *RADIO, "algo.compile=false", f"run_dir={tmp_path}", "name=full"]
+    args.append("checkpoint.interval_frames=32")
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "no space left on the device" in err and f"--resume {tmp_path / 'full'}" in err and "Traceback" not in err

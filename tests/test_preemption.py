@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_sigterm_saves_a_checkpoint_and_exits_with_a_resume_hint(tmp_path):
-    command = [sys.executable, "-m", "bearingrl.cli", "train", "dqn", *RADIO, f"run_dir={tmp_path}", "name=job"]
+    command = [sys.executable, "-m", "bearingrl.cli", "train", "dqn", *RADIO, "algo.compile=false"]
+    command += [f"run_dir={tmp_path}", "name=job"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled"}
     proc = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:

@@ -67,7 +67,7 @@ def _train(tmp_path, *extra: str) -> int:
 
     from bearingrl import cli
 
-    return cli.main(["train", "dqn", *RADIO, f"run_dir={tmp_path}", "name=job", *extra])
+    return cli.main(["train", "dqn", *RADIO, "algo.compile=false", f"run_dir={tmp_path}", "name=job", *extra])
 
 
 def _fail_buffer_write(monkeypatch, at_call: int, error: BaseException) -> None:

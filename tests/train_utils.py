@@ -45,13 +45,19 @@ def built_in_config(algo: str, overrides: list[str]) -> TrainConfig:
     return train_config_from_dict(algo, apply_overrides({}, overrides))
 
 
+# DQN's loss runs eagerly in tests (a compile costs seconds per network shape); the compiled
+# path has tests of its own (tests/test_direct_updates.py), which turn it on.
+EAGER = {"dqn": ["algo.compile=false"]}
+
+
 def radio_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
-    return built_in_config(algo, [*RADIO, f"run_dir={run_dir}", f"name={name}", *extra])
+    return built_in_config(algo, [*RADIO, *EAGER.get(algo, []), f"run_dir={run_dir}", f"name={name}", *extra])
 
 
 def gym_config(algo: str, run_dir: Path, *extra: str, name: str = "run") -> TrainConfig:
     base = [o for o in RADIO if not o.startswith(("env.", "task.num_envs", "eval.episodes"))]
-    return built_in_config(algo, [*base, *GYM[algo], "eval.episodes=1", f"run_dir={run_dir}", f"name={name}", *extra])
+    fixed = [*base, *GYM[algo], *EAGER.get(algo, []), "eval.episodes=1", f"run_dir={run_dir}", f"name={name}"]
+    return built_in_config(algo, [*fixed, *extra])
 
 
 def run_iterations(trainer, n: int) -> list[dict[str, float]]:

@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 
-from bearingrl.algorithms.base import (
-    LOSSES,
-    UPDATE_IMPLS,
-    Algorithm,
-    AlgorithmConfig,
-    module_params,
-    observation_net,
-    weighted_mean,
-)
+from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
 from bearingrl.algorithms.networks import make_qvalue_actor
-from bearingrl.validation import check, check_bool, check_choice, check_int, is_number
+from bearingrl.validation import check, check_bool, check_int, is_number
 
 
 @dataclass
@@ -30,12 +23,11 @@ class DQNConfig(AlgorithmConfig):
     eps_init: float = 1.0
     eps_end: float = 0.05
     eps_annealing_frames: int = 250_000
-    # How a gradient update is computed: "direct" (the same double-DQN TD(0) loss on the batch's
-    # tensors, cheaper per update on CPU for small networks: ``bearingrl bench update``, the
-    # table in docs/performance.md) or
-    # "torchrl" (``torchrl.objectives.DQNLoss`` through tensordict). Equal to float rounding
-    # (tests/test_direct_updates.py); checkpoints load with either.
-    update_impl: str = "direct"
+    # ``torch.compile`` the DQNLoss forward (the update's loss; the backward follows it): as cheap
+    # per update as a hand-written loss on this CPU (``bearingrl bench update``, the table in
+    # docs/performance.md), compiled once at the first update. False: the loss runs eagerly. A
+    # machine where compiling fails (no C++ compiler) falls back to eager with one warning.
+    compile: bool = True
 
     def validate(self) -> None:
         super().validate()
@@ -46,7 +38,7 @@ class DQNConfig(AlgorithmConfig):
             v = getattr(self, name)
             check(is_number(v) and 0 <= v <= 1, f"{c}.{name}", "in [0, 1]", v)
         check_int(f"{c}.eps_annealing_frames", self.eps_annealing_frames, 1)
-        check_choice(f"{c}.update_impl", self.update_impl, UPDATE_IMPLS)
+        check_bool(f"{c}.compile", self.compile)
 
 
 class DQN(Algorithm):
@@ -56,6 +48,9 @@ class DQN(Algorithm):
     config_class = DQNConfig
     action_space = "discrete"
     cfg: DQNConfig
+
+    _compiled = None  # the compiled DQNLoss forward, made at the first update
+    _eager = False  # True once compiling has failed on this machine
 
     def make_policy(self):
         return make_qvalue_actor(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
@@ -86,53 +81,27 @@ class DQN(Algorithm):
         return {"value": (self.loss.value_network_params.values(True, True), self.cfg.lr)}
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
-        if self.cfg.update_impl == "torchrl":
-            loss = self.loss(batch)["loss"]
-        else:
-            loss = self._direct_loss(batch)
+        loss = self._loss_value(batch)
         self._optimise(loss, ["value"])
         self.target_updater.step()
         self.num_updates += 1
         return {"loss_value": float(loss.detach())}
 
-    # ------------------------------------------------------------------ the direct update
-
-    def _direct_parts(self) -> tuple[torch.nn.Module, dict[str, torch.Tensor]]:
-        """The Q-network and its target parameters by name. Read from the loss each time the
-        loss's state is replaced (``load_state_dict``), so they never go stale."""
-        if self._parts is None:
-            net = observation_net(self.policy)
-            target = module_params(self.loss.target_value_network_params, self.loss.value_network, net)
-            self._parts = (net, target)
-        return self._parts
-
-    def _direct_loss(self, batch: TensorDictBase) -> torch.Tensor:
-        """``DQNLoss`` (TD(0), ``delay_value``, double or plain DQN) computed on the batch's
-        tensors: ``Q(s)[a]`` against ``r + gamma (1 - terminated) Q'(s')[a*]``, with ``a*`` the
-        online (double DQN) or target network's best next action, kept to the next state's
-        action mask when there is one. Writes ``"td_error"`` (the squared TD error) like
-        ``DQNLoss``; prioritized replay's ``"priority_weight"`` weights the mean."""
-        net, target_params = self._direct_parts()
-        keys = self.layout.in_keys
-        q = net(*(batch.get(k) for k in keys))
-        action = batch.get("action")
-        if action.dim() == q.dim():  # one-hot actions
-            action = action.argmax(-1)
-        pred = q.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
-        nxt = batch.get("next")
-        with torch.no_grad():
-            next_inputs = tuple(nxt.get(k) for k in keys)
-            next_target = torch.func.functional_call(net, target_params, next_inputs)
-            chooser = net(*next_inputs) if self.cfg.double_dqn else next_target
-            if self.action_mask_key is not None:
-                mask = nxt.get(self.action_mask_key, default=None)
-                if mask is not None:
-                    chooser = chooser.masked_fill(~mask, torch.finfo(chooser.dtype).min)
-            next_value = next_target.gather(-1, chooser.argmax(-1, keepdim=True)).squeeze(-1)
-            not_terminated = (~nxt.get("terminated")).squeeze(-1).to(next_value.dtype)
-            target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
-            batch.set("td_error", (pred - target).pow(2).unsqueeze(-1))
-        return weighted_mean(LOSSES[self.cfg.loss_function](pred, target, reduction="none"), batch)
+    def _loss_value(self, batch: TensorDictBase) -> torch.Tensor:
+        """``DQNLoss(batch)["loss"]``, through the compiled forward where ``compile`` is on."""
+        if not self.cfg.compile or self._eager:
+            return self.loss(batch)["loss"]
+        if self._compiled is None:
+            self._compiled = torch.compile(self.loss.forward)
+        try:
+            return self._compiled(batch)["loss"]
+        except Exception as err:  # inductor needs a C++ compiler; without one, run eagerly
+            if self.num_updates > 0:
+                raise  # it compiled before: this is not a compiler problem
+            reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
+            warnings.warn(f"torch.compile of DQNLoss failed ({reason}); DQN updates run eagerly", stacklevel=2)
+            self._eager = True
+            return self.loss(batch)["loss"]
 
     @property
     def exploration_level(self) -> float:

@@ -5,14 +5,17 @@ one run per way to compute the update and fills its replay buffer with the same 
 frames, then times ``algo.update(batch)`` (loss, backward, optimiser step, target update where
 due) on freshly sampled batches (sampling is not timed), round-robin over the ways:
 
-- ``direct``: the loss computed on the batch's tensors (``update_impl: direct``);
-- ``torchrl``: TorchRL's own loss module through tensordict (``update_impl: torchrl``);
-- ``torchrl+compile``: the same loss module's forward (DQN) or ``value_loss``/``actor_loss``
-  (TD3) wrapped in ``torch.compile`` (compiled on the untimed warm-up calls).
+- ``direct``: TD3's loss computed on the batch's tensors (``update_impl: direct``; DQN has
+  no direct update any more);
+- ``torchrl``: TorchRL's own loss module through tensordict, eagerly (TD3 ``update_impl:
+  torchrl``, DQN ``compile: false``);
+- ``torchrl+compile``: the same loss module's forward (DQN: ``compile: true``, the shipped way)
+  or ``value_loss``/``actor_loss`` (TD3) under ``torch.compile`` (compiled on the untimed
+  warm-up calls).
 
 The table gives ms per update (median and range over the repetitions) and each way's ratio to
-``direct``; the rule of docs/performance.md: TorchRL's path becomes the only one where it comes
-within 10 % of the direct one.
+the learner's first way; the rule of docs/performance.md: TorchRL's path is the only one where
+it comes within 10 % of a direct one.
 """
 
 from __future__ import annotations
@@ -46,14 +49,17 @@ def _trainer(algorithm: str, way: str, run_dir: str):
     from bearingrl.training.config import load_train_config
     from bearingrl.training.trainer import OffPolicyTrainer
 
-    impl = "direct" if way == "direct" else "torchrl"
     probe = load_train_config(algorithm)
     frames = probe.buffer.batch_size * 8
+    if algorithm == "dqn":
+        way_overrides = [f"algo.compile={str(way == 'torchrl+compile').lower()}"]
+    else:
+        way_overrides = [f"algo.update_impl={'direct' if way == 'direct' else 'torchrl'}"]
     cfg = load_train_config(
         algorithm,
         None,
         [
-            f"algo.update_impl={impl}",
+            *way_overrides,
             f"collector.init_random_frames={frames}",
             f"collector.total_frames={frames}",
             "eval.interval_frames=0",
@@ -68,21 +74,13 @@ def _trainer(algorithm: str, way: str, run_dir: str):
     trainer = OffPolicyTrainer(cfg)
     batches = frames // cfg.collector.frames_per_batch
     trainer.run(max_iterations=batches)  # random frames only: no update before init_random_frames
-    if way == "torchrl+compile":
-        _compile_loss(trainer.algo)
-    return trainer
+    if way == "torchrl+compile" and algorithm == "td3":  # DQN compiles its own (algo.compile)
+        import torch
 
-
-def _compile_loss(algo) -> None:
-    """``torch.compile`` on the loss module's computations, as TorchRL's own scripts do."""
-    import torch
-
-    loss = algo.loss
-    if algo.name == "td3":
+        loss = trainer.algo.loss
         loss.value_loss = torch.compile(loss.value_loss)
         loss.actor_loss = torch.compile(loss.actor_loss)
-    else:
-        loss.forward = torch.compile(loss.forward)
+    return trainer
 
 
 def measure_updates(algorithm: str, ways: list[str], reps: int, inner: int, warmup: int) -> dict[str, Any]:
@@ -103,12 +101,11 @@ def measure_updates(algorithm: str, ways: list[str], reps: int, inner: int, warm
 def render_table(timings: dict[str, dict[str, Any]], header: str) -> str:
     from bearingrl.bench.timing import spread_note
 
-    lines = [header, "", "| learner | way | ms per update | x direct |", "|---|---|---|---|"]
+    lines = [header, "", "| learner | way | ms per update | x first way |", "|---|---|---|---|"]
     for algorithm, by_way in timings.items():
-        base = by_way.get("direct")
+        base = next(iter(by_way.values()))
         for way, timing in by_way.items():
-            ratio = f"{timing.median / base.median:.2f}" if base is not None else "-"
-            lines.append(f"| {algorithm} | {way} | {timing.cell(1e3, 3)} | {ratio} |")
+            lines.append(f"| {algorithm} | {way} | {timing.cell(1e3, 3)} | {timing.median / base.median:.2f} |")
     return "\n".join([*lines, "", spread_note()])
 
 
@@ -130,7 +127,10 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     timings = {}
     for algorithm in algos:
-        timings[algorithm] = measure_updates(algorithm, ways, args.reps, args.inner, args.warmup)
+        own = [w for w in ways if not (algorithm == "dqn" and w == "direct")]  # DQN: DQNLoss only
+        if not own:
+            continue
+        timings[algorithm] = measure_updates(algorithm, own, args.reps, args.inner, args.warmup)
         print(f"{algorithm}: " + ", ".join(f"{w} {t.median * 1e3:.3f} ms" for w, t in timings[algorithm].items()))
     info = machine_info()
     header = (

@@ -75,7 +75,7 @@ algo:
   eps_annealing_frames: 50000
   grad_clip_norm: 10.0
   weight_decay: 0.0
-  update_impl: direct       # direct (the DQNLoss maths on plain tensors; cost: bearingrl bench update) | torchrl (DQNLoss)
+  compile: true             # torch.compile the DQNLoss forward (as cheap as a hand-written loss: bearingrl bench update)
 eval:
   interval_frames: 10240
   episodes: 16              # one batched env of 16, reseeded identically every time

@@ -423,8 +423,21 @@ def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return to_dict(cfg)
 
 
+# Keys an older release saved that this one no longer has: (algorithm, section, key) -> what
+# the value meant. A saved config (a checkpoint, an exported policy) drops them when read.
+RETIRED_KEYS = {
+    ("dqn", "algo", "update_impl"): "how DQN computed its loss; DQNLoss is the only way now (algo.compile)",
+}
+
+
 def config_from_saved(data: dict[str, Any]) -> TrainConfig:
-    """Rebuild a config saved by ``config_to_dict`` (it names its algorithm)."""
+    """Rebuild a config saved by ``config_to_dict`` (it names its algorithm); keys of
+    ``RETIRED_KEYS`` that an older release saved are dropped (a user's YAML file keeps the
+    unknown-key error)."""
+    data = dict(data)
+    for (algorithm, section, key), _ in RETIRED_KEYS.items():
+        if data.get("algorithm") == algorithm and isinstance(data.get(section), dict) and key in data[section]:
+            data[section] = {k: v for k, v in data[section].items() if k != key}
     return train_config_from_dict(data["algorithm"], data)
 
 

@@ -118,4 +118,4 @@ algo:
   eps_init: 1.0
   eps_end: 0.05
   eps_annealing_frames: 50000
-  update_impl: direct
+  compile: true
