@@ -1,4 +1,4 @@
-"""The package's import structure: every module imports on its own in a fresh interpreter,
+"""The package's import structure: every module imports on its own (nothing of the package loaded before it),
 no module imports another one in a cycle (imports inside functions count), and no module
 imports another module's private (``_name``) name. These read the whole ``bearingrl``
 package, every module found by ``pkgutil``."""
@@ -6,6 +6,7 @@ package, every module found by ``pkgutil``."""
 from __future__ import annotations
 
 import ast
+import json
 import os
 import pkgutil
 import subprocess
@@ -36,25 +37,64 @@ def _walk(path: Path, prefix: str):
 MODULES = dict([("bearingrl", PACKAGE_DIR / "__init__.py"), *_walk(PACKAGE_DIR, "bearingrl.")])
 
 
+ISOLATED_IMPORTS = """
+import importlib, json, sys, traceback
+results = {}
+for name in sys.argv[1:]:
+    for loaded in [m for m in sys.modules if m == "bearingrl" or m.startswith("bearingrl.")]:
+        del sys.modules[loaded]  # every bearingrl module afresh; torch & co. stay imported
+    try:
+        importlib.import_module(name)
+        results[name] = None
+    except BaseException:
+        results[name] = traceback.format_exc()
+print(json.dumps(results))
+"""
+
+
 @cache
-def _fresh_imports() -> dict[str, subprocess.CompletedProcess]:
-    """``python -c "import <module>"`` for every module, each in a new interpreter (a few at a
-    time: each one pays for importing torch)."""
+def _fresh_imports() -> dict[str, str | None]:
+    """Every module imported on its own: one fresh interpreter that, before each module, drops
+    every ``bearingrl`` module it has loaded, so each import starts from nothing of the package
+    (third-party libraries stay loaded: what they do at import is theirs). Two interpreters,
+    half the modules each. ``{module: traceback or None}``."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
+    names = list(MODULES)
+    halves = [names[0::2], names[1::2]]
 
-    def run(name: str) -> subprocess.CompletedProcess:
-        command = [sys.executable, "-c", f"import {name}"]
-        return subprocess.run(command, capture_output=True, text=True, timeout=300, env=env, cwd=PACKAGE_DIR.parent)
+    def run(part: list[str]) -> dict[str, str | None]:
+        command = [sys.executable, "-c", ISOLATED_IMPORTS, *part]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=PACKAGE_DIR.parent)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
 
-    with ThreadPoolExecutor(max_workers=max(2, min(8, os.cpu_count() or 2))) as pool:
-        return dict(zip(MODULES, pool.map(run, MODULES)))
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        out: dict[str, str | None] = {}
+        for part in pool.map(run, halves):
+            out.update(part)
+        return out
 
 
-@pytest.mark.slow  # about 75 interpreters, each importing torch: 1.5-3 minutes on 2 cores
 @pytest.mark.parametrize("module", list(MODULES))
-def test_every_module_imports_alone_in_a_fresh_interpreter(module):
-    result = _fresh_imports()[module]
-    assert result.returncode == 0, f"python -c 'import {module}' failed:\n{result.stderr[-3000:]}"
+def test_every_module_imports_alone(module):
+    error = _fresh_imports()[module]
+    assert error is None, f"import {module} on its own failed:\n{error[-3000:]}"
+
+
+def test_the_isolation_check_catches_a_module_that_needs_another_imported_first(tmp_path):
+    """A package whose module ``b`` uses ``pkg.a`` without importing it passes when ``a`` was
+    imported before it and fails alone: the check drops what earlier imports left."""
+    pkg = tmp_path / "bearingrl_probe"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("X = 1\n")
+    (pkg / "b.py").write_text("import bearingrl_probe\nY = bearingrl_probe.a.X\n")
+    script = ISOLATED_IMPORTS.replace('"bearingrl"', '"bearingrl_probe"').replace('"bearingrl.', '"bearingrl_probe.')
+    command = [sys.executable, "-c", script, "bearingrl_probe.a", "bearingrl_probe.b"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    results = json.loads(done.stdout.strip().splitlines()[-1])
+    assert results["bearingrl_probe.a"] is None
+    assert "AttributeError" in results["bearingrl_probe.b"]  # without the purge it would pass
 
 
 def _package_of(module: str) -> str:
