@@ -80,7 +80,9 @@ def test_a_full_disk_during_a_checkpoint_is_one_line_and_the_run_stays_resumable
     args.append("checkpoint.interval_frames=32")
     assert main(args) == 1
     err = capsys.readouterr().err
-    assert "no space left on the device" in err and f"--resume {tmp_path / 'full'}" in err and "Traceback" not in err
+    assert "no space left on the device" in err and "Traceback" not in err
+    # the disk filled during the first checkpoint: nothing to resume, the way on is a new start
+    assert "nothing to resume: start it again with the same command" in err and "--resume" not in err
 
 
 def test_a_binary_sweep_file_is_one_line(tmp_path, capsys):

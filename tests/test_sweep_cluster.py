@@ -103,6 +103,10 @@ def three_nodes(ray_modules, one_node, tmp_path_factory, monkeypatch_module):
     deadline = time.monotonic() + 240
     while len(list(hold.glob("*@*"))) < len(TRIALS) and driver.is_alive() and time.monotonic() < deadline:
         time.sleep(0.2)
+    # and the driver has taken each trial's checkpoint in (a node lost before that would lose
+    # it: the trial's result.json in the storage gets the row once the driver has it)
+    while not all(_driver_has_checkpoint(storage / spec.name / t) for t in TRIALS) and time.monotonic() < deadline:
+        time.sleep(0.2)
     placed = {p.name.split("@")[0]: p.name.split("@")[1] for p in hold.glob("*@*")}
     killed = next(w for w in workers if w.node_id == placed.get(TRIALS[0]))
     cluster.remove_node(killed, allow_graceful=False)  # a machine lost, not a clean shutdown
@@ -116,6 +120,20 @@ def three_nodes(ray_modules, one_node, tmp_path_factory, monkeypatch_module):
     finally:
         ray.shutdown()
         cluster.shutdown()
+
+
+def _driver_has_checkpoint(trial_dir: Path) -> bool:
+    """Whether the driver has logged a result of this trial that came with a checkpoint."""
+    results = trial_dir / "result.json"
+    if not results.is_file():
+        return False
+    for line in results.read_text().splitlines():
+        try:
+            if json.loads(line).get("checkpoint_dir_name"):
+                return True
+        except json.JSONDecodeError:  # a line being written
+            continue
+    return False
 
 
 @pytest.fixture(scope="module")
