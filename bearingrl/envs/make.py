@@ -12,6 +12,7 @@ composes the same transforms (plus its own bookkeeping).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -32,39 +33,41 @@ def check_reward_options(reward: str, reward_params: Mapping[str, Any] | None, r
     check(is_number(reward_scale) and reward_scale > 0, "reward_scale", "a finite number > 0", reward_scale)
 
 
-def reward_transforms(
-    reward: str = "none",
-    reward_params: Mapping[str, Any] | None = None,
-    reward_loc: float = 0.0,
-    reward_scale: float = 1.0,
-) -> list:
+@dataclass(frozen=True)
+class RewardOptions:
+    """What the agent learns from, as one object: the named shaping ``name``
+    (``bearingrl.envs.transforms.REWARD_TRANSFORMS``) with its ``params``, then the affine map
+    ``r' = (shaped r - loc) * scale``. Checked when made (``ValueError`` naming the field)."""
+
+    name: str = "none"
+    params: Mapping[str, Any] = field(default_factory=dict)
+    loc: float = 0.0
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_reward_options(self.name, self.params, self.loc, self.scale)
+
+
+def reward_transforms(options: RewardOptions | None = None) -> list:
     """``KeepRawReward``, the named shaping, then ``AffineReward(loc, scale)`` unless it is the
-    identity. The agent learns from ``r' = (shaped r - reward_loc) * reward_scale``."""
+    identity. The agent learns from ``r' = (shaped r - loc) * scale``."""
     from bearingrl.envs.transforms import AffineReward, KeepRawReward, make_reward_transform
 
-    check_reward_options(reward, reward_params, reward_loc, reward_scale)
-    parts = [KeepRawReward(), make_reward_transform(reward, **dict(reward_params or {}))]
-    if reward_loc != 0.0 or reward_scale != 1.0:
-        parts.append(AffineReward(reward_loc, reward_scale))
+    o = options if options is not None else RewardOptions()
+    parts = [KeepRawReward(), make_reward_transform(o.name, **dict(o.params or {}))]
+    if o.loc != 0.0 or o.scale != 1.0:
+        parts.append(AffineReward(o.loc, o.scale))
     return parts
 
 
 def radiolocation_transforms(
-    env_config: EnvConfig,
-    features: FeaturesConfig | None = None,
-    reward: str = "none",
-    reward_params: Mapping[str, Any] | None = None,
-    reward_loc: float = 0.0,
-    reward_scale: float = 1.0,
+    env_config: EnvConfig, features: FeaturesConfig | None = None, reward: RewardOptions | None = None
 ) -> list:
     """The reward transforms, then the observation-feature transforms, in order."""
     features = features if features is not None else FeaturesConfig()
     if not isinstance(features, FeaturesConfig):
         raise ValueError(f"features must be a FeaturesConfig, got {type(features).__name__}")
-    return [
-        *reward_transforms(reward, reward_params, reward_loc, reward_scale),
-        *observation_transforms(features, env_config),
-    ]
+    return [*reward_transforms(reward), *observation_transforms(features, env_config)]
 
 
 def make_radiolocation_env(
@@ -89,9 +92,16 @@ def make_radiolocation_env(
 
     env_config = env_config if env_config is not None else EnvConfig()
     env_config.validate()
-    parts = radiolocation_transforms(env_config, features, reward, reward_params, reward_loc, reward_scale)
+    options = RewardOptions(reward, reward_params or {}, reward_loc, reward_scale)
+    parts = radiolocation_transforms(env_config, features, options)
     base = RadiolocationEnv(env_config, batch_size=batch_size, device=device, seed=seed)
     return TransformedEnv(base, Compose(*parts))
 
 
-__all__ = ["check_reward_options", "make_radiolocation_env", "radiolocation_transforms", "reward_transforms"]
+__all__ = [
+    "RewardOptions",
+    "check_reward_options",
+    "make_radiolocation_env",
+    "radiolocation_transforms",
+    "reward_transforms",
+]

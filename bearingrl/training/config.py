@@ -94,8 +94,11 @@ class TaskConfig:
             fail("TaskConfig.reward_loc and reward_scale", "0 and 1 for gymnasium tasks", pair)
 
     @property
-    def is_radiolocation(self) -> bool:
-        return self.name == RADIOLOCATION
+    def reward_options(self):
+        """The four reward options as one ``RewardOptions`` (what the env's transforms take)."""
+        from bearingrl.envs.make import RewardOptions
+
+        return RewardOptions(self.reward, self.reward_params, self.reward_loc, self.reward_scale)
 
 
 @dataclass
@@ -335,23 +338,35 @@ def load_train_config(
 
 
 def check_compatible(cfg: TrainConfig) -> None:
-    """Cross-section checks that need no env (the action space against the algorithm)."""
-    if cfg.task.is_radiolocation:
-        needed = ALGORITHMS[cfg.algorithm].action_space
-        if cfg.env.action_space != needed:
-            raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
-        if cfg.model.grid_encoder == "none" and not cfg.task.features.mean_cov:
-            raise ValueError(
-                "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
-                "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
-            )
-        check_encoder_compatible(cfg)
-        check_shield_compatible(cfg)
-    elif cfg.task.features != FeaturesConfig():
+    """Cross-section checks that need no env: which sections the task takes, and how they fit."""
+    if cfg.task.name == RADIOLOCATION:
+        check_radiolocation_config(cfg)
+    else:
+        check_gymnasium_config(cfg)
+
+
+def check_radiolocation_config(cfg: TrainConfig) -> None:
+    """The radiolocation task's checks: the action space against the algorithm, the encoder
+    against the features, the shield against the world."""
+    needed = ALGORITHMS[cfg.algorithm].action_space
+    if cfg.env.action_space != needed:
+        raise ValueError(f"{cfg.algorithm} needs env.action_space={needed!r}, got {cfg.env.action_space!r}")
+    if cfg.model.grid_encoder == "none" and not cfg.task.features.mean_cov:
+        raise ValueError(
+            "model.grid_encoder='none' (no belief grid input) needs task.features.mean_cov=true, "
+            "otherwise the network sees only the seeker pose; allowed: mean_cov=true, or grid_encoder 'cnn' | 'mlp'"
+        )
+    check_encoder_compatible(cfg)
+    check_shield_compatible(cfg)
+
+
+def check_gymnasium_config(cfg: TrainConfig) -> None:
+    """A gymnasium task takes none of the radiolocation task's sections."""
+    if cfg.task.features != FeaturesConfig():
         raise ValueError("task.features apply to the radiolocation task only")
-    elif cfg.task.shield.enabled:
+    if cfg.task.shield.enabled:
         raise ValueError("task.shield.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
-    elif cfg.task.constraint.enabled:
+    if cfg.task.constraint.enabled:
         raise ValueError("task.constraint.enabled=true applies to the radiolocation task only, not to gymnasium tasks")
 
 

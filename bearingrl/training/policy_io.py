@@ -52,7 +52,7 @@ class LoadedPolicy:
     @property
     def needs_state(self) -> bool:
         """Whether ``make_transform()`` holds a shield (the base env needs ``emit_state=True``)."""
-        return bool(self.config.task.is_radiolocation and self.config.task.shield.enabled)
+        return bool(self.config.task.shield.enabled)  # a config check keeps the shield to radiolocation
 
     def make_transform(self, backend: str | None = None):
         """The transforms (see the class docstring); ``backend`` (an ``EnvConfig.backend``) is
@@ -75,18 +75,10 @@ class LoadedPolicy:
 def build_policy(cfg, device: str = "cpu"):
     """A fresh (untrained) policy for ``cfg``, built from the specs of a one-env radiolocation
     env with the config's observation transforms (or a one-env gymnasium env)."""
-    from torchrl.envs import TransformedEnv
+    from bearingrl.training.factory import make_algorithm
+    from bearingrl.training.tasks import task_of
 
-    from bearingrl.training.factory import make_algorithm, make_env, observation_transform
-
-    if cfg.task.is_radiolocation:
-        from bearingrl.envs.radiolocation import RadiolocationEnv
-
-        env = TransformedEnv(
-            RadiolocationEnv(cfg.env, batch_size=[1], seed=0), observation_transform(cfg.env, cfg.task.features)
-        )
-    else:
-        env = make_env(cfg, seed=0, num_envs=1)
+    env = task_of(cfg).spec_env(cfg)
     algo = make_algorithm(cfg, env)
     env.close()
     return algo.policy.to(device)

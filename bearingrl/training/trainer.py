@@ -32,7 +32,6 @@ from bearingrl.config import save_config
 from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text, physical_memory_bytes, sha256_file
 from bearingrl.training import checkpoint as ckpt
 from bearingrl.training.config import TrainConfig, config_to_dict, flat_config, resumed_config
-from bearingrl.training.constraint import make_constraint
 from bearingrl.training.episodes import finished_episodes
 from bearingrl.training.evaluate import evaluate_policy
 from bearingrl.training.factory import make_algorithm, make_collector, make_env, make_replay_buffer
@@ -40,6 +39,7 @@ from bearingrl.training.loggers import ProgressBar, RunLogger
 from bearingrl.training.provenance import collect_provenance
 from bearingrl.training.rng import capture_rng, isolated_rng, restore_rng, seed_everything
 from bearingrl.training.schedule import Every
+from bearingrl.training.tasks import Task, task_of
 from bearingrl.training.timing import PhaseClock
 
 
@@ -57,7 +57,7 @@ class Counters:
 
 
 def default_run_name(cfg: TrainConfig) -> str:
-    task = "radio" if cfg.task.is_radiolocation else cfg.task.name.split("-")[0].lower()
+    task = task_of(cfg).short_name(cfg)
     return f"{cfg.algorithm}_{task}_s{cfg.seed}_{datetime.now():%Y%m%d-%H%M%S}"
 
 
@@ -231,14 +231,15 @@ class OffPolicyTrainer:
     def _build(self) -> None:
         cfg = self.cfg
         self.env = make_env(cfg, seed=cfg.seed)
-        eval_envs = cfg.eval.episodes if cfg.task.is_radiolocation else 1
+        self.task = task = task_of(cfg)
+        eval_envs = task.eval_num_envs(cfg)
         self.eval_seed = cfg.seed + cfg.eval.seed_offset
         self.eval_env = make_env(cfg, seed=self.eval_seed, num_envs=eval_envs)
         self.algo = make_algorithm(cfg, self.env)
         self.buffer = make_replay_buffer(cfg)
         self.collector = make_collector(cfg, self.env, self.algo.collection_policy)
-        # task.constraint: the near-collision Lagrangian (None when off; refused on gymnasium tasks)
-        self.constraint = make_constraint(cfg.task.constraint, cfg.task.reward_scale)
+        # the task's constraint on the updates (the near-collision Lagrangian; None when off)
+        self.constraint = task.make_constraint(cfg)
         self._buffer_keys = self._transition_keys()
         check_buffer_fits(cfg, self.env, self._buffer_keys)  # before the first write allocates it
 
@@ -365,7 +366,7 @@ class OffPolicyTrainer:
         metrics["train/buffer_size"] = float(len(self.buffer))
         if self.constraint is not None:
             metrics["train/constraint_multiplier"] = self.constraint.multiplier
-        metrics.update(batch_metrics(data))
+        metrics.update(batch_metrics(data, self.task))
         return metrics
 
     def _update(self, new_frames: int) -> dict[str, list[float]]:
@@ -397,7 +398,7 @@ class OffPolicyTrainer:
         """Run the deterministic policy on the evaluation env (the same episodes every time)."""
         t0 = time.perf_counter()
         e = self.cfg.eval
-        max_steps = self.cfg.env.horizon if self.cfg.task.is_radiolocation else e.max_steps
+        max_steps = self.task.eval_max_steps(self.cfg)
         metrics = evaluate_policy(
             self.algo.policy, self.eval_env, self.eval_seed, e.episodes, max_steps, e.burn_in_steps
         )
@@ -537,20 +538,12 @@ class OffPolicyTrainer:
                 env.close()
 
 
-def batch_metrics(data: TensorDictBase) -> dict[str, float]:
-    """Per-step means over a collected batch and the totals of the episodes that ended in it."""
+def batch_metrics(data: TensorDictBase, task: Task | None = None) -> dict[str, float]:
+    """Per-step means over a collected batch (the reward, then the task's own metrics) and the
+    totals of the episodes that ended in it."""
     out: dict[str, float] = {"train/reward": float(data.get(("next", "reward")).mean())}
-    nxt = data.get("next")
-    keys = nxt.keys(True)
-    if "reward_raw" in keys:
-        out["train/reward_raw"] = float(nxt.get("reward_raw").mean())
-    for term in ("entropy", "tracking", "collision"):
-        if ("reward_terms", term) in keys:
-            out[f"train/term_{term}"] = float(nxt.get(("reward_terms", term)).mean())
-    if ("info", "tracking_error") in keys:
-        out["train/tracking_error_m"] = float(nxt.get(("info", "tracking_error")).mean())
-        out["train/near_collision_rate"] = float(nxt.get(("info", "near_collision")).float().mean())
-        out["train/entropy_norm"] = float(nxt.get(("info", "entropy_norm")).mean())
+    if task is not None:
+        out.update(task.batch_metrics(data.get("next")))
     episodes = finished_episodes(data)
     if episodes:
         length = episodes.pop("length")
