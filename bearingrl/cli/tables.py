@@ -25,6 +25,9 @@ DEFAULT_SOURCES = (
     "tree-val=bearingrl/data/results/tree-val",
     "tree-val-b=bearingrl/data/results/tree-val-b",
     "tree-fb-test=bearingrl/data/results/tree-fb-test",
+    "tree-val-c=bearingrl/data/results/tree-val-c",
+    "tree-val-d=bearingrl/data/results/tree-val-d",
+    "tree-fb-test-b=bearingrl/data/results/tree-fb-test-b",
 )
 
 
