@@ -272,3 +272,15 @@ def test_the_deterministic_policy_ignores_exploration():
         greedy = algo.policy(td.clone())["action"]
         explored = algo.collection_policy(td.clone())["action"]
     assert torch.equal(greedy, explored)
+
+
+def test_ddpg_and_td3_share_one_actor_critic_base():
+    """The actor, its exploration, the two optimiser groups and the noise level are said once."""
+    from bearingrl.algorithms.actor_critic import ActorCritic
+    from bearingrl.algorithms.ddpg import DDPG
+    from bearingrl.algorithms.td3 import TD3
+
+    for cls in (DDPG, TD3):
+        assert issubclass(cls, ActorCritic)
+        own = set(vars(cls))
+        assert not own & {"make_policy", "make_exploration", "parameter_groups", "exploration_level"}, cls

@@ -8,19 +8,17 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
+from bearingrl.algorithms.actor_critic import ActorCritic
 from bearingrl.algorithms.base import (
     LOSSES,
     UPDATE_IMPLS,
     ActorCriticConfig,
-    Algorithm,
     action_half_range,
-    make_continuous_exploration,
     module_params,
     observation_net,
     weighted_mean,
 )
-from bearingrl.algorithms.ddpg import exploration_std
-from bearingrl.algorithms.networks import make_actor, make_critic
+from bearingrl.algorithms.networks import make_critic
 from bearingrl.validation import check, check_choice, check_int, is_number
 
 
@@ -49,20 +47,14 @@ class TD3Config(ActorCriticConfig):
         check_choice(f"{c}.update_impl", self.update_impl, UPDATE_IMPLS)
 
 
-class TD3(Algorithm):
+class TD3(ActorCritic):
     """``TD3Loss``: the critics update every step, the actor and the targets every
     ``policy_delay`` steps (``value_loss`` and ``actor_loss`` are called separately)."""
 
     name = "td3"
     config_class = TD3Config
-    action_space = "continuous"
+    critic_params = "qvalue_network_params"
     cfg: TD3Config
-
-    def make_policy(self):
-        return make_actor(self.layout, self.action_spec, self.model_cfg)
-
-    def make_exploration(self):
-        return make_continuous_exploration(self.cfg, self.action_spec)
 
     def make_loss(self):
         from torchrl.objectives import TD3Loss
@@ -81,12 +73,6 @@ class TD3(Algorithm):
             delay_actor=True,
             delay_qvalue=True,
         )
-
-    def parameter_groups(self):
-        return {
-            "actor": (self.loss.actor_network_params.values(True, True), self.cfg.actor_lr),
-            "critic": (self.loss.qvalue_network_params.values(True, True), self.cfg.critic_lr),
-        }
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         direct = self.cfg.update_impl == "direct"
@@ -173,7 +159,3 @@ class TD3(Algorithm):
         frozen = {k: v.detach() for k, v in parts["critic_params"].items()}
         value = self._critics(frozen, obs, self._act(parts["actor_params"], obs), 1)[0]
         return weighted_mean(-value, batch)
-
-    @property
-    def exploration_level(self) -> float:
-        return exploration_std(self.exploration, self.cfg)
