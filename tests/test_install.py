@@ -32,3 +32,79 @@ def test_public_names_import():
 def test_sim_does_not_import_torchrl():
     code = "import sys, bearingrl.sim; assert 'torchrl' not in sys.modules, 'bearingrl.sim imported torchrl'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_wheel_ships_every_package_file_and_runs_from_a_fresh_environment(tmp_path):
+    """Build the wheel, check it holds every file git tracks under bearingrl/, install it into a
+    fresh virtual environment (its dependencies from this one's site-packages through a path
+    file, so the source tree's editable install is not seen), and run from a folder away from
+    the source: ``train dqn --check``, ``sweep --config dqn_seeds --check`` and a two-episode
+    ``compare`` with a ``pretrained:`` policy."""
+    import os
+    import sysconfig
+    import zipfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    wheels = tmp_path / "wheels"
+    build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels)]
+    subprocess.run([*build, str(root)], check=True, capture_output=True, cwd=tmp_path)
+    (wheel,) = wheels.glob("bearingrl-*.whl")
+    shipped = set(zipfile.ZipFile(wheel).namelist())
+    tracked = subprocess.run(["git", "ls-files", "bearingrl"], cwd=root, capture_output=True, text=True)
+    if tracked.returncode == 0 and tracked.stdout:  # a git checkout: every tracked package file ships
+        missing = [p for p in tracked.stdout.split() if p not in shipped]
+        assert not missing, f"the wheel lacks {missing}"
+    fresh = tmp_path / "fresh"
+    base = getattr(sys, "_base_executable", sys.executable)
+    subprocess.run([base, "-m", "venv", "--without-pip", str(fresh)], check=True)
+    python = fresh / "bin" / "python"
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    (Path(purelib) / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    away = tmp_path / "elsewhere"
+    away.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [str(fresh / "bin" / "bearingrl"), *args], cwd=away, env=env, capture_output=True, text=True, timeout=600
+        )
+
+    where = subprocess.run(
+        [str(python), "-c", "import bearingrl; print(bearingrl.__file__)"],
+        cwd=away,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert where.stdout.strip().startswith(str(fresh)), where.stdout + where.stderr  # not the source tree
+    for args in (
+        ("train", "dqn", "--check"),
+        ("sweep", "--config", "dqn_seeds", "--check", "--out", str(away / "sweeps")),
+        (
+            "compare",
+            "--episodes",
+            "2",
+            "--policies",
+            "pretrained:dqn_entropy_shield_avg5",
+            "--no-figures",
+            "--latency-batches",
+            "",
+            "--out",
+            str(away / "compare"),
+        ),
+    ):
+        done = run(*args)
+        assert done.returncode == 0, f"bearingrl {' '.join(args)}:\n{done.stderr[-3000:]}"
+    assert (away / "compare" / "table.md").is_file()
