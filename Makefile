@@ -22,7 +22,7 @@ test: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q tests
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check bearingrl tests experiments
+	$(VENV)/bin/ruff check bearingrl tests experiments examples
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl bench env
