@@ -242,3 +242,25 @@ def test_affine_reward_rejects_a_non_positive_or_infinite_scale():
         AffineReward(scale=0.0)
     with pytest.raises(ValueError, match="AffineReward.loc"):
         AffineReward(loc=math.inf)
+
+
+def test_the_belief_features_over_a_serial_env_say_where_the_transform_must_go_or_read_the_emitted_particles():
+    """Over ``SerialEnv`` the transform has no RadiolocationEnv right below it: one error saying
+    where to put it (before, an AttributeError on a list); with ``emit_state=True`` it reads the
+    particles from the TensorDict, and inside each env it reads that env's."""
+    from torchrl.envs import SerialEnv, TransformedEnv
+
+    from bearingrl import EnvConfig, RadiolocationEnv
+    from bearingrl.envs.features import BeliefMeanCovariance
+
+    cfg = EnvConfig(n_particles=100, bins=20, obs_bins=10, horizon=5)
+    over = TransformedEnv(SerialEnv(2, lambda: RadiolocationEnv(cfg)), BeliefMeanCovariance(cfg))
+    with pytest.raises(RuntimeError, match=r"found SerialEnv.*inside each env.*emit_state=True"):
+        over.rollout(2)
+    emitted = TransformedEnv(SerialEnv(2, lambda: RadiolocationEnv(cfg, emit_state=True)), BeliefMeanCovariance(cfg))
+    inside = SerialEnv(2, lambda: TransformedEnv(RadiolocationEnv(cfg), BeliefMeanCovariance(cfg)))
+    for env in (emitted, inside):
+        features = env.rollout(3)["belief_features"]
+        assert features.shape == (2, 3, 11) and bool(features.isfinite().all())
+        env.close()
+    over.close()

@@ -214,12 +214,22 @@ def belief_particles(transform: Transform, td: TensorDictBase) -> tuple[torch.Te
 
 
 def base_radiolocation_env(transform: Transform, who: str):
-    """The ``RadiolocationEnv`` under ``transform`` (clear error when there is none)."""
+    """The ``RadiolocationEnv`` under ``transform``; a ``RuntimeError`` saying where the
+    transform must go when there is none (over a ``SerialEnv``/``ParallelEnv`` of them, say)."""
+    from bearingrl.envs.radiolocation import RadiolocationEnv
+
     parent = transform.parent
     base = getattr(parent, "base_env", parent)
-    if base is None or not hasattr(base, "sim_state"):
-        raise RuntimeError(f"{who} needs a RadiolocationEnv below it")
-    return base
+    if isinstance(base, RadiolocationEnv):
+        return base
+    found = "nothing" if base is None else type(base).__name__
+    raise RuntimeError(
+        f"{who} reads the particles of the RadiolocationEnv right below it, and found {found}. Over a "
+        "SerialEnv or ParallelEnv, put the transform inside each env: SerialEnv(n, lambda: "
+        "TransformedEnv(RadiolocationEnv(config), transform)); or build the envs with emit_state=True, "
+        "so that the particles travel in the TensorDict (('state', 'particles')) and the transform reads them there. "
+        "One RadiolocationEnv(batch_size=[n]) is the batched env and needs neither."
+    )
 
 
 class FilterParameters(_VectorFeature):
