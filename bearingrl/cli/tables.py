@@ -28,6 +28,8 @@ DEFAULT_SOURCES = (
     "tree-val-c=bearingrl/data/results/tree-val-c",
     "tree-val-d=bearingrl/data/results/tree-val-d",
     "tree-fb-test-b=bearingrl/data/results/tree-fb-test-b",
+    "fb-learner-val=bearingrl/data/results/fb-learner-val",
+    "fb-learner-test=bearingrl/data/results/fb-learner-test",
 )
 
 

@@ -54,21 +54,27 @@ def _trained_on(env: dict[str, Any]) -> str:
 
 
 def _scores(name: str) -> dict[str, str]:
+    """The policy's mean tracking error per world on the suite-v2 *test* sets: from the suite
+    run (``results/suite-v2``) first, then from any other shipped result folder that scored it
+    on a test set (e.g. one world's), never from a validation set."""
     from bearingrl.evaluation.eval_set import world_name
     from bearingrl.evaluation.tables import SuiteFiles
 
-    if not RESULTS.is_dir():
-        return {}
-    files = SuiteFiles.read(RESULTS)
+    folders = [RESULTS, *sorted(p for p in RESULTS.parent.glob("*") if p.is_dir() and p != RESULTS)]
     label = f"pretrained:{name}"
-    out = {}
-    for scenario in files.scenarios:
-        row = files.summary[scenario].get(label)
-        if row is None or row.get("status") != "ok":
+    out: dict[str, str] = {}
+    for folder in folders:
+        if not (folder / "summary.csv").is_file():
             continue
-        mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
-        value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
-        out[world_name(scenario)] = f"{value:.2f} [{low:.2f}, {high:.2f}]" + (f" ({mark})" if mark else "")
+        files = SuiteFiles.read(folder)
+        for scenario in files.scenarios:
+            row = files.summary[scenario].get(label)
+            if not scenario.startswith("v2_") or row is None or row.get("status") != "ok":
+                continue  # v2val_*: validation episodes are for choosing, not for cards
+            mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
+            value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
+            score = f"{value:.2f} [{low:.2f}, {high:.2f}]" + (f" ({mark})" if mark else "")
+            out.setdefault(world_name(scenario), score)
     return out
 
 

@@ -9,6 +9,10 @@ dqn_entropy_shield_sensor_noise_avg5:
   config: dqn_entropy_shield_sensor_noise
   trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_noise_seeds (seed 0), then bearingrl export ... --average 5"
   use_for: "a learned policy for both sensors: ahead of greedy on front/back, ties it with bearings; more near collisions with a fast target"
+dqn_entropy_shield_front_back_avg5:
+  config: dqn_entropy_shield_front_back
+  trains_it: "bearingrl sweep --config dqn_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
+  use_for: "the front/back sensor alone: a learned policy 11 % ahead of greedy there at 0.3 ms per decision (mcts:iterations=10:depth=9 is further ahead at 0.1 s)"
 dqn_entropy_shield_sensor_flag_avg5:
   config: dqn_entropy_shield_sensor_flag
   trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_flag_seeds (seed 0), then bearingrl export ... --average 5"
