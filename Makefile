@@ -3,6 +3,8 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# test processes (pytest-xdist); each test file stays in one of them (its module fixtures with it)
+TEST_WORKERS ?= 2
 
 .PHONY: demo test install lint bench clean
 
@@ -19,7 +21,7 @@ demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl demo --out results/demo
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q tests
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bearingrl tests experiments examples

@@ -46,9 +46,12 @@ def test_the_wheel_ships_every_package_file_and_runs_from_a_fresh_environment(tm
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
+    # nothing of the caller's PYTHONPATH: with the source on it, pip would call the wheel installed
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(OMP_NUM_THREADS="1", WANDB_MODE="disabled")
     wheels = tmp_path / "wheels"
     build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels)]
-    subprocess.run([*build, str(root)], check=True, capture_output=True, cwd=tmp_path)
+    subprocess.run([*build, str(root)], check=True, capture_output=True, cwd=tmp_path, env=env)
     (wheel,) = wheels.glob("bearingrl-*.whl")
     shipped = set(zipfile.ZipFile(wheel).namelist())
     tracked = subprocess.run(["git", "ls-files", "bearingrl"], cwd=root, capture_output=True, text=True)
@@ -70,11 +73,10 @@ def test_the_wheel_ships_every_package_file_and_runs_from_a_fresh_environment(tm
         [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
         check=True,
         capture_output=True,
+        env=env,
     )
     away = tmp_path / "elsewhere"
     away.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env.update(OMP_NUM_THREADS="1", WANDB_MODE="disabled")
 
     def run(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run(
