@@ -9,8 +9,11 @@ the same seeds. The trials' folders reach the driver only through the storage fo
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
+import signal
 import threading
 import time
 from pathlib import Path
@@ -100,16 +103,30 @@ def three_nodes(ray_modules, one_node, tmp_path_factory, monkeypatch_module):
 
     driver = threading.Thread(target=sweep, daemon=True)
     driver.start()
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + 600  # a loaded machine starts four torch workers slowly
     while len(list(hold.glob("*@*"))) < len(TRIALS) and driver.is_alive() and time.monotonic() < deadline:
         time.sleep(0.2)
     # and the driver has taken each trial's checkpoint in (a node lost before that would lose
     # it: the trial's result.json in the storage gets the row once the driver has it)
     while not all(_driver_has_checkpoint(storage / spec.name / t) for t in TRIALS) and time.monotonic() < deadline:
         time.sleep(0.2)
+    ready = len(list(hold.glob("*@*"))) == len(TRIALS) and all(
+        _driver_has_checkpoint(storage / spec.name / t) for t in TRIALS
+    )
+    if not ready:  # never kill a node before every trial's checkpoint is known to the driver
+        (hold / "release").touch()
+        driver.join(timeout=420)
+        ray.shutdown()
+        cluster.shutdown()
+        pytest.fail(f"the trials did not all reach a checkpoint the driver holds within 10 minutes: {box}")
     placed = {p.name.split("@")[0]: p.name.split("@")[1] for p in hold.glob("*@*")}
     killed = next(w for w in workers if w.node_id == placed.get(TRIALS[0]))
     cluster.remove_node(killed, allow_graceful=False)  # a machine lost, not a clean shutdown
+    # A lost machine takes its processes with it; a worker can outlive its killed raylet for a
+    # moment (its connection to the driver is direct), so the trials' workers there go too.
+    for marker in hold.glob(f"*@{killed.node_id}"):
+        with contextlib.suppress(ProcessLookupError, ValueError):
+            os.kill(int(marker.read_text()), signal.SIGKILL)
     (hold / "release").touch()
     driver.join(timeout=420)
     try:

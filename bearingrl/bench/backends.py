@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import measure, spread_note
+from bearingrl.bench.timing import measure, spread_note, write_table
 from bearingrl.sim import BACKENDS
 
 
@@ -171,8 +171,5 @@ def run(args: argparse.Namespace) -> int:
     if targets:
         text += "\n\nTargets (fused):\n" + "\n".join(f"- {line}" for line in targets)
     print(text)
-    out = getattr(args, "out", None)
-    if out:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(text + "\n")
+    write_table(text, getattr(args, "out", None))
     return 0

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import Timing, calls_to_fill, measure, spread_note
+from bearingrl.bench.timing import Timing, calls_to_fill, measure, spread_note, write_table
 
 PATHS = ("torchrl_env", "bare_sim", "naive_loop")
 FULL = dict(batch="1,16,64,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
@@ -343,9 +343,5 @@ def run(args: argparse.Namespace) -> int:
     info["load_start"] = start_load
     text = format_markdown(rows, settings, info)
     print(text)
-    if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
-        print(f"written: {out}", file=sys.stderr)
+    write_table(text, args.out)
     return 0

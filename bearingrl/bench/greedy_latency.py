@@ -20,11 +20,10 @@ import argparse
 import sys
 from collections.abc import Callable
 from datetime import UTC, datetime
-from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import Timing, measure, spread_note
+from bearingrl.bench.timing import Timing, measure, spread_note, write_table
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -251,7 +250,5 @@ def run(args: argparse.Namespace) -> int:
             lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(v.cell() for v in t.values()) + " |")
         text += "\n".join(lines) + "\n"
     print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    write_table(text, args.out)
     return 0

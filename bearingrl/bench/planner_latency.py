@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 from datetime import UTC, datetime
-from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import Timing, measure, spread_note
+from bearingrl.bench.timing import Timing, measure, spread_note, write_table
 
 DEFAULT_SPECS = (
     "greedy:K=1,greedy:K=4,greedy:K=16,mcts:iterations=10:depth=3,mcts:iterations=25:depth=3,mcts:iterations=50:depth=3"
@@ -90,7 +89,5 @@ def run(args: argparse.Namespace) -> int:
         print(row, flush=True)
     lines += ["", spread_note()]
     print("\n" + spread_note(), flush=True)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text("\n".join(lines) + "\n")
+    write_table("\n".join(lines), args.out)
     return 0

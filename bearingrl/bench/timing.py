@@ -77,6 +77,21 @@ class Timing:
         return text + ("*" if self.noisy(threshold, cpu) else "")
 
 
+def write_table(text: str, out: str | None) -> None:
+    """``--out``: the benchmark's table written atomically to ``out`` (its folder made), and a
+    line saying where; nothing when ``out`` is empty. (Every benchmark prints its table too.)"""
+    if not out:
+        return
+    from pathlib import Path
+
+    from bearingrl.files import atomic_write_text
+
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, text if text.endswith("\n") else text + "\n")
+    print(f"table: {path}")
+
+
 def spread_note(threshold: float = NOISY_SPREAD) -> str:
     """The line under a table that explains its timing cells."""
     return (
@@ -167,4 +182,13 @@ def measure(
     return {k: Timing(tuple(w for w, _ in s), tuple(c for _, c in s)) for k, s in samples.items()}
 
 
-__all__ = ["NOISY_SPREAD", "Timing", "calls_to_fill", "measure", "spread_note", "sync_device", "time_calls"]
+__all__ = [
+    "NOISY_SPREAD",
+    "Timing",
+    "calls_to_fill",
+    "measure",
+    "spread_note",
+    "sync_device",
+    "time_calls",
+    "write_table",
+]

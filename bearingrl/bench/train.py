@@ -20,9 +20,9 @@ import argparse
 import statistics
 import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
+from bearingrl.bench.timing import write_table
 from bearingrl.training.timing import PHASES
 
 DEFAULTS = dict(frames=20480, repeats=1, threads=1)
@@ -193,10 +193,5 @@ def run(args: argparse.Namespace) -> int:
     )
     table = render_table(results, header)
     print(table)
-    if args.out:
-        from bearingrl.files import atomic_write_text
-
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(Path(args.out), table + "\n")
-        print(f"table: {args.out}")
+    write_table(table, args.out)
     return 0

@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bearingrl.algorithms.registry import ALGORITHMS
     from bearingrl.bench.env_throughput import machine_info
+    from bearingrl.bench.timing import write_table
 
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
     ways = [w.strip() for w in args.ways.split(",") if w.strip()]
@@ -140,12 +141,5 @@ def run(args: argparse.Namespace) -> int:
     )
     table = render_table(timings, header)
     print(table)
-    if args.out:
-        from pathlib import Path
-
-        from bearingrl.files import atomic_write_text
-
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(Path(args.out), table + "\n")
-        print(f"table: {args.out}")
+    write_table(table, args.out)
     return 0

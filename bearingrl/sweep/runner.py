@@ -39,7 +39,7 @@ INSTALL_HINT = 'bearingrl sweep needs Ray Tune: pip install "bearingrl[sweep]" (
 # Comma-separated trial names that raise at start: checks a set-up's retry and report path.
 FAIL_ENV = "BEARINGRL_SWEEP_FAIL"
 # A folder: each trial, once its first checkpoint is in Tune's storage, leaves a file there named
-# after itself and its node, then waits until a file ``release`` appears (a test of the
+# after itself and its node (holding its worker's pid), then waits until a file ``release`` appears (a test of the
 # multi-node path stops a node while every trial is known to have a checkpoint). Once per trial.
 HOLD_ENV = "BEARINGRL_SWEEP_HOLD"
 HOLD_TIMEOUT_S = 300.0
@@ -292,7 +292,7 @@ def _hold(name: str, node: str) -> None:
     folder = os.environ.get(HOLD_ENV)
     if not folder or any(Path(folder).glob(f"{name}@*")):
         return
-    (Path(folder) / f"{name}@{node}").touch()
+    (Path(folder) / f"{name}@{node}").write_text(f"{os.getpid()}\n")  # the trial's worker process
     deadline = time.monotonic() + HOLD_TIMEOUT_S
     while not (Path(folder) / "release").exists() and time.monotonic() < deadline:
         time.sleep(0.2)
