@@ -42,7 +42,7 @@ class AlgorithmConfig:
     hard_update_interval: int = 50  # in gradient updates
     grad_clip_norm: float | None = None
     weight_decay: float = 0.0
-    # Adam's implementation: "fused" (one kernel for all parameters: 3-5x faster steps on CPU for
+    # Adam's implementation: "fused" (one kernel for all parameters: faster steps on CPU for
     # small networks, docs/performance.md) | "foreach" | "for_loop" (torch's CPU default before).
     optimizer_impl: str = "fused"
 

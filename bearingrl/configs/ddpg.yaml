@@ -1,7 +1,7 @@
 # DDPG on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
 # Shipped settings (docs/results.md, "Learners that beat random"): those of the shipped td3 config, no
-# belief grid, reward centred and scaled, gamma 0.95. About 8 min on one core for 102k frames;
-# 5.11 m [3.70, 6.53] after burn-in on the 100-episode set (random 12.85 m [10.94, 14.76]).
+# belief grid, reward centred and scaled, gamma 0.95. Its cost and scores: docs/performance.md
+# and docs/results.md.
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train ddpg collector.total_frames=50000 env.n_particles=1000   (this file is the default)
@@ -25,7 +25,7 @@ env:                        # bearingrl.config.EnvConfig (the world, sensor, fil
   lambda_tracking: 1.0
   lambda_collision: 1.0
   action_space: continuous
-  backend: fused            # numba simulator kernel: about 2x the eager env's frames/s (compiles once, cached)
+  backend: fused            # numba simulator kernel (compiles once, cached; speed: docs/performance.md)
 task:
   name: radiolocation
   num_envs: 16              # B environments stepped together
@@ -56,7 +56,7 @@ buffer:
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
-  in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
+  in_checkpoint: true       # exact resume (the buffer's size on disk: docs/training.md)
 update:
   utd_ratio: 0.5            # gradient updates per collected frame
 algo:

@@ -1,8 +1,8 @@
 # DQN on the radiolocation belief MDP: 24 headings + the null action (docs/model.md, sections 5-6).
 # Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
 # reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets, a
-# quarter of an update per frame on batches of 512 (docs/performance.md, "Training throughput":
-# about 2.3 CPU minutes for 154k frames, 0.30x the previous settings at the same tracking error).
+# quarter of an update per frame on batches of 512 (docs/performance.md, "Training throughput",
+# has its CPU time against the previous settings at the same tracking error).
 # docs/results.md has its 3-seed row on the 100 episodes of evaluation set v1.
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
@@ -28,7 +28,7 @@ env:                        # bearingrl.config.EnvConfig (the world, sensor, fil
   lambda_collision: 1.0
   action_space: discrete
   n_headings: 24
-  backend: fused            # numba simulator kernel: about 2x the eager env's frames/s (compiles once, cached)
+  backend: fused            # numba simulator kernel (compiles once, cached; speed: docs/performance.md)
 task:
   name: radiolocation
   num_envs: 16              # B environments stepped together
@@ -49,7 +49,7 @@ model:
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 153600      # about 2.3 min of one core
+  total_frames: 153600      # its CPU time: docs/performance.md
   frames_per_batch: 1024    # 64 steps of 16 envs
   init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
@@ -59,9 +59,9 @@ buffer:
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
-  in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
+  in_checkpoint: true       # exact resume (the buffer's size on disk: docs/training.md)
 update:
-  utd_ratio: 0.25           # gradient updates per collected frame (1.0 before: 3.3x the CPU, same tracking error)
+  utd_ratio: 0.25           # gradient updates per collected frame (against 1.0: docs/performance.md)
 algo:
   gamma: 0.95               # 0.99 learned slower in one run (10.1 m against 8.0 m at 61k frames)
   loss_function: l2
@@ -69,7 +69,7 @@ algo:
   double_dqn: true
   target_update: soft       # hard | soft
   hard_update_interval: 500 # gradient updates between target copies
-  tau: 0.04                 # soft updates only; 4x the old 0.01 for 4x fewer updates
+  tau: 0.04                 # soft updates only; larger than the old 0.01 for fewer updates
   eps_init: 1.0
   eps_end: 0.05
   eps_annealing_frames: 50000

@@ -1,9 +1,9 @@
 # TD3 on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
 # Shipped settings: no belief grid (the network reads the pose and belief_features), reward
 # centred and scaled, gamma 0.95, the direct update (algo.update_impl), UTD 0.15 with faster
-# learning rates and targets. About 2 CPU minutes for 154k frames, a quarter of the previous
-# settings (UTD 0.5: td3_seeds_utd05); docs/performance.md has the side-by-side table and
-# docs/results.md the 3-seed rows (bearingrl sweep --config td3_seeds).
+# learning rates and targets than the previous settings (UTD 0.5: td3_seeds_utd05);
+# docs/performance.md has the side-by-side table of their CPU time and docs/results.md the
+# 3-seed rows (bearingrl sweep --config td3_seeds).
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with
 # the list of valid keys. Override anything on the command line:
 #   bearingrl train td3 collector.total_frames=50000 env.n_particles=1000   (this file is the default)
@@ -27,7 +27,7 @@ env:                        # bearingrl.config.EnvConfig (the world, sensor, fil
   lambda_tracking: 1.0
   lambda_collision: 1.0
   action_space: continuous
-  backend: fused            # numba simulator kernel: about 2x the eager env's frames/s (compiles once, cached)
+  backend: fused            # numba simulator kernel (compiles once, cached; speed: docs/performance.md)
 task:
   name: radiolocation
   num_envs: 16              # B environments stepped together
@@ -48,7 +48,7 @@ model:
   activation: relu
   extra_keys: []
 collector:
-  total_frames: 153600      # about 2 CPU minutes with the direct update at UTD 0.15
+  total_frames: 153600      # its CPU time: docs/performance.md
   frames_per_batch: 1024    # 64 steps of 16 envs
   init_random_frames: 5120
   learning_starts: null     # null = init_random_frames
@@ -58,9 +58,9 @@ buffer:
   prioritized: false        # needs torchrl's compiled extension
   alpha: 0.6
   beta: 0.4
-  in_checkpoint: true       # exact resume; about 5 kB per transition with the grid at obs_bins 25, < 1 kB without
+  in_checkpoint: true       # exact resume (the buffer's size on disk: docs/training.md)
 update:
-  utd_ratio: 0.15           # gradient updates per collected frame (0.5 before: 4x the CPU; docs/performance.md)
+  utd_ratio: 0.15           # gradient updates per collected frame (the side-by-side: docs/performance.md)
 algo:
   gamma: 0.95               # as for DQN, where 0.99 learned slower in one run
   loss_function: l2

@@ -93,7 +93,7 @@ def predicted_collision_mass(
 
         return collision_mass(particles, weights, seeker, moved, config.dt_s, size, config.safe_distance_m)
     # squared distances [B, C, N] from the two coordinates separately: the same floats as the
-    # sum over a size-2 axis, with no [B, C, N, 2] temporary (1.4-1.9x faster, docs/performance.md)
+    # sum over a size-2 axis, with no [B, C, N, 2] temporary (faster: docs/performance.md)
     dx = pos[:, None, :, 0] - moved[:, :, None, 0]
     dy = pos[:, None, :, 1] - moved[:, :, None, 1]
     d2 = dx * dx + dy * dy

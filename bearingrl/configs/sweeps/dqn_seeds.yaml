@@ -1,7 +1,7 @@
 # The 3-seed sweep behind the shipped DQN row of docs/results.md: the shipped dqn config, seeds 0-2,
 # each trial's final policy scored on the 100 episodes of evaluation set v1.
 #   bearingrl sweep --config dqn_seeds && bearingrl sweep-report dqn_seeds
-# About 2.5 min per trial on one core (docs/sweeps.md: trials per hour).
+# Its cost per trial: docs/sweeps.md, trials per hour.
 name: dqn_seeds
 algorithm: dqn
 config: dqn                   # a shipped training config (or a path)
