@@ -30,6 +30,7 @@ DEFAULT_SOURCES = (
     "tree-fb-test-b=bearingrl/data/results/tree-fb-test-b",
     "fb-learner-val=bearingrl/data/results/fb-learner-val",
     "fb-learner-test=bearingrl/data/results/fb-learner-test",
+    "distill-val=bearingrl/data/results/distill-val",
 )
 
 
