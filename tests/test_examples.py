@@ -15,6 +15,7 @@ TINY = {
     "torchrl_dqn.py": (["--frames", "2048", "--episodes", "4"], ["this DQN: tracking error", "greedy: tracking error"]),
     "own_policy.py": (["--episodes", "4"], ["circle the mean: tracking error", "greedy: tracking", "random: tracking"]),
     "sb3_dqn.py": (["--frames", "2000", "--episodes", "4"], ["SB3 DQN: tracking error", "random: tracking error"]),
+    "sb3_ppo.py": (["--frames", "4096", "--episodes", "4"], ["SB3 PPO: tracking error", "random: tracking error"]),
 }
 
 
