@@ -122,6 +122,12 @@ def test_render_writes_an_animated_gif(tmp_path, capsys):
     assert cli.main(argv) == 0
     with Image.open(out) as gif:
         assert gif.n_frames == 5
+        pixels = []
+        for i in range(gif.n_frames):
+            gif.seek(i)
+            pixels.append(gif.convert("RGB").tobytes())
+    # the moving parts are redrawn on every frame over the still ones: each frame is another picture
+    assert all(a != b for a, b in zip(pixels, pixels[1:]))
     assert "render greedy:K=1" in capsys.readouterr().err  # the bar over the frames
     assert cli.main([*argv, "--no-progress"]) == 0
     assert "render greedy:K=1" not in capsys.readouterr().err

@@ -122,47 +122,74 @@ def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: l
 def render_gif(
     episode: dict[str, Any], path: str | Path, fps: int = 8, every: int = 1, dpi: int = 80, progress: bool = False
 ) -> Path:
-    """An animated GIF of the episode (matplotlib's PillowWriter; no ffmpeg needed); with
-    ``progress``, a tqdm bar over the frames drawn (on stderr)."""
+    """An animated GIF of the episode (Pillow; no ffmpeg needed); with ``progress``, a tqdm bar
+    over the frames drawn (on stderr).
+
+    The map is what ``draw_snapshot`` draws. The still parts (axes, ticks, labels, legend) are
+    drawn once; each frame restores them and draws only what moves (particles, tracks, markers,
+    the safe-distance circle, the title) before its pixels are taken."""
     plt = pyplot()
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     frames = list(range(0, len(episode["frames"]), max(1, every)))
     if frames[-1] != len(episode["frames"]) - 1:
         frames.append(len(episode["frames"]) - 1)
-    fig, ax = plt.subplots(figsize=(5.4, 6.1))
+    fig, ax = plt.subplots(figsize=(5.4, 6.1), dpi=dpi)
     fig.subplots_adjust(left=0.14, right=0.96, top=0.88, bottom=0.2)
     label = episode.get("label", "")
     which = episode.get("episode_label", "")
     errors = episode.get("tracking_error")
-
-    def draw(t: int):
-        ax.clear()
-        draw_snapshot(ax, episode, t)
-        title = ", ".join(x for x in (label, which) if x)
-        line = f"step {t}" + (f", error {errors[t - 1]:.1f} m" if errors and t > 0 else "")
-        ax.set_title(f"{title}\n{line}" if title else line, fontsize=12)
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-        # below the map, so it never hides the tracks
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, markerscale=2, frameon=False)
-        return ()
-
-    animation = FuncAnimation(fig, draw, frames=frames, blit=False)
+    title = ", ".join(x for x in (label, which) if x)
+    draw_snapshot(ax, episode, frames[0])  # the artists of the first frame, moved below
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    # below the map, so it never hides the tracks
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, markerscale=2, frameon=False)
+    particles = ax.collections[0]
+    seeker_line, target_line, seeker_dot, target_star, estimate = ax.lines[:5]
+    circle = ax.patches[0]
+    moving = [particles, seeker_line, target_line, circle, seeker_dot, target_star, estimate, ax.title]
+    for artist in moving:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    still = canvas.copy_from_bbox(fig.bbox)
+    all_frames = episode["frames"]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(frames), desc=f"render {label}".strip(), unit="frame", leave=False)
-
-    def advance(done: int, total: int) -> None:
-        if bar is not None:
-            bar.update(done + 1 - bar.n)
-
+    images = []
     try:
-        return atomic_write(
-            path, lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi, progress_callback=advance)
-        )
+        for t in frames:
+            f = all_frames[t]
+            particles.set_offsets(f["particles"][:, [1, 0]])
+            seeker = np.stack([fr["seeker"][:2] for fr in all_frames[: t + 1]])
+            target = np.stack([fr["target"][:2] for fr in all_frames[: t + 1]])
+            seeker_line.set_data(seeker[:, 1], seeker[:, 0])
+            target_line.set_data(target[:, 1], target[:, 0])
+            seeker_dot.set_data([f["seeker"][1]], [f["seeker"][0]])
+            target_star.set_data([f["target"][1]], [f["target"][0]])
+            mean = f["particles"][:, :2].mean(0)
+            estimate.set_data([mean[1]], [mean[0]])
+            circle.center = (f["seeker"][1], f["seeker"][0])
+            line = f"step {t}" + (f", error {errors[t - 1]:.1f} m" if errors and t > 0 else "")
+            ax.set_title(f"{title}\n{line}" if title else line, fontsize=12)
+            canvas.restore_region(still)
+            for artist in moving:
+                ax.draw_artist(artist)
+            rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+            image = Image.fromarray(rgb.copy())
+            images.append(image)  # Pillow gives each frame its own palette when it writes the GIF
+            if bar is not None:
+                bar.update(1)
+        duration = max(10, round(1000 / fps))  # ms per frame (a GIF counts in hundredths of a second)
+
+        def save(tmp: Path) -> None:
+            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0)
+
+        return atomic_write(path, save)
     finally:
         if bar is not None:
             bar.close()
