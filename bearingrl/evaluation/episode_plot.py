@@ -45,46 +45,74 @@ def default_times(episode: dict[str, Any]) -> list[int]:
     return sorted({0, last // 3, 2 * last // 3, last})
 
 
-def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> None:
+def tracks(episode: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The seeker's and the target's positions ``[T + 1, 2]`` (east, north) over the episode."""
+    frames = episode["frames"]
+    return (
+        np.stack([f["seeker"][:2] for f in frames])[:, ::-1],
+        np.stack([f["target"][:2] for f in frames])[:, ::-1],
+    )
+
+
+def _snapshot(episode: dict[str, Any], t: int, paths: tuple[np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
+    """What the map shows at state ``t``, each as (east, north) points: the particles, both
+    tracks up to ``t``, the seeker, the target and the estimate ``E[b]``."""
+    f = episode["frames"][t]
+    return {
+        "particles": f["particles"][:, [1, 0]],
+        "seeker_track": paths[0][: t + 1],
+        "target_track": paths[1][: t + 1],
+        "seeker": f["seeker"][[1, 0]],
+        "target": f["target"][[1, 0]],
+        "estimate": f["particles"][:, :2].mean(0)[::-1],
+    }
+
+
+def move_snapshot(artists: dict[str, Any], episode: dict[str, Any], t: int, paths=None) -> None:
+    """Move the artists ``draw_snapshot`` made to state ``t`` (``paths``: ``tracks(episode)``,
+    computed once by a caller that moves them often)."""
+    v = _snapshot(episode, t, paths if paths is not None else tracks(episode))
+    artists["particles"].set_offsets(v["particles"])
+    for name in ("seeker_track", "target_track"):
+        artists[name].set_data(*v[name].T)
+    for name in ("seeker", "target", "estimate"):
+        artists[name].set_data([v[name][0]], [v[name][1]])
+    artists["safe_distance"].center = tuple(v["seeker"])
+
+
+def draw_snapshot(ax, episode: dict[str, Any], t: int, legend: bool = False) -> dict[str, Any]:
     """Particles at state ``t``, the seeker and target tracks up to it, the estimate, and the
     safe-distance circle around the seeker (every one labelled for a legend; ``legend=True``
-    draws one inside the axes)."""
+    draws one inside the axes). Returns the artists by name (``move_snapshot`` moves them)."""
     plt = pyplot()
     cfg = episode["config"]
-    frames = episode["frames"]
-    f = frames[t]
-    seeker_track = np.stack([fr["seeker"][:2] for fr in frames[: t + 1]])
-    target_track = np.stack([fr["target"][:2] for fr in frames[: t + 1]])
-    ax.scatter(
-        f["particles"][:, 1],
-        f["particles"][:, 0],
-        s=1,
-        alpha=0.3,
-        color=COLOURS["particles"],
-        label="particles",
-        rasterized=True,
-    )
-    ax.plot(seeker_track[:, 1], seeker_track[:, 0], color=COLOURS["seeker"], lw=1.5, label="seeker")
-    ax.plot(target_track[:, 1], target_track[:, 0], color=COLOURS["target"], lw=1.5, ls="--", label="target")
-    ax.plot(f["seeker"][1], f["seeker"][0], "o", color=COLOURS["seeker"])
-    ax.plot(f["target"][1], f["target"][0], "*", color=COLOURS["target"], ms=10)
-    mean = f["particles"][:, :2].mean(0)
-    ax.plot(mean[1], mean[0], "x", color=COLOURS["estimate"], ms=8, mew=2, label=r"estimate $E[b]$")
-    circle = plt.Circle(
-        (f["seeker"][1], f["seeker"][0]),
+    v = _snapshot(episode, t, tracks(episode))
+    artists = {
+        "particles": ax.scatter(
+            *v["particles"].T, s=1, alpha=0.3, color=COLOURS["particles"], label="particles", rasterized=True
+        ),
+        "seeker_track": ax.plot(*v["seeker_track"].T, color=COLOURS["seeker"], lw=1.5, label="seeker")[0],
+        "target_track": ax.plot(*v["target_track"].T, color=COLOURS["target"], lw=1.5, ls="--", label="target")[0],
+        "seeker": ax.plot(*v["seeker"], "o", color=COLOURS["seeker"])[0],
+        "target": ax.plot(*v["target"], "*", color=COLOURS["target"], ms=10)[0],
+        "estimate": ax.plot(*v["estimate"], "x", color=COLOURS["estimate"], ms=8, mew=2, label=r"estimate $E[b]$")[0],
+    }
+    artists["safe_distance"] = plt.Circle(
+        tuple(v["seeker"]),
         cfg.safe_distance_m,
         fill=False,
         color=COLOURS["seeker"],
         ls=":",
         label=f"safe distance d = {cfg.safe_distance_m:g} m",
     )
-    ax.add_patch(circle)
+    ax.add_patch(artists["safe_distance"])
     ax.set_xlim(0, cfg.domain_size_m)
     ax.set_ylim(0, cfg.domain_size_m)
     ax.set_aspect("equal")
     ax.set_title(f"step {t}")
     if legend:
         ax.legend(loc="upper left", fontsize=7)
+    return artists
 
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
@@ -140,21 +168,18 @@ def render_gif(
     which = episode.get("episode_label", "")
     errors = episode.get("tracking_error")
     title = ", ".join(x for x in (label, which) if x)
-    draw_snapshot(ax, episode, frames[0])  # the artists of the first frame, moved below
+    artists = draw_snapshot(ax, episode, frames[0])  # the artists of the first frame, moved below
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     # below the map, so it never hides the tracks
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, markerscale=2, frameon=False)
-    particles = ax.collections[0]
-    seeker_line, target_line, seeker_dot, target_star, estimate = ax.lines[:5]
-    circle = ax.patches[0]
-    moving = [particles, seeker_line, target_line, circle, seeker_dot, target_star, estimate, ax.title]
+    moving = [*sorted(artists.values(), key=lambda a: a.get_zorder()), ax.title]  # matplotlib's order
     for artist in moving:
         artist.set_animated(True)
     canvas = fig.canvas
     canvas.draw()
     still = canvas.copy_from_bbox(fig.bbox)
-    all_frames = episode["frames"]
+    paths = tracks(episode)  # once: each frame shows a prefix of them
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -163,17 +188,7 @@ def render_gif(
     images = []
     try:
         for t in frames:
-            f = all_frames[t]
-            particles.set_offsets(f["particles"][:, [1, 0]])
-            seeker = np.stack([fr["seeker"][:2] for fr in all_frames[: t + 1]])
-            target = np.stack([fr["target"][:2] for fr in all_frames[: t + 1]])
-            seeker_line.set_data(seeker[:, 1], seeker[:, 0])
-            target_line.set_data(target[:, 1], target[:, 0])
-            seeker_dot.set_data([f["seeker"][1]], [f["seeker"][0]])
-            target_star.set_data([f["target"][1]], [f["target"][0]])
-            mean = f["particles"][:, :2].mean(0)
-            estimate.set_data([mean[1]], [mean[0]])
-            circle.center = (f["seeker"][1], f["seeker"][0])
+            move_snapshot(artists, episode, t, paths)
             line = f"step {t}" + (f", error {errors[t - 1]:.1f} m" if errors and t > 0 else "")
             ax.set_title(f"{title}\n{line}" if title else line, fontsize=12)
             canvas.restore_region(still)
@@ -198,6 +213,8 @@ def render_gif(
 
 __all__ = [
     "COLOURS",
+    "move_snapshot",
+    "tracks",
     "default_times",
     "draw_snapshot",
     "plot_episode_snapshots",
