@@ -19,13 +19,6 @@ from bearingrl.bench.timing import measure, spread_note, write_table
 from bearingrl.sim import BACKENDS
 
 
-def _machine() -> str:
-    from bearingrl.bench.env_throughput import machine_info
-
-    info = machine_info()
-    return f"{info['cpu']}, {info['cores']}; {info['software']}; threads {torch.get_num_threads()}"
-
-
 def _load() -> str:
     try:
         return "loadavg " + " ".join(Path("/proc/loadavg").read_text().split()[:3])
@@ -166,7 +159,10 @@ def run(args: argparse.Namespace) -> int:
     backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends)
-    text = f"Machine: {_machine()}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
+    from bearingrl.bench.env_throughput import machine_line
+
+    machine = machine_line(torch.get_num_threads(), load=False)
+    text = f"Machine: {machine}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
     targets = check_targets(rows)
     if targets:
         text += "\n\nTargets (fused):\n" + "\n".join(f"- {line}" for line in targets)

@@ -241,6 +241,14 @@ def machine_info() -> dict[str, str]:
     }
 
 
+def machine_line(threads: int, load: bool = True) -> str:
+    """``"<cpu>, <cores>; <software>; torch threads N; load L"``: the machine a table's figures
+    come from, as the benchmarks' headers name it."""
+    info = machine_info()
+    line = f"{info['cpu']}, {info['cores']}; {info['software']}; torch threads {threads}"
+    return f"{line}; load {info['load']}" if load else line
+
+
 def format_markdown(rows: Sequence[Row], settings: dict[str, object], info: dict[str, str] | None = None) -> str:
     """The table with a header that says on what and how it was measured."""
     info = info if info is not None else machine_info()

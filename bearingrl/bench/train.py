@@ -155,7 +155,7 @@ def render_table(results: dict[str, list[dict[str, Any]]], header: str) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from bearingrl.bench.env_throughput import machine_info
+    from bearingrl.bench.env_throughput import machine_line
 
     if args.frames < 1 or args.repeats < 1 or args.threads < 1:
         print("bearingrl bench train: --frames, --repeats and --threads must be integers >= 1")
@@ -183,13 +183,11 @@ def run(args: argparse.Namespace) -> int:
                     f"{r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU",
                     flush=True,
                 )
-    info = machine_info()
     settings = ", ".join(f"{n}: {' '.join(o) or 'as configured'}" for n, o in variants)
     header = (
         f"Training loop of {args.algorithm} (config {args.config or args.algorithm}; {args.frames} frames per run, "
         f"{args.repeats} repeat(s), round-robin; {' '.join(args.overrides) or 'no extra overrides'}). "
-        f"Variants: {settings}. Machine: {info['cpu']}, {info['cores']}; {info['software']}; torch threads "
-        f"{args.threads}; load {info['load']}."
+        f"Variants: {settings}. Machine: {machine_line(args.threads)}."
     )
     table = render_table(results, header)
     print(table)

@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from bearingrl.algorithms.registry import ALGORITHMS
-    from bearingrl.bench.env_throughput import machine_info
+    from bearingrl.bench.env_throughput import machine_line
     from bearingrl.bench.timing import write_table
 
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
@@ -133,11 +133,9 @@ def run(args: argparse.Namespace) -> int:
             continue
         timings[algorithm] = measure_updates(algorithm, own, args.reps, args.inner, args.warmup)
         print(f"{algorithm}: " + ", ".join(f"{w} {t.median * 1e3:.3f} ms" for w, t in timings[algorithm].items()))
-    info = machine_info()
     header = (
         f"One gradient update of the shipped configs ({args.reps} repetitions of {args.inner} updates, "
-        f"{args.warmup} warm-up, round-robin). Machine: {info['cpu']}, {info['cores']}; {info['software']}; "
-        f"torch threads {args.threads}; load {info['load']}."
+        f"{args.warmup} warm-up, round-robin). Machine: {machine_line(args.threads)}."
     )
     table = render_table(timings, header)
     print(table)
