@@ -14,13 +14,13 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TINY = {
     "torchrl_dqn.py": (["--frames", "2048", "--episodes", "4"], ["this DQN: tracking error", "greedy: tracking error"]),
     "own_policy.py": (["--episodes", "4"], ["circle the mean: tracking error", "greedy: tracking", "random: tracking"]),
-    "sb3_dqn.py": (["--frames", "2000", "--episodes", "4"], ["SB3 DQN: tracking error", "random: tracking error"]),
-    "sb3_ppo.py": (["--frames", "4096", "--episodes", "4"], ["SB3 PPO: tracking error", "random: tracking error"]),
+    "sb3.py dqn": (["--algo", "dqn", "--frames", "2000", "--episodes", "4"], ["SB3 DQN: tracking error"]),
+    "sb3.py ppo": (["--algo", "ppo", "--frames", "4096", "--episodes", "4"], ["SB3 PPO: tracking error", "random:"]),
 }
 
 
 def test_every_example_is_run_here():
-    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted(TINY)
+    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted({run.split()[0] for run in TINY})
 
 
 @pytest.mark.parametrize("script", sorted(TINY))
@@ -28,7 +28,7 @@ def test_the_example_runs_in_a_tiny_setting(script, tmp_path):
     args, expected = TINY[script]
     env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
     done = subprocess.run(
-        [sys.executable, str(EXAMPLES / script), *args],
+        [sys.executable, str(EXAMPLES / script.split()[0]), *args],
         cwd=tmp_path,
         env=env,
         capture_output=True,

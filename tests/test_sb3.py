@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from stable_baselines3 import DQN
 
+from bearingrl.envs.sb3 import OPTIONS, RECIPE_FRAMES, RECIPES
 from bearingrl.envs.sb3 import make_sb3_vec_env as make_sb3_vec
 from bearingrl.evaluation.eval_set import load_eval_set
 from bearingrl.evaluation.evaluate import evaluate
 from bearingrl.evaluation.gym_policy import gym_policy
 from bearingrl.evaluation.metrics import mean_ci
-
-OPTIONS = dict(mean_cov=True, belief_grid=False, flatten=True, reward_loc=2.5, reward_scale=5.0)
 
 
 def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the_next_episode():
@@ -34,26 +33,10 @@ def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the
 
 
 def _train_sb3_dqn(seed: int):
-    # 40k frames of 16 batched envs, one update of 128 per 8 frames: about 35 s on a free core.
-    # Centred, scaled rewards and a short horizon (gamma 0.9), fast soft targets (tau 0.15 per
-    # vector step = 0.01 per frame) and exploration over the first 30% make DQN learn this fast.
+    # The package's recipe: 40k frames of 16 batched envs, about 35 s on a free core.
     env = make_sb3_vec(16, backend="fused", **OPTIONS)
-    model = DQN(
-        "MlpPolicy",
-        env,
-        gamma=0.9,
-        learning_rate=1e-3,
-        batch_size=128,
-        tau=0.15,
-        target_update_interval=16,  # in frames: every vector step
-        train_freq=1,
-        gradient_steps=2,
-        learning_starts=1000,
-        exploration_fraction=0.3,
-        policy_kwargs=dict(net_arch=[128, 128]),
-        seed=seed,
-    )
-    model.learn(total_timesteps=40_000)
+    model = DQN("MlpPolicy", env, seed=seed, **RECIPES["dqn"])
+    model.learn(total_timesteps=RECIPE_FRAMES["dqn"])
     return model, env
 
 

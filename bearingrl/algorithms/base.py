@@ -26,7 +26,6 @@ from bearingrl.validation import check, check_choice, check_int, is_number
 TARGET_UPDATES = ("soft", "hard")
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
 LOSSES = {"l2": F.mse_loss, "l1": F.l1_loss, "smooth_l1": F.smooth_l1_loss}  # elementwise, as torchrl's
-UPDATE_IMPLS = ("direct", "torchrl")  # how TD3 computes an update (its ``update_impl``)
 OPTIMIZER_IMPLS = ("fused", "foreach", "for_loop")
 NOISE_TYPES = ("gaussian", "ou")
 

@@ -11,7 +11,6 @@ from tensordict import TensorDictBase
 from bearingrl.algorithms.actor_critic import ActorCritic
 from bearingrl.algorithms.base import (
     LOSSES,
-    UPDATE_IMPLS,
     ActorCriticConfig,
     action_half_range,
     module_params,
@@ -20,6 +19,8 @@ from bearingrl.algorithms.base import (
 )
 from bearingrl.algorithms.networks import make_critic
 from bearingrl.validation import check, check_choice, check_int, is_number
+
+UPDATE_IMPLS = ("direct", "torchrl")  # how a TD3 update is computed (``TD3Config.update_impl``)
 
 
 @dataclass

@@ -83,4 +83,38 @@ def make_sb3_vec_env(num_envs: int, **options) -> SB3VecEnv:
     return SB3VecEnv(gymnasium.make_vec(bearingrl.GYM_ID, num_envs=num_envs, **mode, **options))
 
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+# The observation and reward options the recipes below learn with: the pose and the 11 belief
+# features, flattened (no belief grid), the reward centred and scaled so values stay of order 1.
+OPTIONS = dict(mean_cov=True, belief_grid=False, flatten=True, reward_loc=2.5, reward_scale=5.0)
+# SB3 hyper-parameters that learn on ``make_sb3_vec_env(16, backend="fused", **OPTIONS)``
+# (docs/sb3.md has their scores against random): DQN in 40k frames (a short horizon, fast soft
+# targets per vector step of 16 frames, exploration over the first 30 %), PPO in 1M.
+RECIPES = {
+    "dqn": dict(
+        gamma=0.9,
+        learning_rate=1e-3,
+        batch_size=128,
+        tau=0.15,  # per vector step of 16 frames: 0.01 per frame
+        target_update_interval=16,  # in frames: every vector step
+        train_freq=1,
+        gradient_steps=2,
+        learning_starts=1000,
+        exploration_fraction=0.3,
+        policy_kwargs=dict(net_arch=[128, 128]),
+    ),
+    "ppo": dict(
+        gamma=0.95,
+        gae_lambda=0.9,
+        n_steps=256,  # per env: 4,096 frames per rollout
+        batch_size=512,
+        n_epochs=4,
+        learning_rate=3e-4,
+        ent_coef=0.01,
+        clip_range=0.2,
+        policy_kwargs=dict(net_arch=[128, 128]),
+    ),
+}
+RECIPE_FRAMES = {"dqn": 40_000, "ppo": 1_000_000}
+
+
+__all__ = ["OPTIONS", "RECIPES", "RECIPE_FRAMES", "SB3VecEnv", "make_sb3_vec_env"]

@@ -63,6 +63,13 @@ def make_eval_set(
     )
 
 
+def checkpoint_frames(path: Path) -> int:
+    """The frame count of a trainer checkpoint file."""
+    from bearingrl.training.checkpoint import checkpoint_frames as frames_of
+
+    return int(frames_of(path))
+
+
 def _has_checkpoint(run_dir: Path) -> bool:
     from bearingrl.training.checkpoint import list_checkpoints
 

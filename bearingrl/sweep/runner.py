@@ -231,7 +231,7 @@ def run_trial(
         return None if required is not None and required not in metrics else metrics
 
     def on_checkpoint(path: Path) -> None:
-        frames = int(path.stem.split("_")[-1])
+        frames = adapter.checkpoint_frames(path)
         if save is not None and frames < total_frames and (metrics := saved_metrics(frames)) is not None:
             save(metrics, work_dir)  # the final checkpoint travels with the final report
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -378,15 +378,10 @@ def with_seeds(spec: SweepSpec, seeds: list[int], name: str | None = None) -> Sw
     """The sweep with other seeds, under ``name`` (default: ``<name>-seeds<list>``, so that it
     gets a folder of its own; its trials keep their names, so finished trial folders copied
     into it are not trained again)."""
-    from dataclasses import replace
-
     if name is None:
-        contiguous = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
-        name = (
-            f"{spec.name}-seeds{seeds[0]}-{seeds[-1]}"
-            if contiguous and len(seeds) > 1
-            else (f"{spec.name}-seeds{'_'.join(map(str, seeds))}")
-        )
+        contiguous = len(seeds) > 1 and seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+        listed = f"{seeds[0]}-{seeds[-1]}" if contiguous else "_".join(map(str, seeds))
+        name = f"{spec.name}-seeds{listed}"
     if not _is_name(name):
         raise SweepError(f"--name must be a folder name without '/', got {name!r}")
     return replace(spec, seeds=list(seeds), name=name)

@@ -45,12 +45,18 @@ def buffer_path(checkpoint: Path) -> Path:
     return checkpoint.with_name(checkpoint.name.replace(".pt", ".buffer.pt"))
 
 
+def checkpoint_frames(path: Path) -> int | None:
+    """The frame count in a checkpoint's name (``ckpt_<frames>.pt``), or None for another file."""
+    m = _NAME.match(Path(path).name)
+    return None if m is None else int(m.group(1))
+
+
 def list_checkpoints(run_dir: Path) -> list[Path]:
     """The run's checkpoints, oldest first."""
     folder = Path(run_dir) / CHECKPOINT_DIR
     if not folder.is_dir():
         return []
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.match(p.name))]
+    found = [(frames, p) for p in folder.iterdir() if (frames := checkpoint_frames(p)) is not None]
     return [p for _, p in sorted(found)]
 
 

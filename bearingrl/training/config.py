@@ -17,7 +17,7 @@ from typing import Any
 from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
-from bearingrl.compose import Layer, resolve, sources
+from bearingrl.compose import Layer, next_to, resolve, sources
 from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, config_layers, from_dict, to_dict
 from bearingrl.envs.features import MAX_PARTICLE_SET, FeaturesConfig
 from bearingrl.training.constraint import ConstraintConfig
@@ -301,9 +301,10 @@ def config_label(path: Path) -> str:
 def find_base(name: str, including: Path) -> Path:
     """The file a ``base:`` entry names: a file next to the including one, else a shipped
     config by name (as ``--config`` takes them)."""
-    for candidate in (including.parent / name, including.parent / f"{name}.yaml"):
-        if candidate.is_file():
-            return candidate
+    try:
+        return next_to(including)(name)
+    except FileNotFoundError:
+        pass
     try:
         return resolve_config(name, "")
     except FileNotFoundError as err:
@@ -438,11 +439,10 @@ def config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
     return to_dict(cfg)
 
 
-# Keys an older release saved that this one no longer has: (algorithm, section, key) -> what
-# the value meant. A saved config (a checkpoint, an exported policy) drops them when read.
-RETIRED_KEYS = {
-    ("dqn", "algo", "update_impl"): "how DQN computed its loss; DQNLoss is the only way now (algo.compile)",
-}
+# Keys an older release saved that this one no longer has, as (algorithm, section, key); a saved
+# config (a checkpoint, an exported policy) drops them when read. DQN's ``update_impl``: DQNLoss
+# is its only update now (``algo.compile``).
+RETIRED_KEYS = frozenset({("dqn", "algo", "update_impl")})
 
 
 def config_from_saved(data: dict[str, Any]) -> TrainConfig:
@@ -450,7 +450,7 @@ def config_from_saved(data: dict[str, Any]) -> TrainConfig:
     ``RETIRED_KEYS`` that an older release saved are dropped (a user's YAML file keeps the
     unknown-key error)."""
     data = dict(data)
-    for (algorithm, section, key), _ in RETIRED_KEYS.items():
+    for algorithm, section, key in RETIRED_KEYS:
         if data.get("algorithm") == algorithm and isinstance(data.get(section), dict) and key in data[section]:
             data[section] = {k: v for k, v in data[section].items() if k != key}
     return train_config_from_dict(data["algorithm"], data)
