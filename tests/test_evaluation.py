@@ -269,6 +269,35 @@ def test_an_episode_panel_labels_the_safe_distance_circle_and_the_estimate():
     assert f"safe distance d = {SMALL.safe_distance_m:g} m" in labels and r"estimate $E[b]$" in labels
 
 
+@pytest.mark.parametrize(
+    ("episodes", "times", "expected"),
+    [(1, 4, (4, 1)), (4, 4, (4, 1)), (5, 4, (3, 1)), (6, 4, (2, 2)), (12, 4, (1, 4)), (40, 4, (1, 4)), (3, 2, (2, 1))],
+)
+def test_the_episode_figure_keeps_near_sixteen_panels_for_any_number_of_policies(episodes, times, expected):
+    from bearingrl.evaluation.episode_plot import progression_layout
+
+    k, per_row = progression_layout(episodes, times)
+    assert (k, per_row) == expected
+    assert k * per_row <= max(4, k) and 1 <= k <= times
+
+
+def test_the_episode_figure_of_twelve_policies_is_no_taller_than_of_four(tmp_path):
+    from matplotlib.image import imread
+
+    from bearingrl.evaluation.episode_plot import plot_progressions
+
+    ep = record_episode("random", SMALL, seed=3, steps=3)
+    heights = {}
+    for n in (4, 12):
+        episodes = [dict(ep, label=f"policy {i}") for i in range(n)]
+        heights[n] = imread(plot_progressions(episodes, tmp_path / f"episodes{n}.png")).shape[:2]
+    assert heights[12][0] <= heights[4][0] and heights[12][1] <= 1.2 * heights[4][1]
+    with pytest.raises(ValueError, match="at least one episode"):
+        from bearingrl.evaluation.episode_plot import progression_layout
+
+        progression_layout(0, 4)
+
+
 @pytest.mark.parametrize("algo", ["dqn", "td3"])
 def test_a_checkpoint_path_is_evaluated_through_load_policy(algo, tmp_path):
     import train_utils

@@ -128,19 +128,51 @@ def plot_episode_snapshots(episode: dict[str, Any], path: str | Path, times: lis
     return plot_progressions([episode], path, times)
 
 
-def plot_progressions(episodes: list[dict[str, Any]], path: str | Path, times: list[int] | None = None) -> Path:
-    """One row per episode (e.g. one per policy, same seed), one column per time point; each
-    row names its policy and episode, one legend above the panels."""
+def progression_layout(n_episodes: int, n_times: int, max_panels: int = 16, max_cols: int = 4) -> tuple[int, int]:
+    """``(times_per_episode, episodes_per_row)`` for ``plot_progressions``: every time point of
+    every episode while that fits in ``max_panels`` panels (one row per episode); otherwise
+    fewer, later time points per episode (at least the last one), with several episodes side
+    by side in rows of at most ``max(max_cols, times_per_episode)`` panels, so the figure
+    stays near ``max_panels`` panels whatever the number of policies."""
+    if n_episodes < 1 or n_times < 1:
+        raise ValueError(f"plot_progressions needs at least one episode and one time point, got {n_episodes}, {n_times}")
+    if n_episodes * n_times <= max_panels:
+        return n_times, 1
+    k = max(1, min(n_times, max_panels // n_episodes))
+    return k, max(1, max_cols // k)
+
+
+def plot_progressions(
+    episodes: list[dict[str, Any]], path: str | Path, times: list[int] | None = None, max_panels: int = 16
+) -> Path:
+    """Snapshots of episodes (e.g. one per policy, same episode) at time points (default: 4).
+    Up to ``max_panels`` panels: one row per episode, one column per time point, each row
+    named by its policy and episode. With more episodes than that holds, each gets its last
+    ``max_panels // len(episodes)`` time points (at least the end) and the episodes sit side by
+    side, each panel titled with its policy (``progression_layout``). One legend above."""
     plt = pyplot()
     times = times or default_times(episodes[0])
-    rows, cols = len(episodes), len(times)
+    k, per_row = progression_layout(len(episodes), len(times), max_panels)
+    times = times[len(times) - k :]
+    rows, cols = -(-len(episodes) // per_row), per_row * k
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.8 * rows + 0.6), squeeze=False)
-    for r, episode in enumerate(episodes):
-        for c, t in enumerate(times):
-            draw_snapshot(axes[r][c], episode, min(t, len(episode["frames"]) - 1))
-            axes[r][c].set_xlabel("east (m)")
+    for i, episode in enumerate(episodes):
+        r, c0 = divmod(i, per_row)
         label = "\n".join(x for x in (episode.get("label"), episode.get("episode_label")) if x)
-        axes[r][0].set_ylabel(f"{label}\nnorth (m)" if label else "north (m)")
+        for j, t in enumerate(times):
+            ax = axes[r][c0 * k + j]
+            step = min(t, len(episode["frames"]) - 1)
+            draw_snapshot(ax, episode, step)
+            if per_row == 1 or i + per_row >= len(episodes):  # side by side: the lowest panels only
+                ax.set_xlabel("east (m)")
+            if per_row > 1 and label:
+                ax.set_title(f"{label}, step {step}", fontsize=9)
+        if per_row == 1:
+            axes[r][0].set_ylabel(f"{label}\nnorth (m)" if label else "north (m)")
+        elif c0 == 0:
+            axes[r][0].set_ylabel("north (m)")
+    for ax in axes.flat[len(episodes) * k :]:
+        ax.set_visible(False)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=9, markerscale=2, frameon=False)
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
@@ -219,6 +251,7 @@ __all__ = [
     "draw_snapshot",
     "plot_episode_snapshots",
     "plot_progressions",
+    "progression_layout",
     "pyplot",
     "record_random_episode",
     "render_gif",
