@@ -6,6 +6,7 @@ import torch
 
 from bearingrl.cli import main
 from bearingrl.evaluation.zoo import model_cards
+from bearingrl.training.config import shipped_config_names
 from bearingrl.training.policy_io import pretrained_names, pretrained_path
 
 
@@ -17,6 +18,7 @@ def test_every_shipped_policy_has_a_card_read_from_its_file():
         assert card.algorithm == data["config"]["algorithm"].upper()
         assert card.frames == data["frames"]
         assert card.use_for and card.trains_it and card.config
+        assert card.config in shipped_config_names(), f"{name} comes from no shipped config: {card.config!r}"
     mixed = cards["dqn_entropy_shield_sensor_noise_avg5"]
     assert mixed.shield and "front/back sensor in a share 0.3" in mixed.trained_on and "4-11 deg" in mixed.trained_on
     assert set(mixed.scores) == {"default", "noisy", "fast", "front_back"}

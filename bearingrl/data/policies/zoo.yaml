@@ -25,14 +25,6 @@ dqn:
   config: dqn
   trains_it: "bearingrl train dqn (seed 0)"
   use_for: "the plain DQN baseline: no shield, eq. 10 reward; behind greedy"
-dqn_utd1:
-  config: "an earlier version of bearingrl/configs/dqn.yaml"
-  trains_it: "bearingrl train dqn name=learn_d3 with that earlier config (docs/results.md, 'The shipped policies')"
-  use_for: "history only: an earlier DQN setting, behind greedy"
-td3:
-  config: "an earlier setting of td3 (UTD 0.5)"
-  trains_it: "bearingrl sweep --config td3_seeds_utd05 reproduces its settings (the file is an earlier run, learn_t4)"
-  use_for: "history only: behind greedy on tracking and near collisions in every world"
 ddpg:
   config: ddpg
   trains_it: "bearingrl train ddpg name=learn_p1"
