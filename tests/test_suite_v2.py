@@ -36,6 +36,21 @@ def test_suite_v2_has_a_test_and_a_validation_set_per_world_with_their_own_seeds
         load_suite(suite="suite-v3")
 
 
+def test_the_second_front_back_test_set_is_the_same_world_on_episodes_of_its_own():
+    from bearingrl.evaluation.eval_set import world_name
+
+    first, second = load_eval_set("v2_front_back"), load_eval_set("v2b_front_back")
+    assert second.role == "test" and second.env == first.env and second.episodes == first.episodes
+    assert (second.chunk_size, second.burn_in_steps, second.chunk_policy_seeds) == (
+        first.chunk_size,
+        first.burn_in_steps,
+        first.chunk_policy_seeds,
+    )
+    others = [s.seed for s in load_suite(suite="suite-v2") + load_suite(suite="suite-v2-val") + load_suite()]
+    assert second.seed not in others
+    assert world_name("v2b_front_back") == world_name("v2_front_back") == "front_back"
+
+
 def test_eval_set_rejects_a_bad_role_naming_the_field():
     with pytest.raises(ValueError, match="EvalSet.role must be one of"):
         EvalSet(role="train")

@@ -66,10 +66,11 @@ class EvalSet:
 
 
 def world_name(set_name: str) -> str:
-    """The world an evaluation set's name stands for: ``"v2_front_back"`` and
-    ``"v2val_front_back"`` -> ``"front_back"``; other names (v1's sets) are their own world."""
+    """The world an evaluation set's name stands for: ``"v2_front_back"``, ``"v2val_front_back"``
+    and ``"v2b_front_back"`` (a second test set) -> ``"front_back"``; other names (v1's sets)
+    are their own world."""
     prefix, sep, rest = set_name.partition("_")
-    return rest if sep and prefix in ("v2", "v2val") else set_name
+    return rest if sep and prefix in ("v2", "v2val", "v2b") else set_name
 
 
 def chunk_seeds(seed: int, episodes: int, chunk_size: int) -> list[tuple[int, int]]:
