@@ -1,4 +1,4 @@
-"""DQN, DDPG and TD3: they build from the env's specs, train, and compute the targets they should."""
+"""DQN, DDPG, TD3 and SAC: they build from the env's specs, train, and compute the targets they should."""
 
 from __future__ import annotations
 
@@ -12,7 +12,17 @@ from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration
 from train_utils import gym_config, radio_config, run_iterations
 
 from bearingrl import EnvConfig, RadiolocationEnv
-from bearingrl.algorithms import ALGORITHMS, DQN, TD3, DQNConfig, ModelConfig, ObservationLayout, TD3Config
+from bearingrl.algorithms import (
+    ALGORITHMS,
+    DQN,
+    SAC,
+    TD3,
+    DQNConfig,
+    ModelConfig,
+    ObservationLayout,
+    SACConfig,
+    TD3Config,
+)
 from bearingrl.algorithms.networks import ObservationNet
 from bearingrl.envs.features import (
     FEATURE_NAMES,
@@ -198,6 +208,88 @@ def test_td3_updates_the_actor_every_policy_delay_updates():
     batch = _batch(env, algo.collection_policy)
     had_actor = ["loss_actor" in algo.update(batch.clone()) for _ in range(6)]
     assert had_actor == [False, False, True, False, False, True]
+
+
+def _sac(env, mask_key=None, **cfg):
+    layout = ObservationLayout.from_spec(env.observation_spec_unbatched, "belief", ["seeker"])
+    return SAC(
+        SACConfig(**cfg),
+        ModelConfig(hidden=[16], embedding_dim=8),
+        layout,
+        env.action_spec_unbatched,
+        action_mask_key=mask_key,
+    )
+
+
+def test_sac_target_computed_by_hand_equals_torchrl_loss():
+    """y = r + gamma (1 - terminated) sum_a pi(a|s') [min_i Q_target_i(s', a) - alpha log pi(a|s')],
+    the exact expectation over the discrete actions; td_error = max_i |Q_i(s, a) - y|."""
+    env = _env("discrete")
+    gamma, alpha = 0.9, 0.3
+    algo = _sac(env, gamma=gamma, alpha_init=alpha)
+    batch = _batch(env, algo.collection_policy)
+    batch["next", "terminated"][:3] = True
+    batch["next", "done"] = batch["next", "terminated"] | batch["next", "truncated"]
+    loss = algo.loss
+    _perturb(loss.actor_network_params)
+    _perturb(loss.qvalue_network_params)
+    actor, critic = _net(loss.actor_network), _net(loss.qvalue_network)
+    obs, obs_next = (batch["belief"], batch["seeker"]), (batch["next", "belief"], batch["next", "seeker"])
+    with torch.no_grad():
+        log_pi = torch.log_softmax(actor(*obs_next), -1)
+        q_next, q_now = [], []
+        for i in range(2):
+            with loss.target_qvalue_network_params[i].to_module(loss.qvalue_network):
+                q_next.append(critic(*obs_next))
+            with loss.qvalue_network_params[i].to_module(loss.qvalue_network):
+                q_now.append(critic(*obs).gather(-1, batch["action"].unsqueeze(-1)).squeeze(-1))
+        soft_value = (log_pi.exp() * (torch.stack(q_next).min(0).values - alpha * log_pi)).sum(-1)
+        not_terminated = (~batch["next", "terminated"]).squeeze(-1).float()
+        target = batch["next", "reward"].squeeze(-1) + gamma * not_terminated * soft_value
+        expected = (torch.stack(q_now) - target).abs().max(0).values
+    _, meta = loss.qvalue_loss(batch)
+    torch.testing.assert_close(meta["td_error"].squeeze(-1), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_sac_acts_by_argmax_when_deterministic_and_samples_when_collecting():
+    env = _env("discrete")
+    algo = _sac(env)
+    _perturb(algo.loss.actor_network_params)
+    td = env.reset()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = algo.policy(td.clone())
+        assert torch.equal(greedy["action"], greedy["logits"].argmax(-1))
+        assert torch.equal(algo.collection_policy(td.clone())["action"], greedy["action"])
+    torch.manual_seed(0)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        drawn = torch.stack([algo.collection_policy(td.clone())["action"] for _ in range(200)])
+    assert len(torch.unique(drawn[:, 0])) > 1  # it explores
+    # ... in proportion to the policy: the most likely action of env 0 is drawn most often
+    probs = torch.softmax(greedy["logits"][0], -1)
+    counts = torch.bincount(drawn[:, 0], minlength=probs.numel()).float() / 200
+    assert float((counts - probs).abs().max()) < 0.1
+
+
+def test_sac_with_the_shield_mask_never_takes_an_unsafe_action_and_its_losses_stay_finite():
+    env = _env("discrete")
+    algo = _sac(env, mask_key="action_mask")
+    n = int(env.action_spec_unbatched.space.n)
+    gen = torch.Generator().manual_seed(5)
+    batch = _batch(env, lambda td: td.set("action", env.action_spec.rand()))
+    for key in ("action_mask", ("next", "action_mask")):
+        mask = torch.rand(batch.shape[0], n, generator=gen) < 0.3
+        mask[:, 0] = True  # at least one safe action
+        batch.set(key, mask)
+    _perturb(algo.loss.actor_network_params)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        chosen = algo.policy(batch.clone())["action"]
+    assert bool(batch["action_mask"].gather(-1, chosen.unsqueeze(-1)).all())
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(20):
+            drawn = algo.collection_policy(batch.clone())["action"]
+            assert bool(batch["action_mask"].gather(-1, drawn.unsqueeze(-1)).all())
+    metrics = algo.update(batch.clone())
+    assert all(math.isfinite(v) for v in metrics.values()), metrics
 
 
 # --------------------------------------------------------------------------- observation features

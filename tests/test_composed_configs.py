@@ -72,6 +72,18 @@ def test_the_shipped_variants_are_deltas_of_a_shipped_base():
             assert len(yaml.safe_dump(data).splitlines()) < 20, name  # the difference, not a copy
 
 
+@pytest.mark.parametrize(
+    ("sac", "dqn"), [("sac", "dqn"), ("sac_entropy_shield_front_back", "dqn_entropy_shield_front_back")]
+)
+def test_a_sac_config_is_its_dqn_twin_but_for_the_learner(sac, dqn):
+    """Equal budgets: the same world, task, features, network shapes, frames, buffer and update
+    ratio as the DQN it is compared with; only ``algorithm``, ``algo`` and the run name differ."""
+    a = config_to_dict(load_train_config("sac", sac))
+    b = config_to_dict(load_train_config("dqn", dqn))
+    differ = {k for k in a.keys() | b.keys() if a.get(k) != b.get(k)}
+    assert differ == {"algorithm", "algo"}, differ
+
+
 def write(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path

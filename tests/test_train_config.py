@@ -28,6 +28,7 @@ SHIPPED = [
     ("dqn", "dqn.yaml"),
     ("ddpg", "ddpg.yaml"),
     ("td3", "td3.yaml"),
+    ("sac", "sac.yaml"),
     ("dqn", "sanity/dqn_cartpole.yaml"),
     ("ddpg", "sanity/ddpg_pendulum.yaml"),
     ("td3", "sanity/td3_pendulum.yaml"),
@@ -172,10 +173,16 @@ def test_the_algo_section_and_the_action_space_come_from_the_registered_algorith
     assert type(built.algo) is learner.config_class and built.algo == learner.config_class()
 
 
+def test_the_cli_names_every_registered_learner():
+    from bearingrl.cli.train import ALGORITHMS as CLI_NAMES
+
+    assert sorted(CLI_NAMES) == sorted(ALGORITHMS)
+
+
 def test_an_unregistered_algorithm_or_a_mismatched_algo_section_is_refused():
-    with pytest.raises(ValueError, match=r"unknown algorithm 'ppo'; choose one of \['ddpg', 'dqn', 'td3'\]"):
+    with pytest.raises(ValueError, match=r"unknown algorithm 'ppo'; choose one of \['ddpg', 'dqn', 'sac', 'td3'\]"):
         load_train_config("ppo")
-    with pytest.raises(ValueError, match=r"TrainConfig\.algorithm must be one of \['ddpg', 'dqn', 'td3'\]"):
+    with pytest.raises(ValueError, match=r"TrainConfig\.algorithm must be one of \['ddpg', 'dqn', 'sac', 'td3'\]"):
         TrainConfig(algorithm="ppo")
     with pytest.raises(ValueError, match=r"TrainConfig\.algo must be a DQNConfig"):
         TrainConfig(algorithm="dqn", algo=ALGORITHMS["td3"].config_class())

@@ -37,6 +37,7 @@ GYM = {
     "dqn": ["task.name=CartPole-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
     "ddpg": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
     "td3": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
+    "sac": ["task.name=CartPole-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
 }
 
 

@@ -1,10 +1,11 @@
-"""DQN, DDPG and TD3 built from TorchRL parts; only what differs between them lives here."""
+"""DQN, DDPG, TD3 and discrete SAC built from TorchRL parts; only what differs between them lives here."""
 
 from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, AlgorithmConfig
 from bearingrl.algorithms.ddpg import DDPG, DDPGConfig
 from bearingrl.algorithms.dqn import DQN, DQNConfig
 from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
+from bearingrl.algorithms.sac import SAC, SACConfig
 from bearingrl.algorithms.td3 import TD3, TD3Config
 
 __all__ = [
@@ -18,6 +19,8 @@ __all__ = [
     "DQNConfig",
     "ModelConfig",
     "ObservationLayout",
+    "SAC",
+    "SACConfig",
     "TD3",
     "TD3Config",
     "get_algorithm",

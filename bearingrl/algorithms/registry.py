@@ -1,4 +1,4 @@
-"""Algorithms by name (``bearingrl train {dqn,ddpg,td3}``): the one registry of learners.
+"""Algorithms by name (``bearingrl train {dqn,ddpg,td3,sac}``): the one registry of learners.
 
 Everything else that depends on the algorithm is derived from it: the ``algo`` section of a
 training config (``ALGORITHMS[name].config_class``), the action space a run needs
@@ -10,9 +10,10 @@ from __future__ import annotations
 from bearingrl.algorithms.base import Algorithm
 from bearingrl.algorithms.ddpg import DDPG
 from bearingrl.algorithms.dqn import DQN
+from bearingrl.algorithms.sac import SAC
 from bearingrl.algorithms.td3 import TD3
 
-ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (DQN, DDPG, TD3)}
+ALGORITHMS: dict[str, type[Algorithm]] = {cls.name: cls for cls in (DQN, DDPG, TD3, SAC)}
 
 
 def get_algorithm(name: str) -> type[Algorithm]:

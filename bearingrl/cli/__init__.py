@@ -15,7 +15,7 @@ from bearingrl.cli.common import LazyParser, UsageError, describe
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("bearingrl.cli.train", "train a DQN, DDPG or TD3 agent from a YAML config"),
+    "train": ("bearingrl.cli.train", "train a DQN, DDPG, TD3 or SAC agent from a YAML config"),
     "evaluate": ("bearingrl.cli.evaluate", "evaluate one policy on the fixed evaluation set"),
     "compare": ("bearingrl.cli.compare", "evaluate several policies; write table and figures"),
     "render": ("bearingrl.cli.render", "render one episode of a policy as an animated GIF"),

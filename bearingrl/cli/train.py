@@ -1,4 +1,4 @@
-"""``bearingrl train {dqn,ddpg,td3} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
+"""``bearingrl train {dqn,ddpg,td3,sac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
 
 Also the entry point of the thin ``experiments/<algorithm>.py`` scripts (``main_for``).
 """
@@ -9,7 +9,8 @@ import argparse
 import json
 import sys
 
-ALGORITHMS = ("dqn", "ddpg", "td3")
+# the names of bearingrl.algorithms.registry.ALGORITHMS (tested equal), kept here so that --help imports no torch
+ALGORITHMS = ("dqn", "ddpg", "td3", "sac")
 
 
 def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:
@@ -28,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, defau
         "--config",
         nargs="+",
         metavar=("CONFIG", "key=value"),
-        help="a shipped config name (dqn, ddpg, td3) or a YAML path, then optional overrides "
+        help="a shipped config name (dqn, ddpg, td3, sac) or a YAML path, then optional overrides "
         f"(default: {default_config or 'the built-in defaults'})",
     )
     parser.add_argument(

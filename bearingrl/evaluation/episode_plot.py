@@ -135,7 +135,9 @@ def progression_layout(n_episodes: int, n_times: int, max_panels: int = 16, max_
     by side in rows of at most ``max(max_cols, times_per_episode)`` panels, so the figure
     stays near ``max_panels`` panels whatever the number of policies."""
     if n_episodes < 1 or n_times < 1:
-        raise ValueError(f"plot_progressions needs at least one episode and one time point, got {n_episodes}, {n_times}")
+        raise ValueError(
+            f"plot_progressions needs at least one episode and one time point, got {n_episodes}, {n_times}"
+        )
     if n_episodes * n_times <= max_panels:
         return n_times, 1
     k = max(1, min(n_times, max_panels // n_episodes))

@@ -1,4 +1,4 @@
-"""The off-policy training loop shared by DQN, DDPG and TD3: factories, logging, checkpoints.
+"""The off-policy training loop shared by DQN, DDPG, TD3 and SAC: factories, logging, checkpoints.
 
 ``OffPolicyTrainer(load_train_config("td3")).run()`` trains (the shipped td3 config);
 ``--resume`` continues from ``bearingrl.training.checkpoint``; ``load_policy(path)``

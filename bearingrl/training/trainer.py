@@ -1,4 +1,4 @@
-"""The one off-policy training loop shared by DQN, DDPG and TD3.
+"""The one off-policy training loop shared by DQN, DDPG, TD3 and SAC.
 
 Per collected batch: anneal the exploration, extend the replay buffer, run
 ``frames x utd_ratio`` gradient updates (each algorithm decides what one update is, target

@@ -1,0 +1,20 @@
+# Discrete SAC (sac.yaml) with the front/back DQN's task (dqn_entropy_shield_front_back.yaml):
+# eq. 10's entropy term weighted 5x, the safety shield as an action mask, the boolean
+# front/back sensor (p = 0.9). The same world, features, network shapes, budget and update
+# ratio as that DQN, so the two compare on equal budgets (docs/results.md, "Discrete SAC").
+# Its 3 seeds: bearingrl sweep --config sac_entropy_shield_front_back_seeds
+base: sac
+
+env:
+  sensor: front_back        # each step says only whether the target is in front or behind, right with p_correct
+
+task:
+  reward: weighted          # l1 H_n + l2 E_n + l3 C; "reward_raw" and every table stay eq. 10 (1, 1, 1)
+  reward_params: {l1: 5.0, l2: 1.0, l3: 1.0}
+  reward_loc: 4.71          # about the per-step mean under the random policy (5 x 0.556 + 0.950 + 0.977)
+  reward_scale: 2.0
+  shield:
+    enabled: true
+    mode: mask              # the argmax, the sampled action and the warm-up keep to the safe actions
+    threshold: 0.02         # largest predicted belief mass within safe_distance_m of the next position
+    safe_distance_m: 18.0
