@@ -28,7 +28,7 @@ def test_zoo_lists_every_policy_and_shows_one_card(capsys):
     assert main(["zoo"]) == 0
     out = capsys.readouterr().out
     assert all(f"`pretrained:{name}`" in out for name in pretrained_names())
-    assert main(["zoo", "pretrained:dqn"]) == 0
+    assert main(["zoo", "pretrained:dqn_entropy_shield_avg5"]) == 0
     assert "trains it:" in capsys.readouterr().out
     assert main(["zoo", "nothing"]) == 2
     assert "no shipped policy 'nothing'" in capsys.readouterr().err

@@ -19,7 +19,7 @@ from bearingrl.config import EnvConfig
 from bearingrl.yamlio import load_yaml
 
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
-PRETRAINED_PREFIX = "pretrained:"  # "pretrained:dqn" = bearingrl/data/policies/dqn.pt
+PRETRAINED_PREFIX = "pretrained:"  # "pretrained:NAME" = bearingrl/data/policies/NAME.pt
 # Fields of the policy's own training config that define its interface (what it observes and
 # how it acts), taken over when a checkpoint is evaluated; everything else is the eval world.
 INTERFACE_FIELDS = ("action_space", "n_headings", "obs_bins")

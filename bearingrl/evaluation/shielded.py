@@ -40,7 +40,7 @@ def shield_help() -> str:
     """The ``+shield`` suffix for ``--help`` texts."""
     return (
         "\nany spec + shield: <spec>+shield[:threshold=0.05][:d=<safe distance m>]"
-        " (e.g. pretrained:dqn+shield:threshold=0.1)"
+        " (e.g. pretrained:dqn_entropy_shield_avg5+shield:threshold=0.01)"
     )
 
 

@@ -21,11 +21,3 @@ dqn_entropy_shield:
   config: dqn_entropy_shield
   trains_it: "bearingrl train dqn --config dqn_entropy_shield (seed 0; the final checkpoint)"
   use_for: "comparison with its weight-averaged version (dqn_entropy_shield_avg5), which is better"
-dqn:
-  config: dqn
-  trains_it: "bearingrl train dqn (seed 0)"
-  use_for: "the plain DQN baseline: no shield, eq. 10 reward; behind greedy"
-ddpg:
-  config: ddpg
-  trains_it: "bearingrl train ddpg name=learn_p1"
-  use_for: "the continuous-action baseline; behind greedy on tracking and near collisions in every world"
