@@ -6,7 +6,8 @@ optimisers, targets, replay buffer or env state a checkpoint keeps for resuming)
 ``--average K`` writes the mean of the weights of the run's last K checkpoints instead
 (weight averaging: it smooths the checkpoint-to-checkpoint noise of a final policy). It never
 overwrites a training checkpoint (or its buffer), nor any existing file without ``--force``;
-the file is written atomically.
+the file is written atomically. ``--shield threshold=0.01,d=18`` changes the safety shield the
+policy is evaluated with (its weights unchanged; the shield's mode stays the training one).
 """
 
 from __future__ import annotations
@@ -30,6 +31,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="K",
         help="average the weights of the run's last K checkpoints up to CHECKPOINT (1: that one alone)",
     )
+    parser.add_argument(
+        "--shield",
+        default=None,
+        metavar="threshold=X,d=Y",
+        help="evaluate the policy with this shield (threshold: largest predicted collision mass in [0, 1); "
+        "d: the shield's safe distance in m); either key may be left out",
+    )
+
+
+def parse_shield(text: str | None) -> dict:
+    """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "d": 18.0}`` (``UsageError`` naming --shield)."""
+    if text is None:
+        return {}
+    from bearingrl.training.policy_io import SHIELD_OPTIONS
+    from bearingrl.yamlio import load_yaml
+
+    out = {}
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        key, sep, raw = item.partition("=")
+        if not sep or key.strip() not in SHIELD_OPTIONS:
+            raise UsageError("--shield", f"{item!r} must be key=value with key in {sorted(SHIELD_OPTIONS)}")
+        out[key.strip()] = load_yaml(raw)
+    if not out:
+        raise UsageError("--shield", "give threshold=X and/or d=Y")
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     source = args.checkpoint
+    shield = parse_shield(args.shield)
     if args.average < 1:
         raise UsageError("--average", f"must be an integer >= 1, got {args.average}")
     if source.startswith("pretrained:"):
@@ -63,9 +90,16 @@ def run(args: argparse.Namespace) -> int:
             last_checkpoints(source, args.average)  # enough checkpoints, before anything is written
         except (FileNotFoundError, ValueError) as err:
             raise UsageError("--average", str(err)) from None
+    if shield:
+        from bearingrl.training.policy_io import with_shield
+
+        try:
+            with_shield({}, shield)  # the values' ranges, before the checkpoint is read
+        except (TypeError, ValueError) as err:
+            raise UsageError("--shield", str(err)) from None
     writable_file(out, "out")
     try:
-        export_policy(source, out, force=args.force, average=args.average)
+        export_policy(source, out, force=args.force, average=args.average, shield=shield)
     except (FileNotFoundError, ValueError) as err:
         raise UsageError("checkpoint", str(err)) from None
     try:

@@ -185,7 +185,34 @@ def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
     }
 
 
-def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False, average: int = 1) -> Path:
+SHIELD_OPTIONS = {"threshold": "threshold", "d": "safe_distance_m"}  # export --shield keys -> ShieldConfig fields
+
+
+def with_shield(config: dict[str, Any], shield: dict[str, Any]) -> dict[str, Any]:
+    """A policy's saved training ``config`` with its evaluation shield changed: ``shield`` maps
+    ``threshold`` and ``d`` (``SHIELD_OPTIONS``) to new values; the shield is switched on, its
+    mode kept (the mask mode's network reads the mask, so the mode is part of the policy).
+    ``ValueError`` naming the field on an unknown key or a value out of range."""
+    from bearingrl.training.config import ShieldConfig
+
+    unknown = sorted(set(shield) - set(SHIELD_OPTIONS))
+    if unknown:
+        raise ValueError(f"shield option(s) {unknown} unknown; valid: {sorted(SHIELD_OPTIONS)}")
+    task = dict(config.get("task") or {})
+    current = dict(task.get("shield") or {})
+    current.update({SHIELD_OPTIONS[k]: v for k, v in shield.items()}, enabled=True)
+    ShieldConfig(**current)  # the field's range, before anything is written
+    task["shield"] = current
+    return {**config, "task": task}
+
+
+def export_policy(
+    checkpoint: str | Path,
+    out: str | Path,
+    force: bool = False,
+    average: int = 1,
+    shield: dict[str, Any] | None = None,
+) -> Path:
     """Write the policy of a training checkpoint (or of a run directory's latest) to ``out``:
     its weights, the resolved training config and the frame count, without the optimisers,
     target networks, replay buffer, RNG and env state a checkpoint carries for resuming (about
@@ -193,7 +220,8 @@ def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False, 
     ``average=K > 1`` writes the mean of the weights of the run's last ``K`` checkpoints up to
     that one instead (``average_policy_data``). Never overwrites a training checkpoint, nor any
     existing file unless ``force`` (``check_export_target``). Written atomically; loadable
-    with ``weights_only=True``."""
+    with ``weights_only=True``. ``shield`` (``{"threshold": ..., "d": ...}``) changes the shield
+    the policy is evaluated with (``with_shield``); the weights are unchanged."""
     if isinstance(average, bool) or not isinstance(average, int) or average < 1:
         raise ValueError(f"average must be an integer >= 1, got {average!r}")
     out = check_export_target(checkpoint, out, force)
@@ -203,6 +231,8 @@ def export_policy(checkpoint: str | Path, out: str | Path, force: bool = False, 
     else:
         data = average_policy_data(last_checkpoints(checkpoint, average))
         payload = {"format": POLICY_FORMAT, **data}
+    if shield:
+        payload["config"] = with_shield(payload["config"], shield)
     atomic_torch_save(payload, out)
     return out
 
