@@ -3,12 +3,13 @@ learner, the setting in the run's config and in the exported policy, bad values 
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensordict.nn import TensorDictSequential
 from train_utils import built_in_config, gym_config, radio_config, run_iterations
 
-from bearingrl.config import save_config
+from bearingrl.config import EnvConfig, save_config
 from bearingrl.envs.shield import SafetyShield
 from bearingrl.evaluation.evaluate import make_eval_env
 from bearingrl.evaluation.policy_spec import prepare_policy
@@ -175,3 +176,25 @@ def test_an_unshielded_run_exports_a_policy_without_a_shield(tmp_path):
     )
     parts = getattr(loaded.make_transform(), "transforms", [])
     assert not any(isinstance(t, SafetyShield) for t in parts)
+
+
+@pytest.mark.parametrize(
+    "name", ["dqn_entropy_shield_sensor_noise_avg5", "dqn_entropy_shield_avg5"], ids=["env-reading-features", "plain"]
+)
+def test_a_shield_over_a_shielded_learner_runs_and_only_removes_unsafe_actions(name):
+    """``pretrained:X+shield``: a stricter shield on top of the policy's own. The sensor-noise
+    learner's features read the env below them (``FilterParameters``), which a transform inside
+    a nested ``Compose`` could not reach; with the outer shield at a threshold of 1 (nothing is
+    unsafe) the episodes are the policy's own, step for step."""
+    from bearingrl.evaluation.evaluate import evaluate
+
+    world = EnvConfig(n_particles=300, horizon=12, backend="fused")
+    alone = evaluate(f"pretrained:{name}", world, episodes=4, seed=3, chunk_size=4, record_episode=False)
+    loose = evaluate(
+        f"pretrained:{name}+shield:threshold=0.999", world, episodes=4, seed=3, chunk_size=4, record_episode=False
+    )
+    strict = evaluate(
+        f"pretrained:{name}+shield:threshold=0.001:d=25", world, episodes=4, seed=3, chunk_size=4, record_episode=False
+    )
+    np.testing.assert_array_equal(loose.records.tracking_error_m, alone.records.tracking_error_m)
+    assert strict.records.tracking_error_m.shape == alone.records.tracking_error_m.shape

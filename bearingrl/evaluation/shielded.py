@@ -58,7 +58,11 @@ def prepare_shielded(spec, inner):
             return shield
         from torchrl.envs import Compose
 
-        return Compose(inner_transform(), shield)
+        # one flat Compose: a transform that reads the env below it (``transform.parent``, as the
+        # sensor features do) cannot find it from inside a nested Compose that comes first
+        inner = inner_transform()
+        parts = list(inner.transforms) if isinstance(inner, Compose) else [inner]
+        return Compose(*parts, shield)
 
     return replace(
         inner,
