@@ -29,12 +29,14 @@ SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
 V2_WORLDS = ("default", "noisy", "fast", "front_back")
 # Every suite by its --eval-set name: v1's (100 episodes a world), and suite v2's test sets
-# (2,000 episodes a world, scored once per frozen policy) and validation sets (1,000 a world,
-# for every choice made while developing).
+# (2,000 episodes a world, scored once per frozen policy), validation sets (1,000 a world, for
+# every choice made while developing) and second test sets (front_back's, 2,000 episodes).
 SUITES = {
     SUITE_NAME: SUITE_SETS,
     "suite-v2": tuple(f"v2_{w}" for w in V2_WORLDS),
     "suite-v2-val": tuple(f"v2val_{w}" for w in V2_WORLDS),
+    # a second test set where the first had been looked at by several choices in turn
+    "suite-v2b": ("v2b_front_back",),
 }
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)

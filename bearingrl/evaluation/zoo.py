@@ -54,9 +54,10 @@ def _trained_on(env: dict[str, Any]) -> str:
 
 
 def _scores(name: str) -> dict[str, str]:
-    """The policy's mean tracking error per world on the suite-v2 *test* sets: from the suite
-    run (``results/suite-v2``) first, then from any other shipped result folder that scored it
-    on a test set (e.g. one world's), never from a validation set."""
+    """The policy's mean tracking error per world on the suite-v2 *test* sets (``v2_*``, and
+    the second test set ``v2b_front_back``): from the suite run (``results/suite-v2``) first,
+    then from any other shipped result folder that scored it on a test set (e.g. one world's),
+    never from a validation set."""
     from bearingrl.evaluation.eval_set import world_name
     from bearingrl.evaluation.tables import SuiteFiles
 
@@ -69,7 +70,7 @@ def _scores(name: str) -> dict[str, str]:
         files = SuiteFiles.read(folder)
         for scenario in files.scenarios:
             row = files.summary[scenario].get(label)
-            if not scenario.startswith("v2_") or row is None or row.get("status") != "ok":
+            if not scenario.startswith(("v2_", "v2b_")) or row is None or row.get("status") != "ok":
                 continue  # v2val_*: validation episodes are for choosing, not for cards
             mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
             value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
