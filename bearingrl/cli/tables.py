@@ -31,6 +31,8 @@ DEFAULT_SOURCES = (
     "fb-learner-val=bearingrl/data/results/fb-learner-val",
     "fb-learner-test=bearingrl/data/results/fb-learner-test",
     "distill-val=bearingrl/data/results/distill-val",
+    "tree-val-e=bearingrl/data/results/tree-val-e",
+    "shield-fast-val=bearingrl/data/results/shield-fast-val",
 )
 
 
