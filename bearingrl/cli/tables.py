@@ -33,6 +33,8 @@ DEFAULT_SOURCES = (
     "distill-val=bearingrl/data/results/distill-val",
     "tree-val-e=bearingrl/data/results/tree-val-e",
     "shield-fast-val=bearingrl/data/results/shield-fast-val",
+    "sac-fb-val=bearingrl/data/results/sac-fb-val",
+    "fb-test-v2b-learner=bearingrl/data/results/fb-test-v2b-learner",
 )
 
 

@@ -12,7 +12,7 @@ dqn_entropy_shield_sensor_noise_avg5:
 dqn_entropy_shield_front_back_avg5:
   config: dqn_entropy_shield_front_back
   trains_it: "bearingrl sweep --config dqn_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
-  use_for: "the front/back sensor alone: a learned policy 11 % ahead of greedy there at 0.3 ms per decision (mcts:iterations=10:depth=9 is further ahead at 0.1 s)"
+  use_for: "superseded by sac_entropy_shield_front_back_avg5 (the DQN on the same budget: 11 % ahead of greedy on front_back, its seeds disagree on validation)"
 dqn_entropy_shield_sensor_flag_avg5:
   config: dqn_entropy_shield_sensor_flag
   trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_flag_seeds (seed 0), then bearingrl export ... --average 5"
@@ -21,3 +21,7 @@ dqn_entropy_shield:
   config: dqn_entropy_shield
   trains_it: "bearingrl train dqn --config dqn_entropy_shield (seed 0; the final checkpoint)"
   use_for: "comparison with its weight-averaged version (dqn_entropy_shield_avg5), which is better"
+sac_entropy_shield_front_back_avg5:
+  config: sac_entropy_shield_front_back
+  trains_it: "bearingrl sweep --config sac_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
+  use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 14 % ahead of greedy with fewer near collisions and lost tracks on a fresh test set (the depth-9 tree is further ahead at 0.1-0.2 s)"
