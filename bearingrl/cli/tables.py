@@ -35,6 +35,7 @@ DEFAULT_SOURCES = (
     "shield-fast-val=bearingrl/data/results/shield-fast-val",
     "sac-fb-val=bearingrl/data/results/sac-fb-val",
     "fb-test-v2b-learner=bearingrl/data/results/fb-test-v2b-learner",
+    "tree-noisy-val=bearingrl/data/results/tree-noisy-val",
 )
 
 
