@@ -36,6 +36,7 @@ DEFAULT_SOURCES = (
     "sac-fb-val=bearingrl/data/results/sac-fb-val",
     "fb-test-v2b-learner=bearingrl/data/results/fb-test-v2b-learner",
     "tree-noisy-val=bearingrl/data/results/tree-noisy-val",
+    "fb-test-v2b=bearingrl/data/results/fb-test-v2b",
 )
 
 
