@@ -83,3 +83,12 @@ def test_shipped_docs_match_their_result_files(capsys):
 def test_tables_names_a_missing_source_folder(tmp_path, capsys):
     assert main(["tables", "--root", str(tmp_path), "--source", "x=nowhere"]) == 2
     assert "--source" in capsys.readouterr().err
+
+
+def test_the_readme_stays_within_700_words_besides_its_generated_tables():
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    prose = re.sub(r"<!-- tables:(.*?):begin -->.*?<!-- tables:\1:end -->", "", text, flags=re.S)
+    assert "<!-- tables:" not in prose  # every block was found and removed
+    assert len(prose.split()) <= 700, len(prose.split())
