@@ -24,4 +24,4 @@ dqn_entropy_shield:
 sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
   trains_it: "bearingrl sweep --config sac_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
-  use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 14 % ahead of greedy with fewer near collisions and lost tracks on a fresh test set (the depth-9 tree is further ahead at 0.1-0.2 s)"
+  use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 14 % ahead of greedy with fewer near collisions and lost tracks on a fresh test set (the depth-9 tree is further ahead at 0.1-0.3 s; its front_back score is from the second test set, v2b)"
