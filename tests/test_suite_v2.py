@@ -49,6 +49,15 @@ def test_the_second_front_back_test_set_is_the_same_world_on_episodes_of_its_own
     others = [s.seed for s in load_suite(suite="suite-v2") + load_suite(suite="suite-v2-val") + load_suite()]
     assert second.seed not in others
     assert world_name("v2b_front_back") == world_name("v2_front_back") == "front_back"
+    from bearingrl.evaluation.eval_set import is_v2_test_set
+
+    assert [is_v2_test_set(n) for n in ("v2_fast", "v2b_front_back", "v2val_fast", "v1", "front_back")] == [
+        True,
+        True,
+        False,
+        False,
+        False,
+    ]
     assert [s.name for s in load_suite(suite="suite-v2b")] == ["v2b_front_back"]
 
 

@@ -41,18 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def parse_shield(text: str | None) -> dict:
-    """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "d": 18.0}`` (``UsageError`` naming --shield)."""
+    """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "safe_distance_m": 18}`` (the ``+shield``
+    spec suffix's parser, ``evaluation.shielded.shield_params``; ``UsageError`` naming --shield)."""
     if text is None:
         return {}
-    from bearingrl.training.policy_io import SHIELD_OPTIONS
-    from bearingrl.yamlio import load_yaml
+    from bearingrl.evaluation.shielded import shield_params
 
-    out = {}
-    for item in (x.strip() for x in text.split(",") if x.strip()):
-        key, sep, raw = item.partition("=")
-        if not sep or key.strip() not in SHIELD_OPTIONS:
-            raise UsageError("--shield", f"{item!r} must be key=value with key in {sorted(SHIELD_OPTIONS)}")
-        out[key.strip()] = load_yaml(raw)
+    try:
+        out = shield_params(text.split(","), "")
+    except ValueError as err:
+        raise UsageError("--shield", str(err).strip()) from None
     if not out:
         raise UsageError("--shield", "give threshold=X and/or d=Y")
     return out

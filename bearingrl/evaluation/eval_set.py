@@ -65,12 +65,23 @@ class EvalSet:
         return out
 
 
+# suite v2's set-name prefixes and the role of their sets: "v2_front_back" is a test set, ...
+V2_PREFIXES = {"v2": "test", "v2b": "test", "v2val": "validation"}
+
+
+def is_v2_test_set(set_name: str) -> bool:
+    """Whether ``set_name`` names one of suite v2's test sets (``v2_*``, ``v2b_*``), whose
+    scores may be quoted; validation sets (``v2val_*``) are for choosing only."""
+    prefix, sep, _ = set_name.partition("_")
+    return bool(sep) and V2_PREFIXES.get(prefix) == "test"
+
+
 def world_name(set_name: str) -> str:
     """The world an evaluation set's name stands for: ``"v2_front_back"``, ``"v2val_front_back"``
     and ``"v2b_front_back"`` (a second test set) -> ``"front_back"``; other names (v1's sets)
     are their own world."""
     prefix, sep, rest = set_name.partition("_")
-    return rest if sep and prefix in ("v2", "v2val", "v2b") else set_name
+    return rest if sep and prefix in V2_PREFIXES else set_name
 
 
 def chunk_seeds(seed: int, episodes: int, chunk_size: int) -> list[tuple[int, int]]:

@@ -25,15 +25,20 @@ def split_shield(text: str) -> tuple[str, dict[str, Any]] | None:
     inner, _, tail = text.rpartition(SHIELD_MARK)
     if not inner.strip():
         raise ValueError(f"policy spec {text!r}: '+shield' needs a policy before it")
+    return inner.strip(), shield_params(tail.split(":"), f"policy spec {text!r}: shield parameter")
+
+
+def shield_params(items, where: str = "shield parameter") -> dict[str, Any]:
+    """``["threshold=0.1", "d=18"]`` -> ``{"threshold": 0.1, "safe_distance_m": 18}`` (the keys of
+    ``SHIELD_PARAMS`` to ``SafetyShield`` / ``ShieldConfig`` fields; blank items skipped);
+    ``ValueError`` starting with ``where`` on an item that is not ``key=value`` with a known key."""
     params: dict[str, Any] = {}
-    for item in (x for x in tail.split(":") if x.strip()):
+    for item in (x.strip() for x in items if x.strip()):
         key, sep, raw = item.partition("=")
         if not sep or key.strip() not in SHIELD_PARAMS:
-            raise ValueError(
-                f"policy spec {text!r}: shield parameter {item!r} must be key=value with key in {list(SHIELD_PARAMS)}"
-            )
+            raise ValueError(f"{where} {item!r} must be key=value with key in {list(SHIELD_PARAMS)}")
         params[SHIELD_PARAMS[key.strip()]] = load_yaml(raw)
-    return inner.strip(), params
+    return params
 
 
 def shield_help() -> str:
@@ -75,4 +80,4 @@ def prepare_shielded(spec, inner):
     )
 
 
-__all__ = ["SHIELD_MARK", "prepare_shielded", "shield_help", "split_shield"]
+__all__ = ["SHIELD_MARK", "SHIELD_PARAMS", "prepare_shielded", "shield_help", "shield_params", "split_shield"]

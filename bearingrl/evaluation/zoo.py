@@ -58,7 +58,7 @@ def _scores(name: str) -> dict[str, str]:
     the second test set ``v2b_front_back``): from the suite run (``results/suite-v2``) first,
     then from any other shipped result folder that scored it on a test set (e.g. one world's),
     never from a validation set."""
-    from bearingrl.evaluation.eval_set import world_name
+    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
     from bearingrl.evaluation.tables import SuiteFiles
 
     folders = [RESULTS, *sorted(p for p in RESULTS.parent.glob("*") if p.is_dir() and p != RESULTS)]
@@ -70,7 +70,7 @@ def _scores(name: str) -> dict[str, str]:
         files = SuiteFiles.read(folder)
         for scenario in files.scenarios:
             row = files.summary[scenario].get(label)
-            if not scenario.startswith(("v2_", "v2b_")) or row is None or row.get("status") != "ok":
+            if not is_v2_test_set(scenario) or row is None or row.get("status") != "ok":
                 continue  # v2val_*: validation episodes are for choosing, not for cards
             mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
             value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))

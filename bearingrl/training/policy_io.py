@@ -185,23 +185,17 @@ def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
     }
 
 
-SHIELD_OPTIONS = {"threshold": "threshold", "d": "safe_distance_m"}  # export --shield keys -> ShieldConfig fields
-
-
 def with_shield(config: dict[str, Any], shield: dict[str, Any]) -> dict[str, Any]:
     """A policy's saved training ``config`` with its evaluation shield changed: ``shield`` maps
-    ``threshold`` and ``d`` (``SHIELD_OPTIONS``) to new values; the shield is switched on, its
-    mode kept (the mask mode's network reads the mask, so the mode is part of the policy).
-    ``ValueError`` naming the field on an unknown key or a value out of range."""
+    ``ShieldConfig`` fields (``threshold``, ``safe_distance_m``; ``evaluation.shielded.shield_params``
+    reads them from ``threshold=X,d=Y``) to new values; the shield is switched on, its mode kept
+    (the mask mode's network reads the mask, so the mode is part of the policy). ``ValueError``
+    or ``TypeError`` naming the field on an unknown field or a value out of range."""
     from bearingrl.training.config import ShieldConfig
 
-    unknown = sorted(set(shield) - set(SHIELD_OPTIONS))
-    if unknown:
-        raise ValueError(f"shield option(s) {unknown} unknown; valid: {sorted(SHIELD_OPTIONS)}")
     task = dict(config.get("task") or {})
-    current = dict(task.get("shield") or {})
-    current.update({SHIELD_OPTIONS[k]: v for k, v in shield.items()}, enabled=True)
-    ShieldConfig(**current)  # the field's range, before anything is written
+    current = {**(task.get("shield") or {}), **shield, "enabled": True}
+    ShieldConfig(**current)  # the fields and their ranges, before anything is written
     task["shield"] = current
     return {**config, "task": task}
 
