@@ -73,7 +73,12 @@ def test_the_shipped_variants_are_deltas_of_a_shipped_base():
 
 
 @pytest.mark.parametrize(
-    ("sac", "dqn"), [("sac", "dqn"), ("sac_entropy_shield_front_back", "dqn_entropy_shield_front_back")]
+    ("sac", "dqn"),
+    [
+        ("sac", "dqn"),
+        ("sac_entropy_shield", "dqn_entropy_shield"),
+        ("sac_entropy_shield_front_back", "dqn_entropy_shield_front_back"),
+    ],
 )
 def test_a_sac_config_is_its_dqn_twin_but_for_the_learner(sac, dqn):
     """Equal budgets: the same world, task, features, network shapes, frames, buffer and update

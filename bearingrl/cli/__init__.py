@@ -1,4 +1,4 @@
-"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | bench | zoo | tables | demo``.
+"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | distil | bench | zoo | tables | demo``.
 
 One module per sub-command in this package (``bearingrl.cli.train``, ``.evaluate``, ...); each
 exposes ``add_arguments(parser)`` and ``run(args) -> int``. A module is imported only when its
@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("bearingrl.cli.compare", "evaluate several policies; write table and figures"),
     "render": ("bearingrl.cli.render", "render one episode of a policy as an animated GIF"),
     "export": ("bearingrl.cli.export", "write a training checkpoint's policy as a small file"),
+    "distil": ("bearingrl.cli.distil", "train a network to choose what a planner chooses (DAgger)"),
     "bench": ("bearingrl.cli.bench", "throughput and latency benchmarks, printed as tables"),
     "sweep": ("bearingrl.cli.sweep", "grid or random search of training settings and seeds on Ray Tune"),
     "sweep-report": ("bearingrl.cli.sweep_report", "a sweep's table across seeds (Markdown + CSV) and figures"),
