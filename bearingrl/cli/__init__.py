@@ -1,4 +1,4 @@
-"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | distil | bench | zoo | tables | demo``.
+"""The ``bearingrl`` console script: ``train | evaluate | compare | render | export | distil | ...``.
 
 One module per sub-command in this package (``bearingrl.cli.train``, ``.evaluate``, ...); each
 exposes ``add_arguments(parser)`` and ``run(args) -> int``. A module is imported only when its
