@@ -1,7 +1,7 @@
 """One gradient update (bearingrl bench update): ms per update of each way to compute it.
 
-For each learner (``--algos``, default dqn and td3) with its shipped config, one process builds
-one run per way to compute the update and fills its replay buffer with the same random-policy
+For each learner (``--algos``, default dqn and td3; sac has the ``torchrl`` way only) with its
+shipped config, one process builds one run per way to compute the update and fills its replay buffer with the same random-policy
 frames, then times ``algo.update(batch)`` (loss, backward, optimiser step, target update where
 due) on freshly sampled batches (sampling is not timed), round-robin over the ways:
 
@@ -26,6 +26,7 @@ from typing import Any
 
 DEFAULTS = dict(algos="dqn,td3", reps=7, inner=50, warmup=20, threads=1)
 WAYS = ("direct", "torchrl", "torchrl+compile")
+OWN_WAYS = {"dqn": ("torchrl", "torchrl+compile"), "sac": ("torchrl",)}  # the ways a learner has
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,6 +54,8 @@ def _trainer(algorithm: str, way: str, run_dir: str):
     frames = probe.buffer.batch_size * 8
     if algorithm == "dqn":
         way_overrides = [f"algo.compile={str(way == 'torchrl+compile').lower()}"]
+    elif algorithm == "sac":
+        way_overrides = []  # DiscreteSACLoss, eager: its only way
     else:
         way_overrides = [f"algo.update_impl={'direct' if way == 'direct' else 'torchrl'}"]
     cfg = load_train_config(
@@ -121,14 +124,14 @@ def run(args: argparse.Namespace) -> int:
     bad = [a for a in algos if a not in ALGORITHMS or a == "ddpg"] + [w for w in ways if w not in WAYS]
     if not algos or not ways or bad or args.threads < 1:
         print(
-            f"bearingrl bench update: --algos from ['dqn', 'td3'], --ways from {list(WAYS)}, --threads >= 1; "
+            f"bearingrl bench update: --algos from ['dqn', 'td3', 'sac'], --ways from {list(WAYS)}, --threads >= 1; "
             f"got {bad or algos or ways}"
         )
         return 2
     torch.set_num_threads(args.threads)
     timings = {}
     for algorithm in algos:
-        own = [w for w in ways if not (algorithm == "dqn" and w == "direct")]  # DQN: DQNLoss only
+        own = [w for w in ways if w in OWN_WAYS.get(algorithm, WAYS)]  # DQN: DQNLoss only; SAC: eager
         if not own:
             continue
         timings[algorithm] = measure_updates(algorithm, own, args.reps, args.inner, args.warmup)
