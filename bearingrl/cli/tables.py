@@ -37,6 +37,7 @@ DEFAULT_SOURCES = (
     "fb-test-v2b-learner=bearingrl/data/results/fb-test-v2b-learner",
     "tree-noisy-val=bearingrl/data/results/tree-noisy-val",
     "fb-test-v2b=bearingrl/data/results/fb-test-v2b",
+    "tree-val-f=bearingrl/data/results/tree-val-f",
 )
 
 
