@@ -77,6 +77,7 @@ def test_the_shipped_variants_are_deltas_of_a_shipped_base():
     [
         ("sac", "dqn"),
         ("sac_entropy_shield", "dqn_entropy_shield"),
+        ("sac_entropy_shield_sensor_noise", "dqn_entropy_shield_sensor_noise"),
         ("sac_entropy_shield_front_back", "dqn_entropy_shield_front_back"),
     ],
 )
