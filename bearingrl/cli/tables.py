@@ -38,6 +38,7 @@ DEFAULT_SOURCES = (
     "tree-noisy-val=bearingrl/data/results/tree-noisy-val",
     "fb-test-v2b=bearingrl/data/results/fb-test-v2b",
     "tree-val-f=bearingrl/data/results/tree-val-f",
+    "distil-fb-val=bearingrl/data/results/distil-fb-val",
 )
 
 
