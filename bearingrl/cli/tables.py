@@ -39,6 +39,9 @@ DEFAULT_SOURCES = (
     "fb-test-v2b=bearingrl/data/results/fb-test-v2b",
     "tree-val-f=bearingrl/data/results/tree-val-f",
     "distil-fb-val=bearingrl/data/results/distil-fb-val",
+    "sac-es-val=bearingrl/data/results/sac-es-val",
+    "sac-sn-val=bearingrl/data/results/sac-sn-val",
+    "es-test-v2=bearingrl/data/results/es-test-v2",
 )
 
 

@@ -4,7 +4,7 @@
 dqn_entropy_shield_avg5:
   config: dqn_entropy_shield
   trains_it: "bearingrl sweep --config dqn_entropy_shield_avg5_seeds (seed 0), then bearingrl export runs/<run> dqn_entropy_shield_avg5.pt --average 5"
-  use_for: "the bearing sensor with the target at 1.7 m/s: greedy's mean error with fewer near collisions and lost tracks"
+  use_for: "superseded by sac_entropy_shield_avg5 (the same budget and task: this DQN ties greedy's mean error with bearings and has more near collisions with a fast target)"
 dqn_entropy_shield_sensor_noise_avg5:
   config: dqn_entropy_shield_sensor_noise
   trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_noise_seeds (seed 0), then bearingrl export ... --average 5"
@@ -25,3 +25,7 @@ sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
   trains_it: "bearingrl sweep --config sac_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
   use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 14 % ahead of greedy with fewer near collisions and lost tracks on a fresh test set (the depth-9 tree is further ahead at 0.1-0.3 s; its front_back score is from the second test set, v2b)"
+sac_entropy_shield_avg5:
+  config: sac_entropy_shield
+  trains_it: "bearingrl sweep --config sac_entropy_shield_seeds (seed 1, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
+  use_for: "the bearing sensor: ahead of greedy's mean error on the default, noisy and fast test sets (0.4-1.3 m), near collisions no worse; ties greedy on front/back; 0.9 ms per decision"
