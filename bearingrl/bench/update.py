@@ -2,8 +2,9 @@
 
 For each learner (``--algos``, default dqn and td3; sac has the ``torchrl`` way only) with its
 shipped config, one process builds one run per way to compute the update and fills its replay
-buffer with the same random-policy frames, then times ``algo.update(batch)`` (loss, backward, optimiser step, target update where
-due) on freshly sampled batches (sampling is not timed), round-robin over the ways:
+buffer with the same random-policy frames, then times ``algo.update(batch)`` (loss, backward,
+optimiser step, target update where due) on freshly sampled batches (sampling is not timed),
+round-robin over the ways:
 
 - ``direct``: TD3's loss computed on the batch's tensors (``update_impl: direct``; DQN has
   no direct update any more);
