@@ -116,6 +116,10 @@ def test_a_student_can_start_from_a_policy_of_its_network_and_no_other(tmp_path)
     second = Distiller(tiny_config(), settings(rounds=1, init=str(tmp_path / "a" / "policy.pt")), tmp_path / "b")
     for key, value in first.student.state_dict().items():
         assert torch.equal(second.student.state_dict()[key], value)
+    shipped = Distiller(
+        tiny_config(), settings(rounds=1, init="pretrained:sac_entropy_shield_front_back_avg5"), tmp_path / "d"
+    )
+    assert not torch.equal(shipped.student.state_dict()[key], second.student.state_dict()[key])
     wider = tiny_config(["model.hidden=[64]"])
     with pytest.raises(ValueError, match="DistilConfig.init: .* not a policy of the student's network"):
         Distiller(wider, settings(rounds=1, init=str(tmp_path / "a" / "policy.pt")), tmp_path / "c")

@@ -42,6 +42,7 @@ DEFAULT_SOURCES = (
     "sac-es-val=bearingrl/data/results/sac-es-val",
     "sac-sn-val=bearingrl/data/results/sac-sn-val",
     "es-test-v2=bearingrl/data/results/es-test-v2",
+    "tree-val-g=bearingrl/data/results/tree-val-g",
 )
 
 

@@ -321,10 +321,10 @@ class Distiller:
 def initial_weights(source: str, like: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """The weights of the policy ``source`` (a policy file, a run or ``pretrained:NAME``);
     ``ValueError`` unless they have the student's names and shapes (``like``)."""
-    from bearingrl.training.policy_io import _read_policy_data, pretrained_path
+    from bearingrl.training.policy_io import load_policy, pretrained_path
 
     path = pretrained_path(source.split(":", 1)[1]) if source.startswith("pretrained:") else source
-    weights = _read_policy_data(path)["policy"]
+    weights = load_policy(path).policy.state_dict()
     same = weights.keys() == like.keys() and all(weights[k].shape == v.shape for k, v in like.items())
     if not same:
         raise ValueError(
