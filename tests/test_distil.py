@@ -155,3 +155,18 @@ class _no_raise:
 
     def __exit__(self, *exc):
         return False
+
+
+def test_the_command_runs_writes_its_files_and_refuses_to_overwrite_without_resume(tmp_path, capsys):
+    base = ["distil", "--config", "sac_entropy_shield_front_back", *TINY, "--teacher", "greedy"]
+    args = [*base, "--rounds", "1", "--num-envs", "4", "--epochs", "2", "--name", "x", "--run-dir", str(tmp_path)]
+    assert bearingrl_main(args) == 0
+    out = capsys.readouterr().out
+    assert "round 1/1 (teacher drives" in out and f"wrote {tmp_path / 'x' / 'policy.pt'}" in out
+    assert {p.name for p in (tmp_path / "x").iterdir()} >= {"policy.pt", "rounds.csv", "distil_state.pt"}
+    before = (tmp_path / "x" / "policy.pt").read_bytes()
+    assert bearingrl_main(args) == 2  # the folder holds a run: not overwritten
+    assert "--resume" in capsys.readouterr().err
+    assert bearingrl_main([*args, "--resume"]) == 0  # nothing left to do
+    assert "finished all 1 rounds" in capsys.readouterr().out
+    assert (tmp_path / "x" / "policy.pt").read_bytes() == before
