@@ -206,7 +206,7 @@ def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_epis
     from bearingrl.cli.demo import shipped_policies
     from bearingrl.evaluation.evaluate import evaluate
 
-    assert {"dqn_entropy_shield_avg5", "dqn_entropy_shield_front_back_avg5"} <= set(shipped_policies())
+    assert {"sac_entropy_shield_avg5", "dqn_entropy_shield_front_back_avg5"} <= set(shipped_policies())
     world = EnvConfig()  # the world they were trained on (eval set v1)
     errors = {}
     for spec in ["random", *(f"pretrained:{name}" for name in shipped_policies())]:

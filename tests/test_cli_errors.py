@@ -76,12 +76,12 @@ def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, f
         ("random,random", ["unique"]),
         ("", ["no policy"]),
         (",", ["no policy"]),
-        ("foo", ["'foo'", "random", "greedy", "pretrained:dqn_entropy_shield_avg5", "checkpoint path"]),
+        ("foo", ["'foo'", "random", "greedy", "pretrained:sac_entropy_shield_avg5", "checkpoint path"]),
         (
             "pretrained:nonexistent",
-            ["'nonexistent'", "pretrained:dqn_entropy_shield_avg5", "planner", "checkpoint path"],
+            ["'nonexistent'", "pretrained:sac_entropy_shield_avg5", "planner", "checkpoint path"],
         ),
-        ("runs/none/ckpt_1.pt", ["no such file", "pretrained:dqn_entropy_shield_avg5", "random"]),
+        ("runs/none/ckpt_1.pt", ["no such file", "pretrained:sac_entropy_shield_avg5", "random"]),
         ("greedy:K=-1", ["K"]),
         ("greedy:bogus=1", ["bogus"]),
         ("random,foo", ["'foo'"]),  # found before 'random' runs
@@ -173,11 +173,11 @@ def test_a_reused_compare_out_holds_only_the_new_runs_report(tmp_path):
 
 @pytest.fixture
 def policy_file(tmp_path):
-    """A small exported policy (a shipped DQN) to export from."""
+    """A small exported policy (a shipped learner) to export from."""
     from bearingrl.training.policy_io import pretrained_path
 
     path = tmp_path / "policy.pt"
-    path.write_bytes(pretrained_path("dqn_entropy_shield_avg5").read_bytes())
+    path.write_bytes(pretrained_path("sac_entropy_shield_avg5").read_bytes())
     return path
 
 

@@ -328,7 +328,7 @@ def test_evaluation_never_imports_the_training_loop():
         "import bearingrl.evaluation.compare, bearingrl.evaluation.report, bearingrl.evaluation.episode_plot\n"
         "from bearingrl import EnvConfig\n"
         "from bearingrl.evaluation.policy_spec import prepare_policy\n"
-        "prepare_policy('pretrained:dqn_entropy_shield_avg5', EnvConfig())\n"
+        "prepare_policy('pretrained:sac_entropy_shield_avg5', EnvConfig())\n"
         "assert 'bearingrl.training.trainer' not in sys.modules, 'evaluation imported the trainer'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)

@@ -99,7 +99,7 @@ def test_the_wheel_ships_every_package_file_and_runs_from_a_fresh_environment(tm
             "--episodes",
             "2",
             "--policies",
-            "pretrained:dqn_entropy_shield_avg5",
+            "pretrained:sac_entropy_shield_avg5",
             "--no-figures",
             "--latency-batches",
             "",

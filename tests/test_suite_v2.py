@@ -276,6 +276,6 @@ def test_a_learned_policy_off_its_training_world_is_named_and_its_mix_counts():
     )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = evaluate_on_set("pretrained:dqn_entropy_shield_avg5", eval_set, latency_batches=())
+        result = evaluate_on_set("pretrained:sac_entropy_shield_avg5", eval_set, latency_batches=())
     assert "sensor=front_back (trained on bearing)" in result.outside_training
     assert any("runs outside the world it was trained on" in str(w.message) for w in caught)

@@ -178,23 +178,35 @@ def test_an_unshielded_run_exports_a_policy_without_a_shield(tmp_path):
     assert not any(isinstance(t, SafetyShield) for t in parts)
 
 
-@pytest.mark.parametrize(
-    "name", ["dqn_entropy_shield_sensor_noise_avg5", "dqn_entropy_shield_avg5"], ids=["env-reading-features", "plain"]
-)
-def test_a_shield_over_a_shielded_learner_runs_and_only_removes_unsafe_actions(name):
-    """``pretrained:X+shield``: a stricter shield on top of the policy's own. The sensor-noise
-    learner's features read the env below them (``FilterParameters``), which a transform inside
+def sensor_noise_policy_file(folder) -> str:
+    """An (untrained) exported policy of the sensor-and-noise config, whose features read the
+    env below them (``"sensor_type"``: ``FilterParameters``)."""
+    from bearingrl.files import atomic_torch_save
+
+    cfg = load_train_config("sac", "sac_entropy_shield_sensor_noise")
+    policy = policy_io.build_policy(cfg)
+    payload = {"format": policy_io.POLICY_FORMAT, "config": config_to_dict(cfg), "policy": policy.state_dict()}
+    path = folder / "sensor_noise.pt"
+    atomic_torch_save({**payload, "name": "sensor_noise", "frames": 0}, path)
+    return str(path)
+
+
+@pytest.mark.parametrize("kind", ["env-reading-features", "plain"])
+def test_a_shield_over_a_shielded_learner_runs_and_only_removes_unsafe_actions(kind, tmp_path):
+    """``<spec>+shield``: a stricter shield on top of the policy's own. The sensor-noise
+    config's features read the env below them (``FilterParameters``), which a transform inside
     a nested ``Compose`` could not reach; with the outer shield at a threshold of 1 (nothing is
     unsafe) the episodes are the policy's own, step for step."""
     from bearingrl.evaluation.evaluate import evaluate
 
-    world = EnvConfig(n_particles=300, horizon=12, backend="fused")
-    alone = evaluate(f"pretrained:{name}", world, episodes=4, seed=3, chunk_size=4, record_episode=False)
-    loose = evaluate(
-        f"pretrained:{name}+shield:threshold=0.999", world, episodes=4, seed=3, chunk_size=4, record_episode=False
+    spec = (
+        sensor_noise_policy_file(tmp_path) if kind == "env-reading-features" else "pretrained:sac_entropy_shield_avg5"
     )
+    world = EnvConfig(n_particles=300, horizon=12, backend="fused")
+    alone = evaluate(spec, world, episodes=4, seed=3, chunk_size=4, record_episode=False)
+    loose = evaluate(f"{spec}+shield:threshold=0.999", world, episodes=4, seed=3, chunk_size=4, record_episode=False)
     strict = evaluate(
-        f"pretrained:{name}+shield:threshold=0.001:d=25", world, episodes=4, seed=3, chunk_size=4, record_episode=False
+        f"{spec}+shield:threshold=0.001:d=25", world, episodes=4, seed=3, chunk_size=4, record_episode=False
     )
     np.testing.assert_array_equal(loose.records.tracking_error_m, alone.records.tracking_error_m)
     assert strict.records.tracking_error_m.shape == alone.records.tracking_error_m.shape

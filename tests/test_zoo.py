@@ -19,16 +19,25 @@ def test_every_shipped_policy_has_a_card_read_from_its_file():
         assert card.frames == data["frames"]
         assert card.use_for and card.trains_it and card.config
         assert card.config in shipped_config_names(), f"{name} comes from no shipped config: {card.config!r}"
-    mixed = cards["dqn_entropy_shield_sensor_noise_avg5"]
-    assert mixed.shield and "front/back sensor in a share 0.3" in mixed.trained_on and "4-11 deg" in mixed.trained_on
-    assert set(mixed.scores) == {"default", "noisy", "fast", "front_back"}
+    learner = cards["sac_entropy_shield_avg5"]
+    assert learner.shield and learner.trained_on == "bearing sensor" and learner.algorithm == "SAC"
+    assert set(learner.scores) == {"default", "noisy", "fast", "front_back"}  # its test-set run
+    assert learner.scores["default"].endswith("(better)")
+
+
+def test_a_card_says_a_mixed_training_world_in_words():
+    from bearingrl.evaluation.zoo import _trained_on
+
+    mixed = _trained_on({"randomize": {"front_back_prob": [0.3, 0.3], "sigma_deg": [4.0, 11.0]}})
+    assert mixed == "bearing sensor, the front/back sensor in a share 0.3 of episodes, bearing noise 4-11 deg"
+    assert _trained_on({"sensor": "front_back", "target_speed_mps": 2.5}) == "front_back sensor, target 2.5 m/s"
 
 
 def test_zoo_lists_every_policy_and_shows_one_card(capsys):
     assert main(["zoo"]) == 0
     out = capsys.readouterr().out
     assert all(f"`pretrained:{name}`" in out for name in pretrained_names())
-    assert main(["zoo", "pretrained:dqn_entropy_shield_avg5"]) == 0
+    assert main(["zoo", "pretrained:sac_entropy_shield_avg5"]) == 0
     assert "trains it:" in capsys.readouterr().out
     assert main(["zoo", "nothing"]) == 2
     assert "no shipped policy 'nothing'" in capsys.readouterr().err

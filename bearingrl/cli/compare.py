@@ -11,7 +11,7 @@ choice made while developing, ``suite-v2b`` a second front_back test set (its ow
 policies chosen after the first had been looked at. A killed v2 run resumes: the same command continues from the
 finished chunks (``--out/<scenario>/chunks``) and writes the same tables.
 Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons),
-``pretrained:dqn_entropy_shield_avg5`` or a checkpoint path. Every argument, policy and the output folder are
+``pretrained:sac_entropy_shield_avg5`` or a checkpoint path. Every argument, policy and the output folder are
 checked first (exit status 2 with one line naming the flag); a report already in ``--out``
 is replaced (its tables, figures and ``policies/*.json``; other files stay). Exit status 1 if
 a policy failed while running (the others' results are written).

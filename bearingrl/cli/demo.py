@@ -75,16 +75,9 @@ def run(args: argparse.Namespace) -> int:
 
 def shipped_policies() -> list[str]:
     """Names of the policies in ``bearingrl/data/policies`` (``pretrained:<name>`` specs): the
-    discrete SAC for the bearing sensor (ahead of greedy on three test sets, docs/results.md),
-    the shielded DQN it supersedes, the DQN trained on a sensor and bearing-noise mix, the one
-    on the sensor mix alone, the shielded DQN's last checkpoint, then the others."""
+    discrete SAC for the bearing sensor (ahead of greedy on three test sets, docs/results.md)
+    first, then the others by name."""
     from bearingrl.training.policy_io import pretrained_names
 
-    order = {
-        "sac_entropy_shield_avg5": 0,
-        "dqn_entropy_shield_avg5": 1,
-        "dqn_entropy_shield_sensor_noise_avg5": 2,
-        "dqn_entropy_shield_sensor_flag_avg5": 3,
-        "dqn_entropy_shield": 4,
-    }
+    order = {"sac_entropy_shield_avg5": 0}
     return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))

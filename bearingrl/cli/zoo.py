@@ -2,7 +2,7 @@
 
 Without a name: one row per policy (algorithm, what it was trained on, frames, its suite-v2
 mean tracking error in the default and front_back worlds, what to use it for). With a name
-(``bearingrl zoo dqn_entropy_shield_avg5``): its whole card, every world's score and the
+(``bearingrl zoo sac_entropy_shield_avg5``): its whole card, every world's score and the
 command that trains it. Use a policy as ``pretrained:<name>`` in any policy spec.
 """
 

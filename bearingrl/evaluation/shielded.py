@@ -45,7 +45,7 @@ def shield_help() -> str:
     """The ``+shield`` suffix for ``--help`` texts."""
     return (
         "\nany spec + shield: <spec>+shield[:threshold=0.05][:d=<safe distance m>]"
-        " (e.g. pretrained:dqn_entropy_shield_avg5+shield:threshold=0.01)"
+        " (e.g. pretrained:sac_entropy_shield_avg5+shield:threshold=0.01)"
     )
 
 

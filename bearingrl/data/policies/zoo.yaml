@@ -1,26 +1,10 @@
 # The model cards of the shipped policies (bearingrl zoo). Everything a card shows besides these
 # fields comes from the policy file itself (algorithm, frames, trained worlds, shield) or from the
 # suite-v2 result files in bearingrl/data/results/suite-v2 (scores).
-dqn_entropy_shield_avg5:
-  config: dqn_entropy_shield
-  trains_it: "bearingrl sweep --config dqn_entropy_shield_avg5_seeds (seed 0), then bearingrl export runs/<run> dqn_entropy_shield_avg5.pt --average 5"
-  use_for: "superseded by sac_entropy_shield_avg5 (the same budget and task: this DQN ties greedy's mean error with bearings and has more near collisions with a fast target)"
-dqn_entropy_shield_sensor_noise_avg5:
-  config: dqn_entropy_shield_sensor_noise
-  trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_noise_seeds (seed 0), then bearingrl export ... --average 5"
-  use_for: "a learned policy for both sensors: ahead of greedy on front/back, ties it with bearings; more near collisions with a fast target"
 dqn_entropy_shield_front_back_avg5:
   config: dqn_entropy_shield_front_back
   trains_it: "bearingrl sweep --config dqn_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
   use_for: "superseded by sac_entropy_shield_front_back_avg5 (the DQN on the same budget: 11 % ahead of greedy on front_back, its seeds disagree on validation)"
-dqn_entropy_shield_sensor_flag_avg5:
-  config: dqn_entropy_shield_sensor_flag
-  trains_it: "bearingrl sweep --config dqn_entropy_shield_sensor_flag_seeds (seed 0), then bearingrl export ... --average 5"
-  use_for: "superseded by dqn_entropy_shield_sensor_noise_avg5 (ties greedy on front/back where that one leads)"
-dqn_entropy_shield:
-  config: dqn_entropy_shield
-  trains_it: "bearingrl train dqn --config dqn_entropy_shield (seed 0; the final checkpoint)"
-  use_for: "comparison with its weight-averaged version (dqn_entropy_shield_avg5), which is better"
 sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
   trains_it: "bearingrl sweep --config sac_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
