@@ -43,6 +43,7 @@ DEFAULT_SOURCES = (
     "sac-sn-val=bearingrl/data/results/sac-sn-val",
     "es-test-v2=bearingrl/data/results/es-test-v2",
     "tree-val-g=bearingrl/data/results/tree-val-g",
+    "sac-fb2x-val=bearingrl/data/results/sac-fb2x-val",
 )
 
 
