@@ -181,14 +181,9 @@ def test_an_unshielded_run_exports_a_policy_without_a_shield(tmp_path):
 def sensor_noise_policy_file(folder) -> str:
     """An (untrained) exported policy of the sensor-and-noise config, whose features read the
     env below them (``"sensor_type"``: ``FilterParameters``)."""
-    from bearingrl.files import atomic_torch_save
-
     cfg = load_train_config("sac", "sac_entropy_shield_sensor_noise")
-    policy = policy_io.build_policy(cfg)
-    payload = {"format": policy_io.POLICY_FORMAT, "config": config_to_dict(cfg), "policy": policy.state_dict()}
-    path = folder / "sensor_noise.pt"
-    atomic_torch_save({**payload, "name": "sensor_noise", "frames": 0}, path)
-    return str(path)
+    weights = policy_io.build_policy(cfg).state_dict()
+    return str(policy_io.write_policy_file(folder / "sensor_noise.pt", config_to_dict(cfg), weights, "sensor_noise", 0))
 
 
 @pytest.mark.parametrize("kind", ["env-reading-features", "plain"])

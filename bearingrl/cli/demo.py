@@ -79,5 +79,4 @@ def shipped_policies() -> list[str]:
     first, then the others by name."""
     from bearingrl.training.policy_io import pretrained_names
 
-    order = {"sac_entropy_shield_avg5": 0}
-    return sorted(pretrained_names(), key=lambda n: (order.get(n, 9), n))
+    return sorted(pretrained_names(), key=lambda name: (name != "sac_entropy_shield_avg5", name))

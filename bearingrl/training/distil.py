@@ -29,6 +29,7 @@ The episodes' seeds (``EPISODE_SEED_BASE`` on) are not those of any evaluation s
 from __future__ import annotations
 
 import csv
+import io
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -162,9 +163,6 @@ class Distiller:
         elif resume:
             raise ValueError(f"nothing to resume: {state_path} does not exist")
         torch.manual_seed(settings.seed)
-        self._env_of = lambda r: make_env(
-            cfg, seed=EPISODE_SEED_BASE + 1000 * settings.seed + r, num_envs=settings.num_envs
-        )
         probe = make_env(cfg, seed=EPISODE_SEED_BASE, num_envs=1)
         self.algo = make_algorithm(cfg, probe)
         probe.close()
@@ -176,14 +174,24 @@ class Distiller:
         self.mask_key = self.algo.action_mask_key
         self.keys = [*self.algo.layout.in_keys, *([self.mask_key] if self.mask_key else [])]
 
+    def round_seed(self, round_index: int) -> int:
+        """The seed of a round's episodes and teacher (``EPISODE_SEED_BASE + 1000 * seed + round``)."""
+        return EPISODE_SEED_BASE + 1000 * self.settings.seed + round_index
+
     def _read_state(self, path: Path) -> dict[str, Any]:
         state = torch.load(path, map_location="cpu", weights_only=True)
         if state.get("format") != STATE_FORMAT:
             raise ValueError(f"{path} is not a distillation state ({STATE_FORMAT})")
-        if state["settings"] != asdict(self.settings) or state["config"] != self.config_dict:
-            theirs = {**state["config"], **state["settings"]}
-            ours = {**self.config_dict, **asdict(self.settings)}
-            differ = sorted(k for k in theirs.keys() | ours.keys() if theirs.get(k) != ours.get(k))
+        differ = [
+            f"{part}.{k}"
+            for part, theirs, ours in (
+                ("settings", state["settings"], asdict(self.settings)),
+                ("config", state["config"], self.config_dict),
+            )
+            for k in sorted(theirs.keys() | ours.keys())
+            if theirs.get(k) != ours.get(k)
+        ]
+        if differ:
             raise ValueError(f"{path} was made with other settings ({', '.join(differ)}); resume with the same ones")
         return state
 
@@ -195,10 +203,12 @@ class Distiller:
         ``{key: [steps * B, ...], "label": int64 [steps * B]}`` and the round's statistics."""
         from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+        from bearingrl.training.factory import make_env
+
         s = self.settings
         follow_p = s.follow_probability(round_index)
-        env = self._env_of(round_index)
-        teacher = self.teacher.make_module(EPISODE_SEED_BASE + 1000 * s.seed + round_index)
+        env = make_env(self.cfg, seed=self.round_seed(round_index), num_envs=s.num_envs)
+        teacher = self.teacher.make_module(self.round_seed(round_index))
         gen = torch.Generator().manual_seed(1000 * s.seed + round_index)
         burn_in = min(20, self.cfg.env.horizon - 1)
         rows: dict[str, list[torch.Tensor]] = {k: [] for k in [*self.keys, "label"]}
@@ -298,24 +308,24 @@ class Distiller:
         return self.run_dir / POLICY_FILE
 
     def _save(self) -> None:
-        from bearingrl.training.policy_io import POLICY_FORMAT
+        from bearingrl.training.policy_io import write_policy_file
 
         atomic_torch_save(self.state, self.run_dir / STATE_FILE)
-        labels = self.state["data"]["label"].numel()
         name = f"{self.run_dir.name}_r{self.state['round']}"
-        policy = {
-            "format": POLICY_FORMAT,
-            "config": self.config_dict,
-            "policy": self.state["policy"],
-            "name": name,
-            "frames": int(labels),
-        }
-        policy["distilled_from"] = self.settings.teacher
-        atomic_torch_save(policy, self.run_dir / POLICY_FILE)
-        lines = [",".join(LOG_FIELDS)]
-        for row in self.state["log"]:
-            lines.append(",".join(_cell(row[k]) for k in LOG_FIELDS))
-        atomic_write_text(self.run_dir / LOG_FILE, "\n".join(lines) + "\n")
+        labels = self.state["data"]["label"].numel()
+        write_policy_file(
+            self.run_dir / POLICY_FILE,
+            self.config_dict,
+            self.state["policy"],
+            name,
+            labels,
+            distilled_from=self.settings.teacher,
+        )
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=LOG_FIELDS, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows({k: _cell(v) for k, v in row.items()} for row in self.state["log"])
+        atomic_write_text(self.run_dir / LOG_FILE, out.getvalue())
 
 
 def initial_weights(source: str, like: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

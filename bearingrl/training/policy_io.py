@@ -200,6 +200,16 @@ def with_shield(config: dict[str, Any], shield: dict[str, Any]) -> dict[str, Any
     return {**config, "task": task}
 
 
+def write_policy_file(
+    out: str | Path, config: dict[str, Any], weights: dict[str, Any], name: str, frames: int, **extra: Any
+) -> Path:
+    """Write an exported policy (format ``POLICY_FORMAT``) atomically: the saved training
+    ``config`` (``config_to_dict``), the policy's ``weights``, its ``name``, the ``frames`` it
+    learned from, and any ``extra`` entries (e.g. ``averaged_frames``); ``load_policy`` reads it."""
+    payload = {"format": POLICY_FORMAT, "config": config, "policy": weights, "name": name, "frames": int(frames)}
+    return atomic_torch_save({**payload, **extra}, out)
+
+
 def export_policy(
     checkpoint: str | Path,
     out: str | Path,
@@ -220,15 +230,11 @@ def export_policy(
         raise ValueError(f"average must be an integer >= 1, got {average!r}")
     out = check_export_target(checkpoint, out, force)
     if average == 1:
-        data = _read_policy_data(checkpoint)
-        payload = {"format": POLICY_FORMAT, **{k: data[k] for k in _POLICY_KEYS}}
+        data = {k: v for k, v in _read_policy_data(checkpoint).items() if k in _POLICY_KEYS}
     else:
         data = average_policy_data(last_checkpoints(checkpoint, average))
-        payload = {"format": POLICY_FORMAT, **data}
-    if shield:
-        payload["config"] = with_shield(payload["config"], shield)
-    atomic_torch_save(payload, out)
-    return out
+    config = with_shield(data.pop("config"), shield) if shield else data.pop("config")
+    return write_policy_file(out, config, data.pop("policy"), data.pop("name"), data.pop("frames"), **data)
 
 
 def pretrained_names() -> list[str]:
@@ -268,6 +274,7 @@ __all__ = [
     "average_policy_data",
     "build_policy",
     "export_policy",
+    "write_policy_file",
     "last_checkpoints",
     "load_policy",
     "pretrained_names",
