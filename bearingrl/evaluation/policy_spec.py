@@ -5,7 +5,9 @@ turned into what the evaluator runs.
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
 loaded with ``bearingrl.training.policy_io.load_policy``.
-Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``).
+Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``); an
+``mcts`` spec followed by ``+prior:<learned spec>`` ranks its root's actions by that learned
+policy (``evaluation/guided.py``).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ class PolicyError(RuntimeError):
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A parsed spec: ``kind`` is ``"planner"`` or ``"checkpoint"``."""
+    """A parsed spec: ``kind`` is ``"planner"``, ``"checkpoint"``, ``"shielded"`` or ``"guided"``."""
 
     text: str
     kind: str
@@ -80,6 +82,13 @@ def parse_policy_spec(text: str) -> PolicySpec:
     if (shielded := split_shield(text)) is not None:  # "<spec>+shield[:key=value...]"
         parse_policy_spec(shielded[0])
         return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
+    from bearingrl.evaluation.guided import split_prior
+
+    if (guided := split_prior(text)) is not None:  # "<mcts spec>+prior:<learned spec>"
+        tree, prior = parse_policy_spec(guided[0]), parse_policy_spec(guided[1])
+        if prior.kind != "checkpoint":
+            raise ValueError(f"policy spec {text!r}: the prior must be a learned policy, got {guided[1]!r}")
+        return PolicySpec(text=text, kind="guided", name=tree.text, params={"prior": prior.text})
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
         from bearingrl.training.policy_io import pretrained_path
 
@@ -222,6 +231,14 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         inner = prepare_policy(policy.name, env_config)
         try:
             return prepare_shielded(policy, inner)
+        except ValueError as err:
+            raise PolicyError(policy.label, str(err)) from None
+    if policy.kind == "guided":
+        from bearingrl.evaluation.guided import prepare_guided
+
+        learned = prepare_policy(policy.params["prior"], env_config)
+        try:
+            return prepare_guided(policy, learned, parse_policy_spec(policy.name).params)
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
     if policy.kind == "planner":

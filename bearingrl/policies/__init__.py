@@ -20,6 +20,25 @@ from bearingrl.policies.random_policy import RandomPolicy
 PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy, "orbit": OrbitReference}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}, "orbit": {"r": "radius_m", "b": "offset_deg"}}
+# One weight of eq. 10 each, for the planners with a ``lambdas`` parameter: "mcts:l2=5" is
+# ``lambdas=(config's l1, 5, config's l3)`` (a spec list is comma-separated, so a tuple can't
+# be written in one).
+LAMBDA_KEYS = ("l1", "l2", "l3")
+
+
+def _lambdas_from_keys(name: str, cls, config: EnvConfig, params: dict) -> dict:
+    """``params`` with ``l1``/``l2``/``l3`` folded into ``lambdas`` (the others the config's)."""
+    given = [k for k in LAMBDA_KEYS if k in params]
+    if not given:
+        return params
+    if "lambdas" not in inspect.signature(cls).parameters:
+        raise ValueError(f"planner {name!r}: {given} are eq. 10's weights, which it has none of")
+    if params.get("lambdas") is not None:
+        raise ValueError(f"planner {name!r}: give lambdas or {list(LAMBDA_KEYS)}, not both")
+    params = dict(params)
+    defaults = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
+    params["lambdas"] = tuple(params.pop(k, d) for k, d in zip(LAMBDA_KEYS, defaults))
+    return params
 
 
 def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
@@ -29,11 +48,11 @@ def make_planner(name: str, config: EnvConfig, seed: int = 0, **params):
         raise ValueError(f"unknown planner {name!r}; valid planners: {list(PLANNERS)}")
     cls = PLANNERS[name]
     aliases = ALIASES.get(name, {})
-    params = {aliases.get(k, k): v for k, v in params.items()}
+    params = _lambdas_from_keys(name, cls, config, {aliases.get(k, k): v for k, v in params.items()})
     valid = [p for p in inspect.signature(cls).parameters if p not in ("config", "seed", "device")]
     unknown = sorted(set(params) - set(valid))
     if unknown:
-        shown = valid + list(aliases)
+        shown = valid + list(aliases) + (list(LAMBDA_KEYS) if "lambdas" in valid else [])
         raise ValueError(f"planner {name!r}: unknown parameter(s) {unknown}; valid parameters: {shown}")
     return cls(config, seed=seed, **params)
 
@@ -49,6 +68,8 @@ def describe_planners() -> str:
             for p in inspect.signature(cls).parameters.values()
             if p.name not in ("config", "device")
         ]
+        if "lambdas" in inspect.signature(cls).parameters:
+            params.append("|".join(LAMBDA_KEYS) + " (one of lambdas)")
         lines.append(f"  {name}: " + ", ".join(params))
     return "\n".join(lines)
 

@@ -51,7 +51,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from bearingrl.config import EnvConfig
+from bearingrl.config import LAMBDA_MAX, EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim import BACKENDS, FUSED_FALLBACK, fused_unavailable, make_simulator, warn_fused_fallback
 from bearingrl.sim import belief as belief_fns
@@ -87,8 +87,16 @@ def planner_sensor(cfg: EnvConfig):
 
 
 def planner_lambdas(cfg: EnvConfig, lambdas: tuple[float, float, float] | None) -> tuple[float, ...]:
-    """``lambdas`` as floats, or the env config's eq. 10 weights when ``None``."""
+    """``lambdas`` as floats, or the env config's eq. 10 weights when ``None``; ``ValueError``
+    unless they are three finite numbers within ``LAMBDA_MAX`` of zero (as the config's)."""
     if lambdas is not None:
+        ok = isinstance(lambdas, (tuple, list)) and len(lambdas) == 3
+        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in lambdas)
+        if not ok or not all(math.isfinite(x) and abs(x) <= LAMBDA_MAX for x in lambdas):
+            raise ValueError(
+                f"planner lambdas (l1, l2, l3) must be three numbers in [-{LAMBDA_MAX:g}, {LAMBDA_MAX:g}], "
+                f"got {lambdas!r}"
+            )
         return tuple(float(x) for x in lambdas)
     return (cfg.lambda_entropy, cfg.lambda_tracking, cfg.lambda_collision)
 

@@ -289,9 +289,17 @@ class MCTSPolicy(TensorDictModuleBase):
 
     # ------------------------------------------------------------------ search
 
-    def search(self, particles: torch.Tensor, weights: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+    def search(
+        self,
+        particles: torch.Tensor,
+        weights: torch.Tensor,
+        seeker: torch.Tensor,
+        root_prior: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Run the search for ``B`` envs: ``particles [B, N, 4]``, ``weights [B, N]``, ``seeker
-        [B, 3]`` -> the root's ``Q`` ``[B, A]`` and visit counts ``[B, A]``."""
+        [B, 3]`` -> the root's ``Q`` ``[B, A]`` and visit counts ``[B, A]``. ``root_prior [B, A]``
+        (larger = better; e.g. a learned policy's logits) ranks the root's actions for
+        progressive widening in place of greedy's one-step estimate."""
         gen, device = self.generator, weights.device
         batch = weights.shape[0]
         a_count, w_count, n = self.n_actions, self.branches, self.n_particles
@@ -306,8 +314,13 @@ class MCTSPolicy(TensorDictModuleBase):
         node_seeker[:, 0] = seeker
         # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
-        root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
-        node_rank[:, 0] = self._ranks(root_prior)
+        if root_prior is None:
+            root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
+        elif root_prior.shape != (batch, a_count):
+            raise ValueError(
+                f"MCTSPolicy.search: root_prior must be [{batch}, {a_count}], got {list(root_prior.shape)}"
+            )
+        node_rank[:, 0] = self._ranks(root_prior.to(device))
         ranked = torch.zeros((batch, nodes), dtype=torch.bool, device=device)
         ranked[:, 0] = True
         children = torch.full((batch, nodes, a_count, w_count), -1, dtype=torch.int64, device=device)
@@ -379,11 +392,20 @@ class MCTSPolicy(TensorDictModuleBase):
     # ------------------------------------------------------------------ module interface
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.act(tensordict)
+
+    def act(self, tensordict: TensorDictBase, root_prior: torch.Tensor | None = None) -> TensorDictBase:
+        """``forward``, with an optional ``root_prior [*B, A]`` for the root's action ranks
+        (``search``)."""
         particles, weights, seeker = read_belief_state(tensordict, "MCTSPolicy")
         batch_shape = weights.shape[:-1]
         n = weights.shape[-1]
+        if root_prior is not None:
+            root_prior = root_prior.reshape(-1, root_prior.shape[-1])
         with torch.no_grad():
-            q, visits = self.search(particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3))
+            q, visits = self.search(
+                particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), root_prior
+            )
         # Most visits; ties go to the larger Q (Q < 3 sum|l| + 1 per step, so the weight is safe).
         best = visits + q.clamp(-1e3, 1e3) * 1e-4
         index = best.argmax(-1).reshape(batch_shape)
