@@ -61,6 +61,19 @@ def test_the_second_front_back_test_set_is_the_same_world_on_episodes_of_its_own
     assert [s.name for s in load_suite(suite="suite-v2b")] == ["v2b_front_back"]
 
 
+def test_the_third_front_back_test_set_is_the_same_world_on_episodes_of_its_own():
+    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
+
+    first, third = load_eval_set("v2_front_back"), load_eval_set("v2c_front_back")
+    assert third.role == "test" and third.env == first.env and third.episodes == first.episodes
+    fields = ("chunk_size", "burn_in_steps", "chunk_policy_seeds", "confidence_threshold")
+    assert [getattr(third, f) for f in fields] == [getattr(first, f) for f in fields]
+    others = load_suite(suite="suite-v2") + load_suite(suite="suite-v2-val") + load_suite(suite="suite-v2b")
+    assert third.seed not in [s.seed for s in others + load_suite()]
+    assert world_name("v2c_front_back") == "front_back" and is_v2_test_set("v2c_front_back")
+    assert [s.name for s in load_suite(suite="suite-v2c")] == ["v2c_front_back"]
+
+
 def test_eval_set_rejects_a_bad_role_naming_the_field():
     with pytest.raises(ValueError, match="EvalSet.role must be one of"):
         EvalSet(role="train")

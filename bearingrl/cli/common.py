@@ -139,7 +139,8 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
         default="v1",
         help="packaged set name (bearingrl/data/eval_set_NAME.yaml: v1, noisy, fast, front_back), a YAML path, "
         "or, for compare, suite (every scenario and a summary table), suite-v2 (the high-power test sets) "
-        "suite-v2-val (their validation sets) or suite-v2b (a second front_back test set) (default: v1)",
+        "suite-v2-val (their validation sets), suite-v2b or suite-v2c (a second and a third front_back test set) "
+        "(default: v1)",
     )
     g.add_argument(
         "--episodes", type=positive_int, default=None, help="number of episodes (default: the set's, 100 for v1)"

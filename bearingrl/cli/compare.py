@@ -7,9 +7,10 @@ and scenario); each set keeps its own seed (no ``--seed``), ``--episodes`` and `
 ``--eval-set suite-v2`` runs the high-power test sets (2,000 episodes in each of four worlds,
 fused backend, paired tests with Holm-corrected markers; score a policy on them once, after its
 choices are frozen), ``suite-v2-val`` the validation sets (1,000 episodes a world) for every
-choice made while developing, ``suite-v2b`` a second front_back test set (its own seed) for
-policies chosen after the first had been looked at. A killed v2 run resumes: the same command continues from the
-finished chunks (``--out/<scenario>/chunks``) and writes the same tables.
+choice made while developing, ``suite-v2b`` and ``suite-v2c`` a second and a third front_back
+test set (each its own seed) for policies chosen after the earlier ones had been looked at. A
+killed v2 run resumes: the same command continues from the finished chunks
+(``--out/<scenario>/chunks``) and writes the same tables.
 Policies are specs: ``random``, ``greedy``, ``greedy:K=16`` (planner parameters after colons),
 ``pretrained:sac_entropy_shield_avg5`` or a checkpoint path. Every argument, policy and the output folder are
 checked first (exit status 2 with one line naming the flag); a report already in ``--out``
@@ -37,7 +38,7 @@ from bearingrl.cli.common import (
 )
 
 # bearingrl.evaluation.suite.SUITES' names, without importing torch for --help
-SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val", "suite-v2b")
+SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val", "suite-v2b", "suite-v2c")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -139,7 +140,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
 
 def _only_worlds(eval_sets: list, worlds: str | None) -> list:
     """The sets of ``eval_sets`` whose world is listed in ``worlds`` (a set's world is its
-    name, or the part after ``v2_`` / ``v2val_`` / ``v2b_``); all of them when ``worlds`` is None."""
+    name, or the part after ``v2_`` / ``v2val_`` / ``v2b_`` / ``v2c_``); all of them when ``worlds`` is None."""
     if worlds is None:
         return eval_sets
     from bearingrl.evaluation.eval_set import world_name

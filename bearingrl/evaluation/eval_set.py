@@ -66,20 +66,20 @@ class EvalSet:
 
 
 # suite v2's set-name prefixes and the role of their sets: "v2_front_back" is a test set, ...
-V2_PREFIXES = {"v2": "test", "v2b": "test", "v2val": "validation"}
+V2_PREFIXES = {"v2": "test", "v2b": "test", "v2c": "test", "v2val": "validation"}
 
 
 def is_v2_test_set(set_name: str) -> bool:
-    """Whether ``set_name`` names one of suite v2's test sets (``v2_*``, ``v2b_*``), whose
+    """Whether ``set_name`` names one of suite v2's test sets (``v2_*``, ``v2b_*``, ``v2c_*``), whose
     scores may be quoted; validation sets (``v2val_*``) are for choosing only."""
     prefix, sep, _ = set_name.partition("_")
     return bool(sep) and V2_PREFIXES.get(prefix) == "test"
 
 
 def world_name(set_name: str) -> str:
-    """The world an evaluation set's name stands for: ``"v2_front_back"``, ``"v2val_front_back"``
-    and ``"v2b_front_back"`` (a second test set) -> ``"front_back"``; other names (v1's sets)
-    are their own world."""
+    """The world an evaluation set's name stands for: ``"v2_front_back"``, ``"v2val_front_back"``,
+    ``"v2b_front_back"`` and ``"v2c_front_back"`` (a second and a third test set) ->
+    ``"front_back"``; other names (v1's sets) are their own world."""
     prefix, sep, rest = set_name.partition("_")
     return rest if sep and prefix in V2_PREFIXES else set_name
 

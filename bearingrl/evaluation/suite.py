@@ -37,6 +37,7 @@ SUITES = {
     "suite-v2-val": tuple(f"v2val_{w}" for w in V2_WORLDS),
     # a second test set where the first had been looked at by several choices in turn
     "suite-v2b": ("v2b_front_back",),
+    "suite-v2c": ("v2c_front_back",),  # a third, after the second had been looked at twice
 }
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)

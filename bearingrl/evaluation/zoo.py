@@ -55,7 +55,7 @@ def _trained_on(env: dict[str, Any]) -> str:
 
 def _scores(name: str) -> dict[str, str]:
     """The policy's mean tracking error per world on the suite-v2 *test* sets (``v2_*``, and
-    the second test set ``v2b_front_back``): from the suite run (``results/suite-v2``) first,
+    the later test sets ``v2b_front_back`` and ``v2c_front_back``): from the suite run (``results/suite-v2``) first,
     then from any other shipped result folder that scored it on a test set (e.g. one world's),
     never from a validation set."""
     from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
