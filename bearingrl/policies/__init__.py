@@ -3,6 +3,8 @@
 ``RandomPolicy``, ``GreedyPolicy`` and ``MCTSPolicy`` read the env's TensorDict and write ``"action"``, so a
 torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
 ``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
+``PriorGuidedTree`` is the tree with a learned policy ranking its root's actions (spec
+``<mcts spec>+prior:<learned spec>``).
 ``OrbitReference`` (``orbit``) is privileged: it reads the true target, a reference for how much
 a world leaves to win, never a baseline.
 """
@@ -13,6 +15,7 @@ import inspect
 
 from bearingrl.config import EnvConfig
 from bearingrl.policies.greedy import GreedyPolicy
+from bearingrl.policies.guided import PriorGuidedTree
 from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.orbit import OrbitReference
 from bearingrl.policies.random_policy import RandomPolicy
@@ -79,6 +82,7 @@ __all__ = [
     "MCTSPolicy",
     "OrbitReference",
     "PLANNERS",
+    "PriorGuidedTree",
     "RandomPolicy",
     "describe_planners",
     "make_planner",
