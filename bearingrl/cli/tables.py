@@ -44,6 +44,8 @@ DEFAULT_SOURCES = (
     "es-test-v2=bearingrl/data/results/es-test-v2",
     "tree-val-g=bearingrl/data/results/tree-val-g",
     "sac-fb2x-val=bearingrl/data/results/sac-fb2x-val",
+    "tree-val-h=bearingrl/data/results/tree-val-h",
+    "tree-val-h250=bearingrl/data/results/tree-val-h250",
 )
 
 
