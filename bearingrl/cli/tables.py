@@ -46,6 +46,7 @@ DEFAULT_SOURCES = (
     "sac-fb2x-val=bearingrl/data/results/sac-fb2x-val",
     "tree-val-h=bearingrl/data/results/tree-val-h",
     "tree-val-h250=bearingrl/data/results/tree-val-h250",
+    "fb-test-v2c=bearingrl/data/results/fb-test-v2c",
 )
 
 
