@@ -39,25 +39,17 @@ def prior_help() -> str:
     )
 
 
-def prepare_guided(spec, learned, tree_params: dict):
+def prepare_guided(spec, learned, tree):
     """The ``PreparedPolicy`` of a guided tree (``spec.kind == "guided"``): ``learned`` is the
-    prior's ``PreparedPolicy`` (a checkpoint), ``tree_params`` the tree spec's parameters.
-    ``ValueError`` on bad tree parameters, before any episode runs."""
-    from bearingrl.policies import make_planner
+    prior's ``PreparedPolicy`` (a checkpoint), ``tree`` the tree spec's, prepared in the
+    learned policy's world (its seed offset and parameter checks as for any planner)."""
     from bearingrl.policies.guided import PriorGuidedTree
 
-    if not learned.fingerprint.startswith("checkpoint"):
-        raise ValueError(
-            f"the prior must be a learned policy (pretrained:NAME or a checkpoint), got {spec.params['prior']!r}"
-        )
-    params = dict(tree_params)
-    offset = int(params.pop("seed", 0))
-    config = learned.env_config
-    first = make_planner("mcts", config, offset, **params)  # bad parameters fail here
     prior = learned.make_module(0)
+    make_tree = tree.make_module
 
-    def make_module(seed: int, _params=params, _offset=offset):
-        return PriorGuidedTree(prior, make_planner("mcts", config, seed + _offset, **_params))
+    def make_module(seed: int):
+        return PriorGuidedTree(prior, make_tree(seed))
 
     return replace(
         learned,
@@ -65,8 +57,8 @@ def prepare_guided(spec, learned, tree_params: dict):
         slug=spec.slug,
         make_module=make_module,
         needs_state=True,
-        description=f"{first!r} with the root ranked by {learned.description}",
-        fingerprint=f"guided {first!r} seed+{offset} prior {learned.fingerprint}",
+        description=f"{tree.description} with the root ranked by {learned.description}",
+        fingerprint=f"guided {tree.fingerprint} prior {learned.fingerprint}",
     )
 
 

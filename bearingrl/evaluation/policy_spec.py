@@ -237,10 +237,7 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
         from bearingrl.evaluation.guided import prepare_guided
 
         learned = prepare_policy(policy.params["prior"], env_config)
-        try:
-            return prepare_guided(policy, learned, parse_policy_spec(policy.name).params)
-        except ValueError as err:
-            raise PolicyError(policy.label, str(err)) from None
+        return prepare_guided(policy, learned, prepare_policy(policy.name, learned.env_config))
     if policy.kind == "planner":
         from bearingrl.policies import PLANNERS, make_planner
 

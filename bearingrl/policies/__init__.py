@@ -14,7 +14,7 @@ from __future__ import annotations
 import inspect
 
 from bearingrl.config import EnvConfig
-from bearingrl.policies.greedy import GreedyPolicy
+from bearingrl.policies.greedy import GreedyPolicy, planner_lambdas
 from bearingrl.policies.guided import PriorGuidedTree
 from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.orbit import OrbitReference
@@ -39,8 +39,7 @@ def _lambdas_from_keys(name: str, cls, config: EnvConfig, params: dict) -> dict:
     if params.get("lambdas") is not None:
         raise ValueError(f"planner {name!r}: give lambdas or {list(LAMBDA_KEYS)}, not both")
     params = dict(params)
-    defaults = (config.lambda_entropy, config.lambda_tracking, config.lambda_collision)
-    params["lambdas"] = tuple(params.pop(k, d) for k, d in zip(LAMBDA_KEYS, defaults))
+    params["lambdas"] = tuple(params.pop(k, d) for k, d in zip(LAMBDA_KEYS, planner_lambdas(config, None)))
     return params
 
 
