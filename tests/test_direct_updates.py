@@ -2,8 +2,8 @@
 TD3's direct update (``algo.update_impl: direct``) equals ``TD3Loss`` (loss, gradients, TD
 errors on the same replay batch, with and without double DQN, the shield's action mask,
 prioritized weights, each loss function, several critics); the one-call soft target update
-equals ``SoftUpdate`` for every algorithm; and a seeded 2,048-frame run of each learner ends with
-the weights it had when DQN's update was a hand-written copy of ``DQNLoss`` (tests/data)."""
+equals ``SoftUpdate`` for every algorithm; and a seeded run of each learner ends with the
+recorded weights (DQN's from when its update was a hand-written copy of ``DQNLoss``; tests/data)."""
 
 from __future__ import annotations
 
@@ -238,24 +238,40 @@ def test_td3_trains_the_same_with_either_implementation_from_the_same_seed(tmp_p
 # ------------------------------------------------------------------------- the same weights
 
 
-@pytest.mark.parametrize("algorithm", ["dqn", "td3"])
-def test_a_seeded_2048_frame_run_ends_with_the_weights_of_before(algorithm, tmp_path):
-    """``tests/data/weights_2048_frames.pt``: the policy weights after 2,048 frames (1,024
-    updates) with seed 0, recorded when DQN's update was the direct one. DQN now computes
-    ``DQNLoss`` under ``torch.compile``: equal within float rounding carried over 1,024 updates
-    (atol 1e-4 on weights of O(0.1)); TD3's update did not change: equal within 1e-6."""
+# A record of seeded runs' policy weights, ``tests/data/seeded_run_weights.pt``. How long a run
+# can be and still compare closely on another CPU: the same TD3 run with oneDNN's convolution
+# turned off (another summation order, as another CPU's kernels give) differs by 3e-8 after 128
+# updates, 5.7e-5 after 256 and 5.2e-3 after 1,024. So TD3, whose continuous actions carry
+# every rounding into the data it collects next, is recorded after 128 updates and compared at
+# 1e-6 (a 2 % change of ``tau``, ``policy_delay=3`` or ``noise_clip=0.3`` fails it); DQN's
+# argmax actions do not carry rounding that way, and its record after 1,024 updates holds
+# within 1e-4.
+SEEDED_RUNS = {
+    # algorithm: (frames, updates, tolerance, extra overrides)
+    "dqn": (2048, 1024, 1e-4, ("algo.compile=true",)),
+    "td3": (256, 128, 1e-6, ()),
+}
+
+
+@pytest.mark.parametrize("algorithm", list(SEEDED_RUNS))
+def test_a_seeded_run_ends_with_the_recorded_weights(algorithm, tmp_path):
+    """DQN's weights were recorded when its update was a direct copy of ``DQNLoss``; it now runs
+    ``DQNLoss`` under ``torch.compile``: equal within float rounding carried over 1,024 updates.
+    TD3's were recorded from its direct update (equal to ``TD3Loss``, tested above) at 128
+    updates, with the same seed and settings as a 2,048-frame record of before that they
+    reproduced within 2.2e-6 with oneDNN's convolution off."""
     from pathlib import Path
 
-    expected = torch.load(Path(__file__).parent / "data" / "weights_2048_frames.pt", weights_only=True)[algorithm]
-    extra = ("algo.compile=true",) if algorithm == "dqn" else ()
-    trainer = OffPolicyTrainer(radio_config(algorithm, tmp_path, "collector.total_frames=2048", *extra))
+    frames, updates, tol, extra = SEEDED_RUNS[algorithm]
+    records = torch.load(Path(__file__).parent / "data" / "seeded_run_weights.pt", weights_only=True)
+    expected = records[f"{algorithm}_{frames}_frames"]
+    trainer = OffPolicyTrainer(radio_config(algorithm, tmp_path, f"collector.total_frames={frames}", *extra))
     try:
         trainer.run()
         got = trainer.algo.policy.state_dict()
-        assert trainer.algo.num_updates == 1024
+        assert trainer.algo.num_updates == updates
     finally:
         trainer.close()
-    tol = 1e-4 if algorithm == "dqn" else 1e-6
     assert set(got) == set(expected)
     for key, value in expected.items():
         torch.testing.assert_close(got[key], value, rtol=tol, atol=tol, msg=key)
