@@ -172,3 +172,35 @@ def test_compare_help_names_the_prior_and_the_weights(capsys):
     text = capsys.readouterr().out
     for word in ("+prior:", "l1|l2|l3"):
         assert word in text, word
+
+
+def test_the_planner_benchmark_times_a_guided_tree_in_the_world_it_names(tmp_path):
+    """``bench planners`` builds each policy's env as the evaluator does (the prior reads the
+    learner's features and keeps to its shield), in the world of ``--eval-set``; it failed on the
+    learner's missing ``belief_features`` when it built the bare v1 env."""
+    out = tmp_path / "latency.md"
+    spec = "mcts:iterations=2:depth=1:particles=40+prior:" + PRIOR
+    argv = ["bench", "planners", "--eval-set", "front_back", "--policies", f"greedy:K=1,{spec}"]
+    assert cli.main([*argv, "--batch", "1,2", "--reps", "1", "--warmup", "0", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "world of eval set 'front_back'" in text
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["greedy:K=1", spec]
+    assert all(len(r.split("|")) == 7 for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--policies", "greedy:K=1,bogus"], "--policies"),
+        (["--policies", "mcts:depth=0+prior:" + PRIOR], "--policies"),
+        (["--eval-set", "no_such_world"], "--eval-set"),
+        (["--batch", "0"], "--batch"),
+    ],
+)
+def test_the_planner_benchmark_refuses_bad_input_by_flag_before_timing(argv, flag, tmp_path, capsys):
+    out = tmp_path / "latency.md"
+    assert cli.main(["bench", "planners", *argv, "--reps", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr()
+    assert f"argument {flag}:" in err.err
+    assert "| planner |" not in err.out and not out.exists()

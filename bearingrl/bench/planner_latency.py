@@ -1,12 +1,16 @@
 """Planner latency: milliseconds per decision at ``B = 1`` and per env at ``B = 64``.
 
-Each cell times one call of a planner (any policy spec the evaluator accepts, e.g.
-``greedy:K=4`` or ``mcts:iterations=25:depth=3``) on the TensorDict of a ``B``-env
-``RadiolocationEnv(emit_state=True)`` a few random steps into an episode (so the belief is no
-longer the prior); a shielded spec (``<spec>+shield``) includes the shield's check of the
-action. A cell is the median over ``reps`` calls after ``warmup`` calls, with the min-max range
-next to it and a ``*`` where that range exceeds half the median (``bearingrl.bench.timing``);
-on a shared machine absolute times move with the load, so compare rows of one run only.
+Each cell times one call of a policy (any spec the evaluator accepts, e.g. ``greedy:K=4``,
+``mcts:iterations=25:depth=3`` or a tree with a learned prior,
+``mcts:iterations=20:depth=9+prior:pretrained:sac_entropy_shield_front_back_avg5``) on the
+TensorDict of a ``B``-env evaluation env of the world of ``--eval-set`` (the v1 world unless
+named), built as the evaluator builds it (the policy's feature transforms over a
+``RadiolocationEnv`` that emits the state a planner reads), a few random steps into an episode
+(so the belief is no longer the prior). A policy with an action transform (``<spec>+shield``, or
+a learner trained with the shield) is timed with its check of the action. A cell is the median
+over ``reps`` calls after ``warmup`` calls, with the min-max range next to it and a ``*`` where
+that range exceeds half the median (``bearingrl.bench.timing``); on a shared machine absolute
+times move with the load, so compare rows of one run only.
 """
 
 from __future__ import annotations
@@ -27,33 +31,45 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in str(text).split(",") if x.strip()]
 
 
-def time_planner(spec: str, batch: int, reps: int, warmup: int, seed: int = 0) -> Timing:
-    """Seconds per call of the planner ``spec`` on a ``batch``-env TensorDict (v1 world), one
-    sample per call (``reps`` calls after ``warmup``; each on a fresh clone of the TensorDict)."""
-    from bearingrl.config import EnvConfig
-    from bearingrl.envs import RadiolocationEnv
+def prepare_specs(specs: list[str], env_config):
+    """Each spec's ``PreparedPolicy`` in the world ``env_config``, all of them before any timing;
+    ``PolicyError`` naming the first bad one."""
     from bearingrl.evaluation.policy_spec import prepare_policy
+
+    return [prepare_policy(spec, env_config) for spec in specs]
+
+
+def time_planner(spec, batch: int, reps: int, warmup: int, seed: int = 0, env_config=None) -> Timing:
+    """Seconds per call of the policy ``spec`` (a spec string or a ``PreparedPolicy``) on a
+    ``batch``-env TensorDict of the world ``env_config`` (default: the v1 world), one sample per
+    call (``reps`` calls after ``warmup``; each on a fresh clone of the TensorDict)."""
+    from bearingrl.config import EnvConfig
+    from bearingrl.evaluation.evaluate import make_eval_env
+    from bearingrl.evaluation.policy_spec import PreparedPolicy
 
     if not isinstance(reps, int) or reps < 1:
         raise ValueError(f"reps must be an integer >= 1, got {reps!r}")
-    cfg = EnvConfig()
-    prepared = prepare_policy(spec, cfg)
+    if isinstance(spec, PreparedPolicy):
+        prepared = spec
+    else:
+        (prepared,) = prepare_specs([spec], env_config if env_config is not None else EnvConfig())
     module = prepared.make_module(seed)
-    env = RadiolocationEnv(prepared.env_config, batch_size=[batch], seed=seed, emit_state=True)
+    env, _ = make_eval_env(prepared, batch, seed)
+    n_actions = prepared.env_config.n_actions
     gen = torch.Generator().manual_seed(seed)
-    td = env.reset()
-    for _ in range(5):
-        td = env.step(td.set("action", torch.randint(0, cfg.n_actions, (batch,), generator=gen)))["next"]
-    # A shielded planner spec ("greedy:K=4+shield") is timed with the shield's action check.
-    shield = prepared.make_transform() if prepared.make_transform is not None else None
-
-    def decide(call_td) -> None:
-        module(call_td)
-        if shield is not None:
-            shield.inv(call_td)
-
     with torch.no_grad():
-        return measure({spec: decide}, reps, inner=1, warmup=warmup, setup=td.clone)[spec]
+        td = env.reset()
+        for _ in range(5):
+            td = env.step(td.set("action", torch.randint(0, n_actions, (batch,), generator=gen)))["next"]
+        # The policy's action transforms (a shield's check) run as the env runs them before a step.
+        transform = getattr(env, "transform", None)
+
+        def decide(call_td) -> None:
+            out = module(call_td)
+            if transform is not None:
+                transform.inv(call_td if out is None else out)
+
+        return measure({prepared.label: decide}, reps, inner=1, warmup=warmup, setup=td.clone)[prepared.label]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,26 +79,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=_ints, default=[1, 64], help="comma-separated B (default: 1,64)")
     parser.add_argument("--reps", type=int, default=5, help="timed calls per cell, median (default: 5)")
     parser.add_argument("--warmup", type=int, default=1, help="untimed calls per cell first (default: 1)")
+    parser.add_argument(
+        "--eval-set",
+        default="v1",
+        help="the world the policies decide in: a packaged evaluation set's name (v1, noisy, fast, front_back, "
+        "v2val_front_back, ...) or a YAML path (default: v1)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file (default: print only)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from bearingrl.cli.common import UsageError
+    from bearingrl.evaluation.eval_set import load_eval_set
+    from bearingrl.evaluation.policy_spec import PolicyError
+
     torch.set_num_threads(max(1, args.threads))
     specs = [s.strip() for s in args.policies.split(",") if s.strip()]
+    if not specs:
+        raise UsageError("--policies", "needs at least one policy spec")
+    if not args.batch or min(args.batch) < 1:
+        raise UsageError("--batch", f"needs batch sizes >= 1, got {args.batch}")
+    try:
+        world = load_eval_set(args.eval_set).env
+    except (ValueError, OSError) as err:
+        raise UsageError("--eval-set", str(err)) from None
+    try:
+        prepared = prepare_specs(specs, world)
+    except (PolicyError, ValueError) as err:
+        raise UsageError("--policies", str(err)) from None
     head = "| planner | " + " | ".join(f"B = {b}: ms/decision | B = {b}: ms per env" for b in args.batch) + " |"
     lines = [
         f"planner latency, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC, torch {torch.__version__}, "
-        f"{args.threads} thread(s), median (min-max) of {args.reps} after {args.warmup} warm-up",
+        f"{args.threads} thread(s), world of eval set {args.eval_set!r}, "
+        f"median (min-max) of {args.reps} after {args.warmup} warm-up",
         "",
         head,
         "|---|" + "---|---|" * len(args.batch),
     ]
     print("\n".join(lines), flush=True)
-    for spec in specs:
+    for spec, policy in zip(specs, prepared, strict=True):
         cells = []
         for b in args.batch:
-            timing = time_planner(spec, b, args.reps, args.warmup)
+            timing = time_planner(policy, b, args.reps, args.warmup)
             cells += [timing.cell(digits=1), timing.cell(scale=1e3 / b, digits=2)]
         row = f"| `{spec}` | " + " | ".join(cells) + " |"
         lines.append(row)
