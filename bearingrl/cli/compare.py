@@ -33,6 +33,7 @@ from bearingrl.cli.common import (
     describe,
     eval_set_from_args,
     policies_from_args,
+    positive_int,
     set_threads,
     writable_folder,
 )
@@ -72,6 +73,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="with a suite: only these of its worlds, comma-separated (e.g. front_back; default: all)",
     )
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="worker processes for the episodes of a set with independent chunks (suite v2, its validation "
+        "and later test sets): each runs whole chunks with --threads torch threads and stores them; the "
+        "tables equal a one-process run's (default: 1)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="write tables only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -95,6 +104,7 @@ def _run(args: argparse.Namespace) -> int:
 
     # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
+    _check_workers(args.workers, [eval_set])
     policies = policies_from_args(args.policies, "--policies", eval_set.env)
     out = _reference_checked_out_folder([p.label for p in policies], args)
     comparison = run_comparison(policies, eval_set, out, **_report_options(args))
@@ -123,6 +133,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError("--set", str(err)) from None
     eval_sets = _only_worlds(eval_sets, args.worlds)
+    _check_workers(args.workers, eval_sets)
     check_records_fit(eval_sets)
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]
     try:
@@ -136,6 +147,18 @@ def run_suite_command(args: argparse.Namespace) -> int:
     print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
     print("tables: " + ", ".join(str(out / s.name / "table.md") for s in eval_sets))
     return _exit_status(suite.failures, "policy x scenario row(s)")
+
+
+def _check_workers(workers: int, eval_sets: list) -> None:
+    """``UsageError`` naming ``--workers`` when more than one is asked for a set whose chunks
+    depend on the chunks before them (v1's sets: one policy runs through every chunk)."""
+    shared = [s.name for s in eval_sets if not s.chunk_policy_seeds]
+    if workers > 1 and shared:
+        raise UsageError(
+            "--workers",
+            f"needs sets with independent chunks (chunk_policy_seeds: true, as in suite-v2); {', '.join(shared)} "
+            "run one policy through every chunk: use --workers 1",
+        )
 
 
 def _only_worlds(eval_sets: list, worlds: str | None) -> list:
@@ -173,6 +196,8 @@ def _report_options(args: argparse.Namespace) -> dict[str, Any]:
         "progress": not args.no_progress,
         "command": command_line(args),
         "reference": args.reference,
+        "workers": args.workers,
+        "threads": args.threads,
     }
 
 

@@ -193,6 +193,8 @@ def run_comparison(
     log: Callable[[str], None] = print,
     reference: str | None = None,
     progress_bar=None,
+    workers: int = 1,
+    threads: int = 1,
 ) -> Comparison:
     """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
     on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
@@ -201,11 +203,18 @@ def run_comparison(
     ``greedy`` if listed, else the first policy); ``ValueError`` before any work when it is not
     one of ``specs``. ``progress_bar``: a caller's bar (``update(n)`` in env steps) to advance
     instead of one bar per policy. With a resumable set (``chunk_policy_seeds``) finished chunks
-    are kept in ``out/chunks`` and a rerun continues from them."""
+    are kept in ``out/chunks`` and a rerun continues from them; ``workers`` > 1 runs the chunks
+    not yet there on that many processes first (``threads`` torch threads each;
+    ``evaluation.parallel``), and the tables are written from the stored chunks."""
     reference = report.reference_label([_label(spec) for spec in specs], reference)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "output folder"):  # one writer at a time (FolderBusyError otherwise)
+        if workers > 1:
+            from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks
+
+            tasks = missing_chunks(specs, eval_set, out / CHUNKS_FOLDER)
+            fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress)
         return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
                                progress_bar)  # fmt: skip
 

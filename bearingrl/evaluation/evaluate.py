@@ -161,6 +161,14 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
     return records, frames
 
 
+def run_chunk(prepared: PreparedPolicy, env_seed: int, size: int, record_frames: bool = False):
+    """One chunk of a set with independent chunks (``chunk_policy_seeds``): ``size`` episodes in
+    one batched env seeded with ``env_seed``, the policy built afresh with that seed.
+    ``(records, frames)``: its ``StepRecords`` and, with ``record_frames``, its first episode's
+    frames (else empty)."""
+    return _run_chunk(prepared, prepared.make_module(env_seed), size, env_seed, record_frames, None)
+
+
 def with_transform(prepared: PreparedPolicy, transform: Any) -> PreparedPolicy:
     """``prepared`` with ``transform`` (a TorchRL ``Transform``, copied for every env, or a
     function returning one) put over its evaluation envs, before any transform of its own."""
@@ -364,6 +372,7 @@ __all__ = [
     "make_eval_env",
     "measure_latency",
     "record_episode",
+    "run_chunk",
     "with_transform",
     "step_records",
 ]

@@ -224,9 +224,10 @@ def run_suite(
     """Run ``run_comparison(specs, eval_set, out / eval_set.name, ...)`` for every set in
     ``eval_sets`` (each policy prepared for that set's world), then write ``summary.md`` and
     ``summary.csv`` into ``out``. ``compare_options`` go to ``run_comparison``
-    (``latency_batches``, ``figures``, ``progress``). A scenario that fails outside any one
-    policy (its world cannot be built, ...) is reported in every row of that scenario; the
-    next scenario still runs. The summary is rewritten after every scenario."""
+    (``latency_batches``, ``figures``, ``progress``; ``workers`` > 1 runs every set's missing
+    chunks on that many processes first, ``threads`` torch threads each). A scenario that fails
+    outside any one policy (its world cannot be built, ...) is reported in every row of that
+    scenario; the next scenario still runs. The summary is rewritten after every scenario."""
     names = [s.name for s in eval_sets]
     if len(set(names)) != len(names):
         raise ValueError(f"the suite's evaluation sets must have distinct names, got {names}")
@@ -235,8 +236,17 @@ def run_suite(
     out.mkdir(parents=True, exist_ok=True)
     suite = SuiteResult()
     lock = FolderLock(out, "output folder").acquire()  # one writer at a time, before any work
-    bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
+    bar = None
     try:
+        workers = compare_options.pop("workers", 1)
+        if workers > 1:  # every set's missing chunks on the worker processes, then the tables
+            from bearingrl.evaluation.compare import CHUNKS_FOLDER
+            from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks
+
+            tasks = [t for s in eval_sets for t in missing_chunks(specs, s, out / s.name / CHUNKS_FOLDER)]
+            threads = compare_options.get("threads", 1)
+            fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=compare_options.get("progress", True))
+        bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
         if bar is not None:
