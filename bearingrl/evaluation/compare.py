@@ -211,10 +211,10 @@ def run_comparison(
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "output folder"):  # one writer at a time (FolderBusyError otherwise)
         if workers > 1:
-            from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks
+            from bearingrl.evaluation.parallel import run_missing_chunks
 
-            tasks = missing_chunks(specs, eval_set, out / CHUNKS_FOLDER)
-            fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress)
+            run_missing_chunks(specs, [(eval_set, out / CHUNKS_FOLDER)], workers, threads=threads, log=log,
+                               progress=progress)  # fmt: skip
         return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
                                progress_bar)  # fmt: skip
 

@@ -160,4 +160,19 @@ def fill_chunk_caches(
     return failures
 
 
-__all__ = ["ChunkTask", "fill_chunk_caches", "missing_chunks", "run_chunk_task"]
+def run_missing_chunks(
+    specs: Sequence,
+    sets_and_folders: Sequence[tuple[Any, Path]],
+    workers: int,
+    *,
+    threads: int = 1,
+    log: Callable[[str], None] = print,
+    progress: bool = True,
+) -> list[str]:
+    """``missing_chunks`` of every ``(eval_set, chunk folder)`` pair, run by ``fill_chunk_caches``
+    on one pool; its failures."""
+    tasks = [t for eval_set, folder in sets_and_folders for t in missing_chunks(specs, eval_set, folder)]
+    return fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress)
+
+
+__all__ = ["ChunkTask", "fill_chunk_caches", "missing_chunks", "run_chunk_task", "run_missing_chunks"]

@@ -239,13 +239,13 @@ def run_suite(
     bar = None
     try:
         workers = compare_options.pop("workers", 1)
-        if workers > 1:  # every set's missing chunks on the worker processes, then the tables
+        if workers > 1:  # every set's missing chunks on one pool of workers, then the tables
             from bearingrl.evaluation.compare import CHUNKS_FOLDER
-            from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks
+            from bearingrl.evaluation.parallel import run_missing_chunks
 
-            tasks = [t for s in eval_sets for t in missing_chunks(specs, s, out / s.name / CHUNKS_FOLDER)]
-            threads = compare_options.get("threads", 1)
-            fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=compare_options.get("progress", True))
+            folders = [(s, out / s.name / CHUNKS_FOLDER) for s in eval_sets]
+            run_missing_chunks(specs, folders, workers, threads=compare_options.get("threads", 1), log=log,
+                               progress=compare_options.get("progress", True))  # fmt: skip
         bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
