@@ -131,12 +131,10 @@ def fill_chunk_caches(
     specs = sorted({t.spec for t in tasks})
     log(f"running {len(tasks)} chunks of {len(specs)} policies on {n} worker processes")
     bar = None
-    if progress:
-        import sys
-
+    if progress:  # a chunk takes seconds to minutes: a line for each one, in a log file too
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(tasks), desc="chunks", unit="chunk", mininterval=0.5 if sys.stderr.isatty() else 30.0)
+        bar = tqdm(total=len(tasks), desc="chunks", unit="chunk", mininterval=0.5)
     failures = []
     context = multiprocessing.get_context("spawn")  # torch and fork do not mix
     pool = ProcessPoolExecutor(max_workers=n, mp_context=context, initializer=_start_worker, initargs=(threads,))
