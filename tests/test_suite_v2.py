@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from bearingrl import EnvConfig, RadiolocationEnv
+from bearingrl import EnvConfig, RadiolocationEnv, cli
 from bearingrl.evaluation import evaluate as evaluate_module
 from bearingrl.evaluation.compare import run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, chunk_seeds, load_eval_set
@@ -292,3 +292,21 @@ def test_a_learned_policy_off_its_training_world_is_named_and_its_mix_counts():
         result = evaluate_on_set("pretrained:sac_entropy_shield_avg5", eval_set, latency_batches=())
     assert "sensor=front_back (trained on bearing)" in result.outside_training
     assert any("runs outside the world it was trained on" in str(w.message) for w in caught)
+
+
+def test_a_suite_s_summary_takes_its_differences_against_the_named_reference(tmp_path):
+    """``--reference`` reached each scenario's table but the summary stayed against greedy."""
+    import csv
+
+    argv = ["compare", "--eval-set", "suite-v2-val", "--worlds", "noisy", "--episodes", "4", "--chunk-size", "2"]
+    argv += ["--set", "horizon=30", "--set", "n_particles=300", "--policies", "greedy:K=1,random"]
+    argv += ["--reference", "random", "--latency-batches", ""]
+    assert cli.main([*argv, "--no-figures", "--no-progress", "--out", str(tmp_path)]) == 0
+    with open(tmp_path / "paired_summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert (
+        rows
+        and {r["reference"] for r in rows} == {"random"}
+        and {r["policy"] for r in rows} == {"greedy:K=1", "(minimum detectable)"}
+    )
+    assert "vs random" in (tmp_path / "summary.md").read_text()

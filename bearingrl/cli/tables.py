@@ -47,6 +47,7 @@ DEFAULT_SOURCES = (
     "tree-val-h=bearingrl/data/results/tree-val-h",
     "tree-val-h250=bearingrl/data/results/tree-val-h250",
     "fb-test-v2c=bearingrl/data/results/fb-test-v2c",
+    "guided-noisy-val=bearingrl/data/results/guided-noisy-val",
 )
 
 

@@ -288,13 +288,14 @@ def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_o
         finished = [s for s in eval_sets if s.name in suite.comparisons]
         done_rows = [r for r in suite.rows if r["scenario"] in suite.comparisons]
         suite.files["summary.csv"] = atomic_write_text(out / "summary.csv", summary_csv(done_rows))
+        reference = compare_options.get("reference")  # the scenarios' tables and the summary's agree
         suite.files["summary.md"] = atomic_write_text(
             out / "summary.md",
             summary_markdown(done_rows, finished, command)
-            + (paired_sections(suite, finished) if any(s.role for s in finished) else ""),  # suite v2's
+            + (paired_sections(suite, finished, reference) if any(s.role for s in finished) else ""),  # suite v2's
         )
         suite.files["paired_summary.csv"] = atomic_write_text(
-            out / "paired_summary.csv", paired_summary_csv(suite, finished)
+            out / "paired_summary.csv", paired_summary_csv(suite, finished, reference)
         )
         for name, path in comparison.files.items():
             suite.files[f"{eval_set.name}/{name}"] = path
