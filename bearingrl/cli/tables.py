@@ -48,6 +48,7 @@ DEFAULT_SOURCES = (
     "tree-val-h250=bearingrl/data/results/tree-val-h250",
     "fb-test-v2c=bearingrl/data/results/fb-test-v2c",
     "guided-noisy-val=bearingrl/data/results/guided-noisy-val",
+    "guided-fb-frontier=bearingrl/data/results/guided-fb-frontier",
 )
 
 
