@@ -31,28 +31,17 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in str(text).split(",") if x.strip()]
 
 
-def prepare_specs(specs: list[str], env_config):
-    """Each spec's ``PreparedPolicy`` in the world ``env_config``, all of them before any timing;
-    ``PolicyError`` naming the first bad one."""
-    from bearingrl.evaluation.policy_spec import prepare_policy
-
-    return [prepare_policy(spec, env_config) for spec in specs]
-
-
 def time_planner(spec, batch: int, reps: int, warmup: int, seed: int = 0, env_config=None) -> Timing:
     """Seconds per call of the policy ``spec`` (a spec string or a ``PreparedPolicy``) on a
     ``batch``-env TensorDict of the world ``env_config`` (default: the v1 world), one sample per
     call (``reps`` calls after ``warmup``; each on a fresh clone of the TensorDict)."""
     from bearingrl.config import EnvConfig
     from bearingrl.evaluation.evaluate import make_eval_env
-    from bearingrl.evaluation.policy_spec import PreparedPolicy
+    from bearingrl.evaluation.policy_spec import prepare_policy
 
     if not isinstance(reps, int) or reps < 1:
         raise ValueError(f"reps must be an integer >= 1, got {reps!r}")
-    if isinstance(spec, PreparedPolicy):
-        prepared = spec
-    else:
-        (prepared,) = prepare_specs([spec], env_config if env_config is not None else EnvConfig())
+    prepared = prepare_policy(spec, env_config if env_config is not None else EnvConfig())  # as is if prepared
     module = prepared.make_module(seed)
     env, _ = make_eval_env(prepared, batch, seed)
     n_actions = prepared.env_config.n_actions
@@ -90,24 +79,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bearingrl.cli.common import UsageError
+    from bearingrl.cli.common import UsageError, policies_from_args
     from bearingrl.evaluation.eval_set import load_eval_set
-    from bearingrl.evaluation.policy_spec import PolicyError
 
     torch.set_num_threads(max(1, args.threads))
-    specs = [s.strip() for s in args.policies.split(",") if s.strip()]
-    if not specs:
-        raise UsageError("--policies", "needs at least one policy spec")
     if not args.batch or min(args.batch) < 1:
         raise UsageError("--batch", f"needs batch sizes >= 1, got {args.batch}")
     try:
         world = load_eval_set(args.eval_set).env
     except (ValueError, OSError) as err:
         raise UsageError("--eval-set", str(err)) from None
-    try:
-        prepared = prepare_specs(specs, world)
-    except (PolicyError, ValueError) as err:
-        raise UsageError("--policies", str(err)) from None
+    prepared = policies_from_args(args.policies, "--policies", world)  # every spec, before any timing
     head = "| planner | " + " | ".join(f"B = {b}: ms/decision | B = {b}: ms per env" for b in args.batch) + " |"
     lines = [
         f"planner latency, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC, torch {torch.__version__}, "
@@ -118,12 +100,12 @@ def run(args: argparse.Namespace) -> int:
         "|---|" + "---|---|" * len(args.batch),
     ]
     print("\n".join(lines), flush=True)
-    for spec, policy in zip(specs, prepared, strict=True):
+    for policy in prepared:
         cells = []
         for b in args.batch:
             timing = time_planner(policy, b, args.reps, args.warmup)
             cells += [timing.cell(digits=1), timing.cell(scale=1e3 / b, digits=2)]
-        row = f"| `{spec}` | " + " | ".join(cells) + " |"
+        row = f"| `{policy.label}` | " + " | ".join(cells) + " |"
         lines.append(row)
         print(row, flush=True)
     lines += ["", spread_note()]

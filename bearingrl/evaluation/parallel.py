@@ -39,15 +39,6 @@ class ChunkTask:
     folder: str
 
 
-def _spec_text(spec) -> str | None:
-    """The text a worker can prepare the policy from, or ``None`` (a policy without fingerprint)."""
-    if isinstance(spec, str):
-        return spec.strip()
-    if not getattr(spec, "fingerprint", "x"):  # a PreparedPolicy of a module handed over in Python
-        return None
-    return spec.label  # a PolicySpec's or PreparedPolicy's label is its stripped spec text
-
-
 def missing_chunks(specs: Sequence, eval_set, folder: str | Path, record_episode: bool = True) -> list[ChunkTask]:
     """The chunks of ``eval_set`` that ``specs`` (spec strings, ``PolicySpec`` or
     ``PreparedPolicy``) have not yet stored in the chunk folder ``folder``; empty unless the set's
@@ -61,15 +52,13 @@ def missing_chunks(specs: Sequence, eval_set, folder: str | Path, record_episode
         return []
     tasks = []
     for spec in specs:
-        text = _spec_text(spec)
-        if text is None:
-            continue
         try:
-            prepared = prepare_policy(text, eval_set.env)
+            prepared = prepare_policy(spec, eval_set.env)  # a PreparedPolicy comes back as is
         except (PolicyError, ValueError):
             continue
-        if not prepared.fingerprint:
+        if not prepared.fingerprint:  # a module handed over in Python: no spec to send
             continue
+        text = prepared.label  # a spec's label is its stripped text, which a worker prepares again
         cache = ChunkCache(folder, prepared.slug, prepared.label, prepared.fingerprint, prepared.env_config)
         for index, (env_seed, size) in enumerate(chunk_seeds(eval_set.seed, eval_set.episodes, eval_set.chunk_size)):
             if not cache.path(index, env_seed, size).is_file():

@@ -237,6 +237,7 @@ def run_suite(
     suite = SuiteResult()
     lock = FolderLock(out, "output folder").acquire()  # one writer at a time, before any work
     bar = None
+    progress = compare_options.get("progress", True)
     try:
         workers = compare_options.pop("workers", 1)
         if workers > 1:  # every set's missing chunks on one pool of workers, then the tables
@@ -244,9 +245,9 @@ def run_suite(
             from bearingrl.evaluation.parallel import run_missing_chunks
 
             folders = [(s, out / s.name / CHUNKS_FOLDER) for s in eval_sets]
-            run_missing_chunks(specs, folders, workers, threads=compare_options.get("threads", 1), log=log,
-                               progress=compare_options.get("progress", True))  # fmt: skip
-        bar = _suite_bar(eval_sets, len(labels)) if compare_options.get("progress", True) else None
+            threads = compare_options.get("threads", 1)
+            run_missing_chunks(specs, folders, workers, threads=threads, log=log, progress=progress)
+        bar = _suite_bar(eval_sets, len(labels)) if progress else None
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
         if bar is not None:
