@@ -81,6 +81,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "and later test sets): each runs whole chunks with --threads torch threads and stores them; the "
         "tables equal a one-process run's (default: 1)",
     )
+    parser.add_argument(
+        "--group",
+        action="append",
+        default=None,
+        metavar="LABEL=PATTERN",
+        help="a seed group: one recipe's networks, one per training seed, e.g. "
+        "'sac=runs/sac_s{0..4}/policy_avg5.pt' (brace ranges {A..B} and lists {x,y} expand; quote it); its "
+        "members join --policies and the report adds the algorithm-level result: the mean over seeds with "
+        "its across-seed interval, every seed's row, the IQM, the probability of improvement and performance "
+        "profiles (repeatable)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="write tables only")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -105,9 +116,10 @@ def _run(args: argparse.Namespace) -> int:
     # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
     _check_workers(args.workers, [eval_set])
+    groups = _groups_from_args(args)
     policies = policies_from_args(args.policies, "--policies", eval_set.env)
     out = _reference_checked_out_folder([p.label for p in policies], args)
-    comparison = run_comparison(policies, eval_set, out, **_report_options(args))
+    comparison = run_comparison(policies, eval_set, out, groups=groups, **_report_options(args))
     print(f"table: {comparison.files.get('table.md')}  (CSV: {comparison.files.get('table.csv')})")
     figures = [str(p) for name, p in comparison.files.items() if name.endswith(".png")]
     if figures:
@@ -135,6 +147,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     eval_sets = _only_worlds(eval_sets, args.worlds)
     _check_workers(args.workers, eval_sets)
     check_records_fit(eval_sets)
+    groups = _groups_from_args(args)
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]
     try:
         bad = unusable_specs(specs, eval_sets)
@@ -143,10 +156,31 @@ def run_suite_command(args: argparse.Namespace) -> int:
     if bad:
         raise UsageError("--policies", next(iter(bad.values())))
     out = _reference_checked_out_folder(specs, args)
-    suite = run_suite(specs, eval_sets, out, **_report_options(args))
+    suite = run_suite(specs, eval_sets, out, groups=groups, **_report_options(args))
     print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
     print("tables: " + ", ".join(str(out / s.name / "table.md") for s in eval_sets))
     return _exit_status(suite.failures, "policy x scenario row(s)")
+
+
+def _groups_from_args(args: argparse.Namespace) -> list:
+    """The ``--group`` seed groups (``UsageError`` naming the flag for a malformed one); their
+    members are appended to ``args.policies`` where not already listed."""
+    from bearingrl.evaluation.seed_groups import parse_group
+
+    groups = []
+    for text in args.group or []:
+        try:
+            groups.append(parse_group(text))
+        except ValueError as err:
+            raise UsageError("--group", str(err)) from None
+    labels = [g.label for g in groups]
+    if len(set(labels)) != len(labels):
+        raise UsageError("--group", f"two groups share a label: {labels}")
+    listed = [part.strip() for part in args.policies.split(",") if part.strip()]
+    for group in groups:
+        listed += [m for m in group.members if m not in listed]
+    args.policies = ",".join(listed)
+    return groups
 
 
 def _check_workers(workers: int, eval_sets: list) -> None:

@@ -17,8 +17,9 @@ from pathlib import Path
 
 from bearingrl.cli.common import UsageError, describe
 
-DEFAULT_DOCUMENTS = ("README.md", "docs/results.md")
+DEFAULT_DOCUMENTS = ("README.md", "docs/results.md", "docs/evaluation.md")
 DEFAULT_SOURCES = (
+    "ledger=bearingrl/data/ledger",
     "suite-v2=bearingrl/data/results/suite-v2",
     "suite-v2-tree=bearingrl/data/results/suite-v2-tree",
     "orbit-val=bearingrl/data/results/orbit-val",

@@ -6,7 +6,9 @@ policy is reported by name and the others still run.
 
 Output folder: ``table.md``, ``table.csv`` (bit-identical for the same seed), ``episodes.csv``,
 ``latency.csv``, ``policies/<policy>.json`` and the figures ``episodes.png``,
-``time_series.png``, ``tradeoff.png``. A folder describes one run: ``run_comparison`` first
+``time_series.png``, ``tradeoff.png``; with seed groups (``evaluation.seed_groups``) also
+``seed_groups.csv``, ``seed_groups.md`` and the performance profiles ``profiles.png``.
+A folder describes one run: ``run_comparison`` first
 removes these files of an earlier report in the same folder (``REPORT_FILES``, and every
 ``policies/*.json``), and nothing else in it.
 """
@@ -32,6 +34,9 @@ REPORT_FILES = (
     "episodes.png",
     "time_series.png",
     "tradeoff.png",
+    "seed_groups.csv",
+    "seed_groups.md",
+    "profiles.png",
 )
 CHUNKS_FOLDER = "chunks"  # finished chunks of a resumable evaluation (evaluation.chunks)
 
@@ -58,6 +63,7 @@ class Comparison:
     results: list[EvaluationResult] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
     files: dict[str, Path] = field(default_factory=dict)
+    groups: list = field(default_factory=list)  # seed_groups.GroupStatistics of each complete group
 
 
 def report_meta(eval_set: EvalSet, command: str | None) -> dict:
@@ -81,9 +87,11 @@ def write_tables(
     latency_batches: Sequence[int],
     figures: Sequence[Path] = (),
     reference: str | None = None,
+    groups: Sequence = (),
 ) -> None:
     """Write ``table.csv``, ``episodes.csv``, ``latency.csv`` and ``table.md`` for the results
-    so far (paired differences against the label ``reference``)."""
+    so far (paired differences against the label ``reference``), and ``seed_groups.csv`` /
+    ``seed_groups.md`` for the ``groups`` (``SeedGroup``) whose members have all run."""
     results = comparison.results
     files = comparison.files
     files["table.csv"] = report.write_table_csv(results, out / "table.csv", reference)
@@ -94,7 +102,7 @@ def write_tables(
 
     table = paired_report.table_of(results, reference)
     files["paired.csv"] = atomic_write_text(out / "paired.csv", paired_report.paired_csv(table))
-    extra = ""
+    extra = _write_groups(out, comparison, groups, table.reference if table is not None else None)
     if results:
         extra = "## Heavy tails\n\n" + paired_report.distribution_markdown(results)
     if table is not None:
@@ -118,7 +126,27 @@ def write_tables(
     )
 
 
-def write_figures(out: Path, results: Sequence[EvaluationResult], eval_set: EvalSet) -> list[Path]:
+def _write_groups(out: Path, comparison: Comparison, groups: Sequence, reference: str | None) -> str:
+    """``seed_groups.csv`` and ``seed_groups.md`` of the complete groups; their Markdown for ``table.md``."""
+    if not groups:
+        return ""
+    from bearingrl.evaluation import seed_groups
+
+    per_episode = {r.label: r.per_episode for r in comparison.results}
+    key = (tuple(per_episode), reference)
+    if getattr(comparison, "_groups_key", None) != key:  # the bootstrap once per set of results
+        comparison.groups = seed_groups.compute_groups(groups, per_episode, reference)
+        comparison._groups_key = key
+    text = seed_groups.groups_markdown(comparison.groups)
+    files = comparison.files
+    files["seed_groups.csv"] = atomic_write_text(out / "seed_groups.csv", seed_groups.groups_csv(comparison.groups))
+    files["seed_groups.md"] = atomic_write_text(out / "seed_groups.md", "# Seed groups\n\n" + text)
+    return ("## Seed groups\n\n" + text + "\n") if text else ""
+
+
+def write_figures(
+    out: Path, results: Sequence[EvaluationResult], eval_set: EvalSet, groups: Sequence = (), reference=None
+) -> list[Path]:
     from bearingrl.evaluation.episode_plot import plot_progressions
     from bearingrl.evaluation.figures import plot_time_series, plot_tradeoff
 
@@ -128,6 +156,12 @@ def write_figures(out: Path, results: Sequence[EvaluationResult], eval_set: Eval
         paths.append(plot_progressions(episodes, out / "episodes.png"))
     paths.append(plot_time_series(results, out / "time_series.png", eval_set.burn_in_steps))
     paths.append(plot_tradeoff(results, out / "tradeoff.png"))
+    per_episode = {r.label: r.per_episode for r in results}
+    complete = [g for g in groups if reference in per_episode and all(m in per_episode for m in g.members)]
+    if complete:
+        from bearingrl.evaluation.seed_groups import plot_profiles
+
+        paths.append(plot_profiles(per_episode, complete, reference, out / "profiles.png"))
     return paths
 
 
@@ -169,6 +203,7 @@ def evaluate_on_set(
         chunk_cache=chunk_cache if eval_set.chunk_policy_seeds else None,
     )
     result.outside_training = prepared.outside_training
+    result.fingerprint = prepared.fingerprint
     for batch in latency_batches:
         result.latency[str(batch)] = measure_latency(
             prepared, eval_set.env, batch, decisions=20 if batch == 1 else 5, seed=eval_set.seed
@@ -195,6 +230,7 @@ def run_comparison(
     progress_bar=None,
     workers: int = 1,
     threads: int = 1,
+    groups: Sequence = (),
 ) -> Comparison:
     """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
     on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
@@ -205,8 +241,14 @@ def run_comparison(
     instead of one bar per policy. With a resumable set (``chunk_policy_seeds``) finished chunks
     are kept in ``out/chunks`` and a rerun continues from them; ``workers`` > 1 runs the chunks
     not yet there on that many processes first (``threads`` torch threads each;
-    ``evaluation.parallel``), and the tables are written from the stored chunks."""
-    reference = report.reference_label([_label(spec) for spec in specs], reference)
+    ``evaluation.parallel``), and the tables are written from the stored chunks. ``groups``
+    (``seed_groups.SeedGroup``, members among ``specs``' labels) add the algorithm-level tables."""
+    labels = [_label(spec) for spec in specs]
+    reference = report.reference_label(labels, reference)
+    for group in groups:
+        absent = [m for m in group.members if m not in labels]
+        if absent:
+            raise ValueError(f"seed group {group.label!r}: {absent} not among the policies")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "output folder"):  # one writer at a time (FolderBusyError otherwise)
@@ -216,14 +258,21 @@ def run_comparison(
             run_missing_chunks(specs, [(eval_set, out / CHUNKS_FOLDER)], workers, threads=threads, log=log,
                                progress=progress)  # fmt: skip
         return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
-                               progress_bar)  # fmt: skip
+                               progress_bar, groups)  # fmt: skip
 
 
-def _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference, progress_bar):
+def _run_comparison(
+    specs, eval_set, out, latency_batches, figures, progress, command, log, reference, progress_bar, groups
+):
     removed = clear_report(out)
     if removed:
         log(f"removed the previous report in {out} ({len(removed)} files)")
     comparison = Comparison()
+    if eval_set.role == "test":
+        from bearingrl.evaluation.ledger import look_warnings
+
+        for line in look_warnings(eval_set.name, [(_label(s), getattr(s, "fingerprint", "")) for s in specs]):
+            log(f"warning: {line}")
     for spec in specs:
         try:
             result = evaluate_on_set(
@@ -236,9 +285,13 @@ def _run_comparison(specs, eval_set, out, latency_batches, figures, progress, co
         except PolicyError as err:
             comparison.failures.append(str(err))
             log(f"error: {err}")
-            write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
+            write_tables(out, comparison, eval_set, command, latency_batches, reference=reference, groups=groups)
             continue
         comparison.results.append(result)
+        if eval_set.role == "test":  # the set's ledger of looks (evaluation.ledger)
+            from bearingrl.evaluation.ledger import record_looks
+
+            record_looks(eval_set.name, [(result.label, result.fingerprint)], eval_set.episodes, command)
         s = result.summary["tracking_error_burn_in_m"]
         log(
             f"{result.label}: tracking error after burn-in {s.value:.2f} m [{s.low:.2f}, {s.high:.2f}]"
@@ -247,12 +300,12 @@ def _run_comparison(specs, eval_set, out, latency_batches, figures, progress, co
         comparison.files[f"policies/{result.slug}.json"] = report.write_result_json(
             result, out / "policies" / f"{result.slug}.json"
         )
-        write_tables(out, comparison, eval_set, command, latency_batches, reference=reference)
+        write_tables(out, comparison, eval_set, command, latency_batches, reference=reference, groups=groups)
     if figures and comparison.results:
-        paths = write_figures(out, comparison.results, eval_set)
+        paths = write_figures(out, comparison.results, eval_set, groups, reference)
         for p in paths:
             comparison.files[p.name] = p
-        write_tables(out, comparison, eval_set, command, latency_batches, paths, reference)
+        write_tables(out, comparison, eval_set, command, latency_batches, paths, reference, groups)
     return comparison
 
 

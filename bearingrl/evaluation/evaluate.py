@@ -53,6 +53,7 @@ class EvaluationResult:
     wall_s: float = 0.0
     privileged: bool = False  # the policy reads the true target: a reference, not a baseline
     outside_training: str = ""  # a learned policy off its training world: how (compare fills it)
+    fingerprint: str = ""  # what identifies the policy (PreparedPolicy.fingerprint; compare fills it)
 
 
 # --------------------------------------------------------------------------- acting

@@ -147,6 +147,26 @@ def hodges_lehmann(values, reference, confidence: float = 0.95) -> PairedTest:
 
 TESTS = {"mean": paired_t_test, "hodges_lehmann": hodges_lehmann}
 
+# Non-inferiority margins (CSV stem -> largest tolerated worsening, as a fraction): a policy is
+# "no worse" than the reference on a column only when the one-sided 95 % upper bound of its
+# paired difference lies below the margin (docs/evaluation.md, "No worse, with a margin").
+NON_INFERIORITY_MARGINS = {"d_near_collision_steps": 0.0025, "d_lost_track": 0.01}
+
+
+def non_inferiority_bound(mean: float, se: float, n: int, alpha: float = ALPHA) -> float:
+    """The one-sided ``1 - alpha`` upper bound ``mean + t_{1-alpha, n-1} se`` of a mean
+    difference estimated from ``n`` values (NaN when ``n < 2`` or ``se`` is not finite)."""
+    if n < 2 or not math.isfinite(se):
+        return math.nan
+    return mean + student_t_quantile(1.0 - alpha, n - 1) * se
+
+
+def non_inferior(test: PairedTest, margin: float, alpha: float = ALPHA) -> bool:
+    """True when the paired difference's one-sided ``1 - alpha`` upper bound is below ``margin``
+    (lower is better): the policy is no worse than the reference by more than the margin."""
+    bound = non_inferiority_bound(test.value, test.se, test.n, alpha)
+    return math.isfinite(bound) and bound < margin
+
 
 def holm(p_values: Sequence[float]) -> list[float]:
     """Holm's step-down adjusted p-values (same order as given; NaN stays NaN and does not
@@ -240,6 +260,9 @@ __all__ = [
     "holm",
     "marker",
     "minimum_detectable",
+    "NON_INFERIORITY_MARGINS",
+    "non_inferior",
+    "non_inferiority_bound",
     "paired_t_test",
     "paired_table",
     "wilcoxon_signed_rank",

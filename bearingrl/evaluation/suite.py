@@ -39,7 +39,7 @@ SUITES = {
     "suite-v2b": ("v2b_front_back",),
     "suite-v2c": ("v2c_front_back",),  # a third, after the second had been looked at twice
 }
-SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv")
+SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv", "seed_groups_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
 SUMMARY_COLUMNS = (
     ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
@@ -212,6 +212,30 @@ def paired_summary_csv(suite: SuiteResult, eval_sets: Sequence[EvalSet], referen
     return "\n".join(lines) + "\n"
 
 
+def groups_sections(suite: SuiteResult, eval_sets: Sequence[EvalSet]) -> str:
+    """Per scenario, the seed groups' tables (``seed_groups.groups_markdown``), for ``summary.md``."""
+    from bearingrl.evaluation.seed_groups import groups_markdown
+
+    parts = [
+        f"\n## {s.name}: seed groups\n\n" + groups_markdown(suite.comparisons[s.name].groups)
+        for s in eval_sets
+        if s.name in suite.comparisons and suite.comparisons[s.name].groups
+    ]
+    return ("\n# Seed groups: the recipe, every seed\n" + "".join(parts)) if parts else ""
+
+
+def groups_summary_csv(suite: SuiteResult, eval_sets: Sequence[EvalSet]) -> str:
+    """Every scenario's ``seed_groups.csv`` rows with a ``scenario`` column first."""
+    from bearingrl.evaluation.seed_groups import GROUP_CSV_HEADER, groups_csv
+
+    lines = [",".join(["scenario", *GROUP_CSV_HEADER])]
+    for eval_set in eval_sets:
+        comparison = suite.comparisons.get(eval_set.name)
+        if comparison is not None and comparison.groups:
+            lines += groups_csv(comparison.groups, eval_set.name).splitlines()[1:]
+    return "\n".join(lines) + "\n"
+
+
 def run_suite(
     specs: Sequence[str],
     eval_sets: Sequence[EvalSet],
@@ -293,11 +317,16 @@ def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_o
         suite.files["summary.md"] = atomic_write_text(
             out / "summary.md",
             summary_markdown(done_rows, finished, command)
-            + (paired_sections(suite, finished, reference) if any(s.role for s in finished) else ""),  # suite v2's
+            + (paired_sections(suite, finished, reference) if any(s.role for s in finished) else "")  # suite v2's
+            + groups_sections(suite, finished),
         )
         suite.files["paired_summary.csv"] = atomic_write_text(
             out / "paired_summary.csv", paired_summary_csv(suite, finished, reference)
         )
+        if compare_options.get("groups"):
+            suite.files["seed_groups_summary.csv"] = atomic_write_text(
+                out / "seed_groups_summary.csv", groups_summary_csv(suite, finished)
+            )
         for name, path in comparison.files.items():
             suite.files[f"{eval_set.name}/{name}"] = path
 

@@ -23,7 +23,7 @@ import csv
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from bearingrl.evaluation.eval_set import world_name
@@ -32,7 +32,8 @@ from bearingrl.evaluation.power import PAIRED_METRICS
 BEGIN = "<!-- tables:{name}:begin -->"
 END = "<!-- tables:{name}:end -->"
 WORLD_TITLES = {"default": "default", "noisy": "noisy", "fast": "fast", "front_back": "front_back"}
-PRIVILEGED_PREFIXES = ("orbit",)  # planners that read the true target (references, not baselines)
+PRIVILEGED_PREFIXES = ("orbit",)
+LEDGER_SOURCE = "ledger"  # the source name of the test-set ledgers' folder (bearingrl/data/ledger)  # planners that read the true target (references, not baselines)
 
 
 @dataclass
@@ -43,6 +44,8 @@ class SuiteFiles:
     summary: dict[str, dict[str, dict[str, str]]]
     paired: dict[str, dict[str, dict[str, dict[str, str]]]]
     scenarios: list[str]
+    # scenario -> group -> row -> metric -> CSV row (seed_groups_summary.csv; empty without groups)
+    groups: dict[str, dict[str, dict[str, dict[str, dict[str, str]]]]] = field(default_factory=dict)
 
     @staticmethod
     def read(folder: str | Path) -> SuiteFiles:
@@ -61,7 +64,13 @@ class SuiteFiles:
         with open(folder / "paired_summary.csv", newline="", encoding="utf-8") as fh:
             for row in csv.DictReader(fh):
                 paired.setdefault(row["scenario"], {}).setdefault(row["policy"], {})[row["metric"]] = row
-        return SuiteFiles(summary, paired, scenarios)
+        groups: dict[str, dict[str, dict[str, dict[str, dict[str, str]]]]] = {}
+        if (folder / "seed_groups_summary.csv").is_file():
+            with open(folder / "seed_groups_summary.csv", newline="", encoding="utf-8") as fh:
+                for row in csv.DictReader(fh):
+                    by_group = groups.setdefault(row["scenario"], {}).setdefault(row["group"], {})
+                    by_group.setdefault(row["row"], {})[row["metric"]] = row
+        return SuiteFiles(summary, paired, scenarios, groups)
 
 
 def _num(text: str) -> float:
@@ -181,6 +190,68 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _delta(row: Mapping[str, str] | None, scale: float, digits: int) -> str:
+    if row is None:
+        return "-"
+    v, lo, hi = (_num(row[k]) * scale for k in ("value", "ci_low", "ci_high"))
+    return f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
+
+
+def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str:
+    """The seed group ``label`` per world: the mean over seeds of the paired difference in mean
+    error with its across-seed interval (bold where it excludes 0), every seed's own difference,
+    the chosen network's (``chosen``, with its corrected marker), the IQM difference, the
+    probability of improvement and the near-collision steps' algorithm-level verdict."""
+    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS
+    from bearingrl.evaluation.seed_groups import ACROSS_ROW
+
+    scenarios = [s for s in files.scenarios if label in files.groups.get(s, {})]
+    if not scenarios:
+        raise ValueError(f"no seed group {label!r} in the source's seed_groups_summary.csv")
+    header = ["Δ mean error from the reference (m)"] + [WORLD_TITLES.get(world_name(s), world_name(s)) for s in scenarios]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    first = files.groups[scenarios[0]][label]
+    seeds = first[ACROSS_ROW]["d_mean_error"]["n"]
+    cells = []
+    for s in scenarios:
+        row = files.groups[s][label][ACROSS_ROW]["d_mean_error"]
+        cell = _delta(row, 1.0, 2)
+        cells.append(f"**{cell}**" if _num(row["ci_high"]) < 0 or _num(row["ci_low"]) > 0 else cell)
+    reference = first[ACROSS_ROW]["d_mean_error"]["reference"]
+    lines.append(f"| `{label}`: mean over {seeds} seeds (t interval over seeds) | " + " | ".join(cells) + " |")
+    members = [r for r in first if r not in (ACROSS_ROW, "iqm", "iqm_reference", "iqm_difference", "p_improvement")]
+    for i, member in enumerate(members):
+        cells = [_delta(files.groups[s][label].get(member, {}).get("d_mean_error"), 1.0, 2) for s in scenarios]
+        lines.append(f"| seed {i}: `{member}` | " + " | ".join(cells) + " |")
+    if chosen is not None:
+        cells = []
+        for s in scenarios:
+            row = files.paired.get(s, {}).get(chosen, {}).get("d_mean_error")
+            cell = _delta(row, 1.0, 2)
+            cells.append(f"**{cell} ({row['marker']})**" if row is not None and row["marker"] else cell)
+        lines.append(f"| the chosen network `{chosen}` | " + " | ".join(cells) + " |")
+    cells = [_delta(files.groups[s][label]["iqm_difference"]["tracking_error_burn_in_m"], 1.0, 2) for s in scenarios]
+    lines.append("| IQM difference, all seeds' episodes (bootstrap) | " + " | ".join(cells) + " |")
+    cells = []
+    for s in scenarios:
+        row = files.groups[s][label]["p_improvement"]["tracking_error_burn_in_m"]
+        cells.append(f"{_num(row['value']):.3f} [{_num(row['ci_low']):.3f}, {_num(row['ci_high']):.3f}]")
+    lines.append(f"| probability of improvement over `{reference}` | " + " | ".join(cells) + " |")
+    margin = NON_INFERIORITY_MARGINS["d_near_collision_steps"]
+    cells = []
+    for s in scenarios:
+        row = files.groups[s][label][ACROSS_ROW]["d_near_collision_steps"]
+        upper = _num(row["upper_95"])
+        verdict = "no worse" if math.isfinite(upper) and upper < margin else "not shown no worse"
+        cells.append(f"{100 * _num(row['value']):+.2f} (bound {100 * upper:+.2f}): {verdict}")
+    lines.append(
+        f"| Δ near-collision steps (pp), mean over seeds (one-sided 95 % bound; margin {100 * margin:.2f} pp) | "
+        + " | ".join(cells)
+        + " |"
+    )
+    return "\n".join(lines) + "\n"
+
+
 def replace_block(text: str, name: str, body: str) -> str:
     """``text`` with the block ``name`` replaced by ``body``; ``ValueError`` when its markers
     are missing."""
@@ -196,9 +267,19 @@ def blocks_in(text: str) -> list[str]:
     return re.findall(r"<!-- tables:(\S+?):begin -->", text)
 
 
-def render_block(name: str, sources: Mapping[str, SuiteFiles]) -> str:
+def render_block(name: str, sources: Mapping[str, SuiteFiles | Path]) -> str:
     """The body of block ``name``: ``SOURCE`` or ``SOURCE:policy,policy`` for a README table of a
-    source (``readme`` = ``suite-v2``), ``SOURCE/SCENARIO`` for a scenario's tables."""
+    source (``readme`` = ``suite-v2``), ``SOURCE/SCENARIO`` for a scenario's tables,
+    ``SOURCE@GROUP`` or ``SOURCE@GROUP=CHOSEN`` for a seed group's table (with the chosen
+    network's row), ``ledger`` for the counts of the test-set ledgers (``evaluation.ledger``)."""
+    if name == LEDGER_SOURCE:
+        from bearingrl.evaluation.ledger import ledger_markdown
+
+        return ledger_markdown(sources[LEDGER_SOURCE])
+    if "@" in name:
+        source, group = name.split("@", 1)
+        group, _, chosen = group.partition("=")
+        return group_table(sources[source], group, chosen or None)
     if "/" in name:
         source, scenario = name.split("/", 1)
         return scenario_tables(sources[source], scenario)
@@ -209,13 +290,15 @@ def render_block(name: str, sources: Mapping[str, SuiteFiles]) -> str:
 def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], check: bool = False) -> list[Path]:
     """Regenerate every block of ``documents`` from ``sources`` (name -> result folder); returns
     the documents that changed (with ``check``: that would change; nothing is written)."""
-    files = {name: SuiteFiles.read(folder) for name, folder in sources.items()}
+    files = {
+        name: Path(folder) if name == LEDGER_SOURCE else SuiteFiles.read(folder) for name, folder in sources.items()
+    }
     changed = []
     for doc in map(Path, documents):
         text = doc.read_text(encoding="utf-8")
         new = text
         for name in blocks_in(text):
-            source = name.split("/", 1)[0].split(":", 1)[0]
+            source = re.split(r"[/:@]", name, maxsplit=1)[0]
             if source not in files:
                 raise ValueError(f"{doc}: block {name!r} names the unknown source {source!r}; sources: {list(files)}")
             new = replace_block(new, name, render_block(name, files))
@@ -226,4 +309,4 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
     return changed
 
 
-__all__ = ["SuiteFiles", "blocks_in", "readme_table", "render_block", "replace_block", "scenario_tables", "update"]
+__all__ = ["LEDGER_SOURCE", "SuiteFiles", "blocks_in", "group_table", "readme_table", "render_block", "replace_block", "scenario_tables", "update"]
