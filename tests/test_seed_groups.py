@@ -27,8 +27,9 @@ def test_brace_ranges_and_lists_expand_like_the_shell():
     assert expand_braces("plain") == ["plain"]
 
 
-@pytest.mark.parametrize("text", ["nolabel", "=runs/a{0..2}", "g=", "g=runs/a", "g=a{0..0}", "g=a{x}", "g=a{0..2",
-                                  "g h=a{0..1}", "g=a{0,0}"])
+@pytest.mark.parametrize(
+    "text", ["nolabel", "=runs/a{0..2}", "g=", "g=runs/a", "g=a{0..0}", "g=a{x}", "g=a{0..2", "g h=a{0..1}", "g=a{0,0}"]
+)
 def test_malformed_groups_are_refused_with_a_reason(text):
     with pytest.raises(ValueError, match="seed group|brace|unbalanced"):
         parse_group(text)
@@ -73,8 +74,9 @@ def test_the_algorithm_level_interval_is_a_t_interval_over_the_seed_means():
     per = _per_episode(offsets)
     group = SeedGroup("g", ("s0", "s1", "s2"))
     stats = group_statistics(group, per, "ref", resamples=50)
-    deltas = [per[m]["tracking_error_burn_in_m"].mean() - per["ref"]["tracking_error_burn_in_m"].mean()
-              for m in group.members]
+    deltas = [
+        per[m]["tracking_error_burn_in_m"].mean() - per["ref"]["tracking_error_burn_in_m"].mean() for m in group.members
+    ]
     mean, sd = np.mean(deltas), np.std(deltas, ddof=1)
     half = student_t_quantile(0.975, 2) * sd / math.sqrt(3)
     across = stats.across["d_mean_error"]

@@ -217,9 +217,8 @@ def ledger_markdown(folder: str | Path) -> str:
         "|---|---:|---:|---:|---:|---|---|",
     ]
     for r in ledger_counts(folder):
-        lines.append(
-            f"| {r['set']} | {r['looks']} | {r['runs']} | {r['policies']} | {r['families']} | {r['first']} | {r['last']} |"
-        )
+        cells = [r[k] for k in ("set", "looks", "runs", "policies", "families", "first", "last")]
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(lines) + "\n"
 
 

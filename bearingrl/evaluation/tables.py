@@ -32,8 +32,8 @@ from bearingrl.evaluation.power import PAIRED_METRICS
 BEGIN = "<!-- tables:{name}:begin -->"
 END = "<!-- tables:{name}:end -->"
 WORLD_TITLES = {"default": "default", "noisy": "noisy", "fast": "fast", "front_back": "front_back"}
-PRIVILEGED_PREFIXES = ("orbit",)
-LEDGER_SOURCE = "ledger"  # the source name of the test-set ledgers' folder (bearingrl/data/ledger)  # planners that read the true target (references, not baselines)
+PRIVILEGED_PREFIXES = ("orbit",)  # planners that read the true target (references, not baselines)
+LEDGER_SOURCE = "ledger"  # the source name of the test-set ledgers' folder (bearingrl/data/ledger)
 
 
 @dataclass
@@ -208,7 +208,9 @@ def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str
     scenarios = [s for s in files.scenarios if label in files.groups.get(s, {})]
     if not scenarios:
         raise ValueError(f"no seed group {label!r} in the source's seed_groups_summary.csv")
-    header = ["Δ mean error from the reference (m)"] + [WORLD_TITLES.get(world_name(s), world_name(s)) for s in scenarios]
+    header = ["Δ mean error from the reference (m)"] + [
+        WORLD_TITLES.get(world_name(s), world_name(s)) for s in scenarios
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     first = files.groups[scenarios[0]][label]
     seeds = first[ACROSS_ROW]["d_mean_error"]["n"]
@@ -309,4 +311,14 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
     return changed
 
 
-__all__ = ["LEDGER_SOURCE", "SuiteFiles", "blocks_in", "group_table", "readme_table", "render_block", "replace_block", "scenario_tables", "update"]
+__all__ = [
+    "LEDGER_SOURCE",
+    "SuiteFiles",
+    "blocks_in",
+    "group_table",
+    "readme_table",
+    "render_block",
+    "replace_block",
+    "scenario_tables",
+    "update",
+]
