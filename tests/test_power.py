@@ -113,13 +113,29 @@ def test_markers_appear_only_after_correction():
     worse["tracking_error_burn_in_m"] = base["tracking_error_burn_in_m"] + 1.0 + rng.normal(0, 0.5, 500)
     table = paired_table({"greedy": ref, "worse": worse, "same": _metrics(rng, 500, 0.0)}, "greedy")
     assert table.markers["worse"]["d_mean_error"] == "worse"
-    assert table.m == 2 * len(PAIRED_METRICS)  # two rows, every column tested together
+    assert table.m == len(PAIRED_METRICS)  # a row is the family: its columns tested together
     for stem, p in table.adjusted["same"].items():
         raw = table.tests["same"][stem].p
         assert p >= raw  # Holm never lowers a p-value
         assert (table.markers["same"][stem] != "") == (p < 0.05)
     at_alpha, at_holm = table.mde["d_mean_error"]
     assert 0 < at_alpha < at_holm
+
+
+def test_adding_a_policy_never_moves_another_rows_marker():
+    """The family of a claim is one row: with 1 or 12 other policies in the run, a row's
+    corrected p-values and markers are the same."""
+    rng = np.random.default_rng(5)
+    base = _metrics(rng, 400, 0.0)
+    borderline = {k: v.copy() for k, v in base.items()}
+    borderline["tracking_error_burn_in_m"] = base["tracking_error_burn_in_m"] - 0.12 + rng.normal(0, 0.5, 400)
+    small = paired_table({"greedy": base, "row": borderline}, "greedy")
+    crowd = {"greedy": base, "row": borderline} | {f"other{i}": _metrics(rng, 400, 0.0) for i in range(12)}
+    big = paired_table(crowd, "greedy")
+    assert big.adjusted["row"] == small.adjusted["row"]
+    assert big.markers["row"] == small.markers["row"]
+    raw = small.tests["row"]["d_mean_error"].p
+    assert raw < 0.05 / 5 and small.markers["row"]["d_mean_error"] == "better"  # survives its family of 5
 
 
 def test_paired_table_needs_its_reference():

@@ -6,8 +6,11 @@ as ``bearingrl compare --eval-set suite-v2`` writes them). The shipped files are
 ``bearingrl/data/results/<source>/``. ``--check`` writes nothing and exits 1 when a document is not what
 its files give (the test suite runs it), so no number in the docs can drift from its file.
 
-Example, after a new suite run: copy its summary.csv and paired_summary.csv into
-bearingrl/data/results/suite-v2/, then ``bearingrl tables``.
+Example, after a new suite run: ``bearingrl tables --ship results/my-run=my-run`` copies its
+summary files and each scenario's episodes (compressed, ``episodes.csv.gz``) into
+bearingrl/data/results/my-run/, then regenerates the documents; name ``my-run`` as a source in
+DEFAULT_SOURCES (or with ``--source``) for its blocks. A test recomputes every shipped folder's
+summary files from its episodes.
 """
 
 from __future__ import annotations
@@ -68,12 +71,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"a result folder by the name its blocks use (default: {', '.join(DEFAULT_SOURCES)})",
     )
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a document would change")
+    parser.add_argument(
+        "--ship",
+        action="append",
+        default=None,
+        metavar="RUN=NAME",
+        help="first copy the suite run folder RUN (its summaries and every scenario's episodes, compressed) to "
+        "bearingrl/data/results/NAME under --root (repeatable)",
+    )
+
+
+def _ship(root: Path, items: list[str]) -> None:
+    """``--ship RUN=NAME`` for each item (every item checked before any is copied)."""
+    import re
+
+    from bearingrl.evaluation.shipped import ship_result
+
+    pairs = []
+    for item in items:
+        run_folder, sep, name = item.rpartition("=")
+        if not sep or not run_folder or not re.fullmatch(r"[A-Za-z0-9_.\-]+", name) or name.startswith("."):
+            raise UsageError("--ship", f"must look like RUN_FOLDER=NAME (NAME: letters, digits, _ . -), got {item!r}")
+        if not (Path(run_folder) / "summary.csv").is_file():
+            raise UsageError(
+                "--ship", f"{run_folder} has no summary.csv (a `bearingrl compare --eval-set SUITE` folder)"
+            )
+        pairs.append((Path(run_folder), root / "bearingrl" / "data" / "results" / name))
+    for run_folder, dest in pairs:
+        try:
+            written = ship_result(run_folder, dest)
+        except ValueError as err:
+            raise UsageError("--ship", str(err)) from None
+        print(f"shipped {run_folder} to {dest} ({len(written)} files)")
 
 
 def run(args: argparse.Namespace) -> int:
     from bearingrl.evaluation.tables import update
 
     root = Path(args.root)
+    _ship(root, args.ship or [])
     sources = {}
     for item in args.source or DEFAULT_SOURCES:
         name, sep, folder = item.partition("=")

@@ -102,7 +102,8 @@ def write_tables(
 
     table = paired_report.table_of(results, reference)
     files["paired.csv"] = atomic_write_text(out / "paired.csv", paired_report.paired_csv(table))
-    extra = _write_groups(out, comparison, groups, table.reference if table is not None else None)
+    groups_text = _write_groups(out, comparison, groups, table.reference if table is not None else None)
+    extra = ""
     if results:
         extra = "## Heavy tails\n\n" + paired_report.distribution_markdown(results)
     if table is not None:
@@ -114,6 +115,7 @@ def write_tables(
             + "\n\n"
             + paired_report.paired_markdown(results, table)
         )
+    extra += ("\n" + groups_text) if groups_text else ""
     files["table.md"] = report.write_table_md(
         results,
         out / "table.md",

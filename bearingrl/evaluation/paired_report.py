@@ -43,7 +43,11 @@ def display_label(result: EvaluationResult) -> str:
 
 def table_of(results: Sequence[EvaluationResult], reference: str | None) -> PairedTable | None:
     """The ``PairedTable`` of ``results`` against ``reference`` (None when it did not run)."""
-    by_label = {r.label: r.per_episode for r in results}
+    return table_of_episodes({r.label: r.per_episode for r in results}, reference)
+
+
+def table_of_episodes(by_label, reference: str | None) -> PairedTable | None:
+    """``table_of`` from per-episode values alone (label -> metric -> ``[E]``)."""
     if reference is None or reference not in by_label or len(by_label) < 2:
         return None
     return paired_table(by_label, reference)
@@ -109,8 +113,9 @@ def paired_explanation(table: PairedTable) -> str:
         f"Paired against {table.reference} on the same episodes: the mean per-episode difference with a paired "
         "Student-t 95% CI and the t-test p-value (lost track and episodes with a near collision as 0/1 per "
         "episode); for the median, the Hodges-Lehmann shift with its distribution-free CI and the Wilcoxon "
-        f"signed-rank p-value. p-values are Holm-corrected over the {table.m} tests of this table (rows x "
-        "metrics); **better**/**worse** only where the corrected p < 0.05 (lower is better in every column). "
+        f"signed-rank p-value. p-values are Holm-corrected within each row (one policy against "
+        f"the reference: a family of {table.m} tests; another row cannot move its marker); **better**/**worse** "
+        "only where the corrected p < 0.05 (lower is better in every column). "
         f"Minimum detectable difference: (z(1-α/2) + z({POWER:g})) x SE, SE the median over the rows, "
         f"α = {ALPHA:g}, and in brackets at Holm's strictest level α/m. Lost track: the error exceeds "
         f"{LOST_MULTIPLE:g} x the safe distance at every one of the last {LOST_STEPS} steps."

@@ -12,10 +12,11 @@ reference episode by episode. For each paired metric (``PAIRED_METRICS``) and ea
   interval from the Walsh averages' order statistics, and the Wilcoxon signed-rank p-value
   (zero differences dropped, normal approximation with the tie correction).
 
-The p-values of a table (rows x metrics) are corrected together with Holm's step-down
-procedure (``holm``): a marker, "better" or "worse", appears only where the corrected p-value
-is below 0.05. The footer's **minimum detectable difference** of a column is
-``(z_{1-alpha/2} + z_{power}) * SE`` at 80 % power, with ``SE`` the median standard error over
+The p-values of a row (one policy against the reference: the claim's family, the five
+paired metrics of the set) are corrected together with Holm's step-down procedure (``holm``),
+and no others: adding a policy to a run cannot move another row's marker. A marker, "better" or
+"worse", appears only where the corrected p-value is below 0.05. The footer's **minimum
+detectable difference** of a column is ``(z_{1-alpha/2} + z_{power}) * SE`` at 80 % power, with ``SE`` the median standard error over
 the rows (from each row's interval half-width / z, so the same rule serves every column), at
 ``alpha = 0.05`` and at Holm's strictest level ``0.05 / m``.
 """
@@ -202,11 +203,11 @@ def marker(test: PairedTest, adjusted_p: float, alpha: float = ALPHA) -> str:
 
 @dataclass
 class PairedTable:
-    """Every row's paired tests against the reference, corrected together.
+    """Every row's paired tests against the reference, each row corrected as one family.
 
-    ``tests[label][stem]`` a ``PairedTest``; ``adjusted[label][stem]`` its Holm p-value;
-    ``markers[label][stem]``; ``mde[stem]`` = ``(at alpha, at alpha / m)``; ``m`` the number of
-    tests corrected for.
+    ``tests[label][stem]`` a ``PairedTest``; ``adjusted[label][stem]`` its Holm p-value within
+    its row; ``markers[label][stem]``; ``mde[stem]`` = ``(at alpha, at alpha / m)``; ``m`` the
+    size of a row's family (the tests corrected together).
     """
 
     reference: str
@@ -219,8 +220,8 @@ class PairedTable:
 
 def paired_table(per_episode: dict[str, dict[str, np.ndarray]], reference: str) -> PairedTable:
     """``per_episode``: label -> metric -> ``[E]`` (the reference among them). Tests every
-    non-reference row on every ``PAIRED_METRICS`` column, Holm-corrects all of them together,
-    and computes each column's minimum detectable difference."""
+    non-reference row on every ``PAIRED_METRICS`` column, Holm-corrects each row's tests
+    together, and computes each column's minimum detectable difference."""
     if reference not in per_episode:
         raise ValueError(f"the reference {reference!r} is not among the results {list(per_episode)}")
     ref = per_episode[reference]
@@ -233,15 +234,16 @@ def paired_table(per_episode: dict[str, dict[str, np.ndarray]], reference: str) 
             for key, kind, stem, *_ in PAIRED_METRICS
             if key in metrics and key in ref
         }
-    flat = [(label, stem) for label, row in tests.items() for stem in row]
-    adjusted_flat = holm([tests[label][stem].p for label, stem in flat])
-    adjusted: dict[str, dict[str, float]] = {label: {} for label in tests}
-    for (label, stem), p in zip(flat, adjusted_flat):
-        adjusted[label][stem] = p
+    # The family of a claim is one policy against the reference on this set's paired metrics:
+    # each row is corrected on its own, so adding a policy to a run cannot move another's marker.
+    adjusted: dict[str, dict[str, float]] = {}
+    for label, row in tests.items():
+        stems = list(row)
+        adjusted[label] = dict(zip(stems, holm([row[stem].p for stem in stems])))
     markers = {
         label: {stem: marker(tests[label][stem], adjusted[label][stem]) for stem in row} for label, row in tests.items()
     }
-    m = sum(1 for p in adjusted_flat if not math.isnan(p))
+    m = max((sum(1 for t in row.values() if not math.isnan(t.p)) for row in tests.values()), default=0)
     mde = {}
     for _, _, stem, *_ in PAIRED_METRICS:
         ses = [row[stem].se for row in tests.values() if stem in row and math.isfinite(row[stem].se)]
