@@ -17,8 +17,9 @@ paired metrics of the set) are corrected together with Holm's step-down procedur
 and no others: adding a policy to a run cannot move another row's marker. A marker, "better" or
 "worse", appears only where the corrected p-value is below 0.05. The footer's **minimum
 detectable difference** of a column is ``(z_{1-alpha/2} + z_{power}) * SE`` at 80 % power,
-with ``SE`` the median standard error over the rows (from each row's interval half-width / z, so the same rule serves every column), at
-``alpha = 0.05`` and at Holm's strictest level ``0.05 / m``.
+with ``SE`` the median standard error over the rows (from each row's interval half-width / z,
+so the same rule serves every column), at ``alpha = 0.05`` and at Holm's strictest level
+``0.05 / m``.
 """
 
 from __future__ import annotations
