@@ -49,10 +49,10 @@ def suite_folder(tmp_path):
     return folder
 
 
-def test_the_readme_table_shows_the_corrected_marker_and_the_detectable_difference(suite_folder):
+def test_the_readme_table_shows_the_corrected_marker_the_median_and_the_detectable_difference(suite_folder):
     text = readme_table(SuiteFiles.read(suite_folder))
-    assert "| `greedy` | 3.50 [3.00, 4.00] |" in text
-    assert "| `orbit:r=22` *(privileged)* | **3.10 [2.80, 3.40] (better)** |" in text
+    assert "| `greedy` | 3.50 [3.00, 4.00]; median 2.50 |" in text
+    assert "| `orbit:r=22` *(privileged)* | **3.10 [2.80, 3.40] (better)**; median 2.30 |" in text
     assert "| detectable Δ (80 % power) | 0.33 m |" in text and "| episodes | 10 |" in text
 
 
@@ -92,3 +92,32 @@ def test_the_readme_stays_within_700_words_besides_its_generated_tables():
     prose = re.sub(r"<!-- tables:(.*?):begin -->.*?<!-- tables:\1:end -->", "", text, flags=re.S)
     assert "<!-- tables:" not in prose  # every block was found and removed
     assert len(prose.split()) <= 700, len(prose.split())
+
+
+@pytest.mark.parametrize(
+    "document, old, new",
+    [
+        ("README.md", "21.6 % [17.8, 25.3]", "31.6 % [17.8, 25.3]"),
+        ("bearingrl/data/policies/zoo.yaml", "0.9 ms", "0.2 ms"),
+        ("docs/results.md", "seed 1 **−1.76 m**", "seed 1 **−2.76 m**"),
+    ],
+)
+def test_a_hand_typed_figure_changed_fails_the_check(tmp_path, capsys, document, old, new):
+    """Every number outside the generated blocks of README.md, docs and the zoo cards is locked
+    (docs/figures.lock): changing one fails `bearingrl tables --check`, naming its paragraph."""
+    import shutil
+
+    from bearingrl.evaluation.figures_lock import LOCK_FILE, LOCKED_DOCUMENTS
+
+    for doc in {*LOCKED_DOCUMENTS, LOCK_FILE, "docs/evaluation.md"}:
+        (tmp_path / doc).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / doc, tmp_path / doc)
+    shutil.copytree(ROOT / "bearingrl" / "data" / "results", tmp_path / "bearingrl" / "data" / "results")
+    shutil.copytree(ROOT / "bearingrl" / "data" / "ledger", tmp_path / "bearingrl" / "data" / "ledger")
+    assert main(["tables", "--root", str(tmp_path), "--check"]) == 0, capsys.readouterr().out
+    text = (tmp_path / document).read_text(encoding="utf-8")
+    assert old in text, f"{old!r} is no longer in {document}: pick another figure for this test"
+    (tmp_path / document).write_text(text.replace(old, new, 1), encoding="utf-8")
+    assert main(["tables", "--root", str(tmp_path), "--check"]) == 1
+    out = capsys.readouterr().out
+    assert f"{document}: the figures of the paragraph starting" in out

@@ -4,7 +4,9 @@ Each document holds blocks between ``<!-- tables:NAME:begin -->`` and ``<!-- tab
 every block is rebuilt from a suite's result files (``summary.csv`` and ``paired_summary.csv``,
 as ``bearingrl compare --eval-set suite-v2`` writes them). The shipped files are in
 ``bearingrl/data/results/<source>/``. ``--check`` writes nothing and exits 1 when a document is not what
-its files give (the test suite runs it), so no number in the docs can drift from its file.
+its files give (the test suite runs it), so no number in the docs can drift from its file; it also
+fails when a figure typed by hand in README.md, docs or the zoo cards differs from
+docs/figures.lock (``--lock`` records them after review; ``evaluation.figures_lock``).
 
 Example, after a new suite run: ``bearingrl tables --ship results/my-run=my-run`` copies its
 summary files and each scenario's episodes (compressed, ``episodes.csv.gz``) into
@@ -70,7 +72,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=FOLDER",
         help=f"a result folder by the name its blocks use (default: {', '.join(DEFAULT_SOURCES)})",
     )
-    parser.add_argument("--check", action="store_true", help="write nothing; exit 1 if a document would change")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 if a document would change or a hand-typed figure differs from docs/figures.lock",
+    )
+    parser.add_argument(
+        "--lock",
+        action="store_true",
+        help="after regenerating, lock the hand-typed figures of README.md, docs and the zoo cards as they are now "
+        "(docs/figures.lock; review its diff)",
+    )
     parser.add_argument(
         "--ship",
         action="append",
@@ -127,9 +139,17 @@ def run(args: argparse.Namespace) -> int:
         changed = update(documents, sources, check=args.check)
     except ValueError as err:
         raise UsageError("--documents", str(err)) from None
+    from bearingrl.evaluation.figures_lock import check_lock, write_lock
+
+    locked = args.documents == list(DEFAULT_DOCUMENTS)  # the lock covers the project's own documents
     if args.check:
         for doc in changed:
             print(f"{doc}: its tables differ from the result files (run `bearingrl tables`)")
-        return 1 if changed else 0
+        problems = check_lock(root) if locked else []
+        for line in problems:
+            print(line + " (check it against its result file, then `bearingrl tables --lock`)")
+        return 1 if changed or problems else 0
     print("updated: " + (", ".join(map(str, changed)) if changed else "nothing (already up to date)"))
+    if args.lock:
+        print(f"locked the hand-typed figures: {write_lock(root)}")
     return 0

@@ -93,8 +93,8 @@ def _label(policy: str) -> str:
 
 def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> str:
     """Mean tracking error after burn-in per world (rows: ``policies``, default all), each
-    non-reference cell with its Holm-corrected marker against the reference, and the episodes
-    and detectable differences per world."""
+    non-reference cell with its Holm-corrected marker against the reference and the median
+    beside it, and the episodes and detectable differences per world."""
     scenarios = files.scenarios
     first = files.summary[scenarios[0]]
     policies = list(policies or first)
@@ -109,7 +109,9 @@ def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> st
                 continue
             cell = _ci(row, "tracking_error_burn_in_m")
             mark = files.paired.get(s, {}).get(policy, {}).get("d_mean_error", {}).get("marker", "")
-            cells.append(f"**{cell} ({mark})**" if mark else cell)
+            median = _num(row.get("tracking_error_burn_in_median_m", ""))
+            tail = "" if math.isnan(median) else f"; median {median:.2f}"
+            cells.append((f"**{cell} ({mark})**" if mark else cell) + tail)
         lines.append("| " + " | ".join(cells) + " |")
     episodes = ["episodes"] + [next(iter(files.summary[s].values()))["episodes"] for s in scenarios]
     mde = ["detectable Δ (80 % power)"]

@@ -33,6 +33,8 @@ class ModelCard:
     trains_it: str
     use_for: str
     scores: dict[str, str] = field(default_factory=dict)  # world -> "3.58 [3.47, 3.69] (better)"
+    # world -> "-0.30 [-0.52, -0.08] m over 5 seeds": the recipe's seed group (every seed trained)
+    recipe: dict[str, str] = field(default_factory=dict)
 
 
 RANGE_WORDS = {  # randomize key -> how a card says it
@@ -79,6 +81,29 @@ def _scores(name: str) -> dict[str, str]:
     return out
 
 
+def _recipe(entry: dict[str, Any]) -> dict[str, str]:
+    """The card's recipe line per test-set world: the mean over seeds of the paired difference
+    in mean error from the reference with its across-seed interval, from the entry's
+    ``seed_group: {source: FOLDER, group: LABEL}`` (a shipped folder's seed_groups_summary.csv)."""
+    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
+    from bearingrl.evaluation.seed_groups import ACROSS_ROW
+    from bearingrl.evaluation.tables import SuiteFiles
+
+    spec = entry.get("seed_group")
+    if not spec:
+        return {}
+    files = SuiteFiles.read(RESULTS.parent / str(spec["source"]))
+    out = {}
+    for scenario in files.scenarios:
+        rows = files.groups.get(scenario, {}).get(str(spec["group"]))
+        if not rows or not is_v2_test_set(scenario):
+            continue
+        r = rows[ACROSS_ROW]["d_mean_error"]
+        value, low, high = (float(r[k]) for k in ("value", "ci_low", "ci_high"))
+        out[world_name(scenario)] = f"{value:+.2f} [{low:+.2f}, {high:+.2f}] m over {r['n']} seeds vs {r['reference']}"
+    return out
+
+
 def model_cards() -> list[ModelCard]:
     """A card per shipped policy, by name; ``ValueError`` naming a policy without a zoo entry
     (or an entry without a file)."""
@@ -108,6 +133,7 @@ def model_cards() -> list[ModelCard]:
                 trains_it=str(entry["trains_it"]),
                 use_for=str(entry["use_for"]),
                 scores=_scores(name),
+                recipe=_recipe(entry),
             )
         )
     return cards
@@ -141,6 +167,12 @@ def card_text(card: ModelCard) -> str:
         "  suite v2 (test sets), mean tracking error after burn-in, m [95 % CI] (marker vs greedy):",
     ]
     lines += [f"    {world:11s} {score}" for world, score in card.scores.items()] or ["    (not scored)"]
+    lines.append(
+        "  the recipe, every seed trained (mean over seeds of the difference in mean error, across-seed 95 % CI):"
+    )
+    lines += [f"    {world:11s} {text}" for world, text in card.recipe.items()] or [
+        "    (not scored as a seed group: the claims above are about this one network)"
+    ]
     return "\n".join(lines) + "\n"
 
 
