@@ -163,7 +163,7 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
         f"Paired against `{reference}` (Holm-corrected p-values; **better**/**worse** only where p < 0.05):",
         "",
     ]
-    head = ["policy"] + [c[3] for c in PAIRED_METRICS]
+    head = ["policy"] + [c[3] for c in PAIRED_METRICS] + ["no worse? (one-sided 95 % bound; margin)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for policy in summary:
         rows = paired.get(policy)
@@ -179,6 +179,7 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
             v, lo, hi = (_num(r[k]) * scale for k in ("value", "ci_low", "ci_high"))
             cell = f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}], p = {_num(r['p_holm']):.2g}"
             cells.append(f"**{cell} {r['marker']}**" if r["marker"] else cell)
+        cells.append(_non_inferiority_cell(rows))
         lines.append("| " + " | ".join(cells) + " |")
     mde = paired.get("(minimum detectable)", {})
     cells = ["detectable Δ (80 % power; at α/m)"]
@@ -188,6 +189,7 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
         cells.append(
             "n/a" if r is None else f"{_num(r['value']) * scale:.{digits}f} ({_num(r['p_holm']) * scale:.{digits}f})"
         )
+    cells.append("")
     lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -254,6 +256,39 @@ def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str
         + " |"
     )
     return "\n".join(lines) + "\n"
+
+
+NON_INFERIORITY_NAMES = {"d_near_collision_steps": "near-collision steps", "d_lost_track": "lost track"}
+
+
+def one_sided_bound(row: Mapping[str, str]) -> float:
+    """The one-sided 95 % upper bound of a paired t row, from its two-sided 95 % interval and n."""
+    from bearingrl.evaluation.metrics import student_t_quantile
+
+    n = int(float(row["n"]))
+    value, low, high = (_num(row[k]) for k in ("value", "ci_low", "ci_high"))
+    if n < 2 or math.isnan(low):
+        return math.nan
+    se = (high - low) / (2.0 * student_t_quantile(0.975, n - 1))
+    return value + student_t_quantile(0.95, n - 1) * se
+
+
+def _non_inferiority_cell(rows: Mapping[str, Mapping[str, str]]) -> str:
+    """``near-collision steps: yes (+0.10 < +0.25 pp); lost track: no (+1.4 ≥ +1.0 pp)``."""
+    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS
+
+    parts = []
+    for stem, margin in NON_INFERIORITY_MARGINS.items():
+        row = rows.get(stem)
+        if row is None:
+            continue
+        bound = one_sided_bound(row)
+        held = math.isfinite(bound) and bound < margin
+        parts.append(
+            f"{NON_INFERIORITY_NAMES[stem]}: {'yes' if held else 'no'} "
+            f"({100 * bound:+.2f} {'<' if held else '≥'} +{100 * margin:.2f} pp)"
+        )
+    return "; ".join(parts) or "n/a"
 
 
 def replace_block(text: str, name: str, body: str) -> str:
