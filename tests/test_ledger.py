@@ -36,6 +36,8 @@ LEDGERS = Path(__file__).resolve().parents[1] / "bearingrl" / "data" / "ledger"
         ("runs/sac_entropy_shield_s3/policy_avg5.pt", "sac_entropy_shield"),
         ("runs/sac_entropy_shield_s3", "sac_entropy_shield"),
         ("runs/sac_es_s1/checkpoints/ckpt_0000153600.pt", "sac_es"),
+        ("runs/recipes/sac_entropy_shield/seeds/s3/policy_avg5.pt", "sac_entropy_shield"),
+        ("runs/recipes/sac_entropy_shield/seeds/s3", "sac_entropy_shield"),
         ("mcts:iterations=20+prior:pretrained:sac_fb_avg5", "mcts+prior:sac_fb"),
         ("pretrained:dqn_entropy_shield_avg5+shield:threshold=0.01", "dqn_entropy_shield+shield"),
     ],

@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("bearingrl.cli.sweep", "grid or random search of training settings and seeds on Ray Tune"),
     "sweep-report": ("bearingrl.cli.sweep_report", "a sweep's table across seeds (Markdown + CSV) and figures"),
     "zoo": ("bearingrl.cli.zoo", "the shipped policies and their model cards"),
+    "recipe": ("bearingrl.cli.recipe", "a shipped recipe end to end: every seed trained, chosen on validation, tested"),
     "tables": ("bearingrl.cli.tables", "regenerate the results tables of README and docs from result files"),
     "demo": ("bearingrl.cli.demo", "a short, self-explaining run for newcomers (what `make demo` runs)"),
 }

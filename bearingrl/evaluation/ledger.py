@@ -56,11 +56,23 @@ def _stem_family(name: str) -> str:
     return _SEED.sub("", name)
 
 
+def _path_family(path: Path) -> str:
+    """The recipe of a policy file or run folder: its run folder's name without the seed; a
+    recipe run's ``OUT/seeds/sS/...`` is the recipe folder ``OUT``'s name."""
+    folder = path
+    if path.suffix in (".pt", ".pth"):
+        folder = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+    if re.fullmatch(r"s\d+", folder.name) and folder.parent.name == "seeds":
+        return folder.parent.parent.name or folder.name
+    return _stem_family(folder.name or path.name)
+
+
 def policy_family(label: str) -> str:
     """The line of work a policy belongs to: a planner's name (``mcts:iterations=20`` ->
     ``mcts``), a shipped or trained network's recipe without its seed and averaging
     (``pretrained:sac_entropy_shield_avg5`` and ``runs/sac_entropy_shield_s3/policy_avg5.pt`` ->
-    ``sac_entropy_shield``), each ``+`` part in turn (``mcts+prior:pretrained:x_avg5`` ->
+    ``sac_entropy_shield``; ``runs/recipes/NAME/seeds/s3/policy_avg5.pt`` -> ``NAME``), each
+    ``+`` part in turn (``mcts+prior:pretrained:x_avg5`` ->
     ``mcts+prior:x``)."""
     parts = []
     for part in label.strip().split("+"):
@@ -70,11 +82,7 @@ def policy_family(label: str) -> str:
         elif head == "prior":
             parts.append("prior:" + policy_family(rest))
         elif "/" in part or part.endswith((".pt", ".pth")):
-            path = Path(part)
-            folder = path.parent.name if path.suffix in (".pt", ".pth") and path.parent.name != "checkpoints" else None
-            if path.parent.name == "checkpoints":
-                folder = path.parent.parent.name
-            parts.append(_stem_family(folder or path.name))
+            parts.append(_path_family(Path(part)))
         else:
             parts.append(head)
     return "+".join(parts)
