@@ -272,7 +272,8 @@ def train_config_from_dict(algorithm: str, data: dict[str, Any]) -> TrainConfig:
 def shipped_config_names() -> list[str]:
     """The configs shipped in ``bearingrl/configs`` by name: ``"dqn"``, ``"sanity/dqn_cartpole"``, ..."""
     names = (p.relative_to(CONFIG_DIR).with_suffix("").as_posix() for p in CONFIG_DIR.rglob("*.yaml"))
-    return sorted(n for n in names if not n.startswith("sweeps/"))  # sweep files are not training configs
+    # sweep and recipe files are not training configs
+    return sorted(n for n in names if not n.startswith(("sweeps/", "recipes/")))
 
 
 def resolve_config(config: str | Path | None, algorithm: str) -> Path:
