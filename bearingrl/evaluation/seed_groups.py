@@ -298,11 +298,11 @@ def _verdict(stats: GroupStatistics) -> str:
 
     err = stats.across["d_mean_error"]
     if err.high < 0.0:
-        words = f"the recipe is ahead of `{stats.reference}` on mean error (across-seed interval below 0)"
+        words = f"The recipe is ahead of `{stats.reference}` on mean error (across-seed interval below 0)"
     elif err.low > 0.0:
-        words = f"the recipe is behind `{stats.reference}` on mean error (across-seed interval above 0)"
+        words = f"The recipe is behind `{stats.reference}` on mean error (across-seed interval above 0)"
     else:
-        words = f"the recipe is not shown to differ from `{stats.reference}` on mean error (its interval spans 0)"
+        words = f"The recipe is not shown to differ from `{stats.reference}` on mean error (its interval spans 0)"
     for stem, margin in NON_INFERIORITY_MARGINS.items():
         if stem not in stats.across_upper:
             continue
