@@ -125,8 +125,17 @@ class FolderBusyError(OSError):
     """Another process is writing into the folder (it holds the folder's lock)."""
 
 
+class UnsafeLockError(FolderBusyError):
+    """The folder's lock file is not a plain file of its own (a symlink, a folder, a device):
+    taking it would write through to something else, so the folder is refused."""
+
+
 class FolderLock:
     """One writer per folder: an exclusive, non-blocking ``flock`` on ``folder/.lock``.
+
+    The lock file is opened without following a symlink (``O_NOFOLLOW``) and must be a plain
+    file; anything else raises ``UnsafeLockError`` (a ``FolderBusyError``) before a byte is
+    written, so a crafted folder cannot make a run truncate a file elsewhere.
 
     ``acquire()`` takes it or raises ``FolderBusyError`` naming the folder and the holder's pid;
     ``release()`` (or the end of the process, even by kill -9: the operating system drops the
@@ -147,7 +156,24 @@ class FolderLock:
         if self._fd is not None:
             return self
         path = self.folder / self.NAME
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(
+                path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0), 0o644
+            )
+        except OSError as err:
+            if err.errno in (errno.ELOOP, errno.EISDIR, errno.ENXIO) or path.is_symlink():
+                raise UnsafeLockError(
+                    f"{self.what} {self.folder}: its {self.NAME} is not a plain file (a symlink or a folder); "
+                    "refusing to write through it: remove it if this folder is yours"
+                ) from None
+            raise
+        import stat
+
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise UnsafeLockError(
+                f"{self.what} {self.folder}: its {self.NAME} is not a plain file; refusing to write through it"
+            )
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

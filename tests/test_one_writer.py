@@ -50,3 +50,30 @@ def test_a_second_compare_into_a_busy_folder_is_one_line(tmp_path, capsys):
     assert status == 2
     err = capsys.readouterr().err
     assert "--out" in err and "in use by another process" in err and "Traceback" not in err
+
+
+def test_a_lock_that_is_a_symlink_is_refused_and_its_target_kept(tmp_path, capsys):
+    """A crafted folder whose .lock points at another file: the lock is refused before a byte
+    is written, by the lock itself and by compare --out (one line naming --out)."""
+    import hashlib
+
+    from bearingrl.files import UnsafeLockError
+
+    target = tmp_path / "precious.txt"
+    target.write_text("the user's own file\n")
+    digest = hashlib.sha256(target.read_bytes()).hexdigest()
+    folder = tmp_path / "crafted"
+    folder.mkdir()
+    os.symlink(target, folder / ".lock")
+    with pytest.raises(UnsafeLockError, match="not a plain file"):
+        FolderLock(folder).acquire()
+    argv = ["compare", "--policies", "random", "--episodes", "1", "--out", str(folder), "--no-progress",
+            "--no-figures", "--latency-batches", "", "--set", "n_particles=100", "--set", "horizon=5"]  # fmt: skip
+    assert main(argv) == 2
+    assert "--out" in capsys.readouterr().err
+    (folder / ".lock").unlink()
+    (folder / ".lock").mkdir()
+    with pytest.raises(UnsafeLockError):
+        FolderLock(folder).acquire()
+    assert hashlib.sha256(target.read_bytes()).hexdigest() == digest
+    assert sorted(p.name for p in folder.iterdir()) == [".lock"]  # nothing else was written
