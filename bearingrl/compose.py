@@ -1,7 +1,10 @@
 """Composed configs: a YAML file names what it builds on (``base:``) and holds only its difference.
 
 A config file may start with ``base: NAME`` or ``base: [NAME, ...]``. Each base is read the same
-way (it may have bases of its own), the bases are merged in order, then the file itself, then
+way (it may have bases of its own, at most ``MAX_BASE_DEPTH`` deep), and each file once: a base
+that an earlier one already brought in is not merged again (so a chain of files that each name
+the same base twice costs one read per file, not two to the power of its depth). The bases are
+merged in order, then the file itself, then
 the command line's ``key=value`` overrides; mappings merge key by key, any other value replaces
 what came before. What comes out is a plain nested dict: validating it (unknown keys, ranges) is
 the job of ``bearingrl.config.from_dict``, so a delta file gets the same messages as a full one.
@@ -24,6 +27,7 @@ import yaml
 from bearingrl.yamlio import load_yaml
 
 BASE_KEY = "base"
+MAX_BASE_DEPTH = 32
 DEFAULT = "default"
 COMMAND_LINE = "command line"
 
@@ -72,18 +76,24 @@ def file_layers(
     *,
     _role: str = "file",
     _chain: tuple[Path, ...] = (),
+    _seen: set[Path] | None = None,
 ) -> list[Layer]:
     """The layers of one file: those of each of its bases in order, then its own keys.
 
     ``find_base(name, including_file)`` turns a name in ``base:`` into a file (default: a path
     next to the including file); ``label`` names a file in the sources. A base that names itself,
-    directly or through others, is a ``ValueError`` listing the chain.
+    directly or through others, is a ``ValueError`` listing the chain; so is a chain of bases
+    deeper than ``MAX_BASE_DEPTH``. A file already brought in by an earlier base is skipped.
     """
     path = Path(path)
     here = path.resolve()
     if here in _chain:
         chain = " -> ".join(label(p) for p in (*_chain, here))
         raise ValueError(f"{label(path)}: its bases form a cycle ({chain})")
+    if len(_chain) >= MAX_BASE_DEPTH:
+        raise ValueError(f"{label(path)}: its bases are more than {MAX_BASE_DEPTH} files deep")
+    seen = set() if _seen is None else _seen
+    seen.add(here)
     data = dict(read_yaml_mapping(path))
     bases = data.pop(BASE_KEY, None)
     if bases is None:
@@ -95,7 +105,9 @@ def file_layers(
     layers: list[Layer] = []
     for name in bases:
         base = find_base(name, path) if find_base is not None else next_to(path)(name)
-        layers += file_layers(base, find_base, label, _role="base", _chain=(*_chain, here))
+        if Path(base).resolve() in seen and Path(base).resolve() not in (*_chain, here):
+            continue  # already merged by an earlier base of this composition
+        layers += file_layers(base, find_base, label, _role="base", _chain=(*_chain, here), _seen=seen)
     return [*layers, Layer(f"{_role} {label(path)}", data)]
 
 

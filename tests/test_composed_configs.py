@@ -149,6 +149,32 @@ def test_bases_that_form_a_cycle_are_named(tmp_path):
         load_train_config("dqn", tmp_path / "x.yaml")
 
 
+def test_a_base_named_twice_on_every_level_is_read_once_per_file(tmp_path, monkeypatch):
+    """30 files, each naming the one below it twice: one read per file (not 2^30), and the
+    values as if each base were named once."""
+    from bearingrl import compose
+
+    write(tmp_path / "f0.yaml", {"seed": 7})
+    for i in range(1, 30):
+        write(tmp_path / f"f{i}.yaml", {"base": [f"f{i - 1}", f"f{i - 1}"]})
+    reads = []
+    original = compose.read_yaml_mapping
+    monkeypatch.setattr(compose, "read_yaml_mapping", lambda path: (reads.append(path), original(path))[1])
+    layers = compose.file_layers(tmp_path / "f29.yaml")
+    assert len(reads) == 30 and len(layers) == 30
+    assert compose.resolve(layers)["seed"] == 7
+
+
+def test_a_chain_of_bases_deeper_than_the_limit_is_one_error(tmp_path):
+    from bearingrl.compose import MAX_BASE_DEPTH
+
+    write(tmp_path / "f0.yaml", {"seed": 1})
+    for i in range(1, MAX_BASE_DEPTH + 5):
+        write(tmp_path / f"f{i}.yaml", {"base": f"f{i - 1}"})
+    with pytest.raises(ValueError, match=f"more than {MAX_BASE_DEPTH} files deep"):
+        load_train_config("dqn", tmp_path / f"f{MAX_BASE_DEPTH + 4}.yaml")
+
+
 def test_annotated_yaml_reads_back_for_every_kind_of_value():
     data = {"a": {"b": 3.0e-5, "c": [16, 16], "d": None, "e": "dqn", "f": {}, "g": True}, "h": 1}
     text = annotated_yaml(data, {"a.b": "file x"})
