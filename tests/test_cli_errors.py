@@ -85,6 +85,8 @@ def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, f
         ("greedy:K=-1", ["K"]),
         ("greedy:bogus=1", ["bogus"]),
         ("random,foo", ["'foo'"]),  # found before 'random' runs
+        ("random:seed=2.7", ["seed must be an integer", "2.7"]),  # not quietly 2
+        ("greedy:seed=-1", ["seed must be an integer"]),
     ],
 )
 def test_bad_policy_specs_are_one_line_listing_every_kind_of_spec(policies, words, tmp_path, capsys, no_work):

@@ -245,7 +245,9 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             raise PolicyError(policy.label, f"unknown policy {policy.name!r}: {spec_kinds()}")
 
         params = dict(policy.params)
-        seed_offset = int(params.pop("seed", 0))
+        seed_offset = params.pop("seed", 0)
+        if isinstance(seed_offset, bool) or not isinstance(seed_offset, int) or seed_offset < 0:
+            raise PolicyError(policy.label, f"seed must be an integer >= 0, got {seed_offset!r}")
         try:
             first = make_planner(policy.name, env_config, seed_offset, **params)  # bad names or params fail here
         except ValueError as err:
