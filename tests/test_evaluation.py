@@ -363,3 +363,20 @@ def test_twelve_policies_get_distinct_colour_and_marker_pairs():
     assert len(pairs) == 49
     assert is_precursor_world(EnvConfig()) and is_precursor_world(EnvConfig(backend="fused"))
     assert not is_precursor_world(EnvConfig(sensor="front_back")) and not is_precursor_world(SMALL)
+
+
+@pytest.mark.parametrize(
+    "kwargs, named",
+    [
+        ({"episodes": 0}, "episodes"),
+        ({"episodes": 2.5}, "episodes"),
+        ({"chunk_size": 0}, "chunk_size"),
+        ({"seed": -1}, "seed"),
+        ({"burn_in_steps": True}, "burn_in_steps"),
+    ],  # fmt: skip
+)
+def test_evaluate_refuses_bad_sizes_before_any_work(kwargs, named):
+    from bearingrl.evaluation.evaluate import evaluate
+
+    with pytest.raises(ValueError, match=f"evaluate: {named} must be an integer"):
+        evaluate("random", **kwargs)

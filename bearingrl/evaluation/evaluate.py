@@ -239,6 +239,10 @@ def evaluate(
     (``evaluation.chunks``), so a killed evaluation resumes. ``progress``: ``True`` for a bar
     of its own, or a caller's bar (anything with ``update(n)``) advanced by env steps.
     """
+    for name, value, low in (("episodes", episodes, 1), ("chunk_size", chunk_size, 1), ("seed", seed, 0),
+                             ("burn_in_steps", burn_in_steps, 0)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"evaluate: {name} must be an integer >= {low}, got {value!r}")
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
     if transform is not None:
