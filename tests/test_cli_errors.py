@@ -162,12 +162,45 @@ def test_a_reused_compare_out_holds_only_the_new_runs_report(tmp_path):
     assert (out / "latency.csv").is_file() and (out / "tradeoff.png").is_file()
     second = ["compare", "--policies", "random", "--out", str(out), *TINY, "--latency-batches", "", "--no-figures"]
     assert cli.main(second) == 0
-    expected = [".lock", "episodes.csv", "notes.txt", "paired.csv", "policies", "table.csv", "table.md"]
-    assert sorted(p.name for p in out.iterdir()) == expected  # .lock: the one-writer lock
+    expected = [
+        ".lock",
+        ".report-files",
+        "episodes.csv",
+        "notes.txt",
+        "paired.csv",
+        "policies",
+        "table.csv",
+        "table.md",
+    ]
+    assert sorted(p.name for p in out.iterdir()) == expected  # .lock: the one-writer lock; .report-files: its list
     assert [p.name for p in (out / "policies").iterdir()] == ["random.json"]
     assert (out / "notes.txt").read_text() == "mine"  # files the report did not write stay
     rows = (out / "table.csv").read_text().splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == ["random"]
+
+
+def test_compare_never_replaces_files_it_did_not_write(tmp_path, capsys):
+    """A folder with a user's latency.csv and policies/access.json (no report of ours there) is
+    refused before any work, and so is one whose policies is a symlink; nothing changes."""
+    import os
+
+    out = tmp_path / "out"
+    (out / "policies").mkdir(parents=True)
+    (out / "latency.csv").write_text("the user's timings")
+    (out / "policies" / "access.json").write_text("{}")
+    argv = ["compare", "--policies", "random", "--out", str(out), *TINY]
+    assert cli.main(argv) == 2
+    assert "did not write" in capsys.readouterr().err
+    assert (out / "latency.csv").read_text() == "the user's timings" and (out / "policies" / "access.json").exists()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "keep.json").write_text("{}")
+    other = tmp_path / "other"
+    other.mkdir()
+    os.symlink(elsewhere, other / "policies")
+    assert cli.main(["compare", "--policies", "random", "--out", str(other), *TINY]) == 2
+    assert "symlink" in capsys.readouterr().err
+    assert (elsewhere / "keep.json").exists()
 
 
 # --------------------------------------------------------------------------- export
@@ -266,7 +299,7 @@ def test_a_reused_evaluate_out_holds_only_the_new_runs_result(tmp_path):
     assert cli.main(["evaluate", "--policy", "random:seed=1", "--out", str(out), *TINY, "--latency-batches", ""]) == 0
     assert (out / "random_seed_1.json").is_file()
     assert cli.main(["evaluate", "--policy", "random", "--out", str(out), *TINY, "--latency-batches", ""]) == 0
-    expected = ["episodes.csv", "notes.json", "random.json", "table.csv", "table.md"]
+    expected = [".report-files", "episodes.csv", "notes.json", "random.json", "table.csv", "table.md"]
     assert sorted(p.name for p in out.iterdir()) == expected
     assert (out / "notes.json").read_text() == '{"mine": true}'  # not a result file: it stays
     rows = (out / "table.csv").read_text().splitlines()[1:]

@@ -155,6 +155,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
         raise UsageError("--policies", str(err)) from None
     if bad:
         raise UsageError("--policies", next(iter(bad.values())))
+    args._scenario_folders = [s.name for s in eval_sets]
     out = _reference_checked_out_folder(specs, args)
     suite = run_suite(specs, eval_sets, out, groups=groups, **_report_options(args))
     print(f"summary: {suite.files['summary.md']}  (CSV: {suite.files['summary.csv']})")
@@ -219,7 +220,16 @@ def _reference_checked_out_folder(labels: list[str], args: argparse.Namespace) -
         reference_label(labels, args.reference)
     except ValueError as err:
         raise UsageError("--reference", str(err)) from None
-    return writable_folder(args.out, "--out")
+    out = writable_folder(args.out, "--out")
+    from bearingrl.evaluation.compare import ForeignFilesError, check_report_folder
+
+    folders = [out] + [out / name for name in getattr(args, "_scenario_folders", [])]
+    try:
+        for folder in folders:
+            check_report_folder(folder)
+    except ForeignFilesError as err:
+        raise UsageError("--out", str(err)) from None
+    return out
 
 
 def _report_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import argparse
 from pathlib import Path
 
 from bearingrl.cli.common import (
+    UsageError,
     add_eval_set_arguments,
     add_latency_batches_argument,
     command_line,
@@ -36,12 +37,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation import report
-    from bearingrl.evaluation.compare import clear_report, evaluate_on_set, report_meta
+    from bearingrl.evaluation.compare import (
+        ForeignFilesError,
+        check_report_folder,
+        clear_report,
+        evaluate_on_set,
+        report_meta,
+        write_manifest,
+    )
     from bearingrl.evaluation.policy_spec import PolicyError
 
     eval_set = eval_set_from_args(args)
     (policy,) = policies_from_args(args.policy, "--policy", eval_set.env, single=True)
     out = writable_folder(args.out or Path("results") / "eval" / policy.slug, "--out")
+    try:
+        check_report_folder(out)
+    except ForeignFilesError as err:
+        raise UsageError("--out", str(err)) from None
     batches = args.latency_batches
     try:
         result = evaluate_on_set(policy, eval_set, batches, record_episode=False, progress=not args.no_progress)
@@ -61,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         report.write_table_csv([result], out / "table.csv"),
         report.write_table_md([result], out / "table.md", meta, latency_batches=batches),
     ]
+    write_manifest(out, {p.name: p for p in paths})
     print(report.markdown_table([result], batches))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0

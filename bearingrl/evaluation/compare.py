@@ -7,10 +7,11 @@ policy is reported by name and the others still run.
 Output folder: ``table.md``, ``table.csv`` (bit-identical for the same seed), ``episodes.csv``,
 ``latency.csv``, ``policies/<policy>.json`` and the figures ``episodes.png``,
 ``time_series.png``, ``tradeoff.png``; with seed groups (``evaluation.seed_groups``) also
-``seed_groups.csv``, ``seed_groups.md`` and the performance profiles ``profiles.png``.
-A folder describes one run: ``run_comparison`` first
-removes these files of an earlier report in the same folder (``REPORT_FILES``, and every
-``policies/*.json``), and nothing else in it.
+``seed_groups.csv``, ``seed_groups.md`` and the performance profiles ``profiles.png``; and
+``.report-files``, the list of what it wrote. A folder describes one run: ``run_comparison``
+first removes the files the earlier report in the same folder listed there, and nothing else;
+a folder holding files of those names that no report of ours wrote (or a ``policies`` that is a
+symlink) is refused before any work (``ForeignFilesError``).
 """
 
 from __future__ import annotations
@@ -41,19 +42,76 @@ REPORT_FILES = (
 CHUNKS_FOLDER = "chunks"  # finished chunks of a resumable evaluation (evaluation.chunks)
 
 
-def clear_report(out: Path) -> list[Path]:
-    """Remove the files an earlier ``run_comparison`` wrote into ``out`` (``REPORT_FILES`` and
-    ``policies/*.json``; an emptied ``policies`` folder too); returns what was removed."""
+MANIFEST = ".report-files"  # what the last report wrote into its folder, one relative path a line
+REPORT_TITLE = "# Policy comparison"  # how a table.md of ours begins (a folder from before manifests)
+
+
+class ForeignFilesError(ValueError):
+    """The output folder holds files of a report's names that no report of ours wrote there."""
+
+
+def _ours(out: Path) -> list[Path] | None:
+    """The files an earlier report wrote into ``out`` (its manifest; for a folder from before
+    manifests, the report's names if its ``table.md`` is one of ours), or None if none did."""
+    manifest = out / MANIFEST
+    if manifest.is_file() and not manifest.is_symlink():
+        names = [line.strip() for line in manifest.read_text(encoding="utf-8").splitlines() if line.strip()]
+        return [out / n for n in names if ".." not in Path(n).parts and not Path(n).is_absolute()]
+    table = out / "table.md"
+    if table.is_file() and not table.is_symlink() and table.read_text(encoding="utf-8").startswith(REPORT_TITLE):
+        policies = out / "policies"
+        listed = [out / name for name in REPORT_FILES]
+        if policies.is_dir() and not policies.is_symlink():
+            listed += sorted(policies.glob("*.json"))
+        return listed
+    return None
+
+
+def check_report_folder(out: str | Path) -> None:
+    """``ForeignFilesError`` (before any work) when ``out`` holds files with a report's names
+    that no earlier report wrote, or a ``policies`` that is a symlink or not a folder: a report
+    replaces only its own files, never a user's or another tool's."""
     out = Path(out)
-    removed = [out / name for name in REPORT_FILES if (out / name).is_file()]
     policies = out / "policies"
+    if policies.is_symlink() or (policies.exists() and not policies.is_dir()):
+        raise ForeignFilesError(
+            f"{out}: its policies is not a folder of its own (a symlink or a file); choose another --out"
+        )
+    ours = _ours(out)
+    known = set() if ours is None else {p.resolve() for p in ours if p.exists() or p.is_symlink()}
+    names = [out / name for name in (*REPORT_FILES, MANIFEST)]
     if policies.is_dir():
-        removed += sorted(p for p in policies.glob("*.json") if p.is_file())
+        names += sorted(policies.glob("*.json"))
+    foreign = [p for p in names if (p.exists() or p.is_symlink()) and (p.is_symlink() or p.resolve() not in known)]
+    foreign = [p for p in foreign if not (p.name == MANIFEST and ours is not None)]
+    if foreign:
+        shown = ", ".join(str(p.relative_to(out)) for p in foreign[:5]) + (" ..." if len(foreign) > 5 else "")
+        raise ForeignFilesError(
+            f"{out} holds files a comparison would replace that it did not write ({shown}); "
+            "choose another --out or move them"
+        )
+
+
+def clear_report(out: Path) -> list[Path]:
+    """Remove the files an earlier ``run_comparison`` wrote into ``out`` (as its manifest lists
+    them; plain files only, never through a symlink; an emptied ``policies`` folder too);
+    returns what was removed."""
+    out = Path(out)
+    check_report_folder(out)
+    removed = [p for p in (_ours(out) or []) if p.is_file() and not p.is_symlink()]
     for path in removed:
         path.unlink()
-    if policies.is_dir() and not any(policies.iterdir()):
+    policies = out / "policies"
+    if policies.is_dir() and not policies.is_symlink() and not any(policies.iterdir()):
         policies.rmdir()
     return removed
+
+
+def write_manifest(out: Path, files: dict[str, Path]) -> None:
+    """Record the files of this report (``Comparison.files``) in ``out/.report-files``."""
+    names = sorted({str(Path(p).relative_to(out)) for p in files.values() if Path(p).parent.resolve() in
+                    (out.resolve(), (out / "policies").resolve())})  # fmt: skip
+    atomic_write_text(out / MANIFEST, "\n".join(names) + "\n")
 
 
 @dataclass
@@ -126,6 +184,7 @@ def write_tables(
         reference,
         extra,
     )
+    write_manifest(out, files)
 
 
 def _write_groups(out: Path, comparison: Comparison, groups: Sequence, reference: str | None) -> str:
@@ -312,7 +371,10 @@ def _run_comparison(
 
 
 __all__ = [
+    "MANIFEST",
     "REPORT_FILES",
+    "ForeignFilesError",
+    "check_report_folder",
     "Comparison",
     "clear_report",
     "report_meta",
