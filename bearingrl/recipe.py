@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from bearingrl.files import atomic_write_text
+from bearingrl.processes import die_with_parent
 from bearingrl.yamlio import load_yaml
 
 RECIPES = Path(__file__).resolve().parent / "configs" / "recipes"
@@ -108,7 +109,7 @@ class RecipeRun:
 
     recipe: Recipe
     out: Path
-    workers: int = 1
+    workers: int = 1  # seeds trained at once, and evaluation worker processes
     train_overrides: tuple[str, ...] = ()
     eval_changes: dict[str, Any] = field(default_factory=dict)  # episodes, chunk_size for the suites
     eval_env: dict[str, Any] = field(default_factory=dict)  # EnvConfig overrides of the evaluation worlds
@@ -141,7 +142,8 @@ def _train_command(run: RecipeRun, seed: int) -> list[str]:
 def train_seeds(run: RecipeRun) -> None:
     """Train (or resume) every seed without its exported policy, ``run.workers`` processes at a
     time, then export each. ``RuntimeError`` naming the seed and its log when one fails; the
-    processes still running are stopped with it."""
+    processes still running are stopped with it (SIGTERM: each saves a checkpoint first), and so
+    they are when this process ends any other way (``bearingrl.processes``)."""
     todo = [s for s in run.recipe.seeds if not run.policy_file(s).is_file()]
     pending, running = list(todo), {}
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -154,7 +156,7 @@ def train_seeds(run: RecipeRun) -> None:
                 run.log(f"recipe {run.recipe.name}: training seed {seed} (log: {log_path})")
                 with open(log_path, "a", encoding="utf-8") as fh:
                     running[seed] = subprocess.Popen(_train_command(run, seed), stdout=fh, stderr=subprocess.STDOUT,
-                                                     env=env)  # fmt: skip
+                                                     env=env, preexec_fn=die_with_parent)  # fmt: skip
             time.sleep(0.5)
             for seed, proc in list(running.items()):
                 if proc.poll() is None:
@@ -196,7 +198,7 @@ def evaluate_group(run: RecipeRun, suite: str, folder: str, command: str | None 
     specs = [run.recipe.reference, *group.members]
     return run_suite(specs, sets, run.out / folder, groups=[group], reference=run.recipe.reference,
                      latency_batches=run.latency_batches, figures=run.figures, progress=False, command=command,
-                     log=run.log)  # fmt: skip
+                     workers=run.workers, log=run.log)  # fmt: skip
 
 
 def choose_seed(run: RecipeRun, suite_result) -> dict[str, Any]:

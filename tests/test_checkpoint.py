@@ -321,3 +321,20 @@ def test_a_buffer_file_changed_in_place_is_caught_by_its_hash(tmp_path):
     buffer.write_bytes(bytes(data))
     with pytest.raises(ValueError, match="does not match its recorded SHA-256"):
         ckpt.read_checkpoint_file(path)
+
+
+def test_a_policy_file_cannot_choose_a_module_to_import(tmp_path, monkeypatch):
+    # gymnasium.make("mod:Env-v0") imports ``mod``: with a mod.py next to a downloaded policy
+    # file that would be arbitrary code. A task name read from a file must be a registered id.
+    marker = tmp_path / "pwned"
+    (tmp_path / "bearingrl_evil_mod.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    source = policy_io.pretrained_path("sac_entropy_shield_avg5")
+    data = torch.load(source, map_location="cpu", weights_only=True)
+    data["config"]["task"]["name"] = "bearingrl_evil_mod:Evil-v0"
+    crafted = tmp_path / "policy.pt"
+    torch.save(data, crafted)
+    with pytest.raises(ValueError, match="TaskConfig.name.*module:id"):
+        policy_io.load_policy(crafted)
+    assert not marker.exists()  # the module was never imported

@@ -100,6 +100,36 @@ def test_a_rejected_resume_leaves_the_run_exactly_as_it_was(run_copy, capsys):
     assert _snapshot(run_copy) == before  # config.yaml, CSVs and checkpoints
 
 
+@pytest.mark.parametrize(
+    "override", ["seed=5", "name=other", "run_dir=elsewhere", "env.sigma_deg=9.0", "task.num_envs=4"]
+)
+def test_a_resume_that_would_change_what_the_run_is_is_refused_naming_the_field(run_copy, capsys, override):
+    before = _snapshot(run_copy)
+    assert cli.main(["train", "dqn", "--resume", str(run_copy), override]) == 2
+    line = _one_error_line(capsys)
+    assert f"{override.split('=')[0]}=" in line and "saved" in line and "new run" in line
+    assert _snapshot(run_copy) == before
+    assert not (run_copy.parent / "other").exists() and not (run_copy.parent / "elsewhere").exists()
+
+
+def test_a_resume_may_restate_the_saved_identity(run_copy):
+    assert cli.main(["train", "dqn", "--resume", str(run_copy), "seed=1", "name=first"]) == 0
+
+
+def test_a_checkpoint_outside_a_runs_checkpoints_folder_is_not_resumed_there(run_copy, tmp_path, capsys):
+    elsewhere = tmp_path / "downloads"
+    elsewhere.mkdir()
+    (elsewhere / "config.yaml").write_text("the user's own file\n")
+    newest = ckpt.list_checkpoints(run_copy)[-1]
+    for source in (newest, ckpt.buffer_path(newest)):
+        if source.exists():
+            (elsewhere / source.name).write_bytes(source.read_bytes())
+    before = _snapshot(elsewhere)
+    assert cli.main(["train", "dqn", "--resume", str(elsewhere / newest.name)]) == 2
+    assert "checkpoints/" in _one_error_line(capsys)
+    assert _snapshot(elsewhere) == before
+
+
 def _corrupt(path, how: str) -> None:
     if how == "truncated":
         path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])

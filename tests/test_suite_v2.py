@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 
 import numpy as np
 import pytest
@@ -142,6 +143,32 @@ def test_a_corrupt_chunk_file_is_recomputed(tmp_path):
     victim.write_bytes(b"not a zip file")
     again = _eval("random", cache)
     np.testing.assert_array_equal(first.per_episode["return_eq10"], again.per_episode["return_eq10"])
+
+
+@pytest.mark.parametrize("damage", ["empty", "truncated", "huge_header"])
+def test_a_damaged_chunk_file_is_recomputed_without_trusting_its_header(tmp_path, damage):
+    import zipfile
+
+    cache = tmp_path / "chunks"
+    first = _eval("random", cache)
+    victim = sorted((cache / "random").glob("chunk*.npz"))[1]
+    whole = victim.read_bytes()
+    if damage == "empty":
+        victim.write_bytes(b"")
+    elif damage == "truncated":
+        victim.write_bytes(whole[: len(whole) // 2])
+    else:  # a header claiming an array of 2**42 float64 (32 TiB) in a member of a few bytes
+        header = io.BytesIO()
+        np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (2**42,)})
+        with zipfile.ZipFile(victim, "w") as archive:
+            for name in ("tracking_error_m", "reward"):
+                archive.writestr(f"{name}.npy", np.lib.format.magic(1, 0) + header.getvalue() + b"\0" * 16)
+    from bearingrl.evaluation.chunks import npz_is_whole
+
+    assert not npz_is_whole(victim)
+    again = _eval("random", cache)
+    np.testing.assert_array_equal(first.per_episode["return_eq10"], again.per_episode["return_eq10"])
+    assert npz_is_whole(victim) and victim.read_bytes() == whole  # recomputed, and the same bytes
 
 
 def test_the_cache_needs_independent_chunks():

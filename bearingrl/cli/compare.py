@@ -21,6 +21,7 @@ a policy failed while running (the others' results are written).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -98,11 +99,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bearingrl.files import FolderBusyError
+    from bearingrl.processes import Terminated, terminate_raises
 
     try:
-        return _run(args)
+        with terminate_raises():  # SIGTERM stops the --workers processes first; finished chunks stay
+            return _run(args)
     except FolderBusyError as err:  # another compare writes into --out
         raise UsageError("--out", str(err)) from None
+    except Terminated:
+        print("bearingrl compare: stopped by SIGTERM; the same command continues from the finished chunks",
+              file=sys.stderr)  # fmt: skip
+        return 143
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ minutes of training each, two at a time, then about an hour of evaluation.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from bearingrl.cli.common import UsageError, command_line, describe, positive_int, writable_folder
@@ -23,7 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recipe", nargs="?", help="a shipped recipe name or a recipe YAML file")
     parser.add_argument("--list", action="store_true", help="list the shipped recipes and exit")
     parser.add_argument("--out", default=None, help="the recipe's folder (default: runs/recipes/NAME)")
-    parser.add_argument("--workers", type=positive_int, default=2, help="seeds trained at once (default: 2)")
+    parser.add_argument(
+        "--workers",
+        type=positive_int,
+        default=2,
+        help="seeds trained at once, and evaluation worker processes (default: 2)",
+    )
     parser.add_argument(
         "--stages", default="train,validate,test", help="comma-separated stages to run (default: all three, in order)"
     )
@@ -74,11 +80,17 @@ def run(args: argparse.Namespace) -> int:
     out = writable_folder(args.out or str(Path("runs") / "recipes" / recipe.name), "--out")
     changes = {"episodes": args.episodes, "chunk_size": args.chunk_size}
     recipe_run = RecipeRun(recipe, out, args.workers, tuple(args.train_set), changes, eval_env)
+    from bearingrl.processes import Terminated, terminate_raises
+
     try:
-        choice = run_recipe(recipe_run, [s for s in STAGES if s in stages], command_line(args))
+        with terminate_raises():  # SIGTERM stops the seeds in training (each saves a checkpoint) first
+            choice = run_recipe(recipe_run, [s for s in STAGES if s in stages], command_line(args))
     except (ValueError, RuntimeError) as err:
         print(f"bearingrl recipe: {err}")
         return 1
+    except Terminated:
+        print(f"bearingrl recipe: stopped by SIGTERM; the same command continues from {out}", file=sys.stderr)
+        return 143
     if choice:
         print(f"chosen: seed {choice['chosen_seed']} ({choice['chosen_policy']})")
     print(f"recipe report: {out / 'recipe.md'}")

@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             known_default = None
         _check_device(cfg.device)
     except (ValueError, FileNotFoundError, OSError) as err:
-        return _fail(err)
+        return _fail(ValueError(f"cannot resume {resume}: {err}") if resume and isinstance(err, ValueError) else err)
     import torch
 
     from bearingrl.training.trainer import OffPolicyTrainer, RunExistsError

@@ -10,7 +10,9 @@ uninterrupted run. A chunk of another policy version (a retrained checkpoint fil
 planner parameters, another package version) has another hash and is recomputed.
 
 The files hold numeric arrays only (``numpy.load(allow_pickle=False)``): nothing read back
-can run code.
+can run code. A damaged file (empty, truncated, not a zip, or an array header that claims more
+data than the file holds) counts as not finished and is recomputed: it is never trusted for its
+size, so a crafted header cannot make the reader allocate what it claims.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +42,32 @@ def file_digest(path: str | Path) -> str:
     files = sorted(p for p in path.rglob("*.pt") if p.is_file())
     listing = "\n".join(f"{p.relative_to(path)} {sha256_file(p)}" for p in files)
     return hashlib.sha256(listing.encode()).hexdigest()
+
+
+def npz_is_whole(path: str | Path) -> bool:
+    """Whether ``path`` is an uncompressed ``.npz`` whose every array header declares exactly the
+    bytes its member holds (what ``numpy.savez`` writes); reads headers only, never the data."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if not info.filename.endswith(".npy") or info.compress_type != zipfile.ZIP_STORED:
+                    return False
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    if version == (1, 0):
+                        shape, _, dtype = np.lib.format.read_array_header_1_0(member)
+                    elif version == (2, 0):
+                        shape, _, dtype = np.lib.format.read_array_header_2_0(member)
+                    else:
+                        return False
+                    if dtype.hasobject:
+                        return False
+                    declared = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                    if declared != info.file_size - member.tell():
+                        return False
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, RuntimeError):
+        return False
+    return True
 
 
 class ChunkCache:
@@ -72,7 +101,7 @@ class ChunkCache:
         if not self.enabled:
             return None
         path = self.path(index, env_seed, size)
-        if not path.is_file():
+        if not path.is_file() or not npz_is_whole(path):
             return None
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -84,7 +113,7 @@ class ChunkCache:
                 if "frame_particles" not in data:
                     return None
                 stacked = {name: data[f"frame_{name}"] for name in FRAME_FIELDS}
-        except (OSError, ValueError, KeyError):
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return None
         steps = stacked["seeker"].shape[0]
         return records, [{name: stacked[name][t] for name in FRAME_FIELDS} for t in range(steps)]
@@ -101,4 +130,4 @@ class ChunkCache:
         atomic_write_bytes(self.path(index, env_seed, size), buf.getvalue())
 
 
-__all__ = ["CHUNK_FORMAT", "ChunkCache", "file_digest"]
+__all__ = ["CHUNK_FORMAT", "ChunkCache", "file_digest", "npz_is_whole"]

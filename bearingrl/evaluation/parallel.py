@@ -76,6 +76,10 @@ def _start_worker(threads: int) -> None:
 
     import torch
 
+    from bearingrl.processes import die_with_parent
+
+    die_with_parent()  # a killed compare leaves no worker behind
+
     torch.set_num_threads(max(1, int(threads)))
     warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
 
@@ -137,8 +141,11 @@ def fill_chunk_caches(
                 log(f"error: {failures[-1]}")
             if bar is not None:
                 bar.update(1)
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)  # a kill keeps the finished chunks
+    except BaseException:  # Ctrl-C or SIGTERM (terminate_raises): stop the workers, keep the finished chunks
+        workers_now = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers_now:
+            process.terminate()
         raise
     finally:
         if bar is not None:

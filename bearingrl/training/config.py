@@ -56,6 +56,21 @@ class ShieldConfig:
         check(v is None or (is_number(v) and v > 0), "ShieldConfig.safe_distance_m", "null or a number > 0", v)
 
 
+def check_gymnasium_id(name: str) -> None:
+    """``name`` must be an id already in gymnasium's registry, never the ``module:id`` form:
+    that form imports ``module``, and a task name read from a config or a policy file must not
+    choose code to run (a ``ValueError`` naming ``TaskConfig.name`` instead)."""
+    import gymnasium
+
+    if ":" in name:
+        fail("TaskConfig.name", "'radiolocation' or a registered gymnasium id (the 'module:id' form, which "
+             "imports a module, is refused)", name)  # fmt: skip
+    if name not in gymnasium.envs.registry:
+        close = sorted(k for k in gymnasium.envs.registry if k.split("-")[0].lower() == name.split("-")[0].lower())
+        fail("TaskConfig.name", f"'radiolocation' or a registered gymnasium id{f' such as {close}' if close else ''}",
+             name)  # fmt: skip
+
+
 @dataclass
 class TaskConfig:
     """What the agent is trained on: ``"radiolocation"`` (the belief MDP, configured by the
@@ -81,6 +96,8 @@ class TaskConfig:
         check(isinstance(self.reward, str), "TaskConfig.reward", "a reward-shaping name", self.reward)
         check(isinstance(self.reward_params, dict), "TaskConfig.reward_params", "a mapping", self.reward_params)
         gym = self.name != RADIOLOCATION
+        if gym:
+            check_gymnasium_id(self.name)
         if gym and (self.reward != "none" or self.reward_params):
             fail("TaskConfig.reward", "'none' for gymnasium tasks", self.reward)
         # |r| <= 3 LAMBDA_MAX, so (r - loc) * scale stays finite in float32 within these ranges
@@ -457,9 +474,43 @@ def config_from_saved(data: dict[str, Any]) -> TrainConfig:
     return train_config_from_dict(data["algorithm"], data)
 
 
+# What a run is: a resume that changed one of these would go on as another run under the old
+# one's name (other random streams, episodes, world or network), so it is refused.
+RESUME_FIXED = ("algorithm", "seed", "name", "run_dir", "env", "task", "model")
+
+
 def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainConfig:
-    """The config saved with a checkpoint, with ``key=value`` overrides applied on top."""
-    return config_from_saved(apply_overrides(saved, overrides))
+    """The config saved with a checkpoint, with ``key=value`` overrides applied on top;
+    ``ValueError`` naming every override that would change what the run is (``RESUME_FIXED``:
+    its seed, name, folder, algorithm, world, task or network). Restating a saved value is fine."""
+    before = config_to_dict(config_from_saved(saved))
+    cfg = config_from_saved(apply_overrides(saved, overrides))
+    after = config_to_dict(cfg)
+    changed = [
+        f"{key}={_dotted(after, key)!r} (saved {_dotted(before, key)!r})"
+        for key in _changed_keys(before, after)
+        if key.split(".")[0] in RESUME_FIXED
+    ]
+    if changed:
+        raise ValueError(
+            "--resume keeps what the run is; these overrides would change it: "
+            + ", ".join(changed)
+            + "; start a new run instead (bearingrl train ALGO --config ... name=NEW)"
+        )
+    return cfg
+
+
+def _changed_keys(before: Any, after: Any, prefix: str = "") -> list[str]:
+    if isinstance(before, dict) and isinstance(after, dict):
+        keys = sorted(set(before) | set(after), key=str)
+        return [k for key in keys for k in _changed_keys(before.get(key), after.get(key), f"{prefix}{key}.")]
+    return [] if before == after else [prefix.rstrip(".")]
+
+
+def _dotted(tree: dict[str, Any], key: str) -> Any:
+    for part in key.split("."):
+        tree = tree.get(part) if isinstance(tree, dict) else None
+    return tree
 
 
 def flat_config(cfg: TrainConfig) -> dict[str, Any]:
@@ -498,6 +549,7 @@ __all__ = [
     "flat_config",
     "load_train_config",
     "resolve_config",
+    "RESUME_FIXED",
     "resumed_config",
     "shipped_config_names",
     "train_config_from_dict",

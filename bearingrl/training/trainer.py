@@ -194,6 +194,11 @@ class OffPolicyTrainer:
         if resume is not None:
             saved = ckpt.load_checkpoint(resume)
             cfg = resumed_config(saved["config"], overrides)
+            if Path(saved["path"]).resolve().parent.name != ckpt.CHECKPOINT_DIR:
+                raise ValueError(
+                    f"--resume {resume}: a checkpoint resumes only from its run's checkpoints/ folder "
+                    f"(RUN/checkpoints/ckpt_N.pt, or the run folder RUN), so that nothing outside a run is written"
+                )
             self.run_dir = ckpt.run_dir_of(Path(saved["path"]))
             self.name = saved.get("run_name", self.run_dir.name)
         elif cfg is None:
