@@ -138,3 +138,48 @@ def test_ctrl_c_before_the_first_checkpoint_says_start_again_not_resume(tmp_path
     assert _train(tmp_path, "collector.total_frames=64") == 130
     err = capsys.readouterr().err
     assert "start it again with the same command" in err and "--resume" not in err
+
+
+def _tree(folder):
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "foreign",
+    ["checkpoints/model.safetensors", "csv/weights.bin", "notes.txt", "wandb/my_sweep.json"],
+)
+def test_a_folder_that_only_looks_like_an_abandoned_start_is_refused_and_kept(tmp_path, foreign):
+    run_dir = _abandoned(tmp_path)
+    (run_dir / foreign).parent.mkdir(parents=True, exist_ok=True)
+    (run_dir / foreign).write_bytes(b"another tool's file")
+    before = _tree(run_dir)
+    assert not is_abandoned_start(run_dir)
+    with pytest.raises(RunExistsError, match="did not write"):
+        OffPolicyTrainer(radio_config("dqn", tmp_path, name="job"))
+    assert _tree(run_dir) == before
+
+
+def test_a_config_yaml_of_another_tool_is_not_taken_for_a_start(tmp_path):
+    folder = tmp_path / "job"
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "config.yaml").write_text("model: resnet50\nlr: 0.1\n")
+    assert not is_abandoned_start(folder)
+    with pytest.raises(RunExistsError):
+        OffPolicyTrainer(radio_config("dqn", tmp_path, name="job"))
+    assert (folder / "config.yaml").read_text() == "model: resnet50\nlr: 0.1\n"
+
+
+def test_desktop_litter_does_not_turn_an_abandoned_start_into_a_dead_end(tmp_path, capsys):
+    run_dir = _abandoned(tmp_path)
+    (run_dir / ".DS_Store").write_bytes(b"\0\0\0\1Bud1")
+    (run_dir / ".config.tmp-4242.yaml").write_text("half a config")  # an atomic write killed -9
+    assert is_abandoned_start(run_dir)
+    with pytest.raises(FileNotFoundError, match="start it again under its name"):
+        ckpt.resolve_checkpoint(run_dir)
+    again = OffPolicyTrainer(radio_config("dqn", tmp_path, name="job"))
+    try:
+        run_iterations(again, 1)
+        again.save_checkpoint()
+    finally:
+        again.close()
+    assert not (run_dir / ".DS_Store").exists() and len(ckpt.list_checkpoints(run_dir)) == 1

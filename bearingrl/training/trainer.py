@@ -15,6 +15,7 @@ loggers and seeds the process, so training draws exactly what it drew when both 
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -65,29 +66,89 @@ class RunExistsError(ValueError):
     """A new run was given the name of an existing run directory."""
 
 
-# What a start leaves before its first checkpoint: a new run of the same name may clear these.
+# What a start leaves before its first checkpoint: a new run of the same name may clear these,
+# and only when every file among them is one a start writes (``start_leftovers``).
 START_FILES = ("config.yaml", "provenance.yaml", "csv", "wandb", ckpt.CHECKPOINT_DIR, FolderLock.NAME)
+# files a desktop or an interrupted atomic write leaves anywhere: never a reason to refuse
+_LITTER = re.compile(r"^(\.DS_Store|Thumbs\.db|desktop\.ini|\..+\.tmp-\d+.*)$")
+
+
+def _start_content_ok(folder: Path, inner: Path) -> bool:
+    """Whether ``inner`` (under one of a start's folders) is what a start writes there: CSV logs
+    (and the hyper-parameters text) under ``csv/``, a checkpoint being saved under
+    ``checkpoints/``, wandb's offline run (and its links within ``wandb/``) under ``wandb/``."""
+    name = inner.relative_to(folder).as_posix()
+    if _LITTER.match(inner.name) and not inner.is_dir():
+        return True
+    if folder.name == "wandb":
+        if not re.match(r"^(offline-run-|run-|latest-run|debug)", name.split("/")[0]):
+            return False
+        return not inner.is_symlink() or inner.resolve().is_relative_to(folder.resolve())
+    if inner.is_symlink():
+        return False
+    if folder.name == "csv":
+        return inner.is_dir() or inner.suffix in (".csv", ".txt")  # scalars, and the hyper-parameters text
+    return bool(re.match(r"^ckpt_\d+(\.buffer)?\.pt$", name))  # checkpoints/: a save never finished
+
+
+def start_leftovers(run_dir: Path) -> list[Path] | None:
+    """What a start that never checkpointed left in ``run_dir`` (every path to remove), or
+    ``None`` when the folder holds anything a start does not write: a checkpoint, a
+    ``config.yaml`` that is not a bearingrl training config, or another tool's file."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir() or run_dir.is_symlink() or ckpt.list_checkpoints(run_dir):
+        return None
+    config = run_dir / "config.yaml"
+    if not config.is_file() or config.is_symlink():
+        return None
+    try:
+        data = yaml.safe_load(config.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    if not isinstance(data, dict) or not {"algorithm", "task", "collector"} <= set(data):
+        return None
+    leftovers = []
+    for entry in run_dir.iterdir():
+        if entry.name == FolderLock.NAME:
+            continue
+        if _LITTER.match(entry.name) and not entry.is_dir():
+            leftovers.append(entry)
+            continue
+        if entry.name not in START_FILES or entry.is_symlink():
+            return None
+        if entry.name in ("csv", "wandb", ckpt.CHECKPOINT_DIR):
+            if not entry.is_dir() or not all(_start_content_ok(entry, inner) for inner in _walk(entry)):
+                return None
+        elif not entry.is_file():
+            return None
+        leftovers.append(entry)
+    return leftovers
+
+
+def _walk(folder: Path) -> Iterator[Path]:
+    """Everything under ``folder``, without descending into symlinked folders."""
+    for inner in folder.iterdir():
+        yield inner
+        if inner.is_dir() and not inner.is_symlink():
+            yield from _walk(inner)
 
 
 def is_abandoned_start(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds only what a run writes before its first checkpoint (its config,
-    logs and temporary files): a start that was stopped early, neither resumable nor a result."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir() or ckpt.list_checkpoints(run_dir):
-        return False
-    return (run_dir / "config.yaml").is_file() and all(p.name in START_FILES for p in run_dir.iterdir())
+    logs and temporary files, and desktop litter such as ``.DS_Store``): a start that was
+    stopped early, neither resumable nor a result (``start_leftovers``)."""
+    return start_leftovers(run_dir) is not None
 
 
 def clear_abandoned_start(run_dir: Path) -> bool:
-    """Remove what an abandoned start left (``is_abandoned_start``; the caller holds the lock);
-    True when there was one."""
+    """Remove what an abandoned start left (``start_leftovers``; the caller holds the lock);
+    True when there was one. Nothing else in the folder is touched."""
     import shutil
 
-    if not is_abandoned_start(run_dir):
+    leftovers = start_leftovers(run_dir)
+    if leftovers is None:
         return False
-    for p in Path(run_dir).iterdir():
-        if p.name == FolderLock.NAME:
-            continue
+    for p in leftovers:
         shutil.rmtree(p) if p.is_dir() else p.unlink()
     return True
 
@@ -100,6 +161,11 @@ def check_new_run_dir(run_dir: Path) -> None:
     if is_abandoned_start(run_dir):
         return
     if run_dir.exists() and (not run_dir.is_dir() or any(p.name != FolderLock.NAME for p in run_dir.iterdir())):
+        if run_dir.is_dir() and not ckpt.list_checkpoints(run_dir):
+            raise RunExistsError(
+                f"{run_dir} already exists and holds files a bearingrl run did not write (nothing there is "
+                "changed); give this run another name (name=...) or move those files away"
+            )
         raise RunExistsError(
             f"run directory {run_dir} already exists; continue that run with --resume {run_dir}, "
             "or give this one another name (name=...)"
