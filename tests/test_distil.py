@@ -170,3 +170,45 @@ def test_the_command_runs_writes_its_files_and_refuses_to_overwrite_without_resu
     assert bearingrl_main([*args, "--resume"]) == 0  # nothing left to do
     assert "finished all 1 rounds" in capsys.readouterr().out
     assert (tmp_path / "x" / "policy.pt").read_bytes() == before
+
+
+BASE = ["distil", "--config", "sac_entropy_shield_front_back", *TINY, "--teacher", "greedy", "--rounds", "1"]
+
+
+@pytest.mark.parametrize("name", ["../escape", "/abs/path", "..", "a/b"])
+def test_a_name_that_leaves_the_run_folder_is_refused(tmp_path, capsys, name):
+    assert bearingrl_main([*BASE, "--name", name, "--run-dir", str(tmp_path / "runs")]) == 2
+    assert "--name" in capsys.readouterr().err
+    assert not (tmp_path / "escape").exists() and not (tmp_path / "runs").exists()
+
+
+def test_a_folder_holding_another_tools_files_is_refused_and_kept(tmp_path, capsys):
+    folder = tmp_path / "x"
+    folder.mkdir()
+    (folder / "policy.pt").write_bytes(b"someone's model")
+    assert bearingrl_main([*BASE, "--name", "x", "--run-dir", str(tmp_path)]) == 2
+    assert "did not write" in capsys.readouterr().err
+    assert (folder / "policy.pt").read_bytes() == b"someone's model"
+
+
+def test_a_second_distillation_into_a_busy_folder_is_one_line(tmp_path, capsys):
+    from bearingrl.files import FolderLock
+
+    (tmp_path / "x").mkdir()
+    with FolderLock(tmp_path / "x"):  # another distillation is running there
+        assert (
+            bearingrl_main([*BASE, "--num-envs", "2", "--epochs", "1", "--name", "x", "--run-dir", str(tmp_path)]) == 2
+        )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x" in err[0] and str(__import__("os").getpid()) in err[0]
+    assert not (tmp_path / "x" / "policy.pt").exists()
+
+
+def test_a_damaged_state_and_a_missing_init_are_one_line_each(tmp_path, capsys):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "distil_state.pt").write_bytes(b"")
+    assert bearingrl_main([*BASE, "--name", "x", "--run-dir", str(tmp_path), "--resume"]) == 2
+    assert "damaged" in capsys.readouterr().err
+    missing = str(tmp_path / "nowhere.pt")
+    assert bearingrl_main([*BASE, "--name", "y", "--run-dir", str(tmp_path), "--init", missing]) in (2,)
+    assert "DistilConfig.init" in capsys.readouterr().err

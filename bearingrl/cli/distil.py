@@ -88,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_train_config("sac", args.config[0], args.config[1:])
     except (ValueError, FileNotFoundError) as err:
         raise UsageError("--config", str(err)) from None
+    from bearingrl.training.config import RUN_NAME_RULE, is_run_name
+
+    if not is_run_name(args.name):
+        raise UsageError("--name", f"must be {RUN_NAME_RULE.removeprefix('null or ')}, got {args.name!r}")
     writable_folder(Path(args.run_dir), "--run-dir")
     set_threads(cfg.threads)
     try:
@@ -95,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"bearingrl distil: {err}", file=sys.stderr)
         return 2
-    policy = distiller.run(log=lambda line: print(line, flush=True))
+    from bearingrl.files import FolderBusyError
+
+    try:
+        policy = distiller.run(log=lambda line: print(line, flush=True))
+    except (ValueError, FolderBusyError) as err:  # another distillation writes there
+        print(f"bearingrl distil: {err}", file=sys.stderr)
+        return 2
     print(f"wrote {policy} (rounds: {distiller.run_dir / 'rounds.csv'})")
     return 0

@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-from bearingrl.files import atomic_torch_save, atomic_write_text
+from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text
 from bearingrl.validation import check, check_int, is_number
 
 STATE_FORMAT = "bearingrl-distil-1"
@@ -162,6 +162,8 @@ class Distiller:
             self.state = self._read_state(state_path)
         elif resume:
             raise ValueError(f"nothing to resume: {state_path} does not exist")
+        else:
+            self._check_new_folder()
         torch.manual_seed(settings.seed)
         probe = make_env(cfg, seed=EPISODE_SEED_BASE, num_envs=1)
         self.algo = make_algorithm(cfg, probe)
@@ -178,9 +180,28 @@ class Distiller:
         """The seed of a round's episodes and teacher (``EPISODE_SEED_BASE + 1000 * seed + round``)."""
         return EPISODE_SEED_BASE + 1000 * self.settings.seed + round_index
 
+    def _check_new_folder(self) -> None:
+        """A new distillation writes into an absent or empty folder only: a folder with anything
+        else in it (another tool's ``policy.pt``) is refused, never overwritten."""
+        if self.run_dir.is_symlink() or (self.run_dir.exists() and not self.run_dir.is_dir()):
+            raise ValueError(f"{self.run_dir} is not a folder a distillation can write into; choose another name")
+        if self.run_dir.is_dir():
+            foreign = sorted(p.name for p in self.run_dir.iterdir() if p.name != FolderLock.NAME)
+            if foreign:
+                raise ValueError(
+                    f"{self.run_dir} already holds files a distillation did not write ({', '.join(foreign[:5])}); "
+                    "nothing there is changed: choose another name"
+                )
+
     def _read_state(self, path: Path) -> dict[str, Any]:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if state.get("format") != STATE_FORMAT:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # empty, truncated, or pickled objects beyond tensors
+            raise ValueError(
+                f"{path} is damaged ({type(err).__name__}); the finished rounds' policy.pt and rounds.csv are kept "
+                "beside it: start again under another name, with --init of that policy.pt to keep its weights"
+            ) from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
             raise ValueError(f"{path} is not a distillation state ({STATE_FORMAT})")
         differ = [
             f"{part}.{k}"
@@ -275,8 +296,14 @@ class Distiller:
     def run(self, log=print) -> Path:
         """Run the remaining rounds; after each, save the state and the policy (atomically).
         Returns the policy file."""
-        s = self.settings
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        with FolderLock(self.run_dir, "distillation"):  # one writer; FolderBusyError names the holder
+            if self.state["round"] == 0 and (self.run_dir / STATE_FILE).exists():
+                raise ValueError(f"{self.run_dir} was started by another distillation meanwhile; choose another name")
+            return self._run_rounds(log)
+
+    def _run_rounds(self, log) -> Path:
+        s = self.settings
         if self.state["round"] >= s.rounds:
             log(f"distil: {self.run_dir} has finished all {s.rounds} rounds; nothing to do")
             return self.run_dir / POLICY_FILE
@@ -334,7 +361,12 @@ def initial_weights(source: str, like: dict[str, torch.Tensor]) -> dict[str, tor
     from bearingrl.training.policy_io import load_policy, pretrained_path
 
     path = pretrained_path(source.split(":", 1)[1]) if source.startswith("pretrained:") else source
-    weights = load_policy(path).policy.state_dict()
+    if not Path(path).exists():
+        raise ValueError(f"DistilConfig.init: no policy file or run folder {source}")
+    try:
+        weights = load_policy(path).policy.state_dict()
+    except (FileNotFoundError, OSError) as err:
+        raise ValueError(f"DistilConfig.init: {source} cannot be read ({err})") from None
     same = weights.keys() == like.keys() and all(weights[k].shape == v.shape for k, v in like.items())
     if not same:
         raise ValueError(
