@@ -58,6 +58,7 @@ EVAL_ARG_CASES = [
     (["--eval-set", "nosuchset"], "--eval-set", "nosuchset"),
     (["--latency-batches", "1,0"], "--latency-batches", ">= 1"),
     (["--latency-batches", "a"], "--latency-batches", "integers"),
+    (["--latency-batches", "100000000"], "--latency-batches", "[1, 4096]"),  # 250 GB, once the episodes ran
     (["--threads", "0"], "--threads", ">= 1"),
 ]
 
@@ -87,6 +88,10 @@ def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, f
         ("random,foo", ["'foo'"]),  # found before 'random' runs
         ("random:seed=2.7", ["seed must be an integer", "2.7"]),  # not quietly 2
         ("greedy:seed=-1", ["seed must be an integer"]),
+        ("greedy:K=.inf", ["K", "inf"]),
+        ("greedy:K=null", ["K", "None"]),
+        ("greedy:K=[1", ["K='[1'", "not a value"]),  # yaml's parser error was a traceback
+        ("greedy:K=[1]", ["one number or word"]),
     ],
 )
 def test_bad_policy_specs_are_one_line_listing_every_kind_of_spec(policies, words, tmp_path, capsys, no_work):
@@ -304,3 +309,22 @@ def test_a_reused_evaluate_out_holds_only_the_new_runs_result(tmp_path):
     assert (out / "notes.json").read_text() == '{"mine": true}'  # not a result file: it stays
     rows = (out / "table.csv").read_text().splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == ["random"]
+
+
+BENCH_CASES = [
+    (["env", "--min-time", "nan"], "--min-time"),
+    (["env", "--reps", "0"], "--reps"),
+    (["env", "--warmup", "-1"], "--warmup"),
+    (["greedy", "--samples", "0"], "--samples"),
+    (["greedy", "--min-time", "-1"], "--min-time"),
+    (["update", "--inner", "0"], "--inner"),
+    (["planners", "--reps", "0"], "--reps"),
+    (["train", "--frames", "0"], "--frames"),
+    (["sanity", "--seeds", "-1"], "--seeds"),
+    (["backends", "--threads", "0"], "--threads"),
+]
+
+
+@pytest.mark.parametrize(("extra", "flag"), BENCH_CASES, ids=[" ".join(c[0]) for c in BENCH_CASES])
+def test_bad_bench_options_are_one_line_naming_the_flag(extra, flag, capsys):
+    _assert_usage_error(["bench", *extra], flag, capsys)

@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from bearingrl.bench.timing import measure, spread_note, write_table
+from bearingrl.cli.common import positive_int
 from bearingrl.sim import BACKENDS
 
 
@@ -146,9 +147,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--backends", default=",".join(BACKENDS), help="comma-separated backends (default: %(default)s)"
     )
-    parser.add_argument("--reps", type=int, default=7, help="repetitions per cell, median (default: %(default)s)")
+    parser.add_argument(
+        "--reps", type=positive_int, default=7, help="repetitions per cell, median (default: %(default)s)"
+    )
     parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: %(default)s)")
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
 
 

@@ -24,13 +24,17 @@ from datetime import UTC, datetime
 import torch
 
 from bearingrl.bench.timing import Timing, measure, spread_note, write_table
+from bearingrl.cli.common import nonnegative_int, positive_int, positive_ints, positive_seconds
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
 
 
 def _ints(text: str) -> list[int]:
-    return [int(x) for x in str(text).split(",") if x.strip()]
+    values = positive_ints(text)
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
+    return values
 
 
 def make_cell(
@@ -198,10 +202,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=_ints, help=f"comma-separated K (default: {FULL['samples']})")
     parser.add_argument("--particles", type=_ints, help=f"comma-separated N (default: {FULL['particles']})")
     parser.add_argument("--batch", type=_ints, help=f"comma-separated B (default: {FULL['batch']})")
-    parser.add_argument("--reps", type=int, help=f"repetitions per cell, median (default: {FULL['reps']})")
-    parser.add_argument("--warmup", type=int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
-    parser.add_argument("--min-time", type=float, help=f"seconds per repetition at least (default: {FULL['min_time']})")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--reps", type=positive_int, help=f"repetitions per cell, median (default: {FULL['reps']})")
+    parser.add_argument("--warmup", type=nonnegative_int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
+    parser.add_argument(
+        "--min-time", type=positive_seconds, help=f"seconds per repetition at least (default: {FULL['min_time']})"
+    )
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(backend='compiled')")
     parser.add_argument(
         "--fused",

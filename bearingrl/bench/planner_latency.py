@@ -21,6 +21,7 @@ from datetime import UTC, datetime
 import torch
 
 from bearingrl.bench.timing import Timing, measure, spread_note, write_table
+from bearingrl.cli.common import nonnegative_int, positive_int
 
 DEFAULT_SPECS = (
     "greedy:K=1,greedy:K=4,greedy:K=16,mcts:iterations=10:depth=3,mcts:iterations=25:depth=3,mcts:iterations=50:depth=3"
@@ -66,15 +67,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policies", default=DEFAULT_SPECS, help=f"comma-separated planner specs (default: {DEFAULT_SPECS})"
     )
     parser.add_argument("--batch", type=_ints, default=[1, 64], help="comma-separated B (default: 1,64)")
-    parser.add_argument("--reps", type=int, default=5, help="timed calls per cell, median (default: 5)")
-    parser.add_argument("--warmup", type=int, default=1, help="untimed calls per cell first (default: 1)")
+    parser.add_argument("--reps", type=positive_int, default=5, help="timed calls per cell, median (default: 5)")
+    parser.add_argument("--warmup", type=nonnegative_int, default=1, help="untimed calls per cell first (default: 1)")
     parser.add_argument(
         "--eval-set",
         default="v1",
         help="the world the policies decide in: a packaged evaluation set's name (v1, noisy, fast, front_back, "
         "v2val_front_back, ...) or a YAML path (default: v1)",
     )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--out", default=None, help="also write the Markdown table to this file (default: print only)")
 
 

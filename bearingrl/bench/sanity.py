@@ -17,6 +17,8 @@ import os
 import time
 from pathlib import Path
 
+from bearingrl.cli.common import positive_int, seed_int
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "sanity"  # the shipped sanity configs
 # algorithm -> (config file in CONFIG_DIR, gymnasium id, threshold test, threshold as text)
 TASKS = {
@@ -102,8 +104,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=sorted(TASKS),
         help="learners to run, in this order (default: td3 ddpg dqn)",
     )
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds per learner (default: 0 1 2)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument(
+        "--seeds", nargs="+", type=seed_int, default=[0, 1, 2], help="seeds per learner (default: 0 1 2)"
+    )
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     parser.add_argument(
         "--out", type=Path, default=Path("results/sanity"), help="output folder (default: results/sanity)"
     )

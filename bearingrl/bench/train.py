@@ -23,6 +23,7 @@ import time
 from typing import Any
 
 from bearingrl.bench.timing import write_table
+from bearingrl.cli.common import positive_int
 from bearingrl.training.timing import PHASES
 
 DEFAULTS = dict(frames=20480, repeats=1, threads=1)
@@ -49,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--config", default=None, help="a shipped config name or a YAML path (default: the algorithm's shipped config)"
     )
     parser.add_argument(
-        "--frames", type=int, default=DEFAULTS["frames"], help=f"frames per run (default: {DEFAULTS['frames']})"
+        "--frames",
+        type=positive_int,
+        default=DEFAULTS["frames"],
+        help=f"frames per run (default: {DEFAULTS['frames']})",
     )
     parser.add_argument(
         "--set",
@@ -69,10 +73,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a variant to time next to the config as it is (repeatable) (default: none)",
     )
     parser.add_argument(
-        "--repeats", type=int, default=DEFAULTS["repeats"], help=f"round-robin repeats (default: {DEFAULTS['repeats']})"
+        "--repeats",
+        type=positive_int,
+        default=DEFAULTS["repeats"],
+        help=f"round-robin repeats (default: {DEFAULTS['repeats']})",
     )
     parser.add_argument(
-        "--threads", type=int, default=DEFAULTS["threads"], help=f"torch threads (default: {DEFAULTS['threads']})"
+        "--threads",
+        type=positive_int,
+        default=DEFAULTS["threads"],
+        help=f"torch threads (default: {DEFAULTS['threads']})",
     )
     parser.add_argument("--out", default=None, help="also write the table to this Markdown file (default: print only)")
 

@@ -25,6 +25,8 @@ import argparse
 import tempfile
 from typing import Any
 
+from bearingrl.cli.common import nonnegative_int, positive_int
+
 DEFAULTS = dict(algos="dqn,td3", reps=7, inner=50, warmup=20, threads=1)
 WAYS = ("direct", "torchrl", "torchrl+compile")
 OWN_WAYS = {"dqn": ("torchrl", "torchrl+compile"), "sac": ("torchrl",)}  # the ways a learner has
@@ -35,14 +37,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ways", default=",".join(WAYS), help=f"ways to compute the update, from {list(WAYS)} (default: %(default)s)"
     )
-    parser.add_argument("--reps", type=int, default=DEFAULTS["reps"], help="repetitions (default: %(default)s)")
     parser.add_argument(
-        "--inner", type=int, default=DEFAULTS["inner"], help="updates per repetition (default: %(default)s)"
+        "--reps", type=positive_int, default=DEFAULTS["reps"], help="repetitions (default: %(default)s)"
     )
     parser.add_argument(
-        "--warmup", type=int, default=DEFAULTS["warmup"], help="untimed updates first (default: %(default)s)"
+        "--inner", type=positive_int, default=DEFAULTS["inner"], help="updates per repetition (default: %(default)s)"
     )
-    parser.add_argument("--threads", type=int, default=DEFAULTS["threads"], help="torch threads (default: %(default)s)")
+    parser.add_argument(
+        "--warmup",
+        type=nonnegative_int,
+        default=DEFAULTS["warmup"],
+        help="untimed updates first (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--threads", type=positive_int, default=DEFAULTS["threads"], help="torch threads (default: %(default)s)"
+    )
     parser.add_argument("--out", default=None, help="also write the table to this Markdown file (default: print only)")
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -98,15 +99,42 @@ def positive_int(text: str) -> int:
     return _integer(text, 1, None, "the value")
 
 
+def nonnegative_int(text: str) -> int:
+    """An ``argparse`` type: an integer >= 0."""
+    return _integer(text, 0, None, "the value")
+
+
+def positive_seconds(text: str) -> float:
+    """An ``argparse`` type: a finite number of seconds > 0 and at most an hour."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0.0 < value <= 3600.0):  # also false for nan
+        raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, 3600], got {text!r}")
+    return value
+
+
 def seed_int(text: str) -> int:
     """An ``argparse`` type: a seed, an integer in ``[0, 2^63 - 1]``."""
     return _integer(text, 0, SEED_MAX, "a seed")
 
 
+LATENCY_BATCH_MAX = 4096  # a latency batch holds B beliefs at once: 4096 x 10,000 particles is 0.6 GB
+
+
+def latency_batches(text: str) -> list[int]:
+    """An ``argparse`` type: ``positive_ints``, each at most ``LATENCY_BATCH_MAX``."""
+    values = positive_ints(text)
+    if any(v > LATENCY_BATCH_MAX for v in values):
+        raise argparse.ArgumentTypeError(f"each batch size must be in [1, {LATENCY_BATCH_MAX}], got {text!r}")
+    return values
+
+
 def add_latency_batches_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--latency-batches",
-        type=positive_ints,
+        type=latency_batches,
         default=[1, 64],
         metavar="B,B",
         help="batch sizes for the decision-latency measurement; '' to skip (default: 1,64)",

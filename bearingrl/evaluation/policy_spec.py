@@ -105,7 +105,13 @@ def parse_policy_spec(text: str) -> PolicySpec:
         if "=" not in item:
             raise ValueError(f"policy spec {text!r}: parameter {item!r} must look like key=value")
         key, raw = item.split("=", 1)
-        params[key.strip()] = load_yaml(raw)
+        try:
+            value = load_yaml(raw)
+        except Exception:  # yaml's own errors: an unclosed bracket, a stray quote
+            raise ValueError(f"policy spec {text!r}: parameter {key.strip()}={raw!r} is not a value") from None
+        if isinstance(value, (list, dict)):
+            raise ValueError(f"policy spec {text!r}: parameter {key.strip()} must be one number or word, got {raw!r}")
+        params[key.strip()] = value
     return PolicySpec(text=text, kind="planner", name=name.strip(), params=params)
 
 
