@@ -75,6 +75,40 @@ def test_update_rewrites_blocks_and_check_reports_drift(suite_folder, tmp_path):
         replace_block("no markers", "x", "")
 
 
+@pytest.mark.parametrize(
+    ("block", "words"),
+    [
+        ("s:greedy,gredy", ["['gredy'] are in no world", "'orbit:r=22'"]),  # a misspelt row: once dashes
+        ("s/v2_nowhere", ["no world 'v2_nowhere'", "v2_default"]),
+        ("s@nogroup", ["no seed group 'nogroup'"]),
+    ],
+)
+def test_a_block_naming_what_its_source_lacks_is_one_error_and_no_document_changes(
+    suite_folder, tmp_path, block, words
+):
+    good = tmp_path / "good.md"
+    good.write_text("<!-- tables:s:greedy:begin -->\nstale\n<!-- tables:s:greedy:end -->\n")
+    bad = tmp_path / "bad.md"
+    bad.write_text(f"<!-- tables:{block}:begin -->\n<!-- tables:{block}:end -->\n")
+    with pytest.raises(ValueError) as err:
+        update([good, bad], {"s": suite_folder})
+    assert str(bad) in str(err.value) and all(w in str(err.value) for w in words), err.value
+    assert "stale" in good.read_text()  # rendered first, so the good document was not written either
+
+
+def test_a_result_file_without_a_column_is_named(suite_folder, tmp_path):
+    lines = (suite_folder / "summary.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    drop = header.index("episodes")
+    (suite_folder / "summary.csv").write_text(
+        "\n".join(",".join(c for i, c in enumerate(line.split(",")) if i != drop) for line in lines) + "\n"
+    )
+    doc = tmp_path / "doc.md"
+    doc.write_text("<!-- tables:s:greedy:begin -->\n<!-- tables:s:greedy:end -->\n")
+    with pytest.raises(ValueError, match=r"summary\.csv: no column episodes"):
+        update([doc], {"s": suite_folder})
+
+
 def test_shipped_docs_match_their_result_files(capsys):
     # README.md and docs/results.md hold generated blocks; regenerate them and compare.
     assert main(["tables", "--root", str(ROOT), "--check"]) == 0, capsys.readouterr().out

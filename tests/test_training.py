@@ -382,3 +382,18 @@ def test_resuming_after_a_kill_leaves_each_csv_step_once(tmp_path, capsys):
     assert trim_csv_scalars(tmp_path / "csv_before", 32) > 0
     for path in (tmp_path / "csv_before" / "scalars").rglob("*.csv"):
         assert all(int(line.split(",")[0]) <= 32 for line in path.read_text().splitlines())
+
+
+def test_a_damaged_csv_row_is_dropped_with_a_warning_naming_its_file_not_a_reason_to_refuse(tmp_path):
+    from bearingrl.training.loggers import trim_csv_scalars
+
+    folder = tmp_path / "csv" / "scalars" / "train"
+    folder.mkdir(parents=True)
+    (folder / "loss.csv").write_text("16,0.5\n32,0.25\nnot a row\n48,0.1\n64,0.")  # 64: half-written, still a row
+    (folder / "reward.csv").write_text("16,1.0\n3")  # a kill mid-line: "3" is not step,value
+    with pytest.warns(UserWarning, match=r"reward\.csv: dropped 1 unreadable row") as caught:
+        dropped = trim_csv_scalars(tmp_path / "csv", 32)
+    assert any("loss.csv: dropped 1 unreadable" in str(w.message) for w in caught)
+    assert (folder / "loss.csv").read_text() == "16,0.5\n32,0.25\n"
+    assert (folder / "reward.csv").read_text() == "16,1.0\n"
+    assert dropped == 4  # 48, 64, "not a row" and "3"

@@ -28,12 +28,28 @@ from pathlib import Path
 
 from bearingrl.evaluation.eval_set import world_name
 from bearingrl.evaluation.power import PAIRED_METRICS
+from bearingrl.files import atomic_write_text
 
 BEGIN = "<!-- tables:{name}:begin -->"
 END = "<!-- tables:{name}:end -->"
 WORLD_TITLES = {"default": "default", "noisy": "noisy", "fast": "fast", "front_back": "front_back"}
 PRIVILEGED_PREFIXES = ("orbit",)  # planners that read the true target (references, not baselines)
 LEDGER_SOURCE = "ledger"  # the source name of the test-set ledgers' folder (bearingrl/data/ledger)
+
+
+# the columns every table reads (the others, such as a median or an interval, may be absent in
+# older folders and show as "n/a" or without their interval)
+SUMMARY_COLUMNS = ("scenario", "policy", "episodes", "status", "tracking_error_burn_in_m")
+PAIRED_COLUMNS = ("scenario", "policy", "metric", "value", "marker")
+GROUP_COLUMNS = ("scenario", "group", "row", "metric")
+
+
+def _require_columns(path: Path, columns: Sequence[str]) -> None:
+    with open(path, newline="", encoding="utf-8") as fh:
+        header = next(csv.reader(fh), [])
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ValueError(f"{path}: no column {', '.join(missing)} (a result file of bearingrl compare has them)")
 
 
 @dataclass
@@ -55,6 +71,10 @@ class SuiteFiles:
         for path in ("summary.csv", "paired_summary.csv"):
             if not (folder / path).is_file():
                 raise ValueError(f"{folder}: no {path} (the output folder of `bearingrl compare --eval-set suite-v2`)")
+        _require_columns(folder / "summary.csv", SUMMARY_COLUMNS)
+        _require_columns(folder / "paired_summary.csv", PAIRED_COLUMNS)
+        if (folder / "seed_groups_summary.csv").is_file():
+            _require_columns(folder / "seed_groups_summary.csv", GROUP_COLUMNS)
         with open(folder / "summary.csv", newline="", encoding="utf-8") as fh:
             for row in csv.DictReader(fh):
                 if row["scenario"] not in summary:
@@ -98,6 +118,10 @@ def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> st
     scenarios = files.scenarios
     first = files.summary[scenarios[0]]
     policies = list(policies or first)
+    known = {p for s in scenarios for p in files.summary.get(s, {})}
+    unknown = [p for p in policies if p not in known]
+    if unknown:  # a misspelt row would render as dashes and pass --check
+        raise ValueError(f"policies {unknown} are in no world of the source; its policies: {sorted(known)}")
     header = ["policy"] + [WORLD_TITLES.get(world_name(s), world_name(s)) for s in scenarios]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for policy in policies:
@@ -126,6 +150,8 @@ def readme_table(files: SuiteFiles, policies: Sequence[str] | None = None) -> st
 def scenario_tables(files: SuiteFiles, scenario: str) -> str:
     """Every policy of ``scenario``: the heavy-tail metrics, then the paired differences against
     the reference with their corrected p-values and markers, and the power footer."""
+    if scenario not in files.summary:
+        raise ValueError(f"no world {scenario!r} in the source; its worlds: {list(files.summary)}")
     summary = files.summary[scenario]
     paired = files.paired.get(scenario, {})
     header = [
@@ -332,7 +358,7 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
     files = {
         name: Path(folder) if name == LEDGER_SOURCE else SuiteFiles.read(folder) for name, folder in sources.items()
     }
-    changed = []
+    updated: dict[Path, str] = {}
     for doc in map(Path, documents):
         text = doc.read_text(encoding="utf-8")
         new = text
@@ -340,12 +366,19 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
             source = re.split(r"[/:@]", name, maxsplit=1)[0]
             if source not in files:
                 raise ValueError(f"{doc}: block {name!r} names the unknown source {source!r}; sources: {list(files)}")
-            new = replace_block(new, name, render_block(name, files))
+            try:
+                body = render_block(name, files)
+            except KeyError as err:  # a result file without a column or a world the block needs
+                raise ValueError(f"{doc}: block {name!r}: the source has no {err}") from None
+            except ValueError as err:
+                raise ValueError(f"{doc}: block {name!r}: {err}") from None
+            new = replace_block(new, name, body)
         if new != text:
-            changed.append(doc)
-            if not check:
-                doc.write_text(new, encoding="utf-8")
-    return changed
+            updated[doc] = new
+    if not check:  # every block rendered first: a bad block leaves every document as it was
+        for doc, new in updated.items():
+            atomic_write_text(doc, new)
+    return list(updated)
 
 
 __all__ = [

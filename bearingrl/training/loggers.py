@@ -8,6 +8,8 @@ useful charts (listed in ``docs/dashboards.md``).
 
 from __future__ import annotations
 
+import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -34,18 +36,41 @@ PANELS: tuple[tuple[str, str], ...] = (
 )
 
 
+def _row_step(line: str) -> int | None:
+    """The step of a ``step,value`` CSV row, or ``None`` for a row that is not one."""
+    step, sep, value = line.partition(",")
+    try:
+        number = float(step)
+        float(value)
+    except ValueError:
+        return None
+    return int(number) if sep and math.isfinite(number) else None
+
+
 def trim_csv_scalars(csv_dir: Path, last_step: int) -> int:
     """Drop the rows logged after ``last_step`` from every ``<csv_dir>/scalars/**/*.csv``
     (``step,value`` lines). A run resumed from the checkpoint at ``last_step`` frames logs those
     steps again; without this, a run killed between two checkpoints would leave each of them
-    twice. Each file is rewritten atomically (``bearingrl.files.atomic_write_text``). Returns
-    the number of rows dropped."""
+    twice. A row that is not ``step,value`` (half-written by a kill) is dropped with a warning
+    naming its file. Each file is rewritten atomically (``bearingrl.files.atomic_write_text``).
+    Returns the number of rows dropped."""
     dropped = 0
     for path in sorted((Path(csv_dir) / "scalars").rglob("*.csv")):
         if path.name.startswith("."):  # a temporary file left by a crash, not a metric
             continue
-        lines = path.read_text().splitlines()
-        kept = [line for line in lines if line and int(float(line.split(",", 1)[0])) <= last_step]
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except UnicodeDecodeError:
+            lines = path.read_bytes().decode("utf-8", errors="replace").splitlines()
+        kept, unreadable = [], 0
+        for line in lines:
+            step = _row_step(line)
+            if step is None:
+                unreadable += bool(line.strip())
+            elif step <= last_step:
+                kept.append(line)
+        if unreadable:  # a line half-written by a kill, or an edit: dropped, never a reason to refuse
+            warnings.warn(f"{path}: dropped {unreadable} unreadable row(s) while resuming", stacklevel=2)
         if len(kept) == len(lines):
             continue
         dropped += len(lines) - len(kept)
