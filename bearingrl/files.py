@@ -60,6 +60,9 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     except OSError as err:
         if err.errno == errno.ENOSPC:
             raise no_space(path) from None
+        if err.errno in (errno.EFBIG, getattr(errno, "EDQUOT", -1)):
+            raise OSError(err.errno, f"cannot write {path}: {os.strerror(err.errno)} (a file-size limit or "
+                          "disk quota); the previous file is intact") from None  # fmt: skip
         raise
     except RuntimeError as err:  # torch's zip writer on a full disk: "unexpected pos N vs M"
         if "unexpected pos" in str(err):

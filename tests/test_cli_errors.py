@@ -328,3 +328,35 @@ BENCH_CASES = [
 @pytest.mark.parametrize(("extra", "flag"), BENCH_CASES, ids=[" ".join(c[0]) for c in BENCH_CASES])
 def test_bad_bench_options_are_one_line_naming_the_flag(extra, flag, capsys):
     _assert_usage_error(["bench", *extra], flag, capsys)
+
+
+@pytest.mark.parametrize("command", ["compare", "evaluate"])
+def test_beliefs_too_large_for_this_machine_are_refused_before_any_work(command, tmp_path, capsys, no_work):
+    policy = ["--policies", "random"] if command == "compare" else ["--policy", "random"]
+    argv = [command, *policy, "--out", str(tmp_path / "out"), "--set", "n_particles=10000000", "--chunk-size", "250"]
+    _assert_usage_error(argv, "--set", capsys, "n_particles=10,000,000", "GiB of beliefs")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_file_size_limit_is_one_line_and_the_same_command_then_finishes(tmp_path):
+    import os
+    import resource
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "bearingrl.cli", "compare", "--eval-set", "v2val_default", "--policies", "random",
+            "--episodes", "4", "--chunk-size", "2", "--set", "n_particles=50", "--set", "horizon=12",
+            "--latency-batches", "", "--no-figures", "--no-progress", "--out", str(out)]  # fmt: skip
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    limited = subprocess.run(argv, preexec_fn=limit, capture_output=True, text=True, env=env, timeout=300)
+    assert limited.returncode == 1, limited.stderr[-2000:]
+    lines = [line for line in limited.stderr.splitlines() if line.strip() and "Warning" not in line]
+    assert len(lines) == 1 and "file-size limit" in lines[0] and "finished chunks are kept" in lines[0], lines
+    again = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert (out / "table.csv").is_file()

@@ -209,6 +209,7 @@ def eval_set_from_args(args: argparse.Namespace) -> EvalSet:
     except ValueError as err:  # argparse checked each one; the set's own checks have the last word
         raise UsageError("--episodes/--seed/--chunk-size", str(err)) from None
     check_records_fit([eval_set])
+    check_beliefs_fit([eval_set])
     return eval_set
 
 
@@ -231,6 +232,32 @@ def check_records_fit(eval_sets) -> None:
             "--episodes",
             f"{max(s.episodes for s in eval_sets):,} episodes need about {need / 2**30:.1f} GiB of per-step "
             f"records per policy; this machine has {memory / 2**30:.1f} GiB (use at most half of it)",
+        )
+
+
+# Memory per particle of one chunk's batched beliefs with the filter's and the planner's
+# temporaries: peak RSS of `evaluate --policy greedy:K=1`, 50 envs, 20,000 against 200,000
+# particles each, differed by 1.22 GB over 9 million particles (AMD EPYC, torch 2.14).
+BELIEF_BYTES_PER_PARTICLE = 140
+
+
+def check_beliefs_fit(eval_sets) -> None:
+    """``UsageError`` naming ``--set`` when one chunk's batched beliefs (``chunk_size`` envs of
+    ``n_particles`` each) would not fit in half this machine's memory (before any work)."""
+    from bearingrl.files import physical_memory_bytes
+
+    memory = physical_memory_bytes()
+    if memory is None:
+        return
+    worst = max(eval_sets, key=lambda s: min(s.chunk_size, s.episodes) * s.env.n_particles)
+    envs = min(worst.chunk_size, worst.episodes)
+    need = envs * worst.env.n_particles * BELIEF_BYTES_PER_PARTICLE
+    if need > memory // 2:
+        raise UsageError(
+            "--set",
+            f"n_particles={worst.env.n_particles:,} in chunks of {envs} envs needs about {need / 2**30:.1f} GiB "
+            f"of beliefs; this machine has {memory / 2**30:.1f} GiB (use at most half of it): lower n_particles "
+            "or --chunk-size",
         )
 
 

@@ -21,6 +21,7 @@ a policy failed while running (the others' results are written).
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from bearingrl.cli.common import (
     UsageError,
     add_eval_set_arguments,
     add_latency_batches_argument,
+    check_beliefs_fit,
     check_records_fit,
     command_line,
     describe,
@@ -97,6 +99,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+WRITE_LIMIT_ERRORS = (errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", -1))  # out of room to write
+
+
 def run(args: argparse.Namespace) -> int:
     from bearingrl.files import FolderBusyError
     from bearingrl.processes import Terminated, terminate_raises
@@ -110,6 +115,12 @@ def run(args: argparse.Namespace) -> int:
         print("bearingrl compare: stopped by SIGTERM; the same command continues from the finished chunks",
               file=sys.stderr)  # fmt: skip
         return 143
+    except OSError as err:
+        if err.errno not in WRITE_LIMIT_ERRORS:
+            raise
+        print(f"bearingrl compare: {err.strerror or err}; the finished chunks are kept: the same command writes "
+              "the report without running them again once there is room", file=sys.stderr)  # fmt: skip
+        return 1
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -154,6 +165,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     eval_sets = _only_worlds(eval_sets, args.worlds)
     _check_workers(args.workers, eval_sets)
     check_records_fit(eval_sets)
+    check_beliefs_fit(eval_sets)
     groups = _groups_from_args(args)
     specs = [part.strip() for part in args.policies.split(",") if part.strip()]
     try:
