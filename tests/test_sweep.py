@@ -418,3 +418,84 @@ def test_a_sweep_saved_when_seeds_were_a_space_key_still_resumes(tmp_path):
     (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(saved))
     with pytest.raises(SweepError, match="seeds"):
         _check_same_sweep(tmp_path, spec)
+
+
+class _FakeRay:
+    """Ray already initialised, with ``cpus`` CPUs in all (no Ray process is started)."""
+
+    def __init__(self, cpus: float):
+        self.cpus = cpus
+
+    def is_initialized(self) -> bool:
+        return True
+
+    def cluster_resources(self) -> dict:
+        return {"CPU": self.cpus}
+
+
+def _with_fake_ray(monkeypatch, cpus: float):
+    from bearingrl.sweep import runner
+
+    _, tune = runner.import_tune()
+    monkeypatch.setattr(runner, "import_tune", lambda: (_FakeRay(cpus), tune))
+    return runner
+
+
+def test_a_trial_asking_for_more_cpus_than_the_cluster_has_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    runner = _with_fake_ray(monkeypatch, 2.0)
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    with pytest.raises(SweepError, match=r"asks for 4 CPUs a trial, but the Ray cluster has 2 in all"):
+        runner.run_sweep(spec, tmp_path / "out", cpus_per_trial=4, verbose=0, log=lambda _: None)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_storage_folder_under_a_file_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    runner = _with_fake_ray(monkeypatch, 2.0)
+    (tmp_path / "afile").write_text("x")
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    with pytest.raises(SweepError, match="--storage .*is a file"):
+        runner.run_sweep(spec, tmp_path / "out", storage=str(tmp_path / "afile" / "tune"), verbose=0, log=print)
+    assert not (tmp_path / "out").exists()
+
+
+def test_two_sweeps_into_one_folder_the_second_is_refused_naming_the_holder(tmp_path, monkeypatch):
+    from bearingrl.files import FolderLock
+
+    runner = _with_fake_ray(monkeypatch, 2.0)
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    folder = tmp_path / "out" / spec.name
+    folder.mkdir(parents=True)
+    with FolderLock(folder, "sweep"):  # the first sweep is running
+        with pytest.raises(SweepError, match=str(os.getpid())):
+            runner.run_sweep(spec, tmp_path / "out", verbose=0, log=lambda _: None)
+    assert not (folder / "sweep.yaml").exists() and not (folder / "sweep.json").exists()
+
+
+def test_the_printed_resume_command_keeps_every_option_that_names_the_sweep():
+    import argparse
+
+    from bearingrl.cli.sweep import add_arguments, same_command
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    argv = ["--config", "my sweep.yaml", "--out", "elsewhere", "--seeds", "0-4", "--name", "n5", "--storage", "/mnt/s"]
+    line = same_command(parser.parse_args(argv))
+    assert line == "bearingrl sweep --config 'my sweep.yaml' --out elsewhere --seeds 0-4 --name n5 --storage /mnt/s"
+    assert same_command(parser.parse_args(["--config", "s.yaml"])) == "bearingrl sweep --config s.yaml"
+
+
+def test_sweep_report_on_a_damaged_index_is_one_line_and_a_damaged_trial_is_named(tmp_path, capsys):
+    folder = tmp_path / "sw"
+    folder.mkdir()
+    (folder / "sweep.json").write_text('{"sweep": {"name": "sw"}, "trials": [')
+    assert bearingrl_main(["sweep-report", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sweep.json is damaged" in err[0]
+    from bearingrl.sweep.report import collect
+
+    trial = {"name": "a-seed0", "setting": "a", "label": "a", "values": {}, "seed": 0}
+    (folder / "sweep.json").write_text(json.dumps({"sweep": {"name": "sw"}, "trials": [trial], "states": {}}))
+    (folder / "trials" / "a-seed0").mkdir(parents=True)
+    (folder / "trials" / "a-seed0" / "evaluation.json").write_text('{"summary": {"x": {"value": ')
+    results = collect(folder)
+    assert "evaluation.json is damaged" in results.failed["a-seed0"]

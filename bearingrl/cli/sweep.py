@@ -9,6 +9,7 @@ file, 3 without Ray Tune.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from bearingrl.cli.common import describe
@@ -47,6 +48,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", default=None, help="the sweep's name (its folder under OUT) with --seeds")
     parser.add_argument("--check", action="store_true", help="validate every trial's config, list the trials, exit")
     parser.add_argument("--quiet", action="store_true", help="no Tune progress table")
+
+
+def same_command(args: argparse.Namespace) -> str:
+    """The ``bearingrl sweep`` command that continues this sweep: every option that names its
+    folder, its storage or its trials, as given (quoted for a shell)."""
+    parts = ["bearingrl", "sweep", "--config", args.config]
+    for flag, value in (
+        ("--out", args.out if args.out != DEFAULT_OUT else None),
+        ("--seeds", args.seeds),
+        ("--name", args.name),
+        ("--address", args.address),
+        ("--storage", args.storage),
+        ("--cpus-per-trial", None if args.cpus_per_trial is None else f"{args.cpus_per_trial:g}"),
+    ):
+        if value is not None:
+            parts += [flag, str(value)]
+    return " ".join(shlex.quote(p) for p in parts)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,6 +109,6 @@ def run(args: argparse.Namespace) -> int:
     for name in outcome.stopped:
         print(f"  not finished: {name}")
     if outcome.stopped and spec.asha is None:
-        print(f"resume the unfinished trials with the same command: bearingrl sweep --config {args.config}")
-    print(f"report: bearingrl sweep-report {spec.name} --out {args.out}")
+        print(f"resume the unfinished trials with the same command: {same_command(args)}")
+    print(f"report: bearingrl sweep-report {shlex.quote(spec.name)} --out {shlex.quote(str(args.out))}")
     return 1 if outcome.failed or (outcome.stopped and spec.asha is None) else 0

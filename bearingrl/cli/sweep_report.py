@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         results, files = write_sweep_report(
             folder, args.report_dir, figures=not args.no_figures, command=command_line(args)
         )
-    except FileNotFoundError as err:
+    except (FileNotFoundError, ValueError) as err:
         print(f"bearingrl sweep-report: {err}", file=sys.stderr)
         return 2
     finished = sum(len(r.trials) for r in results.rows)

@@ -104,13 +104,32 @@ def _training_wall_s(trial_dir: Path) -> float | None:
     return sum(walls) if walls else None
 
 
+def _read_evaluation(path: Path) -> dict[str, Any] | str:
+    """A trial's ``evaluation.json``, or a one-line error when it is damaged."""
+    try:
+        result = json.loads(path.read_text(encoding="utf-8"))
+        for est in result["summary"].values():
+            float(est["value"])
+        int(result["episodes"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as err:
+        return f"{path} is damaged ({type(err).__name__}); this trial is left out of the table"
+    return result
+
+
 def collect(sweep_dir: str | Path) -> SweepResults:
     """Every trial of the sweep in ``sweep_dir``, grouped by setting."""
     sweep_dir = Path(sweep_dir)
     index = sweep_dir / "sweep.json"
     if not index.is_file():
         raise FileNotFoundError(f"{sweep_dir} is not a sweep folder (no sweep.json); run `bearingrl sweep` first")
-    data = json.loads(index.read_text())
+    try:
+        data = json.loads(index.read_text(encoding="utf-8"))
+        data["trials"], data["sweep"]["name"]  # noqa: B018 (what the report needs)
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(
+            f"{index} is damaged ({type(err).__name__}); `bearingrl sweep --config SWEEP.yaml` with the same "
+            "--out writes it again (finished trials are not rerun)"
+        ) from None
     states = data.get("states", {})
     rows: dict[str, SettingRow] = {}
     failed: dict[str, str] = {}
@@ -120,8 +139,11 @@ def collect(sweep_dir: str | Path) -> SweepResults:
         row = rows.setdefault(trial["setting"], SettingRow(trial["setting"], trial["label"], trial["values"]))
         trial_dir = sweep_dir / "trials" / trial["name"]
         evaluation = trial_dir / "evaluation.json"
-        if evaluation.is_file():
-            result = json.loads(evaluation.read_text())
+        result = _read_evaluation(evaluation) if evaluation.is_file() else None
+        if isinstance(result, str):  # damaged: reported as the trial's error, the others still count
+            failed[trial["name"]] = result
+            continue
+        if result is not None:
             episodes = result["episodes"]
             row.trials.append(trial["name"])
             row.seeds.append(trial["seed"])

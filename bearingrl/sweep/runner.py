@@ -31,6 +31,7 @@ from typing import Any
 
 import yaml
 
+from bearingrl.files import FolderBusyError, FolderLock
 from bearingrl.sweep import adapter
 from bearingrl.sweep.spec import SEED_KEY, Evaluation, SweepError, SweepSpec, Trial, override, split_keys
 from bearingrl.yamlio import load_yaml
@@ -425,7 +426,48 @@ def run_sweep(
     resolved = validate(spec, trials_dir)
     trials = spec.trials()
     resumed = _check_same_sweep(sweep_dir, spec)
+    cpus = float(cpus_per_trial if cpus_per_trial is not None else spec.cpus_per_trial)
+    _check_storage(storage)
     _ray_init(ray, address)  # before anything is written: a cluster that cannot be joined writes nothing
+    _check_cpus(ray, cpus)
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    lock = FolderLock(sweep_dir, "sweep")
+    try:
+        lock.acquire()  # one sweep writes a sweep folder at a time
+    except FolderBusyError as err:
+        raise SweepError(str(err)) from None
+    try:
+        return _run_locked(spec, tune, sweep_dir, trials_dir, resolved, trials, resumed, cpus, storage, verbose, log)
+    finally:
+        lock.release()
+
+
+def _check_cpus(ray, cpus: float) -> None:
+    """``SweepError`` when one trial asks for more CPUs than the whole cluster has: Tune would
+    wait for ever for a slot that cannot come."""
+    total = float(ray.cluster_resources().get("CPU", 0.0))
+    if cpus > total:
+        raise SweepError(
+            f"--cpus-per-trial (or the sweep file's cpus_per_trial) asks for {cpus:g} CPUs a trial, but the Ray "
+            f"cluster has {total:g} in all, so no trial could start; ask for at most {total:g}"
+        )
+
+
+def _check_storage(storage: str | None) -> None:
+    """A local ``--storage`` folder must be creatable and writable (a URI is left to Tune)."""
+    if storage is None or "://" in storage:
+        return
+    path = Path(storage).expanduser()
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise SweepError(f"--storage {storage}: {probe} is a file, so no folder can be made there")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise SweepError(f"--storage {storage}: {probe} is not writable")
+
+
+def _run_locked(spec, tune, sweep_dir, trials_dir, resolved, trials, resumed, cpus, storage, verbose, log):
     records = _trial_records(spec, trials, trials_dir)
     _write(sweep_dir / "sweep.yaml", yaml.safe_dump(spec.to_dict(), sort_keys=False))
     sweep_json = sweep_dir / "sweep.json"
@@ -437,7 +479,6 @@ def run_sweep(
         "sweep": context,
         "trial": tune.grid_search([{"name": r["name"], "overrides": r["overrides"]} for r in records]),
     }
-    cpus = float(cpus_per_trial if cpus_per_trial is not None else spec.cpus_per_trial)
     trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
     storage_path, experiment = (str(sweep_dir), "tune") if storage is None else (storage, spec.name)
     tune_dir = f"{storage_path.rstrip('/')}/{experiment}"
