@@ -84,6 +84,7 @@ def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, f
         ),
         ("runs/none/ckpt_1.pt", ["no such file", "pretrained:sac_entropy_shield_avg5", "random"]),
         ("greedy:K=-1", ["K"]),
+        ("greedy:K=100000000", ["K", "[1, 10000]"]),  # once an allocation of terabytes
         ("greedy:bogus=1", ["bogus"]),
         ("random,foo", ["'foo'"]),  # found before 'random' runs
         ("random:seed=2.7", ["seed must be an integer", "2.7"]),  # not quietly 2

@@ -128,6 +128,9 @@ def near_mass(
     return torch.bmm(post, inside.view(batch * s, -1, 1)).squeeze(-1)
 
 
+MAX_SAMPLES = 10_000  # K: sampled measurements per action (the shipped planners use 1 to 16)
+
+
 class GreedyPolicy(TensorDictModuleBase):
     """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward.
 
@@ -175,8 +178,8 @@ class GreedyPolicy(TensorDictModuleBase):
     ):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
-        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-            raise ValueError(f"GreedyPolicy.samples (K) must be an integer >= 1, got {samples!r}")
+        if not isinstance(samples, int) or isinstance(samples, bool) or not 1 <= samples <= MAX_SAMPLES:
+            raise ValueError(f"GreedyPolicy.samples (K) must be an integer in [1, {MAX_SAMPLES}], got {samples!r}")
         self.samples = samples
         self.in_keys = list(STATE_KEYS)
         self.out_keys = ["action"]
