@@ -376,3 +376,23 @@ def test_ddpg_and_td3_share_one_actor_critic_base():
         assert issubclass(cls, ActorCritic)
         own = set(vars(cls))
         assert not own & {"make_policy", "make_exploration", "parameter_groups", "exploration_level"}, cls
+
+
+def test_continuous_sac_acts_with_its_squashed_mean_and_explores_by_sampling(tmp_path):
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    trainer = OffPolicyTrainer(radio_config("csac", tmp_path))
+    try:
+        td = trainer.env.reset()
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            first = trainer.algo.policy(td.clone())["action"]
+            again = trainer.algo.policy(td.clone())["action"]
+        assert torch.equal(first, again)  # deterministic: the tanh of the mean, onto the bounds
+        loc = trainer.algo.policy(td.clone())["loc"]
+        torch.testing.assert_close(first, loc.tanh())  # the action bounds are [-1, 1]
+        with set_exploration_type(ExplorationType.RANDOM):
+            draws = torch.stack([trainer.algo.collection_policy(td.clone())["action"] for _ in range(8)])
+        assert draws.abs().max() <= 1.0 and draws.std(0).min() > 0  # samples, inside the bounds
+        assert trainer.algo.exploration_level == pytest.approx(trainer.algo.cfg.alpha_init)
+    finally:
+        trainer.close()

@@ -80,7 +80,7 @@ def test_the_masked_q_policy_and_its_exploration_never_pick_a_forbidden_action(t
     trainer.close()
 
 
-@pytest.mark.parametrize("algo", ["dqn", "td3"])
+@pytest.mark.parametrize("algo", ["dqn", "td3", "csac"])
 def test_in_replace_mode_the_collected_action_is_the_executed_one(algo, tmp_path):
     cfg = radio_config(algo, tmp_path, *REPLACE)
     trainer = OffPolicyTrainer(cfg)

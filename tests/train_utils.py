@@ -38,6 +38,7 @@ GYM = {
     "ddpg": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
     "td3": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
     "sac": ["task.name=CartPole-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
+    "csac": ["task.name=Pendulum-v1", "task.num_envs=1", "model.hidden=[32]", "eval.max_steps=50"],
 }
 
 

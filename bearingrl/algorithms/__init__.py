@@ -1,6 +1,7 @@
-"""DQN, DDPG, TD3 and discrete SAC built from TorchRL parts; only what differs between them lives here."""
+"""DQN, DDPG, TD3, discrete SAC and continuous SAC built from TorchRL parts; only what differs between them lives here."""
 
 from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, AlgorithmConfig
+from bearingrl.algorithms.csac import CSAC, CSACConfig
 from bearingrl.algorithms.ddpg import DDPG, DDPGConfig
 from bearingrl.algorithms.dqn import DQN, DQNConfig
 from bearingrl.algorithms.networks import ModelConfig, ObservationLayout
@@ -13,6 +14,8 @@ __all__ = [
     "ActorCriticConfig",
     "Algorithm",
     "AlgorithmConfig",
+    "CSAC",
+    "CSACConfig",
     "DDPG",
     "DDPGConfig",
     "DQN",

@@ -1,4 +1,4 @@
-"""``bearingrl train {dqn,ddpg,td3,sac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
+"""``bearingrl train {dqn,ddpg,td3,sac,csac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
 
 Also the entry point of the thin ``experiments/<algorithm>.py`` scripts (``main_for``).
 """
@@ -10,7 +10,7 @@ import json
 import sys
 
 # the names of bearingrl.algorithms.registry.ALGORITHMS (tested equal), kept here so that --help imports no torch
-ALGORITHMS = ("dqn", "ddpg", "td3", "sac")
+ALGORITHMS = ("dqn", "ddpg", "td3", "sac", "csac")
 
 
 def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:

@@ -1,0 +1,164 @@
+"""Continuous soft actor-critic (``csac``): TorchRL's ``SACLoss`` over the velocity action.
+
+The actor is a tanh-Gaussian policy: the observation network writes a mean and a scale per
+action dimension (``NormalParamExtractor``), ``TanhNormal`` squashes a draw onto the action
+bounds. The deterministic policy (evaluation, ``bearingrl evaluate``) takes the distribution's
+deterministic sample (the squashed mean); the collection samples from it, so the exploration is
+the policy's own entropy, as for the discrete SAC (no noise schedule). Twin state-action
+critics with Polyak-averaged targets (``tau``), no separate value network (SAC v2), and a
+temperature ``alpha`` learned to a target entropy of ``target_entropy_per_dim`` per action
+dimension (``-1`` per dimension is the usual ``-dim(A)``), or fixed.
+
+The shield works in ``replace`` mode (``task.shield``): an unsafe velocity is replaced by the
+safe heading nearest to it before the env steps, and the replay buffer holds the executed
+action, so the critics learn the values of the actions that ran.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
+from bearingrl.algorithms.networks import ObservationNet, make_critic
+from bearingrl.validation import check, check_bool, check_int, is_number
+
+
+@dataclass
+class CSACConfig(AlgorithmConfig):
+    """Continuous SAC hyper-parameters (the shared ones, ``gamma``, ``tau``, ... in ``AlgorithmConfig``)."""
+
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    alpha_init: float = 0.2
+    fixed_alpha: bool = False
+    target_entropy_per_dim: float = -1.0  # the target entropy is this times the action dimension
+    num_qvalue_nets: int = 2
+    scale_lb: float = 1e-3  # the smallest scale of the Gaussian before the tanh
+
+    def validate(self) -> None:
+        super().validate()
+        c = type(self).__name__
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init", "scale_lb"):
+            v = getattr(self, name)
+            check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
+        check_bool(f"{c}.fixed_alpha", self.fixed_alpha)
+        v = self.target_entropy_per_dim
+        check(is_number(v) and -10 <= v <= 10, f"{c}.target_entropy_per_dim", "in [-10, 10]", v)
+        check_int(f"{c}.num_qvalue_nets", self.num_qvalue_nets, 1)
+
+
+class _LocScale(nn.Module):
+    """``ObservationNet`` writing ``2 x dim`` numbers, split into a mean and a positive scale."""
+
+    def __init__(self, net: ObservationNet, scale_lb: float):
+        super().__init__()
+        from tensordict.nn import NormalParamExtractor
+
+        self.net = net
+        self.split = NormalParamExtractor(scale_lb=scale_lb)
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.split(self.net(*inputs))
+
+
+def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float):
+    """A ``ProbabilisticActor`` over ``TanhNormal(loc, scale)`` onto the action bounds,
+    deterministic (the squashed mean) by default; it also writes the draw's log-probability."""
+    from tensordict.nn import InteractionType, TensorDictModule
+    from torchrl.modules import ProbabilisticActor, TanhNormal
+
+    dim = int(action_spec.shape[-1])
+    net = _LocScale(ObservationNet(layout, 2 * dim, model_cfg), scale_lb)
+    return ProbabilisticActor(
+        TensorDictModule(net, in_keys=layout.in_keys, out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        default_interaction_type=InteractionType.DETERMINISTIC,
+        return_log_prob=False,
+    )
+
+
+class PolicyEntropy(TensorDictModuleBase):
+    """The collection's exploration for a stochastic actor: nothing to add (the actor samples
+    when the collector asks for random exploration) and nothing to anneal."""
+
+    in_keys: list = []
+    out_keys: list = []
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        return td
+
+    def step(self, frames: int = 1) -> None:
+        """Nothing anneals: the exploration is the policy's entropy."""
+
+
+class CSAC(Algorithm):
+    """``SACLoss`` (v2, no value network): twin critics, a tanh-Gaussian actor, a learned
+    temperature; one optimiser each for the actor, the critics and ``log_alpha``."""
+
+    name = "csac"
+    config_class = CSACConfig
+    action_space = "continuous"
+    cfg: CSACConfig
+
+    def make_policy(self):
+        return make_tanh_normal_actor(self.layout, self.action_spec, self.model_cfg, self.cfg.scale_lb)
+
+    def make_exploration(self):
+        return PolicyEntropy()
+
+    def make_loss(self):
+        from torchrl.objectives import SACLoss
+
+        c = self.cfg
+        critic = make_critic(self.layout, self.action_spec, self.model_cfg).to(self.device)
+        return SACLoss(
+            self.policy,
+            critic,
+            num_qvalue_nets=c.num_qvalue_nets,
+            loss_function=c.loss_function,
+            alpha_init=c.alpha_init,
+            fixed_alpha=c.fixed_alpha,
+            action_spec=self.action_spec,
+            target_entropy=c.target_entropy_per_dim * int(self.action_spec.shape[-1]),
+            delay_qvalue=True,
+        )
+
+    def parameter_groups(self):
+        groups = {
+            "actor": (self.loss.actor_network_params.values(True, True), self.cfg.actor_lr),
+            "critic": (self.loss.qvalue_network_params.values(True, True), self.cfg.critic_lr),
+        }
+        if not self.cfg.fixed_alpha:
+            groups["alpha"] = ([self.loss.log_alpha], self.cfg.alpha_lr)
+        return groups
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        out = self.loss(batch)  # writes "td_error" into batch (prioritized replay)
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        self._optimise(total, list(self.optimizers))
+        self.target_updater.step()
+        self.num_updates += 1
+        return {
+            "loss_actor": float(out["loss_actor"].detach()),
+            "loss_qvalue": float(out["loss_qvalue"].detach()),
+            "alpha": float(out["alpha"]),
+            "entropy": float(out["entropy"]),
+        }
+
+    @property
+    def exploration_level(self) -> float:
+        """The temperature ``alpha`` (the entropy's weight in the actor's objective)."""
+        return float(self.loss.log_alpha.detach().exp())
+
+
+__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "make_tanh_normal_actor"]
