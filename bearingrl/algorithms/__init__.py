@@ -1,4 +1,4 @@
-"""DQN, DDPG, TD3, discrete SAC and continuous SAC built from TorchRL parts; only what differs between them lives here."""
+"""DQN, DDPG, TD3, discrete and continuous SAC built from TorchRL parts; only what differs lives here."""
 
 from bearingrl.algorithms.base import ActorCriticConfig, Algorithm, AlgorithmConfig
 from bearingrl.algorithms.csac import CSAC, CSACConfig
