@@ -23,8 +23,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from bearingrl.envs.features import BeliefMeanCovariance
-from bearingrl.evaluation.eval_set import load_eval_set
-from bearingrl.evaluation.evaluate import evaluate
+from bearingrl.evaluation import evaluate, load_eval_set
 
 # A world of your own: noisier bearings, a faster target; everything else the defaults.
 EVAL_SET = """\
@@ -67,23 +66,18 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "my_world.yaml"
         path.write_text(EVAL_SET)
-        eval_set = load_eval_set(path).with_overrides(episodes=args.episodes)
+        eval_set = load_eval_set(path)
+    eval_set = eval_set.with_overrides(episodes=args.episodes, chunk_size=min(eval_set.chunk_size, args.episodes))
     world = eval_set.env
     policy = TensorDictModule(
         CircleTheMean(world.domain_size_m, world.n_headings), in_keys=["seeker", "belief_features"], out_keys=["action"]
     )
-    kwargs = dict(
-        env_config=world,
-        episodes=eval_set.episodes,
-        seed=eval_set.seed,
-        chunk_size=min(eval_set.chunk_size, eval_set.episodes),
-        burn_in_steps=eval_set.burn_in_steps,
-        record_episode=False,
-    )
-    results = {
-        "circle the mean": evaluate(policy, transform=lambda: BeliefMeanCovariance(world), **kwargs),
-        "greedy": evaluate("greedy", **kwargs),
-        "random": evaluate("random", **kwargs),
+    results = {  # the same episodes for all three: the set's seed, size, chunks and burn-in
+        "circle the mean": evaluate(
+            policy, eval_set, transform=lambda: BeliefMeanCovariance(world), record_episode=False
+        ),
+        "greedy": evaluate("greedy", eval_set, record_episode=False),
+        "random": evaluate("random", eval_set, record_episode=False),
     }
     print(f"{eval_set.description}, {eval_set.episodes} episodes:")
     for name, result in results.items():

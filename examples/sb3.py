@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from bearingrl.envs.sb3 import OPTIONS, RECIPE_FRAMES, RECIPES, make_sb3_vec_env
     from bearingrl.evaluation.eval_set import load_eval_set
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
     from bearingrl.evaluation.gym_policy import gym_policy
 
     frames = args.frames if args.frames is not None else RECIPE_FRAMES[args.algo]

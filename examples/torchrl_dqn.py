@@ -7,7 +7,7 @@ evaluation harness against greedy on the same seeded episodes.
 What it shows: the batched env with its reward and observation transforms
 (``make_radiolocation_env``), a ``QValueActor`` built on the env's *unbatched* action spec (the
 batched one has the env's batch dimension in it), ``EGreedyModule``, ``Collector``,
-``TensorDictReplayBuffer``, ``DQNLoss`` with ``SoftUpdate``, and ``bearingrl.evaluation.evaluate``
+``TensorDictReplayBuffer``, ``DQNLoss`` with ``SoftUpdate``, and ``bearingrl.evaluation.evaluator``
 on the policy module with the observation transform it reads (``transform=``).
 """
 
@@ -25,7 +25,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 from bearingrl import EnvConfig
 from bearingrl.envs.features import BeliefMeanCovariance, FeaturesConfig
 from bearingrl.envs.make import make_radiolocation_env
-from bearingrl.evaluation.evaluate import evaluate
+from bearingrl.evaluation.evaluator import evaluate
 
 
 def main(argv: list[str] | None = None) -> int:

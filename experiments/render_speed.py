@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import bearingrl.evaluation.episode_plot as now
     from bearingrl.evaluation.eval_set import load_eval_set
-    from bearingrl.evaluation.evaluate import record_episode
+    from bearingrl.evaluation.evaluator import record_episode
 
     root = Path(__file__).resolve().parents[1]
     source = subprocess.run(

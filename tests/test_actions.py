@@ -8,7 +8,7 @@ from tensordict import TensorDict
 
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.envs.actions import check_action
-from bearingrl.evaluation.evaluate import check_action as check_policy_action
+from bearingrl.evaluation.evaluator import check_action as check_policy_action
 from bearingrl.evaluation.policy_spec import PolicyError
 
 SMALL = dict(n_particles=50, bins=10, obs_bins=5, horizon=5)

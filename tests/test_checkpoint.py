@@ -204,7 +204,7 @@ def test_the_shipped_policies_load_and_track_better_than_random_on_the_same_epis
     tracking error after burn-in than the random policy (100-episode figures: 3.5-5 m against
     12.7 m; docs/results.md), so a change of features, specs or loading that breaks one fails here."""
     from bearingrl.cli.demo import shipped_policies
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
 
     assert {"sac_entropy_shield_avg5", "dqn_entropy_shield_front_back_avg5"} <= set(shipped_policies())
     world = EnvConfig()  # the world they were trained on (eval set v1)

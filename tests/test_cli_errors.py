@@ -25,7 +25,7 @@ def _exit_code(argv: list[str]) -> int:
 def no_work(monkeypatch):
     """Any evaluation, episode recording or latency measurement fails the test."""
     import bearingrl.evaluation.compare as compare
-    import bearingrl.evaluation.evaluate as evaluate
+    import bearingrl.evaluation.evaluator as evaluate
 
     def work(*args, **kwargs):
         raise AssertionError("work started before the arguments were checked")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl import EnvConfig
 from bearingrl.evaluation.eval_set import chunk_seeds, load_eval_set
-from bearingrl.evaluation.evaluate import evaluate, measure_latency, record_episode
+from bearingrl.evaluation.evaluator import evaluate, measure_latency, record_episode
 from bearingrl.evaluation.metrics import (
     StepRecords,
     aggregate,
@@ -376,7 +377,37 @@ def test_twelve_policies_get_distinct_colour_and_marker_pairs():
     ],  # fmt: skip
 )
 def test_evaluate_refuses_bad_sizes_before_any_work(kwargs, named):
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
 
     with pytest.raises(ValueError, match=f"evaluate: {named} must be an integer"):
         evaluate("random", **kwargs)
+
+
+def test_the_evaluation_package_exports_what_a_user_calls_from_its_home_module():
+    import importlib
+
+    import bearingrl.evaluation as face
+
+    for name in face.__all__:
+        home = importlib.import_module(face._WHERE[name])
+        assert getattr(face, name) is getattr(home, name), name
+    assert callable(face.evaluate) and face.evaluate.__module__ == "bearingrl.evaluation.evaluator"
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        face.nonsense  # noqa: B018
+
+
+def test_evaluate_takes_an_eval_set_and_gives_the_numbers_of_its_fields_unpacked():
+    from bearingrl.evaluation import evaluate, load_eval_set
+
+    small = load_eval_set("v2val_default").with_overrides(episodes=6, chunk_size=3)
+    small = dataclasses.replace(small, env=dataclasses.replace(small.env, n_particles=200, horizon=30))
+    by_set = evaluate("greedy:K=1", small, record_episode=False)
+    by_fields = evaluate(
+        "greedy:K=1", small.env, small.episodes, small.seed, chunk_size=small.chunk_size,
+        burn_in_steps=small.burn_in_steps, confidence_threshold=small.confidence_threshold,
+        chunk_policy_seeds=small.chunk_policy_seeds, record_episode=False,
+    )  # fmt: skip
+    for key, values in by_set.per_episode.items():
+        np.testing.assert_array_equal(values, by_fields.per_episode[key])
+    with pytest.raises(ValueError, match=r"\['episodes'\] come from the set"):
+        evaluate("greedy:K=1", small, 10)

@@ -128,7 +128,7 @@ def test_fused_policy_runs_under_a_collector_and_writes_the_eager_actions():
 
 
 def test_fused_policy_in_the_evaluator_and_a_continuous_env():
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
 
     cfg = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=6)
     eager = evaluate("greedy:K=1", cfg, episodes=2, seed=5, chunk_size=2)

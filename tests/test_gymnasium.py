@@ -347,7 +347,7 @@ def test_record_video_writes_a_file(tmp_path):
 
 
 def test_gym_policy_is_scored_on_the_same_episodes_as_a_torchrl_policy():
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
     from bearingrl.evaluation.gym_policy import gym_policy
 
     class Null(torch.nn.Module):  # the null action, written straight into the TensorDict

@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 
 from bearingrl import cli
-from bearingrl.evaluation import evaluate as evaluate_module
+from bearingrl.evaluation import evaluator as evaluate_module
 from bearingrl.evaluation.compare import run_comparison
 from bearingrl.evaluation.eval_set import load_eval_set
 from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks

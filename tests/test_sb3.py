@@ -9,7 +9,7 @@ from stable_baselines3 import DQN
 from bearingrl.envs.sb3 import OPTIONS, RECIPE_FRAMES, RECIPES
 from bearingrl.envs.sb3 import make_sb3_vec_env as make_sb3_vec
 from bearingrl.evaluation.eval_set import load_eval_set
-from bearingrl.evaluation.evaluate import evaluate
+from bearingrl.evaluation.evaluator import evaluate
 from bearingrl.evaluation.gym_policy import gym_policy
 from bearingrl.evaluation.metrics import mean_ci
 

@@ -11,10 +11,10 @@ import pytest
 import torch
 
 from bearingrl import EnvConfig, RadiolocationEnv, cli
-from bearingrl.evaluation import evaluate as evaluate_module
+from bearingrl.evaluation import evaluator as evaluate_module
 from bearingrl.evaluation.compare import run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, chunk_seeds, load_eval_set
-from bearingrl.evaluation.evaluate import evaluate
+from bearingrl.evaluation.evaluator import evaluate
 from bearingrl.evaluation.policy_spec import prepare_policy
 from bearingrl.evaluation.suite import SUITES, V2_WORLDS, load_suite
 from bearingrl.policies import GreedyPolicy, OrbitReference, make_planner
@@ -100,7 +100,7 @@ def test_chunks_with_their_own_policy_seeds_do_not_depend_on_the_chunks_before_t
     whole = _eval("random", episodes=12)
     last = chunk_seeds(7, 12, 4)[2]
     # the third chunk alone (same env seed, policy seeded with it) repeats the whole run's last 4 episodes
-    from bearingrl.evaluation.evaluate import _run_chunk
+    from bearingrl.evaluation.evaluator import _run_chunk
 
     prepared = prepare_policy("random", TINY)
     records, _ = _run_chunk(prepared, prepared.make_module(last[0]), 4, last[0], False, None)

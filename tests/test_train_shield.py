@@ -11,7 +11,7 @@ from train_utils import built_in_config, gym_config, radio_config, run_iteration
 
 from bearingrl.config import EnvConfig, save_config
 from bearingrl.envs.shield import SafetyShield
-from bearingrl.evaluation.evaluate import make_eval_env
+from bearingrl.evaluation.evaluator import make_eval_env
 from bearingrl.evaluation.policy_spec import prepare_policy
 from bearingrl.training import policy_io
 from bearingrl.training.config import ShieldConfig, config_from_saved, config_to_dict, load_train_config
@@ -192,7 +192,7 @@ def test_a_shield_over_a_shielded_learner_runs_and_only_removes_unsafe_actions(k
     config's features read the env below them (``FilterParameters``), which a transform inside
     a nested ``Compose`` could not reach; with the outer shield at a threshold of 1 (nothing is
     unsafe) the episodes are the policy's own, step for step."""
-    from bearingrl.evaluation.evaluate import evaluate
+    from bearingrl.evaluation.evaluator import evaluate
 
     spec = (
         sensor_noise_policy_file(tmp_path) if kind == "env-reading-features" else "pretrained:sac_entropy_shield_avg5"

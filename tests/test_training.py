@@ -194,7 +194,7 @@ def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_epis
     (one definition: the burn-in excludes exactly the first ``eval.burn_in_steps`` steps)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from bearingrl.evaluation.evaluate import step_records
+    from bearingrl.evaluation.evaluator import step_records
     from bearingrl.evaluation.metrics import aggregate, episode_metrics
 
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "eval.burn_in_steps=4"))

@@ -37,7 +37,7 @@ def time_planner(spec, batch: int, reps: int, warmup: int, seed: int = 0, env_co
     ``batch``-env TensorDict of the world ``env_config`` (default: the v1 world), one sample per
     call (``reps`` calls after ``warmup``; each on a fresh clone of the TensorDict)."""
     from bearingrl.config import EnvConfig
-    from bearingrl.evaluation.evaluate import make_eval_env
+    from bearingrl.evaluation.evaluator import make_eval_env
     from bearingrl.evaluation.policy_spec import prepare_policy
 
     if not isinstance(reps, int) or reps < 1:

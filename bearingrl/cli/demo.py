@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         print()
     if not args.no_gif and not comparison.failures:
         from bearingrl.evaluation.episode_plot import render_gif
-        from bearingrl.evaluation.evaluate import record_episode
+        from bearingrl.evaluation.evaluator import record_episode
 
         episode = record_episode("greedy", eval_set.env, seed=0)
         comparison.files["greedy_episode.gif"] = render_gif(episode, out / "greedy_episode.gif", every=2)

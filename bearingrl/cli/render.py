@@ -57,7 +57,7 @@ def fps_int(text: str) -> int:
 def run(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     from bearingrl.evaluation.episode_plot import plot_episode_snapshots, render_gif
-    from bearingrl.evaluation.evaluate import record_episode
+    from bearingrl.evaluation.evaluator import record_episode
     from bearingrl.evaluation.policy_spec import PolicyError
 
     # Every argument and both output paths are checked before the episode runs.

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from bearingrl.evaluation import report
 from bearingrl.evaluation.eval_set import EvalSet
-from bearingrl.evaluation.evaluate import EvaluationResult, evaluate, measure_latency
+from bearingrl.evaluation.evaluator import EvaluationResult, evaluate, measure_latency
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, prepare_policy
 from bearingrl.files import FolderLock, atomic_write_text
 

@@ -2,7 +2,7 @@
 
 An *episode* is a dict with ``"config"`` (``EnvConfig``) and ``"frames"``: one per state
 (reset, then after every step), each ``{"particles": [N, 4], "seeker": [3], "target": [4]}``
-as numpy arrays (``bearingrl.evaluation.evaluate.record_episode`` makes one); optional
+as numpy arrays (``bearingrl.evaluation.evaluator.record_episode`` makes one); optional
 ``"label"`` (the policy), ``"episode_label"`` (which episode: its seed) and
 ``"tracking_error"`` (m, one per step). Axes are east
 (x) and north (y) in metres, so north is up as on a map. Colours are Okabe-Ito (colour-blind
@@ -34,7 +34,7 @@ def pyplot():
 
 def record_random_episode(seed: int = 0, steps: int = 100, config=None) -> dict[str, Any]:
     """One episode of the random policy (kept for callers of the first demo)."""
-    from bearingrl.evaluation.evaluate import record_episode
+    from bearingrl.evaluation.evaluator import record_episode
 
     return record_episode("random", config, seed=seed, steps=steps)
 

@@ -6,7 +6,7 @@ episodes, with the observations it was trained on: ``options`` are the observati
 given to ``gymnasium.make`` (``mean_cov``, ``egocentric``, ``frame_stack``, ``belief_grid``,
 ``flatten``) and the ``EnvConfig`` fields that change the observation or action interface.
 The policy sees a batch of observations ``[B, ...]`` exactly as ``gymnasium.make_vec`` gives
-them; it is scored like every other policy (``bearingrl.evaluation.evaluate``).
+them; it is scored like every other policy (``bearingrl.evaluation.evaluator``).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def _predictor(model: Any) -> Callable[[Any], Any]:
 
 
 def gym_policy(model: Any, env_config: EnvConfig | None = None, label: str = "gym policy", **options: Any):
-    """A ``PreparedPolicy`` for ``bearingrl.evaluation.evaluate``.
+    """A ``PreparedPolicy`` for ``bearingrl.evaluation.evaluator``.
 
     Args:
         model: an object with ``predict(obs, deterministic=True) -> (actions, state)`` (a

@@ -16,7 +16,7 @@ import io
 import math
 from collections.abc import Sequence
 
-from bearingrl.evaluation.evaluate import EvaluationResult
+from bearingrl.evaluation.evaluator import EvaluationResult
 from bearingrl.evaluation.metrics import LOST_MULTIPLE, LOST_STEPS
 from bearingrl.evaluation.power import ALPHA, PAIRED_METRICS, POWER, PairedTable, paired_table
 from bearingrl.evaluation.report import fmt, md_cell

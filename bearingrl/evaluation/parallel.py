@@ -88,7 +88,7 @@ def run_chunk_task(task: ChunkTask) -> int:
     """Run one chunk and store it in its folder (a chunk already there is kept); the env steps
     it ran. ``PolicyError`` when the policy misbehaves, as in a serial run."""
     from bearingrl.evaluation.chunks import ChunkCache
-    from bearingrl.evaluation.evaluate import run_chunk
+    from bearingrl.evaluation.evaluator import run_chunk
     from bearingrl.evaluation.policy_spec import prepare_policy
 
     key = (task.spec, json.dumps(to_dict(task.env), sort_keys=True, default=str))

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from bearingrl.config import to_dict
-from bearingrl.evaluation.evaluate import EvaluationResult
+from bearingrl.evaluation.evaluator import EvaluationResult
 from bearingrl.evaluation.metrics import EPISODE_METRICS, Estimate, paired_difference
 from bearingrl.files import atomic_write_text
 

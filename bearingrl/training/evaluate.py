@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from bearingrl.evaluation.evaluate import step_records
+from bearingrl.evaluation.evaluator import step_records
 from bearingrl.evaluation.metrics import StepRecords, aggregate, episode_metrics
 
 EPISODE_TOTALS = {

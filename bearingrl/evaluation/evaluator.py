@@ -24,7 +24,7 @@ import torch
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_action as check_env_action
-from bearingrl.evaluation.eval_set import chunk_seeds
+from bearingrl.evaluation.eval_set import EvalSet, chunk_seeds
 from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
 
@@ -209,7 +209,7 @@ def _progress_bar(progress, total: int, label: str):
 
 def evaluate(
     policy: str | PolicySpec | PreparedPolicy | Any,
-    env_config: EnvConfig | None = None,
+    env_config: EnvConfig | EvalSet | None = None,
     episodes: int = 100,
     seed: int = DEFAULT_SEED,
     *,
@@ -238,7 +238,29 @@ def evaluate(
     ``chunk_policy_seeds``): finished chunks are stored there and loaded instead of rerun
     (``evaluation.chunks``), so a killed evaluation resumes. ``progress``: ``True`` for a bar
     of its own, or a caller's bar (anything with ``update(n)``) advanced by env steps.
+
+    ``env_config`` may be an ``EvalSet`` (``load_eval_set("v2val_default")``): its world,
+    episodes, seed, chunk size, burn-in, confidence threshold and chunk seeding are then used,
+    and ``episodes``, ``seed``, ``chunk_size``, ``burn_in_steps``, ``confidence_threshold`` and
+    ``chunk_policy_seeds`` must be left at their defaults (change the set with
+    ``EvalSet.with_overrides`` instead).
     """
+    if isinstance(env_config, EvalSet):
+        given = {"episodes": (episodes, 100), "seed": (seed, DEFAULT_SEED), "chunk_size": (chunk_size, 50),
+                 "burn_in_steps": (burn_in_steps, 20), "confidence_threshold": (confidence_threshold, 0.5),
+                 "chunk_policy_seeds": (chunk_policy_seeds, False)}  # fmt: skip
+        clash = [k for k, (value, default) in given.items() if value != default]
+        if clash:
+            raise ValueError(
+                f"evaluate: with an EvalSet, {clash} come from the set; use eval_set.with_overrides(...) to change them"
+            )
+        s = env_config
+        env_config, episodes, seed, chunk_size = s.env, s.episodes, s.seed, s.chunk_size
+        burn_in_steps, confidence_threshold, chunk_policy_seeds = (
+            s.burn_in_steps,
+            s.confidence_threshold,
+            s.chunk_policy_seeds,
+        )
     for name, value, low in (("episodes", episodes, 1), ("chunk_size", chunk_size, 1), ("seed", seed, 0),
                              ("burn_in_steps", burn_in_steps, 0)):  # fmt: skip
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
