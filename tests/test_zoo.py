@@ -41,3 +41,30 @@ def test_zoo_lists_every_policy_and_shows_one_card(capsys):
     assert "trains it:" in capsys.readouterr().out
     assert main(["zoo", "nothing"]) == 2
     assert "no shipped policy 'nothing'" in capsys.readouterr().err
+
+
+def test_the_recorded_policy_facts_are_current_and_a_stale_entry_is_read_from_the_file(tmp_path, monkeypatch):
+    import json
+
+    from bearingrl.evaluation import zoo
+
+    recorded = json.loads(zoo.META_FILE.read_text())
+    assert recorded == zoo.policy_meta(refresh=True), "run `bearingrl zoo --refresh` after changing a policy file"
+    stale = {name: {**entry, "frames": -1} for name, entry in recorded.items()}
+    stale["sac_entropy_shield_avg5"]["sha256"] = "0" * 64  # as if the file had been replaced
+    fake = tmp_path / "policy_meta.json"
+    fake.write_text(json.dumps(stale))
+    monkeypatch.setattr(zoo, "META_FILE", fake)
+    meta = zoo.policy_meta()
+    assert meta["sac_entropy_shield_avg5"]["frames"] == recorded["sac_entropy_shield_avg5"]["frames"]  # from the file
+    assert meta["dqn_entropy_shield_front_back_avg5"]["frames"] == -1  # a matching hash is trusted (no torch)
+
+
+def test_zoo_prints_its_table_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = "import sys; from bearingrl.cli import main; main(['zoo']); assert 'torch' not in sys.modules, 'torch'"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-1000:]
+    assert "sac_entropy_shield_avg5" in done.stdout

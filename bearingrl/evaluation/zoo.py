@@ -104,31 +104,76 @@ def _recipe(entry: dict[str, Any]) -> dict[str, str]:
     return out
 
 
+POLICIES = DATA / "policies"
+META_FILE = POLICIES / "policy_meta.json"  # what the cards read from each policy file, by its hash
+
+
+def _policy_facts(path: Path) -> dict[str, Any]:
+    """What a card reads from a policy file (``torch.load``: seconds, for torch's import)."""
+    import torch
+
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    cfg = data["config"]
+    env = cfg.get("env", {})
+    return {
+        "algorithm": cfg["algorithm"],
+        "frames": int(data.get("frames", 0)),
+        "env": {k: env[k] for k in ("sensor", "randomize", "target_speed_mps") if k in env},
+        "shield": bool(cfg.get("task", {}).get("shield", {}).get("enabled", False)),
+    }
+
+
+def policy_meta(refresh: bool = False) -> dict[str, dict[str, Any]]:
+    """Every shipped policy's card facts, by name: from ``META_FILE`` where the entry's SHA-256
+    is the file's (no torch import, so ``bearingrl zoo`` prints at once), else read from the
+    file itself. ``refresh`` reads every file (what ``write_policy_meta`` records)."""
+    import json
+
+    from bearingrl.files import sha256_file
+
+    saved = {} if refresh or not META_FILE.is_file() else json.loads(META_FILE.read_text(encoding="utf-8"))
+    out = {}
+    for path in sorted(POLICIES.glob("*.pt")):
+        digest = sha256_file(path)
+        entry = saved.get(path.stem)
+        out[path.stem] = entry if entry and entry.get("sha256") == digest else {"sha256": digest, **_policy_facts(path)}
+    return out
+
+
+def write_policy_meta() -> bool:
+    """Record ``policy_meta(refresh=True)`` in ``META_FILE``; True when it changed."""
+    import json
+
+    from bearingrl.files import atomic_write_text
+
+    text = json.dumps(policy_meta(refresh=True), indent=1, sort_keys=True) + "\n"
+    if META_FILE.is_file() and META_FILE.read_text(encoding="utf-8") == text:
+        return False
+    atomic_write_text(META_FILE, text)
+    return True
+
+
 def model_cards() -> list[ModelCard]:
     """A card per shipped policy, by name; ``ValueError`` naming a policy without a zoo entry
     (or an entry without a file)."""
-    import torch
-
-    from bearingrl.training.policy_io import pretrained_names, pretrained_path
-
     entries = load_yaml(ZOO_FILE.read_text(encoding="utf-8")) or {}
-    names = pretrained_names()
+    meta = policy_meta()
+    names = sorted(meta)
     missing = sorted(set(names) - set(entries))
     extra = sorted(set(entries) - set(names))
     if missing or extra:
         raise ValueError(f"{ZOO_FILE}: no card for {missing}, or a card without a policy file for {extra}")
     cards = []
     for name in names:
-        data = torch.load(pretrained_path(name), map_location="cpu", weights_only=True)
-        cfg = data["config"]
+        facts = meta[name]
         entry = entries[name]
         cards.append(
             ModelCard(
                 name=name,
-                algorithm=cfg["algorithm"].upper(),
-                frames=int(data.get("frames", 0)),
-                trained_on=_trained_on(cfg.get("env", {})),
-                shield=bool(cfg.get("task", {}).get("shield", {}).get("enabled", False)),
+                algorithm=facts["algorithm"].upper(),
+                frames=int(facts["frames"]),
+                trained_on=_trained_on(facts["env"]),
+                shield=bool(facts["shield"]),
                 config=str(entry["config"]),
                 trains_it=str(entry["trains_it"]),
                 use_for=str(entry["use_for"]),
@@ -176,4 +221,4 @@ def card_text(card: ModelCard) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["ModelCard", "card_text", "model_cards", "zoo_table"]
+__all__ = ["META_FILE", "ModelCard", "card_text", "model_cards", "policy_meta", "write_policy_meta", "zoo_table"]
