@@ -397,3 +397,17 @@ def test_a_damaged_csv_row_is_dropped_with_a_warning_naming_its_file_not_a_reaso
     assert (folder / "loss.csv").read_text() == "16,0.5\n32,0.25\n"
     assert (folder / "reward.csv").read_text() == "16,1.0\n"
     assert dropped == 4  # 48, 64, "not a row" and "3"
+
+
+def test_an_offline_wandb_run_prints_one_line_of_its_own_not_wandbs_thirty(tmp_path, monkeypatch, capfd):
+    import wandb
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.delenv("WANDB_SILENT", raising=False)  # the default, as on a user's machine
+    trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "logger.wandb_mode=offline", "collector.total_frames=32"))
+    trainer.run()
+    trainer.close()
+    wandb.teardown()
+    err = capfd.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("wandb:")]
+    assert len(lines) == 1 and "offline run in" in lines[0] and "wandb sync" in lines[0], lines

@@ -92,6 +92,11 @@ class DQN(Algorithm):
         if not self.cfg.compile or self._eager:
             return self.loss(batch)["loss"]
         if self._compiled is None:
+            import logging
+
+            # on a CPU-only machine inductor logs "No CUDA runtime is found, using CUDA_HOME=..."
+            # while it compiles: true and of no use here
+            logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)
             self._compiled = torch.compile(self.loss.forward)
         try:
             return self._compiled(batch)["loss"]

@@ -9,6 +9,8 @@ useful charts (listed in ``docs/dashboards.md``).
 from __future__ import annotations
 
 import math
+import os
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -114,8 +116,6 @@ class RunLogger:
         if wandb_mode == "online":
             problem = wandb_online_problem()
             if problem is not None:  # fail fast, not after a long wait: log offline, sync later
-                import sys
-
                 print(
                     f"warning: wandb online: {problem}; logging offline instead "
                     f"(`wandb sync {run_dir}/wandb/offline-run-*` once the server can be reached)",
@@ -125,6 +125,9 @@ class RunLogger:
         if wandb_mode != "disabled":
             from torchrl.record.loggers import WandbLogger
 
+            # wandb's own 30 lines (banner, history sparklines, summary) only when asked for:
+            # WANDB_SILENT=false brings them back; one line of ours says where the run is
+            os.environ.setdefault("WANDB_SILENT", "true")
             self.wandb = WandbLogger(
                 exp_name=name,
                 offline=wandb_mode == "offline",
@@ -137,6 +140,9 @@ class RunLogger:
             )
             self._define_panels()
             self.loggers.append(self.wandb)
+            if wandb_mode == "offline" and os.environ.get("WANDB_SILENT", "").lower() in ("true", "1"):
+                print(f"wandb: offline run in {run_dir}/wandb (`wandb sync {run_dir}/wandb/offline-run-*` to upload)",
+                      file=sys.stderr)  # fmt: skip
 
     @property
     def wandb_id(self) -> str | None:
@@ -164,7 +170,6 @@ def wandb_online_problem(timeout_s: float = 3.0) -> str | None:
     ``wandb login`` entry in ~/.netrc; checked without the network), or the server (``WANDB_BASE_URL``,
     default api.wandb.ai) not reachable within ``timeout_s`` seconds."""
     import netrc
-    import os
     import socket
     from urllib.parse import urlparse
 
@@ -203,7 +208,6 @@ class ProgressBar:
         self._torchrl_level: int | None = None
         if enabled:
             import logging
-            import sys
 
             from tqdm import tqdm
 
