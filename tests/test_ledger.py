@@ -195,6 +195,8 @@ def _close(a: str, b: str) -> bool:
                 if u != v:
                     return False
                 continue
+            if fu != fu and fv != fv:  # both nan: a bound a row does not have
+                continue
             if not (fu == fv or abs(fu - fv) <= 1e-4 * max(abs(fu), abs(fv), 1.0)):
                 return False
     return True
@@ -240,3 +242,15 @@ def test_every_shipped_folder_with_episodes_regenerates_and_fits_its_budget():
         assert size <= FOLDER_BUDGET_BYTES, folder
         for name, text in regenerate(folder).items():
             assert _close(text, (folder / name).read_text()), f"{folder.name}/{name}"
+
+
+def test_a_run_recording_its_policies_one_by_one_counts_once_and_a_rerun_again():
+    def look(second, policy, command="bearingrl compare A", commit="abc"):
+        return ledger.Look(f"2026-12-24T16:23:{second:02d}+00:00", commit, policy, policy, "", 4000, command)
+
+    one_run = [look(26, "greedy"), look(27, "s0"), look(28, "s1")]  # scored one after another
+    assert ledger.count_runs(one_run) == 1
+    rerun = [*one_run, look(40, "greedy"), look(41, "s0")]  # the same command again
+    assert ledger.count_runs(rerun) == 2
+    other = [*one_run, look(50, "s2", command="bearingrl compare B"), look(51, "s3", commit="def")]
+    assert ledger.count_runs(other) == 3

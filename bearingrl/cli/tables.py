@@ -55,6 +55,7 @@ DEFAULT_SOURCES = (
     "fb-test-v2c=bearingrl/data/results/fb-test-v2c",
     "guided-noisy-val=bearingrl/data/results/guided-noisy-val",
     "guided-fb-frontier=bearingrl/data/results/guided-fb-frontier",
+    "sac-group-test=bearingrl/data/results/sac-group-test",
 )
 
 

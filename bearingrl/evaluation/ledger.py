@@ -196,9 +196,21 @@ def record_looks(
     return path
 
 
+def count_runs(looks) -> int:
+    """How many runs wrote ``looks`` (in file order): a run records its policies one after
+    another, each when it is scored, so consecutive rows with the same command and commit are one
+    run until a policy comes again (a rerun of the same command)."""
+    runs, key, seen = 0, None, set()
+    for look in looks:
+        if (look.command, look.commit) != key or look.policy in seen:
+            runs, key, seen = runs + 1, (look.command, look.commit), set()
+        seen.add(look.policy)
+    return runs
+
+
 def ledger_counts(folder: str | Path) -> list[dict[str, object]]:
     """Per ledger file in ``folder`` (by set name): looks, distinct policies, distinct families,
-    runs (distinct date and command), first and last date."""
+    runs (``count_runs``), first and last date."""
     rows = []
     for path in sorted(Path(folder).glob("*.csv")):
         looks = read_ledger(path)
@@ -208,7 +220,7 @@ def ledger_counts(folder: str | Path) -> list[dict[str, object]]:
             {
                 "set": path.stem,
                 "looks": len(looks),
-                "runs": len({(look.date, look.command) for look in looks}),
+                "runs": count_runs(looks),
                 "policies": len({look.policy for look in looks}),
                 "families": len({look.family for look in looks}),
                 "first": min(look.date for look in looks)[:10],
