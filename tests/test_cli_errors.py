@@ -92,7 +92,8 @@ def test_bad_evaluation_arguments_are_one_line_naming_the_flag(command, extra, f
         ("greedy:K=.inf", ["K", "inf"]),
         ("greedy:K=null", ["K", "None"]),
         ("greedy:K=[1", ["K='[1'", "not a value"]),  # yaml's parser error was a traceback
-        ("greedy:K=[1]", ["one number or word"]),
+        ("greedy:K=[1]", ["K", "[1]"]),
+        ("greedy:lambdas=[[1]]", ["lambdas", "numbers or words"]),
     ],
 )
 def test_bad_policy_specs_are_one_line_listing_every_kind_of_spec(policies, words, tmp_path, capsys, no_work):
@@ -314,6 +315,7 @@ def test_a_reused_evaluate_out_holds_only_the_new_runs_result(tmp_path):
 
 BENCH_CASES = [
     (["env", "--min-time", "nan"], "--min-time"),
+    (["env", "--min-time", "-0.5"], "--min-time"),
     (["env", "--reps", "0"], "--reps"),
     (["env", "--warmup", "-1"], "--warmup"),
     (["greedy", "--samples", "0"], "--samples"),

@@ -22,8 +22,10 @@ def test_a_suite_too_large_is_refused_the_same_way(tmp_path, capsys):
 
 
 def test_bench_checks_its_counts_and_out_before_any_timing(tmp_path, capsys):
-    assert main(["bench", "greedy", "--reps", "0"]) == 2
-    assert "--reps: must be an integer >= 1, got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # argparse's own usage error
+        main(["bench", "greedy", "--reps", "0"])
+    assert stop.value.code == 2
+    assert "--reps: the value must be an integer >= 1, got '0'" in capsys.readouterr().err
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert main(["bench", "planners", "--out", str(blocker / "table.md")]) == 2

@@ -180,9 +180,13 @@ def test_the_cli_names_every_registered_learner():
 
 
 def test_an_unregistered_algorithm_or_a_mismatched_algo_section_is_refused():
-    with pytest.raises(ValueError, match=r"unknown algorithm 'ppo'; choose one of \['ddpg', 'dqn', 'sac', 'td3'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown algorithm 'ppo'; choose one of \['csac', 'ddpg', 'dqn', 'sac', 'td3'\]"
+    ):
         load_train_config("ppo")
-    with pytest.raises(ValueError, match=r"TrainConfig\.algorithm must be one of \['ddpg', 'dqn', 'sac', 'td3'\]"):
+    with pytest.raises(
+        ValueError, match=r"TrainConfig\.algorithm must be one of \['csac', 'ddpg', 'dqn', 'sac', 'td3'\]"
+    ):
         TrainConfig(algorithm="ppo")
     with pytest.raises(ValueError, match=r"TrainConfig\.algo must be a DQNConfig"):
         TrainConfig(algorithm="dqn", algo=ALGORITHMS["td3"].config_class())

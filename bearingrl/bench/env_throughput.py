@@ -32,7 +32,7 @@ from pathlib import Path
 import torch
 
 from bearingrl.bench.timing import Timing, calls_to_fill, measure, spread_note, write_table
-from bearingrl.cli.common import nonnegative_int, positive_int, positive_seconds
+from bearingrl.cli.common import nonnegative_int, positive_int, seconds
 
 PATHS = ("torchrl_env", "bare_sim", "naive_loop")
 FULL = dict(batch="1,16,64,256", particles="1000,2000,5000", threads="1,2", reps=5, warmup=3, min_time=0.2)
@@ -314,7 +314,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--warmup", type=nonnegative_int, help=f"warm-up steps per path and cell (default: {full['warmup']})"
     )
     parser.add_argument(
-        "--min-time", type=positive_seconds, help=f"seconds per repetition at least (default: {full['min_time']})"
+        "--min-time", type=seconds, help=f"seconds per repetition at least (default: {full['min_time']})"
     )
     parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     parser.add_argument(

@@ -24,7 +24,7 @@ from datetime import UTC, datetime
 import torch
 
 from bearingrl.bench.timing import Timing, measure, spread_note, write_table
-from bearingrl.cli.common import nonnegative_int, positive_int, positive_ints, positive_seconds
+from bearingrl.cli.common import nonnegative_int, positive_int, positive_ints, seconds
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -205,7 +205,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reps", type=positive_int, help=f"repetitions per cell, median (default: {FULL['reps']})")
     parser.add_argument("--warmup", type=nonnegative_int, help=f"warm-up calls per cell (default: {FULL['warmup']})")
     parser.add_argument(
-        "--min-time", type=positive_seconds, help=f"seconds per repetition at least (default: {FULL['min_time']})"
+        "--min-time", type=seconds, help=f"seconds per repetition at least (default: {FULL['min_time']})"
     )
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(backend='compiled')")

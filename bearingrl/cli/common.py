@@ -104,14 +104,14 @@ def nonnegative_int(text: str) -> int:
     return _integer(text, 0, None, "the value")
 
 
-def positive_seconds(text: str) -> float:
-    """An ``argparse`` type: a finite number of seconds > 0 and at most an hour."""
+def seconds(text: str) -> float:
+    """An ``argparse`` type: a finite number of seconds in [0, 3600] (0: one call is enough)."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (0.0 < value <= 3600.0):  # also false for nan
-        raise argparse.ArgumentTypeError(f"must be a number of seconds in (0, 3600], got {text!r}")
+    if not (0.0 <= value <= 3600.0):  # also false for nan
+        raise argparse.ArgumentTypeError(f"must be a number of seconds in [0, 3600], got {text!r}")
     return value
 
 

@@ -109,8 +109,12 @@ def parse_policy_spec(text: str) -> PolicySpec:
             value = load_yaml(raw)
         except Exception:  # yaml's own errors: an unclosed bracket, a stray quote
             raise ValueError(f"policy spec {text!r}: parameter {key.strip()}={raw!r} is not a value") from None
-        if isinstance(value, (list, dict)):
-            raise ValueError(f"policy spec {text!r}: parameter {key.strip()} must be one number or word, got {raw!r}")
+        flat = isinstance(value, list) and all(isinstance(v, (int, float, str, bool)) for v in value)
+        if isinstance(value, dict) or (isinstance(value, list) and not flat):
+            raise ValueError(
+                f"policy spec {text!r}: parameter {key.strip()} must be a number, a word or a list of numbers "
+                f"or words, got {raw!r}"
+            )
         params[key.strip()] = value
     return PolicySpec(text=text, kind="planner", name=name.strip(), params=params)
 
