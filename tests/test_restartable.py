@@ -20,8 +20,8 @@ def _abandoned(tmp_path):
     return tmp_path / "job"
 
 
-def test_a_start_without_a_checkpoint_is_started_again_under_its_name(tmp_path, capsys):
-    run_dir = _abandoned(tmp_path)
+def _start_again(tmp_path, run_dir) -> None:
+    """``run_dir`` is an abandoned start, ``--resume`` says so, and a run of its name starts again."""
     assert is_abandoned_start(run_dir)
     with pytest.raises(FileNotFoundError, match="start it again under its name"):
         ckpt.resolve_checkpoint(run_dir)
@@ -31,6 +31,11 @@ def test_a_start_without_a_checkpoint_is_started_again_under_its_name(tmp_path, 
         again.save_checkpoint()
     finally:
         again.close()
+
+
+def test_a_start_without_a_checkpoint_is_started_again_under_its_name(tmp_path, capsys):
+    run_dir = _abandoned(tmp_path)
+    _start_again(tmp_path, run_dir)
     assert "never saved a checkpoint: starting it afresh" in capsys.readouterr().err
     assert not any(p.name.startswith(".ckpt") for p in (run_dir / ckpt.CHECKPOINT_DIR).iterdir())
     assert len(ckpt.list_checkpoints(run_dir)) == 1
@@ -173,13 +178,5 @@ def test_desktop_litter_does_not_turn_an_abandoned_start_into_a_dead_end(tmp_pat
     run_dir = _abandoned(tmp_path)
     (run_dir / ".DS_Store").write_bytes(b"\0\0\0\1Bud1")
     (run_dir / ".config.tmp-4242.yaml").write_text("half a config")  # an atomic write killed -9
-    assert is_abandoned_start(run_dir)
-    with pytest.raises(FileNotFoundError, match="start it again under its name"):
-        ckpt.resolve_checkpoint(run_dir)
-    again = OffPolicyTrainer(radio_config("dqn", tmp_path, name="job"))
-    try:
-        run_iterations(again, 1)
-        again.save_checkpoint()
-    finally:
-        again.close()
+    _start_again(tmp_path, run_dir)
     assert not (run_dir / ".DS_Store").exists() and len(ckpt.list_checkpoints(run_dir)) == 1

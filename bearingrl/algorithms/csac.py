@@ -23,8 +23,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
+from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ObservationNet, make_critic
+from bearingrl.algorithms.sac import SoftActorCritic
 from bearingrl.validation import check, check_bool, check_int, is_number
 
 
@@ -101,7 +102,7 @@ class PolicyEntropy(TensorDictModuleBase):
         """Nothing anneals: the exploration is the policy's entropy."""
 
 
-class CSAC(Algorithm):
+class CSAC(SoftActorCritic):
     """``SACLoss`` (v2, no value network): twin critics, a tanh-Gaussian actor, a learned
     temperature; one optimiser each for the actor, the critics and ``log_alpha``."""
 
@@ -132,33 +133,6 @@ class CSAC(Algorithm):
             target_entropy=c.target_entropy_per_dim * int(self.action_spec.shape[-1]),
             delay_qvalue=True,
         )
-
-    def parameter_groups(self):
-        groups = {
-            "actor": (self.loss.actor_network_params.values(True, True), self.cfg.actor_lr),
-            "critic": (self.loss.qvalue_network_params.values(True, True), self.cfg.critic_lr),
-        }
-        if not self.cfg.fixed_alpha:
-            groups["alpha"] = ([self.loss.log_alpha], self.cfg.alpha_lr)
-        return groups
-
-    def update(self, batch: TensorDictBase) -> dict[str, float]:
-        out = self.loss(batch)  # writes "td_error" into batch (prioritized replay)
-        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        self._optimise(total, list(self.optimizers))
-        self.target_updater.step()
-        self.num_updates += 1
-        return {
-            "loss_actor": float(out["loss_actor"].detach()),
-            "loss_qvalue": float(out["loss_qvalue"].detach()),
-            "alpha": float(out["alpha"]),
-            "entropy": float(out["entropy"]),
-        }
-
-    @property
-    def exploration_level(self) -> float:
-        """The temperature ``alpha`` (the entropy's weight in the actor's objective)."""
-        return float(self.loss.log_alpha.detach().exp())
 
 
 __all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "make_tanh_normal_actor"]

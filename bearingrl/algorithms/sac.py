@@ -122,7 +122,40 @@ def make_action_values(layout, action_spec, model_cfg):
     return ValueOperator(net, in_keys=layout.in_keys, out_keys=["action_value"])
 
 
-class SAC(Algorithm):
+class SoftActorCritic(Algorithm):
+    """What the discrete and the continuous SAC share: one optimiser each for the actor, the
+    critics and (unless fixed) ``log_alpha``; one update summing the three losses; the
+    temperature as the exploration level. Subclasses give the policy, exploration and loss."""
+
+    def parameter_groups(self):
+        groups = {
+            "actor": (self.loss.actor_network_params.values(True, True), self.cfg.actor_lr),
+            "critic": (self.loss.qvalue_network_params.values(True, True), self.cfg.critic_lr),
+        }
+        if not self.cfg.fixed_alpha:
+            groups["alpha"] = ([self.loss.log_alpha], self.cfg.alpha_lr)
+        return groups
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        out = self.loss(batch)  # writes "td_error" into batch (prioritized replay)
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        self._optimise(total, list(self.optimizers))
+        self.target_updater.step()
+        self.num_updates += 1
+        return {
+            "loss_actor": float(out["loss_actor"].detach()),
+            "loss_qvalue": float(out["loss_qvalue"].detach()),
+            "alpha": float(out["alpha"]),
+            "entropy": float(out["entropy"]),
+        }
+
+    @property
+    def exploration_level(self) -> float:
+        """The temperature ``alpha`` (the entropy's weight in the actor's objective)."""
+        return float(self.loss.log_alpha.detach().exp())
+
+
+class SAC(SoftActorCritic):
     """``DiscreteSACLoss``: twin Q-networks, a categorical actor, a learned temperature; one
     optimiser each for the actor, the critics and ``log_alpha``."""
 
@@ -155,30 +188,3 @@ class SAC(Algorithm):
             target_entropy=c.target_entropy_weight * math.log(n_actions),
             delay_qvalue=True,
         )
-
-    def parameter_groups(self):
-        groups = {
-            "actor": (self.loss.actor_network_params.values(True, True), self.cfg.actor_lr),
-            "critic": (self.loss.qvalue_network_params.values(True, True), self.cfg.critic_lr),
-        }
-        if not self.cfg.fixed_alpha:
-            groups["alpha"] = ([self.loss.log_alpha], self.cfg.alpha_lr)
-        return groups
-
-    def update(self, batch: TensorDictBase) -> dict[str, float]:
-        out = self.loss(batch)  # writes "td_error" into batch (prioritized replay)
-        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        self._optimise(total, list(self.optimizers))
-        self.target_updater.step()
-        self.num_updates += 1
-        return {
-            "loss_actor": float(out["loss_actor"].detach()),
-            "loss_qvalue": float(out["loss_qvalue"].detach()),
-            "alpha": float(out["alpha"]),
-            "entropy": float(out["entropy"]),
-        }
-
-    @property
-    def exploration_level(self) -> float:
-        """The temperature ``alpha`` (the entropy's weight in the actor's objective)."""
-        return float(self.loss.log_alpha.detach().exp())
