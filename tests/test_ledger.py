@@ -254,3 +254,14 @@ def test_a_run_recording_its_policies_one_by_one_counts_once_and_a_rerun_again()
     assert ledger.count_runs(rerun) == 2
     other = [*one_run, look(50, "s2", command="bearingrl compare B"), look(51, "s3", commit="def")]
     assert ledger.count_runs(other) == 3
+
+
+def test_a_suite_run_without_groups_removes_an_earlier_runs_group_summary(tmp_path):
+    out = tmp_path / "suite"
+    base = ["compare", "--eval-set", "suite-v2-val", "--worlds", "default", "--episodes", "4", "--chunk-size", "2",
+            "--out", str(out), "--latency-batches", "", "--no-progress", "--no-figures", *SMALL]  # fmt: skip
+    assert cli.main([*base, "--policies", "greedy", "--group", "rnd=random:seed={1..2}"]) == 0
+    assert (out / "seed_groups_summary.csv").is_file()
+    assert cli.main([*base, "--policies", "greedy,random"]) == 0
+    assert not (out / "seed_groups_summary.csv").exists()  # it described the earlier run's policies
+    assert "Seed groups" not in (out / "summary.md").read_text()

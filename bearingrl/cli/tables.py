@@ -56,6 +56,7 @@ DEFAULT_SOURCES = (
     "guided-noisy-val=bearingrl/data/results/guided-noisy-val",
     "guided-fb-frontier=bearingrl/data/results/guided-fb-frontier",
     "sac-group-test=bearingrl/data/results/sac-group-test",
+    "csac-val=bearingrl/data/results/csac-val",
 )
 
 

@@ -280,6 +280,19 @@ def run_suite(
     return suite
 
 
+def _remove_stale_groups(out: Path) -> None:
+    """A run without seed groups removes the ``seed_groups_summary.csv`` an earlier suite run
+    left in ``out`` (its ``summary.md``, just written, is ours; the file is a plain one of the
+    groups' columns), so the folder never pairs this run's tables with another run's groups."""
+    stale = out / "seed_groups_summary.csv"
+    if not stale.is_file() or stale.is_symlink():
+        return
+    with open(stale, encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+    if header[:4] == ["scenario", "group", "reference", "row"]:
+        stale.unlink()
+
+
 def _suite_bar(eval_sets: Sequence[EvalSet], n_policies: int):
     """One progress bar (with its ETA) over every policy x episode x step of the suite."""
     import sys
@@ -327,6 +340,8 @@ def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_o
             suite.files["seed_groups_summary.csv"] = atomic_write_text(
                 out / "seed_groups_summary.csv", groups_summary_csv(suite, finished)
             )
+        else:
+            _remove_stale_groups(out)
         for name, path in comparison.files.items():
             suite.files[f"{eval_set.name}/{name}"] = path
 
