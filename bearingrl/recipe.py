@@ -60,8 +60,10 @@ class Recipe:
     description: str = ""
 
     def __post_init__(self) -> None:
-        from bearingrl.cli.compare import SUITE_NAMES
-        from bearingrl.cli.train import ALGORITHMS
+        from bearingrl.algorithms.registry import ALGORITHMS
+        from bearingrl.evaluation.suite import SUITES
+
+        SUITE_NAMES = tuple(SUITES)
 
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"recipe {self.name}: algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
@@ -176,13 +178,18 @@ def train_seeds(run: RecipeRun) -> None:
 
 
 def _export(run: RecipeRun, seed: int) -> None:
-    from bearingrl.cli import main as cli_main
+    """``bearingrl export SEED_DIR POLICY --average K``: the mean of the seed's last K checkpoints,
+    read back before it counts as exported."""
+    from bearingrl.training.policy_io import export_policy, load_policy
 
-    status = cli_main(["export", str(run.seed_dir(seed)), str(run.policy_file(seed)),
-                       "--average", str(run.recipe.average)])  # fmt: skip
-    if status != 0:
-        raise RuntimeError(f"recipe {run.recipe.name}: exporting seed {seed} failed (status {status})")
-    run.log(f"recipe {run.recipe.name}: seed {seed} exported to {run.policy_file(seed)}")
+    out = run.policy_file(seed)
+    try:
+        export_policy(run.seed_dir(seed), out, force=True, average=run.recipe.average)
+        load_policy(out)  # the file is a policy that rebuilds
+    except (FileNotFoundError, ValueError, RuntimeError) as err:
+        out.unlink(missing_ok=True)
+        raise RuntimeError(f"recipe {run.recipe.name}: exporting seed {seed} failed ({err})") from None
+    run.log(f"recipe {run.recipe.name}: seed {seed} exported to {out}")
 
 
 def evaluate_group(run: RecipeRun, suite: str, folder: str, command: str | None = None):
