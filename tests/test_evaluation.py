@@ -411,3 +411,26 @@ def test_evaluate_takes_an_eval_set_and_gives_the_numbers_of_its_fields_unpacked
         np.testing.assert_array_equal(values, by_fields.per_episode[key])
     with pytest.raises(ValueError, match=r"\['episodes'\] come from the set"):
         evaluate("greedy:K=1", small, 10)
+
+
+def test_every_spec_modifier_is_parsed_described_in_help_and_documented(capsys):
+    from pathlib import Path
+
+    from bearingrl.cli import main
+    from bearingrl.evaluation.policy_spec import parse_policy_spec
+    from bearingrl.evaluation.spec_modifiers import MODIFIERS
+
+    examples = {
+        "shielded": "greedy+shield:threshold=0.1",
+        "guided": "mcts:depth=2+prior:pretrained:sac_entropy_shield_avg5",
+    }
+    assert {m.kind for m in MODIFIERS} == set(examples)  # a new modifier needs an example here
+    for modifier in MODIFIERS:
+        assert parse_policy_spec(examples[modifier.kind]).kind == modifier.kind
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "evaluation.md").read_text()
+    for modifier in MODIFIERS:
+        assert " ".join(modifier.help.split()) in help_text, modifier.kind
+        assert modifier.mark in docs, modifier.mark

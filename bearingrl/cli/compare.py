@@ -46,17 +46,13 @@ SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val", "suite-v2b", "suite-v2c")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bearingrl.evaluation.guided import prior_help
-    from bearingrl.evaluation.shielded import shield_help
+    from bearingrl.evaluation.spec_modifiers import modifiers_help
     from bearingrl.policies import describe_planners
 
     parser.description = describe(__doc__)
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
-        "planner specs name[:key=value...], parameters, defaults:\n"
-        + describe_planners()
-        + shield_help()
-        + prior_help()
+        "planner specs name[:key=value...], parameters, defaults:\n" + describe_planners() + modifiers_help()
     )
     parser.add_argument(
         "--policies", default="random,greedy", help="comma-separated policy specs (default: random,greedy)"

@@ -42,10 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def parse_shield(text: str | None) -> dict:
     """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "safe_distance_m": 18}`` (the ``+shield``
-    spec suffix's parser, ``evaluation.shielded.shield_params``; ``UsageError`` naming --shield)."""
+    spec suffix's parser, ``evaluation.spec_modifiers.shield_params``; ``UsageError`` naming --shield)."""
     if text is None:
         return {}
-    from bearingrl.evaluation.shielded import shield_params
+    from bearingrl.evaluation.spec_modifiers import shield_params
 
     try:
         out = shield_params(text.split(","), "")

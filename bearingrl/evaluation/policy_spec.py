@@ -5,9 +5,9 @@ turned into what the evaluator runs.
 A planner spec is ``name[:key=value[:key=value...]]`` (values parsed as YAML). Anything that is
 an existing path, contains a ``/`` or ends in ``.pt``, ``.pth`` or ``.ckpt`` is a checkpoint,
 loaded with ``bearingrl.training.policy_io.load_policy``.
-Any spec followed by ``+shield`` runs under the safety shield (``evaluation/shielded.py``); an
-``mcts`` spec followed by ``+prior:<learned spec>`` ranks its root's actions by that learned
-policy (``evaluation/guided.py``).
+Any spec followed by ``+shield`` runs under the safety shield; an ``mcts`` spec followed by
+``+prior:<learned spec>`` ranks its root's actions by that learned policy (the modifiers' table:
+``evaluation/spec_modifiers.py``).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from bearingrl.config import EnvConfig
+from bearingrl.evaluation.spec_modifiers import BY_KIND, MODIFIERS, PRIOR
 from bearingrl.yamlio import load_yaml
 
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
@@ -77,18 +78,13 @@ def parse_policy_spec(text: str) -> PolicySpec:
     text = text.strip()
     if not text:
         raise ValueError("empty policy spec")
-    from bearingrl.evaluation.shielded import split_shield
-
-    if (shielded := split_shield(text)) is not None:  # "<spec>+shield[:key=value...]"
-        parse_policy_spec(shielded[0])
-        return PolicySpec(text=text, kind="shielded", name=shielded[0], params=shielded[1])
-    from bearingrl.evaluation.guided import split_prior
-
-    if (guided := split_prior(text)) is not None:  # "<mcts spec>+prior:<learned spec>"
-        tree, prior = parse_policy_spec(guided[0]), parse_policy_spec(guided[1])
-        if prior.kind != "checkpoint":
-            raise ValueError(f"policy spec {text!r}: the prior must be a learned policy, got {guided[1]!r}")
-        return PolicySpec(text=text, kind="guided", name=tree.text, params={"prior": prior.text})
+    for modifier in MODIFIERS:  # "<spec>+shield[:key=value...]", "<mcts spec>+prior:<learned spec>"
+        if (found := modifier.split(text)) is not None:
+            inner, params = found
+            parse_policy_spec(inner)
+            if modifier is PRIOR and parse_policy_spec(params["prior"]).kind != "checkpoint":
+                raise ValueError(f"policy spec {text!r}: the prior must be a learned policy, got {params['prior']!r}")
+            return PolicySpec(text=text, kind=modifier.kind, name=inner, params=params)
     if text.startswith(PRETRAINED_PREFIX):  # a policy shipped with the package
         from bearingrl.training.policy_io import pretrained_path
 
@@ -235,19 +231,11 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
             needs_state=reads_state(module),
             description=repr(module),
         )
-    if policy.kind == "shielded":
-        from bearingrl.evaluation.shielded import prepare_shielded
-
-        inner = prepare_policy(policy.name, env_config)
+    if policy.kind in BY_KIND:  # a modifier over an inner spec (evaluation.spec_modifiers)
         try:
-            return prepare_shielded(policy, inner)
+            return BY_KIND[policy.kind].prepare(policy, env_config, prepare_policy)
         except ValueError as err:
             raise PolicyError(policy.label, str(err)) from None
-    if policy.kind == "guided":
-        from bearingrl.evaluation.guided import prepare_guided
-
-        learned = prepare_policy(policy.params["prior"], env_config)
-        return prepare_guided(policy, learned, prepare_policy(policy.name, learned.env_config))
     if policy.kind == "planner":
         from bearingrl.policies import PLANNERS, make_planner
 

@@ -187,7 +187,7 @@ def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
 
 def with_shield(config: dict[str, Any], shield: dict[str, Any]) -> dict[str, Any]:
     """A policy's saved training ``config`` with its evaluation shield changed: ``shield`` maps
-    ``ShieldConfig`` fields (``threshold``, ``safe_distance_m``; ``evaluation.shielded.shield_params``
+    ``ShieldConfig`` fields (``threshold``, ``safe_distance_m``; ``evaluation.spec_modifiers.shield_params``
     reads them from ``threshold=X,d=Y``) to new values; the shield is switched on, its mode kept
     (the mask mode's network reads the mask, so the mode is part of the policy). ``ValueError``
     or ``TypeError`` naming the field on an unknown field or a value out of range."""
