@@ -499,3 +499,13 @@ def test_sweep_report_on_a_damaged_index_is_one_line_and_a_damaged_trial_is_name
     (folder / "trials" / "a-seed0" / "evaluation.json").write_text('{"summary": {"x": {"value": ')
     results = collect(folder)
     assert "evaluation.json is damaged" in results.failed["a-seed0"]
+
+
+@pytest.mark.parametrize("uri", ["nosuch://bucket/sweeps", "s3://bearingrl-no-such-bucket-for-tests/sweeps"])
+def test_a_storage_uri_that_cannot_be_reached_is_one_line_before_anything_is_written(tmp_path, monkeypatch, uri):
+    runner = _with_fake_ray(monkeypatch, 2.0)
+    spec = load_sweep(tiny_sweep(tmp_path / "s.yaml"))
+    with pytest.raises(SweepError, match=r"--storage .*(cannot be reached|no answer within)") as err:
+        runner.run_sweep(spec, tmp_path / "out", storage=uri, verbose=0, log=lambda _: None)
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "out").exists()

@@ -453,9 +453,42 @@ def _check_cpus(ray, cpus: float) -> None:
         )
 
 
+STORAGE_TIMEOUT_S = 20.0  # how long a --storage URI may take to answer before the sweep gives up
+
+
+def _check_uri(storage: str, timeout_s: float = STORAGE_TIMEOUT_S) -> None:
+    """A ``--storage`` URI (``s3://...``, ``gs://...``) must name a file system pyarrow knows and
+    answer a look at its path within ``timeout_s`` (Tune would otherwise fail with a traceback
+    after the sweep started, or wait)."""
+    import threading
+
+    outcome: dict[str, Any] = {}
+
+    def look() -> None:
+        try:
+            from pyarrow import fs
+
+            filesystem, path = fs.FileSystem.from_uri(storage)
+            filesystem.get_file_info(path)
+        except Exception as err:  # pyarrow's ArrowInvalid, OSError from the network, ...
+            outcome["error"] = (str(err).strip().splitlines() or [type(err).__name__])[0]
+
+    thread = threading.Thread(target=look, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        raise SweepError(f"--storage {storage}: no answer within {timeout_s:g} s; check the URI and the network")
+    if "error" in outcome:
+        raise SweepError(f"--storage {storage}: cannot be reached ({outcome['error'][:300]})")
+
+
 def _check_storage(storage: str | None) -> None:
-    """A local ``--storage`` folder must be creatable and writable (a URI is left to Tune)."""
-    if storage is None or "://" in storage:
+    """A local ``--storage`` folder must be creatable and writable; a URI must answer
+    (``_check_uri``). Both before anything is written."""
+    if storage is None:
+        return
+    if "://" in storage:
+        _check_uri(storage)
         return
     path = Path(storage).expanduser()
     probe = path
