@@ -1,4 +1,4 @@
-"""Distilling a planner into a network (bearingrl.training.distil, ``bearingrl distil``)."""
+"""Distilling a planner into a network (bearingrl.distil, ``bearingrl distil``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import torch
 
 from bearingrl.cli import main as bearingrl_main
 from bearingrl.training.config import load_train_config
-from bearingrl.training.distil import DistilConfig, Distiller, read_log, safe_labels
+from bearingrl.distil import DistilConfig, Distiller, read_log, safe_labels
 from bearingrl.training.policy_io import load_policy
 
 TINY = ["env.n_particles=200", "env.horizon=24", "env.domain_size_m=120.0"]

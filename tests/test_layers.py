@@ -23,7 +23,7 @@ LAYERS = (
     ("algorithms",),
     ("training",),
     ("evaluation",),
-    ("sweep", "recipe"),
+    ("sweep", "recipe", "distil"),  # what needs training and evaluation both
     ("cli", "bench", "__main__"),  # bench's modules are `bearingrl bench`'s subcommands
 )
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
@@ -33,7 +33,6 @@ KNOWN_UPWARD = {
     ("bearingrl.envs.gym_adapter", "bearingrl.evaluation.episode_plot"),  # render: a figure module below envs
     ("bearingrl.training.evaluate", "bearingrl.evaluation.evaluator"),  # the training-time evaluation
     ("bearingrl.training.evaluate", "bearingrl.evaluation.metrics"),  # the metrics: a statistics leaf below both
-    ("bearingrl.training.distil", "bearingrl.evaluation.policy_spec"),  # distillation: above both
 }
 
 

@@ -22,7 +22,7 @@ from bearingrl.cli.common import UsageError, describe, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bearingrl.training.distil import DistilConfig
+    from bearingrl.distil import DistilConfig
 
     d = DistilConfig()
     parser.description = describe(__doc__)
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     from bearingrl.cli.common import set_threads, writable_folder
     from bearingrl.training.config import load_train_config
-    from bearingrl.training.distil import DistilConfig, Distiller
+    from bearingrl.distil import DistilConfig, Distiller
 
     try:
         settings = DistilConfig(
