@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from bearingrl.cli import main as bearingrl_main
-from bearingrl.training.config import load_train_config
 from bearingrl.distil import DistilConfig, Distiller, read_log, safe_labels
+from bearingrl.training.config import load_train_config
 from bearingrl.training.policy_io import load_policy
 
 TINY = ["env.n_particles=200", "env.horizon=24", "env.domain_size_m=120.0"]

@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bearingrl.cli.common import set_threads, writable_folder
-    from bearingrl.training.config import load_train_config
     from bearingrl.distil import DistilConfig, Distiller
+    from bearingrl.training.config import load_train_config
 
     try:
         settings = DistilConfig(
