@@ -114,7 +114,11 @@ def run(args: argparse.Namespace) -> int:
     except OSError as err:
         if err.errno not in WRITE_LIMIT_ERRORS:
             raise
-        print(f"bearingrl compare: {err.strerror or err}; the finished chunks are kept: the same command writes "
+        what = err.strerror or str(err)
+        if err.errno != errno.ENOSPC and "file-size limit" not in what:  # a write not through files.atomic_write
+            where = f" {err.filename}" if err.filename else ""
+            what = f"cannot write{where}: {what} (a file-size limit or disk quota)"
+        print(f"bearingrl compare: {what}; the finished chunks are kept: the same command writes "
               "the report without running them again once there is room", file=sys.stderr)  # fmt: skip
         return 1
 
