@@ -57,6 +57,7 @@ DEFAULT_SOURCES = (
     "guided-fb-frontier=bearingrl/data/results/guided-fb-frontier",
     "sac-group-test=bearingrl/data/results/sac-group-test",
     "csac-val=bearingrl/data/results/csac-val",
+    "fb-group-test=bearingrl/data/results/fb-group-test",
 )
 
 

@@ -7,8 +7,9 @@ dqn_entropy_shield_front_back_avg5:
   use_for: "superseded by sac_entropy_shield_front_back_avg5 (the DQN on the same budget: 11 % ahead of greedy on front_back, its seeds disagree on validation)"
 sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
-  trains_it: "bearingrl recipe sac_entropy_shield_front_back (every seed trained, chosen on validation, every seed tested); this file is seed 0 of an earlier three-seed run of the same config, chosen on validation; its recipe has not yet been scored as a seed group"
-  use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 14 % ahead of greedy with fewer near collisions and lost tracks on a fresh test set (the depth-9 tree is further ahead at 0.1-0.3 s; its front_back score is from the second test set, v2b)"
+  trains_it: "bearingrl recipe sac_entropy_shield_front_back (5 seeds, chosen on validation, every seed tested on the third front_back test set; 37 min on a 2-core AMD EPYC beside other jobs): its seed 0, chosen again, has exactly this file's weights"
+  seed_group: {source: fb-group-test, group: sac_entropy_shield_front_back}
+  use_for: "the front/back sensor at under 1 ms per decision: discrete SAC trained there, 17 % ahead of greedy (every seed of its recipe 13-18 %) with fewer near collisions and lost tracks on the third front_back test set (the depth-9 tree is further ahead at 0.1-0.3 s; its front_back score is from the second test set, v2b)"
 sac_entropy_shield_avg5:
   config: sac_entropy_shield
   trains_it: "bearingrl recipe sac_entropy_shield (5 seeds, chosen on validation, every seed tested; 48 min on a 2-core AMD EPYC): its seed 1, chosen again, has exactly this file's weights"
