@@ -50,9 +50,9 @@ def test_the_second_front_back_test_set_is_the_same_world_on_episodes_of_its_own
     others = [s.seed for s in load_suite(suite="suite-v2") + load_suite(suite="suite-v2-val") + load_suite()]
     assert second.seed not in others
     assert world_name("v2b_front_back") == world_name("v2_front_back") == "front_back"
-    from bearingrl.evaluation.eval_set import is_v2_test_set
+    from bearingrl.evaluation.eval_set import is_test_set
 
-    assert [is_v2_test_set(n) for n in ("v2_fast", "v2b_front_back", "v2val_fast", "v1", "front_back")] == [
+    assert [is_test_set(n) for n in ("v2_fast", "v2b_front_back", "v2val_fast", "v1", "front_back")] == [
         True,
         True,
         False,
@@ -63,7 +63,7 @@ def test_the_second_front_back_test_set_is_the_same_world_on_episodes_of_its_own
 
 
 def test_the_third_front_back_test_set_is_the_same_world_on_episodes_of_its_own():
-    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
+    from bearingrl.evaluation.eval_set import is_test_set, world_name
 
     first, third = load_eval_set("v2_front_back"), load_eval_set("v2c_front_back")
     assert third.role == "test" and third.env == first.env and third.episodes == first.episodes
@@ -71,7 +71,7 @@ def test_the_third_front_back_test_set_is_the_same_world_on_episodes_of_its_own(
     assert [getattr(third, f) for f in fields] == [getattr(first, f) for f in fields]
     others = load_suite(suite="suite-v2") + load_suite(suite="suite-v2-val") + load_suite(suite="suite-v2b")
     assert third.seed not in [s.seed for s in others + load_suite()]
-    assert world_name("v2c_front_back") == "front_back" and is_v2_test_set("v2c_front_back")
+    assert world_name("v2c_front_back") == "front_back" and is_test_set("v2c_front_back")
     assert [s.name for s in load_suite(suite="suite-v2c")] == ["v2c_front_back"]
 
 
@@ -337,3 +337,14 @@ def test_a_suite_s_summary_takes_its_differences_against_the_named_reference(tmp
         and {r["policy"] for r in rows} == {"greedy:K=1", "(minimum detectable)"}
     )
     assert "vs random" in (tmp_path / "summary.md").read_text()
+
+
+def test_a_test_set_is_known_by_its_role_never_by_its_name(tmp_path):
+    from bearingrl.evaluation.eval_set import is_test_set
+
+    looks_like_one = tmp_path / "v2_default.yaml"
+    looks_like_one.write_text("name: v2_default\nrole: validation\n")
+    assert not is_test_set(looks_like_one)  # named like a test set, a validation set by its role
+    plainly_named = tmp_path / "mine.yaml"
+    plainly_named.write_text("name: mine\nrole: test\n")
+    assert is_test_set(plainly_named)

@@ -65,15 +65,19 @@ class EvalSet:
         return out
 
 
-# suite v2's set-name prefixes and the role of their sets: "v2_front_back" is a test set, ...
-V2_PREFIXES = {"v2": "test", "v2b": "test", "v2c": "test", "v2val": "validation"}
+# suite v2's set-name prefixes before the world ("v2val_front_back" -> "front_back"); whether a set
+# is a test set is its role's business (``is_test_set``), not its name's
+V2_PREFIXES = ("v2", "v2b", "v2c", "v2val")
 
 
-def is_v2_test_set(set_name: str) -> bool:
-    """Whether ``set_name`` names one of suite v2's test sets (``v2_*``, ``v2b_*``, ``v2c_*``), whose
-    scores may be quoted; validation sets (``v2val_*``) are for choosing only."""
-    prefix, sep, _ = set_name.partition("_")
-    return bool(sep) and V2_PREFIXES.get(prefix) == "test"
+def is_test_set(set_name: str | Path) -> bool:
+    """Whether ``set_name`` (a packaged set's name or a YAML path) is a test set, whose scores may
+    be quoted: its own ``role`` field says so, never its name (validation sets are for choosing
+    only; a name no set has is not a test set)."""
+    try:
+        return load_eval_set(set_name).role == "test"
+    except (ValueError, OSError):
+        return False
 
 
 def world_name(set_name: str) -> str:
@@ -134,4 +138,4 @@ def load_eval_set(name_or_path: str | Path = "v1", env_overrides: dict[str, Any]
     return EvalSet(**data, env=from_dict(EnvConfig, env, "EvalSet.env"))
 
 
-__all__ = ["ROLES", "EvalSet", "world_name", "chunk_seeds", "eval_set_path", "load_eval_set"]
+__all__ = ["ROLES", "EvalSet", "chunk_seeds", "eval_set_path", "is_test_set", "load_eval_set", "world_name"]

@@ -60,7 +60,7 @@ def _scores(name: str) -> dict[str, str]:
     the later test sets ``v2b_front_back`` and ``v2c_front_back``): from the suite run (``results/suite-v2``) first,
     then from any other shipped result folder that scored it on a test set (e.g. one world's),
     never from a validation set."""
-    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
+    from bearingrl.evaluation.eval_set import is_test_set, world_name
     from bearingrl.evaluation.tables import SuiteFiles
 
     folders = [RESULTS, *sorted(p for p in RESULTS.parent.glob("*") if p.is_dir() and p != RESULTS)]
@@ -72,7 +72,7 @@ def _scores(name: str) -> dict[str, str]:
         files = SuiteFiles.read(folder)
         for scenario in files.scenarios:
             row = files.summary[scenario].get(label)
-            if not is_v2_test_set(scenario) or row is None or row.get("status") != "ok":
+            if not is_test_set(scenario) or row is None or row.get("status") != "ok":
                 continue  # v2val_*: validation episodes are for choosing, not for cards
             mark = files.paired.get(scenario, {}).get(label, {}).get("d_mean_error", {}).get("marker", "")
             value, low, high = (float(row[f"tracking_error_burn_in_m{s}"]) for s in ("", "_ci_low", "_ci_high"))
@@ -85,7 +85,7 @@ def _recipe(entry: dict[str, Any]) -> dict[str, str]:
     """The card's recipe line per test-set world: the mean over seeds of the paired difference
     in mean error from the reference with its across-seed interval, from the entry's
     ``seed_group: {source: FOLDER, group: LABEL}`` (a shipped folder's seed_groups_summary.csv)."""
-    from bearingrl.evaluation.eval_set import is_v2_test_set, world_name
+    from bearingrl.evaluation.eval_set import is_test_set, world_name
     from bearingrl.evaluation.seed_groups import ACROSS_ROW
     from bearingrl.evaluation.tables import SuiteFiles
 
@@ -96,7 +96,7 @@ def _recipe(entry: dict[str, Any]) -> dict[str, str]:
     out = {}
     for scenario in files.scenarios:
         rows = files.groups.get(scenario, {}).get(str(spec["group"]))
-        if not rows or not is_v2_test_set(scenario):
+        if not rows or not is_test_set(scenario):
             continue
         r = rows[ACROSS_ROW]["d_mean_error"]
         value, low, high = (float(r[k]) for k in ("value", "ci_low", "ci_high"))
