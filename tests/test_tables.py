@@ -155,3 +155,13 @@ def test_a_hand_typed_figure_changed_fails_the_check(tmp_path, capsys, document,
     assert main(["tables", "--root", str(tmp_path), "--check"]) == 1
     out = capsys.readouterr().out
     assert f"{document}: the figures of the paragraph starting" in out
+
+
+def test_a_shipped_folder_is_a_source_by_its_name_without_a_list_to_edit(suite_folder, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(suite_folder, tmp_path / "repo" / "bearingrl" / "data" / "results" / "my-run")
+    doc = tmp_path / "repo" / "doc.md"
+    doc.write_text("<!-- tables:my-run:greedy:begin -->\n<!-- tables:my-run:greedy:end -->\n")
+    assert main(["tables", "--root", str(tmp_path / "repo"), "--documents", "doc.md"]) == 0
+    assert "| `greedy` | 3.50 [3.00, 4.00]; median 2.50 |" in doc.read_text()

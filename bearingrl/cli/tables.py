@@ -10,9 +10,9 @@ docs/figures.lock (``--lock`` records them after review; ``evaluation.figures_lo
 
 Example, after a new suite run: ``bearingrl tables --ship results/my-run=my-run`` copies its
 summary files and each scenario's episodes (compressed, ``episodes.csv.gz``) into
-bearingrl/data/results/my-run/, then regenerates the documents; name ``my-run`` as a source in
-DEFAULT_SOURCES (or with ``--source``) for its blocks. A test recomputes every shipped folder's
-summary files from its episodes.
+bearingrl/data/results/my-run/, then regenerates the documents; every folder there is a source
+by its own name (``my-run`` for its blocks; ``--source NAME=FOLDER`` names the sources instead).
+A test recomputes every shipped folder's summary files from its episodes.
 """
 
 from __future__ import annotations
@@ -23,42 +23,17 @@ from pathlib import Path
 from bearingrl.cli.common import UsageError, describe
 
 DEFAULT_DOCUMENTS = ("README.md", "docs/results.md", "docs/evaluation.md")
-DEFAULT_SOURCES = (
-    "ledger=bearingrl/data/ledger",
-    "suite-v2=bearingrl/data/results/suite-v2",
-    "suite-v2-tree=bearingrl/data/results/suite-v2-tree",
-    "orbit-val=bearingrl/data/results/orbit-val",
-    "tree-val=bearingrl/data/results/tree-val",
-    "tree-val-b=bearingrl/data/results/tree-val-b",
-    "tree-fb-test=bearingrl/data/results/tree-fb-test",
-    "tree-val-c=bearingrl/data/results/tree-val-c",
-    "tree-val-d=bearingrl/data/results/tree-val-d",
-    "tree-fb-test-b=bearingrl/data/results/tree-fb-test-b",
-    "fb-learner-val=bearingrl/data/results/fb-learner-val",
-    "fb-learner-test=bearingrl/data/results/fb-learner-test",
-    "distill-val=bearingrl/data/results/distill-val",
-    "tree-val-e=bearingrl/data/results/tree-val-e",
-    "shield-fast-val=bearingrl/data/results/shield-fast-val",
-    "sac-fb-val=bearingrl/data/results/sac-fb-val",
-    "fb-test-v2b-learner=bearingrl/data/results/fb-test-v2b-learner",
-    "tree-noisy-val=bearingrl/data/results/tree-noisy-val",
-    "fb-test-v2b=bearingrl/data/results/fb-test-v2b",
-    "tree-val-f=bearingrl/data/results/tree-val-f",
-    "distil-fb-val=bearingrl/data/results/distil-fb-val",
-    "sac-es-val=bearingrl/data/results/sac-es-val",
-    "sac-sn-val=bearingrl/data/results/sac-sn-val",
-    "es-test-v2=bearingrl/data/results/es-test-v2",
-    "tree-val-g=bearingrl/data/results/tree-val-g",
-    "sac-fb2x-val=bearingrl/data/results/sac-fb2x-val",
-    "tree-val-h=bearingrl/data/results/tree-val-h",
-    "tree-val-h250=bearingrl/data/results/tree-val-h250",
-    "fb-test-v2c=bearingrl/data/results/fb-test-v2c",
-    "guided-noisy-val=bearingrl/data/results/guided-noisy-val",
-    "guided-fb-frontier=bearingrl/data/results/guided-fb-frontier",
-    "sac-group-test=bearingrl/data/results/sac-group-test",
-    "csac-val=bearingrl/data/results/csac-val",
-    "fb-group-test=bearingrl/data/results/fb-group-test",
-)
+RESULTS_FOLDER = "bearingrl/data/results"  # every folder here is a source by its own name
+LEDGER_FOLDER = "bearingrl/data/ledger"
+
+
+def default_sources(root: Path) -> list[str]:
+    """``NAME=FOLDER`` for the test-set ledgers (``ledger``) and every shipped result folder under
+    ``root`` (named after the folder), so shipping a folder makes it a source: no list to edit."""
+    results = Path(root) / RESULTS_FOLDER
+    names = sorted(p.name for p in results.iterdir() if p.is_dir()) if results.is_dir() else []
+    ledger = [f"ledger={LEDGER_FOLDER}"] if (Path(root) / LEDGER_FOLDER).is_dir() else []
+    return [*ledger, *(f"{n}={RESULTS_FOLDER}/{n}" for n in names)]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="NAME=FOLDER",
-        help=f"a result folder by the name its blocks use (default: {', '.join(DEFAULT_SOURCES)})",
+        help=f"a result folder by the name its blocks use (default: ledger={LEDGER_FOLDER} and every folder "
+        f"of {RESULTS_FOLDER} by its name)",
     )
     parser.add_argument(
         "--check",
@@ -126,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     root = Path(args.root)
     _ship(root, args.ship or [])
     sources = {}
-    for item in args.source or DEFAULT_SOURCES:
+    for item in args.source or default_sources(root):
         name, sep, folder = item.partition("=")
         if not sep or not name or not folder:
             raise UsageError("--source", f"must look like NAME=FOLDER, got {item!r}")
