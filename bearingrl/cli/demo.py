@@ -69,7 +69,11 @@ def run(args: argparse.Namespace) -> int:
     for name, path in comparison.files.items():
         if name.endswith((".png", ".gif")):
             print(f"figure:  {path}")
-    print("Next: `bearingrl compare --policies random,greedy --episodes 100 --out results/` for the full table.")
+    print(
+        "Next: `bearingrl compare --eval-set suite-v2-val --worlds default --workers 2 "
+        "--policies greedy,pretrained:sac_entropy_shield_avg5 --out results/val` (1,000 validation "
+        "episodes, the set to make choices on, about a minute on 2 cores; docs/evaluation.md)"
+    )
     return 1 if comparison.failures else 0
 
 
