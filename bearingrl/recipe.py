@@ -180,14 +180,12 @@ def train_seeds(run: RecipeRun) -> None:
 def _export(run: RecipeRun, seed: int) -> None:
     """``bearingrl export SEED_DIR POLICY --average K``: the mean of the seed's last K checkpoints,
     read back before it counts as exported."""
-    from bearingrl.training.policy_io import export_policy, load_policy
+    from bearingrl.training.policy_io import export_loadable_policy
 
     out = run.policy_file(seed)
     try:
-        export_policy(run.seed_dir(seed), out, force=True, average=run.recipe.average)
-        load_policy(out)  # the file is a policy that rebuilds
-    except (FileNotFoundError, ValueError, RuntimeError) as err:
-        out.unlink(missing_ok=True)
+        export_loadable_policy(run.seed_dir(seed), out, force=True, average=run.recipe.average)
+    except (FileNotFoundError, ValueError) as err:
         raise RuntimeError(f"recipe {run.recipe.name}: exporting seed {seed} failed ({err})") from None
     run.log(f"recipe {run.recipe.name}: seed {seed} exported to {out}")
 

@@ -218,21 +218,23 @@ def eval_set_from_args(args: argparse.Namespace) -> EvalSet:
 RECORD_BYTES_PER_STEP = 64
 
 
-def check_records_fit(eval_sets) -> None:
-    """``UsageError`` naming ``--episodes`` when one policy's per-step records of the largest
-    set would not fit in half this machine's memory (checked before the output folder is made)."""
+def _check_half_memory(need: int, flag: str, subject: str, of: str, hint: str = "") -> None:
+    """``UsageError`` naming ``flag`` when ``need`` bytes (``subject`` needs them, ``of`` what)
+    exceed half this machine's memory; nothing where the OS does not say its memory."""
     from bearingrl.files import physical_memory_bytes
 
     memory = physical_memory_bytes()
-    if memory is None:
-        return
+    if memory is not None and need > memory // 2:
+        message = f"{subject} need about {need / 2**30:.1f} GiB of {of}; this machine has {memory / 2**30:.1f} GiB"
+        raise UsageError(flag, f"{message} (use at most half of it){hint}")
+
+
+def check_records_fit(eval_sets) -> None:
+    """``UsageError`` naming ``--episodes`` when one policy's per-step records of the largest
+    set would not fit in half this machine's memory (checked before the output folder is made)."""
     need = max(s.episodes * s.env.horizon * RECORD_BYTES_PER_STEP for s in eval_sets)
-    if need > memory // 2:
-        raise UsageError(
-            "--episodes",
-            f"{max(s.episodes for s in eval_sets):,} episodes need about {need / 2**30:.1f} GiB of per-step "
-            f"records per policy; this machine has {memory / 2**30:.1f} GiB (use at most half of it)",
-        )
+    episodes = max(s.episodes for s in eval_sets)
+    _check_half_memory(need, "--episodes", f"{episodes:,} episodes", "per-step records per policy")
 
 
 # Memory per particle of one chunk's batched beliefs with the filter's and the planner's
@@ -244,21 +246,11 @@ BELIEF_BYTES_PER_PARTICLE = 140
 def check_beliefs_fit(eval_sets) -> None:
     """``UsageError`` naming ``--set`` when one chunk's batched beliefs (``chunk_size`` envs of
     ``n_particles`` each) would not fit in half this machine's memory (before any work)."""
-    from bearingrl.files import physical_memory_bytes
-
-    memory = physical_memory_bytes()
-    if memory is None:
-        return
     worst = max(eval_sets, key=lambda s: min(s.chunk_size, s.episodes) * s.env.n_particles)
     envs = min(worst.chunk_size, worst.episodes)
     need = envs * worst.env.n_particles * BELIEF_BYTES_PER_PARTICLE
-    if need > memory // 2:
-        raise UsageError(
-            "--set",
-            f"n_particles={worst.env.n_particles:,} in chunks of {envs} envs needs about {need / 2**30:.1f} GiB "
-            f"of beliefs; this machine has {memory / 2**30:.1f} GiB (use at most half of it): lower n_particles "
-            "or --chunk-size",
-        )
+    subject = f"n_particles={worst.env.n_particles:,} in chunks of {envs} envs"
+    _check_half_memory(need, "--set", subject, "beliefs", ": lower n_particles or --chunk-size")
 
 
 def writable_folder(path: str | Path, flag: str) -> Path:

@@ -61,9 +61,8 @@ def run(args: argparse.Namespace) -> int:
 
     from bearingrl.training.policy_io import (
         check_export_target,
-        export_policy,
+        export_loadable_policy,
         last_checkpoints,
-        load_policy,
         pretrained_path,
     )
 
@@ -96,15 +95,10 @@ def run(args: argparse.Namespace) -> int:
         except (TypeError, ValueError) as err:
             raise UsageError("--shield", str(err)) from None
     writable_file(out, "out")
-    try:
-        export_policy(source, out, force=args.force, average=args.average, shield=shield)
+    try:  # the file counts once its policy rebuilds
+        loaded = export_loadable_policy(source, out, force=args.force, average=args.average, shield=shield)
     except (FileNotFoundError, ValueError) as err:
         raise UsageError("checkpoint", str(err)) from None
-    try:
-        loaded = load_policy(out)  # proves the file is readable before we say so
-    except Exception as err:
-        out.unlink(missing_ok=True)
-        raise UsageError("checkpoint", f"its policy cannot be rebuilt ({type(err).__name__}: {err})") from None
     size_kb = Path(out).stat().st_size / 1024
     print(f"wrote {out} ({size_kb:.0f} kB): {loaded.name}, {loaded.frames} frames, {loaded.config.algorithm}")
     return 0

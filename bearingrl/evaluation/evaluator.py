@@ -14,6 +14,7 @@ Decision latency is measured separately (``measure_latency``): it is not determi
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -246,10 +247,10 @@ def evaluate(
     ``EvalSet.with_overrides`` instead).
     """
     if isinstance(env_config, EvalSet):
-        given = {"episodes": (episodes, 100), "seed": (seed, DEFAULT_SEED), "chunk_size": (chunk_size, 50),
-                 "burn_in_steps": (burn_in_steps, 20), "confidence_threshold": (confidence_threshold, 0.5),
-                 "chunk_policy_seeds": (chunk_policy_seeds, False)}  # fmt: skip
-        clash = [k for k, (value, default) in given.items() if value != default]
+        given = {"episodes": episodes, "seed": seed, "chunk_size": chunk_size, "burn_in_steps": burn_in_steps,
+                 "confidence_threshold": confidence_threshold, "chunk_policy_seeds": chunk_policy_seeds}  # fmt: skip
+        defaults = inspect.signature(evaluate).parameters
+        clash = [k for k, value in given.items() if value != defaults[k].default]
         if clash:
             raise ValueError(
                 f"evaluate: with an EvalSet, {clash} come from the set; use eval_set.with_overrides(...) to change them"

@@ -237,6 +237,18 @@ def export_policy(
     return write_policy_file(out, config, data.pop("policy"), data.pop("name"), data.pop("frames"), **data)
 
 
+def export_loadable_policy(checkpoint: str | Path, out: str | Path, **options: Any) -> LoadedPolicy:
+    """``export_policy`` and then ``load_policy`` of the written file, so that it counts as
+    exported only once its policy rebuilds; otherwise the file is removed and ``ValueError``
+    says why. ``options`` go to ``export_policy`` (``force``, ``average``, ``shield``)."""
+    path = export_policy(checkpoint, out, **options)
+    try:
+        return load_policy(path)
+    except Exception as err:
+        Path(path).unlink(missing_ok=True)
+        raise ValueError(f"its policy cannot be rebuilt ({type(err).__name__}: {err})") from None
+
+
 def pretrained_names() -> list[str]:
     """The names of the shipped policies (``bearingrl/data/policies/<name>.pt``), sorted."""
     return sorted(p.stem for p in PRETRAINED_DIR.glob("*.pt")) if PRETRAINED_DIR.is_dir() else []
@@ -273,6 +285,7 @@ __all__ = [
     "LoadedPolicy",
     "average_policy_data",
     "build_policy",
+    "export_loadable_policy",
     "export_policy",
     "write_policy_file",
     "last_checkpoints",
