@@ -133,7 +133,11 @@ def test_the_readme_stays_within_700_words_besides_its_generated_tables():
     [
         ("README.md", "21.6 % [17.8, 25.3]", "31.6 % [17.8, 25.3]"),
         ("bearingrl/data/policies/zoo.yaml", "0.9 ms", "0.2 ms"),
-        ("docs/results.md", "seed 1 **−1.76 m**", "seed 1 **−2.76 m**"),
+        (
+            "docs/experiments/2026-12-22-results-discrete-sac-in-the-bearing-worlds-chosen-on.md",
+            "seed 1 **−1.76 m**",
+            "seed 1 **−2.76 m**",
+        ),
     ],
 )
 def test_a_hand_typed_figure_changed_fails_the_check(tmp_path, capsys, document, old, new):
@@ -141,9 +145,9 @@ def test_a_hand_typed_figure_changed_fails_the_check(tmp_path, capsys, document,
     (docs/figures.lock): changing one fails `bearingrl tables --check`, naming its paragraph."""
     import shutil
 
-    from bearingrl.evaluation.figures_lock import LOCK_FILE, LOCKED_DOCUMENTS
+    from bearingrl.evaluation.figures_lock import LOCK_FILE, locked_documents
 
-    for doc in {*LOCKED_DOCUMENTS, LOCK_FILE, "docs/evaluation.md"}:
+    for doc in {*locked_documents(ROOT), LOCK_FILE, "docs/evaluation.md"}:
         (tmp_path / doc).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(ROOT / doc, tmp_path / doc)
     shutil.copytree(ROOT / "bearingrl" / "data" / "results", tmp_path / "bearingrl" / "data" / "results")

@@ -41,7 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("--root", default=".", help="the repository folder (default: .)")
     parser.add_argument(
-        "--documents", nargs="+", default=list(DEFAULT_DOCUMENTS), help="documents to update, relative to --root"
+        "--documents",
+        nargs="+",
+        default=None,
+        help="documents to update, relative to --root (default: README.md, docs/results.md, "
+        "docs/evaluation.md and every page of docs/experiments)",
     )
     parser.add_argument(
         "--source",
@@ -110,7 +114,13 @@ def run(args: argparse.Namespace) -> int:
         if not path.is_dir():
             raise UsageError("--source", f"{path} is not a folder")
         sources[name] = path
-    documents = [root / d for d in args.documents]
+    from bearingrl.evaluation.figures_lock import EXPERIMENTS
+
+    names = args.documents or [
+        *DEFAULT_DOCUMENTS,
+        *sorted(p.relative_to(root).as_posix() for p in (root / EXPERIMENTS).glob("*.md")),
+    ]
+    documents = [root / d for d in names]
     missing = [str(d) for d in documents if not d.is_file()]
     if missing:
         raise UsageError("--documents", f"no such file: {', '.join(missing)}")
@@ -120,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--documents", str(err)) from None
     from bearingrl.evaluation.figures_lock import check_lock, write_lock
 
-    locked = args.documents == list(DEFAULT_DOCUMENTS)  # the lock covers the project's own documents
+    locked = args.documents is None  # the lock covers the project's own documents
     if args.check:
         for doc in changed:
             print(f"{doc}: its tables differ from the result files (run `bearingrl tables`)")

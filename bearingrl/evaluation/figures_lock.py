@@ -23,6 +23,15 @@ from pathlib import Path
 
 LOCK_FILE = "docs/figures.lock"
 LOCKED_DOCUMENTS = ("README.md", "docs/results.md", "docs/evaluation.md", "bearingrl/data/policies/zoo.yaml")
+EXPERIMENTS = "docs/experiments"  # one page per experiment, every one locked too
+
+
+def locked_documents(root: Path) -> list[str]:
+    """``LOCKED_DOCUMENTS`` and every experiment page under ``root``."""
+    pages = sorted(p.relative_to(root).as_posix() for p in (Path(root) / EXPERIMENTS).glob("*.md"))
+    return [*LOCKED_DOCUMENTS, *pages]
+
+
 NUMBER = re.compile(r"(?<![A-Za-z_])[-+−]?\d+(?:[.,]\d+)*")
 BLOCK = re.compile(r"<!-- tables:(\S+?):begin -->.*?<!-- tables:\1:end -->", re.S)
 
@@ -41,19 +50,20 @@ def paragraphs(text: str) -> list[tuple[str, str]]:
     return out
 
 
-def compute_lock(root: Path, documents: Sequence[str] = LOCKED_DOCUMENTS) -> dict[str, list[list[str]]]:
-    """The lock of ``documents`` (paths relative to ``root``)."""
+def compute_lock(root: Path, documents: Sequence[str] | None = None) -> dict[str, list[list[str]]]:
+    """The lock of ``documents`` (paths relative to ``root``; default ``locked_documents``)."""
+    documents = locked_documents(root) if documents is None else documents
     return {doc: [list(p) for p in paragraphs((root / doc).read_text(encoding="utf-8"))] for doc in documents}
 
 
-def write_lock(root: Path, documents: Sequence[str] = LOCKED_DOCUMENTS) -> Path:
+def write_lock(root: Path, documents: Sequence[str] | None = None) -> Path:
     """Write ``docs/figures.lock`` for the documents as they are now."""
     path = root / LOCK_FILE
     path.write_text(json.dumps(compute_lock(root, documents), indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
     return path
 
 
-def check_lock(root: Path, documents: Sequence[str] = LOCKED_DOCUMENTS) -> list[str]:
+def check_lock(root: Path, documents: Sequence[str] | None = None) -> list[str]:
     """One line per paragraph whose numbers differ from the lock (empty when all agree)."""
     path = root / LOCK_FILE
     if not path.is_file():
@@ -63,6 +73,7 @@ def check_lock(root: Path, documents: Sequence[str] = LOCKED_DOCUMENTS) -> list[
     except json.JSONDecodeError as err:
         return [f"{path}: not JSON ({err}); run `bearingrl tables --lock`"]
     problems = []
+    documents = locked_documents(root) if documents is None else documents
     for doc in documents:
         now = [tuple(p) for p in paragraphs((root / doc).read_text(encoding="utf-8"))]
         then = [tuple(p) for p in locked.get(doc, [])]
@@ -78,4 +89,13 @@ def check_lock(root: Path, documents: Sequence[str] = LOCKED_DOCUMENTS) -> list[
     return problems
 
 
-__all__ = ["LOCKED_DOCUMENTS", "LOCK_FILE", "check_lock", "compute_lock", "paragraphs", "write_lock"]
+__all__ = [
+    "EXPERIMENTS",
+    "LOCKED_DOCUMENTS",
+    "LOCK_FILE",
+    "locked_documents",
+    "check_lock",
+    "compute_lock",
+    "paragraphs",
+    "write_lock",
+]
