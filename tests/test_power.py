@@ -183,3 +183,52 @@ def test_lost_track_needs_the_error_above_d_at_every_one_of_the_last_steps():
     lost = episode_metrics(_records(err), burn_in_steps=5, safe_distance_m=15.0)["lost_track"]
     assert lost.tolist() == [True, False, True]
     assert not episode_metrics(_records(err), 5, safe_distance_m=60.0)["lost_track"].any()
+
+
+def test_a_declared_lost_track_threshold_replaces_d_and_the_last_steps_minimum_gives_the_flag_at_any_threshold():
+    steps = 40
+    err = np.full((3, steps), 2.0)
+    err[0, -LOST_STEPS:] = 12.0  # lost at 10 m, not at d = 15 m
+    err[1, -LOST_STEPS:] = 30.0
+    err[1, -4] = 9.0  # back inside 10 m once
+    err[2, -LOST_STEPS - 1] = 99.0  # outside the last steps: no effect
+    per = episode_metrics(_records(err), 5, safe_distance_m=15.0, lost_track_m=10.0)
+    assert per["lost_track"].tolist() == [True, False, False]
+    assert per["tracking_error_last_min_m"].tolist() == [12.0, 9.0, 2.0]
+    assert episode_metrics(_records(err), 5, safe_distance_m=15.0)["lost_track"].tolist() == [False, False, False]
+    for threshold in (1.0, 8.5, 11.0, 40.0):
+        flags = episode_metrics(_records(err), 5, safe_distance_m=15.0, lost_track_m=threshold)["lost_track"]
+        assert flags.tolist() == (per["tracking_error_last_min_m"] > threshold).tolist()
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), True, "10"])
+def test_a_lost_track_threshold_must_be_a_positive_number_of_metres(bad):
+    from bearingrl.evaluation.eval_set import EvalSet
+
+    with pytest.raises(ValueError, match="EvalSet.lost_track_m must be a number of metres > 0"):
+        EvalSet(lost_track_m=bad)
+    with pytest.raises(ValueError, match="episode_metrics: lost_track_m"):
+        episode_metrics(_records(np.ones((1, 20))), 5, lost_track_m=bad)
+
+
+def test_suite_v2_declares_each_worlds_lost_track_threshold_by_its_rule_from_greedys_shipped_validation_median():
+    import csv
+    from importlib import resources
+
+    from bearingrl.evaluation.eval_set import load_eval_set, world_name
+    from bearingrl.evaluation.metrics import lost_track_rule
+
+    data = resources.files("bearingrl") / "data"
+    with open(data / "results" / "orbit-val" / "summary.csv", newline="", encoding="utf-8") as fh:
+        medians = {
+            world_name(row["scenario"]): float(row["tracking_error_burn_in_median_m"])
+            for row in csv.DictReader(fh)
+            if row["policy"] == "greedy"
+        }
+    assert sorted(medians) == ["default", "fast", "front_back", "noisy"]
+    names = [p.name[len("eval_set_") : -len(".yaml")] for p in data.iterdir() if p.name.startswith("eval_set_v2")]
+    assert len(names) == 10
+    for name in names:
+        declared = load_eval_set(name).lost_track_m
+        assert declared == lost_track_rule(medians[world_name(name)]), name
+    assert lost_track_rule(medians["front_back"]) > 3 * lost_track_rule(medians["default"])  # the worlds differ

@@ -24,6 +24,10 @@ episodes: 1000
 chunk_size: 250
 burn_in_steps: 20
 confidence_threshold: 0.5
+# a lost track: the error above lost_track_m at every one of the last 10 steps; suite v2's rule
+# is 4 x greedy's median error on the world's validation set (docs/evaluation.md). Result folders
+# scored before this field was declared counted a lost track above d = 15 m.
+lost_track_m: 13.0
 chunk_policy_seeds: true
 env:
   backend: fused

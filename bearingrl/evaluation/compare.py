@@ -252,15 +252,9 @@ def evaluate_on_set(
         )
     result = evaluate(
         prepared,
-        eval_set.env,
-        eval_set.episodes,
-        eval_set.seed,
-        chunk_size=eval_set.chunk_size,
-        burn_in_steps=eval_set.burn_in_steps,
-        confidence_threshold=eval_set.confidence_threshold,
+        eval_set,
         record_episode=record_episode,
         progress=progress,
-        chunk_policy_seeds=eval_set.chunk_policy_seeds,
         chunk_cache=chunk_cache if eval_set.chunk_policy_seeds else None,
     )
     result.outside_training = prepared.outside_training

@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from bearingrl.config import EnvConfig, from_dict, to_dict
+from bearingrl.evaluation.metrics import check_lost_track_m
 from bearingrl.yamlio import load_yaml
 
 ROLES = ("", "test", "validation")
@@ -34,6 +35,10 @@ class EvalSet:
     chunk_size: int = 50
     burn_in_steps: int = 20
     confidence_threshold: float = 0.5
+    # the error (m) above which an episode's last 10 steps count as a lost track; null: the
+    # world's safe distance d (v1's sets); suite v2 declares each world's by
+    # ``metrics.lost_track_rule`` (four times greedy's validation median)
+    lost_track_m: float | None = None
     # "test" (score a frozen policy once), "validation" (make choices on it) or "" (v1's sets)
     role: str = ""
     # True: each chunk's policy is built afresh with the chunk's seed, so chunks are
@@ -50,6 +55,7 @@ class EvalSet:
         c = self.confidence_threshold
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < float(c) <= 1.0:
             raise ValueError(f"EvalSet.confidence_threshold must be in (0, 1], got {self.confidence_threshold!r}")
+        check_lost_track_m("EvalSet.lost_track_m", self.lost_track_m)
         if self.role not in ROLES:
             raise ValueError(f"EvalSet.role must be one of {list(ROLES)}, got {self.role!r}")
         if not isinstance(self.chunk_policy_seeds, bool):

@@ -26,7 +26,7 @@ import torch
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_action as check_env_action
 from bearingrl.evaluation.eval_set import EvalSet, chunk_seeds
-from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, episode_metrics
+from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, check_lost_track_m, episode_metrics
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
 
 DEFAULT_SEED = 20240601
@@ -217,6 +217,7 @@ def evaluate(
     chunk_size: int = 50,
     burn_in_steps: int = 20,
     confidence_threshold: float = 0.5,
+    lost_track_m: float | None = None,
     record_episode: bool = True,
     progress: Any = False,
     chunk_policy_seeds: bool = False,
@@ -240,15 +241,19 @@ def evaluate(
     (``evaluation.chunks``), so a killed evaluation resumes. ``progress``: ``True`` for a bar
     of its own, or a caller's bar (anything with ``update(n)``) advanced by env steps.
 
+    ``lost_track_m``: the error above which an episode's last steps count as a lost track
+    (``None``: the world's safe distance d; ``metrics.episode_metrics``).
+
     ``env_config`` may be an ``EvalSet`` (``load_eval_set("v2val_default")``): its world,
-    episodes, seed, chunk size, burn-in, confidence threshold and chunk seeding are then used,
-    and ``episodes``, ``seed``, ``chunk_size``, ``burn_in_steps``, ``confidence_threshold`` and
-    ``chunk_policy_seeds`` must be left at their defaults (change the set with
-    ``EvalSet.with_overrides`` instead).
+    episodes, seed, chunk size, burn-in, confidence threshold, lost-track threshold and chunk
+    seeding are then used, and ``episodes``, ``seed``, ``chunk_size``, ``burn_in_steps``,
+    ``confidence_threshold``, ``lost_track_m`` and ``chunk_policy_seeds`` must be left at their
+    defaults (change the set with ``EvalSet.with_overrides`` instead).
     """
     if isinstance(env_config, EvalSet):
         given = {"episodes": episodes, "seed": seed, "chunk_size": chunk_size, "burn_in_steps": burn_in_steps,
-                 "confidence_threshold": confidence_threshold, "chunk_policy_seeds": chunk_policy_seeds}  # fmt: skip
+                 "confidence_threshold": confidence_threshold, "chunk_policy_seeds": chunk_policy_seeds,
+                 "lost_track_m": lost_track_m}  # fmt: skip
         defaults = inspect.signature(evaluate).parameters
         clash = [k for k, value in given.items() if value != defaults[k].default]
         if clash:
@@ -262,10 +267,12 @@ def evaluate(
             s.confidence_threshold,
             s.chunk_policy_seeds,
         )
+        lost_track_m = s.lost_track_m
     for name, value, low in (("episodes", episodes, 1), ("chunk_size", chunk_size, 1), ("seed", seed, 0),
                              ("burn_in_steps", burn_in_steps, 0)):  # fmt: skip
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"evaluate: {name} must be an integer >= {low}, got {value!r}")
+    check_lost_track_m("evaluate: lost_track_m", lost_track_m)
     env_config = env_config if env_config is not None else EnvConfig()
     prepared = policy if isinstance(policy, PreparedPolicy) else prepare_policy(policy, env_config)
     if transform is not None:
@@ -308,7 +315,9 @@ def evaluate(
         if bar is not None and owned:
             bar.close()
     records = StepRecords.concatenate(parts)
-    per_episode = episode_metrics(records, burn_in_steps, confidence_threshold, prepared.env_config.safe_distance_m)
+    per_episode = episode_metrics(
+        records, burn_in_steps, confidence_threshold, prepared.env_config.safe_distance_m, lost_track_m
+    )
     if episode is not None:
         episode["tracking_error"] = records.tracking_error_m[0].tolist()
         episode["entropy_norm"] = records.entropy_norm[0].tolist()

@@ -288,11 +288,32 @@ EPISODE_METRICS = (
     "time_to_confidence_steps",
     "reached_confidence",
     "lost_track",
+    "tracking_error_last_min_m",
 )
-# An episode has lost the track when the tracking error exceeds LOST_MULTIPLE x d (the safe
-# distance) at every one of its last LOST_STEPS steps (docs/model.md, "Metrics").
+# An episode has lost the track when the tracking error exceeds a threshold at every one of its
+# last LOST_STEPS steps: the evaluation set's ``lost_track_m`` (suite v2: four times greedy's
+# median error on the world's validation set), or LOST_MULTIPLE x d (the safe distance) where a
+# set declares none (docs/model.md, "Metrics").
 LOST_MULTIPLE = 1.0
 LOST_STEPS = 10
+# suite v2's rule for a world's lost-track threshold: this many times greedy's median
+# tracking error after burn-in on the world's validation set, rounded to the metre
+LOST_TRACK_MEDIAN_MULTIPLE = 4.0
+
+
+def lost_track_rule(greedy_validation_median_m: float) -> float:
+    """A world's lost-track threshold (m) by suite v2's rule: ``LOST_TRACK_MEDIAN_MULTIPLE`` times
+    greedy's validation median, rounded to the metre (so it scales with how hard the world is)."""
+    return float(round(LOST_TRACK_MEDIAN_MULTIPLE * float(greedy_validation_median_m)))
+
+
+def check_lost_track_m(field: str, value: float | None) -> None:
+    """``None`` or a finite number > 0 (m); ``ValueError`` naming ``field`` otherwise."""
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    if not ok:
+        raise ValueError(f"{field} must be a number of metres > 0 (or null for the safe distance d), got {value!r}")
 
 
 def episode_metrics(
@@ -300,6 +321,7 @@ def episode_metrics(
     burn_in_steps: int = 20,
     confidence_threshold: float = 0.5,
     safe_distance_m: float = 15.0,
+    lost_track_m: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-episode metrics ``[E]`` each (names in ``EPISODE_METRICS``).
 
@@ -311,9 +333,13 @@ def episode_metrics(
       ``any_near_collision``: at least one such step;
     - ``time_to_confidence_steps``: the first step with ``H_n >= confidence_threshold``
       (``inf`` if never: censored at the horizon); ``reached_confidence``;
-    - ``lost_track``: the error exceeds ``LOST_MULTIPLE * safe_distance_m`` at every one of the
-      last ``LOST_STEPS`` steps (all steps when the episode is shorter).
+    - ``tracking_error_last_min_m``: the smallest error over the last ``LOST_STEPS`` steps (all
+      steps when the episode is shorter), from which the lost-track flag follows at any threshold;
+    - ``lost_track``: ``tracking_error_last_min_m`` exceeds ``lost_track_m`` (``None``:
+      ``LOST_MULTIPLE * safe_distance_m``), i.e. the error is above it at every one of those steps.
     """
+    check_lost_track_m("episode_metrics: lost_track_m", lost_track_m)
+    threshold = LOST_MULTIPLE * safe_distance_m if lost_track_m is None else float(lost_track_m)
     err = records.tracking_error_m.astype(np.float64)
     steps = records.steps
     terms = (
@@ -324,6 +350,7 @@ def episode_metrics(
     reached = confident.any(axis=1)
     first = np.where(reached, confident.argmax(axis=1) + 1.0, np.inf)
     after = err[:, burn_in_steps:].mean(axis=1) if steps > burn_in_steps else np.full(err.shape[0], np.nan)
+    last_min = err[:, -LOST_STEPS:].min(axis=1)
     return {
         "return_eq10": terms.sum(axis=1),
         "tracking_error_burn_in_m": after,
@@ -333,7 +360,8 @@ def episode_metrics(
         "any_near_collision": near.any(axis=1),
         "time_to_confidence_steps": first,
         "reached_confidence": reached,
-        "lost_track": (err[:, -LOST_STEPS:] > LOST_MULTIPLE * safe_distance_m).all(axis=1),
+        "lost_track": last_min > threshold,
+        "tracking_error_last_min_m": last_min,
     }
 
 

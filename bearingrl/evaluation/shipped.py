@@ -4,7 +4,7 @@ A claim in README.md or docs rests on a result folder under ``bearingrl/data/res
 made by ``ship_result`` holds, beside the suite's ``summary.csv``, ``paired_summary.csv`` and
 (with seed groups) ``seed_groups_summary.csv``, each scenario's per-episode values,
 ``<scenario>/episodes.csv.gz``: one row per policy and episode with the columns of
-``SHIPPED_EPISODE_COLUMNS`` (6 significant digits, gzip with a fixed header time, so the same
+``SHIPPED_EPISODE_COLUMNS`` and, where the run wrote it, ``OPTIONAL_EPISODE_COLUMNS`` (6 significant digits, gzip with a fixed header time, so the same
 run ships the same bytes). ``regenerate`` recomputes the three summary files from those episodes
 alone; a test checks that every shipped folder with episodes gives its files back (to the
 precision the episodes are stored at) and the same markers, so anyone can recompute an interval,
@@ -33,6 +33,9 @@ SHIPPED_EPISODE_COLUMNS = (
     "any_near_collision",
     "lost_track",
 )
+# shipped where the run wrote it (folders scored before it existed lack it): the lost-track flag
+# at any other threshold is ``tracking_error_last_min_m > threshold``
+OPTIONAL_EPISODE_COLUMNS = ("tracking_error_last_min_m",)
 BOOLEAN_COLUMNS = ("any_near_collision", "lost_track")
 EPISODES_FILE = "episodes.csv.gz"
 SUMMARY_FILES = ("summary.csv", "paired_summary.csv", "seed_groups_summary.csv", "summary.md")
@@ -46,11 +49,12 @@ def compress_episodes(csv_text: str) -> bytes:
     missing = [c for c in ("policy", "episode", *SHIPPED_EPISODE_COLUMNS) if c not in (reader.fieldnames or [])]
     if missing:
         raise ValueError(f"episodes.csv lacks the columns {missing}")
+    columns = [*SHIPPED_EPISODE_COLUMNS, *(c for c in OPTIONAL_EPISODE_COLUMNS if c in reader.fieldnames)]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["policy", "episode", *SHIPPED_EPISODE_COLUMNS])
+    writer.writerow(["policy", "episode", *columns])
     for row in reader:
-        writer.writerow([row["policy"], row["episode"], *(row[c] for c in SHIPPED_EPISODE_COLUMNS)])
+        writer.writerow([row["policy"], row["episode"], *(row[c] for c in columns)])
     return gzip.compress(buf.getvalue().encode(), compresslevel=9, mtime=0)
 
 
