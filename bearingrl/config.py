@@ -250,12 +250,33 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     return value
 
 
+def renamed_fields(cls: type, data: dict[str, Any], where: str = "") -> dict[str, Any]:
+    """``data`` (a nested dict for dataclass ``cls``) with the older field names of ``cls`` and of
+    its nested dataclasses (a class's ``RENAMED_FIELDS``, old -> new) under their new names, so
+    files written before a rename still load; ``ValueError`` naming both when a mapping gives
+    the old and the new name. Other keys are left as they are (``from_dict`` checks them)."""
+    prefix = where or cls.__name__
+    out = dict(data)
+    for old, new in getattr(cls, "RENAMED_FIELDS", {}).items():
+        if old in out:
+            if new in out:
+                raise ValueError(f"{prefix}: give {new} only ({old} is its older name), not both")
+            out[new] = out.pop(old)
+    hints = _field_types(cls)
+    for name, value in out.items():
+        sub = _dataclass_of(hints[name]) if name in hints else None
+        if sub is not None and isinstance(value, dict):
+            out[name] = renamed_fields(sub, value, f"{prefix}.{name}")
+    return out
+
+
 def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
-    """Build dataclass ``cls`` from a (nested) dict; unknown keys raise ``ValueError``."""
+    """Build dataclass ``cls`` from a (nested) dict; unknown keys raise ``ValueError``; a field's
+    older name (``renamed_fields``) is read as the field."""
     prefix = where or cls.__name__
     if data is not None and not isinstance(data, dict):
         raise ValueError(f"{prefix} must be a mapping, got {data!r}")
-    data = dict(data or {})
+    data = renamed_fields(cls, dict(data or {}), prefix)
     hints = _field_types(cls)
     valid = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(set(data) - set(valid))

@@ -275,22 +275,23 @@ def test_export_with_a_shield_changes_only_the_shield_the_policy_runs_with(tmp_p
     out = tmp_path / "strict.pt"
     assert cli.main(["export", str(policy_file), str(out), "--shield", "threshold=0.005,d=20"]) == 0
     written, source = torch.load(out, weights_only=True), torch.load(policy_file, weights_only=True)
+    source_shield = source["config"]["task"]["shield"]  # a shipped file: the distance's older name
     assert written["config"]["task"]["shield"] == {
-        **source["config"]["task"]["shield"],
+        **{("distance_m" if k == "safe_distance_m" else k): v for k, v in source_shield.items()},
         "threshold": 0.005,
-        "safe_distance_m": 20,
+        "distance_m": 20,
     }
     assert {k: v for k, v in written["config"].items() if k != "task"} == {
         k: v for k, v in source["config"].items() if k != "task"
     }
     assert all(torch.equal(written["policy"][k], v) for k, v in source["policy"].items())
     shield = load_policy(out).config.task.shield
-    assert (shield.enabled, shield.mode, shield.threshold, shield.safe_distance_m) == (True, "mask", 0.005, 20)
+    assert (shield.enabled, shield.mode, shield.threshold, shield.distance_m) == (True, "mask", 0.005, 20)
 
 
 @pytest.mark.parametrize(
     ("value", "named"),
-    [("threshold=1.5", "ShieldConfig.threshold"), ("radius=3", "with key in"), ("d=-1", "safe_distance_m")],
+    [("threshold=1.5", "ShieldConfig.threshold"), ("radius=3", "with key in"), ("d=-1", "ShieldConfig.distance_m")],
 )
 def test_export_refuses_a_bad_shield_before_writing(tmp_path, policy_file, capsys, value, named):
     out = tmp_path / "bad.pt"

@@ -57,6 +57,11 @@ def test_every_shipped_sweep_trial_resolves_to_the_config_it_had():
         for trial in spec.trials():
             overrides = trial_overrides(spec, trial, Path("runs/sweeps") / spec.name / "trials")
             cfg = adapter.config_dict(adapter.trial_config(spec.algorithm, spec.config, overrides))
+            # the hashes were taken before the shield's distance was renamed (safe_distance_m ->
+            # distance_m, in place): the same config under the name it had then
+            cfg["task"]["shield"] = {
+                ("safe_distance_m" if k == "distance_m" else k): v for k, v in cfg["task"]["shield"].items()
+            }
             text = yaml.safe_dump(cfg, sort_keys=False).encode()
             got.setdefault(spec.name, {})[trial.name] = hashlib.sha256(text).hexdigest()
     for name, trials in expected.items():  # every sweep (and trial) of before is still there, unchanged

@@ -11,7 +11,7 @@ import pytest
 import torch
 from train_utils import radio_config
 
-from bearingrl.training.shielding import MASK_KEY
+from bearingrl.envs.shield import MASK_KEY
 from bearingrl.training.trainer import OffPolicyTrainer
 
 MASK = ("task.shield.enabled=true", "task.shield.mode=mask", "task.shield.threshold=0.0")

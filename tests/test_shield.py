@@ -172,8 +172,13 @@ def test_it_reads_no_true_target_and_bad_input_is_refused():
     assert int(out["action"][0]) != 0
     with pytest.raises(ValueError, match="SafetyShield.threshold"):
         SafetyShield(CFG, threshold=1.0)
-    with pytest.raises(ValueError, match="SafetyShield.safe_distance_m"):
-        SafetyShield(CFG, safe_distance_m=-1.0)
+    with pytest.raises(ValueError, match=r"SafetyShield.distance_m must be null or in \(0, domain_size_m=200\)"):
+        SafetyShield(CFG, distance_m=-1.0)
+    with pytest.warns(DeprecationWarning, match="now distance_m"):
+        old_name = SafetyShield(CFG, safe_distance_m=20.0)
+    assert old_name.config.safe_distance_m == SafetyShield(CFG, distance_m=20.0).config.safe_distance_m == 20.0
+    with pytest.raises(ValueError, match="not both"):
+        SafetyShield(CFG, distance_m=20.0, safe_distance_m=20.0)
     with pytest.raises(ValueError, match="mask_key"):
         SafetyShield(CONT, mask_key="action_mask")
     with pytest.raises(KeyError, match="emit_state"):

@@ -10,12 +10,11 @@ from tensordict.nn import TensorDictSequential
 from train_utils import built_in_config, gym_config, radio_config, run_iterations
 
 from bearingrl.config import EnvConfig, save_config
-from bearingrl.envs.shield import SafetyShield
+from bearingrl.envs.shield import MASK_KEY, SafetyShield, ShieldActions, ShieldConfig
 from bearingrl.evaluation.evaluator import make_eval_env
 from bearingrl.evaluation.policy_spec import prepare_policy
 from bearingrl.training import policy_io
-from bearingrl.training.config import ShieldConfig, config_from_saved, config_to_dict, load_train_config
-from bearingrl.training.shielding import MASK_KEY, ShieldActions
+from bearingrl.training.config import config_from_saved, config_to_dict, load_train_config, resumed_config
 from bearingrl.training.trainer import OffPolicyTrainer
 
 # threshold 0: any predicted mass near the moved seeker makes an action unsafe, so the tiny
@@ -106,7 +105,7 @@ def test_in_replace_mode_the_collected_action_is_the_executed_one(algo, tmp_path
 
 def test_the_shield_setting_round_trips_through_the_saved_config(tmp_path):
     cfg = radio_config("dqn", tmp_path, *MASK, "task.shield.safe_distance_m=12.5")
-    assert cfg.task.shield == ShieldConfig(enabled=True, mode="mask", threshold=0.0, safe_distance_m=12.5)
+    assert cfg.task.shield == ShieldConfig(enabled=True, mode="mask", threshold=0.0, distance_m=12.5)
     assert config_from_saved(config_to_dict(cfg)) == cfg
     path = tmp_path / "cfg.yaml"
     save_config(cfg, path)
@@ -122,8 +121,8 @@ def test_the_shield_setting_round_trips_through_the_saved_config(tmp_path):
         ("task.shield.threshold=yes", "ShieldConfig.threshold"),
         ("task.shield.mode=block", "ShieldConfig.mode"),
         ("task.shield.enabled=3", "ShieldConfig.enabled"),
-        ("task.shield.safe_distance_m=0", "ShieldConfig.safe_distance_m"),
-        ("task.shield.safe_distance_m=100000.0", "task.shield.safe_distance_m"),
+        ("task.shield.distance_m=0", "ShieldConfig.distance_m"),
+        ("task.shield.distance_m=100000.0", "task.shield.distance_m"),
         ("task.shield.radius=3", "radius"),
     ],
 )
@@ -205,3 +204,27 @@ def test_a_shield_over_a_shielded_learner_runs_and_only_removes_unsafe_actions(k
     )
     np.testing.assert_array_equal(loose.records.tracking_error_m, alone.records.tracking_error_m)
     assert strict.records.tracking_error_m.shape == alone.records.tracking_error_m.shape
+
+
+def test_configs_and_policy_files_that_name_the_shields_distance_safe_distance_m_still_load(tmp_path):
+    new = load_train_config("sac", "sac_entropy_shield")
+    assert new.task.shield.distance_m == 18.0
+    saved = config_to_dict(new)
+    saved["task"]["shield"] = {
+        ("safe_distance_m" if k == "distance_m" else k): v for k, v in saved["task"]["shield"].items()
+    }
+    assert "distance_m" not in saved["task"]["shield"]
+    assert config_from_saved(saved) == new  # a policy file written before the rename
+    # a user's delta with the old name over a shipped file with the new one, and an override
+    delta = tmp_path / "mine.yaml"
+    delta.write_text("base: sac_entropy_shield\ntask:\n  shield:\n    safe_distance_m: 21.0\n", encoding="utf-8")
+    assert load_train_config("sac", delta).task.shield.distance_m == 21.0
+    assert (
+        load_train_config("sac", "sac_entropy_shield", ["task.shield.safe_distance_m=22"]).task.shield.distance_m == 22
+    )
+    assert resumed_config(saved, ["task.shield.distance_m=18.0"]) == new  # restating, in the new name
+    both = tmp_path / "both.yaml"
+    both.write_text("task:\n  shield:\n    safe_distance_m: 21.0\n    distance_m: 21.0\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="give distance_m only"):
+        load_train_config("sac", both)
+    assert new.env.safe_distance_m == 15.0  # the world's d keeps its name: the reward's and the metrics'

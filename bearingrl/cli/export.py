@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def parse_shield(text: str | None) -> dict:
-    """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "safe_distance_m": 18}`` (the ``+shield``
+    """``"threshold=0.01,d=18"`` -> ``{"threshold": 0.01, "distance_m": 18}`` (the ``+shield``
     spec suffix's parser, ``evaluation.spec_modifiers.shield_params``; ``UsageError`` naming --shield)."""
     if text is None:
         return {}

@@ -7,6 +7,8 @@ base: ddpg
 
 env:
   n_headings: 24            # the continuous shield's candidate headings (as csac.yaml)
+collector:
+  total_frames: 153600      # the discrete SAC's budget (ddpg.yaml trains 102400)
 task:
   reward: weighted          # l1 H_n + l2 E_n + l3 C; "reward_raw" and every table stay eq. 10 (1, 1, 1)
   reward_params: {l1: 5.0, l2: 1.0, l3: 1.0}
@@ -16,4 +18,4 @@ task:
     enabled: true
     mode: replace           # continuous actions: the shield replaces an unsafe action after the policy
     threshold: 0.02
-    safe_distance_m: 18.0
+    distance_m: 18.0

@@ -16,5 +16,5 @@ task:
   shield:
     enabled: true
     mode: mask              # the greedy action, the exploration and the warm-up keep to the safe actions
-    threshold: 0.02         # largest predicted belief mass within safe_distance_m of the next position
-    safe_distance_m: 18.0
+    threshold: 0.02         # largest predicted belief mass within distance_m of the next position
+    distance_m: 18.0

@@ -16,4 +16,4 @@ task:
     enabled: true
     mode: replace           # continuous actions: the shield replaces an unsafe action after the policy
     threshold: 0.02
-    safe_distance_m: 18.0
+    distance_m: 18.0

@@ -31,23 +31,93 @@ With ``mask_key`` set (e.g. ``"action_mask"``) the shield also writes the safe a
 discrete env ``bool [*B, A]`` into every observation (the fallback action alone when none is
 safe), for TorchRL's ``ActionMask`` transform and ``QValueModule(action_mask_key=...)``, so a
 DQN explores and acts with the shield on during training.
+
+This module is the shield's one home: the rule (``SafetyShield``; its numba backend is
+``kernels.shield``), its settings (``ShieldConfig``, the ``task.shield`` section of a training
+config, validated by ``check_shield`` alone), its construction (``make_shield``), its place in a
+transform stack (``shield_stack``) and its TorchRL wiring for collection (``ShieldActions``,
+``ShieldedEnv``, ``shielded_collection_policy``). With a learner:
+
+- ``"mask"`` mode (discrete learners): the shield writes ``MASK_KEY`` into every observation,
+  torchrl's ``ActionMask`` puts it on the action spec (the warm-up random actions are drawn from
+  the safe ones) and the learner's ``QValueModule`` / actor read it, so every collected action is
+  one the mask allows;
+- ``"replace"`` mode (any learner): ``ShieldActions`` runs the rule after the policy and its
+  exploration, and ``ShieldedEnv.rand_action`` after the warm-up random actions, so the replay
+  buffer holds the action the env executed (the env's own shield then finds nothing to replace).
+
+The shield's distance is ``distance_m`` (``ShieldConfig.distance_m``, ``SafetyShield(...,
+distance_m=)``), its own ``d``, apart from the world's ``safe_distance_m`` that the reward and the
+near-collision metric use; configs and policy files that name it ``safe_distance_m`` still load.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import Transform
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.envs import Compose, Transform, TransformedEnv
 
 from bearingrl._compat import Binary, Composite
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.sim.belief import inside_distance
 from bearingrl.sim.world import reflect_in_domain, seeker_step
+from bearingrl.validation import check, check_bool, check_choice, is_number
 
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
+SHIELD_MODES = ("mask", "replace")
+MASK_KEY = "action_mask"  # where the mask mode's safe-action mask is, bool [*B, A]
+
+
+def check_shield(threshold: Any, distance_m: Any, domain_size_m: float | None = None, where: str = "ShieldConfig"):
+    """The shield's values, checked in one place: ``threshold`` in [0, 1), ``distance_m`` null or
+    a number > 0 (below ``domain_size_m`` when the world is known). ``ValueError`` naming
+    ``<where>.threshold`` / ``<where>.distance_m`` and the allowed range."""
+    check(is_number(threshold) and 0 <= threshold < 1, f"{where}.threshold", "in [0, 1)", threshold)
+    if domain_size_m is None:
+        ok = distance_m is None or (is_number(distance_m) and distance_m > 0)
+        check(ok, f"{where}.distance_m", "null or a number > 0", distance_m)
+    else:
+        ok = distance_m is None or (is_number(distance_m) and 0 < distance_m < domain_size_m)
+        check(ok, f"{where}.distance_m", f"null or in (0, domain_size_m={domain_size_m:g})", distance_m)
+
+
+@dataclass
+class ShieldConfig:
+    """The safety shield during training and evaluation (``task.shield``; docs/training.md,
+    "Training with the shield").
+
+    ``mode``: ``"mask"`` (discrete learners only: the env writes the safe-action mask
+    ``MASK_KEY`` and the greedy action, the exploration and the warm-up random actions all keep
+    to it) or ``"replace"`` (any learner: the shield replaces an unsafe action after the policy
+    and its exploration; the replay buffer holds the executed action). ``threshold``: the largest
+    predicted collision mass an action may have; ``distance_m``: the shield's ``d`` (null: the
+    world's ``env.safe_distance_m``; ``safe_distance_m``, its older name, still loads).
+    """
+
+    enabled: bool = False
+    mode: str = "replace"
+    threshold: float = 0.05
+    distance_m: float | None = None
+    # older name -> field, read by ``config.from_dict`` (configs and policy files saved before)
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"safe_distance_m": "distance_m"}
+
+    def __post_init__(self) -> None:
+        check_bool("ShieldConfig.enabled", self.enabled)
+        check_choice("ShieldConfig.mode", self.mode, SHIELD_MODES)
+        check_shield(self.threshold, self.distance_m)
+
+    @property
+    def mask_key(self) -> str | None:
+        """``MASK_KEY`` when the shield is on in mask mode, else ``None``."""
+        return MASK_KEY if self.enabled and self.mode == "mask" else None
 
 
 def _fused_kernels() -> bool:
@@ -94,10 +164,9 @@ def predicted_collision_mass(
         return collision_mass(particles, weights, seeker, moved, config.dt_s, size, config.safe_distance_m)
     # squared distances [B, C, N] from the two coordinates separately: the same floats as the
     # sum over a size-2 axis, with no [B, C, N, 2] temporary (faster: docs/performance.md)
-    dx = pos[:, None, :, 0] - moved[:, :, None, 0]
-    dy = pos[:, None, :, 1] - moved[:, :, None, 1]
-    d2 = dx * dx + dy * dy
-    return torch.where(d2 < config.safe_distance_m**2, weights[:, None, :], 0.0).sum(-1)
+    inside = inside_distance(pos[:, None, :, 0] - moved[:, :, None, 0], pos[:, None, :, 1] - moved[:, :, None, 1],
+                             config.safe_distance_m)  # fmt: skip
+    return inside.mul_(weights[:, None, :]).sum(-1)
 
 
 def _angle_gap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -110,32 +179,37 @@ class SafetyShield(Transform):
     Args:
         config: the env's config (``action_space``, ``n_headings``, speeds, ``dt_s``, ``d``).
         threshold: the largest predicted collision mass an action may have, in [0, 1).
-        safe_distance_m: ``d``; default: the config's ``safe_distance_m``.
+        distance_m: the shield's ``d``; default: the config's ``safe_distance_m``
+            (``safe_distance_m=``, its older name, is accepted with a ``DeprecationWarning``).
         score_key: where a discrete policy's per-action scores ``[*B, A]`` are (used if present).
         mask_key: if set, write the discrete safe-action mask there in every observation.
 
     Reads ``("state", "particles")``, ``("state", "weights")``, ``("state", "seeker")`` and
     ``"action"``; counts ``decisions`` and ``interventions`` (replaced actions) since creation.
+    ``SafetyShield.from_config(env_config, shield_config)`` builds the one a ``ShieldConfig``
+    describes.
     """
 
     def __init__(
         self,
         config: EnvConfig,
         threshold: float = 0.05,
-        safe_distance_m: float | None = None,
+        distance_m: float | None = None,
         score_key: str = "action_value",
         mask_key: str | None = None,
+        *,
+        safe_distance_m: float | None = None,
     ):
-        if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or not 0.0 <= threshold < 1.0:
-            raise ValueError(f"SafetyShield.threshold must be in [0, 1), got {threshold!r}")
         if safe_distance_m is not None:
-            ok = isinstance(safe_distance_m, (int, float)) and not isinstance(safe_distance_m, bool)
-            if not ok or not 0.0 < safe_distance_m < config.domain_size_m:
+            if distance_m is not None:
                 raise ValueError(
-                    f"SafetyShield.safe_distance_m must be in (0, domain_size_m={config.domain_size_m}), "
-                    f"got {safe_distance_m!r}"
+                    "SafetyShield: give distance_m, not both distance_m and safe_distance_m (its old name)"
                 )
-            config = dataclasses.replace(config, safe_distance_m=float(safe_distance_m))
+            warnings.warn("SafetyShield(safe_distance_m=) is now distance_m=", DeprecationWarning, stacklevel=2)
+            distance_m = safe_distance_m
+        check_shield(threshold, distance_m, config.domain_size_m, "SafetyShield")
+        if distance_m is not None:
+            config = dataclasses.replace(config, safe_distance_m=float(distance_m))
         if mask_key is not None and config.action_space != "discrete":
             raise ValueError("SafetyShield.mask_key needs a discrete action space (action_space='discrete')")
         super().__init__(in_keys=[], out_keys=[] if mask_key is None else [mask_key])
@@ -147,6 +221,13 @@ class SafetyShield(Transform):
         self.headings = torch.arange(config.n_headings, dtype=torch.float32) * (2.0 * math.pi / config.n_headings)
         self.decisions = 0
         self.interventions = 0
+
+    @classmethod
+    def from_config(cls, env_config: EnvConfig, shield: ShieldConfig) -> SafetyShield:
+        """The shield ``shield`` describes in the world ``env_config`` (on or off alike; see
+        ``make_shield`` for ``None`` when it is off); in mask mode it also writes ``MASK_KEY``."""
+        mask = MASK_KEY if shield.mode == "mask" else None
+        return cls(env_config, threshold=shield.threshold, distance_m=shield.distance_m, mask_key=mask)
 
     # ------------------------------------------------------------------ the rule
 
@@ -285,3 +366,80 @@ class SafetyShield(Transform):
 
     def __repr__(self) -> str:
         return f"SafetyShield(threshold={self.threshold}, d={self.config.safe_distance_m}, mask_key={self.mask_key!r})"
+
+
+# ---------------------------------------------------------------------- construction and wiring
+
+
+def make_shield(env_config: EnvConfig, shield: ShieldConfig) -> SafetyShield | None:
+    """The ``SafetyShield`` a ``ShieldConfig`` describes, ``None`` when it is off."""
+    return SafetyShield.from_config(env_config, shield) if shield.enabled else None
+
+
+def shield_stack(below: Transform | list | None, shield: SafetyShield, action_mask: bool = False) -> list[Transform]:
+    """The one way a shield enters a transform stack: the transforms ``below`` (a transform, a
+    ``Compose`` or a list, flattened: a transform that reads the env under it, as the sensor
+    features do, cannot find it from inside a nested ``Compose`` that comes first), then the
+    shield, then (``action_mask``, mask mode) TorchRL's ``ActionMask`` on its mask. A list, for
+    the caller's ``Compose``."""
+    parts: list[Transform] = []
+    for part in below if isinstance(below, list) else ([] if below is None else [below]):
+        parts.extend(part.transforms if isinstance(part, Compose) else [part])
+    parts.append(shield)
+    if action_mask and shield.mask_key is not None:
+        from torchrl.envs import ActionMask
+
+        parts.append(ActionMask(mask_key=shield.mask_key))
+    return parts
+
+
+class ShieldActions(TensorDictModuleBase):
+    """The shield's rule as a module after a policy: replaces ``"action"`` in place where it is
+    unsafe (``SafetyShield.apply``), so a collector records the action the env executes. Reads
+    the state keys of an env built with ``emit_state=True``."""
+
+    def __init__(self, shield: SafetyShield):
+        super().__init__()
+        self.shield = shield
+        self.in_keys = [*STATE_KEYS, "action"]
+        self.out_keys = ["action"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.shield.apply(tensordict)
+
+
+def shielded_collection_policy(policy: TensorDictModuleBase, env_config: EnvConfig, shield: ShieldConfig) -> Any:
+    """``policy`` followed by ``ShieldActions`` in replace mode; ``policy`` unchanged otherwise
+    (off, or mask mode, where the policy keeps to the mask itself)."""
+    if not shield.enabled or shield.mode != "replace":
+        return policy
+    return TensorDictSequential(policy, ShieldActions(SafetyShield.from_config(env_config, shield)))
+
+
+class ShieldedEnv(TransformedEnv):
+    """A ``TransformedEnv`` whose ``rand_action`` (the collector's warm-up frames) passes the
+    random action through the ``SafetyShield`` in its transforms, so the recorded random action
+    is the executed one. With ``ActionMask`` in the stack the random action is already drawn
+    from the safe ones and the shield leaves it as it is."""
+
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        out = super().rand_action(tensordict)
+        parts = getattr(self.transform, "transforms", [self.transform])
+        shields = [t for t in parts if isinstance(t, SafetyShield)]
+        return shields[0].apply(out) if shields else out
+
+
+__all__ = [
+    "MASK_KEY",
+    "SHIELD_MODES",
+    "STATE_KEYS",
+    "SafetyShield",
+    "ShieldActions",
+    "ShieldConfig",
+    "ShieldedEnv",
+    "check_shield",
+    "make_shield",
+    "predicted_collision_mass",
+    "shield_stack",
+    "shielded_collection_policy",
+]

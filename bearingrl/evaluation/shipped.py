@@ -1,14 +1,15 @@
 """Result folders that ship their episodes, and the tables regenerated from them.
 
 A claim in README.md or docs rests on a result folder under ``bearingrl/data/results/``. A folder
-made by ``ship_result`` holds, beside the suite's ``summary.csv``, ``paired_summary.csv`` and
-(with seed groups) ``seed_groups_summary.csv``, each scenario's per-episode values,
+made by ``ship_result`` holds, beside the suite's ``summary.csv``, ``paired_summary.csv`` and (with
+seed groups) ``seed_groups_summary.csv``, each scenario's per-episode values,
 ``<scenario>/episodes.csv.gz``: one row per policy and episode with the columns of
-``SHIPPED_EPISODE_COLUMNS`` and, where the run wrote it, ``OPTIONAL_EPISODE_COLUMNS`` (6 significant digits, gzip with a fixed header time, so the same
-run ships the same bytes). ``regenerate`` recomputes the three summary files from those episodes
-alone; a test checks that every shipped folder with episodes gives its files back (to the
-precision the episodes are stored at) and the same markers, so anyone can recompute an interval,
-an IQM or a bootstrap of their own from the repository.
+``SHIPPED_EPISODE_COLUMNS`` and, where the run wrote it, ``OPTIONAL_EPISODE_COLUMNS`` (6
+significant digits, gzip with a fixed header time, so the same run ships the same bytes).
+``regenerate`` recomputes the three summary files from those episodes alone; a test checks that
+every shipped folder with episodes gives its files back (to the precision the episodes are stored
+at) and the same markers, so anyone can recompute an interval, an IQM or a bootstrap of their own
+from the repository.
 
 Size budget (docs/evaluation.md): at most ``FOLDER_BUDGET_BYTES`` of episodes per folder.
 """

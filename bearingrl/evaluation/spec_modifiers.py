@@ -24,7 +24,7 @@ from typing import Any
 
 from bearingrl.yamlio import load_yaml
 
-SHIELD_PARAMS = {"threshold": "threshold", "d": "safe_distance_m"}  # spec key -> SafetyShield field
+SHIELD_PARAMS = {"threshold": "threshold", "d": "distance_m"}  # spec key -> SafetyShield / ShieldConfig field
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class Modifier:
 
 
 def shield_params(items, where: str = "shield parameter") -> dict[str, Any]:
-    """``["threshold=0.1", "d=18"]`` -> ``{"threshold": 0.1, "safe_distance_m": 18}`` (the keys of
+    """``["threshold=0.1", "d=18"]`` -> ``{"threshold": 0.1, "distance_m": 18}`` (the keys of
     ``SHIELD_PARAMS`` to ``SafetyShield`` / ``ShieldConfig`` fields; blank items skipped);
     ``ValueError`` starting with ``where`` on an item that is not ``key=value`` with a known key."""
     params: dict[str, Any] = {}
@@ -72,16 +72,14 @@ def _prepare_shielded(spec, env_config, prepare_policy):
     inner_transform = inner.make_transform
 
     def make_transform(_config=inner.env_config, _params=spec.params):
+        from torchrl.envs import Compose
+
+        from bearingrl.envs.shield import shield_stack
+
         shield = SafetyShield(_config, **_params)
         if inner_transform is None:
             return shield
-        from torchrl.envs import Compose
-
-        # one flat Compose: a transform that reads the env below it (``transform.parent``, as the
-        # sensor features do) cannot find it from inside a nested Compose that comes first
-        first = inner_transform()
-        parts = list(first.transforms) if isinstance(first, Compose) else [first]
-        return Compose(*parts, shield)
+        return Compose(*shield_stack(inner_transform(), shield))
 
     return replace(
         inner,

@@ -124,7 +124,7 @@ def near_mass(
     batch, s, _ = seekers.shape
     dn = predicted[0][:, None, :] - seekers[..., 0:1]  # [B, S, N]
     de = predicted[1][:, None, :] - seekers[..., 1:2]
-    inside = dn.square_().addcmul_(de, de).lt_(safe_distance_m**2)  # float, in place
+    inside = belief_fns.inside_distance(dn, de, safe_distance_m)  # float, in place
     return torch.bmm(post, inside.view(batch * s, -1, 1)).squeeze(-1)
 
 

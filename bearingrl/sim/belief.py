@@ -90,13 +90,19 @@ def entropy_norm(hist: torch.Tensor) -> torch.Tensor:
     return neg_h.mul_(1.0 / math.log(p.shape[-1])).add_(1.0).clamp_(0.0, 1.0)
 
 
+def inside_distance(dn: torch.Tensor, de: torch.Tensor, distance_m: float) -> torch.Tensor:
+    """``1.0`` where the offset ``(dn, de)`` lies strictly within ``distance_m``, else ``0.0``
+    (float, the shape of the offsets): "within d" for every torch computation of a belief mass
+    near the seeker (the reward's collision term, the greedy planner's, the shield's). Works in
+    place on ``dn``, which must be a temporary of the caller's."""
+    return dn.square_().addcmul_(de, de).lt_(distance_m**2)
+
+
 def collision_fraction(
     particles: torch.Tensor, seeker: torch.Tensor, safe_distance_m: float, weights: torch.Tensor | None = None
 ) -> torch.Tensor:
     """Fraction (probability mass) of particles within ``safe_distance_m`` of the seeker ``[B]``."""
-    dn = particles[0] - seeker[:, 0:1]
-    de = particles[1] - seeker[:, 1:2]
-    inside = dn.square_().addcmul_(de, de).lt_(safe_distance_m**2)
+    inside = inside_distance(particles[0] - seeker[:, 0:1], particles[1] - seeker[:, 1:2], safe_distance_m)
     if weights is None:
         return inside.mean(-1)
     return inside.mul_(weights).sum(-1)

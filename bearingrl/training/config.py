@@ -17,43 +17,24 @@ from typing import Any
 from bearingrl.algorithms.base import AlgorithmConfig
 from bearingrl.algorithms.networks import ModelConfig
 from bearingrl.algorithms.registry import ALGORITHMS, get_algorithm
-from bearingrl.compose import Layer, next_to, resolve, sources
-from bearingrl.config import LAMBDA_MAX, EnvConfig, apply_overrides, config_layers, from_dict, to_dict
+from bearingrl.compose import COMMAND_LINE, Layer, merge, next_to, resolve, sources
+from bearingrl.config import (
+    LAMBDA_MAX,
+    EnvConfig,
+    config_layers,
+    from_dict,
+    parse_overrides,
+    renamed_fields,
+    to_dict,
+)
 from bearingrl.envs.features import MAX_PARTICLE_SET, FeaturesConfig
+from bearingrl.envs.shield import SHIELD_MODES, ShieldConfig, check_shield
 from bearingrl.training.constraint import ConstraintConfig
 from bearingrl.validation import check, check_bool, check_choice, check_int, fail, is_int, is_number
 
 RADIOLOCATION = "radiolocation"
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"  # the shipped configs (package data)
 WANDB_MODES = ("offline", "online", "disabled")
-SHIELD_MODES = ("mask", "replace")
-
-
-@dataclass
-class ShieldConfig:
-    """The safety shield during training and evaluation (``bearingrl.envs.SafetyShield``,
-    docs/training.md, "Training with the shield").
-
-    ``mode``: ``"mask"`` (discrete learners only: the env writes the safe-action mask
-    ``"action_mask"`` and the greedy action, the epsilon-greedy exploration and the warm-up
-    random actions all keep to it) or ``"replace"`` (any learner: the shield replaces an unsafe
-    action after the policy and its exploration; the replay buffer holds the executed action).
-    ``threshold``: the largest predicted collision mass an action may have; ``safe_distance_m``:
-    the shield's ``d`` (null: the world's ``env.safe_distance_m``).
-    """
-
-    enabled: bool = False
-    mode: str = "replace"
-    threshold: float = 0.05
-    safe_distance_m: float | None = None
-
-    def __post_init__(self) -> None:
-        check_bool("ShieldConfig.enabled", self.enabled)
-        check_choice("ShieldConfig.mode", self.mode, SHIELD_MODES)
-        v = self.threshold
-        check(is_number(v) and 0 <= v < 1, "ShieldConfig.threshold", "in [0, 1)", v)
-        v = self.safe_distance_m
-        check(v is None or (is_number(v) and v > 0), "ShieldConfig.safe_distance_m", "null or a number > 0", v)
 
 
 def check_gymnasium_id(name: str) -> None:
@@ -334,7 +315,10 @@ def train_config_layers(
 ) -> list[Layer]:
     """The layers ``load_train_config`` merges: the config file's bases, the file, the command line."""
     get_algorithm(algorithm)  # an unknown name fails before any file is looked for
-    return config_layers(resolve_config(config, algorithm), overrides, find_base, config_label)
+    layers = config_layers(resolve_config(config, algorithm), overrides, find_base, config_label)
+    # a field's older name (``ShieldConfig``'s ``safe_distance_m``) under its new one in every
+    # layer, so that a file of either age merges with the shipped ones
+    return [Layer(layer.source, renamed_fields(TrainConfig, layer.data, layer.source)) for layer in layers]
 
 
 def load_train_config_sources(
@@ -415,9 +399,7 @@ def check_shield_compatible(cfg: TrainConfig) -> None:
             f"task.shield.mode='mask' needs a discrete-action algorithm (dqn); {cfg.algorithm} is {space}: "
             "use task.shield.mode='replace'"
         )
-    d, size = shield.safe_distance_m, cfg.env.domain_size_m
-    if d is not None and d >= size:
-        fail("task.shield.safe_distance_m", f"null or in (0, env.domain_size_m={size:g})", d)
+    check_shield(shield.threshold, shield.distance_m, cfg.env.domain_size_m, "task.shield")
 
 
 def schedule_warnings(cfg: TrainConfig) -> list[str]:
@@ -484,7 +466,9 @@ def resumed_config(saved: dict[str, Any], overrides: list[str] | None) -> TrainC
     ``ValueError`` naming every override that would change what the run is (``RESUME_FIXED``:
     its seed, name, folder, algorithm, world, task or network). Restating a saved value is fine."""
     before = config_to_dict(config_from_saved(saved))
-    cfg = config_from_saved(apply_overrides(saved, overrides))
+    # both sides under the fields' current names, so an override may name either age of a field
+    renamed = renamed_fields(TrainConfig, saved)
+    cfg = config_from_saved(merge(renamed, renamed_fields(TrainConfig, parse_overrides(overrides), COMMAND_LINE)))
     after = config_to_dict(cfg)
     changed = [
         f"{key}={_dotted(after, key)!r} (saved {_dotted(before, key)!r})"

@@ -8,7 +8,6 @@ from bearingrl.algorithms.registry import get_algorithm
 from bearingrl.config import EnvConfig
 from bearingrl.envs.features import FeaturesConfig, make_observation_transform
 from bearingrl.training.config import TrainConfig
-from bearingrl.training.shielding import mask_key
 from bearingrl.training.tasks import task_of
 
 
@@ -33,7 +32,7 @@ def make_algorithm(cfg: TrainConfig, env) -> Algorithm:
     """The learner for ``cfg`` (in ``task.shield`` mask mode it keeps to the env's safe-action mask)."""
     cls = get_algorithm(cfg.algorithm)
     layout = observation_layout(cfg, env)
-    key = mask_key(cfg.task.shield)
+    key = cfg.task.shield.mask_key
     return cls(cfg.algo, cfg.model, layout, env.action_spec_unbatched, device=cfg.device, action_mask_key=key)
 
 

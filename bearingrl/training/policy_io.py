@@ -58,8 +58,8 @@ class LoadedPolicy:
         """The transforms (see the class docstring); ``backend`` (an ``EnvConfig.backend``) is
         the world's the shield computes in, default the training world's: a ``"fused"`` world
         gets the shield's numba kernel (``kernels.shield``)."""
+        from bearingrl.envs.shield import make_shield, shield_stack
         from bearingrl.training.factory import observation_transform
-        from bearingrl.training.shielding import make_shield
 
         features = observation_transform(self.env_config, self.config.task.features)
         # the shield reads no randomized field: its world is one config whatever the training mix
@@ -69,7 +69,7 @@ class LoadedPolicy:
             return features
         from torchrl.envs import Compose
 
-        return Compose(features, shield)
+        return Compose(*shield_stack(features, shield))
 
 
 def build_policy(cfg, device: str = "cpu"):
@@ -187,14 +187,15 @@ def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
 
 def with_shield(config: dict[str, Any], shield: dict[str, Any]) -> dict[str, Any]:
     """A policy's saved training ``config`` with its evaluation shield changed: ``shield`` maps
-    ``ShieldConfig`` fields (``threshold``, ``safe_distance_m``; ``evaluation.spec_modifiers.shield_params``
+    ``ShieldConfig`` fields (``threshold``, ``distance_m``; ``evaluation.spec_modifiers.shield_params``
     reads them from ``threshold=X,d=Y``) to new values; the shield is switched on, its mode kept
     (the mask mode's network reads the mask, so the mode is part of the policy). ``ValueError``
     or ``TypeError`` naming the field on an unknown field or a value out of range."""
-    from bearingrl.training.config import ShieldConfig
+    from bearingrl.config import renamed_fields
+    from bearingrl.envs.shield import ShieldConfig
 
     task = dict(config.get("task") or {})
-    current = {**(task.get("shield") or {}), **shield, "enabled": True}
+    current = {**renamed_fields(ShieldConfig, task.get("shield") or {}), **shield, "enabled": True}
     ShieldConfig(**current)  # the fields and their ranges, before anything is written
     task["shield"] = current
     return {**config, "task": task}

@@ -88,8 +88,8 @@ class RadiolocationTask(Task):
 
         from bearingrl.envs.make import radiolocation_transforms
         from bearingrl.envs.radiolocation import RadiolocationEnv
+        from bearingrl.envs.shield import ShieldedEnv, make_shield, shield_stack
         from bearingrl.training.episodes import EpisodeSums
-        from bearingrl.training.shielding import ShieldedEnv, make_shield
 
         t = cfg.task
         shield = make_shield(cfg.env, t.shield)
@@ -99,12 +99,7 @@ class RadiolocationTask(Task):
         parts = [InitTracker(), *radiolocation_transforms(cfg.env, t.features, t.reward_options)]
         if shield is None:
             return TransformedEnv(base, Compose(*parts, EpisodeSums(self.sums)))
-        parts.append(shield)
-        if shield.mask_key is not None:
-            from torchrl.envs import ActionMask
-
-            parts.append(ActionMask(mask_key=shield.mask_key))
-        return ShieldedEnv(base, Compose(*parts, EpisodeSums(self.sums)))
+        return ShieldedEnv(base, Compose(*shield_stack(parts, shield, action_mask=True), EpisodeSums(self.sums)))
 
     def spec_env(self, cfg: TrainConfig):
         """One env with the observation features only (what an exported policy reads)."""
@@ -130,7 +125,7 @@ class RadiolocationTask(Task):
         return cfg.env.horizon
 
     def collection_policy(self, cfg: TrainConfig, policy):
-        from bearingrl.training.shielding import shielded_collection_policy
+        from bearingrl.envs.shield import shielded_collection_policy
 
         return shielded_collection_policy(policy, cfg.env, cfg.task.shield)
 

@@ -6,7 +6,7 @@ algorithm: dqn
 config: dqn_entropy_shield
 overrides:
   - task.shield.threshold=0.01
-  - task.shield.safe_distance_m=20.0
+  - task.shield.distance_m=20.0
 search: grid
 seeds: [0, 1, 2]
 evaluation:

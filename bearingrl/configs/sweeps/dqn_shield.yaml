@@ -12,7 +12,7 @@ search: grid
 seeds: [0, 1, 2]
 space:
   # [threshold, d]: the default shield, and a stricter one with a 3 m margin
-  "task.shield.threshold, task.shield.safe_distance_m": [[0.05, 15.0], [0.02, 18.0]]
+  "task.shield.threshold, task.shield.distance_m": [[0.05, 15.0], [0.02, 18.0]]
 evaluation:
   set: v1
 max_failures: 2

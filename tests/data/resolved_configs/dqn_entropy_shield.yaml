@@ -55,7 +55,7 @@ task:
     enabled: true
     mode: mask
     threshold: 0.02
-    safe_distance_m: 18.0
+    distance_m: 18.0
   constraint:
     enabled: false
     target_rate: 0.01

@@ -52,7 +52,7 @@ task:
     enabled: false
     mode: replace
     threshold: 0.05
-    safe_distance_m: null
+    distance_m: null
   constraint:
     enabled: false
     target_rate: 0.01
