@@ -13,6 +13,7 @@ from tensordict import TensorDict
 from torchrl.envs import ActionMask, Compose, TransformedEnv
 
 from bearingrl import EnvConfig
+from bearingrl._compat import Composite
 from bearingrl.envs import RadiolocationEnv, SafetyShield, discrete_directions
 
 CFG = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=10)
@@ -179,8 +180,9 @@ def test_it_reads_no_true_target_and_bad_input_is_refused():
     assert old_name.config.safe_distance_m == SafetyShield(CFG, distance_m=20.0).config.safe_distance_m == 20.0
     with pytest.raises(ValueError, match="not both"):
         SafetyShield(CFG, distance_m=20.0, safe_distance_m=20.0)
-    with pytest.raises(ValueError, match="mask_key"):
-        SafetyShield(CONT, mask_key="action_mask")
+    # a continuous env's mask is its candidate headings (24 and the null action), for safe_projection
+    spec = SafetyShield(CONT, mask_key="action_mask").transform_observation_spec(Composite(shape=(3,)))
+    assert tuple(spec["action_mask"].shape) == (3, CONT.n_headings + 1)
     with pytest.raises(KeyError, match="emit_state"):
         SafetyShield(CFG).inv(TensorDict({"action": torch.tensor([0])}, [1]))
 
@@ -208,3 +210,33 @@ def test_the_collision_mass_is_the_same_floats_as_the_definition_on_random_belie
         got = predicted_collision_mass(particles, weights, seeker, velocities, cfg)
         assert bool((expected > 0).any())  # some candidates do have mass nearby
         assert torch.equal(got, expected)
+
+
+def test_the_projection_onto_the_recorded_safe_headings_is_the_shields_replacement_for_full_speed_headings():
+    from bearingrl.envs.radiolocation import discrete_directions
+    from bearingrl.envs.shield import safe_projection
+
+    gen = torch.Generator().manual_seed(3)
+    shield = SafetyShield(CONT, threshold=0.05)
+    units = discrete_directions(CONT.n_headings)
+    replaced_any = 0
+    for _ in range(6):
+        # a cluster 20-30 m north: the headings towards it are unsafe, the others safe
+        particles = _cluster((120.0 + 10.0 * torch.rand(1, generator=gen).item(), 100.0))
+        p, w, s = _flat(particles, (100.0, 100.0, 0.0))
+        p, w, s = p.expand(CONT.n_headings, -1, -1), w.expand(CONT.n_headings, -1), s.expand(CONT.n_headings, -1)
+        action = units[: CONT.n_headings]  # every heading at full speed: the mask's own verdict
+        mask = shield.safe_mask(p, w, s)
+        assert bool(mask[:, : CONT.n_headings].any(-1).all())  # a safe heading exists (no fallback)
+        expected, replaced = shield.shield(p, w, s, action)
+        got = safe_projection(action, mask)
+        torch.testing.assert_close(got, expected)
+        replaced_any += int(replaced.sum())
+    assert replaced_any > 0  # some headings were unsafe
+    null = safe_projection(torch.zeros(1, 2), torch.tensor([[False] * CONT.n_headings + [True]]))
+    assert torch.equal(null, torch.zeros(1, 2))  # a safe null action stays
+    only_east = torch.zeros(1, CONT.n_headings + 1, dtype=torch.bool)
+    only_east[0, CONT.n_headings // 4] = True
+    slow_east, north = torch.tensor([[0.0, 0.3]]), torch.tensor([[0.8, 0.1]])
+    assert torch.equal(safe_projection(slow_east, only_east), slow_east)  # its heading is safe: kept as it is
+    torch.testing.assert_close(safe_projection(north, only_east), units[None, CONT.n_headings // 4])

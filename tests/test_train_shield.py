@@ -228,3 +228,72 @@ def test_configs_and_policy_files_that_name_the_shields_distance_safe_distance_m
     with pytest.raises(ValueError, match="give distance_m only"):
         load_train_config("sac", both)
     assert new.env.safe_distance_m == 15.0  # the world's d keeps its name: the reward's and the metrics'
+
+
+PROJECT = (
+    "task.shield.enabled=true",
+    "task.shield.mode=project",
+    "task.shield.threshold=0.0",
+    "model.extra_keys=[action_mask]",
+)
+
+
+def test_in_project_mode_the_buffer_holds_executed_actions_and_the_safe_headings_and_the_actor_pays_for_unsafe_ones(
+    tmp_path,
+):
+    cfg = radio_config("csac", tmp_path, *PROJECT, "collector.init_random_frames=32")
+    trainer = OffPolicyTrainer(cfg)
+    shield = _env_shield(trainer.env)
+    assert shield.mask_key == MASK_KEY and trainer.algo.action_mask_key == MASK_KEY
+    assert any(isinstance(m, ShieldActions) for m in trainer.collector.policy.modules())
+    collector = iter(trainer.collector)
+    batches, metrics = [], []
+    for _ in range(3):
+        batches.append(next(collector))
+        metrics.append(trainer.train_on_batch(batches[-1]))
+    stored = trainer.buffer.storage.get(torch.arange(len(trainer.buffer)))
+    trainer.close()
+    assert stored[MASK_KEY].shape[-1] == cfg.env.n_headings + 1  # the loss reads the recorded headings
+    for batch in batches:
+        mask = batch[MASK_KEY].reshape(-1, cfg.env.n_headings + 1)
+        assert torch.equal(mask, shield.safe_mask(*_state(batch)))
+        flat = batch["action"].reshape(-1, 2)
+        shielded, _ = shield.shield(*_state(batch), flat)
+        torch.testing.assert_close(shielded, flat, rtol=0.0, atol=1e-5)  # the recorded action is the executed one
+    gaps = [m["loss/safety_gap"] for m in metrics if "loss/safety_gap" in m]
+    assert gaps and all(np.isfinite(gaps)) and max(gaps) > 0  # the actor did propose actions the shield replaces
+
+
+def test_the_project_modes_penalty_is_zero_for_safe_actions_and_its_gradient_reaches_the_actor_only(tmp_path):
+    cfg = radio_config("csac", tmp_path, *PROJECT)
+    trainer = OffPolicyTrainer(cfg)
+    td = trainer.env.reset()
+    trainer.close()
+    algo = trainer.algo
+    batch = td.clone()
+    batch.set(MASK_KEY, torch.ones_like(td[MASK_KEY]))  # everything safe: nothing to pay
+    penalty, logged = algo.extra_actor_loss(batch)
+    assert float(penalty.detach()) == 0.0 and logged["unsafe_share"] == 0.0
+    only = torch.zeros_like(td[MASK_KEY])
+    only[..., cfg.env.n_headings] = True  # only the null action is safe: any move pays |a|^2
+    batch.set(MASK_KEY, only)
+    penalty, logged = algo.extra_actor_loss(batch)
+    with torch.no_grad():
+        from tensordict.nn import InteractionType, set_interaction_type
+
+        with set_interaction_type(InteractionType.DETERMINISTIC):
+            action = algo.policy(batch.clone())["action"]
+    torch.testing.assert_close(penalty, cfg.algo.safety_weight * action.square().sum(-1).mean())
+    assert logged["unsafe_share"] == 1.0
+    for p in algo.loss.parameters():
+        p.grad = None
+    penalty.backward()
+    actor = {id(p) for p in algo.loss.actor_network_params.values(True, True)}
+    touched = {id(p) for p in algo.loss.parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert touched and touched <= actor
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg", "dqn", "sac"])
+def test_project_mode_is_refused_for_a_learner_that_does_not_learn_through_the_shield(algo, tmp_path):
+    with pytest.raises(ValueError, match="task.shield.mode='project' needs a continuous learner"):
+        radio_config(algo, tmp_path, "task.shield.enabled=true", "task.shield.mode=project")

@@ -212,14 +212,18 @@ class Algorithm(ABC):
         layout: the observation keys and shapes the networks read.
         action_spec: the env's *unbatched* action spec.
         device: where the networks live.
-        action_mask_key: where the env writes a safe-action mask ``bool [*B, A]`` (discrete
-            learners only): the greedy action and the exploration keep to it, and so does the
-            target's choice of next action. ``None``: no mask.
+        action_mask_key: where the env writes a safe-action mask ``bool [*B, A]``: for a
+            discrete learner the greedy action and the exploration keep to it, and so does the
+            target's choice of next action; for a continuous learner that ``learns_through_shield``
+            (the shield's ``project`` mode) it is the safe candidate headings, which its actor's
+            loss reads. ``None``: no mask.
     """
 
     name: ClassVar[str]  # the key in ``bearingrl.algorithms.registry.ALGORITHMS``
     config_class: ClassVar[type[AlgorithmConfig]]
     action_space: ClassVar[str]  # "discrete" | "continuous" (``action_kind`` of the env's action spec)
+    # a continuous learner whose actor's loss reads the shield's safe headings (shield mode "project")
+    learns_through_shield: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -233,8 +237,11 @@ class Algorithm(ABC):
         kind = action_kind(action_spec)
         if kind != self.action_space:
             raise ValueError(f"{self.name} needs a {self.action_space} action space; the env's is {kind}")
-        if action_mask_key is not None and self.action_space != "discrete":
-            raise ValueError(f"{self.name}: an action mask (action_mask_key) needs a discrete action space")
+        if action_mask_key is not None and self.action_space != "discrete" and not self.learns_through_shield:
+            raise ValueError(
+                f"{self.name}: an action mask (action_mask_key) needs a discrete action space, or a continuous "
+                "learner that learns through the shield (csac)"
+            )
         self.action_mask_key = action_mask_key
         self.cfg = cfg
         self.model_cfg = model_cfg

@@ -11,7 +11,12 @@ dimension (``-1`` per dimension is the usual ``-dim(A)``), or fixed.
 
 The shield works in ``replace`` mode (``task.shield``): an unsafe velocity is replaced by the
 safe heading nearest to it before the env steps, and the replay buffer holds the executed
-action, so the critics learn the values of the actions that ran.
+action, so the critics learn the values of the actions that ran. In ``project`` mode the actor
+also learns through it: the env writes the shield's safe candidate headings into every
+observation (so the buffer holds them), and the actor's loss adds ``safety_weight`` times the
+squared distance from its deterministic action to that action's projection onto the safe set
+(``envs.shield.safe_projection``, detached), so the actor learns to propose actions the shield
+lets run, whose values the critics have seen, rather than ones it replaces.
 """
 
 from __future__ import annotations
@@ -41,6 +46,9 @@ class CSACConfig(AlgorithmConfig):
     target_entropy_per_dim: float = -1.0  # the target entropy is this times the action dimension
     num_qvalue_nets: int = 2
     scale_lb: float = 1e-3  # the smallest scale of the Gaussian before the tanh
+    # shield mode "project": the actor's penalty per squared unit of distance from its action to
+    # the action's projection onto the safe set (0: none)
+    safety_weight: float = 1.0
 
     def validate(self) -> None:
         super().validate()
@@ -48,6 +56,8 @@ class CSACConfig(AlgorithmConfig):
         for name in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init", "scale_lb"):
             v = getattr(self, name)
             check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
+        v = self.safety_weight
+        check(is_number(v) and 0 <= v <= 1000, f"{c}.safety_weight", "in [0, 1000]", v)
         check_bool(f"{c}.fixed_alpha", self.fixed_alpha)
         v = self.target_entropy_per_dim
         check(is_number(v) and -10 <= v <= 10, f"{c}.target_entropy_per_dim", "in [-10, 10]", v)
@@ -109,7 +119,25 @@ class CSAC(SoftActorCritic):
     name = "csac"
     config_class = CSACConfig
     action_space = "continuous"
+    learns_through_shield = True
     cfg: CSACConfig
+
+    def extra_actor_loss(self, batch: TensorDictBase) -> tuple[torch.Tensor | None, dict[str, float]]:
+        """Shield mode ``project``: ``safety_weight`` x the mean squared distance from the actor's
+        deterministic action to its projection onto the safe set the batch's mask records."""
+        if self.action_mask_key is None or self.cfg.safety_weight == 0:
+            return None, {}
+        from tensordict.nn import InteractionType, set_interaction_type
+
+        from bearingrl.envs.shield import safe_projection
+
+        td = batch.select(*self.policy.in_keys).copy()
+        with set_interaction_type(InteractionType.DETERMINISTIC):
+            action = self.policy(td).get("action")
+        target = safe_projection(action.detach(), batch.get(self.action_mask_key).to(torch.bool))
+        gap = (action - target).square().sum(-1).mean()
+        unsafe = (target != action.detach()).any(-1).float().mean()
+        return self.cfg.safety_weight * gap, {"safety_gap": float(gap.detach()), "unsafe_share": float(unsafe)}
 
     def make_policy(self):
         return make_tanh_normal_actor(self.layout, self.action_spec, self.model_cfg, self.cfg.scale_lb)

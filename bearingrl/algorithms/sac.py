@@ -138,7 +138,10 @@ class SoftActorCritic(Algorithm):
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         out = self.loss(batch)  # writes "td_error" into batch (prioritized replay)
+        extra, metrics = self.extra_actor_loss(batch)
         total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        if extra is not None:
+            total = total + extra
         self._optimise(total, list(self.optimizers))
         self.target_updater.step()
         self.num_updates += 1
@@ -147,7 +150,12 @@ class SoftActorCritic(Algorithm):
             "loss_qvalue": float(out["loss_qvalue"].detach()),
             "alpha": float(out["alpha"]),
             "entropy": float(out["entropy"]),
+            **metrics,
         }
+
+    def extra_actor_loss(self, batch: TensorDictBase) -> tuple[torch.Tensor | None, dict[str, float]]:
+        """A term added to the actor's loss (none here), with the numbers to log."""
+        return None, {}
 
     @property
     def exploration_level(self) -> float:

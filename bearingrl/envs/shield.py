@@ -27,10 +27,12 @@ An action with ``m(a) > threshold`` is replaced by the best safe action:
 - when no candidate is safe: the null action or the move straight away from the belief mean,
   whichever has the smaller predicted mass.
 
-With ``mask_key`` set (e.g. ``"action_mask"``) the shield also writes the safe actions of a
-discrete env ``bool [*B, A]`` into every observation (the fallback action alone when none is
-safe), for TorchRL's ``ActionMask`` transform and ``QValueModule(action_mask_key=...)``, so a
-DQN explores and acts with the shield on during training.
+With ``mask_key`` set (e.g. ``"action_mask"``) the shield also writes the safe candidates
+``bool [*B, n_headings + 1]`` (the headings at full speed, then the null action; the fallback
+alone when none is safe) into every observation: in a discrete env they are its actions, for
+TorchRL's ``ActionMask`` transform and ``QValueModule(action_mask_key=...)``, so a DQN explores
+and acts with the shield on during training; in a continuous env they are what
+``safe_projection`` reads to project a velocity onto the safe set.
 
 This module is the shield's one home: the rule (``SafetyShield``; its numba backend is
 ``kernels.shield``), its settings (``ShieldConfig``, the ``task.shield`` section of a training
@@ -44,7 +46,12 @@ transform stack (``shield_stack``) and its TorchRL wiring for collection (``Shie
   one the mask allows;
 - ``"replace"`` mode (any learner): ``ShieldActions`` runs the rule after the policy and its
   exploration, and ``ShieldedEnv.rand_action`` after the warm-up random actions, so the replay
-  buffer holds the action the env executed (the env's own shield then finds nothing to replace).
+  buffer holds the action the env executed (the env's own shield then finds nothing to replace);
+- ``"project"`` mode (continuous learners that learn through the shield, ``csac``): replace mode
+  at collection and evaluation, and the safe candidates in every observation (and so in the
+  replay buffer), from which the actor's loss computes ``safe_projection`` of its own action and
+  pays for the distance to it: the actor learns to propose what the shield would let run, where
+  the critics have data, instead of leaning on a replacement the critics never see.
 
 The shield's distance is ``distance_m`` (``ShieldConfig.distance_m``, ``SafetyShield(...,
 distance_m=)``), its own ``d``, apart from the world's ``safe_distance_m`` that the reward and the
@@ -72,7 +79,7 @@ from bearingrl.sim.world import reflect_in_domain, seeker_step
 from bearingrl.validation import check, check_bool, check_choice, is_number
 
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
-SHIELD_MODES = ("mask", "replace")
+SHIELD_MODES = ("mask", "replace", "project")
 MASK_KEY = "action_mask"  # where the mask mode's safe-action mask is, bool [*B, A]
 
 
@@ -96,8 +103,10 @@ class ShieldConfig:
 
     ``mode``: ``"mask"`` (discrete learners only: the env writes the safe-action mask
     ``MASK_KEY`` and the greedy action, the exploration and the warm-up random actions all keep
-    to it) or ``"replace"`` (any learner: the shield replaces an unsafe action after the policy
-    and its exploration; the replay buffer holds the executed action). ``threshold``: the largest
+    to it), ``"replace"`` (any learner: the shield replaces an unsafe action after the policy
+    and its exploration; the replay buffer holds the executed action) or ``"project"`` (a
+    continuous learner that learns through the shield, ``csac``: replace, plus the safe
+    candidates in the observation for its actor's loss; module docstring). ``threshold``: the largest
     predicted collision mass an action may have; ``distance_m``: the shield's ``d`` (null: the
     world's ``env.safe_distance_m``; ``safe_distance_m``, its older name, still loads).
     """
@@ -117,7 +126,7 @@ class ShieldConfig:
     @property
     def mask_key(self) -> str | None:
         """``MASK_KEY`` when the shield is on in mask mode, else ``None``."""
-        return MASK_KEY if self.enabled and self.mode == "mask" else None
+        return MASK_KEY if self.enabled and self.mode in ("mask", "project") else None
 
 
 def _fused_kernels() -> bool:
@@ -182,7 +191,8 @@ class SafetyShield(Transform):
         distance_m: the shield's ``d``; default: the config's ``safe_distance_m``
             (``safe_distance_m=``, its older name, is accepted with a ``DeprecationWarning``).
         score_key: where a discrete policy's per-action scores ``[*B, A]`` are (used if present).
-        mask_key: if set, write the discrete safe-action mask there in every observation.
+        mask_key: if set, write the safe candidates (``n_headings`` headings, then the null
+            action) there in every observation.
 
     Reads ``("state", "particles")``, ``("state", "weights")``, ``("state", "seeker")`` and
     ``"action"``; counts ``decisions`` and ``interventions`` (replaced actions) since creation.
@@ -210,8 +220,6 @@ class SafetyShield(Transform):
         check_shield(threshold, distance_m, config.domain_size_m, "SafetyShield")
         if distance_m is not None:
             config = dataclasses.replace(config, safe_distance_m=float(distance_m))
-        if mask_key is not None and config.action_space != "discrete":
-            raise ValueError("SafetyShield.mask_key needs a discrete action space (action_space='discrete')")
         super().__init__(in_keys=[], out_keys=[] if mask_key is None else [mask_key])
         self.config = config
         self.threshold = float(threshold)
@@ -226,7 +234,7 @@ class SafetyShield(Transform):
     def from_config(cls, env_config: EnvConfig, shield: ShieldConfig) -> SafetyShield:
         """The shield ``shield`` describes in the world ``env_config`` (on or off alike; see
         ``make_shield`` for ``None`` when it is off); in mask mode it also writes ``MASK_KEY``."""
-        mask = MASK_KEY if shield.mode == "mask" else None
+        mask = MASK_KEY if shield.mode in ("mask", "project") else None
         return cls(env_config, threshold=shield.threshold, distance_m=shield.distance_m, mask_key=mask)
 
     # ------------------------------------------------------------------ the rule
@@ -368,6 +376,27 @@ class SafetyShield(Transform):
         return f"SafetyShield(threshold={self.threshold}, d={self.config.safe_distance_m}, mask_key={self.mask_key!r})"
 
 
+def safe_projection(action: torch.Tensor, safe: torch.Tensor) -> torch.Tensor:
+    """The continuous shield's replacement rule read from a stored mask of safe candidates: an
+    action ``[*B, 2]`` whose nearest heading (the null action for a zero action) is safe in
+    ``safe`` (``bool [*B, n_headings + 1]``, as the shield writes it) is kept; any other becomes
+    the unit velocity of the safe candidate closest in heading (the null action last), as
+    ``SafetyShield.shield`` replaces it. The mask is the shield's verdict at full speed per
+    heading, so this is the rule to the resolution of the headings (the env's shield decides on
+    the action's own velocity). Differentiable nowhere it matters: callers detach it."""
+    n = safe.shape[-1] - 1
+    headings = torch.arange(n, dtype=action.dtype, device=action.device) * (2.0 * math.pi / n)
+    units = discrete_directions(n).to(device=action.device, dtype=action.dtype)  # [n + 1, 2]
+    moving = action.abs().amax(-1) > 0
+    own = torch.atan2(action[..., 1], action[..., 0])
+    gap = _angle_gap(headings, own[..., None])  # [*B, n]
+    nearest = torch.where(moving, gap.argmin(-1), torch.full_like(own, n, dtype=torch.long))
+    keep = safe.gather(-1, nearest[..., None])[..., 0]
+    gap = torch.cat((gap, torch.full_like(gap[..., :1], 4.0)), -1)
+    choice = torch.where(safe, -gap, -math.inf).argmax(-1)
+    return torch.where(keep[..., None], action, units[choice])
+
+
 # ---------------------------------------------------------------------- construction and wiring
 
 
@@ -386,7 +415,7 @@ def shield_stack(below: Transform | list | None, shield: SafetyShield, action_ma
     for part in below if isinstance(below, list) else ([] if below is None else [below]):
         parts.extend(part.transforms if isinstance(part, Compose) else [part])
     parts.append(shield)
-    if action_mask and shield.mask_key is not None:
+    if action_mask and shield.mask_key is not None and shield.config.action_space == "discrete":
         from torchrl.envs import ActionMask
 
         parts.append(ActionMask(mask_key=shield.mask_key))
@@ -409,9 +438,9 @@ class ShieldActions(TensorDictModuleBase):
 
 
 def shielded_collection_policy(policy: TensorDictModuleBase, env_config: EnvConfig, shield: ShieldConfig) -> Any:
-    """``policy`` followed by ``ShieldActions`` in replace mode; ``policy`` unchanged otherwise
-    (off, or mask mode, where the policy keeps to the mask itself)."""
-    if not shield.enabled or shield.mode != "replace":
+    """``policy`` followed by ``ShieldActions`` in replace and project mode; ``policy`` unchanged
+    otherwise (off, or mask mode, where the policy keeps to the mask itself)."""
+    if not shield.enabled or shield.mode == "mask":
         return policy
     return TensorDictSequential(policy, ShieldActions(SafetyShield.from_config(env_config, shield)))
 
@@ -440,6 +469,7 @@ __all__ = [
     "check_shield",
     "make_shield",
     "predicted_collision_mass",
+    "safe_projection",
     "shield_stack",
     "shielded_collection_policy",
 ]

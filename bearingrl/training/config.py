@@ -397,7 +397,13 @@ def check_shield_compatible(cfg: TrainConfig) -> None:
     if shield.mode == "mask" and space != "discrete":
         raise ValueError(
             f"task.shield.mode='mask' needs a discrete-action algorithm (dqn); {cfg.algorithm} is {space}: "
-            "use task.shield.mode='replace'"
+            "use task.shield.mode='replace' or 'project' (csac)"
+        )
+    if shield.mode == "project" and not ALGORITHMS[cfg.algorithm].learns_through_shield:
+        through = sorted(name for name, cls in ALGORITHMS.items() if cls.learns_through_shield)
+        raise ValueError(
+            f"task.shield.mode='project' needs a continuous learner that learns through the shield {through}; "
+            f"{cfg.algorithm} does not: use task.shield.mode='replace'"
         )
     check_shield(shield.threshold, shield.distance_m, cfg.env.domain_size_m, "task.shield")
 
