@@ -143,7 +143,7 @@ def test_train_ends_with_where_the_run_is_and_next_commands_that_parse():
     text = next_steps("runs/dqn_x", "dqn")
     commands = [line.split("#")[0].split()[1:] for line in text.splitlines()[1:]]
     assert "runs/dqn_x" in text.splitlines()[0]
-    assert [c[0] for c in commands] == ["evaluate", "compare", "export", "train"]
+    assert [c[0] for c in commands] == ["export", "compare", "evaluate", "train"]  # compare reads the export
     for argv in commands:
         argv = [a.replace("=N", "=1000") for a in argv]
         assert build_parser().parse_args(argv).command == argv[0]

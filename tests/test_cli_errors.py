@@ -172,6 +172,7 @@ def test_a_reused_compare_out_holds_only_the_new_runs_report(tmp_path):
     expected = [
         ".lock",
         ".report-files",
+        "chunks",  # the finished chunks of a set with independent chunks (the default, a v2 set): a resume's cache
         "episodes.csv",
         "notes.txt",
         "paired.csv",

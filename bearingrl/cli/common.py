@@ -159,23 +159,36 @@ def add_threads_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# what evaluate and compare run without --eval-set: a validation set (choices are made there), so a
+# test set is only ever scored by asking for it
+DEFAULT_EVAL_SET = "v2val_default"
+
+
 def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``evaluation set`` option group of ``evaluate`` and ``compare``, and ``--threads``."""
     g = parser.add_argument_group("evaluation set")
     g.add_argument(
         "--eval-set",
-        default="v1",
-        help="packaged set name (bearingrl/data/eval_set_NAME.yaml: v1, noisy, fast, front_back), a YAML path, "
-        "or, for compare, suite (every scenario and a summary table), suite-v2 (the high-power test sets) "
-        "suite-v2-val (their validation sets), suite-v2b or suite-v2c (a second and a third front_back test set) "
-        "(default: v1)",
+        default=DEFAULT_EVAL_SET,
+        help="packaged set name (bearingrl/data/eval_set_NAME.yaml: v2val_default, v2val_noisy, v2val_fast, "
+        "v2val_front_back are suite v2's validation sets, to choose on; v2_<world> its test sets, to score a "
+        "frozen policy once; v1, noisy, fast, front_back the older small sets), a YAML path, or, for compare, "
+        "suite-v2-val (every validation set), suite-v2 (every test set), suite-v2b or suite-v2c (a second and "
+        "a third front_back test set), suite (the v1-era sets) (default: v2val_default, 1,000 episodes of the "
+        "default world; a test set is only ever run by its name)",
     )
     g.add_argument(
-        "--episodes", type=positive_int, default=None, help="number of episodes (default: the set's, 100 for v1)"
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="number of episodes (default: the set's, 1,000 for v2val_default)",
     )
     g.add_argument("--seed", type=seed_int, default=None, help="base seed of the episodes (default: the set's)")
     g.add_argument(
-        "--chunk-size", type=positive_int, default=None, help="episodes per batched env (default: the set's, 50 for v1)"
+        "--chunk-size",
+        type=positive_int,
+        default=None,
+        help="episodes per batched env (default: the set's, 250 for v2val_default)",
     )
     add_set_argument(g)
     add_threads_argument(parser)

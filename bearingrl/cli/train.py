@@ -217,9 +217,10 @@ def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True) -> str:
     lines = [f"run saved in {run_dir} (config.yaml, checkpoints/, csv/). Next:"]
     if radiolocation:
         lines += [
-            f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # latest checkpoint, v1 episodes",
-            f"  bearingrl compare --policies greedy,{run_dir} --out {run_dir}/compare",
-            f"  bearingrl export {run_dir} {algorithm}_policy.pt  # the policy alone",
+            f"  bearingrl export {run_dir} {run_dir}/policy_avg5.pt --average 5  # the last 5 checkpoints' mean",
+            f"  bearingrl compare --policies greedy,{run_dir}/policy_avg5.pt --out {run_dir}/compare"
+            "  # on validation episodes (v2val_default)",
+            f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # the latest checkpoint alone",
         ]
     lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")
     return "\n".join(lines)
