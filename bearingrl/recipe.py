@@ -208,7 +208,7 @@ def evaluate_group(run: RecipeRun, suite: str, folder: str, command: str | None 
 
 def choose_seed(run: RecipeRun, suite_result) -> dict[str, Any]:
     """The choice rule (module docstring) on the validation suite's seed groups."""
-    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS, non_inferiority_bound
+    from bearingrl.stats.power import NON_INFERIORITY_MARGINS, non_inferiority_bound
 
     margin = NON_INFERIORITY_MARGINS["d_near_collision_steps"]
     seeds = {}

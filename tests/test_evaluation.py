@@ -13,7 +13,8 @@ from tensordict.nn import TensorDictModuleBase
 from bearingrl import EnvConfig
 from bearingrl.evaluation.eval_set import chunk_seeds, load_eval_set
 from bearingrl.evaluation.evaluator import evaluate, measure_latency, record_episode
-from bearingrl.evaluation.metrics import (
+from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec, prepare_policy
+from bearingrl.stats.metrics import (
     StepRecords,
     aggregate,
     binomial_cdf,
@@ -25,7 +26,6 @@ from bearingrl.evaluation.metrics import (
     student_t_quantile,
     wilson_ci,
 )
-from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, parse_policy_spec, prepare_policy
 
 SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=25)
 

@@ -16,7 +16,7 @@ PACKAGE_DIR = Path(package_init).parent
 
 # bottom first; a module may import from its own layer and every layer before it
 LAYERS = (
-    ("validation", "yamlio", "files", "processes", "_compat", "compose", "config"),
+    ("validation", "yamlio", "files", "processes", "_compat", "compose", "config", "stats"),
     ("sim", "kernels"),
     ("envs",),
     ("policies",),
@@ -32,7 +32,6 @@ RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 KNOWN_UPWARD = {
     ("bearingrl.envs.gym_adapter", "bearingrl.evaluation.episode_plot"),  # render: a figure module below envs
     ("bearingrl.training.evaluate", "bearingrl.evaluation.evaluator"),  # the training-time evaluation
-    ("bearingrl.training.evaluate", "bearingrl.evaluation.metrics"),  # the metrics: a statistics leaf below both
 }
 
 

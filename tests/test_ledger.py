@@ -135,8 +135,8 @@ def _fake_suite(folder: Path, episodes: int = 60):
     import numpy as np
 
     from bearingrl.evaluation import paired_report
-    from bearingrl.evaluation.metrics import aggregate
     from bearingrl.evaluation.suite import summary_csv
+    from bearingrl.stats.metrics import aggregate
 
     rng = np.random.default_rng(0)
     rows, paired = [], []

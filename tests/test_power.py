@@ -9,7 +9,7 @@ from statistics import NormalDist
 import numpy as np
 import pytest
 
-from bearingrl.evaluation.metrics import (
+from bearingrl.stats.metrics import (
     LOST_STEPS,
     StepRecords,
     binomial_cdf,
@@ -17,7 +17,7 @@ from bearingrl.evaluation.metrics import (
     median_ci_censored,
     quantile_ci,
 )
-from bearingrl.evaluation.power import (
+from bearingrl.stats.power import (
     PAIRED_METRICS,
     hodges_lehmann,
     holm,
@@ -216,7 +216,7 @@ def test_suite_v2_declares_each_worlds_lost_track_threshold_by_its_rule_from_gre
     from importlib import resources
 
     from bearingrl.evaluation.eval_set import load_eval_set, world_name
-    from bearingrl.evaluation.metrics import lost_track_rule
+    from bearingrl.stats.metrics import lost_track_rule
 
     data = resources.files("bearingrl") / "data"
     with open(data / "results" / "orbit-val" / "summary.csv", newline="", encoding="utf-8") as fh:

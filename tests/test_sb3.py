@@ -11,7 +11,7 @@ from bearingrl.envs.sb3 import make_sb3_vec_env as make_sb3_vec
 from bearingrl.evaluation.eval_set import load_eval_set
 from bearingrl.evaluation.evaluator import evaluate
 from bearingrl.evaluation.gym_policy import gym_policy
-from bearingrl.evaluation.metrics import mean_ci
+from bearingrl.stats.metrics import mean_ci
 
 
 def test_the_adapter_reports_truncation_with_the_last_observation_and_starts_the_next_episode():

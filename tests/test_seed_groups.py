@@ -7,8 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from bearingrl.evaluation.metrics import student_t_quantile
-from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS, non_inferior, non_inferiority_bound, paired_t_test
 from bearingrl.evaluation.seed_groups import (
     SeedGroup,
     expand_braces,
@@ -18,6 +16,8 @@ from bearingrl.evaluation.seed_groups import (
     parse_group,
     performance_profile,
 )
+from bearingrl.stats.metrics import student_t_quantile
+from bearingrl.stats.power import NON_INFERIORITY_MARGINS, non_inferior, non_inferiority_bound, paired_t_test
 
 
 def test_brace_ranges_and_lists_expand_like_the_shell():

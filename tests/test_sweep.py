@@ -277,8 +277,8 @@ def test_the_report_holds_every_finished_trial_names_the_failed_one_and_equals_t
         "env.lambda_collision=1": "s00-seed0 s00-seed1",
         "env.lambda_collision=5": "s01-seed0",
     }
-    from bearingrl.evaluation.metrics import mean_ci
     from bearingrl.evaluation.report import fmt
+    from bearingrl.stats.metrics import mean_ci
 
     for setting, trials in (
         ("env.lambda_collision=1", ["s00-seed0", "s00-seed1"]),

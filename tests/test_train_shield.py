@@ -238,7 +238,7 @@ PROJECT = (
 )
 
 
-def test_in_project_mode_the_buffer_holds_executed_actions_and_the_safe_headings_and_the_actor_pays_for_unsafe_ones(
+def test_in_project_mode_the_buffer_holds_executed_actions_and_the_safe_headings_and_the_critics_see_what_runs(
     tmp_path,
 ):
     cfg = radio_config("csac", tmp_path, *PROJECT, "collector.init_random_frames=32")
@@ -260,12 +260,26 @@ def test_in_project_mode_the_buffer_holds_executed_actions_and_the_safe_headings
         flat = batch["action"].reshape(-1, 2)
         shielded, _ = shield.shield(*_state(batch), flat)
         torch.testing.assert_close(shielded, flat, rtol=0.0, atol=1e-5)  # the recorded action is the executed one
-    gaps = [m["loss/safety_gap"] for m in metrics if "loss/safety_gap" in m]
-    assert gaps and all(np.isfinite(gaps)) and max(gaps) > 0  # the actor did propose actions the shield replaces
+    assert all(np.isfinite(m["loss/loss_qvalue"]) for m in metrics if "loss/loss_qvalue" in m)
+    # the critics read an action through its projection onto the recorded safe set, straight through
+    from bearingrl.envs.shield import safe_projection
+
+    critic = trainer.algo.loss.qvalue_network
+    state = stored[:64].clone()
+    action = (torch.rand(64, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1).requires_grad_(True)
+    target = safe_projection(action.detach(), state[MASK_KEY])
+    moved = (target != action.detach()).any(-1)
+    assert bool(moved.any()) and not bool(moved.all())  # some proposals the shield replaces, some it keeps
+    with trainer.algo.loss.qvalue_network_params[0].to_module(critic):
+        value = critic(state.clone().set("action", action))["state_action_value"]
+        projected = critic(state.clone().set("action", target))["state_action_value"]
+    torch.testing.assert_close(value, projected)
+    (grad,) = torch.autograd.grad(value.sum(), action)
+    assert bool((grad.abs().sum(-1) > 0).all())  # the gradient reaches every proposal, replaced or not
 
 
 def test_the_project_modes_penalty_is_zero_for_safe_actions_and_its_gradient_reaches_the_actor_only(tmp_path):
-    cfg = radio_config("csac", tmp_path, *PROJECT)
+    cfg = radio_config("csac", tmp_path, *PROJECT, "algo.safety_weight=1.0")
     trainer = OffPolicyTrainer(cfg)
     td = trainer.env.reset()
     trainer.close()

@@ -190,12 +190,12 @@ def test_two_trainers_stepped_batch_by_batch_in_one_process_learn_the_same(tmp_p
 
 
 def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_episodes(tmp_path):
-    """The eval/ tracking metrics are ``bearingrl.evaluation.metrics`` on the evaluation episodes
+    """The eval/ tracking metrics are ``bearingrl.stats.metrics`` on the evaluation episodes
     (one definition: the burn-in excludes exactly the first ``eval.burn_in_steps`` steps)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from bearingrl.evaluation.evaluator import step_records
-    from bearingrl.evaluation.metrics import aggregate, episode_metrics
+    from bearingrl.stats.metrics import aggregate, episode_metrics
 
     trainer = OffPolicyTrainer(radio_config("dqn", tmp_path, "eval.burn_in_steps=4"))
     try:
@@ -217,7 +217,7 @@ def test_training_evaluation_reports_the_evaluation_packages_metrics_of_its_epis
 def test_an_undefined_evaluation_metric_is_left_out_and_unequal_episodes_are_refused():
     from tensordict import TensorDict
 
-    from bearingrl.evaluation.metrics import StepRecords
+    from bearingrl.stats.metrics import StepRecords
     from bearingrl.training.evaluate import first_episodes, tracking_metrics
 
     rand = torch.rand(6, 2, 5).numpy()

@@ -13,10 +13,14 @@ The shield works in ``replace`` mode (``task.shield``): an unsafe velocity is re
 safe heading nearest to it before the env steps, and the replay buffer holds the executed
 action, so the critics learn the values of the actions that ran. In ``project`` mode the actor
 also learns through it: the env writes the shield's safe candidate headings into every
-observation (so the buffer holds them), and the actor's loss adds ``safety_weight`` times the
-squared distance from its deterministic action to that action's projection onto the safe set
-(``envs.shield.safe_projection``, detached), so the actor learns to propose actions the shield
-lets run, whose values the critics have seen, rather than ones it replaces.
+observation (so the buffer holds them), and the critics read every action through its
+projection onto the safe set (``envs.shield.safe_projection``, straight through: the value is
+the projected action's, the gradient passes to the action unchanged), in the actor's loss and
+in the targets' next actions alike. So the critics are only ever asked about actions the
+shield lets run, which are the ones they have data for: in replace mode the actor's proposals
+are replaced at 88 % of the decisions of a trained policy, and the critics, never trained on
+them, extrapolate. ``safety_weight`` adds a penalty on the squared distance from the actor's
+deterministic action to its projection (0: none).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ class CSACConfig(AlgorithmConfig):
     scale_lb: float = 1e-3  # the smallest scale of the Gaussian before the tanh
     # shield mode "project": the actor's penalty per squared unit of distance from its action to
     # the action's projection onto the safe set (0: none)
-    safety_weight: float = 1.0
+    safety_weight: float = 0.0
 
     def validate(self) -> None:
         super().validate()
@@ -96,6 +100,31 @@ def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float):
         default_interaction_type=InteractionType.DETERMINISTIC,
         return_log_prob=False,
     )
+
+
+class ProjectedAction(nn.Module):
+    """A state-action network that reads its action through the shield's projection onto the
+    safe set recorded in the last input (``bool [*, n_headings + 1]``), straight through: the
+    network sees ``safe_projection(a)``, the gradient reaches ``a`` as if it saw ``a``."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        from bearingrl.envs.shield import safe_projection
+
+        *observation, action, safe = inputs
+        target = safe_projection(action.detach(), safe.to(torch.bool))
+        return self.net(*observation, action + (target - action).detach())
+
+
+def make_projected_critic(layout, action_spec, model_cfg, mask_key: str):
+    """``make_critic``'s network behind ``ProjectedAction``, reading the safe set at ``mask_key``."""
+    from torchrl.modules import ValueOperator
+
+    net = ObservationNet(layout, 1, model_cfg, action_dim=int(action_spec.shape[-1]))
+    return ValueOperator(ProjectedAction(net), in_keys=[*layout.in_keys, "action", mask_key])
 
 
 class PolicyEntropy(TensorDictModuleBase):
@@ -149,7 +178,11 @@ class CSAC(SoftActorCritic):
         from torchrl.objectives import SACLoss
 
         c = self.cfg
-        critic = make_critic(self.layout, self.action_spec, self.model_cfg).to(self.device)
+        if self.action_mask_key is not None:  # shield mode "project": the critics read the action that runs
+            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
+        else:
+            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        critic = critic.to(self.device)
         return SACLoss(
             self.policy,
             critic,
@@ -163,4 +196,4 @@ class CSAC(SoftActorCritic):
         )
 
 
-__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "make_tanh_normal_actor"]
+__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "ProjectedAction", "make_projected_critic", "make_tanh_normal_actor"]

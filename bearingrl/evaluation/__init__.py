@@ -43,11 +43,11 @@ _WHERE = {
     "PolicySpec": "bearingrl.evaluation.policy_spec",
     "PreparedPolicy": "bearingrl.evaluation.policy_spec",
     "PolicyError": "bearingrl.evaluation.policy_spec",
-    "paired_t_test": "bearingrl.evaluation.power",
-    "holm": "bearingrl.evaluation.power",
-    "non_inferior": "bearingrl.evaluation.power",
-    "NON_INFERIORITY_MARGINS": "bearingrl.evaluation.power",
-    "Estimate": "bearingrl.evaluation.metrics",
+    "paired_t_test": "bearingrl.stats.power",
+    "holm": "bearingrl.stats.power",
+    "non_inferior": "bearingrl.stats.power",
+    "NON_INFERIORITY_MARGINS": "bearingrl.stats.power",
+    "Estimate": "bearingrl.stats.metrics",
 }
 
 __all__ = sorted(_WHERE)

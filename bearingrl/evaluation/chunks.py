@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from bearingrl.config import EnvConfig, to_dict
-from bearingrl.evaluation.metrics import StepRecords
 from bearingrl.files import atomic_write_bytes, sha256_file
+from bearingrl.stats.metrics import StepRecords
 
 CHUNK_FORMAT = 1
 FRAME_FIELDS = ("particles", "seeker", "target")

@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from bearingrl.config import EnvConfig, from_dict, to_dict
-from bearingrl.evaluation.metrics import check_lost_track_m
+from bearingrl.stats.metrics import check_lost_track_m
 from bearingrl.yamlio import load_yaml
 
 ROLES = ("", "test", "validation")

@@ -26,8 +26,8 @@ import torch
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_action as check_env_action
 from bearingrl.evaluation.eval_set import EvalSet, chunk_seeds
-from bearingrl.evaluation.metrics import Estimate, StepRecords, aggregate, check_lost_track_m, episode_metrics
 from bearingrl.evaluation.policy_spec import PolicyError, PolicySpec, PreparedPolicy, prepare_policy
+from bearingrl.stats.metrics import Estimate, StepRecords, aggregate, check_lost_track_m, episode_metrics
 
 DEFAULT_SEED = 20240601
 

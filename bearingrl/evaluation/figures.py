@@ -12,7 +12,7 @@ import numpy as np
 
 from bearingrl.evaluation.episode_plot import pyplot, save_figure
 from bearingrl.evaluation.evaluator import EvaluationResult
-from bearingrl.evaluation.metrics import per_step_mean_ci
+from bearingrl.stats.metrics import per_step_mean_ci
 
 POLICY_COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X")  # as many as colours: 49 distinct pairs (``style``)

@@ -3,7 +3,7 @@
 ``distribution_markdown``: per policy, the mean, median and 90th percentile of the per-episode
 tracking error after burn-in (the quantiles with distribution-free intervals), the lost-track
 rate and the near-collision columns. ``paired_markdown``: per policy, the paired tests of
-``evaluation.power`` against the reference with Holm-corrected markers, a footer with each
+``stats.power`` against the reference with Holm-corrected markers, a footer with each
 column's minimum detectable difference, and the headroom line when a privileged reference
 (a policy that reads the true target) ran. ``paired_csv``: the same numbers, deterministic
 functions of the seeded episodes (fixed precision), one row per (policy, metric).
@@ -17,18 +17,21 @@ import math
 from collections.abc import Sequence
 
 from bearingrl.evaluation.evaluator import EvaluationResult
-from bearingrl.evaluation.metrics import LOST_MULTIPLE, LOST_STEPS
-from bearingrl.evaluation.power import ALPHA, PAIRED_METRICS, POWER, PairedTable, paired_table
 from bearingrl.evaluation.report import fmt, md_cell
+from bearingrl.stats.metrics import LOST_MULTIPLE, LOST_STEPS, METRICS
+from bearingrl.stats.power import ALPHA, PAIRED_METRICS, POWER, PairedTable, paired_table
 
-# (summary key, Markdown header, scale, format)
-DISTRIBUTION_COLUMNS = (
-    ("tracking_error_burn_in_m", "mean error (m)", 1.0, "{:.2f}"),
-    ("tracking_error_burn_in_median_m", "median error (m)", 1.0, "{:.2f}"),
-    ("tracking_error_burn_in_p90_m", "90th pct error (m)", 1.0, "{:.2f}"),
-    ("lost_track", "lost track (%)", 100.0, "{:.1f}"),
-    ("near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
-    ("any_near_collision", "episodes with a near collision (%)", 100.0, "{:.1f}"),
+# (summary key, Markdown header, scale, format), from ``metrics.METRICS``
+DISTRIBUTION_COLUMNS = tuple(
+    (key, METRICS[key].header(short=True), METRICS[key].scale, METRICS[key].format)
+    for key in (
+        "tracking_error_burn_in_m",
+        "tracking_error_burn_in_median_m",
+        "tracking_error_burn_in_p90_m",
+        "lost_track",
+        "near_collision_step_fraction",
+        "any_near_collision",
+    )
 )
 PRIVILEGED_NOTE = "privileged: reads the true target; a reference, not a baseline"
 PAIRED_CSV_HEADER = ["policy", "metric", "reference", "n", "value", "ci_low", "ci_high", "p", "p_holm", "marker"]

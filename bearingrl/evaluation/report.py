@@ -23,31 +23,29 @@ from typing import Any
 
 from bearingrl.config import to_dict
 from bearingrl.evaluation.evaluator import EvaluationResult
-from bearingrl.evaluation.metrics import EPISODE_METRICS, Estimate, paired_difference
 from bearingrl.files import atomic_write_text
+from bearingrl.stats.metrics import EPISODE_METRICS, METRICS, Estimate, paired_difference
 
-# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
-COLUMNS = (
-    ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
-    ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
-    ("tracking_error_all_m", "tracking_error_all_m", "tracking error, all steps (m)", 1.0, "{:.2f}"),
-    ("tracking_error_final_m", "tracking_error_final_m", "tracking error, last step (m)", 1.0, "{:.2f}"),
-    ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
-    ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
-    ("time_to_confidence_steps", "time_to_confidence_median_steps", "median steps to H_n >= 0.5", 1.0, "{:.1f}"),
-    ("reached_confidence", "reached_confidence", "reached H_n >= 0.5 (%)", 100.0, "{:.0f}"),
+# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format); the
+# names, scales and formats are ``metrics.METRICS``'
+COLUMNS = tuple(
+    (key, stem, METRICS[key].header(), METRICS[key].scale, METRICS[key].format)
+    for key, stem in (
+        ("return_eq10", "return_eq10"),
+        ("tracking_error_burn_in_m", "tracking_error_burn_in_m"),
+        ("tracking_error_all_m", "tracking_error_all_m"),
+        ("tracking_error_final_m", "tracking_error_final_m"),
+        ("near_collision_step_fraction", "near_collision_step_fraction"),
+        ("any_near_collision", "episodes_with_near_collision"),
+        ("time_to_confidence_steps", "time_to_confidence_median_steps"),
+        ("reached_confidence", "reached_confidence"),
+    )
 )
 
 # (per-episode metric, CSV column stem, Markdown header before " vs <reference>", scale, format)
-PAIRED_COLUMNS = (
-    ("tracking_error_burn_in_m", "tracking_error_burn_in_m_diff", "Δ tracking error after burn-in (m)", 1.0, "{:+.2f}"),
-    (
-        "near_collision_step_fraction",
-        "near_collision_step_fraction_diff",
-        "Δ near-collision steps (pp)",
-        100.0,
-        "{:+.2f}",
-    ),
+PAIRED_COLUMNS = tuple(
+    (key, f"{key}_diff", METRICS[key].delta_header(), METRICS[key].scale, METRICS[key].delta_format)
+    for key in ("tracking_error_burn_in_m", "near_collision_step_fraction")
 )
 DEFAULT_REFERENCE = "greedy"
 

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bearingrl.evaluation.metrics import Estimate, mean_ci
-from bearingrl.evaluation.power import PAIRED_METRICS, PairedTest, non_inferiority_bound, paired_t_test
+from bearingrl.stats.metrics import Estimate, mean_ci
+from bearingrl.stats.power import PAIRED_METRICS, PairedTest, non_inferiority_bound, paired_t_test
 
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20261224  # fixed: the same episodes give the same intervals
@@ -254,8 +254,8 @@ BOOTSTRAP_ROWS = ("iqm", "iqm_reference", "iqm_difference", "p_improvement")
 def group_rows(stats: GroupStatistics) -> list[dict[str, str]]:
     """``seed_groups.csv``'s rows of one group: the mean over seeds and each seed's own row per
     paired metric (``upper_95``: the one-sided 95 % upper bound), then the bootstrap rows."""
-    from bearingrl.evaluation.power import non_inferiority_bound
     from bearingrl.evaluation.report import fmt
+    from bearingrl.stats.power import non_inferiority_bound
 
     def row(name, metric, est_value, low, high, n, upper=math.nan):
         return {
@@ -294,7 +294,7 @@ def groups_csv(all_stats: Sequence[GroupStatistics], scenario: str | None = None
 
 def _verdict(stats: GroupStatistics) -> str:
     """The algorithm-level reading of one group, in words."""
-    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS
+    from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
     err = stats.across["d_mean_error"]
     if err.high < 0.0:
@@ -318,8 +318,8 @@ def _verdict(stats: GroupStatistics) -> str:
 
 def groups_markdown(all_stats: Sequence[GroupStatistics]) -> str:
     """One table per group (the mean over seeds, then every seed) and its bootstrap line."""
-    from bearingrl.evaluation.power import PAIRED_METRICS
     from bearingrl.evaluation.report import md_cell
+    from bearingrl.stats.power import PAIRED_METRICS
 
     columns = [(stem, header, scale, pattern) for _, kind, stem, header, scale, pattern in PAIRED_METRICS
                if kind == "mean"]  # fmt: skip

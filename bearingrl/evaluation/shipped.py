@@ -112,7 +112,7 @@ def ship_result(run_folder: str | Path, dest: str | Path) -> list[Path]:
 
 
 def _summary_row(scenario: str, label: str, per: Mapping[str, np.ndarray], steps: int) -> dict:
-    from bearingrl.evaluation.metrics import mean_ci, quantile_ci, step_fraction_ci, wilson_ci
+    from bearingrl.stats.metrics import mean_ci, quantile_ci, step_fraction_ci, wilson_ci
 
     flags = {name: np.asarray(per[name], dtype=bool) for name in BOOLEAN_COLUMNS}
     return {

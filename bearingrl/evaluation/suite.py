@@ -24,6 +24,7 @@ from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
 from bearingrl.evaluation.report import fmt, md_cell, reference_label
 from bearingrl.files import FolderLock, atomic_write_text
+from bearingrl.stats.metrics import METRICS
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
@@ -40,14 +41,18 @@ SUITES = {
     "suite-v2c": ("v2c_front_back",),  # a third, after the second had been looked at twice
 }
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv", "seed_groups_summary.csv")
-# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format)
-SUMMARY_COLUMNS = (
-    ("tracking_error_burn_in_m", "tracking_error_burn_in_m", "tracking error after burn-in (m)", 1.0, "{:.2f}"),
-    ("near_collision_step_fraction", "near_collision_step_fraction", "near-collision steps (%)", 100.0, "{:.2f}"),
-    ("any_near_collision", "episodes_with_near_collision", "episodes with a near collision (%)", 100.0, "{:.0f}"),
-    ("return_eq10", "return_eq10", "return (eq. 10)", 1.0, "{:.1f}"),
-    ("tracking_error_burn_in_median_m", "tracking_error_burn_in_median_m", "median error (m)", 1.0, "{:.2f}"),
-    ("lost_track", "lost_track", "lost track (%)", 100.0, "{:.1f}"),
+# (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format), the
+# names, scales and formats from ``metrics.METRICS``
+SUMMARY_COLUMNS = tuple(
+    (key, stem, METRICS[key].header(), METRICS[key].scale, METRICS[key].format)
+    for key, stem in (
+        ("tracking_error_burn_in_m", "tracking_error_burn_in_m"),
+        ("near_collision_step_fraction", "near_collision_step_fraction"),
+        ("any_near_collision", "episodes_with_near_collision"),
+        ("return_eq10", "return_eq10"),
+        ("tracking_error_burn_in_median_m", "tracking_error_burn_in_median_m"),
+        ("lost_track", "lost_track"),
+    )
 )
 
 

@@ -27,8 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bearingrl.evaluation.eval_set import world_name
-from bearingrl.evaluation.power import PAIRED_METRICS
 from bearingrl.files import atomic_write_text
+from bearingrl.stats.metrics import METRICS
+from bearingrl.stats.power import PAIRED_METRICS
 
 BEGIN = "<!-- tables:{name}:begin -->"
 END = "<!-- tables:{name}:end -->"
@@ -40,6 +41,14 @@ LEDGER_SOURCE = "ledger"  # the source name of the test-set ledgers' folder (bea
 # the columns every table reads (the others, such as a median or an interval, may be absent in
 # older folders and show as "n/a" or without their interval)
 SUMMARY_COLUMNS = ("scenario", "policy", "episodes", "status", "tracking_error_burn_in_m")
+# a scenario's heavy-tail table: (metric, summary.csv column stem); names and digits from METRICS
+HEAVY_TAIL_COLUMNS = (
+    ("tracking_error_burn_in_m", "tracking_error_burn_in_m"),
+    ("tracking_error_burn_in_median_m", "tracking_error_burn_in_median_m"),
+    ("lost_track", "lost_track"),
+    ("near_collision_step_fraction", "near_collision_step_fraction"),
+    ("any_near_collision", "episodes_with_near_collision"),
+)
 PAIRED_COLUMNS = ("scenario", "policy", "metric", "value", "marker")
 GROUP_COLUMNS = ("scenario", "group", "row", "metric")
 
@@ -154,14 +163,7 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
         raise ValueError(f"no world {scenario!r} in the source; its worlds: {list(files.summary)}")
     summary = files.summary[scenario]
     paired = files.paired.get(scenario, {})
-    header = [
-        "policy",
-        "mean error (m)",
-        "median error (m)",
-        "lost track (%)",
-        "near-collision steps (%)",
-        "episodes with a near collision (%)",
-    ]
+    header = ["policy"] + [METRICS[key].header(short=True) for key, _ in HEAVY_TAIL_COLUMNS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for policy, row in summary.items():
         if row.get("status") != "ok":
@@ -170,14 +172,8 @@ def scenario_tables(files: SuiteFiles, scenario: str) -> str:
         lines.append(
             "| "
             + " | ".join(
-                [
-                    _label(policy),
-                    _ci(row, "tracking_error_burn_in_m"),
-                    _ci(row, "tracking_error_burn_in_median_m"),
-                    _ci(row, "lost_track", 100.0, 1),
-                    _ci(row, "near_collision_step_fraction", 100.0),
-                    _ci(row, "episodes_with_near_collision", 100.0, 1),
-                ]
+                [_label(policy)]
+                + [_ci(row, stem, METRICS[key].scale, METRICS[key].digits) for key, stem in HEAVY_TAIL_COLUMNS]
             )
             + " |"
         )
@@ -232,8 +228,8 @@ def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str
     error with its across-seed interval (bold where it excludes 0), every seed's own difference,
     the chosen network's (``chosen``, with its corrected marker), the IQM difference, the
     probability of improvement and the near-collision steps' algorithm-level verdict."""
-    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS
     from bearingrl.evaluation.seed_groups import ACROSS_ROW
+    from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
     scenarios = [s for s in files.scenarios if label in files.groups.get(s, {})]
     if not scenarios:
@@ -289,7 +285,7 @@ NON_INFERIORITY_NAMES = {"d_near_collision_steps": "near-collision steps", "d_lo
 
 def one_sided_bound(row: Mapping[str, str]) -> float:
     """The one-sided 95 % upper bound of a paired t row, from its two-sided 95 % interval and n."""
-    from bearingrl.evaluation.metrics import student_t_quantile
+    from bearingrl.stats.metrics import student_t_quantile
 
     n = int(float(row["n"]))
     value, low, high = (_num(row[k]) for k in ("value", "ci_low", "ci_high"))
@@ -301,7 +297,7 @@ def one_sided_bound(row: Mapping[str, str]) -> float:
 
 def _non_inferiority_cell(rows: Mapping[str, Mapping[str, str]]) -> str:
     """``near-collision steps: yes (+0.10 < +0.25 pp); lost track: no (+1.4 ≥ +1.0 pp)``."""
-    from bearingrl.evaluation.power import NON_INFERIORITY_MARGINS
+    from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
     parts = []
     for stem, margin in NON_INFERIORITY_MARGINS.items():

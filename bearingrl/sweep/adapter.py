@@ -181,14 +181,14 @@ def table_columns() -> Iterable[tuple[str, str, str, float, str]]:
 def mean_ci(values, low: float = -math.inf, high: float = math.inf):
     """Mean and Student-t 95% interval clipped to ``[low, high]`` (the estimator of the
     comparison tables)."""
-    from bearingrl.evaluation.metrics import mean_ci as _mean_ci
+    from bearingrl.stats.metrics import mean_ci as _mean_ci
 
     return _mean_ci(values, low=low, high=high)
 
 
 def estimate_from_json(entry: dict[str, Any]):
     """An ``Estimate`` from its ``evaluation.json`` form ``{"value", "ci_low", "ci_high", "n"}``."""
-    from bearingrl.evaluation.metrics import Estimate
+    from bearingrl.stats.metrics import Estimate
 
     return Estimate(float(entry["value"]), float(entry["ci_low"]), float(entry["ci_high"]), int(entry["n"]))
 
@@ -196,7 +196,7 @@ def estimate_from_json(entry: dict[str, Any]):
 def per_step_mean_ci(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and Student-t 95% interval over the rows of ``[N, T]`` per column (the mean
     itself as both bounds with one row)."""
-    from bearingrl.evaluation.metrics import per_step_mean_ci as _per_step_mean_ci
+    from bearingrl.stats.metrics import per_step_mean_ci as _per_step_mean_ci
 
     return _per_step_mean_ci(values)
 

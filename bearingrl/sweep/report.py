@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
+from bearingrl.stats.metrics import METRICS
 from bearingrl.sweep import adapter
 
-# Metrics whose across-seed interval is clipped to [0, 1] (shares) or [0, inf) (distances, times).
-SHARES = ("near_collision_step_fraction", "any_near_collision", "reached_confidence")
+# Metrics whose across-seed interval is unbounded; the others are clipped to their ``METRICS``
+# range ([0, 1] for shares, [0, inf) for distances and times)
 UNBOUNDED = ("return_eq10", "return_raw")
 # (the trainer's metric names, docs/training.md; tests check that a trial logs each of them)
 CURVES = (
@@ -68,11 +69,10 @@ class SweepResults:
 
 
 def _bounds(key: str) -> tuple[float, float]:
-    if key in SHARES:
-        return 0.0, 1.0
     if key in UNBOUNDED:
         return -math.inf, math.inf
-    return 0.0, math.inf
+    metric = METRICS.get(key)
+    return (metric.low, metric.high) if metric is not None else (0.0, math.inf)
 
 
 def _estimate(key: str, values: list[float]):

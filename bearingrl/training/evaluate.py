@@ -7,7 +7,7 @@ confidence intervals and baselines, is ``bearingrl evaluate``.)
 Metric names: ``eval/<total>`` for the episode totals kept by ``EpisodeSums`` (the return the
 agent learns from, ``return_raw`` = eq. 10 with the config's lambdas, the per-term returns, the
 length), and, on the radiolocation env, ``eval/<name>`` for every metric of
-``bearingrl.evaluation.metrics.EPISODE_METRICS`` (computed by that module, so the numbers are
+``bearingrl.stats.metrics.EPISODE_METRICS`` (computed by that module, so the numbers are
 the point estimates ``bearingrl evaluate`` would put in its table for the same episodes) plus
 ``eval/entropy_norm_final``. A metric that is undefined for these episodes (the tracking error
 after a burn-in longer than the episode, the median time to confidence when fewer than half the
@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDictBase
 
 from bearingrl.evaluation.evaluator import step_records
-from bearingrl.evaluation.metrics import StepRecords, aggregate, episode_metrics
+from bearingrl.stats.metrics import StepRecords, aggregate, episode_metrics
 
 EPISODE_TOTALS = {
     "return": "eval/return",
@@ -94,7 +94,7 @@ def first_episodes(td: TensorDictBase) -> StepRecords:
 
 
 def tracking_metrics(records: StepRecords, burn_in_steps: int) -> dict[str, float]:
-    """``eval/<name>`` for the finite point estimates of ``bearingrl.evaluation.metrics``
+    """``eval/<name>`` for the finite point estimates of ``bearingrl.stats.metrics``
     (``aggregate(episode_metrics(records))``), and ``eval/entropy_norm_final``."""
     summary = aggregate(episode_metrics(records, burn_in_steps), records.steps)
     out = {f"eval/{name}": est.value for name, est in summary.items() if math.isfinite(est.value)}

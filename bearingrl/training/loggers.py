@@ -16,14 +16,16 @@ from pathlib import Path
 from typing import Any
 
 from bearingrl.files import atomic_write_text
+from bearingrl.stats.metrics import METRICS
 
-# (metric, summary) pairs; the order is the order of the panels in docs/dashboards.md
+# (metric, summary) pairs; the order is the order of the panels in docs/dashboards.md. The
+# evaluation's metrics are summarised by the direction ``stats.metrics.METRICS`` gives them.
 PANELS: tuple[tuple[str, str], ...] = (
-    ("eval/return_raw", "max"),
+    ("eval/return_raw", METRICS["return_eq10"].summary),  # the eq. 10 return
     ("eval/return", "max"),
-    ("eval/tracking_error_all_m", "min"),
-    ("eval/tracking_error_burn_in_m", "min"),
-    ("eval/near_collision_step_fraction", "min"),
+    ("eval/tracking_error_all_m", METRICS["tracking_error_all_m"].summary),
+    ("eval/tracking_error_burn_in_m", METRICS["tracking_error_burn_in_m"].summary),
+    ("eval/near_collision_step_fraction", METRICS["near_collision_step_fraction"].summary),
     ("eval/entropy_norm_final", "max"),
     ("train/episode_return_raw", "max"),
     ("train/episode_return", "max"),

@@ -102,15 +102,20 @@ class RadiolocationTask(Task):
         return ShieldedEnv(base, Compose(*shield_stack(parts, shield, action_mask=True), EpisodeSums(self.sums)))
 
     def spec_env(self, cfg: TrainConfig):
-        """One env with the observation features only (what an exported policy reads)."""
-        from torchrl.envs import TransformedEnv
+        """One env with the observation features (what an exported policy reads) and, when the
+        shield writes a mask, the shield (a network may read the mask: shield mode ``project``)."""
+        from torchrl.envs import Compose, TransformedEnv
 
         from bearingrl.envs.features import make_observation_transform
         from bearingrl.envs.radiolocation import RadiolocationEnv
+        from bearingrl.envs.shield import make_shield, shield_stack
 
-        return TransformedEnv(
-            RadiolocationEnv(cfg.env, batch_size=[1], seed=0), make_observation_transform(cfg.task.features, cfg.env)
-        )
+        features = make_observation_transform(cfg.task.features, cfg.env)
+        shield = make_shield(cfg.env, cfg.task.shield) if cfg.task.shield.mask_key is not None else None
+        base = RadiolocationEnv(cfg.env, batch_size=[1], seed=0, emit_state=shield is not None)
+        if shield is None:
+            return TransformedEnv(base, features)
+        return TransformedEnv(base, Compose(*shield_stack(features, shield)))
 
     def observation_keys(self, cfg: TrainConfig) -> tuple[str | None, list[str]]:
         from bearingrl.envs.features import observation_keys

@@ -31,7 +31,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from bearingrl.evaluation.metrics import student_t_cdf, student_t_quantile
+from bearingrl.stats.metrics import METRICS, student_t_cdf, student_t_quantile
 
 NORMAL = NormalDist()
 ALPHA = 0.05
@@ -52,20 +52,23 @@ class PairedTest:
     se: float
 
 
+def _paired(key: str, test: str, stem: str, shown: str | None = None) -> tuple[str, str, str, str, float, str]:
+    """A ``PAIRED_METRICS`` row from ``metrics.METRICS``: ``shown`` is the metric whose short
+    name heads the column (the Hodges-Lehmann shift is the median's), by default ``key``."""
+    m, named = METRICS[key], METRICS[shown or key]
+    header = named.delta_header(short=True)
+    if test == "hodges_lehmann":
+        header = header.replace(f" ({m.unit})", f", H-L ({m.unit})")
+    return key, test, stem, header, m.scale, m.delta_format
+
+
 # (per-episode metric, test, CSV stem, Markdown header, scale, format)
 PAIRED_METRICS = (
-    ("tracking_error_burn_in_m", "mean", "d_mean_error", "Δ mean error (m)", 1.0, "{:+.2f}"),
-    ("tracking_error_burn_in_m", "hodges_lehmann", "d_median_error", "Δ median error, H-L (m)", 1.0, "{:+.2f}"),
-    ("lost_track", "mean", "d_lost_track", "Δ lost track (pp)", 100.0, "{:+.1f}"),
-    ("near_collision_step_fraction", "mean", "d_near_collision_steps", "Δ near-collision steps (pp)", 100.0, "{:+.2f}"),
-    (
-        "any_near_collision",
-        "mean",
-        "d_near_collision_episodes",
-        "Δ episodes with a near collision (pp)",
-        100.0,
-        "{:+.1f}",
-    ),
+    _paired("tracking_error_burn_in_m", "mean", "d_mean_error"),
+    _paired("tracking_error_burn_in_m", "hodges_lehmann", "d_median_error", "tracking_error_burn_in_median_m"),
+    _paired("lost_track", "mean", "d_lost_track"),
+    _paired("near_collision_step_fraction", "mean", "d_near_collision_steps"),
+    _paired("any_near_collision", "mean", "d_near_collision_episodes"),
 )
 
 

@@ -316,6 +316,102 @@ def check_lost_track_m(field: str, value: float | None) -> None:
         raise ValueError(f"{field} must be a number of metres > 0 (or null for the safe distance d), got {value!r}")
 
 
+@dataclass(frozen=True)
+class Metric:
+    """How a metric is named, scaled and printed, and which way is better: the one table
+    (``METRICS``) every report, table, logger and sweep report reads.
+
+    ``label``: the long column header without its unit; ``short``: the short one (the heavy-tail
+    tables); ``unit``: ``"m"``, ``"share"`` (printed as %, differences as pp), ``"steps"`` or
+    ``""``; ``digits``: decimals as printed (after ``scale``); ``better``: ``"lower"`` or
+    ``"higher"``; ``low``/``high``: the range an interval is clipped to."""
+
+    name: str
+    label: str
+    short: str
+    unit: str
+    digits: int
+    better: str
+    low: float = 0.0
+    high: float = math.inf
+
+    @property
+    def scale(self) -> float:
+        """The factor from stored to printed values (shares print as percent)."""
+        return 100.0 if self.unit == "share" else 1.0
+
+    @property
+    def format(self) -> str:
+        """The ``str.format`` pattern of a printed value."""
+        return f"{{:.{self.digits}f}}"
+
+    @property
+    def delta_format(self) -> str:
+        """The pattern of a printed difference (signed)."""
+        return f"{{:+.{self.digits}f}}"
+
+    def _unit(self, delta: bool) -> str:
+        shown = {"share": "pp" if delta else "%"}.get(self.unit, self.unit)
+        return f" ({shown})" if shown else ""
+
+    def header(self, short: bool = False) -> str:
+        """``"tracking error after burn-in (m)"`` (``short``: ``"mean error (m)"``)."""
+        return f"{self.short if short else self.label}{self._unit(False)}"
+
+    def delta_header(self, short: bool = False) -> str:
+        """``"Δ near-collision steps (pp)"``."""
+        return f"Δ {self.short if short else self.label}{self._unit(True)}"
+
+    @property
+    def summary(self) -> str:
+        """How a dashboard summarises a run's curve of it: ``"min"`` when lower is better."""
+        return "min" if self.better == "lower" else "max"
+
+
+METRICS: dict[str, Metric] = {
+    m.name: m
+    for m in (
+        Metric("return_eq10", "return (eq. 10)", "return (eq. 10)", "", 1, "higher", -math.inf),
+        Metric("tracking_error_burn_in_m", "tracking error after burn-in", "mean error", "m", 2, "lower"),
+        Metric("tracking_error_burn_in_median_m", "median error", "median error", "m", 2, "lower"),
+        Metric("tracking_error_burn_in_p90_m", "90th pct error", "90th pct error", "m", 2, "lower"),
+        Metric("tracking_error_all_m", "tracking error, all steps", "error, all steps", "m", 2, "lower"),
+        Metric("tracking_error_final_m", "tracking error, last step", "error, last step", "m", 2, "lower"),
+        Metric(
+            "near_collision_step_fraction",
+            "near-collision steps",
+            "near-collision steps",
+            "share",
+            2,
+            "lower",
+            0.0,
+            1.0,
+        ),  # fmt: skip
+        Metric(
+            "any_near_collision",
+            "episodes with a near collision",
+            "episodes with a near collision",
+            "share",
+            1,
+            "lower",
+            0.0,
+            1.0,
+        ),  # fmt: skip
+        Metric("lost_track", "lost track", "lost track", "share", 1, "lower", 0.0, 1.0),
+        Metric("time_to_confidence_steps", "median steps to H_n >= 0.5", "steps to H_n >= 0.5", "", 1, "lower"),
+        Metric("reached_confidence", "reached H_n >= 0.5", "reached H_n >= 0.5", "share", 0, "higher", 0.0, 1.0),
+        Metric(
+            "tracking_error_last_min_m",
+            "smallest error over the last steps",
+            "last steps' smallest error",
+            "m",
+            2,
+            "lower",
+        ),  # fmt: skip
+    )
+}
+
+
 def episode_metrics(
     records: StepRecords,
     burn_in_steps: int = 20,
@@ -401,7 +497,9 @@ def per_step_mean_ci(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 __all__ = [
     "EPISODE_METRICS",
+    "METRICS",
     "Estimate",
+    "Metric",
     "StepRecords",
     "aggregate",
     "LOST_MULTIPLE",
