@@ -121,3 +121,4 @@ algo:
   target_entropy_per_dim: -1.0
   num_qvalue_nets: 2
   scale_lb: 0.001
+  safety_weight: 0.0
