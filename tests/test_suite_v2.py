@@ -348,3 +348,42 @@ def test_a_test_set_is_known_by_its_role_never_by_its_name(tmp_path):
     plainly_named = tmp_path / "mine.yaml"
     plainly_named.write_text("name: mine\nrole: test\n")
     assert is_test_set(plainly_named)
+
+
+def test_the_shields_replacements_are_recorded_per_step_and_none_without_a_shield(monkeypatch):
+    from bearingrl.envs.shield import SafetyShield
+
+    counted = []
+    real = SafetyShield.apply
+
+    def counting(self, tensordict):
+        out = real(self, tensordict)
+        counted.append(int(self.last_replaced.sum()))
+        return out
+
+    monkeypatch.setattr(SafetyShield, "apply", counting)
+    shielded = _eval("greedy:K=1+shield:threshold=0.0")
+    replaced = shielded.records.shield_replaced
+    assert replaced.shape == shielded.records.tracking_error_m.shape and replaced.dtype == bool
+    assert int(replaced.sum()) == sum(counted) > 0  # every replacement the shield made, and only those
+    np.testing.assert_array_equal(shielded.per_episode["shield_replaced_step_fraction"], replaced.mean(axis=1))
+    assert 0 < shielded.summary["shield_replaced_step_fraction"].value < 1
+    plain = _eval("greedy:K=1")
+    assert not plain.records.shield_replaced.any()
+    assert plain.summary["shield_replaced_step_fraction"].value == 0.0
+
+
+def test_a_chunk_stored_before_the_shield_was_recorded_loads_as_not_recorded(tmp_path):
+    cache = tmp_path / "chunks"
+    first = _eval("greedy:K=1+shield:threshold=0.0", cache)
+    for path in sorted(cache.rglob("chunk*.npz")):  # rewrite each chunk as the older format stored it
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files if k != "shield_replaced"}
+        np.savez(path, **arrays)
+    again = _eval("greedy:K=1+shield:threshold=0.0", cache)
+    assert again.records.shield_replaced is None
+    assert np.isnan(again.per_episode["shield_replaced_step_fraction"]).all()
+    assert np.isnan(again.summary["shield_replaced_step_fraction"].value)
+    np.testing.assert_array_equal(
+        first.per_episode["tracking_error_burn_in_m"], again.per_episode["tracking_error_burn_in_m"]
+    )

@@ -195,7 +195,8 @@ class SafetyShield(Transform):
             action) there in every observation.
 
     Reads ``("state", "particles")``, ``("state", "weights")``, ``("state", "seeker")`` and
-    ``"action"``; counts ``decisions`` and ``interventions`` (replaced actions) since creation.
+    ``"action"``; counts ``decisions`` and ``interventions`` (replaced actions) since creation,
+    and keeps which actions its last call replaced (``last_replaced``, bool, flat).
     ``SafetyShield.from_config(env_config, shield_config)`` builds the one a ``ShieldConfig``
     describes.
     """
@@ -229,6 +230,7 @@ class SafetyShield(Transform):
         self.headings = torch.arange(config.n_headings, dtype=torch.float32) * (2.0 * math.pi / config.n_headings)
         self.decisions = 0
         self.interventions = 0
+        self.last_replaced: torch.Tensor | None = None  # bool [B]: which actions the last call replaced
 
     @classmethod
     def from_config(cls, env_config: EnvConfig, shield: ShieldConfig) -> SafetyShield:
@@ -351,6 +353,7 @@ class SafetyShield(Transform):
         shielded, replaced = self.shield(particles, weights, seeker, flat, scores)
         self.decisions += replaced.numel()
         self.interventions += int(replaced.sum())
+        self.last_replaced = replaced
         tensordict.set("action", shielded.reshape(action.shape).to(action.dtype))
         return tensordict
 

@@ -70,6 +70,10 @@ def npz_is_whole(path: str | Path) -> bool:
     return True
 
 
+# the StepRecords fields every stored chunk has (the later ones may be missing from older chunks)
+REQUIRED = ("entropy", "tracking", "collision", "tracking_error_m", "near_collision", "entropy_norm")
+
+
 class ChunkCache:
     """The finished chunks of one policy in ``folder`` (``folder/<slug>/chunk<index>-<hash>.npz``).
 
@@ -105,7 +109,9 @@ class ChunkCache:
             return None
         try:
             with np.load(path, allow_pickle=False) as data:
-                records = StepRecords(**{name: data[name] for name in StepRecords.__dataclass_fields__})
+                # a field a chunk stored before it existed is None (not recorded), never invented
+                names = StepRecords.__dataclass_fields__
+                records = StepRecords(**{name: data[name] for name in names if name in data or name in REQUIRED})
                 if records.tracking_error_m.shape[0] != size:
                     return None
                 if not frames:
@@ -123,6 +129,7 @@ class ChunkCache:
         if not self.enabled:
             return
         arrays = {name: getattr(records, name) for name in StepRecords.__dataclass_fields__}
+        arrays = {name: value for name, value in arrays.items() if value is not None}
         if frames:
             arrays.update({f"frame_{name}": np.stack([f[name] for f in frames]) for name in FRAME_FIELDS})
         buf = io.BytesIO()

@@ -140,9 +140,15 @@ def step_records(rollout) -> StepRecords:
 def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=None):
     from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+    from bearingrl.envs.shield import SafetyShield
+
     env, base = make_eval_env(prepared, batch, seed)
     config = prepared.env_config
     rows: dict[str, list[np.ndarray]] = {k: [] for k in RECORD_KEYS}
+    parts = getattr(env, "transform", None)
+    parts = list(getattr(parts, "transforms", [parts])) if parts is not None else []
+    shields = [t for t in parts if isinstance(t, SafetyShield)]
+    replaced_rows = []
     frames = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
@@ -150,16 +156,25 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
             frames.append(_frame(base, 0))
         for _ in range(config.horizon if steps is None else min(steps, config.horizon)):
             td = act(prepared.label, module, td, config)
+            for shield in shields:
+                shield.last_replaced = None
             td = env.step(td)
             nxt = td.get("next")
             for name, key in RECORD_KEYS.items():
                 rows[name].append(nxt.get(key).reshape(batch).numpy().copy())
+            replaced = np.zeros(batch, dtype=bool)
+            for shield in shields:  # the shields' inverse passes ran in this step
+                if shield.last_replaced is not None:
+                    replaced |= shield.last_replaced.reshape(batch).cpu().numpy()
+            replaced_rows.append(replaced)
             if record_episode:
                 frames.append(_frame(base, 0))
             td = step_mdp(td)
             if progress is not None:
                 progress.update(batch)
-    records = StepRecords(**{k: np.stack(v, axis=1) for k, v in rows.items()})
+    records = StepRecords(
+        **{k: np.stack(v, axis=1) for k, v in rows.items()}, shield_replaced=np.stack(replaced_rows, 1)
+    )
     return records, frames
 
 

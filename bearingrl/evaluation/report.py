@@ -39,6 +39,7 @@ COLUMNS = tuple(
         ("any_near_collision", "episodes_with_near_collision"),
         ("time_to_confidence_steps", "time_to_confidence_median_steps"),
         ("reached_confidence", "reached_confidence"),
+        ("shield_replaced_step_fraction", "shield_replaced_step_fraction"),
     )
 )
 

@@ -258,7 +258,9 @@ class StepRecords:
 
     ``entropy``, ``tracking``, ``collision``: the eq. 10 terms ``[E, T]`` in [0, 1];
     ``tracking_error_m``: ``|E[b] - theta|`` ``[E, T]``; ``near_collision``: true target
-    within ``d``, bool ``[E, T]``; ``entropy_norm``: ``H_n`` ``[E, T]``.
+    within ``d``, bool ``[E, T]``; ``entropy_norm``: ``H_n`` ``[E, T]``; ``shield_replaced``:
+    the safety shield replaced the policy's action at that step, bool ``[E, T]`` (all false
+    without a shield; ``None`` where it was not recorded, as in chunks stored before it was).
     """
 
     entropy: np.ndarray
@@ -267,6 +269,7 @@ class StepRecords:
     tracking_error_m: np.ndarray
     near_collision: np.ndarray
     entropy_norm: np.ndarray
+    shield_replaced: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -274,8 +277,11 @@ class StepRecords:
 
     @staticmethod
     def concatenate(parts: list[StepRecords]) -> StepRecords:
-        names = StepRecords.__dataclass_fields__
-        return StepRecords(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in names})
+        out = {}
+        for k in StepRecords.__dataclass_fields__:
+            arrays = [getattr(p, k) for p in parts]
+            out[k] = None if any(a is None for a in arrays) else np.concatenate(arrays)
+        return StepRecords(**out)
 
 
 EPISODE_METRICS = (
@@ -289,6 +295,7 @@ EPISODE_METRICS = (
     "reached_confidence",
     "lost_track",
     "tracking_error_last_min_m",
+    "shield_replaced_step_fraction",
 )
 # An episode has lost the track when the tracking error exceeds a threshold at every one of its
 # last LOST_STEPS steps: the evaluation set's ``lost_track_m`` (suite v2: four times greedy's
@@ -407,6 +414,17 @@ METRICS: dict[str, Metric] = {
             "m",
             2,
             "lower",
+        ),
+        # how often the shield, not the policy, chose the action (fewer: the policy keeps itself safe)
+        Metric(
+            "shield_replaced_step_fraction",
+            "steps the shield replaced",
+            "shield replaced",
+            "share",
+            1,
+            "lower",
+            0.0,
+            1.0,
         ),  # fmt: skip
     )
 }
@@ -431,6 +449,8 @@ def episode_metrics(
       (``inf`` if never: censored at the horizon); ``reached_confidence``;
     - ``tracking_error_last_min_m``: the smallest error over the last ``LOST_STEPS`` steps (all
       steps when the episode is shorter), from which the lost-track flag follows at any threshold;
+    - ``shield_replaced_step_fraction``: the share of steps at which the safety shield replaced
+      the policy's action (0 without a shield; NaN where it was not recorded);
     - ``lost_track``: ``tracking_error_last_min_m`` exceeds ``lost_track_m`` (``None``:
       ``LOST_MULTIPLE * safe_distance_m``), i.e. the error is above it at every one of those steps.
     """
@@ -458,6 +478,11 @@ def episode_metrics(
         "reached_confidence": reached,
         "lost_track": last_min > threshold,
         "tracking_error_last_min_m": last_min,
+        "shield_replaced_step_fraction": (
+            np.full(err.shape[0], np.nan)
+            if records.shield_replaced is None
+            else records.shield_replaced.astype(bool).mean(axis=1)
+        ),
     }
 
 
@@ -481,6 +506,12 @@ def aggregate(per_episode: dict[str, np.ndarray], steps_per_episode: int | None 
         flags = np.asarray(per_episode[name], dtype=bool)
         out[name] = wilson_ci(int(flags.sum()), int(flags.size))
     out["time_to_confidence_steps"] = median_ci_censored(per_episode["time_to_confidence_steps"])
+    replaced = per_episode.get("shield_replaced_step_fraction")
+    if replaced is not None:  # the design-effect interval, as for near-collision steps; NaN: not recorded
+        replaced = np.asarray(replaced, dtype=np.float64)
+        finite = bool(replaced.size) and bool(np.isfinite(replaced).all())
+        nan = Estimate(math.nan, math.nan, math.nan, int(replaced.size))
+        out["shield_replaced_step_fraction"] = step_fraction_ci(replaced, steps_per_episode) if finite else nan
     return out
 
 
