@@ -1,12 +1,15 @@
-"""One function that builds the radiolocation env with its reward and observation transforms.
+"""The one place a radiolocation env is assembled: the base env and its transforms, in one order.
 
-``make_radiolocation_env(env_config, batch_size, features=..., reward=..., ...)`` returns a
-TorchRL ``TransformedEnv``: ``RadiolocationEnv`` + ``radiolocation_transforms(...)``, i.e.
+``assemble_transforms(env_config, features=..., reward=..., shield=...)`` is that order:
 ``KeepRawReward`` (the un-shaped eq. 10 objective under ``"reward_raw"``), the named reward
-shaping (``bearingrl.envs.transforms.REWARD_TRANSFORMS``), ``AffineReward(reward_loc,
-reward_scale)`` unless it is the identity, then the observation features
-(``bearingrl.envs.features``). The gymnasium adapter is built on it; the training factory
-composes the same transforms (plus its own bookkeeping).
+shaping (``bearingrl.envs.transforms.REWARD_TRANSFORMS``) and ``AffineReward(reward_loc,
+reward_scale)`` unless it is the identity (when a ``RewardOptions`` is given), then the
+observation features (``bearingrl.envs.features``), then the safety shield (and TorchRL's
+``ActionMask`` on its mask, in a discrete env's mask mode; ``envs.shield.shield_stack``).
+``assemble_env`` puts them over a ``RadiolocationEnv`` that emits the particle state when a
+shield reads it. Every env of the package is built here: ``make_radiolocation_env`` (the
+gymnasium adapter's), the training env and the spec env of a run (``training.tasks``) and an
+exported policy's transforms (``training.policy_io``).
 """
 
 from __future__ import annotations
@@ -70,6 +73,54 @@ def radiolocation_transforms(
     return [*reward_transforms(reward), *observation_transforms(features, env_config)]
 
 
+def assemble_transforms(
+    env_config: EnvConfig,
+    *,
+    features: FeaturesConfig | None = None,
+    reward: RewardOptions | None = None,
+    shield: Any = None,
+    action_mask: bool = False,
+    before: Sequence[Any] = (),
+    after: Sequence[Any] = (),
+) -> list:
+    """The transforms of a radiolocation env, flat, in the module docstring's order: ``before``
+    (e.g. ``InitTracker``), the reward transforms (only when ``reward`` is given), the
+    observation features, ``shield`` (a ``SafetyShield`` or ``None``; with ``action_mask``, the
+    ``ActionMask`` of its mask mode), then ``after`` (e.g. the trainer's episode sums)."""
+    from bearingrl.envs.shield import shield_stack
+
+    features = features if features is not None else FeaturesConfig()
+    if not isinstance(features, FeaturesConfig):
+        raise ValueError(f"features must be a FeaturesConfig, got {type(features).__name__}")
+    parts = [*before, *(reward_transforms(reward) if reward is not None else [])]
+    parts.extend(observation_transforms(features, env_config))
+    if shield is not None:
+        parts = shield_stack(parts, shield, action_mask=action_mask)
+    return [*parts, *after]
+
+
+def assemble_env(
+    env_config: EnvConfig,
+    batch_size: Sequence[int] | torch.Size = (),
+    *,
+    seed: int | None = 0,
+    device: torch.device | str = "cpu",
+    env_class: Any = None,
+    **transforms: Any,
+):
+    """``env_class`` (default TorchRL's ``TransformedEnv``) over ``RadiolocationEnv(env_config,
+    batch_size, device, seed)``, which emits the particle state when a shield is among the
+    transforms, with ``assemble_transforms(env_config, **transforms)``."""
+    from torchrl.envs import Compose, TransformedEnv
+
+    from bearingrl.envs.radiolocation import RadiolocationEnv
+
+    parts = assemble_transforms(env_config, **transforms)
+    emit_state = transforms.get("shield") is not None
+    base = RadiolocationEnv(env_config, batch_size=batch_size, device=device, seed=seed, emit_state=emit_state)
+    return (env_class or TransformedEnv)(base, Compose(*parts))
+
+
 def make_radiolocation_env(
     env_config: EnvConfig | None = None,
     batch_size: Sequence[int] | torch.Size = (),
@@ -86,20 +137,18 @@ def make_radiolocation_env(
 
     Every option is checked (``ValueError`` naming it) before the env is built.
     """
-    from torchrl.envs import Compose, TransformedEnv
-
-    from bearingrl.envs.radiolocation import RadiolocationEnv
-
     env_config = env_config if env_config is not None else EnvConfig()
     env_config.validate()
     options = RewardOptions(reward, reward_params or {}, reward_loc, reward_scale)
-    parts = radiolocation_transforms(env_config, features, options)
-    base = RadiolocationEnv(env_config, batch_size=batch_size, device=device, seed=seed)
-    return TransformedEnv(base, Compose(*parts))
+    if features is not None and not isinstance(features, FeaturesConfig):
+        raise ValueError(f"features must be a FeaturesConfig, got {type(features).__name__}")
+    return assemble_env(env_config, batch_size, seed=seed, device=device, features=features, reward=options)
 
 
 __all__ = [
     "RewardOptions",
+    "assemble_env",
+    "assemble_transforms",
     "check_reward_options",
     "make_radiolocation_env",
     "radiolocation_transforms",

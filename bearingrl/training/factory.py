@@ -5,15 +5,8 @@ from __future__ import annotations
 from bearingrl.algorithms.base import Algorithm
 from bearingrl.algorithms.networks import ObservationLayout
 from bearingrl.algorithms.registry import get_algorithm
-from bearingrl.config import EnvConfig
-from bearingrl.envs.features import FeaturesConfig, make_observation_transform
 from bearingrl.training.config import TrainConfig
 from bearingrl.training.tasks import task_of
-
-
-def observation_transform(env_config: EnvConfig, features: FeaturesConfig):
-    """What a policy trained with ``features`` needs over a base ``RadiolocationEnv``."""
-    return make_observation_transform(features, env_config)
 
 
 def make_env(cfg: TrainConfig, seed: int, num_envs: int | None = None):

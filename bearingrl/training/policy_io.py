@@ -58,18 +58,15 @@ class LoadedPolicy:
         """The transforms (see the class docstring); ``backend`` (an ``EnvConfig.backend``) is
         the world's the shield computes in, default the training world's: a ``"fused"`` world
         gets the shield's numba kernel (``kernels.shield``)."""
-        from bearingrl.envs.shield import make_shield, shield_stack
-        from bearingrl.training.factory import observation_transform
+        from torchrl.envs import Compose
 
-        features = observation_transform(self.env_config, self.config.task.features)
+        from bearingrl.envs.make import assemble_transforms
+        from bearingrl.envs.shield import make_shield
+
         # the shield reads no randomized field: its world is one config whatever the training mix
         world = self.env_config if backend is None else replace(self.env_config, backend=backend, randomize=None)
         shield = make_shield(world, self.config.task.shield) if self.needs_state else None
-        if shield is None:
-            return features
-        from torchrl.envs import Compose
-
-        return Compose(*shield_stack(features, shield))
+        return Compose(*assemble_transforms(self.env_config, features=self.config.task.features, shield=shield))
 
 
 def build_policy(cfg, device: str = "cpu"):

@@ -84,38 +84,36 @@ class RadiolocationTask(Task):
         shaping, the observation features and ``EpisodeSums``; with ``task.shield`` on, the env
         emits the state keys, ``SafetyShield`` follows the features (and ``ActionMask`` in mask
         mode) and the env is a ``ShieldedEnv``."""
-        from torchrl.envs import Compose, InitTracker, TransformedEnv
+        from torchrl.envs import InitTracker
 
-        from bearingrl.envs.make import radiolocation_transforms
-        from bearingrl.envs.radiolocation import RadiolocationEnv
-        from bearingrl.envs.shield import ShieldedEnv, make_shield, shield_stack
+        from bearingrl.envs.make import assemble_env
+        from bearingrl.envs.shield import ShieldedEnv, make_shield
         from bearingrl.training.episodes import EpisodeSums
 
         t = cfg.task
         shield = make_shield(cfg.env, t.shield)
-        base = RadiolocationEnv(
-            cfg.env, batch_size=[num_envs], device=cfg.device, seed=seed, emit_state=shield is not None
+        return assemble_env(
+            cfg.env,
+            [num_envs],
+            seed=seed,
+            device=cfg.device,
+            env_class=ShieldedEnv if shield is not None else None,
+            features=t.features,
+            reward=t.reward_options,
+            shield=shield,
+            action_mask=True,
+            before=[InitTracker()],
+            after=[EpisodeSums(self.sums)],
         )
-        parts = [InitTracker(), *radiolocation_transforms(cfg.env, t.features, t.reward_options)]
-        if shield is None:
-            return TransformedEnv(base, Compose(*parts, EpisodeSums(self.sums)))
-        return ShieldedEnv(base, Compose(*shield_stack(parts, shield, action_mask=True), EpisodeSums(self.sums)))
 
     def spec_env(self, cfg: TrainConfig):
         """One env with the observation features (what an exported policy reads) and, when the
         shield writes a mask, the shield (a network may read the mask: shield mode ``project``)."""
-        from torchrl.envs import Compose, TransformedEnv
+        from bearingrl.envs.make import assemble_env
+        from bearingrl.envs.shield import make_shield
 
-        from bearingrl.envs.features import make_observation_transform
-        from bearingrl.envs.radiolocation import RadiolocationEnv
-        from bearingrl.envs.shield import make_shield, shield_stack
-
-        features = make_observation_transform(cfg.task.features, cfg.env)
         shield = make_shield(cfg.env, cfg.task.shield) if cfg.task.shield.mask_key is not None else None
-        base = RadiolocationEnv(cfg.env, batch_size=[1], seed=0, emit_state=shield is not None)
-        if shield is None:
-            return TransformedEnv(base, features)
-        return TransformedEnv(base, Compose(*shield_stack(features, shield)))
+        return assemble_env(cfg.env, [1], seed=0, features=cfg.task.features, shield=shield)
 
     def observation_keys(self, cfg: TrainConfig) -> tuple[str | None, list[str]]:
         from bearingrl.envs.features import observation_keys
