@@ -1,5 +1,6 @@
 """stable-baselines3's DQN or PPO on bearingrl's batched vector env, scored by the harness
-against random on the same seeded episodes.
+against greedy and random on the same seeded validation episodes, with the paired difference
+from greedy.
 
     python examples/sb3.py --algo dqn        # 40k frames of 16 envs: about a CPU minute
     python examples/sb3.py --algo ppo        # 1M frames: about 2 CPU minutes
@@ -34,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     from bearingrl.evaluation.eval_set import load_eval_set
     from bearingrl.evaluation.evaluator import evaluate
     from bearingrl.evaluation.gym_policy import gym_policy
+    from bearingrl.stats.metrics import paired_difference
 
     frames = args.frames if args.frames is not None else RECIPE_FRAMES[args.algo]
     recipe = dict(RECIPES[args.algo])
@@ -43,12 +45,19 @@ def main(argv: list[str] | None = None) -> int:
     model = learner("MlpPolicy", make_sb3_vec_env(16, backend="fused", **OPTIONS), seed=args.seed, **recipe)
     model.learn(total_timesteps=frames)
 
-    world = load_eval_set("v1").env  # the v1 world and its episodes
-    kwargs = dict(episodes=args.episodes, chunk_size=min(args.episodes, 50), record_episode=False)
+    # the validation episodes of the default world (v2val_default), the same for every policy
+    eval_set = load_eval_set("v2val_default")
+    eval_set = eval_set.with_overrides(episodes=args.episodes, chunk_size=min(args.episodes, eval_set.chunk_size))
     name = f"SB3 {args.algo.upper()}"
-    for label, policy in ((name, gym_policy(model, env_config=world, **OPTIONS)), ("random", "random")):
-        est = evaluate(policy, world, **kwargs).summary["tracking_error_burn_in_m"]
+    results = {}
+    for label, policy in ((name, gym_policy(model, env_config=eval_set.env, **OPTIONS)), ("greedy", "greedy"),
+                          ("random", "random")):  # fmt: skip
+        results[label] = evaluate(policy, eval_set, record_episode=False)
+        est = results[label].summary["tracking_error_burn_in_m"]
         print(f"{label}: tracking error after burn-in {est.value:.2f} m [{est.low:.2f}, {est.high:.2f}]")
+    key = "tracking_error_burn_in_m"
+    diff = paired_difference(results[name].per_episode[key], results["greedy"].per_episode[key])
+    print(f"{name} - greedy, paired over the same episodes: {diff.value:+.2f} m [{diff.low:+.2f}, {diff.high:+.2f}]")
     return 0
 
 

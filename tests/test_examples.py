@@ -15,7 +15,23 @@ TINY = {
     "torchrl_dqn.py": (["--frames", "2048", "--episodes", "4"], ["this DQN: tracking error", "greedy: tracking error"]),
     "own_policy.py": (["--episodes", "4"], ["circle the mean: tracking error", "greedy: tracking", "random: tracking"]),
     "sb3.py dqn": (["--algo", "dqn", "--frames", "2000", "--episodes", "4"], ["SB3 DQN: tracking error"]),
-    "sb3.py ppo": (["--algo", "ppo", "--frames", "4096", "--episodes", "4"], ["SB3 PPO: tracking error", "random:"]),
+    "sb3.py ppo": (
+        ["--algo", "ppo", "--frames", "4096", "--episodes", "4"],
+        ["SB3 PPO: tracking error", "greedy: tracking error", "random:", "SB3 PPO - greedy, paired"],
+    ),
+    "parallel_env.py": (
+        ["--workers", "2", "--envs", "2", "--steps", "5"],
+        ["SerialEnv: batch [2, 2], belief_features [11]", "ParallelEnv: batch [2, 2], belief_features [11]"],
+    ),
+    "continuous_sac.py": (
+        ["--frames", "4096", "--episodes", "4"],
+        [
+            "continuous SAC: tracking error",
+            "shield replaced",
+            "greedy: tracking error",
+            "continuous SAC - greedy, paired",
+        ],
+    ),
 }
 
 
@@ -38,3 +54,17 @@ def test_the_example_runs_in_a_tiny_setting(script, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     for line in expected:
         assert line in done.stdout, done.stdout
+
+
+def test_the_serial_and_the_parallel_env_give_the_same_numbers(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLES / "parallel_env.py"), "--workers", "2", "--envs", "2", "--steps", "5"],
+        cwd=tmp_path,
+        env=dict(os.environ, OMP_NUM_THREADS="1"),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    errors = [line.split("last step ")[1].split(" m")[0] for line in done.stdout.splitlines() if "last step" in line]
+    assert len(errors) == 2 and errors[0] == errors[1]  # the same seeds and planner: the same episodes
