@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # test processes (pytest-xdist); each test file stays in one of them (its module fixtures with it)
 TEST_WORKERS ?= 2
 
-.PHONY: demo test install lint bench clean
+.PHONY: demo test install lint bench clean api
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -24,7 +24,10 @@ test: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check bearingrl tests experiments examples
+	$(VENV)/bin/ruff check bearingrl tests experiments examples tools
+
+api: $(STAMP)
+	$(PY) tools/api_reference.py --out docs/api
 
 bench: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl bench env

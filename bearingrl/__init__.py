@@ -36,6 +36,7 @@ def __getattr__(name: str):
     if name == "RadiolocationEnv":
         from bearingrl.envs.radiolocation import RadiolocationEnv
 
+        globals()[name] = RadiolocationEnv  # later lookups skip this function
         return RadiolocationEnv
     raise AttributeError(f"module 'bearingrl' has no attribute {name!r}")
 

@@ -9,20 +9,21 @@ imported on first use.
 from __future__ import annotations
 
 
+_WHERE = {
+    "OffPolicyTrainer": "bearingrl.training.trainer",
+    "load_policy": "bearingrl.training.policy_io",
+    "load_train_config": "bearingrl.training.config",
+}
+
+
 def __getattr__(name: str):
-    if name == "OffPolicyTrainer":
-        from bearingrl.training.trainer import OffPolicyTrainer
+    if name not in _WHERE:
+        raise AttributeError(f"module 'bearingrl.training' has no attribute {name!r}")
+    import importlib
 
-        return OffPolicyTrainer
-    if name == "load_policy":
-        from bearingrl.training.policy_io import load_policy
-
-        return load_policy
-    if name == "load_train_config":
-        from bearingrl.training.config import load_train_config
-
-        return load_train_config
-    raise AttributeError(f"module 'bearingrl.training' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name]), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
 
 
 __all__ = ["OffPolicyTrainer", "load_policy", "load_train_config"]
