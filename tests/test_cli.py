@@ -167,3 +167,20 @@ def test_the_training_bar_keeps_torchrl_info_lines_out_while_it_is_open():
         assert torchrl_logger.isEnabledFor(logging.INFO)
     finally:
         torchrl_logger.setLevel(before)
+
+
+def test_the_training_bar_reports_tracking_errors_and_one_throughput(capsys):
+    from bearingrl.training.loggers import ProgressBar
+
+    bar = ProgressBar(True, total=100, initial=0, desc="run")
+    metrics = {"time/fps": 812.0, "train/episode_return_raw": 270.1, "train/episode_tracking_error_m": 4.321}
+    bar.update(10, metrics, {"eval/return_raw": 268.0, "eval/tracking_error_burn_in_m": 3.456})
+    text = str(bar.bar)
+    bar.close()
+    assert "train error=4.32 m" in text and "eval error=3.46 m" in text
+    assert "fps=" not in text and "return" not in text  # the bar's own rate is the throughput
+    gym = ProgressBar(True, total=100, initial=0, desc="gym")
+    gym.update(10, {"time/fps": 5.0, "train/episode_return": -120.0}, {"eval/return": -150.0})
+    text = str(gym.bar)
+    gym.close()
+    assert "return=-120.0" in text and "eval return=-150.0" in text

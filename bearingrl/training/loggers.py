@@ -197,9 +197,10 @@ TORCHRL_LOGGER = "torchrl"  # the name torchrl logs under (torchrl._utils.logger
 
 
 class ProgressBar:
-    """A tqdm bar over the run's frames with fps, the last episode return and the last
-    evaluation's return (a line every 30 s when stderr is not a terminal); a no-op when
-    ``enabled`` is false.
+    """A tqdm bar over the run's frames (its rate is the throughput) with the last training
+    episodes' tracking error and the last evaluation's tracking error after burn-in (the
+    returns, for a task without one); a line every 30 s when stderr is not a terminal; a no-op
+    when ``enabled`` is false.
 
     While the bar is open torchrl's logger passes warnings and errors only: its INFO lines
     (the replay storage announcing its shape at the first write, ...) would break into the bar.
@@ -232,12 +233,19 @@ class ProgressBar:
         """Advance by ``frames`` and show this iteration's ``metrics`` and the last evaluation."""
         if self.bar is None:
             return
-        post = {"fps": f"{metrics['time/fps']:.0f}"}
+        post = {}  # the bar's own rate is the throughput; the postfix says how well it tracks
+        error = metrics.get("train/episode_tracking_error_m")
         ret = metrics.get("train/episode_return_raw", metrics.get("train/episode_return"))
-        if ret is not None:
+        if error is not None:
+            post["train error"] = f"{error:.2f} m"
+        elif ret is not None:  # a task without a tracking error (a gymnasium id)
             post["return"] = f"{ret:.1f}"
         if last_eval:
-            post["eval"] = f"{last_eval.get('eval/return_raw', last_eval['eval/return']):.1f}"
+            eval_error = last_eval.get("eval/tracking_error_burn_in_m")
+            if eval_error is not None:
+                post["eval error"] = f"{eval_error:.2f} m"
+            else:
+                post["eval return"] = f"{last_eval.get('eval/return_raw', last_eval['eval/return']):.1f}"
         self.bar.set_postfix(post, refresh=False)
         self.bar.update(frames)
 
