@@ -271,6 +271,17 @@ def _label(spec) -> str:
     return spec.strip() if isinstance(spec, str) else spec.label  # a spec's label is its stripped text
 
 
+def progress_bar_over(eval_sets: Sequence[EvalSet], n_policies: int, desc: str = "suite"):
+    """One progress bar (with its ETA) over every policy x episode x step of ``eval_sets``."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    total = n_policies * sum(s.episodes * s.env.horizon for s in eval_sets)
+    interval = 0.5 if sys.stderr.isatty() else 30.0  # a log file gets a line every 30 s
+    return tqdm(total=total, desc=desc, unit="env-step", unit_scale=True, mininterval=interval, smoothing=0.05)
+
+
 def run_comparison(
     specs: Sequence[str | PolicySpec],
     eval_set: EvalSet,
@@ -312,8 +323,15 @@ def run_comparison(
 
             run_missing_chunks(specs, [(eval_set, out / CHUNKS_FOLDER)], workers, threads=threads, log=log,
                                progress=progress)  # fmt: skip
-        return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
-                               progress_bar, groups)  # fmt: skip
+        own_bar = None
+        if progress and progress_bar is None and len(specs) > 1:  # one bar over every policy, with its ETA
+            own_bar = progress_bar = progress_bar_over([eval_set], len(specs), "compare")
+        try:
+            return _run_comparison(specs, eval_set, out, latency_batches, figures, progress, command, log, reference,
+                                   progress_bar, groups)  # fmt: skip
+        finally:
+            if own_bar is not None:
+                own_bar.close()
 
 
 def _run_comparison(

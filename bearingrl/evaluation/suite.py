@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bearingrl.evaluation.compare import Comparison, run_comparison
+from bearingrl.evaluation.compare import Comparison, progress_bar_over, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
 from bearingrl.evaluation.report import fmt, md_cell, reference_label
@@ -276,7 +276,7 @@ def run_suite(
             folders = [(s, out / s.name / CHUNKS_FOLDER) for s in eval_sets]
             threads = compare_options.get("threads", 1)
             run_missing_chunks(specs, folders, workers, threads=threads, log=log, progress=progress)
-        bar = _suite_bar(eval_sets, len(labels)) if progress else None
+        bar = progress_bar_over(eval_sets, len(labels)) if progress else None
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
         if bar is not None:
@@ -296,17 +296,6 @@ def _remove_stale_groups(out: Path) -> None:
         header = fh.readline().strip().split(",")
     if header[:4] == ["scenario", "group", "reference", "row"]:
         stale.unlink()
-
-
-def _suite_bar(eval_sets: Sequence[EvalSet], n_policies: int):
-    """One progress bar (with its ETA) over every policy x episode x step of the suite."""
-    import sys
-
-    from tqdm.auto import tqdm
-
-    total = n_policies * sum(s.episodes * s.env.horizon for s in eval_sets)
-    interval = 0.5 if sys.stderr.isatty() else 30.0  # a log file gets a line every 30 s
-    return tqdm(total=total, desc="suite", unit="env-step", unit_scale=True, mininterval=interval, smoothing=0.05)
 
 
 def _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options) -> None:

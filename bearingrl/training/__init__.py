@@ -8,7 +8,6 @@ imported on first use.
 
 from __future__ import annotations
 
-
 _WHERE = {
     "OffPolicyTrainer": "bearingrl.training.trainer",
     "load_policy": "bearingrl.training.policy_io",
