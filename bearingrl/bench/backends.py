@@ -110,7 +110,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def check_targets(rows: list[dict]) -> list[str]:
-    """The fused backend's speed targets (docs/performance.md, "Fast backends"), each as a line with the
+    """The fused backend's speed targets (docs/experiments/2026-12-13-performance-fast-backends.md, "Fast backends"), each as a line with the
     measured number."""
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     out = []

@@ -1,5 +1,5 @@
 # DDPG on the radiolocation belief MDP: continuous velocity commands in [-1, 1]^2 (docs/model.md, sections 5-6).
-# Shipped settings (docs/results.md, "Learners that beat random"): those of the shipped td3 config, no
+# Shipped settings (docs/experiments/2026-12-15-results-learners-that-beat-random.md, "Learners that beat random"): those of the shipped td3 config, no
 # belief grid, reward centred and scaled, gamma 0.95. Its cost and scores: docs/performance.md
 # and docs/results.md.
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with

@@ -1,7 +1,7 @@
 # DQN on the radiolocation belief MDP: 24 headings + the null action (docs/model.md, sections 5-6).
-# Shipped settings (docs/results.md, "Learners that beat random"): no belief grid (the network
+# Shipped settings (docs/experiments/2026-12-15-results-learners-that-beat-random.md, "Learners that beat random"): no belief grid (the network
 # reads the pose and belief_features), reward centred and scaled, gamma 0.95, soft targets, a
-# quarter of an update per frame on batches of 512 (docs/performance.md, "Training throughput",
+# quarter of an update per frame on batches of 512 (docs/experiments/2026-12-15-performance-training-throughput-and-time-to-quality.md, "Training throughput",
 # has its CPU time against the previous settings at the same tracking error).
 # docs/results.md has its 3-seed row on the 100 episodes of evaluation set v1.
 # Every section maps to a dataclass (bearingrl/training/config.py); an unknown key fails with

@@ -1,7 +1,7 @@
 # DQN that learns with the safety shield as an action mask and an entropy-weighted reward: the
 # shipped dqn.yaml with eq. 10's entropy term weighted 5x (task.reward: weighted, l1 = 5) and the
 # shield on (task.shield: mask, threshold 0.02, d = 18 m: a 3 m margin over the world's 15 m), in
-# training and in the exported policy. docs/results.md ("A learner that beats greedy") has its
+# training and in the exported policy. docs/experiments/2026-12-15-results-the-reward-study-what-an-entropy-heavy-reward.md ("The reward study") has its
 # 3-seed rows: bearingrl sweep --config dqn_entropy_shield_seeds (the shield doubles the cost
 # of a step; docs/performance.md). Override anything on the command line as for dqn.yaml.
 # Only the difference from dqn.yaml is here; `bearingrl train dqn --config dqn_entropy_shield

@@ -3,7 +3,7 @@
 # suite's 5 and 10 inside), target speed (1.2-2.8 m/s, the suite's 1.7 and 2.5 inside) and filter
 # mismatch (the filter assumes 0.8-1.25 x the true noise), and the policy reads its filter's own
 # settings (task.features.filter_params). The eager simulator (the only backend that takes one
-# world per env). docs/results.md ("Trained for the suite") has its rows:
+# world per env). docs/experiments/2026-12-15-results-the-scenario-suite.md ("Trained for the suite") has its rows:
 #   bearingrl sweep --config dqn_entropy_shield_dr_seeds
 base: dqn_entropy_shield
 

@@ -1,7 +1,7 @@
 # Discrete SAC (sac.yaml) with the shielded, entropy-weighted DQN's task (dqn_entropy_shield.yaml):
 # eq. 10's entropy term weighted 5x and the safety shield as an action mask, in the default
 # world. The same world, features, network shapes, budget and update ratio as that DQN, so the
-# two compare on equal budgets (docs/results.md, "Discrete SAC in the bearing worlds").
+# two compare on equal budgets (docs/experiments/2026-12-22-results-discrete-sac-in-the-bearing-worlds-chosen-on.md, "Discrete SAC in the bearing worlds").
 base: sac
 
 task:

@@ -1,7 +1,7 @@
 # Discrete SAC (sac.yaml) with the front/back DQN's task (dqn_entropy_shield_front_back.yaml):
 # eq. 10's entropy term weighted 5x, the safety shield as an action mask, the boolean
 # front/back sensor (p = 0.9). The same world, features, network shapes, budget and update
-# ratio as that DQN, so the two compare on equal budgets (docs/results.md, "Discrete SAC").
+# ratio as that DQN, so the two compare on equal budgets (docs/experiments/2026-12-22-results-discrete-sac-in-the-bearing-worlds-chosen-on.md, "Discrete SAC").
 # Its 3 seeds: bearingrl sweep --config sac_entropy_shield_front_back_seeds
 base: sac
 

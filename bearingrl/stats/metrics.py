@@ -300,7 +300,7 @@ EPISODE_METRICS = (
 # An episode has lost the track when the tracking error exceeds a threshold at every one of its
 # last LOST_STEPS steps: the evaluation set's ``lost_track_m`` (suite v2: four times greedy's
 # median error on the world's validation set), or LOST_MULTIPLE x d (the safe distance) where a
-# set declares none (docs/model.md, "Metrics").
+# set declares none (docs/model.md, section 5, "Lost track").
 LOST_MULTIPLE = 1.0
 LOST_STEPS = 10
 # suite v2's rule for a world's lost-track threshold: this many times greedy's median

@@ -1,7 +1,7 @@
 # The Lagrangian on the near-collision rate (task.constraint, docs/training.md) on the shipped
 # DQN (eq. 10, no shield): the near-collision share of steps held to 1 % and to 0.5 %, three
 # seeds each. Beside the collision-weight sweep (dqn_collision: the weight fixed by hand) and the
-# shield (dqn_shield) in docs/results.md, "The collision-weight trade-off".
+# shield (dqn_shield) in docs/experiments/2026-12-21-results-the-collision-weight-trade-off-and-a-lagrangian.md, "The collision-weight trade-off".
 #   bearingrl sweep --config dqn_constraint && bearingrl sweep-report dqn_constraint
 name: dqn_constraint
 algorithm: dqn

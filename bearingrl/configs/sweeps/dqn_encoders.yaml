@@ -1,4 +1,4 @@
-# The belief-encoder ablation (docs/results.md, "Belief encoders, on equal budgets"): the
+# The belief-encoder ablation (docs/experiments/2026-12-18-results-belief-encoders-on-equal-budgets.md, "Belief encoders, on equal budgets"): the
 # shielded, entropy-weighted DQN (bearingrl/configs/dqn_entropy_shield.yaml) with four ways of
 # reading the belief, 3 seeds each, every trial on the same budget (76,800 frames, 19,200
 # updates of 512) and scored on the 100 episodes of evaluation set v1 with its shield. Every

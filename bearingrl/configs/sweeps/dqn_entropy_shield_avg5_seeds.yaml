@@ -1,4 +1,4 @@
-# The learner that beats greedy on v1 (docs/results.md, "Where the learners stand"): the
+# The learner that beats greedy on v1 (docs/experiments/2026-12-15-results-where-the-learners-stand-three-seeds-each-against.md, "Where the learners stand"): the
 # shielded, entropy-weighted DQN (bearingrl/configs/dqn_entropy_shield.yaml), seeds 0-2, each
 # trial scored by the mean of the weights of its last 5 checkpoints (81,920 to 153,600 frames;
 # evaluation.average, as `bearingrl export --average 5` writes it), with its shield, on the 100

@@ -1,4 +1,4 @@
-# The 3-seed sweep behind the sensor-flag DQN of docs/results.md ("Trained on a sensor mix"):
+# The 3-seed sweep behind the sensor-flag DQN of docs/experiments/2026-12-15-results-the-scenario-suite.md ("Trained on a sensor mix"):
 # bearingrl/configs/dqn_entropy_shield_sensor_flag.yaml, seeds 0-2, each trial scored by the mean
 # of its last 5 checkpoints' weights (as the shipped learner), with its shield, on the 100
 # episodes of evaluation set v1; the suite rows come from `bearingrl compare --eval-set suite`.

@@ -1,5 +1,5 @@
 # The sensor-and-noise DQN (bearingrl/configs/dqn_entropy_shield_sensor_noise.yaml) with the
-# target speed in its training mix too (docs/results.md, "The target speed in the mix as well"):
+# target speed in its training mix too (docs/experiments/2026-12-15-results-the-scenario-suite.md, "The scenario suite", the target speed in the mix):
 # every episode of every env also draws its target speed from 1.2-2.8 m/s (the suite's 1.7 and
 # 2.5 inside; the filter's prior speed range follows it). Seeds 0-2, each trial scored by the
 # mean of its last 5 checkpoints' weights, with its shield, on the 100 episodes of v1; the suite

@@ -1,5 +1,5 @@
 # dqn_entropy_shield with the strict shield (threshold 0.01, d = 20 m: a 5 m margin), seeds 0-2
-# (docs/results.md, "Where the learners stand"): fewer near collisions, more tracking error.
+# (docs/experiments/2026-12-15-results-where-the-learners-stand-three-seeds-each-against.md, "Where the learners stand"): fewer near collisions, more tracking error.
 #   bearingrl sweep --config dqn_entropy_shield_strict && bearingrl sweep-report dqn_entropy_shield_strict
 name: dqn_entropy_shield_strict
 algorithm: dqn

@@ -1,6 +1,6 @@
 # DQN trained and evaluated with the safety shield as an action mask (docs/training.md, "Training
 # with the shield"): two shield settings, three seeds each, every trial's final policy scored with
-# its own shield on the 100 episodes of evaluation set v1 (docs/results.md, "A shielded DQN").
+# its own shield on the 100 episodes of evaluation set v1 (docs/experiments/2026-12-15-results-where-the-learners-stand-three-seeds-each-against.md).
 #   bearingrl sweep --config dqn_shield && bearingrl sweep-report dqn_shield
 name: dqn_shield
 algorithm: dqn
