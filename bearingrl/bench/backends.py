@@ -110,8 +110,8 @@ def format_table(rows: list[dict]) -> str:
 
 
 def check_targets(rows: list[dict]) -> list[str]:
-    """The fused backend's speed targets (docs/experiments/2026-12-13-performance-fast-backends.md, "Fast backends"), each as a line with the
-    measured number."""
+    """The fused backend's speed targets (docs/experiments/2026-12-13-performance-fast-backends.md),
+    each as a line with the measured number."""
     eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
     out = []
     for r in rows:
