@@ -97,3 +97,26 @@ def test_a_planted_upward_import_is_caught(source):
 
 def test_a_downward_import_is_not_flagged():
     assert not upward_imports("bearingrl.evaluation.compare", "from bearingrl.training.policy_io import load_policy")
+
+
+def test_docs_architecture_names_every_module_and_only_modules_that_exist():
+    """docs/architecture.md, read against the code: every folder, top-level module and module of
+    the package is named there (by its file name or its name), and every ``*.py`` it names exists."""
+    import re
+
+    doc = (PACKAGE_DIR.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    files = [p for p in PACKAGE_DIR.rglob("*.py") if p.name != "__init__.py"]
+    commands = re.search(r"bearingrl ([\w|-]+)", doc).group(1).split("|")  # the sub-commands, in the drawing
+
+    def named(path) -> bool:
+        if path.parent.name == "cli" and path.stem.replace("_", "-") in commands:
+            return True  # one module per sub-command
+        return path.name in doc or f"`{path.stem}`" in doc or re.search(rf"`{path.stem}\.\w", doc) is not None
+
+    unnamed = [str(p.relative_to(PACKAGE_DIR)) for p in files if not named(p)]
+    assert unnamed == []
+    folders = [p.name for p in PACKAGE_DIR.iterdir() if (p / "__init__.py").is_file()]
+    assert [f for f in folders if f"{f}/" not in doc] == []
+    known = {p.name for p in PACKAGE_DIR.parent.rglob("*.py") if ".venv" not in p.parts}
+    named = set(re.findall(r"`(?:[\w/]+/)?(\w+\.py)`", doc))
+    assert sorted(named - known) == []
