@@ -184,3 +184,12 @@ def test_the_training_bar_reports_tracking_errors_and_one_throughput(capsys):
     text = str(gym.bar)
     gym.close()
     assert "return=-120.0" in text and "eval return=-150.0" in text
+
+
+def test_trains_closing_export_asks_only_for_the_checkpoints_the_run_has():
+    from bearingrl.cli.train import next_steps
+
+    assert "--average 2" in next_steps("runs/x", "dqn", checkpoints=2) and "policy_avg2.pt" in next_steps(
+        "runs/x", "dqn", checkpoints=2
+    )
+    assert "--average 5" in next_steps("runs/x", "dqn", checkpoints=9)

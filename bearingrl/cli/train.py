@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 # the names of bearingrl.algorithms.registry.ALGORITHMS (tested equal), kept here so that --help imports no torch
 ALGORITHMS = ("dqn", "ddpg", "td3", "sac", "csac")
@@ -206,19 +207,24 @@ def run(args: argparse.Namespace) -> int:
             {"run_dir": summary["run_dir"], "frames": summary["frames"], "wall_s": round(summary["wall_s"], 1), **last}
         )
     )
-    print(next_steps(summary["run_dir"], args.algorithm, cfg.task.name == RADIOLOCATION), file=sys.stderr)
+    from bearingrl.training.checkpoint import list_checkpoints
+
+    saved = len(list_checkpoints(Path(summary["run_dir"])))
+    print(next_steps(summary["run_dir"], args.algorithm, cfg.task.name == RADIOLOCATION, saved), file=sys.stderr)
     return 0
 
 
-def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True) -> str:
+def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True, checkpoints: int = 5) -> str:
     """The lines ``train`` ends with (on stderr, after the JSON summary on stdout): where the
     run is and the commands that use it. Evaluation, comparison and export need a
     radiolocation run; resuming works for every run."""
     lines = [f"run saved in {run_dir} (config.yaml, checkpoints/, csv/). Next:"]
+    k = max(1, min(5, checkpoints))  # the average the run's checkpoints allow
+    policy = f"policy_avg{k}.pt"
     if radiolocation:
         lines += [
-            f"  bearingrl export {run_dir} {run_dir}/policy_avg5.pt --average 5  # the last 5 checkpoints' mean",
-            f"  bearingrl compare --policies greedy,{run_dir}/policy_avg5.pt --out {run_dir}/compare"
+            f"  bearingrl export {run_dir} {run_dir}/{policy} --average {k}  # the last {k} checkpoints' mean",
+            f"  bearingrl compare --policies greedy,{run_dir}/{policy} --out {run_dir}/compare"
             "  # on validation episodes (v2val_default)",
             f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # the latest checkpoint alone",
         ]
