@@ -24,13 +24,12 @@ from typing import Any
 from bearingrl.config import to_dict
 from bearingrl.evaluation.evaluator import EvaluationResult
 from bearingrl.files import atomic_write_text
-from bearingrl.stats.metrics import EPISODE_METRICS, METRICS, Estimate, paired_difference
+from bearingrl.stats.metrics import EPISODE_METRICS, METRICS, Estimate, metric_columns, paired_difference
 
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format); the
 # names, scales and formats are ``metrics.METRICS``'
-COLUMNS = tuple(
-    (key, stem, METRICS[key].header(), METRICS[key].scale, METRICS[key].format)
-    for key, stem in (
+COLUMNS = metric_columns(
+    (
         ("return_eq10", "return_eq10"),
         ("tracking_error_burn_in_m", "tracking_error_burn_in_m"),
         ("tracking_error_all_m", "tracking_error_all_m"),

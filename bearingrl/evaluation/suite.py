@@ -24,7 +24,7 @@ from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
 from bearingrl.evaluation.report import fmt, md_cell, reference_label
 from bearingrl.files import FolderLock, atomic_write_text
-from bearingrl.stats.metrics import METRICS
+from bearingrl.stats.metrics import metric_columns
 
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
@@ -43,9 +43,8 @@ SUITES = {
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv", "seed_groups_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format), the
 # names, scales and formats from ``metrics.METRICS``
-SUMMARY_COLUMNS = tuple(
-    (key, stem, METRICS[key].header(), METRICS[key].scale, METRICS[key].format)
-    for key, stem in (
+SUMMARY_COLUMNS = metric_columns(
+    (
         ("tracking_error_burn_in_m", "tracking_error_burn_in_m"),
         ("near_collision_step_fraction", "near_collision_step_fraction"),
         ("any_near_collision", "episodes_with_near_collision"),

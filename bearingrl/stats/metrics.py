@@ -28,6 +28,7 @@ Intervals:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from statistics import NormalDist
 
@@ -430,6 +431,12 @@ METRICS: dict[str, Metric] = {
 }
 
 
+def metric_columns(pairs: Sequence[tuple[str, str]]) -> tuple[tuple[str, str, str, float, str], ...]:
+    """``(metric, CSV column stem)`` pairs -> ``(metric, stem, header, scale, format)`` rows of a
+    table, the header, scale and format from ``METRICS``."""
+    return tuple((key, stem, METRICS[key].header(), METRICS[key].scale, METRICS[key].format) for key, stem in pairs)
+
+
 def episode_metrics(
     records: StepRecords,
     burn_in_steps: int = 20,
@@ -531,6 +538,7 @@ __all__ = [
     "METRICS",
     "Estimate",
     "Metric",
+    "metric_columns",
     "StepRecords",
     "aggregate",
     "LOST_MULTIPLE",
