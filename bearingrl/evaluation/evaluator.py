@@ -148,10 +148,11 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
     parts = getattr(env, "transform", None)
     parts = list(getattr(parts, "transforms", [parts])) if parts is not None else []
     shields = [t for t in parts if isinstance(t, SafetyShield)]
-    replaced_rows = []
+    replaced_rows, bound_rows = [], []
     frames = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()
+        bound, previous = _position_bound(config, batch), base.sim_state.target.numpy().copy()
         if record_episode:
             frames.append(_frame(base, 0))
         for _ in range(config.horizon if steps is None else min(steps, config.horizon)):
@@ -167,15 +168,36 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
                 if shield.last_replaced is not None:
                     replaced |= shield.last_replaced.reshape(batch).cpu().numpy()
             replaced_rows.append(replaced)
+            if bound is not None:
+                target = base.sim_state.target.numpy().copy()
+                reflected = np.sign(target[:, 2:4]) * np.sign(previous[:, 2:4]) < 0  # a wall flipped it
+                bound_rows.append(bound.step(base.sim_state.seeker[:, :2].numpy(), target, reflected))
+                previous = target
+            else:
+                bound_rows.append(np.full(batch, np.nan))
             if record_episode:
                 frames.append(_frame(base, 0))
             td = step_mdp(td)
             if progress is not None:
                 progress.update(batch)
     records = StepRecords(
-        **{k: np.stack(v, axis=1) for k, v in rows.items()}, shield_replaced=np.stack(replaced_rows, 1)
+        **{k: np.stack(v, axis=1) for k, v in rows.items()},
+        shield_replaced=np.stack(replaced_rows, 1),
+        pcrb_position_mse=np.stack(bound_rows, 1).astype(np.float32),
     )
     return records, frames
+
+
+def _position_bound(config: EnvConfig, batch: int):
+    """The PCRB recursion of ``stats.pcrb`` for a world where it applies (the bearing sensor, the
+    target's start drawn from the world's distribution, one world for every episode), else
+    ``None`` (the bound is then NaN)."""
+    if config.sensor != "bearing" or config.target_start is not None or config.randomize:
+        return None
+    from bearingrl.stats.pcrb import BearingPCRB, start_covariance
+
+    cov = start_covariance(config.domain_size_m, config.target_speed_mps)
+    return BearingPCRB(batch, config.dt_s, config.sigma_deg, cov)
 
 
 def run_chunk(prepared: PreparedPolicy, env_seed: int, size: int, record_frames: bool = False):

@@ -39,6 +39,8 @@ COLUMNS = metric_columns(
         ("time_to_confidence_steps", "time_to_confidence_median_steps"),
         ("reached_confidence", "reached_confidence"),
         ("shield_replaced_step_fraction", "shield_replaced_step_fraction"),
+        ("rmse_burn_in_m", "rmse_burn_in_m"),
+        ("pcrb_rmse_burn_in_m", "pcrb_rmse_burn_in_m"),
     )
 )
 

@@ -36,7 +36,12 @@ SHIPPED_EPISODE_COLUMNS = (
 )
 # shipped where the run wrote it (folders scored before it existed lack it): the lost-track flag
 # at any other threshold is ``tracking_error_last_min_m > threshold``
-OPTIONAL_EPISODE_COLUMNS = ("tracking_error_last_min_m", "shield_replaced_step_fraction")
+OPTIONAL_EPISODE_COLUMNS = (
+    "tracking_error_last_min_m",
+    "shield_replaced_step_fraction",
+    "rmse_burn_in_m",
+    "pcrb_rmse_burn_in_m",
+)
 BOOLEAN_COLUMNS = ("any_near_collision", "lost_track")
 EPISODES_FILE = "episodes.csv.gz"
 SUMMARY_FILES = ("summary.csv", "paired_summary.csv", "seed_groups_summary.csv", "summary.md")

@@ -261,7 +261,10 @@ class StepRecords:
     ``tracking_error_m``: ``|E[b] - theta|`` ``[E, T]``; ``near_collision``: true target
     within ``d``, bool ``[E, T]``; ``entropy_norm``: ``H_n`` ``[E, T]``; ``shield_replaced``:
     the safety shield replaced the policy's action at that step, bool ``[E, T]`` (all false
-    without a shield; ``None`` where it was not recorded, as in chunks stored before it was).
+    without a shield; ``None`` where it was not recorded, as in chunks stored before it was);
+    ``pcrb_position_mse``: the posterior Cramér–Rao bound on the squared position error after
+    that step, m² ``[E, T]`` (``stats.pcrb``; NaN where it does not apply, ``None`` where it was
+    not recorded).
     """
 
     entropy: np.ndarray
@@ -271,6 +274,7 @@ class StepRecords:
     near_collision: np.ndarray
     entropy_norm: np.ndarray
     shield_replaced: np.ndarray | None = None
+    pcrb_position_mse: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -297,6 +301,8 @@ EPISODE_METRICS = (
     "lost_track",
     "tracking_error_last_min_m",
     "shield_replaced_step_fraction",
+    "rmse_burn_in_m",
+    "pcrb_rmse_burn_in_m",
 )
 # An episode has lost the track when the tracking error exceeds a threshold at every one of its
 # last LOST_STEPS steps: the evaluation set's ``lost_track_m`` (suite v2: four times greedy's
@@ -416,6 +422,8 @@ METRICS: dict[str, Metric] = {
             2,
             "lower",
         ),
+        Metric("rmse_burn_in_m", "RMSE after burn-in", "RMSE", "m", 2, "lower"),
+        Metric("pcrb_rmse_burn_in_m", "PCRB after burn-in", "PCRB", "m", 2, "lower"),
         # how often the shield, not the policy, chose the action (fewer: the policy keeps itself safe)
         Metric(
             "shield_replaced_step_fraction",
@@ -456,6 +464,9 @@ def episode_metrics(
       (``inf`` if never: censored at the horizon); ``reached_confidence``;
     - ``tracking_error_last_min_m``: the smallest error over the last ``LOST_STEPS`` steps (all
       steps when the episode is shorter), from which the lost-track flag follows at any threshold;
+    - ``rmse_burn_in_m``: the root mean squared error over steps ``burn_in_steps + 1 .. T``, and
+      ``pcrb_rmse_burn_in_m`` the root of the mean PCRB over the same steps (``stats.pcrb``; NaN
+      where the bound does not apply or was not recorded): no estimator can have a lower RMSE;
     - ``shield_replaced_step_fraction``: the share of steps at which the safety shield replaced
       the policy's action (0 without a shield; NaN where it was not recorded);
     - ``lost_track``: ``tracking_error_last_min_m`` exceeds ``lost_track_m`` (``None``:
@@ -474,6 +485,7 @@ def episode_metrics(
     first = np.where(reached, confident.argmax(axis=1) + 1.0, np.inf)
     after = err[:, burn_in_steps:].mean(axis=1) if steps > burn_in_steps else np.full(err.shape[0], np.nan)
     last_min = err[:, -LOST_STEPS:].min(axis=1)
+    nan = np.full(err.shape[0], np.nan)
     return {
         "return_eq10": terms.sum(axis=1),
         "tracking_error_burn_in_m": after,
@@ -485,6 +497,12 @@ def episode_metrics(
         "reached_confidence": reached,
         "lost_track": last_min > threshold,
         "tracking_error_last_min_m": last_min,
+        "rmse_burn_in_m": np.sqrt((err[:, burn_in_steps:] ** 2).mean(axis=1)) if steps > burn_in_steps else nan,
+        "pcrb_rmse_burn_in_m": (
+            np.sqrt(records.pcrb_position_mse[:, burn_in_steps:].astype(np.float64).mean(axis=1))
+            if records.pcrb_position_mse is not None and steps > burn_in_steps
+            else nan
+        ),
         "shield_replaced_step_fraction": (
             np.full(err.shape[0], np.nan)
             if records.shield_replaced is None
@@ -513,6 +531,9 @@ def aggregate(per_episode: dict[str, np.ndarray], steps_per_episode: int | None 
         flags = np.asarray(per_episode[name], dtype=bool)
         out[name] = wilson_ci(int(flags.sum()), int(flags.size))
     out["time_to_confidence_steps"] = median_ci_censored(per_episode["time_to_confidence_steps"])
+    for name in ("rmse_burn_in_m", "pcrb_rmse_burn_in_m"):
+        if name in per_episode:  # NaN where the bound does not apply (or was not recorded)
+            out[name] = mean_ci(per_episode[name], low=0.0)
     replaced = per_episode.get("shield_replaced_step_fraction")
     if replaced is not None:  # the design-effect interval, as for near-collision steps; NaN: not recorded
         replaced = np.asarray(replaced, dtype=np.float64)
