@@ -19,10 +19,6 @@ TINY = {
         ["--algo", "ppo", "--frames", "4096", "--episodes", "4"],
         ["SB3 PPO: tracking error", "greedy: tracking error", "random:", "SB3 PPO - greedy, paired"],
     ),
-    "parallel_env.py": (
-        ["--workers", "2", "--envs", "2", "--steps", "5"],
-        ["SerialEnv: batch [2, 2], belief_features [11]", "ParallelEnv: batch [2, 2], belief_features [11]"],
-    ),
     "continuous_sac.py": (
         ["--frames", "4096", "--episodes", "4"],
         [
@@ -35,8 +31,11 @@ TINY = {
 }
 
 
+OWN_TEST = {"parallel_env.py"}  # run by a test of its own below
+
+
 def test_every_example_is_run_here():
-    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted({run.split()[0] for run in TINY})
+    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == sorted({run.split()[0] for run in TINY} | OWN_TEST)
 
 
 @pytest.mark.parametrize("script", sorted(TINY))
@@ -66,5 +65,7 @@ def test_the_serial_and_the_parallel_env_give_the_same_numbers(tmp_path):
         timeout=600,
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    for name in ("SerialEnv", "ParallelEnv"):
+        assert f"{name}: batch [2, 2], belief_features [11]" in done.stdout, done.stdout
     errors = [line.split("last step ")[1].split(" m")[0] for line in done.stdout.splitlines() if "last step" in line]
     assert len(errors) == 2 and errors[0] == errors[1]  # the same seeds and planner: the same episodes
