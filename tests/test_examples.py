@@ -20,7 +20,7 @@ TINY = {
         ["SB3 PPO: tracking error", "greedy: tracking error", "random:", "SB3 PPO - greedy, paired"],
     ),
     "continuous_sac.py": (
-        ["--frames", "4096", "--episodes", "4"],
+        ["--frames", "2048", "--episodes", "4"],
         [
             "continuous SAC: tracking error",
             "shield replaced",
