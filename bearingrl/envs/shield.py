@@ -49,9 +49,9 @@ transform stack (``shield_stack``) and its TorchRL wiring for collection (``Shie
   buffer holds the action the env executed (the env's own shield then finds nothing to replace);
 - ``"project"`` mode (continuous learners that learn through the shield, ``csac``): replace mode
   at collection and evaluation, and the safe candidates in every observation (and so in the
-  replay buffer), from which the actor's loss computes ``safe_projection`` of its own action and
-  pays for the distance to it: the actor learns to propose what the shield would let run, where
-  the critics have data, instead of leaning on a replacement the critics never see.
+  replay buffer), through which the learner's critics read every action (``safe_projection``,
+  straight through), so the actor's loss and the targets value only actions the shield lets run,
+  the ones the critics have data for (``algorithms.csac``).
 
 The shield's distance is ``distance_m`` (``ShieldConfig.distance_m``, ``SafetyShield(...,
 distance_m=)``), its own ``d``, apart from the world's ``safe_distance_m`` that the reward and the
@@ -106,9 +106,10 @@ class ShieldConfig:
     to it), ``"replace"`` (any learner: the shield replaces an unsafe action after the policy
     and its exploration; the replay buffer holds the executed action) or ``"project"`` (a
     continuous learner that learns through the shield, ``csac``: replace, plus the safe
-    candidates in the observation for its actor's loss; module docstring). ``threshold``: the largest
-    predicted collision mass an action may have; ``distance_m``: the shield's ``d`` (null: the
-    world's ``env.safe_distance_m``; ``safe_distance_m``, its older name, still loads).
+    candidates in the observation, through which its critics read every action; module
+    docstring). ``threshold``: the largest predicted collision mass an action may have;
+    ``distance_m``: the shield's ``d`` (null: the world's ``env.safe_distance_m``;
+    ``safe_distance_m``, its older name, still loads).
     """
 
     enabled: bool = False
@@ -125,7 +126,7 @@ class ShieldConfig:
 
     @property
     def mask_key(self) -> str | None:
-        """``MASK_KEY`` when the shield is on in mask mode, else ``None``."""
+        """``MASK_KEY`` when the shield is on in mask or project mode (it writes the mask), else ``None``."""
         return MASK_KEY if self.enabled and self.mode in ("mask", "project") else None
 
 
