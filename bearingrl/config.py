@@ -250,11 +250,12 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     return value
 
 
-def renamed_fields(cls: type, data: dict[str, Any], where: str = "") -> dict[str, Any]:
-    """``data`` (a nested dict for dataclass ``cls``) with the older field names of ``cls`` and of
-    its nested dataclasses (a class's ``RENAMED_FIELDS``, old -> new) under their new names, so
-    files written before a rename still load; ``ValueError`` naming both when a mapping gives
-    the old and the new name. Other keys are left as they are (``from_dict`` checks them)."""
+def renamed_fields(cls: type, data: dict[str, Any], where: str = "", nested: bool = True) -> dict[str, Any]:
+    """``data`` (a nested dict for dataclass ``cls``) with the older field names of ``cls`` and
+    (``nested``) of its nested dataclasses (a class's ``RENAMED_FIELDS``, old -> new) under their
+    new names, so files written before a rename still load; ``ValueError`` naming both when a
+    mapping gives the old and the new name. Other keys are left as they are (``from_dict`` checks
+    them, renaming each level as it builds it)."""
     prefix = where or cls.__name__
     out = dict(data)
     for old, new in getattr(cls, "RENAMED_FIELDS", {}).items():
@@ -262,6 +263,8 @@ def renamed_fields(cls: type, data: dict[str, Any], where: str = "") -> dict[str
             if new in out:
                 raise ValueError(f"{prefix}: give {new} only ({old} is its older name), not both")
             out[new] = out.pop(old)
+    if not nested:
+        return out
     hints = _field_types(cls)
     for name, value in out.items():
         sub = _dataclass_of(hints[name]) if name in hints else None
@@ -276,7 +279,7 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
     prefix = where or cls.__name__
     if data is not None and not isinstance(data, dict):
         raise ValueError(f"{prefix} must be a mapping, got {data!r}")
-    data = renamed_fields(cls, dict(data or {}), prefix)
+    data = renamed_fields(cls, dict(data or {}), prefix, nested=False)  # the nested levels: their own from_dict
     hints = _field_types(cls)
     valid = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(set(data) - set(valid))

@@ -183,6 +183,17 @@ def _angle_gap(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a - b + math.pi, 2.0 * math.pi).sub_(math.pi).abs_()
 
 
+def closest_safe(
+    headings: torch.Tensor, own_heading: torch.Tensor, safe: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The shield's replacement among the candidates: ``(index of the safe candidate closest in
+    heading to ``own_heading [*B]`` (the null action last, after every heading) ``[*B]``, the
+    heading gaps ``[*B, n]``)``, for ``headings [n]`` and ``safe bool [*B, n + 1]``."""
+    gap = _angle_gap(headings, own_heading[..., None])  # [*B, n]
+    ranked = torch.cat((gap, torch.full_like(gap[..., :1], 4.0)), -1)  # 4 rad: beyond any gap
+    return torch.where(safe, -ranked, -math.inf).argmax(-1), gap
+
+
 class SafetyShield(Transform):
     """Replace an action whose predicted collision mass exceeds ``threshold`` (module docstring).
 
@@ -297,9 +308,7 @@ class SafetyShield(Transform):
             action = action.reshape(-1).long()
             own_mass = masses.gather(1, action[:, None])[:, 0]
             own_heading = torch.where(action < n, headings[action.clamp(max=n - 1)], seeker[:, 2])
-            gap = _angle_gap(headings[None], own_heading[:, None])  # [B, n]
-            gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)  # the null action last
-            replacement = torch.where(safe, -gap, -math.inf).argmax(-1)
+            replacement, _ = closest_safe(headings, own_heading, safe)
             if scores is not None:  # the best safe score; by heading where no safe action has a finite one
                 scored = torch.where(safe & torch.isfinite(scores), scores.float(), -math.inf)
                 has_score = torch.isfinite(scored).any(-1)
@@ -311,9 +320,7 @@ class SafetyShield(Transform):
         own_mass = predicted_collision_mass(particles, weights, seeker, velocity[:, None], cfg)[:, 0]
         moving = action.abs().amax(-1) > 0
         own_heading = torch.where(moving, torch.atan2(action[:, 1], action[:, 0]), seeker[:, 2])
-        gap = _angle_gap(headings[None], own_heading[:, None])
-        gap = torch.cat((gap, torch.full_like(gap[:, :1], 4.0)), -1)
-        choice = torch.where(safe, -gap, -math.inf).argmax(-1)
+        choice, _ = closest_safe(headings, own_heading, safe)
         replacement = torch.where(
             any_safe[:, None], self.unit_directions.to(action.device)[choice], fallback_velocity
         ).to(action.dtype)
@@ -392,12 +399,9 @@ def safe_projection(action: torch.Tensor, safe: torch.Tensor) -> torch.Tensor:
     headings = torch.arange(n, dtype=action.dtype, device=action.device) * (2.0 * math.pi / n)
     units = discrete_directions(n).to(device=action.device, dtype=action.dtype)  # [n + 1, 2]
     moving = action.abs().amax(-1) > 0
-    own = torch.atan2(action[..., 1], action[..., 0])
-    gap = _angle_gap(headings, own[..., None])  # [*B, n]
-    nearest = torch.where(moving, gap.argmin(-1), torch.full_like(own, n, dtype=torch.long))
+    choice, gap = closest_safe(headings, torch.atan2(action[..., 1], action[..., 0]), safe)
+    nearest = torch.where(moving, gap.argmin(-1), torch.full_like(choice, n))
     keep = safe.gather(-1, nearest[..., None])[..., 0]
-    gap = torch.cat((gap, torch.full_like(gap[..., :1], 4.0)), -1)
-    choice = torch.where(safe, -gap, -math.inf).argmax(-1)
     return torch.where(keep[..., None], action, units[choice])
 
 

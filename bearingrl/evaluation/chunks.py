@@ -17,6 +17,7 @@ size, so a crafted header cannot make the reader allocate what it claims.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -70,8 +71,9 @@ def npz_is_whole(path: str | Path) -> bool:
     return True
 
 
-# the StepRecords fields every stored chunk has (the later ones may be missing from older chunks)
-REQUIRED = ("entropy", "tracking", "collision", "tracking_error_m", "near_collision", "entropy_norm")
+# the StepRecords fields every stored chunk has: those without a default (a field added later
+# has one, None, and older chunks lack it)
+REQUIRED = tuple(f.name for f in dataclasses.fields(StepRecords) if f.default is dataclasses.MISSING)
 
 
 class ChunkCache:

@@ -338,7 +338,8 @@ class Metric:
     ``label``: the long column header without its unit; ``short``: the short one (the heavy-tail
     tables); ``unit``: ``"m"``, ``"share"`` (printed as %, differences as pp), ``"steps"`` or
     ``""``; ``digits``: decimals as printed (after ``scale``); ``better``: ``"lower"`` or
-    ``"higher"``; ``low``/``high``: the range an interval is clipped to."""
+    ``"higher"``; ``low``: the bottom of the range an interval is clipped to (its top, ``high``,
+    is 1 for a share and unbounded otherwise)."""
 
     name: str
     label: str
@@ -347,7 +348,11 @@ class Metric:
     digits: int
     better: str
     low: float = 0.0
-    high: float = math.inf
+
+    @property
+    def high(self) -> float:
+        """The top of the range an interval is clipped to: 1 for a share."""
+        return 1.0 if self.unit == "share" else math.inf
 
     @property
     def scale(self) -> float:
@@ -391,16 +396,7 @@ METRICS: dict[str, Metric] = {
         Metric("tracking_error_burn_in_p90_m", "90th pct error", "90th pct error", "m", 2, "lower"),
         Metric("tracking_error_all_m", "tracking error, all steps", "error, all steps", "m", 2, "lower"),
         Metric("tracking_error_final_m", "tracking error, last step", "error, last step", "m", 2, "lower"),
-        Metric(
-            "near_collision_step_fraction",
-            "near-collision steps",
-            "near-collision steps",
-            "share",
-            2,
-            "lower",
-            0.0,
-            1.0,
-        ),  # fmt: skip
+        Metric("near_collision_step_fraction", "near-collision steps", "near-collision steps", "share", 2, "lower"),
         Metric(
             "any_near_collision",
             "episodes with a near collision",
@@ -408,12 +404,10 @@ METRICS: dict[str, Metric] = {
             "share",
             1,
             "lower",
-            0.0,
-            1.0,
         ),  # fmt: skip
-        Metric("lost_track", "lost track", "lost track", "share", 1, "lower", 0.0, 1.0),
+        Metric("lost_track", "lost track", "lost track", "share", 1, "lower"),
         Metric("time_to_confidence_steps", "median steps to H_n >= 0.5", "steps to H_n >= 0.5", "", 1, "lower"),
-        Metric("reached_confidence", "reached H_n >= 0.5", "reached H_n >= 0.5", "share", 0, "higher", 0.0, 1.0),
+        Metric("reached_confidence", "reached H_n >= 0.5", "reached H_n >= 0.5", "share", 0, "higher"),
         Metric(
             "tracking_error_last_min_m",
             "smallest error over the last steps",
@@ -421,20 +415,11 @@ METRICS: dict[str, Metric] = {
             "m",
             2,
             "lower",
-        ),
+        ),  # fmt: skip
         Metric("rmse_burn_in_m", "RMSE after burn-in", "RMSE", "m", 2, "lower"),
         Metric("pcrb_rmse_burn_in_m", "PCRB after burn-in", "PCRB", "m", 2, "lower"),
         # how often the shield, not the policy, chose the action (fewer: the policy keeps itself safe)
-        Metric(
-            "shield_replaced_step_fraction",
-            "steps the shield replaced",
-            "shield replaced",
-            "share",
-            1,
-            "lower",
-            0.0,
-            1.0,
-        ),  # fmt: skip
+        Metric("shield_replaced_step_fraction", "steps the shield replaced", "shield replaced", "share", 1, "lower"),
     )
 }
 
