@@ -265,6 +265,36 @@ def run_recipe(run: RecipeRun, stages: Sequence[str] = STAGES, command: str | No
     return choice
 
 
+def plan(run: RecipeRun, stages: Sequence[str] = STAGES) -> list[str]:
+    """What ``run_recipe`` would do for ``stages``, one line a step, as commands a user can run
+    (``bearingrl recipe NAME --dry-run`` prints it); the steps already done say so."""
+    import shlex
+
+    r, lines = run.recipe, []
+    if "train" in stages:
+        for seed in r.seeds:
+            if run.policy_file(seed).is_file():
+                lines.append(f"train seed {seed}: done ({run.policy_file(seed)})")
+                continue
+            command = ["bearingrl", *_train_command(run, seed)[3:]]
+            lines.append(f"train seed {seed}: {shlex.join(command)}")
+            lines.append(f"  then: bearingrl export {run.seed_dir(seed)} {run.policy_file(seed)} --average {r.average}")
+    seeds = ",".join(str(seed) for seed in r.seeds)
+    members = shlex.quote(f"{GROUP}={run.out / 'seeds'}/s{{{seeds}}}/policy_avg{r.average}.pt")
+    worlds = ",".join(r.worlds)
+    for stage, suite in (("validate", r.validation), ("test", r.test)):
+        if stage in stages:
+            folder = run.out / ("validation" if stage == "validate" else "test")
+            lines.append(
+                f"{stage}: every seed as one group against {r.reference} on {suite} ({worlds}): "
+                f"bearingrl compare --eval-set {suite} --worlds {worlds} --policies {r.reference} "
+                f"--group {members} --reference {r.reference} --out {folder}"
+            )
+            if stage == "validate":
+                lines.append(f"  then: choose a seed ({run.out / 'choice.json'}), the rule in bearingrl/recipe.py")
+    return lines
+
+
 def recipe_markdown(run: RecipeRun, choice: dict[str, Any]) -> str:
     """``OUT/recipe.md``: the recipe, the choice and the stages' summaries that exist."""
     r = run.recipe
@@ -291,4 +321,4 @@ def recipe_markdown(run: RecipeRun, choice: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["GROUP", "RECIPES", "STAGES", "Recipe", "RecipeRun", "choose_seed", "load_recipe", "run_recipe"]
+__all__ = ["GROUP", "RECIPES", "STAGES", "Recipe", "RecipeRun", "choose_seed", "load_recipe", "plan", "run_recipe"]

@@ -1,20 +1,26 @@
-"""Train DQN on the radiolocation env (same as `bearingrl train dqn`).
+"""Reproduce the front/back-sensor DQN (pretrained:dqn_entropy_shield_front_back_avg5) end to end:
+every seed trained, one chosen on the validation sets, every seed scored once on the test sets (the
+same as ``bearingrl recipe dqn_entropy_shield_front_back``; the recipe files are in
+bearingrl/configs/recipes/).
 
-OMP_NUM_THREADS=1 python experiments/dqn.py [--config bearingrl/configs/dqn.yaml] [key=value ...] [--resume RUN_DIR]
+OMP_NUM_THREADS=1 python experiments/dqn.py [--recipe NAME] [--dry-run] [--stages train,validate,test]
+    [--workers N] [--train-set key=value ...]
+
+``--dry-run`` prints every step as a command; running it again continues where it stopped.
+One training run instead: ``bearingrl train dqn [--config NAME] [key=value ...]``.
 """
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from bearingrl.cli.train import main_for
+from bearingrl.cli.recipe import main_for
 
-CONFIG = Path(__file__).resolve().parents[1] / "bearingrl" / "configs" / "dqn.yaml"
+RECIPES = ("dqn_entropy_shield_front_back",)
 
 
 def main(argv: list[str] | None = None) -> int:
-    return main_for("dqn", argv, default_config=str(CONFIG))
+    return main_for(RECIPES, argv)
 
 
 if __name__ == "__main__":  # torchrl uses the spawn start method: keep the guard

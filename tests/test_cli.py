@@ -116,15 +116,26 @@ def test_the_same_set_option_in_every_command_that_has_one():
     assert len(helps) == 1
 
 
-@pytest.mark.parametrize("algorithm", ["dqn", "ddpg", "td3"])
-def test_experiment_scripts_check_their_shipped_config(algorithm, capsys):
+@pytest.mark.parametrize("algorithm", ["dqn", "ddpg", "td3", "sac"])
+def test_experiment_scripts_run_their_shipped_recipe(algorithm, capsys, tmp_path):
+    """Each ``experiments/<algorithm>.py`` is ``bearingrl recipe`` for its algorithm's recipes:
+    ``--dry-run`` prints the recipe's training, validation and test commands and trains nothing."""
+    from bearingrl.recipe import load_recipe
+
     path = ROOT / "experiments" / f"{algorithm}.py"
     spec = importlib.util.spec_from_file_location(f"experiment_{algorithm}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    assert module.main(["--check", "collector.total_frames=1000"]) == 0
-    out = capsys.readouterr().out
-    assert f"algorithm: {algorithm}" in out and "total_frames: 1000" in out
+    for name in module.RECIPES:
+        recipe = load_recipe(name)
+        assert module.main(["--recipe", name, "--dry-run", "--out", str(tmp_path / name)]) == 0
+        out = capsys.readouterr().out
+        trains = [line for line in out.splitlines() if line.startswith("train seed")]
+        assert len(trains) == len(recipe.seeds)
+        assert all(f"bearingrl train {recipe.algorithm} --config {recipe.config}" in line for line in trains)
+        assert f"--eval-set {recipe.validation}" in out and f"--eval-set {recipe.test}" in out
+        assert not (tmp_path / name / "seeds").exists()
+    assert module.main(["--recipe", "no_such_recipe"]) == 2
 
 
 def test_sanity_benchmark_reads_the_shipped_configs_of_its_tasks():

@@ -126,3 +126,22 @@ def test_the_command_refuses_a_bad_stage_before_any_work(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     assert cli.main(["recipe", "--list"]) == 0
     assert "sac_entropy_shield:" in capsys.readouterr().out
+
+
+def test_the_plan_names_every_step_as_a_command_and_marks_the_seeds_already_trained(tmp_path):
+    from bearingrl.cli import build_parser
+
+    run = _run(tmp_path, seeds=(0, 1, 2))
+    run.policy_file(1).parent.mkdir(parents=True)
+    run.policy_file(1).touch()
+    lines = recipe.plan(run)
+    assert [line.split(":")[0] for line in lines if line.startswith("train")] == [f"train seed {s}" for s in (0, 1, 2)]
+    assert f"train seed 1: done ({run.policy_file(1)})" in lines
+    steps = [line for line in lines if line.startswith(("train seed 0", "validate", "test"))]
+    commands = [line[line.index(": bearingrl ") + 2 :] for line in steps]
+    import shlex
+
+    for command in commands:  # each one parses as the bearingrl command it names
+        argv = shlex.split(command)[1:]
+        assert build_parser().parse_args(argv).command == argv[0]
+    assert recipe.plan(run, ("test",)) == [lines[-1]]

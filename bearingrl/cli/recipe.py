@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from bearingrl.cli.common import UsageError, command_line, describe, positive_int, writable_folder
@@ -29,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=2,
         help="seeds trained at once, and evaluation worker processes (default: 2)",
+    )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="print each step as a command (the done ones marked) and exit"
     )
     parser.add_argument(
         "--stages", default="train,validate,test", help="comma-separated stages to run (default: all three, in order)"
@@ -47,6 +51,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="key=value",
         help="an EnvConfig override of the evaluation worlds",
     )
+
+
+def main_for(recipes: Sequence[str], argv: list[str] | None = None) -> int:
+    """Entry point of the ``experiments/<algorithm>.py`` scripts: ``bearingrl recipe`` for one of
+    ``recipes`` (the first unless ``--recipe NAME`` picks another), every other option as
+    ``bearingrl recipe`` takes it."""
+    from bearingrl.cli import main
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    name = recipes[0]
+    if "--recipe" in argv:
+        at = argv.index("--recipe")
+        if at + 1 >= len(argv) or argv[at + 1] not in recipes:
+            print(f"--recipe: must be one of {list(recipes)}", file=sys.stderr)
+            return 2
+        name = argv[at + 1]
+        del argv[at : at + 2]
+    if "-h" in argv or "--help" in argv:
+        print(f"recipes: {', '.join(recipes)} (default {recipes[0]}; pick one with --recipe NAME)")
+    return main(["recipe", name, *argv])
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
     out = writable_folder(args.out or str(Path("runs") / "recipes" / recipe.name), "--out")
     changes = {"episodes": args.episodes, "chunk_size": args.chunk_size}
     recipe_run = RecipeRun(recipe, out, args.workers, tuple(args.train_set), changes, eval_env)
+    if args.dry_run:
+        from bearingrl.recipe import plan
+
+        print(f"recipe {recipe.name}: {recipe.description}")
+        print("\n".join(plan(recipe_run, stages)))
+        return 0
     from bearingrl.processes import Terminated, terminate_raises
 
     try:

@@ -1,6 +1,4 @@
 """``bearingrl train {dqn,ddpg,td3,sac,csac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
-
-Also the entry point of the thin ``experiments/<algorithm>.py`` scripts (``main_for``).
 """
 
 from __future__ import annotations
@@ -14,11 +12,9 @@ from pathlib import Path
 ALGORITHMS = ("dqn", "ddpg", "td3", "sac", "csac")
 
 
-def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, default_config: str | None = None) -> None:
-    """The ``train`` options; ``algorithm=False`` leaves out the positional algorithm (the
-    experiment scripts fix it) and ``default_config`` is the config used without ``--config``."""
-    if algorithm:
-        parser.add_argument("algorithm", choices=ALGORITHMS, help="which learner to train")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``train`` options."""
+    parser.add_argument("algorithm", choices=ALGORITHMS, help="which learner to train")
     parser.add_argument(
         "overrides",
         nargs="*",
@@ -31,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, defau
         nargs="+",
         metavar=("CONFIG", "key=value"),
         help="a shipped config name (dqn, ddpg, td3, sac) or a YAML path, then optional overrides "
-        f"(default: {default_config or 'the built-in defaults'})",
+        "(default: the shipped config of the algorithm's name)",
     )
     parser.add_argument(
         "--resume",
@@ -44,7 +40,6 @@ def add_arguments(parser: argparse.ArgumentParser, algorithm: bool = True, defau
         "--wandb", choices=("offline", "online", "disabled"), help="wandb mode (default: logger.wandb_mode, offline)"
     )
     parser.add_argument("--check", action="store_true", help="validate the config, print it and exit")
-    parser.set_defaults(_default_config=default_config)
 
 
 def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]:
@@ -55,8 +50,6 @@ def _split(args: argparse.Namespace) -> tuple[str | None, str | None, list[str]]
         config, overrides = args.config[0], overrides + args.config[1:]
     if args.resume:
         resume, overrides = args.resume[0], overrides + args.resume[1:]
-    if config is None and resume is None:
-        config = getattr(args, "_default_config", None)
     return config, resume, overrides
 
 
@@ -231,11 +224,3 @@ def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True, checkpo
     lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")
     return "\n".join(lines)
 
-
-def main_for(algorithm: str, argv: list[str] | None = None, default_config: str | None = None) -> int:
-    """Entry point of the thin ``experiments/<algorithm>.py`` scripts."""
-    parser = argparse.ArgumentParser(prog=f"experiments/{algorithm}.py", description=f"train {algorithm.upper()}")
-    add_arguments(parser, algorithm=False, default_config=default_config)
-    args = parser.parse_args(argv)
-    args.algorithm = algorithm
-    return run(args)
