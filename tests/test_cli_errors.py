@@ -362,6 +362,7 @@ def test_a_file_size_limit_is_one_line_and_the_same_command_then_finishes(tmp_pa
     assert limited.returncode == 1, limited.stderr[-2000:]
     lines = [line for line in limited.stderr.splitlines() if line.strip() and "Warning" not in line]
     assert len(lines) == 1 and "file-size limit" in lines[0] and "finished chunks are kept" in lines[0], lines
-    again = subprocess.run(argv, capture_output=True, text=True, env=env, timeout=300)
-    assert again.returncode == 0, again.stderr[-2000:]
+    from bearingrl import cli
+
+    assert cli.main(argv[3:]) == 0  # the same command, without the limit (in this process)
     assert (out / "table.csv").is_file()

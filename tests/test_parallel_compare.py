@@ -9,7 +9,6 @@ import pytest
 
 from bearingrl import cli
 from bearingrl.evaluation import evaluator as evaluate_module
-from bearingrl.evaluation.compare import run_comparison
 from bearingrl.evaluation.eval_set import load_eval_set
 from bearingrl.evaluation.parallel import fill_chunk_caches, missing_chunks
 from bearingrl.evaluation.policy_spec import prepare_policy
@@ -48,15 +47,8 @@ def test_two_workers_write_the_tables_of_one_process(tmp_path, monkeypatch):
         assert (tmp_path / "two" / name).read_text() == (tmp_path / "one" / name).read_text(), name
     for slug in ("greedy_K_1", "random"):
         assert len(list((tmp_path / "two" / "chunks" / slug).glob("chunk*.npz"))) == 3
-
-
-def test_after_the_workers_the_comparison_runs_no_chunk_itself(tmp_path, monkeypatch):
-    _no_chunk_here(monkeypatch)
-    comparison = run_comparison(
-        SPECS[:2], _small_set(), tmp_path, latency_batches=(), figures=False, progress=False, workers=2
-    )
-    assert not comparison.failures and [r.label for r in comparison.results] == SPECS[:2]
-    assert missing_chunks(SPECS[:2], _small_set(), tmp_path / "chunks") == []
+    # the workers left no chunk for the comparison after them (which ran none itself: it would have failed)
+    assert missing_chunks(SPECS, _small_set(), tmp_path / "two" / "chunks") == []
 
 
 def test_missing_chunks_are_those_not_stored_of_policies_named_by_a_spec(tmp_path):

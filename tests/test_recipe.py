@@ -100,7 +100,7 @@ def test_a_failing_seed_is_named_with_its_log_and_the_others_are_stopped(tmp_pat
 
 def test_validation_chooses_a_seed_and_the_test_scores_every_seed(tmp_path, monkeypatch):
     monkeypatch.setenv(LEDGER_ENV, str(tmp_path / "ledger"))
-    run = _run(tmp_path)
+    run = _run(tmp_path, workers=1)  # the suites in this process (tests/test_parallel_compare.py has workers)
     for seed, name in zip(run.recipe.seeds, ("sac_entropy_shield_avg5", "sac_entropy_shield_front_back_avg5")):
         run.seed_dir(seed).mkdir(parents=True)
         shutil.copyfile(POLICIES / f"{name}.pt", run.policy_file(seed))

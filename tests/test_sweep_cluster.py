@@ -13,6 +13,7 @@ import contextlib
 import csv
 import json
 import os
+import shutil
 import signal
 import threading
 import time
@@ -22,7 +23,7 @@ import pytest
 from sweep_utils import tiny_sweep
 
 from bearingrl.cli import main as bearingrl_main
-from bearingrl.sweep.runner import FAIL_ENV, HOLD_ENV, run_sweep
+from bearingrl.sweep.runner import FAIL_ENV, HOLD_ENV, run_sweep, run_trial, trial_context, trial_overrides
 from bearingrl.sweep.spec import load_sweep
 
 pytestmark = pytest.mark.slow
@@ -58,20 +59,24 @@ def ray_modules(monkeypatch_module):
 
 
 @pytest.fixture(scope="module")
-def one_node(ray_modules, tmp_path_factory):
-    """The reference: the same sweep on one local Ray."""
-    ray = ray_modules
+def one_node(three_nodes, tmp_path_factory):
+    """The reference: the same trials on one machine, one after another in this process (the
+    trial function Ray runs, without Ray), reported as the cluster's sweep is. The sweep's folder."""
+    outcome = three_nodes[0]
     root = tmp_path_factory.mktemp("one-node")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        outcome = run_sweep(load_sweep(tiny_sweep(root / "tiny.yaml")), root / "out", verbose=0, log=quiet)
-    finally:
-        ray.shutdown()
-    return outcome
+    spec = load_sweep(tiny_sweep(root / "tiny.yaml"))
+    sweep_dir = root / spec.name
+    trials_dir = sweep_dir / "trials"
+    context = trial_context(spec, trials_dir)
+    for trial in spec.trials():
+        run_trial(context, {"name": trial.name, "overrides": trial_overrides(spec, trial, trials_dir)}, quiet)
+    for name in ("sweep.yaml", "sweep.json"):  # what the sweep ran and which trials finished
+        shutil.copyfile(outcome.sweep_dir / name, sweep_dir / name)
+    return sweep_dir
 
 
 @pytest.fixture(scope="module")
-def three_nodes(ray_modules, one_node, tmp_path_factory, monkeypatch_module):
+def three_nodes(ray_modules, tmp_path_factory, monkeypatch_module):
     """The sweep on a head (no CPUs for trials) and two 2-CPU workers, one killed mid-sweep."""
     from ray.cluster_utils import Cluster
 
@@ -188,8 +193,8 @@ def test_the_lost_nodes_trials_continue_from_their_checkpoints_on_the_other_node
 
 def test_the_report_equals_a_one_node_run_of_the_same_seeds(three_nodes, one_node):
     outcome, *_ = three_nodes
-    assert summaries(outcome.sweep_dir) == summaries(one_node.sweep_dir)
-    assert report_rows(outcome.sweep_dir) == report_rows(one_node.sweep_dir)
+    assert summaries(outcome.sweep_dir) == summaries(one_node)
+    assert report_rows(outcome.sweep_dir) == report_rows(one_node)
 
 
 def test_the_trials_reach_the_driver_through_the_storage_folder(three_nodes):

@@ -530,6 +530,7 @@ def _run_locked(spec, tune, sweep_dir, trials_dir, resolved, trials, resumed, cp
                 scheduler=_scheduler(spec, max(c["collector"]["total_frames"] for c in resolved.values())),
                 trial_name_creator=_trial_name,
                 trial_dirname_creator=_trial_name,
+                reuse_actors=True,  # a trial after another on the same slot skips the imports (seconds each)
             ),
             run_config=tune.RunConfig(
                 name=experiment,
