@@ -38,6 +38,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "ms per gradient update: the direct loss, TorchRL's loss module, and it under torch.compile",
     ),
     "planners": ("bearingrl.bench.planner_latency", "ms per decision at B = 1 and per env at B = 64 for planner specs"),
+    "quality": (
+        "bearingrl.bench.quality",
+        "time to quality of trained recipes: each seed's training minutes and frames/s, from its logs",
+    ),
 }
 
 
