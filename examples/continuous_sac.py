@@ -42,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.frames is not None:  # a short run: the warm-up, evaluations and checkpoints scaled down
             small = max(1024, args.frames // 4)
             overrides += [f"collector.total_frames={args.frames}", f"collector.init_random_frames={small}",
-                          f"eval.interval_frames={small}", f"checkpoint.interval_frames={small}"]  # fmt: skip
+                          f"eval.interval_frames={small}", f"checkpoint.interval_frames={small}",
+                          "eval.episodes=4"]  # fmt: skip
         cfg = load_train_config("csac", "csac_entropy_shield_project", overrides)
         trainer = OffPolicyTrainer(cfg)
         try:

@@ -1,5 +1,7 @@
 """Every script in examples/ runs, in a tiny setting, from a folder away from the source tree,
-and prints what its docstring says it prints."""
+and prints what its docstring says it prints. Each one's ``main(argv)`` runs in the test's
+process (an interpreter of its own would import torch again: seconds each); the one that starts
+worker processes (``parallel_env.py``) runs as a script."""
 
 from __future__ import annotations
 
@@ -39,20 +41,20 @@ def test_every_example_is_run_here():
 
 
 @pytest.mark.parametrize("script", sorted(TINY))
-def test_the_example_runs_in_a_tiny_setting(script, tmp_path):
+def test_the_example_runs_in_a_tiny_setting(script, tmp_path, monkeypatch, capsys):
+    import importlib.util
+
     args, expected = TINY[script]
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
-    done = subprocess.run(
-        [sys.executable, str(EXAMPLES / script.split()[0]), *args],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    path = EXAMPLES / script.split()[0]
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    spec = importlib.util.spec_from_file_location(f"example_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(list(args)) in (0, None)
+    out = capsys.readouterr().out
     for line in expected:
-        assert line in done.stdout, done.stdout
+        assert line in out, out
 
 
 def test_the_serial_and_the_parallel_env_give_the_same_numbers(tmp_path):
