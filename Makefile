@@ -21,7 +21,7 @@ demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(VENV)/bin/bearingrl demo --out results/demo
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bearingrl tests experiments examples tools

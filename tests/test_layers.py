@@ -120,3 +120,10 @@ def test_docs_architecture_names_every_module_and_only_modules_that_exist():
     known = {p.name for p in PACKAGE_DIR.parent.rglob("*.py") if ".venv" not in p.parts}
     named = set(re.findall(r"`(?:[\w/]+/)?(\w+\.py)`", doc))
     assert sorted(named - known) == []
+
+
+def test_the_longest_test_files_named_for_the_schedule_exist():
+    from conftest import LONGEST_FILES
+
+    here = Path(__file__).resolve().parent
+    assert [name for name in LONGEST_FILES if not (here / name).is_file()] == []

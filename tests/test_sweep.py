@@ -223,7 +223,8 @@ def ray_local(tmp_path_factory):
     previous = os.environ.get(FAIL_ENV)
     os.environ[FAIL_ENV] = FAILING  # read by the workers, which inherit Ray's environment
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # a Ray of its own, even while another test process runs a cluster (tests/test_sweep_cluster.py)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield tmp_path_factory.mktemp("sweeps")
     ray.shutdown()
     if previous is None:

@@ -388,7 +388,8 @@ def _ray_init(ray, address: str | None) -> None:
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     if not address:
-        ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False)
+        # "local": a Ray of its own, never a cluster that ``ray start`` left running on this machine
+        ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False)
         return
     try:
         ray.init(address=address)
