@@ -171,3 +171,12 @@ def test_measure_gives_each_contender_its_own_setup():
     measure(contenders, reps=2, inner=2, warmup=1, setup={"a": lambda: "x", "b": lambda: len(seen["b"])})
     assert seen["a"] == ["x"] * 5
     assert seen["b"] == [0, 1, 2, 3, 4]
+
+
+def test_a_policy_of_the_continuous_action_is_timed_in_its_own_world():
+    from bearingrl.bench.planner_latency import time_planner
+    from bearingrl.config import EnvConfig
+
+    world = EnvConfig(action_space="continuous", n_particles=100)
+    timing = time_planner("random", 2, reps=2, warmup=1, env_config=world)  # the warm-up steps take velocities
+    assert len(timing.wall_s) == 2 and all(t > 0 for t in timing.wall_s)

@@ -47,10 +47,16 @@ def time_planner(spec, batch: int, reps: int, warmup: int, seed: int = 0, env_co
     env, _ = make_eval_env(prepared, batch, seed)
     n_actions = prepared.env_config.n_actions
     gen = torch.Generator().manual_seed(seed)
+
+    def random_action() -> torch.Tensor:  # a few random steps first, so the belief is not the prior
+        if prepared.env_config.action_space == "continuous":
+            return torch.rand((batch, 2), generator=gen) * 2 - 1
+        return torch.randint(0, n_actions, (batch,), generator=gen)
+
     with torch.no_grad():
         td = env.reset()
         for _ in range(5):
-            td = env.step(td.set("action", torch.randint(0, n_actions, (batch,), generator=gen)))["next"]
+            td = env.step(td.set("action", random_action()))["next"]
         # The policy's action transforms (a shield's check) run as the env runs them before a step.
         transform = getattr(env, "transform", None)
 
