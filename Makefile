@@ -3,7 +3,8 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-# test processes (pytest-xdist); each test file stays in one of them (its module fixtures with it)
+# test processes (pytest-xdist); each test file stays in one of them (its module fixtures with it),
+# the longest files first (tests/conftest.py, LONGEST_FILES), so the processes finish together
 TEST_WORKERS ?= 2
 
 .PHONY: demo test install lint bench clean api
