@@ -11,6 +11,33 @@ torch.set_num_threads(1)
 import pytest  # noqa: E402
 
 
+def pytest_configure(config):
+    """In the main process only (not in a pytest-xdist worker), and only while the fused
+    kernels' numba cache is empty: compile them first (``tests/warm_kernels.py``, two processes
+    side by side), so the processes the tests start find them compiled."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if hasattr(config, "workerinput") or os.environ.get("BEARINGRL_NUMBA_CACHE") == "0":
+        return
+    kernels = Path(__file__).resolve().parents[1] / "bearingrl" / "kernels"
+    if list((kernels / "__pycache__").glob("*.nbi")):
+        return
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # the fused backends fall back to torch: nothing to compile
+        return
+    script = Path(__file__).resolve().parent / "warm_kernels.py"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    parts = [subprocess.Popen([sys.executable, str(script), part], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE) for part in ("sim", "planner")]  # fmt: skip
+    for part in parts:
+        _, err = part.communicate(timeout=600)
+        if part.returncode != 0:  # the tests that use the kernels will say what is wrong
+            print(f"warm_kernels.py failed ({part.returncode}): {err.decode()[-500:]}", file=sys.stderr)
+
+
 @pytest.fixture(autouse=True)
 def _private_ledger(tmp_path_factory, monkeypatch):
     """Test-set looks made by tests go to a temporary ledger, never the project's."""
