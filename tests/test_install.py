@@ -78,35 +78,22 @@ def test_the_wheel_ships_every_package_file_and_runs_from_a_fresh_environment(tm
     away = tmp_path / "elsewhere"
     away.mkdir()
 
-    def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            [str(fresh / "bin" / "bearingrl"), *args], cwd=away, env=env, capture_output=True, text=True, timeout=600
-        )
-
-    where = subprocess.run(
-        [str(python), "-c", "import bearingrl; print(bearingrl.__file__)"],
-        cwd=away,
-        env=env,
-        capture_output=True,
-        text=True,
+    # the console script once; the other commands in one interpreter (torch is imported once)
+    done = subprocess.run([str(fresh / "bin" / "bearingrl"), "train", "dqn", "--check"], cwd=away, env=env,
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert done.returncode == 0, f"bearingrl train dqn --check:\n{done.stderr[-3000:]}"
+    commands = [
+        ["sweep", "--config", "dqn_seeds", "--check", "--out", str(away / "sweeps")],
+        ["compare", "--episodes", "2", "--policies", "pretrained:sac_entropy_shield_avg5", "--no-figures",
+         "--latency-batches", "", "--out", str(away / "compare")],
+    ]  # fmt: skip
+    script = (
+        "import sys, bearingrl; from bearingrl.cli import main; print(bearingrl.__file__)\n"
+        f"for argv in {commands!r}:\n"
+        "    status = main(argv)\n"
+        "    if status: sys.exit(f'bearingrl {argv[0]}: status {status}')\n"
     )
-    assert where.stdout.strip().startswith(str(fresh)), where.stdout + where.stderr  # not the source tree
-    for args in (
-        ("train", "dqn", "--check"),
-        ("sweep", "--config", "dqn_seeds", "--check", "--out", str(away / "sweeps")),
-        (
-            "compare",
-            "--episodes",
-            "2",
-            "--policies",
-            "pretrained:sac_entropy_shield_avg5",
-            "--no-figures",
-            "--latency-batches",
-            "",
-            "--out",
-            str(away / "compare"),
-        ),
-    ):
-        done = run(*args)
-        assert done.returncode == 0, f"bearingrl {' '.join(args)}:\n{done.stderr[-3000:]}"
+    done = subprocess.run([str(python), "-c", script], cwd=away, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.splitlines()[0].startswith(str(fresh)), done.stdout  # not the source tree
     assert (away / "compare" / "table.md").is_file()
