@@ -16,7 +16,7 @@ import sys
 
 from bearingrl.cli.recipe import main_for
 
-RECIPES = ("ddpg_entropy_shield",)
+RECIPES = ("ddpg_entropy_shield", "ddpg_entropy_shield_project")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -307,7 +307,31 @@ def test_the_project_modes_penalty_is_zero_for_safe_actions_and_its_gradient_rea
     assert touched and touched <= actor
 
 
-@pytest.mark.parametrize("algo", ["td3", "ddpg", "dqn", "sac"])
+def test_ddpg_in_project_mode_values_the_projected_action_and_its_actor_learns_through_it(tmp_path):
+    from bearingrl.envs.shield import safe_projection
+
+    cfg = radio_config("ddpg", tmp_path, *PROJECT, "collector.init_random_frames=32")
+    trainer = OffPolicyTrainer(cfg)
+    assert trainer.algo.action_mask_key == MASK_KEY
+    collector = iter(trainer.collector)
+    metrics = [trainer.train_on_batch(next(collector)) for _ in range(3)]
+    stored = trainer.buffer.storage.get(torch.arange(len(trainer.buffer)))
+    trainer.close()
+    assert all(np.isfinite(m["loss/loss_value"]) for m in metrics if "loss/loss_value" in m)
+    loss = trainer.algo.loss
+    state = stored[:64].clone()
+    action = (torch.rand(64, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1).requires_grad_(True)
+    target = safe_projection(action.detach(), state[MASK_KEY])
+    assert bool((target != action.detach()).any(-1).any())
+    with loss.value_network_params.to_module(loss.value_network):
+        value = loss.value_network(state.clone().set("action", action))["state_action_value"]
+        projected = loss.value_network(state.clone().set("action", target))["state_action_value"]
+    torch.testing.assert_close(value, projected)
+    (grad,) = torch.autograd.grad(value.sum(), action)
+    assert bool((grad.abs().sum(-1) > 0).all())  # the actor's gradient reaches every proposal
+
+
+@pytest.mark.parametrize("algo", ["td3", "dqn", "sac"])
 def test_project_mode_is_refused_for_a_learner_that_does_not_learn_through_the_shield(algo, tmp_path):
     with pytest.raises(ValueError, match="task.shield.mode='project' needs a continuous learner"):
         radio_config(algo, tmp_path, "task.shield.enabled=true", "task.shield.mode=project")

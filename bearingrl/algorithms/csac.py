@@ -33,7 +33,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import AlgorithmConfig
-from bearingrl.algorithms.networks import ObservationNet, make_critic
+from bearingrl.algorithms.networks import ObservationNet, ProjectedAction, make_critic, make_projected_critic
 from bearingrl.algorithms.sac import SoftActorCritic
 from bearingrl.validation import check, check_bool, check_int, is_number
 
@@ -100,31 +100,6 @@ def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float):
         default_interaction_type=InteractionType.DETERMINISTIC,
         return_log_prob=False,
     )
-
-
-class ProjectedAction(nn.Module):
-    """A state-action network that reads its action through the shield's projection onto the
-    safe set recorded in the last input (``bool [*, n_headings + 1]``), straight through: the
-    network sees ``safe_projection(a)``, the gradient reaches ``a`` as if it saw ``a``."""
-
-    def __init__(self, net: nn.Module):
-        super().__init__()
-        self.net = net
-
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        from bearingrl.envs.shield import safe_projection
-
-        *observation, action, safe = inputs
-        target = safe_projection(action.detach(), safe.to(torch.bool))
-        return self.net(*observation, action + (target - action).detach())
-
-
-def make_projected_critic(layout, action_spec, model_cfg, mask_key: str):
-    """``make_critic``'s network behind ``ProjectedAction``, reading the safe set at ``mask_key``."""
-    from torchrl.modules import ValueOperator
-
-    net = ObservationNet(layout, 1, model_cfg, action_dim=int(action_spec.shape[-1]))
-    return ValueOperator(ProjectedAction(net), in_keys=[*layout.in_keys, "action", mask_key])
 
 
 class PolicyEntropy(TensorDictModuleBase):

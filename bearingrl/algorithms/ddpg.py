@@ -1,4 +1,10 @@
-"""DDPG: deterministic actor, one critic, target networks for both (soft updates)."""
+"""DDPG: deterministic actor, one critic, target networks for both (soft updates).
+
+With the shield in ``project`` mode (``task.shield.mode``) it learns through the shield as the
+continuous SAC does (``bearingrl.algorithms.csac``): the critic reads every action through its
+projection onto the safe headings the observation records (straight through), in the actor's
+loss and in the target's next action alike.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +14,7 @@ from tensordict import TensorDictBase
 
 from bearingrl.algorithms.actor_critic import ActorCritic
 from bearingrl.algorithms.base import ActorCriticConfig
-from bearingrl.algorithms.networks import make_critic
+from bearingrl.algorithms.networks import make_critic, make_projected_critic
 
 
 @dataclass
@@ -26,12 +32,17 @@ class DDPG(ActorCritic):
     name = "ddpg"
     config_class = DDPGConfig
     critic_params = "value_network_params"
+    learns_through_shield = True
     cfg: DDPGConfig
 
     def make_loss(self):
         from torchrl.objectives import DDPGLoss
 
-        self.critic = make_critic(self.layout, self.action_spec, self.model_cfg).to(self.device)
+        if self.action_mask_key is not None:  # shield mode "project": the critic reads the action that runs
+            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
+        else:
+            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        self.critic = critic.to(self.device)
         return DDPGLoss(
             self.policy, self.critic, loss_function=self.cfg.loss_function, delay_actor=True, delay_value=True
         )

@@ -204,15 +204,42 @@ def make_critic(layout: ObservationLayout, action_spec, cfg: ModelConfig):
     return ValueOperator(net, in_keys=[*layout.in_keys, "action"])
 
 
+class ProjectedAction(nn.Module):
+    """A state-action network that reads its action through the shield's projection onto the
+    safe set recorded in the last input (``bool [*, n_headings + 1]``), straight through: the
+    network sees ``safe_projection(a)``, the gradient reaches ``a`` as if it saw ``a``."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        from bearingrl.envs.shield import safe_projection
+
+        *observation, action, safe = inputs
+        target = safe_projection(action.detach(), safe.to(torch.bool))
+        return self.net(*observation, action + (target - action).detach())
+
+
+def make_projected_critic(layout, action_spec, model_cfg, mask_key: str):
+    """``make_critic``'s network behind ``ProjectedAction``, reading the safe set at ``mask_key``."""
+    from torchrl.modules import ValueOperator
+
+    net = ObservationNet(layout, 1, model_cfg, action_dim=int(action_spec.shape[-1]))
+    return ValueOperator(ProjectedAction(net), in_keys=[*layout.in_keys, "action", mask_key])
+
+
 __all__ = [
     "ACTIVATIONS",
     "GridEncoder",
     "ModelConfig",
     "ObservationLayout",
     "ObservationNet",
+    "ProjectedAction",
     "SetEncoder",
     "make_actor",
     "make_critic",
+    "make_projected_critic",
     "make_qvalue_actor",
     "mlp",
 ]

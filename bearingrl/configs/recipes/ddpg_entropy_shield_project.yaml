@@ -1,0 +1,13 @@
+# DDPG with the shield it learns through (bearingrl/configs/ddpg_entropy_shield_project.yaml), five
+# seeds, each seed's policy the mean of its last 5 checkpoints, scored in the three bearing worlds:
+# the project mode that narrowed the continuous SAC's gap to greedy, on the report's DDPG.
+#   bearingrl recipe ddpg_entropy_shield_project
+description: "DDPG with the shield it learns through (project mode), bearing sensor, 153,600 frames a seed"
+algorithm: ddpg
+config: ddpg_entropy_shield_project
+seeds: [0, 1, 2, 3, 4]
+average: 5
+worlds: [default, noisy, fast]
+validation: suite-v2-val
+test: suite-v2
+reference: greedy
