@@ -138,7 +138,7 @@ def hodges_lehmann(values, reference, confidence: float = 0.95) -> PairedTest:
     if n == 0:
         return PairedTest(math.nan, math.nan, math.nan, math.nan, 0, math.nan)
     i, j = np.triu_indices(n)
-    walsh = 0.5 * (d[i] + d[j])  # n (n + 1) / 2 of them: order statistics by partition, not a sort
+    walsh = np.sort(0.5 * (d[i] + d[j]))
     m = walsh.size
     value = float(np.median(walsh))
     _, p = wilcoxon_signed_rank(values, reference)
@@ -146,8 +146,7 @@ def hodges_lehmann(values, reference, confidence: float = 0.95) -> PairedTest:
     c = int(math.floor(n * (n + 1) / 4.0 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24.0)))
     if c < 0 or n < 6:
         return PairedTest(value, math.nan, math.nan, p, n, math.nan)
-    ranked = np.partition(walsh, (c, m - c - 1))
-    low, high = float(ranked[c]), float(ranked[m - c - 1])
+    low, high = float(walsh[c]), float(walsh[m - c - 1])
     return PairedTest(value, low, high, p, n, (high - low) / (2.0 * z))
 
 
