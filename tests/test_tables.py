@@ -132,7 +132,7 @@ def test_the_readme_stays_within_700_words_besides_its_generated_tables():
     "document, old, new",
     [
         ("README.md", "21.6 % [17.8, 25.3]", "31.6 % [17.8, 25.3]"),
-        ("bearingrl/data/policies/zoo.yaml", "0.9 ms", "0.2 ms"),
+        ("bearingrl/data/policies/zoo.yaml", "0.7 ms", "0.2 ms"),
         (
             "docs/experiments/2026-12-22-results-discrete-sac-in-the-bearing-worlds-chosen-on.md",
             "seed 1 **−1.76 m**",
