@@ -17,7 +17,6 @@ default).
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,15 +24,13 @@ from pathlib import Path
 from bearingrl.yamlio import load_yaml
 
 DEFAULTS = dict(window=3, tolerance=0.10)
-ERROR_LOG = Path("csv/scalars/eval/tracking_error_burn_in_m.csv")
-ELAPSED_LOG = Path("csv/scalars/time/elapsed_s.csv")
-FPS_LOG = Path("csv/scalars/time/fps.csv")
+ERROR_METRIC, ELAPSED_METRIC, FPS_METRIC = "eval/tracking_error_burn_in_m", "time/elapsed_s", "time/fps"
+ERROR_LOG, ELAPSED_LOG, FPS_LOG = (Path("csv/scalars") / f"{m}.csv" for m in (ERROR_METRIC, ELAPSED_METRIC, FPS_METRIC))
 
 
-def _series(path: Path) -> list[tuple[float, float]]:
-    """``(frames, value)`` rows of a training CSV log, in frame order."""
-    with path.open(newline="") as fh:
-        return sorted((float(row[0]), float(row[1])) for row in csv.reader(fh) if len(row) >= 2)
+def _yaml_of(path: Path) -> dict:
+    """A run's YAML file as a dict (empty when it is missing)."""
+    return (load_yaml(path.read_text()) or {}) if path.is_file() else {}
 
 
 def time_to_quality(
@@ -70,14 +67,20 @@ class SeedTiming:
 
 def seed_timing(seed_dir: Path, window: int, tolerance: float) -> SeedTiming:
     """``SeedTiming`` of one trained seed folder (``ValueError`` naming a missing log)."""
-    for log in (ERROR_LOG, ELAPSED_LOG, FPS_LOG):
+    from bearingrl.sweep.adapter import read_curve  # the one reader of a run's CSV log
+
+    curves = {}
+    for metric, log in ((ERROR_METRIC, ERROR_LOG), (ELAPSED_METRIC, ELAPSED_LOG), (FPS_METRIC, FPS_LOG)):
         if not (seed_dir / log).is_file():
             raise ValueError(f"{seed_dir}: no {log} (is it a finished training run?)")
-    errors, elapsed, fps = (_series(seed_dir / log) for log in (ERROR_LOG, ELAPSED_LOG, FPS_LOG))
-    if not errors or not elapsed or not fps:
-        raise ValueError(f"{seed_dir}: its training logs are empty")
+        curve = read_curve(seed_dir, metric)
+        if curve is None:
+            raise ValueError(f"{seed_dir}: its training logs are empty")
+        order = curve[0].argsort(kind="stable")
+        curves[metric] = list(zip(curve[0][order].tolist(), curve[1][order].tolist()))
+    errors, elapsed, fps = curves[ERROR_METRIC], curves[ELAPSED_METRIC], curves[FPS_METRIC]
     provenance = seed_dir / "provenance.yaml"
-    machine = (load_yaml(provenance.read_text()) or {}).get("machine", {}) if provenance.is_file() else {}
+    machine = _yaml_of(provenance).get("machine", {})
     cpu = f"{machine.get('cpu', '?')}, {machine.get('cpu_count', '?')} cores"
     tail = [e for _, e in errors[-window:]]
     return SeedTiming(
@@ -118,11 +121,7 @@ def quality_table(folders: list[Path], window: int, tolerance: float) -> str:
     ]
     for folder in folders:
         seeds = [seed_timing(s, window, tolerance) for s in recipe_seeds(folder)]
-        config = (
-            load_yaml((seeds[0].seed_dir / "config.yaml").read_text())
-            if (seeds[0].seed_dir / "config.yaml").is_file()
-            else {}
-        )
+        config = _yaml_of(seeds[0].seed_dir / "config.yaml")
         frames = sorted({s.frames for s in seeds})
         lines.append(
             f"| {folder.name} | {config.get('algorithm', '?')} | {len(seeds)} | {'/'.join(f'{f:,}' for f in frames)} | "

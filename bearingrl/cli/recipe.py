@@ -59,18 +59,15 @@ def main_for(recipes: Sequence[str], argv: list[str] | None = None) -> int:
     ``bearingrl recipe`` takes it."""
     from bearingrl.cli import main
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    name = recipes[0]
-    if "--recipe" in argv:
-        at = argv.index("--recipe")
-        if at + 1 >= len(argv) or argv[at + 1] not in recipes:
-            print(f"--recipe: must be one of {list(recipes)}", file=sys.stderr)
-            return 2
-        name = argv[at + 1]
-        del argv[at : at + 2]
-    if "-h" in argv or "--help" in argv:
+    picker = argparse.ArgumentParser(add_help=False)  # --help passes on to bearingrl recipe
+    picker.add_argument("--recipe", choices=list(recipes), default=recipes[0])
+    try:
+        picked, rest = picker.parse_known_args(sys.argv[1:] if argv is None else argv)
+    except SystemExit as stop:  # an unknown --recipe: argparse has said which ones there are
+        return int(stop.code or 2)
+    if "-h" in rest or "--help" in rest:
         print(f"recipes: {', '.join(recipes)} (default {recipes[0]}; pick one with --recipe NAME)")
-    return main(["recipe", name, *argv])
+    return main(["recipe", picked.recipe, *rest])
 
 
 def run(args: argparse.Namespace) -> int:
