@@ -16,7 +16,7 @@ import sys
 
 from bearingrl.cli.recipe import main_for
 
-RECIPES = ("td3_entropy_shield",)
+RECIPES = ("td3_entropy_shield", "td3_entropy_shield_project")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,7 @@
 """The update's losses: DQN's ``DQNLoss`` compiled (``algo.compile``) equals it run eagerly, and
 TD3's direct update (``algo.update_impl: direct``) equals ``TD3Loss`` (loss, gradients, TD
-errors on the same replay batch, with and without double DQN, the shield's action mask,
+errors on the same replay batch, with and without double DQN, the shield's action mask (and
+TD3's critics reading the shield's projection),
 prioritized weights, each loss function, several critics); the one-call soft target update
 equals ``SoftUpdate`` for every algorithm; and a seeded run of each learner ends with the
 recorded weights (DQN's from when its update was a hand-written copy of ``DQNLoss``; tests/data)."""
@@ -190,6 +191,10 @@ TD3_CASES = {
     "smooth-l1-prioritized": ("algo.loss_function=smooth_l1", "buffer.prioritized=true"),
     "three-critics": ("algo.num_qvalue_nets=3", "algo.policy_noise=0.5", "algo.noise_clip=0.3"),
     "cnn-encoder": ("model.grid_encoder=cnn",),
+    "shield-project": (  # the critics read the action's projection onto the recorded safe headings
+        "task.shield.enabled=true", "task.shield.mode=project", "task.shield.threshold=0.0",
+        "model.extra_keys=[action_mask]",
+    ),  # fmt: skip
 }
 
 

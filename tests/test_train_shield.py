@@ -307,10 +307,11 @@ def test_the_project_modes_penalty_is_zero_for_safe_actions_and_its_gradient_rea
     assert touched and touched <= actor
 
 
-def test_ddpg_in_project_mode_values_the_projected_action_and_its_actor_learns_through_it(tmp_path):
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_ddpg_and_td3_in_project_mode_value_the_projected_action_and_their_actors_learn_through_it(algo, tmp_path):
     from bearingrl.envs.shield import safe_projection
 
-    cfg = radio_config("ddpg", tmp_path, *PROJECT, "collector.init_random_frames=32")
+    cfg = radio_config(algo, tmp_path, *PROJECT, "collector.init_random_frames=32")
     trainer = OffPolicyTrainer(cfg)
     assert trainer.algo.action_mask_key == MASK_KEY
     collector = iter(trainer.collector)
@@ -323,15 +324,20 @@ def test_ddpg_in_project_mode_values_the_projected_action_and_its_actor_learns_t
     action = (torch.rand(64, 2, generator=torch.Generator().manual_seed(0)) * 2 - 1).requires_grad_(True)
     target = safe_projection(action.detach(), state[MASK_KEY])
     assert bool((target != action.detach()).any(-1).any())
-    with loss.value_network_params.to_module(loss.value_network):
-        value = loss.value_network(state.clone().set("action", action))["state_action_value"]
-        projected = loss.value_network(state.clone().set("action", target))["state_action_value"]
+    network, params = (
+        (loss.value_network, loss.value_network_params)
+        if algo == "ddpg"
+        else (loss.qvalue_network, loss.qvalue_network_params[0])
+    )
+    with params.to_module(network):
+        value = network(state.clone().set("action", action))["state_action_value"]
+        projected = network(state.clone().set("action", target))["state_action_value"]
     torch.testing.assert_close(value, projected)
     (grad,) = torch.autograd.grad(value.sum(), action)
     assert bool((grad.abs().sum(-1) > 0).all())  # the actor's gradient reaches every proposal
 
 
-@pytest.mark.parametrize("algo", ["td3", "dqn", "sac"])
+@pytest.mark.parametrize("algo", ["dqn", "sac"])
 def test_project_mode_is_refused_for_a_learner_that_does_not_learn_through_the_shield(algo, tmp_path):
     with pytest.raises(ValueError, match="task.shield.mode='project' needs a continuous learner"):
         radio_config(algo, tmp_path, "task.shield.enabled=true", "task.shield.mode=project")

@@ -214,11 +214,17 @@ class ProjectedAction(nn.Module):
         self.net = net
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        from bearingrl.envs.shield import safe_projection
-
         *observation, action, safe = inputs
-        target = safe_projection(action.detach(), safe.to(torch.bool))
-        return self.net(*observation, action + (target - action).detach())
+        return self.net(*observation, projected_straight_through(action, safe))
+
+
+def projected_straight_through(action: torch.Tensor, safe: torch.Tensor) -> torch.Tensor:
+    """``safe_projection(action)`` onto the safe set ``safe`` (``bool [*, n_headings + 1]``)
+    in value, ``action`` in gradient."""
+    from bearingrl.envs.shield import safe_projection
+
+    target = safe_projection(action.detach(), safe.to(torch.bool))
+    return action + (target - action).detach()
 
 
 def make_projected_critic(layout, action_spec, model_cfg, mask_key: str):
@@ -242,4 +248,5 @@ __all__ = [
     "make_projected_critic",
     "make_qvalue_actor",
     "mlp",
+    "projected_straight_through",
 ]

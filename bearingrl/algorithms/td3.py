@@ -1,4 +1,10 @@
-"""TD3: twin critics with clipped double-Q targets, target policy smoothing, delayed actor."""
+"""TD3: twin critics with clipped double-Q targets, target policy smoothing, delayed actor.
+
+With the shield in ``project`` mode (``task.shield.mode``) it learns through the shield as DDPG
+and the continuous SAC do: every critic reads its action through the projection onto the safe
+headings the observation records (straight through), in the critics' loss, the target's
+smoothed next action and the actor's loss alike.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +23,7 @@ from bearingrl.algorithms.base import (
     observation_net,
     weighted_mean,
 )
-from bearingrl.algorithms.networks import make_critic
+from bearingrl.algorithms.networks import make_critic, make_projected_critic, projected_straight_through
 from bearingrl.validation import check, check_choice, check_int, is_number
 
 UPDATE_IMPLS = ("direct", "torchrl")  # how a TD3 update is computed (``TD3Config.update_impl``)
@@ -55,6 +61,7 @@ class TD3(ActorCritic):
     name = "td3"
     config_class = TD3Config
     critic_params = "qvalue_network_params"
+    learns_through_shield = True
     cfg: TD3Config
 
     def make_loss(self):
@@ -62,7 +69,11 @@ class TD3(ActorCritic):
 
         c = self.cfg
         scale = action_half_range(self.action_spec)
-        critic = make_critic(self.layout, self.action_spec, self.model_cfg).to(self.device)
+        if self.action_mask_key is not None:  # shield mode "project": the critics read the action that runs
+            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
+        else:
+            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        critic = critic.to(self.device)
         return TD3Loss(
             self.policy,
             critic,
@@ -120,13 +131,20 @@ class TD3(ActorCritic):
         squashed = torch.func.functional_call(parts["actor"], params, obs).tanh()
         return parts["low"] + (parts["high"] - parts["low"]) * (squashed + 1) / 2
 
-    def _critics(self, params: dict[str, torch.Tensor], obs: tuple[torch.Tensor, ...], action, n: int):
-        """``[n, B]``: the first ``n`` critics' values of ``(obs, action)``."""
+    def _critics(self, params: dict[str, torch.Tensor], obs: tuple[torch.Tensor, ...], action, n: int, safe=None):
+        """``[n, B]``: the first ``n`` critics' values of ``(obs, action)``; with ``safe`` (the
+        recorded safe headings, project mode) of the action's projection, straight through."""
         critic = self._direct_parts()["critic"]
+        if safe is not None:
+            action = projected_straight_through(action, safe)
         inputs = (*obs, action)
         return torch.stack(
             [torch.func.functional_call(critic, {k: v[i] for k, v in params.items()}, inputs) for i in range(n)]
         ).squeeze(-1)
+
+    def _safe(self, td: TensorDictBase):
+        """The safe headings ``td`` records (project mode), else None."""
+        return None if self.action_mask_key is None else td.get(self.action_mask_key)
 
     def _direct_value_loss(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """``TD3Loss.value_loss``: every critic against ``r + gamma (1 - terminated) min_i
@@ -144,10 +162,11 @@ class TD3(ActorCritic):
         with torch.no_grad():
             next_obs = tuple(nxt.get(k) for k in keys)
             next_action = (self._act(parts["target_actor_params"], next_obs) + noise).clamp(parts["low"], parts["high"])
-            next_value = self._critics(parts["target_critic_params"], next_obs, next_action, n).min(0)[0]
+            next_value = self._critics(parts["target_critic_params"], next_obs, next_action, n, self._safe(nxt))
+            next_value = next_value.min(0)[0]
             not_terminated = (~nxt.get("terminated")).squeeze(-1).to(next_value.dtype)
             target = nxt.get("reward").squeeze(-1) + self.cfg.gamma * not_terminated * next_value
-        current = self._critics(parts["critic_params"], tuple(batch.get(k) for k in keys), action, n)
+        current = self._critics(parts["critic_params"], tuple(batch.get(k) for k in keys), action, n, self._safe(batch))
         td_error = (current - target).pow(2).detach()
         per_sample = LOSSES[self.cfg.loss_function](current, target.expand_as(current), reduction="none").sum(0)
         return weighted_mean(per_sample, batch), td_error
@@ -158,5 +177,5 @@ class TD3(ActorCritic):
         parts = self._direct_parts()
         obs = tuple(batch.get(k) for k in self.layout.in_keys)
         frozen = {k: v.detach() for k, v in parts["critic_params"].items()}
-        value = self._critics(frozen, obs, self._act(parts["actor_params"], obs), 1)[0]
+        value = self._critics(frozen, obs, self._act(parts["actor_params"], obs), 1, self._safe(batch))[0]
         return weighted_mean(-value, batch)

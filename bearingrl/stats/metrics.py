@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from statistics import NormalDist
 
 import numpy as np
@@ -78,6 +79,7 @@ def student_t_cdf(t: float, df: float) -> float:
     return 1.0 - tail if t >= 0 else tail
 
 
+@lru_cache(maxsize=4096)  # a table asks for the same few (p, df) hundreds of times
 def student_t_quantile(p: float, df: float) -> float:
     """Quantile of Student's t (bisection on the CDF; |error| < 1e-10)."""
     if not 0.0 < p < 1.0:

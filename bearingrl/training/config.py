@@ -388,6 +388,11 @@ def check_encoder_compatible(cfg: TrainConfig) -> None:
         )
 
 
+def _learn_through() -> list[str]:
+    """The learners that learn through the shield (``task.shield.mode='project'``)."""
+    return sorted(name for name, cls in ALGORITHMS.items() if cls.learns_through_shield)
+
+
 def check_shield_compatible(cfg: TrainConfig) -> None:
     """``task.shield`` against the algorithm and the world (radiolocation tasks)."""
     shield = cfg.task.shield
@@ -397,12 +402,12 @@ def check_shield_compatible(cfg: TrainConfig) -> None:
     if shield.mode == "mask" and space != "discrete":
         raise ValueError(
             f"task.shield.mode='mask' needs a discrete-action algorithm (dqn); {cfg.algorithm} is {space}: "
-            "use task.shield.mode='replace' or 'project' (csac)"
+            f"use task.shield.mode='replace' or 'project' ({', '.join(_learn_through())})"
         )
     if shield.mode == "project" and not ALGORITHMS[cfg.algorithm].learns_through_shield:
-        through = sorted(name for name, cls in ALGORITHMS.items() if cls.learns_through_shield)
         raise ValueError(
-            f"task.shield.mode='project' needs a continuous learner that learns through the shield {through}; "
+            f"task.shield.mode='project' needs a continuous learner that learns through the shield "
+            f"{_learn_through()}; "
             f"{cfg.algorithm} does not: use task.shield.mode='replace'"
         )
     check_shield(shield.threshold, shield.distance_m, cfg.env.domain_size_m, "task.shield")
