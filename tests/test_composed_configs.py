@@ -186,3 +186,17 @@ def test_annotated_yaml_reads_back_for_every_kind_of_value():
     assert load_yaml(text) == data
     assert yaml.safe_load(text) == data  # YAML 1.1 readers too: 3.0e-05, not 3e-05
     assert "b: 3.0e-05  # file x" in text and "h: 1  # default" in text
+
+
+def test_train_without_a_config_says_it_is_the_plain_one_and_names_the_recommended_recipe(capsys):
+    from bearingrl.cli.train import RECOMMENDED
+    from bearingrl.recipe import load_recipe
+
+    assert bearingrl_main(["train", "td3", "--check"]) == 0
+    err = capsys.readouterr().err
+    learner, config = RECOMMENDED
+    assert "plain td3.yaml" in err and f"bearingrl train {learner} --config {config}" in err
+    recipe = load_recipe(config)  # the named recipe exists and trains that config with that learner
+    assert (recipe.algorithm, recipe.config) == (learner, config)
+    assert bearingrl_main(["train", "td3", "--config", "td3", "--check"]) == 0  # asked for by name: no note
+    assert "note: no --config" not in capsys.readouterr().err

@@ -12,7 +12,8 @@ Example, after a new suite run: ``bearingrl tables --ship results/my-run=my-run`
 summary files and each scenario's episodes (compressed, ``episodes.csv.gz``) into
 bearingrl/data/results/my-run/, then regenerates the documents; every folder there is a source
 by its own name (``my-run`` for its blocks; ``--source NAME=FOLDER`` names the sources instead).
-A test recomputes every shipped folder's summary files from its episodes.
+A test recomputes every shipped folder's summary files from its episodes. ``--figures`` also
+draws the figures made from the shipped folders (``evaluation.recipe_figure``).
 """
 
 from __future__ import annotations
@@ -65,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="after regenerating, lock the hand-typed figures of README.md, docs and the zoo cards as they are now "
         "(docs/figures.lock; review its diff)",
+    )
+    parser.add_argument(
+        "--figures",
+        action="store_true",
+        help="also draw the figures made from the shipped folders (docs/figures/recipes_every_seed.png: every seed "
+        "of each recipe against greedy)",
     )
     parser.add_argument(
         "--ship",
@@ -139,6 +146,13 @@ def run(args: argparse.Namespace) -> int:
             print(line + " (check it against its result file, then `bearingrl tables --lock`)")
         return 1 if changed or problems else 0
     print("updated: " + (", ".join(map(str, changed)) if changed else "nothing (already up to date)"))
+    if args.figures:
+        from bearingrl.evaluation.recipe_figure import write_recipe_figure
+
+        try:
+            print(f"drew {write_recipe_figure(root, RESULTS_FOLDER)}")
+        except ValueError as err:
+            raise UsageError("--figures", str(err)) from None
     if args.lock:
         print(f"locked the hand-typed figures: {write_lock(root)}")
     return 0

@@ -59,6 +59,23 @@ def _fail(err: BaseException) -> int:
     return 2
 
 
+# The learner and config the README recommends (one seed of the shipped SAC's recipe, every seed
+# of which beats greedy on the test sets); an algorithm's plain config is a starting point only.
+RECOMMENDED = ("sac", "sac_entropy_shield")
+
+
+def plain_config_note(algorithm: str) -> str:
+    """What ``train ALGO`` without ``--config`` prints first: that it trains the plain config,
+    and the command for the recommended learner instead."""
+    learner, config = RECOMMENDED
+    return (
+        f"note: no --config, so this trains the plain {algorithm}.yaml, a starting point no shipped result "
+        f"rests on (the plain dqn, ddpg and td3 runs are behind greedy); the recommended learner is "
+        f"bearingrl train {learner} --config {config} (one seed, "
+        f"about 10 min on 2 cores) or bearingrl recipe {config} (five seeds, chosen on validation)"
+    )
+
+
 def _next_step(trainer, algorithm: str) -> str:
     """What to do with an interrupted run, by what it left: resume it, or start it again."""
     from bearingrl.training.checkpoint import list_checkpoints
@@ -147,7 +164,9 @@ def run(args: argparse.Namespace) -> int:
         return _fail(ValueError(f"{where}: {detail}"))
     from bearingrl.training.config import schedule_warnings
 
-    for line in schedule_warnings(trainer.cfg):  # the run can be built: say what it will not do
+    if config is None and not resume and cfg.task.name == RADIOLOCATION:  # the run can be built: what it is
+        print(plain_config_note(args.algorithm), file=sys.stderr)
+    for line in schedule_warnings(trainer.cfg):  # and what it will not do
         print(f"warning: {line}", file=sys.stderr)
     if args.check:  # the resolved config, each value with where it came from
         from bearingrl.compose import annotated_yaml

@@ -1,0 +1,130 @@
+"""The recipes' figure: every seed of every recipe against the reference, per world, from the
+shipped seed-group folders (``seed_groups_summary.csv``), in the comparison figures' style.
+
+``bearingrl tables --figures`` writes ``RECIPE_FIGURE`` from ``RECIPE_FOLDERS``; the figure is
+made from the same files as the tables beside it, so it cannot drift from them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from bearingrl.evaluation.episode_plot import pyplot, save_figure
+from bearingrl.evaluation.figures import OUTSIDE, style
+from bearingrl.evaluation.tables import SuiteFiles
+from bearingrl.stats.power import NON_INFERIORITY_MARGINS
+
+RECIPE_FIGURE = "docs/figures/recipes_every_seed.png"
+# label -> shipped folder (bearingrl/data/results/), in the order the figure lists them
+RECIPE_FOLDERS = {
+    "discrete SAC": "sac-group-test",
+    "continuous SAC, project": "csac-proj-group-test",
+    "DDPG": "ddpg-group-test",
+    "DDPG, project": "ddpg-proj-group-test",
+    "TD3": "td3-group-test",
+}
+PANELS = (  # metric stem, axis label, scale to the axis's unit
+    ("d_mean_error", "Δ mean tracking error (m)", 1.0),
+    ("d_near_collision_steps", "Δ near-collision steps (pp)", 100.0),
+)
+_MEAN_ROW = "mean over seeds"
+_NOT_MEMBERS = {_MEAN_ROW, "iqm", "iqm_difference", "iqm_reference", "p_improvement"}
+
+
+@dataclass(frozen=True)
+class RecipePoint:
+    """One recipe in one world on one metric: the mean over seeds with its t interval and
+    each seed's difference, in the axis's unit."""
+
+    recipe: str
+    world: str
+    metric: str
+    mean: float
+    low: float
+    high: float
+    seeds: tuple[float, ...]
+
+
+def recipe_points(folders: Mapping[str, str | Path]) -> list[RecipePoint]:
+    """Every (recipe, world, metric) of ``folders`` (label -> a shipped folder holding one seed
+    group), read from its ``seed_groups_summary.csv``."""
+    points = []
+    for label, folder in folders.items():
+        files = SuiteFiles.read(folder)
+        if not files.groups:
+            raise ValueError(f"{folder}: no seed_groups_summary.csv (score the recipe's seeds with --group)")
+        for scenario in files.scenarios:
+            groups = files.groups.get(scenario, {})
+            if len(groups) != 1:
+                raise ValueError(f"{folder}: {scenario} has {len(groups)} seed groups, the figure draws one")
+            (rows,) = groups.values()
+            members = [row for name, row in rows.items() if name not in _NOT_MEMBERS]
+            for stem, _, scale in PANELS:
+                mean = rows[_MEAN_ROW][stem]
+                points.append(
+                    RecipePoint(
+                        label,
+                        scenario.split("_", 1)[1],
+                        stem,
+                        float(mean["value"]) * scale,
+                        float(mean["ci_low"]) * scale,
+                        float(mean["ci_high"]) * scale,
+                        tuple(float(m[stem]["value"]) * scale for m in members),
+                    )
+                )
+    return points
+
+
+def plot_recipes(points: Sequence[RecipePoint], path: str | Path, reference: str = "greedy") -> Path:
+    """A grid of panels, metrics down and worlds across: per recipe its mean over seeds with the
+    t interval (bar) and each seed (small markers), against the reference at 0; the
+    near-collision panels show the non-inferiority margin."""
+    plt = pyplot()
+    worlds = list(dict.fromkeys(p.world for p in points))
+    recipes = list(dict.fromkeys(p.recipe for p in points))
+    fig, axes = plt.subplots(len(PANELS), len(worlds), figsize=(3.2 * len(worlds) + 2.4, 5.6), squeeze=False)
+    for row, (stem, label, scale) in enumerate(PANELS):
+        for col, world in enumerate(worlds):
+            ax = axes[row][col]
+            ax.axvline(0.0, color="grey", lw=1.0, label=f"{reference} (0)")
+            margin = NON_INFERIORITY_MARGINS.get(stem)
+            if margin is not None:
+                ax.axvline(margin * scale, color="grey", lw=0.8, ls=":", label=f"margin (+{margin * scale:g} pp)")
+            for i, recipe in enumerate(recipes):
+                found = [p for p in points if p.recipe == recipe and p.world == world and p.metric == stem]
+                if not found:
+                    continue
+                (p,) = found
+                y = len(recipes) - 1 - i
+                s = style(i)
+                ax.errorbar(p.mean, y, xerr=[[p.mean - p.low], [p.high - p.mean]], color=s["color"],
+                            marker=s["marker"], ms=7, capsize=3, lw=2, label=recipe)  # fmt: skip
+                ax.plot(p.seeds, [y] * len(p.seeds), s["marker"], color=s["color"], ms=3.5, alpha=0.55, mfc="none")
+            ax.set_yticks(range(len(recipes)), [""] * len(recipes))
+            ax.set_ylim(-0.6, len(recipes) - 0.4)
+            ax.grid(axis="x", alpha=0.3)
+            ax.set_xlabel(label)
+            if row == 0:
+                ax.set_title(world)
+    handles, labels = axes[0][-1].get_legend_handles_labels()
+    axes[0][-1].legend(handles, labels, fontsize=8, title="mean over seeds, t interval\n(small: each seed)",
+                       title_fontsize=8, **OUTSIDE)  # fmt: skip
+    handles, labels = axes[-1][-1].get_legend_handles_labels()
+    keep = [(h, lab) for h, lab in zip(handles, labels, strict=True) if lab.startswith("margin")]
+    if keep:
+        axes[-1][-1].legend(*zip(*keep, strict=True), fontsize=8, **OUTSIDE)
+    fig.suptitle(f"Every seed of each recipe against {reference} on the test sets (lower is better)", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def write_recipe_figure(root: str | Path, results_folder: str) -> Path:
+    """``RECIPE_FIGURE`` under ``root`` from ``RECIPE_FOLDERS`` under ``results_folder``."""
+    root = Path(root)
+    missing = [name for name in RECIPE_FOLDERS.values() if not (root / results_folder / name).is_dir()]
+    if missing:
+        raise ValueError(f"no shipped folder {', '.join(missing)} under {root / results_folder}")
+    folders = {label: root / results_folder / name for label, name in RECIPE_FOLDERS.items()}
+    return plot_recipes(recipe_points(folders), root / RECIPE_FIGURE)
