@@ -192,7 +192,9 @@ TD3_CASES = {
     "three-critics": ("algo.num_qvalue_nets=3", "algo.policy_noise=0.5", "algo.noise_clip=0.3"),
     "cnn-encoder": ("model.grid_encoder=cnn",),
     "shield-project": (  # the critics read the action's projection onto the recorded safe headings
-        "task.shield.enabled=true", "task.shield.mode=project", "task.shield.threshold=0.0",
+        "task.shield.enabled=true",
+        "task.shield.mode=project",
+        "task.shield.threshold=0.0",
         "model.extra_keys=[action_mask]",
     ),  # fmt: skip
 }

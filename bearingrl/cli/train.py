@@ -1,5 +1,4 @@
-"""``bearingrl train {dqn,ddpg,td3,sac,csac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``.
-"""
+"""``bearingrl train {dqn,ddpg,td3,sac,csac} --config NAME|PATH key=value ... [--resume PATH] [--wandb MODE]``."""
 
 from __future__ import annotations
 
@@ -242,4 +241,3 @@ def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True, checkpo
         ]
     lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")
     return "\n".join(lines)
-
