@@ -41,6 +41,75 @@ RANDOMIZE_RANGES = {
 }
 
 
+@dataclass(frozen=True)
+class SensorParameter:
+    """One key of ``EnvConfig.sensor_params``: its default, what it may be (for the error) and
+    the check."""
+
+    default: Any
+    allowed: str
+    ok: Callable[[Any], bool]
+
+
+def _in(low: float, high: float) -> SensorParameter:
+    return SensorParameter(None, f"a number in [{low:g}, {high:g}]", lambda v: is_number(v) and low <= v <= high)
+
+
+def _pattern(default: str | None) -> SensorParameter:
+    return SensorParameter(
+        default, "a shipped antenna pattern's name or a CSV file's path", lambda v: isinstance(v, str) and v != ""
+    )
+
+
+def _param(default: Any, spec: SensorParameter) -> SensorParameter:
+    return dataclasses.replace(spec, default=default)
+
+
+def _optional(spec: SensorParameter) -> SensorParameter:
+    return SensorParameter(None, f"null or {spec.allowed}", lambda v: v is None or spec.ok(v))
+
+
+# The sensors ``EnvConfig.sensor`` names and the ``sensor_params`` keys each takes (docs/model.md,
+# section 3). The bearing and front/back sensors read the flat fields (``sigma_deg``, ...). Each
+# sensor is a class of ``bearingrl.sim.sensors.SENSORS``; ``register_sensor`` there adds a new one
+# to both tables. A ``filter_*`` key left null means the filter assumes the true value.
+_ANTENNA = {
+    "pattern": _pattern("endfire2"),  # the directional antenna's gain against relative angle
+    "filter_pattern": _optional(_pattern(None)),  # the filter's (a mismatched table is a world to study)
+    "omni_gain_dbi": _param(0.0, _in(-30.0, 30.0)),  # the omnidirectional antenna's gain
+}
+SENSOR_PARAMETERS: dict[str, dict[str, SensorParameter]] = {
+    "bearing": {},
+    "front_back": {},
+    "dir_omni": {  # the pseudo-bearing: directional minus omnidirectional strength (dB)
+        **_ANTENNA,
+        "noise_db": _param(2.0, _in(0.01, 30.0)),
+        "filter_noise_db": _optional(_in(0.01, 30.0)),
+    },
+    "rss": {  # the directional antenna's received strength (dBm), log-distance path loss
+        **_ANTENNA,
+        "tx_power_dbm": _param(20.0, _in(-50.0, 60.0)),
+        "ref_loss_db": _param(40.05, _in(0.0, 150.0)),  # PL(d0): free space at 2.4 GHz, 1 m
+        "ref_distance_m": _param(1.0, _in(0.01, 100.0)),
+        "path_loss_exponent": _param(2.0, _in(1.0, 6.0)),
+        "shadowing_db": _param(4.0, _in(0.01, 30.0)),
+        "filter_shadowing_db": _optional(_in(0.01, 30.0)),
+        "filter_path_loss_exponent": _optional(_in(1.0, 6.0)),
+    },
+}
+
+
+def sensor_parameters(sensor: str, params: dict[str, Any] | None) -> dict[str, Any]:
+    """The ``sensor_params`` of ``sensor`` with every key's default filled in."""
+    spec = SENSOR_PARAMETERS[sensor]
+    return {key: (params or {}).get(key, p.default) for key, p in spec.items()}
+
+
+# Fields ``to_dict`` leaves out while they hold their default (None), so configs, checkpoints and
+# sweep identities written before the field existed stay what they were.
+OMIT_WHEN_NONE = {"omit_when_none": True}
+
+
 @dataclass
 class EnvConfig:
     """Parameters of the radiolocation world, sensor, filter and reward (docs/model.md, sections 2-5;
@@ -59,11 +128,13 @@ class EnvConfig:
     seeker_start: list[float] | None = None  # [n, e, h_deg]; None = centre, heading uniform
     target_start: list[float] | None = None  # [n, e, vn, ve]; None = uniform in [0.1L, 0.9L]^2
     # Sensor
-    sensor: str = "bearing"  # "bearing" | "front_back"
+    sensor: str = "bearing"  # "bearing" | "front_back" | "dir_omni" | "rss" (SENSOR_PARAMETERS)
     sigma_deg: float = 5.0  # true bearing noise
     filter_sigma_deg: float | None = None  # filter's assumed noise; None = sigma_deg
     p_correct: float = 0.9  # front_back sensor: probability the boolean is right
     filter_p_correct: float | None = None  # filter's assumed p_correct; None = p_correct
+    # the antenna sensors' parameters (SENSOR_PARAMETERS[sensor]: each key's default where left out)
+    sensor_params: dict[str, Any] | None = field(default=None, metadata=OMIT_WHEN_NONE)
     # Particle filter
     n_particles: int = 2000
     target_speed_max_mps: float | None = None  # prior speed range; None = 1.25 * target_speed_mps
@@ -119,7 +190,8 @@ class EnvConfig:
         if self.max_turn_deg is not None:
             between("max_turn_deg", 1e-3, 180.0)
         non_negative("target_speed_mps", 1e4)
-        check_choice(f"{c}.sensor", self.sensor, ("bearing", "front_back"))
+        check_choice(f"{c}.sensor", self.sensor, tuple(SENSOR_PARAMETERS))
+        self._validate_sensor_params()
         between("sigma_deg", 1e-3, 90.0)
         if self.filter_sigma_deg is not None:
             between("filter_sigma_deg", 1e-3, 90.0)
@@ -156,6 +228,20 @@ class EnvConfig:
         check_choice(f"{c}.backend", self.backend, BACKENDS)
         self._validate_starts()
         self._validate_randomize()
+
+    def _validate_sensor_params(self) -> None:
+        params, where = self.sensor_params, "EnvConfig.sensor_params"
+        if params is None:
+            return
+        spec = SENSOR_PARAMETERS[self.sensor]
+        if not spec:
+            fail(where, f"null with sensor {self.sensor!r} (its parameters are the flat fields)", params)
+        check(isinstance(params, dict), where, f"null or a mapping of {list(spec)}", params)
+        unknown = sorted(set(params) - set(spec))
+        if unknown:
+            fail(f"{where}.{unknown[0]}", f"one of {list(spec)} (sensor {self.sensor!r})", unknown[0])
+        for key, value in params.items():
+            check(spec[key].ok(value), f"{where}.{key}", spec[key].allowed, value)
 
     def _validate_starts(self) -> None:
         size = self.domain_size_m
@@ -301,8 +387,20 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
-    """Plain nested dict of a dataclass config (YAML-safe)."""
-    return dataclasses.asdict(cfg)
+    """Plain nested dict of a dataclass config (YAML-safe); a field marked ``OMIT_WHEN_NONE``
+    is left out while it is None."""
+    out = dataclasses.asdict(cfg)
+    _omit_none(cfg, out)
+    return out
+
+
+def _omit_none(cfg: Any, out: dict[str, Any]) -> None:
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.metadata.get("omit_when_none") and value is None:
+            out.pop(f.name, None)
+        elif dataclasses.is_dataclass(value) and isinstance(out.get(f.name), dict):
+            _omit_none(value, out[f.name])
 
 
 def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:

@@ -56,7 +56,7 @@ from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim import BACKENDS, FUSED_FALLBACK, fused_unavailable, make_simulator, warn_fused_fallback
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim.filter import predict
-from bearingrl.sim.sensors import make_sensor
+from bearingrl.sim.sensors import sensor_from_config
 from bearingrl.sim.world import seeker_step
 
 STATE_KEYS = (("state", "particles"), ("state", "weights"), ("state", "seeker"))
@@ -81,9 +81,7 @@ def read_belief_state(tensordict: TensorDictBase, planner: str) -> tuple[torch.T
 def planner_sensor(cfg: EnvConfig):
     """The planner's sensor model, the filter's: with model mismatch (``filter_sigma_deg`` or
     ``filter_p_correct`` set) it must not know the true noise either."""
-    model_sigma = math.radians(cfg.filter_sigma_deg if cfg.filter_sigma_deg is not None else cfg.sigma_deg)
-    model_p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
-    return make_sensor(cfg.sensor, model_sigma, model_sigma, model_p, model_p)
+    return sensor_from_config(cfg, model=True)
 
 
 def planner_lambdas(cfg: EnvConfig, lambdas: tuple[float, float, float] | None) -> tuple[float, ...]:

@@ -6,7 +6,7 @@ import math
 
 from bearingrl.config import EnvConfig
 from bearingrl.sim.filter import FilterParams
-from bearingrl.sim.sensors import make_sensor
+from bearingrl.sim.sensors import sensor_from_config
 from bearingrl.sim.simulator import Simulator
 from bearingrl.sim.types import SimParams
 
@@ -45,6 +45,4 @@ def sim_params_from_config(cfg: EnvConfig) -> SimParams:
 
 def make_simulator(cfg: EnvConfig) -> Simulator:
     """The simulator an ``EnvConfig`` describes."""
-    filter_sigma = None if cfg.filter_sigma_deg is None else math.radians(cfg.filter_sigma_deg)
-    sensor = make_sensor(cfg.sensor, math.radians(cfg.sigma_deg), filter_sigma, cfg.p_correct, cfg.filter_p_correct)
-    return Simulator(sim_params_from_config(cfg), sensor, backend=cfg.backend)
+    return Simulator(sim_params_from_config(cfg), sensor_from_config(cfg), backend=cfg.backend)

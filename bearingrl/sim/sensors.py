@@ -6,6 +6,12 @@ Shapes broadcast over any leading dims ``S``: ``z [*S]``, ``seeker [*S, 3]``,
 ``target [*S, 4]`` (or at least ``[*S, 2]``), ``particles [4, *S, N]`` (structure of
 arrays: n, e, vn, ve). ``log_likelihood`` returns ``[*S, N]`` up to an additive constant
 per row (the filter normalises). Adding a sensor touches neither the filter nor the env.
+
+``SENSORS`` is the registry ``EnvConfig.sensor`` names: each entry a class with
+``from_config(cfg, model=False)`` (``model=True``: the filter's assumptions taken as the truth,
+what a planner imagines). ``register_sensor`` adds one (and its ``sensor_params`` keys to
+``bearingrl.config.SENSOR_PARAMETERS``); ``sensor_from_config`` builds the one a config names.
+The antenna sensors are in ``bearingrl.sim.antenna``.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from typing import Protocol
 
 import torch
 
+from bearingrl.config import SENSOR_PARAMETERS, EnvConfig, SensorParameter
+from bearingrl.sim.antenna import DirOmniSensor, RssSensor
 from bearingrl.sim.geometry import bearing, wrap_to_2pi
 
 
@@ -49,6 +57,16 @@ class BearingSensor:
         self.filter_sigma_rad = value(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
         half_inv_var = 0.5 / self.filter_sigma_rad**2
         self._half_inv_var = half_inv_var[:, None] if isinstance(half_inv_var, torch.Tensor) else half_inv_var
+
+    name = "bearing"
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig, model: bool = False) -> BearingSensor:
+        """The world's sensor (true ``sigma_deg``, the filter's ``filter_sigma_deg``), or with
+        ``model`` the filter's noise as the truth too."""
+        sigma = math.radians(cfg.sigma_deg)
+        filter_sigma = math.radians(cfg.filter_sigma_deg) if cfg.filter_sigma_deg is not None else sigma
+        return cls(filter_sigma, filter_sigma) if model else cls(sigma, filter_sigma)
 
     @property
     def half_inv_var(self) -> float:
@@ -88,6 +106,14 @@ class FrontBackSensor:
     ``cos(beta - h) > 0``, i.e. the target's offset has a positive component along the
     heading. ``z`` is returned as a float tensor of 0.0 / 1.0.
     """
+
+    name = "front_back"
+
+    @classmethod
+    def from_config(cls, cfg: EnvConfig, model: bool = False) -> FrontBackSensor:
+        """The world's sensor, or with ``model`` the filter's ``filter_p_correct`` as the truth too."""
+        p = cfg.filter_p_correct if cfg.filter_p_correct is not None else cfg.p_correct
+        return cls(p, p) if model else cls(cfg.p_correct, p)
 
     def __init__(self, p_correct: float, filter_p_correct: float | None = None):
         self.p_correct = float(p_correct)
@@ -160,6 +186,31 @@ class MixedSensor:
         return torch.where(self.front_back[:, None], ll_front, ll_bearing)
 
 
+SENSORS: dict[str, type] = {cls.name: cls for cls in (BearingSensor, FrontBackSensor, DirOmniSensor, RssSensor)}
+
+
+def register_sensor(cls: type, parameters: dict[str, SensorParameter] | None = None) -> type:
+    """Add the sensor class ``cls`` (``name``, ``from_config(cfg, model=False)`` and the
+    ``Sensor`` methods) under ``cls.name``, with the ``EnvConfig.sensor_params`` keys it takes;
+    ``ValueError`` for a name already taken. Returns ``cls`` (usable as a decorator)."""
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a sensor class needs a name that is an identifier, got {name!r}")
+    if name in SENSORS or name in SENSOR_PARAMETERS:
+        raise ValueError(f"sensor {name!r} is registered already")
+    SENSOR_PARAMETERS[name] = dict(parameters or {})
+    SENSORS[name] = cls
+    return cls
+
+
+def sensor_from_config(cfg: EnvConfig, model: bool = False) -> Sensor:
+    """The sensor ``cfg.sensor`` names, from the config's parameters (``model``: the filter's
+    model of it, taken as the truth)."""
+    if cfg.sensor not in SENSORS:
+        raise ValueError(f"EnvConfig.sensor must be one of {list(SENSORS)}, got {cfg.sensor!r}")
+    return SENSORS[cfg.sensor].from_config(cfg, model=model)
+
+
 def make_sensor(
     name: str,
     sigma_rad: float,
@@ -167,9 +218,10 @@ def make_sensor(
     p_correct: float,
     filter_p_correct: float | None = None,
 ) -> Sensor:
-    """Build a sensor by its config name."""
+    """The bearing or front/back sensor by name from its parameters (``sensor_from_config``
+    builds any registered sensor from a config)."""
     if name == "bearing":
         return BearingSensor(sigma_rad, filter_sigma_rad)
     if name == "front_back":
         return FrontBackSensor(p_correct, filter_p_correct)
-    raise ValueError(f"sensor must be one of ['bearing', 'front_back'], got {name!r}")
+    raise ValueError(f"make_sensor builds 'bearing' or 'front_back', got {name!r}: use sensor_from_config")
