@@ -16,6 +16,10 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TINY = {
     "torchrl_dqn.py": (["--frames", "2048", "--episodes", "4"], ["this DQN: tracking error", "greedy: tracking error"]),
     "own_policy.py": (["--episodes", "4"], ["circle the mean: tracking error", "greedy: tracking", "random: tracking"]),
+    "antenna_pattern.py": (
+        ["--episodes", "2", "--horizon", "8", "--particles", "100"],
+        ["narrow_beam.csv: 72 rows, peak 9.0 dBi", "my antenna, greedy: tracking error", "endfire2, random"],
+    ),
     "sb3.py dqn": (["--algo", "dqn", "--frames", "2000", "--episodes", "4"], ["SB3 DQN: tracking error"]),
     "sb3.py ppo": (
         ["--algo", "ppo", "--frames", "4096", "--episodes", "4"],
