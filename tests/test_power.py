@@ -72,6 +72,31 @@ def test_hodges_lehmann_is_the_median_of_the_walsh_averages():
     assert test.low < 0.5 < test.high  # the true shift (a fixed seed: deterministic)
 
 
+@pytest.mark.parametrize("kind", ["normal", "rounded", "integers", "mixed-scales"])
+def test_the_walsh_averages_order_statistics_by_bisection_equal_those_of_the_sorted_averages(kind):
+    """Above ``WALSH_SORT_MAX`` averages the order statistics come from counting, not sorting:
+    the same floats, ties, negatives and extreme magnitudes included."""
+    from bearingrl.stats.power import _walsh_order_statistic
+
+    rng = np.random.default_rng(5)
+    d = {
+        "normal": rng.normal(size=700),
+        "rounded": np.round(rng.normal(size=700) * 3, 1),  # ties, as step fractions have
+        "integers": rng.integers(-3, 4, size=700).astype(float),
+        "mixed-scales": np.r_[rng.normal(size=690) * 1e-3, 1e300, -1e300, 1e-300, 0.0, 0.0, 5, 5, 5, -5, -5],
+    }[kind]
+    d = np.sort(d)
+    i, j = np.triu_indices(d.size)
+    walsh = np.sort(0.5 * (d[i] + d[j]))
+    m = walsh.size
+    for rank in sorted({0, 1, m // 7, m // 2 - 1, m // 2, m - 1 - m // 7, m - 2, m - 1}):
+        assert _walsh_order_statistic(d, rank) == walsh[rank], rank
+    big = rng.normal(0.3, 1.0, 2000)  # 2 million averages: the counting path, against the sort
+    test = hodges_lehmann(big, np.zeros_like(big))
+    i, j = np.triu_indices(big.size)
+    assert test.value == float(np.median(0.5 * (big[i] + big[j])))
+
+
 def test_hodges_lehmann_interval_covers_the_shift_at_its_level():
     # 300 seeded samples of 60 paired differences (a skewed noise, symmetric about the shift 1):
     # coverage must be near 95 %. 0.91 is 2.7 binomial SDs below 0.95 (SD 0.0126).

@@ -137,17 +137,78 @@ def hodges_lehmann(values, reference, confidence: float = 0.95) -> PairedTest:
     n = int(d.size)
     if n == 0:
         return PairedTest(math.nan, math.nan, math.nan, math.nan, 0, math.nan)
-    i, j = np.triu_indices(n)
-    walsh = np.sort(0.5 * (d[i] + d[j]))
-    m = walsh.size
-    value = float(np.median(walsh))
+    walsh = _walsh_ranks(np.sort(d))
+    m = n * (n + 1) // 2
+    middle = [walsh(m // 2)] if m % 2 else [walsh(m // 2 - 1), walsh(m // 2)]
+    value = float(np.mean(np.array(middle)))  # as np.median of the sorted averages
     _, p = wilcoxon_signed_rank(values, reference)
     z = NORMAL.inv_cdf(0.5 + confidence / 2.0)
     c = int(math.floor(n * (n + 1) / 4.0 - z * math.sqrt(n * (n + 1) * (2 * n + 1) / 24.0)))
     if c < 0 or n < 6:
         return PairedTest(value, math.nan, math.nan, p, n, math.nan)
-    low, high = float(walsh[c]), float(walsh[m - c - 1])
+    low, high = walsh(c), walsh(m - c - 1)
     return PairedTest(value, low, high, p, n, (high - low) / (2.0 * z))
+
+
+WALSH_SORT_MAX = 50_000  # up to this many Walsh averages they are formed and sorted
+
+
+def _walsh_ranks(d: np.ndarray):
+    """``rank -> the rank-th smallest (0-based) Walsh average fl(0.5 (d_i + d_j)), i <= j`` of
+    the sorted ``d``. Few averages are formed and sorted; many (``n = 4000``: 8 million) are
+    never formed: each order statistic is found by bisection over the floats between the
+    smallest and the largest, counting the averages at most a value row by row (exact, the
+    same floats as the sort; tests/test_power.py compares)."""
+    n = d.size
+    if n * (n + 1) // 2 <= WALSH_SORT_MAX:
+        i, j = np.triu_indices(n)
+        walsh = np.sort(0.5 * (d[i] + d[j]))
+        return lambda rank: float(walsh[rank])
+    return lambda rank: _walsh_order_statistic(d, rank)
+
+
+_SIGN_BIT = 1 << 63
+
+
+def _float_key(x: float) -> int:
+    """An integer that orders as the float ``x`` does (-0.0 and 0.0 alike)."""
+    bits = int(np.float64(x).view(np.uint64))
+    return bits if bits < _SIGN_BIT else -(bits - _SIGN_BIT)
+
+
+def _key_float(key: int) -> float:
+    bits = key if key >= 0 else (-key) | _SIGN_BIT
+    return float(np.uint64(bits).view(np.float64))
+
+
+def _walsh_count(d: np.ndarray, v: float) -> int:
+    """How many Walsh averages of the sorted ``d`` are ``<= v``. Per row ``i`` the averages
+    grow with ``j`` (float addition is monotone), so a row's count is a search; rounding can
+    put the searched boundary a tie group off, and it is moved to where the float averages say."""
+    n = d.size
+    c = np.searchsorted(d, 2.0 * v - d, side="right")
+    for _ in range(64):  # one or two rounds move every boundary into place
+        last, nxt = np.clip(c - 1, 0, n - 1), np.clip(c, 0, n - 1)
+        too_far = (c > 0) & (0.5 * (d + d[last]) > v)
+        too_near = (c < n) & (0.5 * (d + d[nxt]) <= v)
+        if not (too_far.any() or too_near.any()):
+            break
+        c = np.where(too_far, np.searchsorted(d, d[last], side="left"), c)
+        c = np.where(too_near, np.searchsorted(d, d[nxt], side="right"), c)
+    return int(np.maximum(c - np.arange(n), 0).sum())
+
+
+def _walsh_order_statistic(d: np.ndarray, rank: int) -> float:
+    """The ``rank``-th smallest Walsh average: the smallest float ``v`` with more than ``rank``
+    averages ``<= v`` (bisection on the floats' integer order: at most 64 counts)."""
+    lo, hi = _float_key(d[0]) - 1, _float_key(d[-1])  # no average <= lo; every one <= hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if _walsh_count(d, _key_float(mid)) > rank:
+            hi = mid
+        else:
+            lo = mid
+    return _key_float(hi)
 
 
 TESTS = {"mean": paired_t_test, "hodges_lehmann": hodges_lehmann}
