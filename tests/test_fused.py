@@ -5,7 +5,6 @@ fast math it uses, and its fallbacks."""
 from __future__ import annotations
 
 import math
-import subprocess
 import sys
 
 import numpy as np
@@ -256,17 +255,6 @@ def test_step_runs_on_the_configured_backend():
         assert torch.equal(got, want)
     eager_state, _ = eager_sim.step(state, VELOCITY, torch.Generator().manual_seed(1))
     assert not torch.equal(stepped.particles, eager_state.particles)  # other random numbers
-
-
-def test_default_backend_never_imports_numba():
-    code = (
-        "import sys\n"
-        "from bearingrl import EnvConfig, RadiolocationEnv\n"
-        "env = RadiolocationEnv(EnvConfig(n_particles=32), batch_size=[2])\n"
-        "env.rollout(2)\n"
-        "assert 'numba' not in sys.modules, 'numba imported'\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
 def test_fused_config_value_is_accepted():

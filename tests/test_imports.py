@@ -222,12 +222,16 @@ def test_the_package_finder_sees_the_kernels_and_a_private_module():
     assert _target("torch", None) is None
 
 
-def test_importing_the_simulator_policies_and_env_does_not_import_numba():
+def test_importing_the_simulator_policies_and_env_or_running_the_default_backend_does_not_import_numba():
     code = (
         "import sys\n"
         "import bearingrl.sim, bearingrl.policies, bearingrl.envs\n"
         "assert 'numba' not in sys.modules, 'numba imported'\n"
         "import bearingrl.kernels\n"
         "assert 'numba' not in sys.modules, 'numba imported by the bare bearingrl.kernels package'\n"
+        "from bearingrl import EnvConfig, RadiolocationEnv\n"
+        "env = RadiolocationEnv(EnvConfig(n_particles=32), batch_size=[2])\n"
+        "env.rollout(2)\n"
+        "assert 'numba' not in sys.modules, 'numba imported by the default backend'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
