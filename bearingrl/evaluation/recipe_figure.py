@@ -24,6 +24,7 @@ RECIPE_FOLDERS = {
     "DDPG": "ddpg-group-test",
     "DDPG, project": "ddpg-proj-group-test",
     "TD3": "td3-group-test",
+    "TD3, project": "td3-proj-group-test",
 }
 PANELS = (  # metric stem, axis label, scale to the axis's unit
     ("d_mean_error", "Δ mean tracking error (m)", 1.0),
@@ -102,6 +103,8 @@ def plot_recipes(points: Sequence[RecipePoint], path: str | Path, reference: str
                 ax.errorbar(p.mean, y, xerr=[[p.mean - p.low], [p.high - p.mean]], color=s["color"],
                             marker=s["marker"], ms=7, capsize=3, lw=2, label=recipe)  # fmt: skip
                 ax.plot(p.seeds, [y] * len(p.seeds), s["marker"], color=s["color"], ms=3.5, alpha=0.55, mfc="none")
+            _clip_outliers(ax, [p for p in points if p.world == world and p.metric == stem], recipes,
+                           (0.0, (margin or 0.0) * scale))  # fmt: skip
             ax.set_yticks(range(len(recipes)), [""] * len(recipes))
             ax.set_ylim(-0.6, len(recipes) - 0.4)
             ax.grid(axis="x", alpha=0.3)
@@ -118,6 +121,28 @@ def plot_recipes(points: Sequence[RecipePoint], path: str | Path, reference: str
     fig.suptitle(f"Every seed of each recipe against {reference} on the test sets (lower is better)", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _clip_outliers(ax, points: Sequence[RecipePoint], recipes: list[str], keep: tuple[float, ...]) -> None:
+    """Limit the x axis to where most seeds are (a failed seed would squeeze every other recipe
+    into a corner): each seed beyond the limits is drawn at the edge, with its value."""
+    import numpy as np
+
+    values = np.array([v for p in points for v in (*p.seeds, p.mean)] + list(keep))
+    q10, q90 = np.percentile(values, [10, 90])
+    pad = 0.35 * (q90 - q10) + 0.05
+    low, high = min(q10, *keep) - pad, max(q90, *keep) + pad
+    for p in points:
+        y = len(recipes) - 1 - recipes.index(p.recipe)
+        beyond = [(f"seed {v:+.1f}", v) for v in p.seeds if not low <= v <= high]
+        beyond += [(f"mean {p.mean:+.1f}", p.mean)] if not low <= p.mean <= high else []
+        for side, edge, marker, ha, dx in ((1, high, ">", "right", -4), (-1, low, "<", "left", 4)):
+            labels = [label for label, v in beyond if (v > high) == (side == 1)]
+            if labels:
+                ax.plot([edge], [y], marker, color="grey", ms=6, clip_on=False)
+                ax.annotate(", ".join(labels), (edge, y), textcoords="offset points", xytext=(dx, 6), ha=ha,
+                            fontsize=7, color="grey")  # fmt: skip
+    ax.set_xlim(low, high)
 
 
 def write_recipe_figure(root: str | Path, results_folder: str) -> Path:
