@@ -218,3 +218,12 @@ def test_the_shipped_patterns_folder_holds_only_loadable_patterns():
     assert "endfire2" in names
     for name in names:
         assert len(load_pattern(name).angles_deg) >= 3
+
+
+def test_a_planner_imagines_the_received_strength_with_the_filters_exponent_and_shadowing():
+    cfg = EnvConfig(sensor="rss", sensor_params={"filter_path_loss_exponent": 3.0, "filter_shadowing_db": 6.0})
+    world, model = sensor_from_config(cfg), sensor_from_config(cfg, model=True)
+    assert (world.params["path_loss_exponent"], world.filter_exponent) == (2.0, 3.0)
+    assert (world.params["shadowing_db"], world.filter_shadowing_db) == (4.0, 6.0)
+    assert (model.params["path_loss_exponent"], model.params["shadowing_db"]) == (3.0, 6.0)
+    assert (model.filter_exponent, model.filter_shadowing_db) == (3.0, 6.0)

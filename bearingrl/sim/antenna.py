@@ -187,14 +187,15 @@ class RssSensor:
 
     @classmethod
     def from_config(cls, cfg: EnvConfig, model: bool = False) -> RssSensor:
+        """The world's sensor (``model=False``), or the filter's model of it taken as the truth."""
         p = sensor_parameters(cls.name, cfg.sensor_params)
         true_pattern = load_pattern(p["pattern"])
         filter_pattern = load_pattern(p["filter_pattern"]) if p["filter_pattern"] else true_pattern
-        if model:  # the filter's assumptions taken as the truth
-            sensor = cls(true_pattern, p, filter_pattern)
-            assumed = {**p, "shadowing_db": sensor.filter_shadowing_db, "path_loss_exponent": sensor.filter_exponent}
-            return cls(filter_pattern, {**assumed, "filter_shadowing_db": None, "filter_path_loss_exponent": None})
-        return cls(true_pattern, p, filter_pattern)
+        if not model:
+            return cls(true_pattern, p, filter_pattern)
+        world = cls(true_pattern, p, filter_pattern)
+        assumed = {"shadowing_db": world.filter_shadowing_db, "path_loss_exponent": world.filter_exponent}
+        return cls(filter_pattern, {**p, **assumed, "filter_shadowing_db": None, "filter_path_loss_exponent": None})
 
     def _strength(self, seeker, n, e, pattern: GainPattern, exponent: float) -> torch.Tensor:
         p = self.params
