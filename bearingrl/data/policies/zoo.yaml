@@ -3,8 +3,9 @@
 # suite-v2 result files in bearingrl/data/results/suite-v2 (scores).
 dqn_entropy_shield_front_back_avg5:
   config: dqn_entropy_shield_front_back
-  trains_it: "bearingrl sweep --config dqn_entropy_shield_front_back_seeds (seed 0, chosen among seeds 0-2 on validation), then bearingrl export ... --average 5"
-  use_for: "superseded by sac_entropy_shield_front_back_avg5 (the DQN on the same budget: 11 % ahead of greedy on front_back, its seeds disagree on validation)"
+  trains_it: "bearingrl recipe dqn_entropy_shield_front_back (3 seeds, chosen on validation, every seed tested on the third front_back test set; 14 min on a 2-core AMD EPYC): its seed 0, chosen again, has exactly this file's weights"
+  seed_group: {source: dqn-fb-group-test, group: recipe}
+  use_for: "superseded by sac_entropy_shield_front_back_avg5 (the DQN on the same budget: this network 12.5 % ahead of greedy on the third front_back test set, but its recipe's three seeds are not shown ahead, -1.92 to +0.20 m)"
 sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
   trains_it: "bearingrl recipe sac_entropy_shield_front_back (5 seeds, chosen on validation, every seed tested on the third front_back test set; 37 min on a 2-core AMD EPYC beside other jobs): its seed 0, chosen again, has exactly this file's weights"
