@@ -33,7 +33,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import AlgorithmConfig
-from bearingrl.algorithms.networks import ObservationNet, ProjectedAction, make_critic, make_projected_critic
+from bearingrl.algorithms.networks import ObservationNet, make_critic
 from bearingrl.algorithms.sac import SoftActorCritic
 from bearingrl.validation import check, check_bool, check_int, is_number
 
@@ -153,10 +153,8 @@ class CSAC(SoftActorCritic):
         from torchrl.objectives import SACLoss
 
         c = self.cfg
-        if self.action_mask_key is not None:  # shield mode "project": the critics read the action that runs
-            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
-        else:
-            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        # shield mode "project" (a mask key): the critic reads the action that runs
+        critic = make_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
         critic = critic.to(self.device)
         return SACLoss(
             self.policy,
@@ -171,4 +169,4 @@ class CSAC(SoftActorCritic):
         )
 
 
-__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "ProjectedAction", "make_projected_critic", "make_tanh_normal_actor"]
+__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "make_tanh_normal_actor"]

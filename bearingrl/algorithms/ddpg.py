@@ -14,7 +14,7 @@ from tensordict import TensorDictBase
 
 from bearingrl.algorithms.actor_critic import ActorCritic
 from bearingrl.algorithms.base import ActorCriticConfig
-from bearingrl.algorithms.networks import make_critic, make_projected_critic
+from bearingrl.algorithms.networks import make_critic
 
 
 @dataclass
@@ -38,10 +38,8 @@ class DDPG(ActorCritic):
     def make_loss(self):
         from torchrl.objectives import DDPGLoss
 
-        if self.action_mask_key is not None:  # shield mode "project": the critic reads the action that runs
-            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
-        else:
-            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        # shield mode "project" (a mask key): the critic reads the action that runs
+        critic = make_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
         self.critic = critic.to(self.device)
         return DDPGLoss(
             self.policy, self.critic, loss_function=self.cfg.loss_function, delay_actor=True, delay_value=True

@@ -196,12 +196,16 @@ def make_actor(layout: ObservationLayout, action_spec, cfg: ModelConfig):
     )
 
 
-def make_critic(layout: ObservationLayout, action_spec, cfg: ModelConfig):
-    """State-action critic writing ``"state_action_value"``."""
+def make_critic(layout: ObservationLayout, action_spec, cfg: ModelConfig, mask_key: str | None = None):
+    """State-action critic writing ``"state_action_value"``; with ``mask_key`` (the shield's
+    project mode) it reads its action through the projection onto the safe set recorded there
+    (``ProjectedAction``), so it values the action that runs."""
     from torchrl.modules import ValueOperator
 
     net = ObservationNet(layout, 1, cfg, action_dim=int(action_spec.shape[-1]))
-    return ValueOperator(net, in_keys=[*layout.in_keys, "action"])
+    if mask_key is None:
+        return ValueOperator(net, in_keys=[*layout.in_keys, "action"])
+    return ValueOperator(ProjectedAction(net), in_keys=[*layout.in_keys, "action", mask_key])
 
 
 class ProjectedAction(nn.Module):
@@ -227,14 +231,6 @@ def projected_straight_through(action: torch.Tensor, safe: torch.Tensor) -> torc
     return action + (target - action).detach()
 
 
-def make_projected_critic(layout, action_spec, model_cfg, mask_key: str):
-    """``make_critic``'s network behind ``ProjectedAction``, reading the safe set at ``mask_key``."""
-    from torchrl.modules import ValueOperator
-
-    net = ObservationNet(layout, 1, model_cfg, action_dim=int(action_spec.shape[-1]))
-    return ValueOperator(ProjectedAction(net), in_keys=[*layout.in_keys, "action", mask_key])
-
-
 __all__ = [
     "ACTIVATIONS",
     "GridEncoder",
@@ -245,7 +241,6 @@ __all__ = [
     "SetEncoder",
     "make_actor",
     "make_critic",
-    "make_projected_critic",
     "make_qvalue_actor",
     "mlp",
     "projected_straight_through",

@@ -23,7 +23,7 @@ from bearingrl.algorithms.base import (
     observation_net,
     weighted_mean,
 )
-from bearingrl.algorithms.networks import make_critic, make_projected_critic, projected_straight_through
+from bearingrl.algorithms.networks import make_critic, projected_straight_through
 from bearingrl.validation import check, check_choice, check_int, is_number
 
 UPDATE_IMPLS = ("direct", "torchrl")  # how a TD3 update is computed (``TD3Config.update_impl``)
@@ -69,10 +69,8 @@ class TD3(ActorCritic):
 
         c = self.cfg
         scale = action_half_range(self.action_spec)
-        if self.action_mask_key is not None:  # shield mode "project": the critics read the action that runs
-            critic = make_projected_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
-        else:
-            critic = make_critic(self.layout, self.action_spec, self.model_cfg)
+        # shield mode "project" (a mask key): the critic reads the action that runs
+        critic = make_critic(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
         critic = critic.to(self.device)
         return TD3Loss(
             self.policy,

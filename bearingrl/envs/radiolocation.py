@@ -95,7 +95,7 @@ class RadiolocationEnv(EnvBase):
         self._episode: EpisodeParams | None = None
         self._fixed_filter_parameters: torch.Tensor | None = None  # without randomize: computed once
         mixed = "front_back_prob" in (config.randomize or {})  # the sensor type drawn per episode
-        self._front_back_sensor = FrontBackSensor(config.p_correct, config.filter_p_correct) if mixed else None
+        self._front_back_sensor = FrontBackSensor.from_config(config) if mixed else None
         self.emit_state = emit_state
         self.validate_actions = validate_actions
         self._n_envs = batch_size.numel() if len(batch_size) else 1

@@ -11,8 +11,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from bearingrl.evaluation.episode_plot import pyplot, save_figure
+from bearingrl.evaluation.eval_set import world_name
 from bearingrl.evaluation.figures import OUTSIDE, style
+from bearingrl.evaluation.seed_groups import ACROSS_ROW, BOOTSTRAP_ROWS
 from bearingrl.evaluation.tables import SuiteFiles
 from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
@@ -30,8 +34,6 @@ PANELS = (  # metric stem, axis label, scale to the axis's unit
     ("d_mean_error", "Δ mean tracking error (m)", 1.0),
     ("d_near_collision_steps", "Δ near-collision steps (pp)", 100.0),
 )
-_MEAN_ROW = "mean over seeds"
-_NOT_MEMBERS = {_MEAN_ROW, "iqm", "iqm_difference", "iqm_reference", "p_improvement"}
 
 
 @dataclass(frozen=True)
@@ -61,13 +63,13 @@ def recipe_points(folders: Mapping[str, str | Path]) -> list[RecipePoint]:
             if len(groups) != 1:
                 raise ValueError(f"{folder}: {scenario} has {len(groups)} seed groups, the figure draws one")
             (rows,) = groups.values()
-            members = [row for name, row in rows.items() if name not in _NOT_MEMBERS]
+            members = [row for name, row in rows.items() if name not in (ACROSS_ROW, *BOOTSTRAP_ROWS)]
             for stem, _, scale in PANELS:
-                mean = rows[_MEAN_ROW][stem]
+                mean = rows[ACROSS_ROW][stem]
                 points.append(
                     RecipePoint(
                         label,
-                        scenario.split("_", 1)[1],
+                        world_name(scenario),
                         stem,
                         float(mean["value"]) * scale,
                         float(mean["ci_low"]) * scale,
@@ -126,8 +128,6 @@ def plot_recipes(points: Sequence[RecipePoint], path: str | Path, reference: str
 def _clip_outliers(ax, points: Sequence[RecipePoint], recipes: list[str], keep: tuple[float, ...]) -> None:
     """Limit the x axis to where most seeds are (a failed seed would squeeze every other recipe
     into a corner): each seed beyond the limits is drawn at the edge, with its value."""
-    import numpy as np
-
     values = np.array([v for p in points for v in (*p.seeds, p.mean)] + list(keep))
     q10, q90 = np.percentile(values, [10, 90])
     pad = 0.35 * (q90 - q10) + 0.05

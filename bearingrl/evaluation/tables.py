@@ -228,7 +228,7 @@ def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str
     error with its across-seed interval (bold where it excludes 0), every seed's own difference,
     the chosen network's (``chosen``, with its corrected marker), the IQM difference, the
     probability of improvement and the near-collision steps' algorithm-level verdict."""
-    from bearingrl.evaluation.seed_groups import ACROSS_ROW
+    from bearingrl.evaluation.seed_groups import ACROSS_ROW, BOOTSTRAP_ROWS
     from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
     scenarios = [s for s in files.scenarios if label in files.groups.get(s, {})]
@@ -247,7 +247,7 @@ def group_table(files: SuiteFiles, label: str, chosen: str | None = None) -> str
         cells.append(f"**{cell}**" if _num(row["ci_high"]) < 0 or _num(row["ci_low"]) > 0 else cell)
     reference = first[ACROSS_ROW]["d_mean_error"]["reference"]
     lines.append(f"| `{label}`: mean over {seeds} seeds (t interval over seeds) | " + " | ".join(cells) + " |")
-    members = [r for r in first if r not in (ACROSS_ROW, "iqm", "iqm_reference", "iqm_difference", "p_improvement")]
+    members = [r for r in first if r not in (ACROSS_ROW, *BOOTSTRAP_ROWS)]
     for i, member in enumerate(members):
         cells = [_delta(files.groups[s][label].get(member, {}).get("d_mean_error"), 1.0, 2) for s in scenarios]
         lines.append(f"| seed {i}: `{member}` | " + " | ".join(cells) + " |")

@@ -62,15 +62,22 @@ class GainPattern:
 
     def gain_dbi(self, angle_rad: torch.Tensor) -> torch.Tensor:
         """The gain at relative angles ``angle_rad`` (any shape, any real values)."""
-        dtype, device = angle_rad.dtype, angle_rad.device
-        knots = torch.tensor([*self.angles_deg, self.angles_deg[0] + 360.0], dtype=torch.float64, device=device)
-        gains = torch.tensor([*self.gains_dbi, self.gains_dbi[0]], dtype=torch.float64, device=device)
+        knots, gains, slopes = self._table(angle_rad.device)
         first = self.angles_deg[0]
         deg = torch.remainder(torch.rad2deg(angle_rad.to(torch.float64)) - first, 360.0) + first
-        i = (torch.searchsorted(knots, deg.contiguous(), right=True) - 1).clamp(0, len(self.angles_deg) - 1)
-        x0, x1 = knots[i], knots[i + 1]
-        t = (deg - x0) / (x1 - x0)
-        return (gains[i] + t * (gains[i + 1] - gains[i])).to(dtype)
+        i = (torch.searchsorted(knots, deg.contiguous(), right=True) - 1).clamp_(0, len(self.angles_deg) - 1)
+        return torch.addcmul(gains[i], deg - knots[i], slopes[i]).to(angle_rad.dtype)
+
+    def _table(self, device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The knots (the first again at +360), their gains and each segment's slope, float64 on
+        ``device``: built once per device, not at every step."""
+        device = torch.device(device)
+        cache = self.__dict__.setdefault("_tables", {})  # not a field: a frozen dataclass's own cache
+        if device not in cache:
+            knots = torch.tensor([*self.angles_deg, self.angles_deg[0] + 360.0], dtype=torch.float64, device=device)
+            gains = torch.tensor([*self.gains_dbi, self.gains_dbi[0]], dtype=torch.float64, device=device)
+            cache[device] = (knots, gains, torch.diff(gains) / torch.diff(knots))
+        return cache[device]
 
     @staticmethod
     def from_csv(path: str | Path) -> GainPattern:
@@ -118,6 +125,12 @@ def endfire_rows(step_deg: float = 1.0) -> list[tuple[float, float]]:
     return rows
 
 
+def _patterns(params: dict[str, Any]) -> tuple[GainPattern, GainPattern]:
+    """The true and the filter's pattern of an antenna sensor's resolved ``sensor_params``."""
+    true_pattern = load_pattern(params["pattern"])
+    return true_pattern, (load_pattern(params["filter_pattern"]) if params["filter_pattern"] else true_pattern)
+
+
 def _relative_angle(seeker: torch.Tensor, n: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
     return bearing(seeker[..., 0], seeker[..., 1], n, e) - seeker[..., 2]
 
@@ -146,8 +159,7 @@ class DirOmniSensor:
         """The world's sensor (``model=False``), or the filter's model of it taken as the truth
         (what a planner imagines)."""
         p = sensor_parameters(cls.name, cfg.sensor_params)
-        true_pattern = load_pattern(p["pattern"])
-        filter_pattern = load_pattern(p["filter_pattern"]) if p["filter_pattern"] else true_pattern
+        true_pattern, filter_pattern = _patterns(p)
         filter_noise = p["filter_noise_db"] if p["filter_noise_db"] is not None else p["noise_db"]
         if model:
             return cls(filter_pattern, filter_noise, p["omni_gain_dbi"])
@@ -189,8 +201,7 @@ class RssSensor:
     def from_config(cls, cfg: EnvConfig, model: bool = False) -> RssSensor:
         """The world's sensor (``model=False``), or the filter's model of it taken as the truth."""
         p = sensor_parameters(cls.name, cfg.sensor_params)
-        true_pattern = load_pattern(p["pattern"])
-        filter_pattern = load_pattern(p["filter_pattern"]) if p["filter_pattern"] else true_pattern
+        true_pattern, filter_pattern = _patterns(p)
         if not model:
             return cls(true_pattern, p, filter_pattern)
         world = cls(true_pattern, p, filter_pattern)

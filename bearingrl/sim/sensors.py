@@ -47,6 +47,8 @@ class BearingSensor:
     normal are below exp(-2 pi^2 / sigma^2) ~ 3e-4 relative, so one term is kept.
     """
 
+    name = "bearing"
+
     def __init__(self, sigma_rad: float | torch.Tensor, filter_sigma_rad: float | torch.Tensor | None = None):
         # Tensors ``[B]`` give every env of a batch its own noise (domain randomization); the
         # likelihood's factor is then ``[B, 1]``, one per row of particles.
@@ -57,8 +59,6 @@ class BearingSensor:
         self.filter_sigma_rad = value(filter_sigma_rad if filter_sigma_rad is not None else sigma_rad)
         half_inv_var = 0.5 / self.filter_sigma_rad**2
         self._half_inv_var = half_inv_var[:, None] if isinstance(half_inv_var, torch.Tensor) else half_inv_var
-
-    name = "bearing"
 
     @classmethod
     def from_config(cls, cfg: EnvConfig, model: bool = False) -> BearingSensor:
