@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text
+from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text, check_new_run_folder
 from bearingrl.validation import check, check_int, is_number
 
 STATE_FORMAT = "bearingrl-distil-1"
@@ -163,7 +163,7 @@ class Distiller:
         elif resume:
             raise ValueError(f"nothing to resume: {state_path} does not exist")
         else:
-            self._check_new_folder()
+            check_new_run_folder(self.run_dir, "a distillation")
         torch.manual_seed(settings.seed)
         probe = make_env(cfg, seed=EPISODE_SEED_BASE, num_envs=1)
         self.algo = make_algorithm(cfg, probe)
@@ -179,19 +179,6 @@ class Distiller:
     def round_seed(self, round_index: int) -> int:
         """The seed of a round's episodes and teacher (``EPISODE_SEED_BASE + 1000 * seed + round``)."""
         return EPISODE_SEED_BASE + 1000 * self.settings.seed + round_index
-
-    def _check_new_folder(self) -> None:
-        """A new distillation writes into an absent or empty folder only: a folder with anything
-        else in it (another tool's ``policy.pt``) is refused, never overwritten."""
-        if self.run_dir.is_symlink() or (self.run_dir.exists() and not self.run_dir.is_dir()):
-            raise ValueError(f"{self.run_dir} is not a folder a distillation can write into; choose another name")
-        if self.run_dir.is_dir():
-            foreign = sorted(p.name for p in self.run_dir.iterdir() if p.name != FolderLock.NAME)
-            if foreign:
-                raise ValueError(
-                    f"{self.run_dir} already holds files a distillation did not write ({', '.join(foreign[:5])}); "
-                    "nothing there is changed: choose another name"
-                )
 
     def _read_state(self, path: Path) -> dict[str, Any]:
         try:

@@ -121,7 +121,14 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
     return atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
-__all__ = ["atomic_torch_save", "atomic_write", "atomic_write_bytes", "atomic_write_text", "temporary_path"]
+__all__ = [
+    "atomic_torch_save",
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_new_run_folder",
+    "temporary_path",
+]
 
 
 class FolderBusyError(OSError):
@@ -131,6 +138,20 @@ class FolderBusyError(OSError):
 class UnsafeLockError(FolderBusyError):
     """The folder's lock file is not a plain file of its own (a symlink, a folder, a device):
     taking it would write through to something else, so the folder is refused."""
+
+
+def check_new_run_folder(run_dir: Path, what: str) -> None:
+    """A new run (``what``: "a distillation") writes into an absent or empty folder only: a
+    folder with anything else in it (another tool's ``policy.pt``) is refused, never overwritten."""
+    if run_dir.is_symlink() or (run_dir.exists() and not run_dir.is_dir()):
+        raise ValueError(f"{run_dir} is not a folder {what} can write into; choose another name")
+    if run_dir.is_dir():
+        foreign = sorted(p.name for p in run_dir.iterdir() if p.name != FolderLock.NAME)
+        if foreign:
+            raise ValueError(
+                f"{run_dir} already holds files {what} did not write ({', '.join(foreign[:5])}); "
+                "nothing there is changed: choose another name"
+            )
 
 
 class FolderLock:

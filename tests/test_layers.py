@@ -23,7 +23,7 @@ LAYERS = (
     ("algorithms",),
     ("training",),
     ("evaluation",),
-    ("sweep", "recipe", "distil"),  # what needs training and evaluation both
+    ("sweep", "recipe", "distil", "expert_iteration"),  # what needs training and evaluation both
     ("cli", "bench", "__main__"),  # bench's modules are `bearingrl bench`'s subcommands
 )
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}

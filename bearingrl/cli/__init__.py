@@ -21,6 +21,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("bearingrl.cli.render", "render one episode of a policy as an animated GIF"),
     "export": ("bearingrl.cli.export", "write a training checkpoint's policy as a small file"),
     "distil": ("bearingrl.cli.distil", "train a network to choose what a planner chooses (DAgger)"),
+    "expert-iteration": (
+        "bearingrl.cli.expert_iteration",
+        "the tree improves a policy-and-value network, the network guides the tree (BetaZero)",
+    ),
     "bench": ("bearingrl.cli.bench", "throughput and latency benchmarks, printed as tables"),
     "sweep": ("bearingrl.cli.sweep", "grid or random search of training settings and seeds on Ray Tune"),
     "sweep-report": ("bearingrl.cli.sweep_report", "a sweep's table across seeds (Markdown + CSV) and figures"),

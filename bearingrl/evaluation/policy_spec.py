@@ -70,6 +70,13 @@ def spec_kinds() -> str:
 
 
 def _is_checkpoint(text: str) -> bool:
+    """A path, unless it starts as a planner with parameters (``pvnet:file=runs/x/net.pt``)."""
+    head, sep, _ = text.partition(":")
+    if sep:
+        from bearingrl.policies import PLANNERS
+
+        if head.strip() in PLANNERS:
+            return False
     return "/" in text or text.endswith(CHECKPOINT_SUFFIXES) or Path(text).exists()
 
 

@@ -4,7 +4,8 @@
 torchrl ``Collector`` and ``bearingrl.evaluation`` run them exactly like a trained actor.
 ``make_planner(name, config, seed, **params)`` builds one by name (``PLANNERS``).
 ``PriorGuidedTree`` is the tree with a learned policy ranking its root's actions (spec
-``<mcts spec>+prior:<learned spec>``).
+``<mcts spec>+prior:<learned spec>``). ``NetworkPolicy`` (``pvnet:file=FILE``) is a policy-value
+network of expert iteration acting alone; ``mcts:...:net=FILE`` is the tree with it.
 ``OrbitReference`` (``orbit``) is privileged: it reads the true target, a reference for how much
 a world leaves to win, never a baseline.
 """
@@ -18,9 +19,16 @@ from bearingrl.policies.greedy import GreedyPolicy, planner_lambdas
 from bearingrl.policies.guided import PriorGuidedTree
 from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.orbit import OrbitReference
+from bearingrl.policies.policy_value import NetworkPolicy
 from bearingrl.policies.random_policy import RandomPolicy
 
-PLANNERS = {"random": RandomPolicy, "greedy": GreedyPolicy, "mcts": MCTSPolicy, "orbit": OrbitReference}
+PLANNERS = {
+    "random": RandomPolicy,
+    "greedy": GreedyPolicy,
+    "mcts": MCTSPolicy,
+    "orbit": OrbitReference,
+    "pvnet": NetworkPolicy,
+}
 # Short parameter names accepted in specs like "greedy:K=4".
 ALIASES = {"greedy": {"K": "samples"}, "orbit": {"r": "radius_m", "b": "offset_deg"}}
 # One weight of eq. 10 each, for the planners with a ``lambdas`` parameter: "mcts:l2=5" is
@@ -79,6 +87,7 @@ def describe_planners() -> str:
 __all__ = [
     "GreedyPolicy",
     "MCTSPolicy",
+    "NetworkPolicy",
     "OrbitReference",
     "PLANNERS",
     "PriorGuidedTree",

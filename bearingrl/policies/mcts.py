@@ -52,6 +52,12 @@ How one decision is made, from the current particles and weights (``("state", ..
    ``Q`` values are written as ``"action_value"`` (``-inf`` for unvisited actions), so a
    shield (``bearingrl.envs.SafetyShield``) can pick the best safe action.
 
+**With a policy-value network** (``net=FILE``, ``policies.policy_value``, trained by
+``bearingrl exit``) its logits rank the actions of the root and of every node in place of greedy's
+estimate, and a simulation ends where it leaves the tree: its last edge's reward plus ``gamma``
+times the network's value of the new belief, in place of the rollout (AlphaZero's and BetaZero's
+leaf evaluation); ``depth`` then caps only the path within the tree.
+
 With ``depth=1`` this is a Monte Carlo estimate of greedy's one-step objective. All random
 numbers come from the planner's own generator (``seed``): same seed, same decisions; the env's
 noise stream is not touched. The lambdas default to the env config's.
@@ -148,6 +154,8 @@ class MCTSPolicy(TensorDictModuleBase):
         rollout_particles: particles the greedy rollout policy looks at.
         seed: seeds the planner's own generator.
         lambdas: ``(l1, l2, l3)``; default: the config's.
+        net: a policy-value network file (``policies.policy_value.save_network``): its logits
+            rank the nodes' actions and its value ends a simulation at the tree's edge.
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
@@ -171,6 +179,7 @@ class MCTSPolicy(TensorDictModuleBase):
         rollout_particles: int = 50,
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
+        net: str | None = None,
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -206,6 +215,16 @@ class MCTSPolicy(TensorDictModuleBase):
         self.velocities = self.unit_directions * cfg.seeker_speed_mps
         self.generator = torch.Generator(device=self.device)
         self.set_seed(seed)
+        self.net_file, self.net, self.net_digest = None, None, ""
+        if net is not None:
+            from bearingrl.files import sha256_file
+            from bearingrl.policies.policy_value import load_network
+
+            if not isinstance(net, str) or not net:
+                raise ValueError(f"MCTSPolicy.net must be a network file's path, got {net!r}")
+            self.net_file = net
+            self.net = load_network(net, self.n_actions)[0].to(self.device)
+            self.net_digest = sha256_file(net)[:12]
 
     @property
     def n_actions(self) -> int:
@@ -275,6 +294,18 @@ class MCTSPolicy(TensorDictModuleBase):
         stride = max(1, particles.shape[-1] // self.rollout_particles)
         return self.one_step_rewards(particles[..., ::stride], seeker).argmax(-1)
 
+    def evaluate_beliefs(self, particles: torch.Tensor, seeker: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's ``(logits [R, A], value [R])`` at equally weighted beliefs ``particles
+        [4, R, n]``, ``seeker [R, 3]``."""
+        return self.net.evaluate(particles.permute(1, 2, 0), None, seeker, self.config)
+
+    def node_scores(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """What ranks a node's actions ``[R, A]``: the network's logits, or greedy's one-step
+        estimate without a network."""
+        if self.net is not None:
+            return self.evaluate_beliefs(particles, seeker)[0]
+        return self.one_step_rewards(particles, seeker)
+
     @staticmethod
     def _ranks(prior: torch.Tensor) -> torch.Tensor:
         """Rank of every action by its prior ``[R, A]`` (0 = the largest)."""
@@ -314,7 +345,9 @@ class MCTSPolicy(TensorDictModuleBase):
         node_seeker[:, 0] = seeker
         # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
-        if root_prior is None:
+        if root_prior is None and self.net is not None:
+            root_prior = self.net.evaluate(particles, weights, seeker, self.config)[0]
+        elif root_prior is None:
             root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
         elif root_prior.shape != (batch, a_count):
             raise ValueError(
@@ -338,7 +371,7 @@ class MCTSPolicy(TensorDictModuleBase):
                 fresh = in_tree & ~ranked[rows, cur]  # a node's ranks are computed on its second visit
                 if bool(fresh.any()):
                     e, node = rows[fresh], cur[fresh]
-                    node_rank[e, node] = self._ranks(self.one_step_rewards(belief[:, e], pose[e]))
+                    node_rank[e, node] = self._ranks(self.node_scores(belief[:, e], pose[e]))
                     ranked[e, node] = True
                 q, nv = value[rows, cur], visits[rows, cur]  # [B, A]
                 node_visits = nv.sum(-1)  # a node's visits are its actions' visits (exact counts)
@@ -352,7 +385,7 @@ class MCTSPolicy(TensorDictModuleBase):
                 jitter = torch.rand((batch, a_count), generator=gen, device=device)
                 score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 - rank)
                 action = torch.where(allowed, score, -math.inf).argmax(-1)
-                if not bool(in_tree.all()):
+                if self.net is None and not bool(in_tree.all()):
                     action = torch.where(in_tree, action, self.rollout_action(belief, pose))
                 child_belief, child_pose, reward = self.simulate(belief, pose, action)
 
@@ -371,6 +404,13 @@ class MCTSPolicy(TensorDictModuleBase):
                     node_seeker[e, new] = child_pose[e]
                     children[e, cur[e], action[e], branch[e]] = new
                     n_nodes[e] += 1
+                if self.net is not None:  # the edge that leaves the tree ends with the network's value
+                    leaving = in_tree & ~follow
+                    if bool(leaving.any()):
+                        e = rows[leaving]
+                        leaf_value = self.evaluate_beliefs(child_belief[:, e], child_pose[e])[1]
+                        reward = reward.index_add(0, e, self.discount * leaf_value)
+                    reward = torch.where(in_tree, reward, 0.0)
                 path_node.append(cur)
                 path_action.append(action)
                 path_tree.append(in_tree)
@@ -378,9 +418,11 @@ class MCTSPolicy(TensorDictModuleBase):
                 cur = torch.where(follow, child, cur)
                 in_tree = follow
                 belief, pose = child_belief, child_pose
+                if self.net is not None and not bool(in_tree.any()):
+                    break
 
             ret = torch.zeros(batch, device=device)
-            for d in reversed(range(self.depth)):
+            for d in reversed(range(len(rewards))):
                 ret = rewards[d] + self.discount * ret
                 e = rows[path_tree[d]]
                 node, act = path_node[d][e], path_action[d][e]
@@ -419,5 +461,5 @@ class MCTSPolicy(TensorDictModuleBase):
             f"MCTSPolicy(iterations={self.iterations}, depth={self.depth}, particles={self.n_particles}, "
             f"discount={self.discount}, exploration={self.exploration}, branches={self.branches}, "
             f"rollout={self.rollout!r}, widening={self.widening}, widening_power={self.widening_power}, "
-            f"lambdas={self.lambdas})"
+            f"lambdas={self.lambdas}" + (f", net={self.net_file!r} sha256={self.net_digest}" if self.net else "") + ")"
         )

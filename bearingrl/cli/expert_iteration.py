@@ -1,0 +1,90 @@
+"""``bearingrl expert-iteration``: the tree improves a policy-and-value network, the network guides the tree.
+
+Each round searches ``--num-envs`` fresh episodes of the world of ``--eval-set`` (default
+``v2val_front_back``) with the batched tree (from the second round guided by the last network:
+its logits rank the nodes' actions, its value ends a simulation at the tree's edge), fits the
+network on the search's visit counts and Q values and on the returns that followed, and scores
+greedy, the network alone and the tree with it on the first ``--val-episodes`` episodes of the
+set. The run folder (``RUN_DIR/NAME``) gets ``net_r{k}.pt`` per round and ``net.pt`` (policy
+specs ``pvnet:file=.../net.pt`` and ``mcts:...:net=.../net.pt``), ``rounds.csv`` (the curve) and
+``exit_state.pt``, all rewritten atomically after every round; a killed run continues with
+``--resume`` from its last finished round, with the same numbers.
+Example: ``bearingrl expert-iteration --name fb_exit --rounds 5``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bearingrl.cli.common import UsageError, describe, positive_int
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bearingrl.expert_iteration import ExItConfig
+
+    d = ExItConfig()
+    parser.description = describe(__doc__)
+    parser.add_argument(
+        "--eval-set", default=d.eval_set, help=f"the validation set and its world (default: {d.eval_set})"
+    )
+    for flag, kind, what in (
+        ("rounds", positive_int, "rounds"),
+        ("num_envs", positive_int, "episodes per round"),
+        ("iterations", positive_int, "tree simulations per decision"),
+        ("depth", positive_int, "tree depth"),
+        ("particles", positive_int, "particles per tree node"),
+        ("discount", float, "the tree's and the value's discount"),
+        ("tau", float, "temperature of the policy target's softmax of scaled Q"),
+        ("replay_rounds", positive_int, "rounds of targets each fit reads"),
+        ("epochs", positive_int, "passes per fit"),
+        ("lr", float, "Adam's learning rate"),
+        ("val_episodes", int, "validation episodes per round, 0 for none"),
+    ):
+        default = getattr(d, flag)
+        parser.add_argument(
+            "--" + flag.replace("_", "-"), type=kind, default=default, help=f"{what} (default: {default})"
+        )
+    parser.add_argument("--no-shield", action="store_true", help="search and validate without the safety shield")
+    parser.add_argument("--seed", type=int, default=d.seed, help="seed of the episodes, the tree and the fits")
+    parser.add_argument("--name", required=True, help="the run folder's name (RUN_DIR/NAME)")
+    parser.add_argument("--run-dir", default="runs", help="where run folders go (default: runs)")
+    parser.add_argument("--resume", action="store_true", help="continue the run NAME from its last finished round")
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bearingrl.cli.common import set_threads, writable_folder
+    from bearingrl.expert_iteration import ExItConfig, ExpertIteration
+    from bearingrl.training.config import RUN_NAME_RULE, is_run_name
+
+    try:
+        settings = ExItConfig(
+            eval_set=args.eval_set, rounds=args.rounds, num_envs=args.num_envs, iterations=args.iterations,
+            depth=args.depth, particles=args.particles, discount=args.discount, shield=not args.no_shield,
+            tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
+            val_episodes=args.val_episodes, seed=args.seed,
+        )  # fmt: skip
+    except ValueError as err:
+        flag = "--" + str(err).split(".", 1)[1].split(" ", 1)[0].replace("_", "-")
+        raise UsageError(flag, str(err)) from None
+    if not is_run_name(args.name):
+        raise UsageError("--name", f"must be {RUN_NAME_RULE.removeprefix('null or ')}, got {args.name!r}")
+    writable_folder(Path(args.run_dir), "--run-dir")
+    set_threads(args.threads)
+    try:
+        loop = ExpertIteration(settings, Path(args.run_dir) / args.name, resume=args.resume)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"bearingrl expert-iteration: {err}", file=sys.stderr)
+        return 2
+    from bearingrl.files import FolderBusyError
+
+    try:
+        net = loop.run(log=lambda line: print(line, flush=True))
+    except (ValueError, FolderBusyError) as err:
+        print(f"bearingrl expert-iteration: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {net} (rounds: {loop.run_dir / 'rounds.csv'}; policies: pvnet:file={net}, mcts:...:net={net})")
+    return 0

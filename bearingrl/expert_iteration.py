@@ -1,0 +1,439 @@
+"""Belief-space expert iteration: the tree improves the network, the network guides the tree.
+
+The anchor is BetaZero (Moss, Corso, Caers and Kochenderfer, RLC 2024): Monte Carlo tree search
+over particle beliefs is the policy improvement operator, and one policy-and-value network
+(``policies.policy_value.PolicyValueNet``, over belief summaries) is trained on its output and fed
+back as the tree's prior and leaf value, round after round. One round:
+
+1. **Search** ``num_envs`` fresh episodes of the world of the validation set ``eval_set`` (its env
+   config; other seeds, ``EPISODE_SEED_BASE`` on), every step with the batched tree
+   (``MCTSPolicy``: ``iterations``, ``depth``, ``particles``, ``discount``; from the second round
+   with the last network as ``net``: its logits rank the nodes' actions, its value ends a
+   simulation at the tree's edge). The tree's choice (most visits) is executed, through the safety
+   shield when ``shield`` is on, as the evaluated policy will be.
+2. **Targets**, at every step: the belief's summary; the policy target
+   ``normalize(softmax(Q / tau)^zq * N^zn)`` over the root's visited actions (BetaZero's, with
+   ``Q`` scaled to ``[0, 1]`` by its spread among them, so ``tau`` is free of the reward's scale);
+   the value target, the discounted return of the eq. 10 belief rewards the episode then collected
+   (the planner's reward of each posterior, ``MCTSPolicy.reward``: nothing reads the true target),
+   its tail after the horizon bootstrapped with the last search's value.
+3. **Fit** the network, from its current weights, on the targets of the last ``replay_rounds``
+   rounds: cross-entropy to the policy target plus ``value_weight`` times the squared error of the
+   value over ``(1 / (1 - discount))^2`` (Adam, ``epochs`` passes in shuffled mini-batches).
+4. **Validate** on the first ``val_episodes`` episodes of ``eval_set``: greedy (once), the network
+   alone (``pvnet:file=...``) and the tree with it (``mcts:...:net=...``), all with the shield when
+   it is on, paired on the same episodes; the round's row in ``rounds.csv`` is the curve.
+
+Every round's randomness comes from ``(seed, round)``; the state after each round (weights,
+targets, log) is saved atomically with the round's network (``net_r{k}.pt``, and ``net.pt`` for the
+newest), so a killed run resumes at its last finished round with the same numbers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from bearingrl.files import FolderLock, atomic_torch_save, atomic_write_text, check_new_run_folder
+from bearingrl.validation import check, check_int, is_number
+
+STATE_FORMAT = "bearingrl-exit-1"
+STATE_FILE = "exit_state.pt"
+NET_FILE = "net.pt"
+LOG_FILE = "rounds.csv"
+EPISODE_SEED_BASE = 8_000_000  # env seed = base + 1000 * seed + round; no evaluation set uses these
+LOG_FIELDS = (
+    "round",
+    "guided",
+    "targets",
+    "targets_fitted",
+    "search_error_m",
+    "search_near_collision_pct",
+    "fit_policy_loss",
+    "fit_value_rmse",
+    "val_greedy_m",
+    "val_net_m",
+    "val_net_delta_m",
+    "val_net_delta_low",
+    "val_net_delta_high",
+    "val_tree_m",
+    "val_tree_delta_m",
+    "val_tree_delta_low",
+    "val_tree_delta_high",
+    "val_net_near_pct",
+    "val_tree_near_pct",
+    "val_greedy_near_pct",
+    "seconds",
+)
+
+
+@dataclass
+class ExItConfig:
+    """How expert iteration runs (module docstring)."""
+
+    eval_set: str = "v2val_front_back"
+    rounds: int = 5
+    num_envs: int = 64
+    iterations: int = 20
+    depth: int = 9
+    particles: int = 200
+    discount: float = 0.95
+    shield: bool = True
+    tau: float = 0.25
+    zq: float = 1.0
+    zn: float = 1.0
+    replay_rounds: int = 3
+    epochs: int = 30
+    batch_size: int = 256
+    lr: float = 1.0e-3
+    value_weight: float = 1.0
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    val_episodes: int = 128
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        c = type(self).__name__
+        check(isinstance(self.eval_set, str) and self.eval_set != "", f"{c}.eval_set", "a set's name", self.eval_set)
+        check_int(f"{c}.rounds", self.rounds, 1, 1000)
+        check_int(f"{c}.num_envs", self.num_envs, 1, 100_000)
+        check_int(f"{c}.iterations", self.iterations, 1, 100_000)
+        check_int(f"{c}.depth", self.depth, 1, 1000)
+        check_int(f"{c}.particles", self.particles, 1, 1_000_000)
+        check(is_number(self.discount) and 0 < self.discount < 1, f"{c}.discount", "in (0, 1)", self.discount)
+        check(isinstance(self.shield, bool), f"{c}.shield", "true or false", self.shield)
+        check(is_number(self.tau) and self.tau > 0, f"{c}.tau", "a number > 0", self.tau)
+        for name in ("zq", "zn"):
+            value = getattr(self, name)
+            check(is_number(value) and 0 <= value <= 10, f"{c}.{name}", "in [0, 10]", value)
+        check_int(f"{c}.replay_rounds", self.replay_rounds, 1, 1000)
+        check_int(f"{c}.epochs", self.epochs, 1, 100_000)
+        check_int(f"{c}.batch_size", self.batch_size, 1, 10_000_000)
+        check(is_number(self.lr) and self.lr > 0, f"{c}.lr", "a number > 0", self.lr)
+        check(is_number(self.value_weight) and self.value_weight >= 0, f"{c}.value_weight", ">= 0", self.value_weight)
+        ok = isinstance(self.hidden, (list, tuple)) and len(self.hidden) > 0
+        ok = ok and all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 4096 for h in self.hidden)
+        check(ok, f"{c}.hidden", "a list of integers in [1, 4096]", self.hidden)
+        check_int(f"{c}.val_episodes", self.val_episodes, 0, 1_000_000)
+        check_int(f"{c}.seed", self.seed, 0, 10**6)
+
+    def tree_spec(self, net: str | Path | None) -> str:
+        """The tree's policy spec, with ``net`` when given (and the shield when it is on)."""
+        spec = f"mcts:iterations={self.iterations}:depth={self.depth}:particles={self.particles}"
+        spec += f":discount={self.discount}" + (f":net={net}" if net is not None else "")
+        return spec + ("+shield" if self.shield else "")
+
+    def net_spec(self, net: str | Path) -> str:
+        return f"pvnet:file={net}" + ("+shield" if self.shield else "")
+
+
+def search_targets(q: torch.Tensor, visits: torch.Tensor, tau: float, zq: float, zn: float) -> torch.Tensor:
+    """The policy target ``[B, A]`` from the root's ``Q`` and visit counts ``[B, A]``:
+    ``normalize(softmax(Qs / tau)^zq * N^zn)`` over the visited actions, ``Qs`` being ``Q``
+    scaled to ``[0, 1]`` by its range among them (zero for the unvisited)."""
+    tried = visits > 0
+    q_lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
+    q_hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
+    scaled = torch.where(tried, (q - q_lo) / (q_hi - q_lo).clamp_min(1e-9), 0.0)
+    log_p = zq * torch.log_softmax(torch.where(tried, scaled / tau, -math.inf), -1)
+    log_p = log_p + zn * visits.clamp_min(1e-30).log()
+    return torch.softmax(torch.where(tried, log_p, -math.inf), -1)
+
+
+def discounted_returns(rewards: torch.Tensor, tail: torch.Tensor, discount: float) -> torch.Tensor:
+    """``G_t = r_{t+1} + gamma r_{t+2} + ... + gamma^{T-t} tail`` for ``rewards [T, B]`` (the
+    reward after each step's action) and the value after the last step ``tail [B]`` -> ``[T, B]``."""
+    out = torch.empty_like(rewards)
+    g = tail
+    for t in range(rewards.shape[0] - 1, -1, -1):  # over steps (a recursion), never over envs
+        g = rewards[t] + discount * g
+        out[t] = g
+    return out
+
+
+def _cell(value: Any) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+class ExpertIteration:
+    """One expert-iteration run in ``run_dir`` (``exit_state.pt``, ``net.pt``, ``net_r{k}.pt``,
+    ``rounds.csv``). Everything is checked here, before any work."""
+
+    def __init__(self, settings: ExItConfig, run_dir: str | Path, resume: bool = False):
+        from bearingrl.envs.radiolocation import discrete_directions
+        from bearingrl.evaluation.eval_set import load_eval_set
+        from bearingrl.policies.policy_value import PolicyValueNet
+
+        self.settings = s = settings
+        self.run_dir = Path(run_dir)
+        self.eval_set = load_eval_set(s.eval_set)
+        self.env_config = self.eval_set.env
+        if self.env_config.action_space != "discrete":
+            raise ValueError(
+                f"expert iteration plans over discrete actions; {s.eval_set}'s are {self.env_config.action_space}"
+            )
+        if s.val_episodes > self.eval_set.episodes:
+            raise ValueError(
+                f"ExItConfig.val_episodes must be in [0, {self.eval_set.episodes}] ({s.eval_set}'s episodes), "
+                f"got {s.val_episodes}"
+            )
+        self.n_actions = discrete_directions(self.env_config.n_headings).shape[0]
+        state_path = self.run_dir / STATE_FILE
+        self.state: dict[str, Any] = {"round": 0, "data": [], "log": [], "net": None, "greedy": None}
+        if state_path.exists():
+            if not resume:
+                raise ValueError(
+                    f"{self.run_dir} already holds an expert iteration; "
+                    "pass --resume to continue it or choose another name"
+                )
+            self.state = self._read_state(state_path)
+        elif resume:
+            raise ValueError(f"nothing to resume: {state_path} does not exist")
+        else:
+            check_new_run_folder(self.run_dir, "an expert iteration")
+        torch.manual_seed(s.seed)
+        self.net = PolicyValueNet(self.n_actions, tuple(s.hidden), value_scale=1.0 / (1.0 - s.discount))
+        if self.state["net"] is not None:
+            self.net.load_state_dict(self.state["net"])
+
+    def round_seed(self, round_index: int) -> int:
+        """The seed of a round's episodes and tree (``EPISODE_SEED_BASE + 1000 * seed + round``)."""
+        return EPISODE_SEED_BASE + 1000 * self.settings.seed + round_index
+
+    def net_path(self, round_index: int) -> Path:
+        """The network after round ``round_index`` (from 1)."""
+        return self.run_dir / f"net_r{round_index}.pt"
+
+    def _read_state(self, path: Path) -> dict[str, Any]:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:
+            raise ValueError(
+                f"{path} is damaged ({type(err).__name__}); the finished rounds' networks and rounds.csv are kept "
+                "beside it: start again under another name"
+            ) from None
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError(f"{path} is not an expert-iteration state ({STATE_FORMAT})")
+        theirs, ours = state["settings"], asdict(self.settings)
+        differ = [k for k in sorted(theirs.keys() | ours.keys()) if theirs.get(k) != ours.get(k)]
+        if differ:
+            raise ValueError(f"{path} was made with other settings ({', '.join(differ)}); resume with the same ones")
+        return state
+
+    # ------------------------------------------------------------------ one round
+
+    @torch.no_grad()
+    def search(self, round_index: int, net: Path | None) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
+        """Step 1-2 of the module docstring: ``{"summary" [T*B, 15], "policy" [T*B, A], "value"
+        [T*B]}`` and the round's statistics."""
+        from torchrl.envs.utils import step_mdp
+
+        from bearingrl.envs import RadiolocationEnv
+        from bearingrl.envs.shield import SafetyShield
+        from bearingrl.policies.greedy import read_belief_state
+        from bearingrl.policies.mcts import MCTSPolicy
+        from bearingrl.policies.policy_value import belief_summary
+
+        s, cfg = self.settings, self.env_config
+        seed = self.round_seed(round_index)
+        env = RadiolocationEnv(cfg, batch_size=[s.num_envs], seed=seed, emit_state=True)
+        tree = MCTSPolicy(
+            cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount,
+            seed=seed, net=None if net is None else str(net),
+        )  # fmt: skip
+        shield = SafetyShield(cfg) if s.shield else None
+        summaries, policies, values, rewards, errors, near = [], [], [], [], [], []
+        burn_in = min(self.eval_set.burn_in_steps, cfg.horizon - 1)
+        td = env.reset()
+        for step in range(cfg.horizon):
+            particles, weights, seeker = read_belief_state(td, "exit")
+            q, visits = tree.search(particles, weights, seeker)
+            summaries.append(belief_summary(particles, weights, seeker, cfg))
+            policies.append(search_targets(q, visits, s.tau, s.zq, s.zn))
+            values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
+            td.set("action", (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1))
+            td.set("action_value", torch.where(visits > 0, q, -math.inf))
+            if shield is not None:
+                shield.apply(td)
+            td = env.step(td)
+            nxt = td.get("next")
+            p2, w2, s2 = read_belief_state(nxt, "exit")
+            rewards.append(tree.reward(p2.permute(2, 0, 1), w2[:, None], s2[:, None])[:, 0])
+            if step >= burn_in:
+                errors.append(nxt.get(("info", "tracking_error")).reshape(-1))
+                near.append(nxt.get(("info", "near_collision")).reshape(-1).float())
+            td = step_mdp(td)
+        env.close()
+        returns = discounted_returns(torch.stack(rewards), values[-1], s.discount)
+        data = {
+            "summary": torch.cat(summaries),
+            "policy": torch.cat(policies),
+            "value": returns.reshape(-1),
+        }
+        stats = {
+            "guided": net is not None,
+            "targets": int(data["value"].numel()),
+            "search_error_m": float(torch.cat(errors).mean()),
+            "search_near_collision_pct": 100.0 * float(torch.cat(near).mean()),
+        }
+        return data, stats
+
+    def fit(self, data: dict[str, torch.Tensor], round_index: int) -> tuple[float, float]:
+        """Step 3: the last epoch's mean policy cross-entropy and value RMSE (in return units)."""
+        s = self.settings
+        gen = torch.Generator().manual_seed(10**6 + 1000 * s.seed + round_index)
+        opt = torch.optim.Adam(self.net.parameters(), lr=s.lr)
+        n = int(data["value"].numel())
+        scale = self.net.value_scale
+        self.net.train()
+        for _ in range(s.epochs):
+            order = torch.randperm(n, generator=gen)
+            policy_total, value_total = 0.0, 0.0
+            for start in range(0, n, s.batch_size):
+                idx = order[start : start + s.batch_size]
+                logits, value = self.net(data["summary"][idx])
+                policy_loss = -(data["policy"][idx] * F.log_softmax(logits, -1)).sum(-1).mean()
+                value_err = (value - data["value"][idx]) / scale
+                loss = policy_loss + s.value_weight * value_err.square().mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                policy_total += float(policy_loss.detach()) * idx.numel()
+                value_total += float(value_err.detach().square().sum())
+        self.net.eval()
+        return policy_total / n, math.sqrt(value_total / n) * scale
+
+    def validate(self, net: Path) -> dict[str, float]:
+        """Step 4: greedy, the network alone and the tree with it on the first ``val_episodes``
+        episodes of the validation set, paired (differences from greedy with their 95 % intervals)."""
+        from bearingrl.evaluation.evaluator import evaluate
+        from bearingrl.stats.metrics import paired_difference
+
+        s = self.settings
+        if s.val_episodes == 0:
+            return {}
+        val = self.eval_set.with_overrides(episodes=s.val_episodes)
+        key, near_key = "tracking_error_burn_in_m", "near_collision_step_fraction"
+        if self.state.get("greedy") is None:
+            result = evaluate("greedy+shield" if s.shield else "greedy", val, record_episode=False)
+            self.state["greedy"] = {k: torch.as_tensor(result.per_episode[k]) for k in (key, near_key)}
+        greedy = {k: v.numpy() for k, v in self.state["greedy"].items()}
+        row: dict[str, float] = {
+            "val_greedy_m": float(greedy[key].mean()),
+            "val_greedy_near_pct": 100.0 * float(greedy[near_key].mean()),
+        }
+        for tag, spec in (("net", s.net_spec(net)), ("tree", s.tree_spec(net))):
+            result = evaluate(spec, val, record_episode=False)
+            errors = np.asarray(result.per_episode[key])
+            delta = paired_difference(errors, greedy[key])
+            row.update({
+                f"val_{tag}_m": float(errors.mean()),
+                f"val_{tag}_delta_m": delta.value,
+                f"val_{tag}_delta_low": delta.low,
+                f"val_{tag}_delta_high": delta.high,
+                f"val_{tag}_near_pct": 100.0 * float(np.mean(result.per_episode[near_key])),
+            })  # fmt: skip
+        return row
+
+    # ------------------------------------------------------------------ the run
+
+    def run(self, log=print) -> Path:
+        """Run the remaining rounds; after each, save the state, the networks and the log
+        (atomically). Returns the newest network's file."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with FolderLock(self.run_dir, "expert iteration"):
+            if self.state["round"] == 0 and (self.run_dir / STATE_FILE).exists():
+                raise ValueError(
+                    f"{self.run_dir} was started by another expert iteration meanwhile; choose another name"
+                )
+            return self._run_rounds(log)
+
+    def _run_rounds(self, log) -> Path:
+        s = self.settings
+        if self.state["round"] >= s.rounds:
+            log(f"expert iteration: {self.run_dir} has finished all {s.rounds} rounds; nothing to do")
+            return self.run_dir / NET_FILE
+        for r in range(self.state["round"], s.rounds):
+            started = time.perf_counter()
+            previous = self.net_path(r) if r > 0 else None
+            new, stats = self.search(r, previous)
+            kept = [*self.state["data"], new][-s.replay_rounds :]
+            data = {k: torch.cat([d[k] for d in kept]) for k in new}
+            policy_loss, value_rmse = self.fit(data, r)
+            from bearingrl.policies.policy_value import save_network
+
+            info = {"settings": asdict(s), "round": r + 1}
+            save_network(self.net_path(r + 1), self.net, self.env_config, info)
+            row = {
+                "round": r + 1,
+                **stats,
+                "targets_fitted": int(data["value"].numel()),
+                "fit_policy_loss": policy_loss,
+                "fit_value_rmse": value_rmse,
+                **self.validate(self.net_path(r + 1)),
+                "seconds": time.perf_counter() - started,
+            }
+            self.state = {
+                "format": STATE_FORMAT,
+                "settings": asdict(s),
+                "round": r + 1,
+                "data": kept,
+                "log": [*self.state["log"], row],
+                "net": self.net.state_dict(),
+                "greedy": self.state.get("greedy"),
+            }
+            self._save(info)
+            log(round_line(row, s.rounds))
+        return self.run_dir / NET_FILE
+
+    def _save(self, info: dict[str, Any]) -> None:
+        from bearingrl.policies.policy_value import save_network
+
+        atomic_torch_save(self.state, self.run_dir / STATE_FILE)
+        save_network(self.run_dir / NET_FILE, self.net, self.env_config, info)
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=LOG_FIELDS, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows({k: _cell(v) for k, v in row.items()} for row in self.state["log"])
+        atomic_write_text(self.run_dir / LOG_FILE, out.getvalue())
+
+
+def round_line(row: dict[str, Any], rounds: int) -> str:
+    """One progress line per finished round."""
+    line = (
+        f"expert iteration round {row['round']}/{rounds}: {row['targets']} targets "
+        f"({'guided' if row['guided'] else 'plain'} tree, error {row['search_error_m']:.2f} m), "
+        f"fit CE {row['fit_policy_loss']:.3f} value RMSE {row['fit_value_rmse']:.2f}"
+    )
+    if "val_net_m" in row:
+        line += (
+            f"; validation: greedy {row['val_greedy_m']:.2f} m, net {row['val_net_m']:.2f} "
+            f"({row['val_net_delta_m']:+.2f}), tree+net {row['val_tree_m']:.2f} ({row['val_tree_delta_m']:+.2f})"
+        )
+    return line + f" [{row['seconds']:.0f} s]"
+
+
+def read_log(run_dir: str | Path) -> list[dict[str, str]]:
+    """The rows of a run's ``rounds.csv``."""
+    with open(Path(run_dir) / LOG_FILE, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+__all__ = [
+    "EPISODE_SEED_BASE",
+    "ExItConfig",
+    "ExpertIteration",
+    "LOG_FIELDS",
+    "discounted_returns",
+    "read_log",
+    "round_line",
+    "search_targets",
+]

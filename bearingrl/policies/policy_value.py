@@ -1,0 +1,190 @@
+"""A policy-and-value network over belief summaries: the tree's prior and leaf value, and a policy.
+
+Belief-space expert iteration (``bearingrl.expert_iteration``; BetaZero, Moss et al. 2024) trains
+one network to do two jobs in the tree planner (``MCTSPolicy(..., net=FILE)``): its **policy
+head** ranks a node's actions for progressive widening (what greedy's one-step estimate does
+otherwise), and its **value head** estimates the discounted eq. 10 return from a belief, so a
+simulation that leaves the tree stops there instead of rolling out to ``depth``. Alone, the
+network is a policy (planner ``pvnet:file=FILE``): the argmax of its logits, under a millisecond.
+
+It reads what the tree has at every node, a particle set and a seeker pose, summarised as
+``SUMMARY_NAMES`` (15 numbers, all O(1)): the belief's mean, spread and the mean's offset in the
+seeker's frame (``envs.features.mean_cov_features``, the ``"belief_features"`` of an env) and the
+seeker's own observation ``[n/L, e/L, sin h, cos h]``. A summary of mean and spread is what
+BetaZero's network reads ("important to capture uncertainty in belief").
+
+A network file (``save_network``) holds the weights, the layer sizes, the env config's fields the
+summary depends on, and the loop's provenance; ``load_network`` checks its format and that it was
+made for as many actions as the env has.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from bearingrl.config import EnvConfig
+from bearingrl.envs.features import FEATURE_NAMES, feature_scales, mean_cov_features
+from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.policies.greedy import STATE_KEYS, read_belief_state
+
+NETWORK_FORMAT = "bearingrl-policy-value-1"
+SUMMARY_NAMES = (*FEATURE_NAMES, "seeker_n/L", "seeker_e/L", "sin_h", "cos_h")
+
+
+def seeker_observation(seeker: torch.Tensor, domain_size_m: float) -> torch.Tensor:
+    """The env's ``"seeker"`` observation ``[..., 4] = [n/L, e/L, sin h, cos h]`` of poses
+    ``[..., 3] = [n, e, h]``."""
+    h = seeker[..., 2]
+    return torch.stack((seeker[..., 0] / domain_size_m, seeker[..., 1] / domain_size_m, h.sin(), h.cos()), -1)
+
+
+def belief_summary(
+    particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
+) -> torch.Tensor:
+    """``SUMMARY_NAMES`` of beliefs: ``particles [R, n, 4]`` (weights ``[R, n]``, or ``None``
+    for equally weighted ones) and ``seeker [R, 3]`` -> ``[R, 15]``."""
+    size, speed = feature_scales(config)
+    obs = seeker_observation(seeker, size)
+    return torch.cat((mean_cov_features(particles, weights, obs, size, speed), obs), -1)
+
+
+class PolicyValueNet(nn.Module):
+    """An MLP from ``SUMMARY_NAMES`` to ``A`` action logits and one value.
+
+    Args:
+        n_actions: ``A`` (the env's ``n_headings + 1``).
+        hidden: widths of the shared hidden layers (ReLU).
+        value_scale: the value head's output is multiplied by it, so the raw output stays O(1)
+            for returns of about ``value_scale`` (the loop sets ``1 / (1 - discount)``).
+    """
+
+    def __init__(self, n_actions: int, hidden: tuple[int, ...] = (128, 128), value_scale: float = 1.0):
+        super().__init__()
+        if not isinstance(n_actions, int) or n_actions < 2:
+            raise ValueError(f"PolicyValueNet.n_actions must be an integer >= 2, got {n_actions!r}")
+        if not hidden or any(not isinstance(h, int) or h < 1 for h in hidden):
+            raise ValueError(f"PolicyValueNet.hidden must be positive integers, got {hidden!r}")
+        if not (isinstance(value_scale, (int, float)) and math.isfinite(value_scale) and value_scale > 0):
+            raise ValueError(f"PolicyValueNet.value_scale must be a number > 0, got {value_scale!r}")
+        self.n_actions, self.hidden, self.value_scale = n_actions, tuple(hidden), float(value_scale)
+        layers: list[nn.Module] = []
+        width = len(SUMMARY_NAMES)
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        self.body = nn.Sequential(*layers)
+        self.policy_head = nn.Linear(width, n_actions)
+        self.value_head = nn.Linear(width, 1)
+
+    def forward(self, summary: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``summary [R, 15]`` -> ``(logits [R, A], value [R])``."""
+        x = self.body(summary)
+        return self.policy_head(x), self.value_head(x)[..., 0] * self.value_scale
+
+    def evaluate(
+        self, particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits and value of beliefs ``particles [R, n, 4]``, ``weights [R, n] | None``,
+        ``seeker [R, 3]`` (no gradient)."""
+        with torch.no_grad():
+            return self(belief_summary(particles, weights, seeker, config))
+
+
+def save_network(path: str | Path, net: PolicyValueNet, config: EnvConfig, info: dict[str, Any]) -> Path:
+    """Write ``net`` to ``path`` atomically with what it was made for (``info``: the loop's
+    provenance, e.g. its settings and round)."""
+    from bearingrl.files import atomic_torch_save
+
+    payload = {
+        "format": NETWORK_FORMAT,
+        "n_actions": net.n_actions,
+        "hidden": list(net.hidden),
+        "value_scale": net.value_scale,
+        "domain_size_m": float(config.domain_size_m),
+        "weights": net.state_dict(),
+        "info": info,
+    }
+    return atomic_torch_save(payload, path)
+
+
+def load_network(path: str | Path, n_actions: int | None = None) -> tuple[PolicyValueNet, dict[str, Any]]:
+    """``(network, payload)`` from a ``save_network`` file; ``ValueError`` naming the file when
+    it is missing, not such a file, or made for another number of actions than ``n_actions``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"net={str(path)!r}: no such file (a policy-value network written by bearingrl exit)")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # truncated, or not a torch file
+        raise ValueError(f"net={str(path)!r} is not a readable network file ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != NETWORK_FORMAT:
+        raise ValueError(f"net={str(path)!r} is not a policy-value network ({NETWORK_FORMAT})")
+    if n_actions is not None and payload["n_actions"] != n_actions:
+        raise ValueError(
+            f"net={str(path)!r} scores {payload['n_actions']} actions, the env has {n_actions} (n_headings + 1)"
+        )
+    net = PolicyValueNet(payload["n_actions"], tuple(payload["hidden"]), payload["value_scale"])
+    net.load_state_dict(payload["weights"])
+    net.eval()
+    return net, payload
+
+
+class NetworkPolicy(TensorDictModuleBase):
+    """The policy-value network alone as a policy (planner ``pvnet``): the argmax of its logits.
+
+    Args:
+        config: the env's config (discrete actions).
+        file: a ``save_network`` file.
+        seed: unused (the policy is deterministic); kept for the planners' interface.
+
+    Reads ``("state", ...)`` (``RadiolocationEnv(emit_state=True)``) and writes ``"action"``
+    (``int64 [*B]``) and ``"action_value"`` (the logits ``[*B, A]``, so a shield picks the
+    network's best safe action).
+    """
+
+    def __init__(self, config: EnvConfig | None = None, file: str = "", seed: int = 0, device: str = "cpu"):
+        super().__init__()
+        self.config = cfg = config if config is not None else EnvConfig()
+        if cfg.action_space != "discrete":
+            raise ValueError(f"pvnet acts on discrete actions, got action_space={cfg.action_space!r}")
+        self.n_actions = discrete_directions(cfg.n_headings).shape[0]
+        self.file = str(file)
+        self.net, payload = load_network(self.file, self.n_actions)
+        from bearingrl.files import sha256_file
+
+        self.digest = sha256_file(self.file)[:12]
+        self.in_keys = list(STATE_KEYS)
+        self.out_keys = ["action", "action_value"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        particles, weights, seeker = read_belief_state(tensordict, "pvnet")
+        batch_shape = weights.shape[:-1]
+        n = weights.shape[-1]
+        logits, _ = self.net.evaluate(
+            particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), self.config
+        )
+        tensordict.set("action", logits.argmax(-1).reshape(batch_shape))
+        tensordict.set("action_value", logits.reshape(*batch_shape, -1))
+        return tensordict
+
+    def __repr__(self) -> str:
+        return f"NetworkPolicy(file={self.file!r}, sha256={self.digest})"
+
+
+__all__ = [
+    "NETWORK_FORMAT",
+    "NetworkPolicy",
+    "PolicyValueNet",
+    "SUMMARY_NAMES",
+    "belief_summary",
+    "load_network",
+    "save_network",
+    "seeker_observation",
+]
