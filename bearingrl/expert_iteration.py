@@ -8,12 +8,14 @@ back as the tree's prior and leaf value, round after round. One round:
 1. **Search** ``num_envs`` fresh episodes of the world of the validation set ``eval_set`` (its env
    config; other seeds, ``EPISODE_SEED_BASE`` on), every step with the batched tree
    (``MCTSPolicy``: ``iterations``, ``depth``, ``particles``, ``discount``; from the second round
-   with the last network as ``net``: its logits rank the nodes' actions, its value ends a
-   simulation at the tree's edge). The tree's choice (most visits) is executed, through the safety
+   with the last network as ``net``: with ``net_prior`` its logits rank the nodes' actions, and its
+   value ends a simulation at the tree's edge, ``net_leaf="edge"``, or after the greedy rollout,
+   ``"tail"``). The tree's choice (most visits) is executed, through the safety
    shield when ``shield`` is on, as the evaluated policy will be.
 2. **Targets**, at every step: the belief's summary; the policy target
    ``normalize(softmax(Q / tau)^zq * N^zn)`` over the root's visited actions (BetaZero's, with
-   ``Q`` scaled to ``[0, 1]`` by its spread among them, so ``tau`` is free of the reward's scale);
+   ``Q`` scaled to ``[0, 1]`` by its spread among them, so ``tau`` is free of the reward's scale),
+   over headings relative to the seeker's as the network's logits are;
    the value target, the discounted return of the eq. 10 belief rewards the episode then collected
    (the planner's reward of each posterior, ``MCTSPolicy.reward``: nothing reads the true target),
    its tail after the horizon bootstrapped with the last search's value.
@@ -88,15 +90,17 @@ class ExItConfig:
     particles: int = 200
     discount: float = 0.95
     shield: bool = True
+    net_prior: bool = True
+    net_leaf: str = "edge"
     tau: float = 0.25
     zq: float = 1.0
     zn: float = 1.0
     replay_rounds: int = 3
-    epochs: int = 30
+    epochs: int = 100
     batch_size: int = 256
     lr: float = 1.0e-3
     value_weight: float = 1.0
-    hidden: list[int] = field(default_factory=lambda: [128, 128])
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
     val_episodes: int = 128
     seed: int = 0
 
@@ -110,6 +114,8 @@ class ExItConfig:
         check_int(f"{c}.particles", self.particles, 1, 1_000_000)
         check(is_number(self.discount) and 0 < self.discount < 1, f"{c}.discount", "in (0, 1)", self.discount)
         check(isinstance(self.shield, bool), f"{c}.shield", "true or false", self.shield)
+        check(isinstance(self.net_prior, bool), f"{c}.net_prior", "true or false", self.net_prior)
+        check(self.net_leaf in ("edge", "tail"), f"{c}.net_leaf", "'edge' or 'tail'", self.net_leaf)
         check(is_number(self.tau) and self.tau > 0, f"{c}.tau", "a number > 0", self.tau)
         for name in ("zq", "zn"):
             value = getattr(self, name)
@@ -128,7 +134,9 @@ class ExItConfig:
     def tree_spec(self, net: str | Path | None) -> str:
         """The tree's policy spec, with ``net`` when given (and the shield when it is on)."""
         spec = f"mcts:iterations={self.iterations}:depth={self.depth}:particles={self.particles}"
-        spec += f":discount={self.discount}" + (f":net={net}" if net is not None else "")
+        spec += f":discount={self.discount}"
+        if net is not None:
+            spec += f":net={net}:net_prior={str(self.net_prior).lower()}:net_leaf={self.net_leaf}"
         return spec + ("+shield" if self.shield else "")
 
     def net_spec(self, net: str | Path) -> str:
@@ -232,7 +240,7 @@ class ExpertIteration:
 
     @torch.no_grad()
     def search(self, round_index: int, net: Path | None) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
-        """Step 1-2 of the module docstring: ``{"summary" [T*B, 15], "policy" [T*B, A], "value"
+        """Step 1-2 of the module docstring: ``{"summary" [T*B, 14], "policy" [T*B, A], "value"
         [T*B]}`` and the round's statistics."""
         from torchrl.envs.utils import step_mdp
 
@@ -240,14 +248,14 @@ class ExpertIteration:
         from bearingrl.envs.shield import SafetyShield
         from bearingrl.policies.greedy import read_belief_state
         from bearingrl.policies.mcts import MCTSPolicy
-        from bearingrl.policies.policy_value import belief_summary
+        from bearingrl.policies.policy_value import belief_summary, to_relative
 
         s, cfg = self.settings, self.env_config
         seed = self.round_seed(round_index)
         env = RadiolocationEnv(cfg, batch_size=[s.num_envs], seed=seed, emit_state=True)
         tree = MCTSPolicy(
             cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount,
-            seed=seed, net=None if net is None else str(net),
+            seed=seed, net=None if net is None else str(net), net_prior=s.net_prior, net_leaf=s.net_leaf,
         )  # fmt: skip
         shield = SafetyShield(cfg) if s.shield else None
         summaries, policies, values, rewards, errors, near = [], [], [], [], [], []
@@ -257,7 +265,7 @@ class ExpertIteration:
             particles, weights, seeker = read_belief_state(td, "exit")
             q, visits = tree.search(particles, weights, seeker)
             summaries.append(belief_summary(particles, weights, seeker, cfg))
-            policies.append(search_targets(q, visits, s.tau, s.zq, s.zn))
+            policies.append(to_relative(search_targets(q, visits, s.tau, s.zq, s.zn), seeker))
             values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
             td.set("action", (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1))
             td.set("action_value", torch.where(visits > 0, q, -math.inf))

@@ -13,7 +13,6 @@ import yaml
 from bearingrl.cli import main as bearingrl_main
 from bearingrl.config import EnvConfig
 from bearingrl.envs import RadiolocationEnv
-from bearingrl.envs.features import BeliefMeanCovariance
 from bearingrl.evaluation.eval_set import eval_set_path
 from bearingrl.evaluation.policy_spec import PolicyError, prepare_policy
 from bearingrl.expert_iteration import (
@@ -26,7 +25,15 @@ from bearingrl.expert_iteration import (
 from bearingrl.policies import make_planner
 from bearingrl.policies.greedy import read_belief_state
 from bearingrl.policies.mcts import MCTSPolicy
-from bearingrl.policies.policy_value import PolicyValueNet, belief_summary, load_network, save_network
+from bearingrl.policies.policy_value import (
+    PolicyValueNet,
+    belief_summary,
+    heading_index,
+    load_network,
+    save_network,
+    to_absolute,
+    to_relative,
+)
 
 WORLD = {"n_particles": 200, "horizon": 12, "domain_size_m": 120.0, "backend": "eager"}
 
@@ -102,14 +109,38 @@ def test_returns_are_the_discounted_sums_of_the_rewards_that_followed_with_the_t
 # ------------------------------------------------------------------ the network
 
 
-def test_the_summary_is_the_envs_belief_features_and_seeker_observation():
+def test_the_summary_is_the_same_for_a_belief_turned_with_the_seeker():
     cfg = config()
     td = belief_state(cfg)
     particles, weights, seeker = read_belief_state(td, "test")
+    centre = cfg.domain_size_m / 2
+    seeker = seeker.clone()
+    seeker[:, :2] = centre  # at the centre the walls turn with the belief too
     summary = belief_summary(particles, weights, seeker, cfg)
-    features = BeliefMeanCovariance(cfg)._call(td.clone())["belief_features"]
-    assert torch.allclose(summary[:, :11], features, atol=1e-5)
-    assert torch.allclose(summary[:, 11:], td["seeker"], atol=1e-6)
+    turn = math.pi / 2  # a quarter turn clockwise (east of north) of everything about the centre
+    rot = torch.tensor([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]])
+    turned = particles.clone()
+    turned[..., :2] = (particles[..., :2] - centre) @ rot.T + centre
+    turned[..., 2:] = particles[..., 2:] @ rot.T
+    turned_seeker = seeker.clone()
+    turned_seeker[:, 2] = seeker[:, 2] + turn
+    assert torch.allclose(belief_summary(turned, weights, turned_seeker, cfg), summary, atol=1e-4)
+    # the belief mean's offset along the heading, by hand
+    mean = (particles[..., :2] * weights[..., None]).sum(-2) - seeker[:, :2]
+    forward = mean[:, 0] * seeker[:, 2].cos() + mean[:, 1] * seeker[:, 2].sin()
+    assert torch.allclose(summary[:, 0], forward / cfg.domain_size_m, atol=1e-5)
+
+
+def test_relative_scores_turn_with_the_heading_and_back():
+    seeker = torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, math.radians(90)], [0.0, 0.0, math.radians(355)]])
+    relative = torch.zeros(3, 25)
+    relative[:, 0] = 1.0  # straight ahead
+    relative[:, 6] = 0.5  # 90 degrees to the right
+    relative[:, 24] = 0.25  # the null action
+    absolute = to_absolute(relative, seeker)
+    assert absolute.argmax(-1).tolist() == [0, 6, 0]  # 355 degrees is nearest heading 0 (360)
+    assert absolute[:, 24].tolist() == [0.25] * 3 and absolute[1, 12] == 0.5
+    assert torch.equal(to_relative(absolute, seeker), relative)
 
 
 def test_a_network_file_round_trips_and_bad_files_are_named(tmp_path):
@@ -134,8 +165,10 @@ def test_pvnet_acts_on_its_logits_and_its_fingerprint_follows_the_file(tmp_path)
     cfg = config()
     path = network_file(tmp_path, preferred=5)
     prepared = prepare_policy(f"pvnet:file={path}", cfg)
-    td = prepared.make_module(0)(belief_state(cfg))
-    assert td["action"].tolist() == [5, 5, 5] and td["action_value"].shape == (3, 25)
+    state = belief_state(cfg)
+    td = prepared.make_module(0)(state.clone())
+    expected = (5 + heading_index(state["state", "seeker"], cfg.n_headings)) % cfg.n_headings  # 5 to the right
+    assert torch.equal(td["action"], expected) and td["action_value"].shape == (3, 25)
     network_file(tmp_path, preferred=6)  # the same path, other weights
     assert prepare_policy(f"pvnet:file={path}", cfg).fingerprint != prepared.fingerprint
     with pytest.raises(PolicyError, match="no such file"):
@@ -150,7 +183,13 @@ def test_pvnet_acts_on_its_logits_and_its_fingerprint_follows_the_file(tmp_path)
 def test_the_networks_logits_rank_the_roots_actions(tmp_path):
     cfg = config()
     tree = MCTSPolicy(cfg, iterations=1, depth=2, particles=30, net=str(network_file(tmp_path, preferred=7)))
-    assert tree.act(belief_state(cfg))["action"].tolist() == [7, 7, 7]  # one simulation: the top-ranked action
+    state = belief_state(cfg)
+    expected = (7 + heading_index(state["state", "seeker"], cfg.n_headings)) % cfg.n_headings
+    assert torch.equal(tree.act(state.clone())["action"], expected)  # one simulation: the top-ranked action
+    greedy_ranked = MCTSPolicy(cfg, iterations=1, depth=2, particles=30, net_prior=False,
+                               net=str(network_file(tmp_path, preferred=7)))  # fmt: skip
+    plain = MCTSPolicy(cfg, iterations=1, depth=2, particles=30)
+    assert torch.equal(greedy_ranked.act(state.clone())["action"], plain.act(state.clone())["action"])
 
 
 def test_a_simulation_ends_at_the_trees_edge_with_the_networks_value(tmp_path, monkeypatch):
@@ -162,7 +201,8 @@ def test_a_simulation_ends_at_the_trees_edge_with_the_networks_value(tmp_path, m
         tree = MCTSPolicy(cfg, iterations=1, depth=5, particles=30, discount=0.9, seed=4,
                           net=str(network_file(tmp_path, preferred=2, value=value, name=f"v{value}.pt")))  # fmt: skip
         monkeypatch.setattr(tree, "rollout_action", lambda *a: pytest.fail("a rollout past the tree's edge"))
-        q[value] = tree.search(particles, weights, seeker)[0][:, 2]
+        values, visits = tree.search(particles, weights, seeker)
+        q[value] = values.gather(1, visits.argmax(-1, keepdim=True))[:, 0]  # the one visited action
     # one simulation: the root's edge is the tree's edge, so Q = r + gamma V(child)
     assert torch.allclose(q[10.0] - q[0.0], torch.full((3,), 9.0), atol=1e-4)
 

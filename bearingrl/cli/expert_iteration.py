@@ -46,6 +46,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             "--" + flag.replace("_", "-"), type=kind, default=default, help=f"{what} (default: {default})"
         )
     parser.add_argument("--no-shield", action="store_true", help="search and validate without the safety shield")
+    parser.add_argument(
+        "--greedy-ranks", action="store_true", help="the tree ranks its actions by greedy's estimate, not the network's"
+    )
+    parser.add_argument(
+        "--net-leaf",
+        choices=("edge", "tail"),
+        default=d.net_leaf,
+        help="where the network's value ends a simulation: at the tree's edge, or after the rollout (default: edge)",
+    )
     parser.add_argument("--seed", type=int, default=d.seed, help="seed of the episodes, the tree and the fits")
     parser.add_argument("--name", required=True, help="the run folder's name (RUN_DIR/NAME)")
     parser.add_argument("--run-dir", default="runs", help="where run folders go (default: runs)")
@@ -64,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         settings = ExItConfig(
             eval_set=args.eval_set, rounds=args.rounds, num_envs=args.num_envs, iterations=args.iterations,
             depth=args.depth, particles=args.particles, discount=args.discount, shield=not args.no_shield,
+            net_prior=not args.greedy_ranks, net_leaf=args.net_leaf,
             tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
             val_episodes=args.val_episodes, seed=args.seed,
         )  # fmt: skip

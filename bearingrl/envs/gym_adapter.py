@@ -25,6 +25,10 @@ horizon) and stepping on without ``reset()`` raises ``gymnasium.error.ResetNeede
 holds the reward terms and metrics as floats. ``render_mode="rgb_array"`` draws the particles,
 the tracks and the safe-distance circle (``bearingrl.evaluation.episode_plot``).
 
+The backend is ``fused`` (one numba kernel per step) where it runs (the CPU, the bearing and
+front/back sensors, no ``randomize``, numba importable) and ``eager`` elsewhere, unless
+``backend=...`` is given (``default_backend``).
+
 Seeding follows gymnasium: ``reset(seed=s)`` reseeds ``np_random``, and every ``reset()``
 seeds the simulator's generator from ``np_random``, so unseeded envs play different episodes
 and a seeded env replays the same ones.
@@ -90,9 +94,22 @@ class GymOptions:
         check_reward_options(self.reward, self.reward_params, self.reward_loc, self.reward_scale)
 
 
-def split_options(options: Mapping[str, Any]) -> tuple[EnvConfig, GymOptions]:
-    """``(EnvConfig, GymOptions)`` from ``gymnasium.make`` keyword arguments; unknown names
-    raise ``ValueError`` listing the valid ones."""
+def default_backend(config: EnvConfig, device: Any = "cpu") -> str:
+    """The backend of a gymnasium env built without ``backend=...``: ``"fused"`` where its
+    kernels run ``config`` on ``device`` without a fallback, ``"eager"`` elsewhere."""
+    if config.randomize is not None:
+        return "eager"
+    from bearingrl.sim import fused_unavailable, make_simulator
+    from bearingrl.sim.sensors import sensor_from_config
+
+    sim = make_simulator(dataclasses.replace(config, backend="eager"))
+    return "eager" if fused_unavailable(sim.params, sensor_from_config(config), device) else "fused"
+
+
+def split_options(options: Mapping[str, Any], device: Any = "cpu") -> tuple[EnvConfig, GymOptions]:
+    """``(EnvConfig, GymOptions)`` from ``gymnasium.make`` keyword arguments (the backend
+    ``default_backend``'s where none is given); unknown names raise ``ValueError`` listing the
+    valid ones."""
     env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
     unknown = sorted(set(options) - env_fields - set(GYM_OPTIONS))
     if unknown:
@@ -102,6 +119,8 @@ def split_options(options: Mapping[str, Any]) -> tuple[EnvConfig, GymOptions]:
         )
     config = EnvConfig(**{k: v for k, v in options.items() if k in env_fields})
     config.validate()
+    if "backend" not in options:
+        config = dataclasses.replace(config, backend=default_backend(config, device))
     feature_names = ("mean_cov", "egocentric", "frame_stack")
     features = FeaturesConfig(**{k: options[k] for k in feature_names if k in options})
     rest = {k: options[k] for k in GYM_OPTIONS if k in options and k not in feature_names}
@@ -232,7 +251,7 @@ class RadiolocationGymEnv(HorizonSpec, gymnasium.Env):
     def __init__(self, render_mode: str | None = None, device: str = "cpu", **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.config, self.options = split_options(options)
+        self.config, self.options = split_options(options, device)
         self.render_mode = render_mode
         self._env = make_torchrl_env(self.config, self.options, (), device)
         self._view = ObservationView(self._env.observation_spec, self.options)
@@ -335,6 +354,7 @@ __all__ = [
     "action_tensor",
     "gym_action_space",
     "make_torchrl_env",
+    "default_backend",
     "split_options",
     "step_info",
 ]

@@ -74,7 +74,7 @@ class RadiolocationVectorEnv(HorizonSpec, VectorEnv):
             raise ValueError(f"autoreset_mode must be one of {valid}, got {autoreset_mode!r}") from None
         if render_mode is not None:
             raise ValueError(f"render_mode must be None for the vector env (no batched drawing), got {render_mode!r}")
-        self.config, self.options = split_options(options)
+        self.config, self.options = split_options(options, device)
         if max_episode_steps is not None and max_episode_steps != self.config.horizon:
             raise ValueError(
                 f"max_episode_steps must equal the horizon ({self.config.horizon}), got {max_episode_steps!r}; "

@@ -93,6 +93,7 @@ from bearingrl.sim.filter import (
 from bearingrl.sim.world import seeker_step
 
 ROLLOUTS = ("greedy", "random")
+NET_LEAVES = ("edge", "tail")
 
 
 def _check_int(name: str, value, low: int, high: int) -> int:
@@ -154,8 +155,10 @@ class MCTSPolicy(TensorDictModuleBase):
         rollout_particles: particles the greedy rollout policy looks at.
         seed: seeds the planner's own generator.
         lambdas: ``(l1, l2, l3)``; default: the config's.
-        net: a policy-value network file (``policies.policy_value.save_network``): its logits
-            rank the nodes' actions and its value ends a simulation at the tree's edge.
+        net: a policy-value network file (``policies.policy_value.save_network``).
+        net_prior: with ``net``, its logits rank the nodes' actions (else greedy's estimate does).
+        net_leaf: with ``net``, ``"edge"``: its value ends a simulation where it leaves the tree;
+            ``"tail"``: the rollout runs to ``depth`` and the value of its last belief is added.
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
@@ -180,6 +183,8 @@ class MCTSPolicy(TensorDictModuleBase):
         seed: int = 0,
         lambdas: tuple[float, float, float] | None = None,
         net: str | None = None,
+        net_prior: bool = True,
+        net_leaf: str = "edge",
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -216,6 +221,11 @@ class MCTSPolicy(TensorDictModuleBase):
         self.generator = torch.Generator(device=self.device)
         self.set_seed(seed)
         self.net_file, self.net, self.net_digest = None, None, ""
+        if not isinstance(net_prior, bool):
+            raise ValueError(f"MCTSPolicy.net_prior must be true or false, got {net_prior!r}")
+        if net_leaf not in NET_LEAVES:
+            raise ValueError(f"MCTSPolicy.net_leaf must be one of {list(NET_LEAVES)}, got {net_leaf!r}")
+        self.net_prior, self.net_leaf = net_prior, net_leaf
         if net is not None:
             from bearingrl.files import sha256_file
             from bearingrl.policies.policy_value import load_network
@@ -225,6 +235,11 @@ class MCTSPolicy(TensorDictModuleBase):
             self.net_file = net
             self.net = load_network(net, self.n_actions)[0].to(self.device)
             self.net_digest = sha256_file(net)[:12]
+
+    @property
+    def rolls_out(self) -> bool:
+        """Whether a simulation continues past the tree's edge with the rollout policy."""
+        return self.net is None or self.net_leaf == "tail"
 
     @property
     def n_actions(self) -> int:
@@ -302,7 +317,7 @@ class MCTSPolicy(TensorDictModuleBase):
     def node_scores(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
         """What ranks a node's actions ``[R, A]``: the network's logits, or greedy's one-step
         estimate without a network."""
-        if self.net is not None:
+        if self.net is not None and self.net_prior:
             return self.evaluate_beliefs(particles, seeker)[0]
         return self.one_step_rewards(particles, seeker)
 
@@ -345,7 +360,7 @@ class MCTSPolicy(TensorDictModuleBase):
         node_seeker[:, 0] = seeker
         # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
-        if root_prior is None and self.net is not None:
+        if root_prior is None and self.net is not None and self.net_prior:
             root_prior = self.net.evaluate(particles, weights, seeker, self.config)[0]
         elif root_prior is None:
             root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
@@ -385,7 +400,7 @@ class MCTSPolicy(TensorDictModuleBase):
                 jitter = torch.rand((batch, a_count), generator=gen, device=device)
                 score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 - rank)
                 action = torch.where(allowed, score, -math.inf).argmax(-1)
-                if self.net is None and not bool(in_tree.all()):
+                if self.rolls_out and not bool(in_tree.all()):
                     action = torch.where(in_tree, action, self.rollout_action(belief, pose))
                 child_belief, child_pose, reward = self.simulate(belief, pose, action)
 
@@ -404,7 +419,7 @@ class MCTSPolicy(TensorDictModuleBase):
                     node_seeker[e, new] = child_pose[e]
                     children[e, cur[e], action[e], branch[e]] = new
                     n_nodes[e] += 1
-                if self.net is not None:  # the edge that leaves the tree ends with the network's value
+                if not self.rolls_out:  # the edge that leaves the tree ends with the network's value
                     leaving = in_tree & ~follow
                     if bool(leaving.any()):
                         e = rows[leaving]
@@ -418,10 +433,12 @@ class MCTSPolicy(TensorDictModuleBase):
                 cur = torch.where(follow, child, cur)
                 in_tree = follow
                 belief, pose = child_belief, child_pose
-                if self.net is not None and not bool(in_tree.any()):
+                if not self.rolls_out and not bool(in_tree.any()):
                     break
 
             ret = torch.zeros(batch, device=device)
+            if self.net is not None and self.rolls_out:  # the rollout's tail: the value of its last belief
+                ret = self.evaluate_beliefs(belief, pose)[1]
             for d in reversed(range(len(rewards))):
                 ret = rewards[d] + self.discount * ret
                 e = rows[path_tree[d]]
@@ -461,5 +478,12 @@ class MCTSPolicy(TensorDictModuleBase):
             f"MCTSPolicy(iterations={self.iterations}, depth={self.depth}, particles={self.n_particles}, "
             f"discount={self.discount}, exploration={self.exploration}, branches={self.branches}, "
             f"rollout={self.rollout!r}, widening={self.widening}, widening_power={self.widening_power}, "
-            f"lambdas={self.lambdas}" + (f", net={self.net_file!r} sha256={self.net_digest}" if self.net else "") + ")"
+            f"lambdas={self.lambdas}"
+            + (
+                f", net={self.net_file!r} sha256={self.net_digest}, net_prior={self.net_prior}, "
+                f"net_leaf={self.net_leaf!r}"
+                if self.net
+                else ""
+            )
+            + ")"
         )

@@ -8,10 +8,12 @@ simulation that leaves the tree stops there instead of rolling out to ``depth``.
 network is a policy (planner ``pvnet:file=FILE``): the argmax of its logits, under a millisecond.
 
 It reads what the tree has at every node, a particle set and a seeker pose, summarised as
-``SUMMARY_NAMES`` (15 numbers, all O(1)): the belief's mean, spread and the mean's offset in the
-seeker's frame (``envs.features.mean_cov_features``, the ``"belief_features"`` of an env) and the
-seeker's own observation ``[n/L, e/L, sin h, cos h]``. A summary of mean and spread is what
-BetaZero's network reads ("important to capture uncertainty in belief").
+``SUMMARY_NAMES`` (14 numbers, all O(1)), every one in the seeker's frame: the belief's mean offset
+and spread, its velocity's, the way to the domain's centre, the nearest wall and the belief mass
+within the safe distance. A summary of mean and spread is what BetaZero's network reads
+("important to capture uncertainty in belief"). Its logits are over headings *relative to the
+seeker's* (``to_absolute`` turns them into the env's actions): what lies ahead looks the same
+whichever way the seeker faces, and the front/back sensor measures in that frame.
 
 A network file (``save_network``) holds the weights, the layer sizes, the env config's fields the
 summary depends on, and the loop's provenance; ``load_network`` checks its format and that it was
@@ -30,29 +32,112 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.config import EnvConfig
-from bearingrl.envs.features import FEATURE_NAMES, feature_scales, mean_cov_features
+from bearingrl.envs.features import feature_scales, seeker_frame
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.policies.greedy import STATE_KEYS, read_belief_state
 
-NETWORK_FORMAT = "bearingrl-policy-value-1"
-SUMMARY_NAMES = (*FEATURE_NAMES, "seeker_n/L", "seeker_e/L", "sin_h", "cos_h")
+NETWORK_FORMAT = "bearingrl-policy-value-2"
+SUMMARY_NAMES = (
+    "mean_forward/L",
+    "mean_right/L",
+    "mean_distance/L",
+    "std_forward/L",
+    "std_right/L",
+    "corr_forward_right",
+    "mean_v_forward/v",
+    "mean_v_right/v",
+    "std_v_forward/v",
+    "std_v_right/v",
+    "centre_forward/L",
+    "centre_right/L",
+    "nearest_wall/L",
+    "mass_within_d",
+)
 
 
-def seeker_observation(seeker: torch.Tensor, domain_size_m: float) -> torch.Tensor:
-    """The env's ``"seeker"`` observation ``[..., 4] = [n/L, e/L, sin h, cos h]`` of poses
-    ``[..., 3] = [n, e, h]``."""
-    h = seeker[..., 2]
-    return torch.stack((seeker[..., 0] / domain_size_m, seeker[..., 1] / domain_size_m, h.sin(), h.cos()), -1)
+def _rotated_moments(
+    x: torch.Tensor, w: torch.Tensor, sin_h: torch.Tensor, cos_h: torch.Tensor
+) -> tuple[torch.Tensor, ...]:
+    """Weighted mean and covariance of ``(n, e)`` pairs ``x [R, n, 2]`` (weights ``[R, n]``)
+    in the seeker's frame: ``(mean_f, mean_r, var_f, var_r, cov_fr)``, each ``[R]``."""
+    mean = (x * w[..., None]).sum(-2)
+    c = x - mean[:, None]
+    vn = (c[..., 0].square() * w).sum(-1)
+    ve = (c[..., 1].square() * w).sum(-1)
+    cne = (c[..., 0] * c[..., 1] * w).sum(-1)
+    cc, ss, cs = cos_h.square(), sin_h.square(), cos_h * sin_h
+    mean_f, mean_r = seeker_frame(mean[:, 0], mean[:, 1], sin_h, cos_h)
+    var_f = cc * vn + ss * ve + 2 * cs * cne
+    var_r = ss * vn + cc * ve - 2 * cs * cne
+    cov_fr = cs * (ve - vn) + (cc - ss) * cne
+    return mean_f, mean_r, var_f.clamp_min(0.0), var_r.clamp_min(0.0), cov_fr
 
 
 def belief_summary(
     particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
 ) -> torch.Tensor:
-    """``SUMMARY_NAMES`` of beliefs: ``particles [R, n, 4]`` (weights ``[R, n]``, or ``None``
-    for equally weighted ones) and ``seeker [R, 3]`` -> ``[R, 15]``."""
+    """``SUMMARY_NAMES`` of beliefs, all in the seeker's frame (forward along its heading, right
+    to its right): ``particles [R, n, 4]`` (weights ``[R, n]``, or ``None`` for equally weighted
+    ones) and ``seeker [R, 3]`` -> ``[R, 14]``. What lies ahead looks the same whichever way the
+    seeker faces, so the network's logits are over headings relative to its own
+    (``to_absolute``)."""
     size, speed = feature_scales(config)
-    obs = seeker_observation(seeker, size)
-    return torch.cat((mean_cov_features(particles, weights, obs, size, speed), obs), -1)
+    n = particles.shape[-2]
+    w = torch.full(particles.shape[:-1], 1.0 / n, device=particles.device) if weights is None else weights
+    sin_h, cos_h = seeker[:, 2].sin(), seeker[:, 2].cos()
+    offset = particles[..., :2] - seeker[:, None, :2]
+    pf, pr, vf, vr, cfr = _rotated_moments(offset, w, sin_h, cos_h)
+    uf, ur, wf, wr, _ = _rotated_moments(particles[..., 2:], w, sin_h, cos_h)
+    std_f, std_r = vf.sqrt(), vr.sqrt()
+    centre_f, centre_r = seeker_frame(size / 2 - seeker[:, 0], size / 2 - seeker[:, 1], sin_h, cos_h)
+    wall = torch.stack((seeker[:, 0], size - seeker[:, 0], seeker[:, 1], size - seeker[:, 1]), -1).amin(-1)
+    near = ((offset.square().sum(-1) <= config.safe_distance_m**2).float() * w).sum(-1)
+    return torch.stack(
+        (
+            pf / size,
+            pr / size,
+            torch.sqrt(pf.square() + pr.square()) / size,
+            std_f / size,
+            std_r / size,
+            (cfr / (std_f * std_r).clamp_min(1e-6)).clamp(-1.0, 1.0),
+            uf / speed,
+            ur / speed,
+            wf.sqrt() / speed,
+            wr.sqrt() / speed,
+            centre_f / size,
+            centre_r / size,
+            wall / size,
+            near,
+        ),
+        -1,
+    )
+
+
+def heading_index(seeker: torch.Tensor, n_headings: int) -> torch.Tensor:
+    """The discrete heading nearest each seeker's ``[R, 3]`` -> ``int64 [R]`` (action ``k`` heads
+    ``k * 360 / n_headings`` degrees east of north)."""
+    step = 2.0 * math.pi / n_headings
+    return torch.round(seeker[:, 2] / step).long() % n_headings
+
+
+def _heading_gather(values: torch.Tensor, seeker: torch.Tensor, sign: int) -> torch.Tensor:
+    """``values [R, n_headings + 1]`` with its heading columns rolled by ``sign`` times each row's
+    heading index (the null action, last, stays)."""
+    n_headings = values.shape[-1] - 1
+    k = torch.arange(n_headings, device=values.device)
+    source = (k[None, :] - sign * heading_index(seeker, n_headings)[:, None]) % n_headings
+    return torch.cat((values[:, :n_headings].gather(1, source), values[:, n_headings:]), -1)
+
+
+def to_absolute(relative: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+    """Scores over headings relative to each seeker's (column ``j``: ``j`` steps clockwise of its
+    heading; null last) -> the env's actions (column ``k``: heading ``k``), ``[R, A]``."""
+    return _heading_gather(relative, seeker, 1)
+
+
+def to_relative(absolute: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+    """The inverse of ``to_absolute`` (a policy target over the env's actions -> relative)."""
+    return _heading_gather(absolute, seeker, -1)
 
 
 class PolicyValueNet(nn.Module):
@@ -84,17 +169,18 @@ class PolicyValueNet(nn.Module):
         self.value_head = nn.Linear(width, 1)
 
     def forward(self, summary: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``summary [R, 15]`` -> ``(logits [R, A], value [R])``."""
+        """``summary [R, 14]`` -> ``(logits over relative headings [R, A], value [R])``."""
         x = self.body(summary)
         return self.policy_head(x), self.value_head(x)[..., 0] * self.value_scale
 
     def evaluate(
         self, particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits and value of beliefs ``particles [R, n, 4]``, ``weights [R, n] | None``,
-        ``seeker [R, 3]`` (no gradient)."""
+        """Logits over the env's actions and the value of beliefs ``particles [R, n, 4]``,
+        ``weights [R, n] | None``, ``seeker [R, 3]`` (no gradient)."""
         with torch.no_grad():
-            return self(belief_summary(particles, weights, seeker, config))
+            logits, value = self(belief_summary(particles, weights, seeker, config))
+            return to_absolute(logits, seeker), value
 
 
 def save_network(path: str | Path, net: PolicyValueNet, config: EnvConfig, info: dict[str, Any]) -> Path:
@@ -184,7 +270,9 @@ __all__ = [
     "PolicyValueNet",
     "SUMMARY_NAMES",
     "belief_summary",
+    "heading_index",
     "load_network",
     "save_network",
-    "seeker_observation",
+    "to_absolute",
+    "to_relative",
 ]
