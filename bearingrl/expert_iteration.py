@@ -19,9 +19,11 @@ back as the tree's prior and leaf value, round after round. One round:
    the value target, the discounted return of the eq. 10 belief rewards the episode then collected
    (the planner's reward of each posterior, ``MCTSPolicy.reward``: nothing reads the true target),
    its tail after the horizon bootstrapped with the last search's value.
-3. **Fit** the network, from its current weights, on the targets of the last ``replay_rounds``
-   rounds: cross-entropy to the policy target plus ``value_weight`` times the squared error of the
-   value over ``(1 / (1 - discount))^2`` (Adam, ``epochs`` passes in shuffled mini-batches).
+3. **Fit** the network (over the belief's summary, and with ``particle_width > 0`` also a pooled
+   encoder of ``train_particles`` of its particles), from its current weights, on the targets of
+   the last ``replay_rounds`` rounds: cross-entropy to the policy target plus ``value_weight``
+   times the squared error of the value over ``(1 / (1 - discount))^2`` (Adam, ``epochs`` passes in
+   shuffled mini-batches).
 4. **Validate** on the first ``val_episodes`` episodes of ``eval_set``: greedy (once), the network
    alone (``pvnet:file=...``) and the tree with it (``mcts:...:net=...``), all with the shield when
    it is on, paired on the same episodes; the round's row in ``rounds.csv`` is the curve.
@@ -101,6 +103,8 @@ class ExItConfig:
     lr: float = 1.0e-3
     value_weight: float = 1.0
     hidden: list[int] = field(default_factory=lambda: [256, 256])
+    particle_width: int = 0
+    train_particles: int = 64
     val_episodes: int = 128
     seed: int = 0
 
@@ -128,6 +132,8 @@ class ExItConfig:
         ok = isinstance(self.hidden, (list, tuple)) and len(self.hidden) > 0
         ok = ok and all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 4096 for h in self.hidden)
         check(ok, f"{c}.hidden", "a list of integers in [1, 4096]", self.hidden)
+        check_int(f"{c}.particle_width", self.particle_width, 0, 4096)
+        check_int(f"{c}.train_particles", self.train_particles, 1, 100_000)
         check_int(f"{c}.val_episodes", self.val_episodes, 0, 1_000_000)
         check_int(f"{c}.seed", self.seed, 0, 10**6)
 
@@ -208,7 +214,9 @@ class ExpertIteration:
         else:
             check_new_run_folder(self.run_dir, "an expert iteration")
         torch.manual_seed(s.seed)
-        self.net = PolicyValueNet(self.n_actions, tuple(s.hidden), value_scale=1.0 / (1.0 - s.discount))
+        self.net = PolicyValueNet(
+            self.n_actions, tuple(s.hidden), value_scale=1.0 / (1.0 - s.discount), particle_width=s.particle_width
+        )
         if self.state["net"] is not None:
             self.net.load_state_dict(self.state["net"])
 
@@ -247,8 +255,8 @@ class ExpertIteration:
         from bearingrl.envs import RadiolocationEnv
         from bearingrl.envs.shield import SafetyShield
         from bearingrl.policies.greedy import read_belief_state
-        from bearingrl.policies.mcts import MCTSPolicy
-        from bearingrl.policies.policy_value import belief_summary, to_relative
+        from bearingrl.policies.mcts import MCTSPolicy, systematic_subsample
+        from bearingrl.policies.policy_value import belief_summary, particle_points, to_relative
 
         s, cfg = self.settings, self.env_config
         seed = self.round_seed(round_index)
@@ -258,13 +266,18 @@ class ExpertIteration:
             seed=seed, net=None if net is None else str(net), net_prior=s.net_prior, net_leaf=s.net_leaf,
         )  # fmt: skip
         shield = SafetyShield(cfg) if s.shield else None
-        summaries, policies, values, rewards, errors, near = [], [], [], [], [], []
+        summaries, points, policies, values, rewards, errors, near = [], [], [], [], [], [], []
+        gen = torch.Generator().manual_seed(seed)
         burn_in = min(self.eval_set.burn_in_steps, cfg.horizon - 1)
         td = env.reset()
         for step in range(cfg.horizon):
             particles, weights, seeker = read_belief_state(td, "exit")
             q, visits = tree.search(particles, weights, seeker)
             summaries.append(belief_summary(particles, weights, seeker, cfg))
+            if s.particle_width:  # the belief as the encoder's points: equally weighted, by systematic resampling
+                u = torch.rand(weights.shape[0], generator=gen)
+                kept = systematic_subsample(particles, weights, s.train_particles, u).permute(1, 2, 0)
+                points.append(particle_points(kept, seeker, cfg))
             policies.append(to_relative(search_targets(q, visits, s.tau, s.zq, s.zn), seeker))
             values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
             td.set("action", (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1))
@@ -282,6 +295,7 @@ class ExpertIteration:
         env.close()
         returns = discounted_returns(torch.stack(rewards), values[-1], s.discount)
         data = {
+            **({"points": torch.cat(points)} if points else {}),
             "summary": torch.cat(summaries),
             "policy": torch.cat(policies),
             "value": returns.reshape(-1),
@@ -307,7 +321,8 @@ class ExpertIteration:
             policy_total, value_total = 0.0, 0.0
             for start in range(0, n, s.batch_size):
                 idx = order[start : start + s.batch_size]
-                logits, value = self.net(data["summary"][idx])
+                points = data["points"][idx] if "points" in data else None
+                logits, value = self.net(data["summary"][idx], points)
                 policy_loss = -(data["policy"][idx] * F.log_softmax(logits, -1)).sum(-1).mean()
                 value_err = (value - data["value"][idx]) / scale
                 loss = policy_loss + s.value_weight * value_err.square().mean()

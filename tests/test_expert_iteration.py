@@ -278,3 +278,33 @@ def test_the_command_refuses_bad_flags_in_one_line_before_any_work(tmp_path, cap
     too_many = ["expert-iteration", "--name", "x", "--val-episodes", "5000", "--run-dir", str(tmp_path)]
     assert bearingrl_main(too_many) == 2
     assert "val_episodes must be in [0, 1000]" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_the_particle_encoder_reads_the_weighted_belief_in_any_order(tmp_path):
+    cfg = config()
+    particles, weights, seeker = read_belief_state(belief_state(cfg), "test")
+    torch.manual_seed(0)
+    net = PolicyValueNet(25, (16,), particle_width=8)
+    logits, value = net.evaluate(particles, weights, seeker, cfg)
+    order = torch.randperm(particles.shape[1])
+    shuffled = net.evaluate(particles[:, order], weights[:, order], seeker, cfg)
+    assert torch.allclose(shuffled[0], logits, atol=1e-5) and torch.allclose(shuffled[1], value, atol=1e-5)
+    # a particle of weight 2w reads as two of weight w
+    doubled_p = torch.cat((particles, particles[:, :1]), 1)
+    doubled_w = torch.cat((weights, weights[:, :1]), 1)
+    doubled_w[:, 0] /= 2
+    doubled_w[:, -1] /= 2
+    assert torch.allclose(net.evaluate(doubled_p, doubled_w, seeker, cfg)[0], logits, atol=1e-5)
+    path = save_network(tmp_path / "p.pt", net, cfg, {})
+    assert load_network(path)[0].particle_width == 8
+    assert MCTSPolicy(cfg, iterations=2, depth=2, particles=30, net=str(path)).act(belief_state(cfg))[
+        "action"
+    ].shape == (3,)
+
+
+def test_a_loop_with_the_particle_encoder_fits_on_the_resampled_points(tiny_set, tmp_path):
+    loop = ExpertIteration(tiny_settings(tiny_set, rounds=1, particle_width=8, train_particles=16), tmp_path / "p")
+    loop.run(log=lambda line: None)
+    points = loop.state["data"][0]["points"]
+    assert points.shape == (3 * 12, 16, 4) and torch.isfinite(points).all()
+    assert load_network(tmp_path / "p" / "net.pt")[0].particle_width == 8

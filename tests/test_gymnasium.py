@@ -373,3 +373,20 @@ def test_gym_policy_is_scored_on_the_same_episodes_as_a_torchrl_policy():
     np.testing.assert_array_equal(ours.per_episode[error], reference.per_episode[error])
     moving = evaluate(gym_policy(lambda obs: np.zeros(obs.shape[0]), env_config=config, **options), config, **kw)
     assert not np.array_equal(moving.per_episode[error], reference.per_episode[error])
+
+
+def test_the_doors_run_the_fused_kernels_where_they_can_and_the_reference_elsewhere():
+    def backend(**options):
+        env = gymnasium.make("bearingrl/Radiolocation-v0", **options)
+        try:
+            return env.unwrapped.config.backend
+        finally:
+            env.close()
+
+    assert backend() == "fused" and backend(sensor="front_back") == "fused"
+    assert backend(sensor="dir_omni") == "eager"  # no kernel for the antenna sensors: no fallback warning
+    assert backend(randomize={"sigma_deg": [2.0, 8.0]}) == "eager"  # domain randomization runs eagerly
+    assert backend(backend="compiled") == "compiled" and backend(backend="eager") == "eager"  # asked for
+    vec = gymnasium.make_vec("bearingrl/Radiolocation-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.unwrapped.config.backend == "fused"
+    vec.close()

@@ -40,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ("epochs", positive_int, "passes per fit"),
         ("lr", float, "Adam's learning rate"),
         ("val_episodes", int, "validation episodes per round, 0 for none"),
+        ("particle_width", int, "width of the network's pooled particle encoder, 0 for the belief summary alone"),
     ):
         default = getattr(d, flag)
         parser.add_argument(
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
             depth=args.depth, particles=args.particles, discount=args.discount, shield=not args.no_shield,
             net_prior=not args.greedy_ranks, net_leaf=args.net_leaf,
             tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
-            val_episodes=args.val_episodes, seed=args.seed,
+            val_episodes=args.val_episodes, seed=args.seed, particle_width=args.particle_width,
         )  # fmt: skip
     except ValueError as err:
         flag = "--" + str(err).split(".", 1)[1].split(" ", 1)[0].replace("_", "-")

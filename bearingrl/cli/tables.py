@@ -13,7 +13,8 @@ summary files and each scenario's episodes (compressed, ``episodes.csv.gz``) int
 bearingrl/data/results/my-run/, then regenerates the documents; every folder there is a source
 by its own name (``my-run`` for its blocks; ``--source NAME=FOLDER`` names the sources instead).
 A test recomputes every shipped folder's summary files from its episodes. ``--figures`` also
-draws the figures made from the shipped folders (``evaluation.recipe_figure``).
+draws the figures made from the shipped folders (``evaluation.recipe_figure``: the recipes' seeds
+and expert iteration's rounds).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--figures",
         action="store_true",
         help="also draw the figures made from the shipped folders (docs/figures/recipes_every_seed.png: every seed "
-        "of each recipe against greedy)",
+        "of each recipe against greedy; docs/figures/expert_iteration_rounds.png: expert iteration's curves)",
     )
     parser.add_argument(
         "--ship",
@@ -147,10 +148,11 @@ def run(args: argparse.Namespace) -> int:
         return 1 if changed or problems else 0
     print("updated: " + (", ".join(map(str, changed)) if changed else "nothing (already up to date)"))
     if args.figures:
-        from bearingrl.evaluation.recipe_figure import write_recipe_figure
+        from bearingrl.evaluation.recipe_figure import write_recipe_figure, write_rounds_figure
 
         try:
             print(f"drew {write_recipe_figure(root, RESULTS_FOLDER)}")
+            print(f"drew {write_rounds_figure(root, RESULTS_FOLDER)}")
         except ValueError as err:
             raise UsageError("--figures", str(err)) from None
     if args.lock:

@@ -1,8 +1,10 @@
-"""The recipes' figure: every seed of every recipe against the reference, per world, from the
-shipped seed-group folders (``seed_groups_summary.csv``), in the comparison figures' style.
+"""The figures made from shipped folders, in the comparison figures' style: every seed of every
+recipe against the reference, per world (``seed_groups_summary.csv``), and expert iteration's
+curves, round against the validation score (``rounds_<run>.csv``).
 
-``bearingrl tables --figures`` writes ``RECIPE_FIGURE`` from ``RECIPE_FOLDERS``; the figure is
-made from the same files as the tables beside it, so it cannot drift from them.
+``bearingrl tables --figures`` writes ``RECIPE_FIGURE`` from ``RECIPE_FOLDERS`` and
+``ROUNDS_FIGURE`` from ``ROUNDS_FOLDER``; each is made from the same files as the tables beside it,
+so it cannot drift from them.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from bearingrl.evaluation.episode_plot import pyplot, save_figure
 from bearingrl.evaluation.eval_set import world_name
 from bearingrl.evaluation.figures import OUTSIDE, style
 from bearingrl.evaluation.seed_groups import ACROSS_ROW, BOOTSTRAP_ROWS
-from bearingrl.evaluation.tables import SuiteFiles
+from bearingrl.evaluation.tables import RoundsFiles, SuiteFiles
 from bearingrl.stats.power import NON_INFERIORITY_MARGINS
 
 RECIPE_FIGURE = "docs/figures/recipes_every_seed.png"
@@ -30,6 +32,8 @@ RECIPE_FOLDERS = {
     "TD3": "td3-group-test",
     "TD3, project": "td3-proj-group-test",
 }
+ROUNDS_FIGURE = "docs/figures/expert_iteration_rounds.png"
+ROUNDS_FOLDER = "exit-fb-val"  # expert iteration's runs on front/back validation episodes
 PANELS = (  # metric stem, axis label, scale to the axis's unit
     ("d_mean_error", "Δ mean tracking error (m)", 1.0),
     ("d_near_collision_steps", "Δ near-collision steps (pp)", 100.0),
@@ -153,3 +157,40 @@ def write_recipe_figure(root: str | Path, results_folder: str) -> Path:
         raise ValueError(f"no shipped folder {', '.join(missing)} under {root / results_folder}")
     folders = {label: root / results_folder / name for label, name in RECIPE_FOLDERS.items()}
     return plot_recipes(recipe_points(folders), root / RECIPE_FIGURE)
+
+
+def plot_rounds(files: RoundsFiles, path: str | Path, reference: str = "greedy") -> Path:
+    """One panel per run: the network alone and the tree with it, each round's paired difference
+    from the reference on the validation episodes with its 95 % interval (lower is better)."""
+    plt = pyplot()
+    runs = list(files.runs)
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs) + 2.0, 3.4), squeeze=False, sharey=True)
+    for ax, run in zip(axes[0], runs, strict=True):
+        rows = files.runs[run]
+        rounds = np.array([int(r["round"]) for r in rows])
+        ax.axhline(0.0, color="grey", lw=1.0, label=f"{reference} (0)")
+        for i, (tag, label) in enumerate((("net", "network alone"), ("tree", "tree + network"))):
+            value, low, high = (
+                np.array([float(r[f"val_{tag}_delta{s}"]) for r in rows]) for s in ("_m", "_low", "_high")
+            )
+            st = style(i)
+            offset = (i - 0.5) * 0.12
+            ax.errorbar(rounds + offset, value, yerr=[value - low, high - value], color=st["color"],
+                        marker=st["marker"], capsize=3, lw=1.5, label=label)  # fmt: skip
+        ax.set_xticks(rounds)
+        ax.set_xlabel("round")
+        ax.set_title(run, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel(f"Δ mean tracking error vs {reference} (m)")
+    axes[0][-1].legend(fontsize=8, **OUTSIDE)
+    fig.suptitle("Expert iteration, round against the validation score (lower is better)", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def write_rounds_figure(root: str | Path, results_folder: str) -> Path:
+    """``ROUNDS_FIGURE`` under ``root`` from ``ROUNDS_FOLDER`` under ``results_folder``."""
+    folder = Path(root) / results_folder / ROUNDS_FOLDER
+    if not RoundsFiles.holds(folder):
+        raise ValueError(f"no expert-iteration rounds (rounds_*.csv) in {folder}")
+    return plot_rounds(RoundsFiles.read(folder), Path(root) / ROUNDS_FIGURE)

@@ -313,6 +313,55 @@ def _non_inferiority_cell(rows: Mapping[str, Mapping[str, str]]) -> str:
     return "; ".join(parts) or "n/a"
 
 
+ROUNDS_PREFIX = "rounds_"  # an expert-iteration record: rounds_<run>.csv, a run's rounds.csv as written
+
+
+@dataclass
+class RoundsFiles:
+    """The shipped ``rounds.csv`` of expert-iteration runs: run name -> its rows."""
+
+    runs: dict[str, list[dict[str, str]]]
+
+    @staticmethod
+    def holds(folder: str | Path) -> bool:
+        folder = Path(folder)
+        return not (folder / "summary.csv").is_file() and any(folder.glob(f"{ROUNDS_PREFIX}*.csv"))
+
+    @staticmethod
+    def read(folder: str | Path) -> RoundsFiles:
+        runs = {}
+        for path in sorted(Path(folder).glob(f"{ROUNDS_PREFIX}*.csv")):
+            _require_columns(path, ("round", "guided", "val_greedy_m", "val_net_delta_m", "val_tree_delta_m"))
+            with open(path, newline="", encoding="utf-8") as fh:
+                runs[path.stem[len(ROUNDS_PREFIX) :]] = list(csv.DictReader(fh))
+        return RoundsFiles(runs)
+
+
+def rounds_table(files: RoundsFiles) -> str:
+    """Each expert-iteration run's curve: per round, the tree that searched, its error on the
+    round's episodes, and on the validation episodes greedy's error and the network's and the tree
+    with it (differences from greedy, paired, 95 % intervals; near-collision steps in %)."""
+
+    def delta(row, tag):
+        value, low, high = (_num(row[f"val_{tag}_delta{s}"]) for s in ("_m", "_low", "_high"))
+        return f"{value:+.2f} [{low:+.2f}, {high:+.2f}]"
+
+    lines = [
+        "| run | round | search | search error (m) | greedy (m) | network − greedy (m) | tree + network − greedy (m) "
+        "| near-collision steps, greedy / network / tree (%) |",
+        "|---|---:|---|---:|---:|---:|---:|---:|",
+    ]
+    for run, rows in files.runs.items():
+        for row in rows:
+            search = "tree + network" if row["guided"] == "True" else "plain tree"
+            near = " / ".join(f"{_num(row[f'val_{t}_near_pct']):.2f}" for t in ("greedy", "net", "tree"))
+            lines.append(
+                f"| `{run}` | {row['round']} | {search} | {_num(row['search_error_m']):.2f} "
+                f"| {_num(row['val_greedy_m']):.2f} | {delta(row, 'net')} | {delta(row, 'tree')} | {near} |"
+            )
+    return "\n".join(lines)
+
+
 def replace_block(text: str, name: str, body: str) -> str:
     """``text`` with the block ``name`` replaced by ``body``; ``ValueError`` when its markers
     are missing."""
@@ -332,11 +381,14 @@ def render_block(name: str, sources: Mapping[str, SuiteFiles | Path]) -> str:
     """The body of block ``name``: ``SOURCE`` or ``SOURCE:policy,policy`` for a README table of a
     source (``readme`` = ``suite-v2``), ``SOURCE/SCENARIO`` for a scenario's tables,
     ``SOURCE@GROUP`` or ``SOURCE@GROUP=CHOSEN`` for a seed group's table (with the chosen
-    network's row), ``ledger`` for the counts of the test-set ledgers (``evaluation.ledger``)."""
+    network's row), ``ledger`` for the counts of the test-set ledgers (``evaluation.ledger``), and
+    ``SOURCE`` alone for a folder of expert-iteration rounds (``rounds_table``)."""
     if name == LEDGER_SOURCE:
         from bearingrl.evaluation.ledger import ledger_markdown
 
         return ledger_markdown(sources[LEDGER_SOURCE])
+    if isinstance(sources.get(name), RoundsFiles):
+        return rounds_table(sources[name])
     if "@" in name:
         source, group = name.split("@", 1)
         group, _, chosen = group.partition("=")
@@ -352,7 +404,12 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
     """Regenerate every block of ``documents`` from ``sources`` (name -> result folder); returns
     the documents that changed (with ``check``: that would change; nothing is written)."""
     files = {
-        name: Path(folder) if name == LEDGER_SOURCE else SuiteFiles.read(folder) for name, folder in sources.items()
+        name: Path(folder)
+        if name == LEDGER_SOURCE
+        else RoundsFiles.read(folder)
+        if RoundsFiles.holds(folder)
+        else SuiteFiles.read(folder)
+        for name, folder in sources.items()
     }
     updated: dict[Path, str] = {}
     for doc in map(Path, documents):
@@ -379,12 +436,15 @@ def update(documents: Sequence[str | Path], sources: Mapping[str, str | Path], c
 
 __all__ = [
     "LEDGER_SOURCE",
+    "ROUNDS_PREFIX",
+    "RoundsFiles",
     "SuiteFiles",
     "blocks_in",
     "group_table",
     "readme_table",
     "render_block",
     "replace_block",
+    "rounds_table",
     "scenario_tables",
     "update",
 ]

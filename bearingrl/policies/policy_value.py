@@ -140,17 +140,34 @@ def to_relative(absolute: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
     return _heading_gather(absolute, seeker, -1)
 
 
+def particle_points(particles: torch.Tensor, seeker: torch.Tensor, config: EnvConfig) -> torch.Tensor:
+    """Each particle ``[R, n, 4]`` in the seeker's frame, scaled: ``[R, n, 4]`` = offset forward
+    and right over ``L``, velocity forward and right over the prior's speed range."""
+    size, speed = feature_scales(config)
+    sin_h, cos_h = seeker[:, 2].sin()[:, None], seeker[:, 2].cos()[:, None]
+    f, r = seeker_frame(particles[..., 0] - seeker[:, None, 0], particles[..., 1] - seeker[:, None, 1], sin_h, cos_h)
+    vf, vr = seeker_frame(particles[..., 2], particles[..., 3], sin_h, cos_h)
+    return torch.stack((f / size, r / size, vf / speed, vr / speed), -1)
+
+
 class PolicyValueNet(nn.Module):
-    """An MLP from ``SUMMARY_NAMES`` to ``A`` action logits and one value.
+    """From a belief to ``A`` action logits and one value: an MLP over ``SUMMARY_NAMES`` and,
+    with ``particle_width > 0``, a pooled particle encoder beside it (DeepSets: each particle in
+    the seeker's frame, ``particle_points``, through a two-layer MLP of that width, averaged with
+    the belief's weights), so the network sees the belief's shape (two lobes of a front/back
+    ambiguity), not only its mean and spread.
 
     Args:
         n_actions: ``A`` (the env's ``n_headings + 1``).
         hidden: widths of the shared hidden layers (ReLU).
         value_scale: the value head's output is multiplied by it, so the raw output stays O(1)
             for returns of about ``value_scale`` (the loop sets ``1 / (1 - discount)``).
+        particle_width: the particle encoder's width; 0 for the summary alone.
     """
 
-    def __init__(self, n_actions: int, hidden: tuple[int, ...] = (128, 128), value_scale: float = 1.0):
+    def __init__(
+        self, n_actions: int, hidden: tuple[int, ...] = (128, 128), value_scale: float = 1.0, particle_width: int = 0
+    ):
         super().__init__()
         if not isinstance(n_actions, int) or n_actions < 2:
             raise ValueError(f"PolicyValueNet.n_actions must be an integer >= 2, got {n_actions!r}")
@@ -158,9 +175,16 @@ class PolicyValueNet(nn.Module):
             raise ValueError(f"PolicyValueNet.hidden must be positive integers, got {hidden!r}")
         if not (isinstance(value_scale, (int, float)) and math.isfinite(value_scale) and value_scale > 0):
             raise ValueError(f"PolicyValueNet.value_scale must be a number > 0, got {value_scale!r}")
+        if not isinstance(particle_width, int) or isinstance(particle_width, bool) or not 0 <= particle_width <= 4096:
+            raise ValueError(f"PolicyValueNet.particle_width must be an integer in [0, 4096], got {particle_width!r}")
         self.n_actions, self.hidden, self.value_scale = n_actions, tuple(hidden), float(value_scale)
+        self.particle_width = particle_width
+        if particle_width:
+            self.particle_encoder = nn.Sequential(
+                nn.Linear(4, particle_width), nn.ReLU(), nn.Linear(particle_width, particle_width), nn.ReLU()
+            )
         layers: list[nn.Module] = []
-        width = len(SUMMARY_NAMES)
+        width = len(SUMMARY_NAMES) + particle_width
         for h in hidden:
             layers += [nn.Linear(width, h), nn.ReLU()]
             width = h
@@ -168,10 +192,31 @@ class PolicyValueNet(nn.Module):
         self.policy_head = nn.Linear(width, n_actions)
         self.value_head = nn.Linear(width, 1)
 
-    def forward(self, summary: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``summary [R, 14]`` -> ``(logits over relative headings [R, A], value [R])``."""
-        x = self.body(summary)
+    def forward(
+        self, summary: torch.Tensor, points: torch.Tensor | None = None, weights: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``summary [R, 14]`` (and, with a particle encoder, ``points [R, m, 4]`` with their
+        weights ``[R, m]``, ``None`` for equal ones) -> ``(logits over relative headings [R, A],
+        value [R])``."""
+        x = summary
+        if self.particle_width:
+            if points is None:
+                raise ValueError("PolicyValueNet: a network with a particle encoder needs the points")
+            encoded = self.particle_encoder(points)
+            pooled = encoded.mean(-2) if weights is None else (encoded * weights[..., None]).sum(-2)
+            x = torch.cat((summary, pooled), -1)
+        x = self.body(x)
         return self.policy_head(x), self.value_head(x)[..., 0] * self.value_scale
+
+    def inputs(
+        self, particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """``forward``'s inputs from beliefs ``particles [R, n, 4]``, ``weights [R, n] | None``,
+        ``seeker [R, 3]``."""
+        summary = belief_summary(particles, weights, seeker, config)
+        if not self.particle_width:
+            return summary, None, None
+        return summary, particle_points(particles, seeker, config), weights
 
     def evaluate(
         self, particles: torch.Tensor, weights: torch.Tensor | None, seeker: torch.Tensor, config: EnvConfig
@@ -179,7 +224,7 @@ class PolicyValueNet(nn.Module):
         """Logits over the env's actions and the value of beliefs ``particles [R, n, 4]``,
         ``weights [R, n] | None``, ``seeker [R, 3]`` (no gradient)."""
         with torch.no_grad():
-            logits, value = self(belief_summary(particles, weights, seeker, config))
+            logits, value = self(*self.inputs(particles, weights, seeker, config))
             return to_absolute(logits, seeker), value
 
 
@@ -193,6 +238,7 @@ def save_network(path: str | Path, net: PolicyValueNet, config: EnvConfig, info:
         "n_actions": net.n_actions,
         "hidden": list(net.hidden),
         "value_scale": net.value_scale,
+        "particle_width": net.particle_width,
         "domain_size_m": float(config.domain_size_m),
         "weights": net.state_dict(),
         "info": info,
@@ -216,7 +262,9 @@ def load_network(path: str | Path, n_actions: int | None = None) -> tuple[Policy
         raise ValueError(
             f"net={str(path)!r} scores {payload['n_actions']} actions, the env has {n_actions} (n_headings + 1)"
         )
-    net = PolicyValueNet(payload["n_actions"], tuple(payload["hidden"]), payload["value_scale"])
+    net = PolicyValueNet(
+        payload["n_actions"], tuple(payload["hidden"]), payload["value_scale"], payload["particle_width"]
+    )
     net.load_state_dict(payload["weights"])
     net.eval()
     return net, payload
@@ -272,6 +320,7 @@ __all__ = [
     "belief_summary",
     "heading_index",
     "load_network",
+    "particle_points",
     "save_network",
     "to_absolute",
     "to_relative",
