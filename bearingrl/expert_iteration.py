@@ -15,7 +15,8 @@ back as the tree's prior and leaf value, round after round. One round:
 2. **Targets**, at every step: the belief's summary; the policy target
    ``normalize(softmax(Q / tau)^zq * N^zn)`` over the root's visited actions (BetaZero's, with
    ``Q`` scaled to ``[0, 1]`` by its spread among them, so ``tau`` is free of the reward's scale),
-   over headings relative to the seeker's as the network's logits are;
+   over headings relative to the seeker's as the network's logits are (with ``root="gumbel"``,
+   Gumbel search's improved policy, ``policies.gumbel``);
    the value target, the discounted return of the eq. 10 belief rewards the episode then collected
    (the planner's reward of each posterior, ``MCTSPolicy.reward``: nothing reads the true target),
    its tail after the horizon bootstrapped with the last search's value.
@@ -94,6 +95,8 @@ class ExItConfig:
     shield: bool = True
     net_prior: bool = True
     net_leaf: str = "edge"
+    root: str = "uct"
+    considered: int = 8
     tau: float = 0.25
     zq: float = 1.0
     zn: float = 1.0
@@ -120,6 +123,8 @@ class ExItConfig:
         check(isinstance(self.shield, bool), f"{c}.shield", "true or false", self.shield)
         check(isinstance(self.net_prior, bool), f"{c}.net_prior", "true or false", self.net_prior)
         check(self.net_leaf in ("edge", "tail"), f"{c}.net_leaf", "'edge' or 'tail'", self.net_leaf)
+        check(self.root in ("uct", "gumbel"), f"{c}.root", "'uct' or 'gumbel'", self.root)
+        check_int(f"{c}.considered", self.considered, 1, 1000)
         check(is_number(self.tau) and self.tau > 0, f"{c}.tau", "a number > 0", self.tau)
         for name in ("zq", "zn"):
             value = getattr(self, name)
@@ -141,6 +146,8 @@ class ExItConfig:
         """The tree's policy spec, with ``net`` when given (and the shield when it is on)."""
         spec = f"mcts:iterations={self.iterations}:depth={self.depth}:particles={self.particles}"
         spec += f":discount={self.discount}"
+        if self.root == "gumbel":
+            spec += f":root=gumbel:considered={self.considered}"
         if net is not None:
             spec += f":net={net}:net_prior={str(self.net_prior).lower()}:net_leaf={self.net_leaf}"
         return spec + ("+shield" if self.shield else "")
@@ -264,6 +271,7 @@ class ExpertIteration:
         tree = MCTSPolicy(
             cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount,
             seed=seed, net=None if net is None else str(net), net_prior=s.net_prior, net_leaf=s.net_leaf,
+            root=s.root, considered=s.considered,
         )  # fmt: skip
         shield = SafetyShield(cfg) if s.shield else None
         summaries, points, policies, values, rewards, errors, near = [], [], [], [], [], [], []
@@ -272,15 +280,16 @@ class ExpertIteration:
         td = env.reset()
         for step in range(cfg.horizon):
             particles, weights, seeker = read_belief_state(td, "exit")
-            q, visits = tree.search(particles, weights, seeker)
+            q, visits, chosen, improved = tree.search_roots(particles, weights, seeker)
             summaries.append(belief_summary(particles, weights, seeker, cfg))
             if s.particle_width:  # the belief as the encoder's points: equally weighted, by systematic resampling
                 u = torch.rand(weights.shape[0], generator=gen)
                 kept = systematic_subsample(particles, weights, s.train_particles, u).permute(1, 2, 0)
                 points.append(particle_points(kept, seeker, cfg))
-            policies.append(to_relative(search_targets(q, visits, s.tau, s.zq, s.zn), seeker))
+            target = improved if improved is not None else search_targets(q, visits, s.tau, s.zq, s.zn)
+            policies.append(to_relative(target, seeker))
             values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
-            td.set("action", (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1))
+            td.set("action", chosen)
             td.set("action_value", torch.where(visits > 0, q, -math.inf))
             if shield is not None:
                 shield.apply(td)

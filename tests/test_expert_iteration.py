@@ -308,3 +308,12 @@ def test_a_loop_with_the_particle_encoder_fits_on_the_resampled_points(tiny_set,
     points = loop.state["data"][0]["points"]
     assert points.shape == (3 * 12, 16, 4) and torch.isfinite(points).all()
     assert load_network(tmp_path / "p" / "net.pt")[0].particle_width == 8
+
+
+def test_a_loop_with_the_gumbel_root_trains_on_its_improved_policy(tiny_set, tmp_path):
+    settings = tiny_settings(tiny_set, rounds=2, root="gumbel", considered=4, iterations=4)
+    loop = ExpertIteration(settings, tmp_path / "g")
+    loop.run(log=lambda line: None)
+    target = loop.state["data"][0]["policy"]
+    assert torch.allclose(target.sum(-1), torch.ones(len(target))) and (target > 0).all()  # softmax: every action
+    assert "root=gumbel:considered=4" in settings.tree_spec("x.pt")

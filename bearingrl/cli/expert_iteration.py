@@ -51,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--greedy-ranks", action="store_true", help="the tree ranks its actions by greedy's estimate, not the network's"
     )
     parser.add_argument(
+        "--root", choices=("uct", "gumbel"), default=d.root, help="the tree's root: UCT or Gumbel search (default: uct)"
+    )
+    parser.add_argument("--considered", type=positive_int, default=d.considered, help="the Gumbel root's candidates")
+    parser.add_argument(
         "--net-leaf",
         choices=("edge", "tail"),
         default=d.net_leaf,
@@ -74,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         settings = ExItConfig(
             eval_set=args.eval_set, rounds=args.rounds, num_envs=args.num_envs, iterations=args.iterations,
             depth=args.depth, particles=args.particles, discount=args.discount, shield=not args.no_shield,
-            net_prior=not args.greedy_ranks, net_leaf=args.net_leaf,
+            net_prior=not args.greedy_ranks, net_leaf=args.net_leaf, root=args.root, considered=args.considered,
             tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
             val_episodes=args.val_episodes, seed=args.seed, particle_width=args.particle_width,
         )  # fmt: skip

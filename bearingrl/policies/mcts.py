@@ -48,7 +48,9 @@ How one decision is made, from the current particles and weights (``("state", ..
    ``particles // rollout_particles``-th particle of the belief; ``"random"``: uniform actions).
 5. **Backup**: the discounted return from every tree edge of the path updates that edge's
    mean ``Q`` and visit count.
-6. **Decide** the root action with the most visits (ties: the larger ``Q``). The root's
+6. **Decide** the root action with the most visits (ties: the larger ``Q``); with
+   ``root="gumbel"`` the root instead spends its simulations by sequential halving over
+   ``considered`` Gumbel-sampled actions and decides as Gumbel search does (``policies.gumbel``). The root's
    ``Q`` values are written as ``"action_value"`` (``-inf`` for unvisited actions), so a
    shield (``bearingrl.envs.SafetyShield``) can pick the best safe action.
 
@@ -66,6 +68,7 @@ noise stream is not touched. The lambdas default to the env config's.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -73,6 +76,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
+from bearingrl.policies import gumbel as gumbel_fns
 from bearingrl.policies.greedy import (
     STATE_KEYS,
     expected_error,
@@ -94,6 +98,17 @@ from bearingrl.sim.world import seeker_step
 
 ROLLOUTS = ("greedy", "random")
 NET_LEAVES = ("edge", "tail")
+ROOTS = ("uct", "gumbel")
+
+
+class RootResult(NamedTuple):
+    """What a search says of its roots: ``q`` and ``visits`` ``[B, A]``, the chosen ``action``
+    ``int64 [B]``, and with the Gumbel root its improved policy ``[B, A]`` (else ``None``)."""
+
+    q: torch.Tensor
+    visits: torch.Tensor
+    action: torch.Tensor
+    improved: torch.Tensor | None
 
 
 def _check_int(name: str, value, low: int, high: int) -> int:
@@ -159,6 +174,9 @@ class MCTSPolicy(TensorDictModuleBase):
         net_prior: with ``net``, its logits rank the nodes' actions (else greedy's estimate does).
         net_leaf: with ``net``, ``"edge"``: its value ends a simulation where it leaves the tree;
             ``"tail"``: the rollout runs to ``depth`` and the value of its last belief is added.
+        root: ``"uct"`` (progressive widening and UCT, the most visited action) or ``"gumbel"``
+            (``policies.gumbel``: ``considered`` actions by Gumbel-top-k, sequential halving).
+        considered: the Gumbel root's candidates.
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
@@ -185,6 +203,8 @@ class MCTSPolicy(TensorDictModuleBase):
         net: str | None = None,
         net_prior: bool = True,
         net_leaf: str = "edge",
+        root: str = "uct",
+        considered: int = 8,
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -226,6 +246,10 @@ class MCTSPolicy(TensorDictModuleBase):
         if net_leaf not in NET_LEAVES:
             raise ValueError(f"MCTSPolicy.net_leaf must be one of {list(NET_LEAVES)}, got {net_leaf!r}")
         self.net_prior, self.net_leaf = net_prior, net_leaf
+        if root not in ROOTS:
+            raise ValueError(f"MCTSPolicy.root must be one of {list(ROOTS)}, got {root!r}")
+        self.root = root
+        self.considered = _check_int("considered", considered, 1, 1000)
         if net is not None:
             from bearingrl.files import sha256_file
             from bearingrl.policies.policy_value import load_network
@@ -342,10 +366,21 @@ class MCTSPolicy(TensorDictModuleBase):
         seeker: torch.Tensor,
         root_prior: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The root's ``Q`` and visit counts ``[B, A]`` of ``search_roots``."""
+        found = self.search_roots(particles, weights, seeker, root_prior)
+        return found.q, found.visits
+
+    def search_roots(
+        self,
+        particles: torch.Tensor,
+        weights: torch.Tensor,
+        seeker: torch.Tensor,
+        root_prior: torch.Tensor | None = None,
+    ) -> RootResult:
         """Run the search for ``B`` envs: ``particles [B, N, 4]``, ``weights [B, N]``, ``seeker
-        [B, 3]`` -> the root's ``Q`` ``[B, A]`` and visit counts ``[B, A]``. ``root_prior [B, A]``
-        (larger = better; e.g. a learned policy's logits) ranks the root's actions for
-        progressive widening in place of greedy's one-step estimate."""
+        [B, 3]`` -> ``RootResult``. ``root_prior [B, A]`` (larger = better; e.g. a learned
+        policy's logits) ranks the root's actions for progressive widening in place of greedy's
+        one-step estimate (the Gumbel root reads it as logits)."""
         gen, device = self.generator, weights.device
         batch = weights.shape[0]
         a_count, w_count, n = self.n_actions, self.branches, self.n_particles
@@ -360,6 +395,7 @@ class MCTSPolicy(TensorDictModuleBase):
         node_seeker[:, 0] = seeker
         # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
+        learned = root_prior is not None or (self.net is not None and self.net_prior)
         if root_prior is None and self.net is not None and self.net_prior:
             root_prior = self.net.evaluate(particles, weights, seeker, self.config)[0]
         elif root_prior is None:
@@ -368,6 +404,15 @@ class MCTSPolicy(TensorDictModuleBase):
             raise ValueError(
                 f"MCTSPolicy.search: root_prior must be [{batch}, {a_count}], got {list(root_prior.shape)}"
             )
+        gumbel = None
+        if self.root == "gumbel":
+            logits = root_prior.to(device) if learned else gumbel_fns.prior_logits(root_prior.to(device))
+            u = torch.rand((batch, a_count), generator=gen, device=device).clamp_(1e-12, 1.0 - 1e-7)
+            g = -torch.log(-torch.log(u))
+            m = min(self.considered, a_count)
+            order = (g + logits).topk(m, dim=-1).indices  # the candidates, best first
+            schedule = gumbel_fns.halving_schedule(m, self.iterations)
+            gumbel = (g, logits)
         node_rank[:, 0] = self._ranks(root_prior.to(device))
         ranked = torch.zeros((batch, nodes), dtype=torch.bool, device=device)
         ranked[:, 0] = True
@@ -377,7 +422,9 @@ class MCTSPolicy(TensorDictModuleBase):
         n_nodes = torch.ones(batch, dtype=torch.int64, device=device)
         c = self.exploration
 
-        for _ in range(self.iterations):
+        for it in range(self.iterations):
+            if gumbel is not None and it > 0 and schedule[it][1] != schedule[it - 1][1]:  # a phase ends: re-rank
+                order = self._halve(order, schedule[it - 1][1], gumbel, value[:, 0], visits[:, 0])
             cur = torch.zeros(batch, dtype=torch.int64, device=device)
             in_tree = torch.ones(batch, dtype=torch.bool, device=device)
             belief, pose = node_particles[:, :, 0], seeker
@@ -400,6 +447,8 @@ class MCTSPolicy(TensorDictModuleBase):
                 jitter = torch.rand((batch, a_count), generator=gen, device=device)
                 score = torch.where(tried, q + bonus + 1e-6 * span * jitter, 1e30 - rank)
                 action = torch.where(allowed, score, -math.inf).argmax(-1)
+                if gumbel is not None and _d == 0:  # the root's simulation goes where the halving sends it
+                    action = order[:, schedule[it][0]]
                 if self.rolls_out and not bool(in_tree.all()):
                     action = torch.where(in_tree, action, self.rollout_action(belief, pose))
                 child_belief, child_pose, reward = self.simulate(belief, pose, action)
@@ -446,7 +495,20 @@ class MCTSPolicy(TensorDictModuleBase):
                 count = visits[e, node, act] + 1.0
                 visits[e, node, act] = count
                 value[e, node, act] += (ret[e] - value[e, node, act]) / count
-        return value[:, 0], visits[:, 0]
+        q, n_root = value[:, 0], visits[:, 0]
+        if gumbel is None:  # most visits; ties go to the larger Q (Q < 3 sum|l| + 1 per step, so the weight is safe)
+            return RootResult(q, n_root, (n_root + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1), None)
+        final = self._halve(order, schedule[-1][1], gumbel, q, n_root)[:, 0]
+        return RootResult(q, n_root, final, gumbel_fns.improved_policy(q, n_root, gumbel[1]))
+
+    @staticmethod
+    def _halve(order: torch.Tensor, remaining: int, gumbel, q: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:
+        """``order [B, m]`` with its first ``remaining`` candidates (those still in the race)
+        sorted by ``g + logits + sigma(q)``, best first; the eliminated ones stay behind them."""
+        head = order[:, :remaining]
+        scores = gumbel_fns.candidate_scores(gumbel[0], gumbel[1], q, visits, head)
+        ranked = head.gather(-1, scores.argsort(dim=-1, descending=True, stable=True))
+        return torch.cat((ranked, order[:, remaining:]), -1)
 
     # ------------------------------------------------------------------ module interface
 
@@ -462,12 +524,10 @@ class MCTSPolicy(TensorDictModuleBase):
         if root_prior is not None:
             root_prior = root_prior.reshape(-1, root_prior.shape[-1])
         with torch.no_grad():
-            q, visits = self.search(
+            q, visits, chosen, _ = self.search_roots(
                 particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), root_prior
             )
-        # Most visits; ties go to the larger Q (Q < 3 sum|l| + 1 per step, so the weight is safe).
-        best = visits + q.clamp(-1e3, 1e3) * 1e-4
-        index = best.argmax(-1).reshape(batch_shape)
+        index = chosen.reshape(batch_shape)
         action = index if self.config.action_space == "discrete" else self.unit_directions[index]
         tensordict.set("action", action)
         tensordict.set("action_value", torch.where(visits > 0, q, -math.inf).reshape(*batch_shape, -1))
@@ -479,6 +539,7 @@ class MCTSPolicy(TensorDictModuleBase):
             f"discount={self.discount}, exploration={self.exploration}, branches={self.branches}, "
             f"rollout={self.rollout!r}, widening={self.widening}, widening_power={self.widening_power}, "
             f"lambdas={self.lambdas}"
+            + (f", root='gumbel', considered={self.considered}" if self.root == "gumbel" else "")
             + (
                 f", net={self.net_file!r} sha256={self.net_digest}, net_prior={self.net_prior}, "
                 f"net_leaf={self.net_leaf!r}"
