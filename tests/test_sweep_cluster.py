@@ -207,3 +207,25 @@ def test_the_trials_reach_the_driver_through_the_storage_folder(three_nodes):
         assert (source / "evaluation.json").read_bytes() == (
             outcome.sweep_dir / "trials" / trial / "evaluation.json"
         ).read_bytes()
+
+
+def test_compare_spreads_its_chunks_over_the_cluster_and_writes_the_tables_of_one_process(
+    three_nodes, tmp_path, monkeypatch
+):
+    """``compare --address``: the chunks run as tasks on the cluster's surviving worker node (none in
+    this process), come back as records, and the tables equal a one-process run's byte for byte."""
+    from bearingrl.evaluation import evaluator as evaluate_module
+
+    argv = ["compare", "--eval-set", "v2val_front_back", "--episodes", "6", "--chunk-size", "2", "--set", "horizon=20",
+            "--set", "n_particles=300", "--policies", "greedy:K=1,random", "--latency-batches", "", "--no-figures",
+            "--no-progress"]  # fmt: skip
+    assert bearingrl_main([*argv, "--out", str(tmp_path / "one")]) == 0
+
+    def broken(*args, **kwargs):
+        raise AssertionError("a chunk ran in the calling process")
+
+    monkeypatch.setattr(evaluate_module, "_run_chunk", broken)
+    assert bearingrl_main([*argv, "--address", "auto", "--out", str(tmp_path / "cluster")]) == 0
+    for name in ("table.csv", "episodes.csv", "paired.csv"):
+        assert (tmp_path / "cluster" / name).read_text() == (tmp_path / "one" / name).read_text(), name
+    assert len(list((tmp_path / "cluster" / "chunks" / "random").glob("chunk*.npz"))) == 3

@@ -81,6 +81,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "tables equal a one-process run's (default: 1)",
     )
     parser.add_argument(
+        "--address",
+        default=None,
+        help="run those chunks as tasks of the Ray cluster at this address (ray://host:10001, host:6379 or "
+        "auto), --threads CPUs each; the calling process stores what they return, so the tables equal a "
+        "one-process run's (default: no cluster)",
+    )
+    parser.add_argument(
         "--group",
         action="append",
         default=None,
@@ -133,7 +140,7 @@ def _run(args: argparse.Namespace) -> int:
 
     # Every argument and the output folder are checked before the first episode runs.
     eval_set = eval_set_from_args(args)
-    _check_workers(args.workers, [eval_set])
+    _check_workers(args.workers, [eval_set], args.address)
     groups = _groups_from_args(args)
     policies = policies_from_args(args.policies, "--policies", eval_set.env)
     out = _reference_checked_out_folder([p.label for p in policies], args)
@@ -163,7 +170,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError("--set", str(err)) from None
     eval_sets = _only_worlds(eval_sets, args.worlds)
-    _check_workers(args.workers, eval_sets)
+    _check_workers(args.workers, eval_sets, args.address)
     check_records_fit(eval_sets)
     check_beliefs_fit(eval_sets)
     groups = _groups_from_args(args)
@@ -203,10 +210,15 @@ def _groups_from_args(args: argparse.Namespace) -> list:
     return groups
 
 
-def _check_workers(workers: int, eval_sets: list) -> None:
-    """``UsageError`` naming ``--workers`` when more than one is asked for a set whose chunks
-    depend on the chunks before them (v1's sets: one policy runs through every chunk)."""
+def _check_workers(workers: int, eval_sets: list, address: str | None = None) -> None:
+    """``UsageError`` naming ``--workers`` (or ``--address``) when more than one worker, or a
+    cluster, is asked for a set whose chunks depend on the chunks before them (v1's sets: one
+    policy runs through every chunk)."""
     shared = [s.name for s in eval_sets if not s.chunk_policy_seeds]
+    if address is not None and shared:
+        raise UsageError(
+            "--address", f"needs sets with independent chunks (chunk_policy_seeds: true); {', '.join(shared)} are not"
+        )
     if workers > 1 and shared:
         raise UsageError(
             "--workers",
@@ -261,6 +273,7 @@ def _report_options(args: argparse.Namespace) -> dict[str, Any]:
         "reference": args.reference,
         "workers": args.workers,
         "threads": args.threads,
+        "address": args.address,
     }
 
 

@@ -297,6 +297,7 @@ def run_comparison(
     workers: int = 1,
     threads: int = 1,
     groups: Sequence = (),
+    address: str | None = None,
 ) -> Comparison:
     """Evaluate every policy in ``specs`` (spec strings, ``PolicySpec`` or ``PreparedPolicy``)
     on ``eval_set`` and write the report into ``out``, replacing an earlier report there.
@@ -307,7 +308,8 @@ def run_comparison(
     instead of one bar per policy. With a resumable set (``chunk_policy_seeds``) finished chunks
     are kept in ``out/chunks`` and a rerun continues from them; ``workers`` > 1 runs the chunks
     not yet there on that many processes first (``threads`` torch threads each;
-    ``evaluation.parallel``), and the tables are written from the stored chunks. ``groups``
+    ``evaluation.parallel``), or with ``address`` as tasks of that Ray cluster, and the tables
+    are written from the stored chunks. ``groups``
     (``seed_groups.SeedGroup``, members among ``specs``' labels) add the algorithm-level tables."""
     labels = [_label(spec) for spec in specs]
     reference = report.reference_label(labels, reference)
@@ -318,11 +320,11 @@ def run_comparison(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with FolderLock(out, "output folder"):  # one writer at a time (FolderBusyError otherwise)
-        if workers > 1:
+        if workers > 1 or address is not None:
             from bearingrl.evaluation.parallel import run_missing_chunks
 
             run_missing_chunks(specs, [(eval_set, out / CHUNKS_FOLDER)], workers, threads=threads, log=log,
-                               progress=progress)  # fmt: skip
+                               progress=progress, address=address)  # fmt: skip
         own_bar = None
         if progress and progress_bar is None and len(specs) > 1:  # one bar over every policy, with its ETA
             own_bar = progress_bar = progress_bar_over([eval_set], len(specs), "compare")

@@ -8,6 +8,10 @@ serial run does). The comparison that follows loads them all and writes its tabl
 so the tables equal a serial run's on the same CPU; a kill keeps the finished chunks and a rerun
 runs only the others.
 
+With a Ray cluster's ``address`` (``compare --address``) the chunks run as Ray tasks on its
+nodes instead (``threads`` CPUs each); each task returns its records, and the calling process
+stores them, so the nodes need no file system in common with it.
+
 Only policies named by a spec (a planner, a shipped policy, a checkpoint path) can go to a
 worker, which prepares the same spec in the same world; a module handed over in Python has no
 fingerprint and runs in the calling process as before.
@@ -84,22 +88,83 @@ def _start_worker(threads: int) -> None:
     warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
 
 
-def run_chunk_task(task: ChunkTask) -> int:
-    """Run one chunk and store it in its folder (a chunk already there is kept); the env steps
-    it ran. ``PolicyError`` when the policy misbehaves, as in a serial run."""
-    from bearingrl.evaluation.chunks import ChunkCache
-    from bearingrl.evaluation.evaluator import run_chunk
+def _prepared(task: ChunkTask):
+    """The task's ``PreparedPolicy``, prepared once per process."""
     from bearingrl.evaluation.policy_spec import prepare_policy
 
     key = (task.spec, json.dumps(to_dict(task.env), sort_keys=True, default=str))
     if key not in _PREPARED:
         _PREPARED[key] = prepare_policy(task.spec, task.env)
-    prepared = _PREPARED[key]
-    cache = ChunkCache(task.folder, prepared.slug, prepared.label, prepared.fingerprint, prepared.env_config)
+    return _PREPARED[key]
+
+
+def _cache(task: ChunkTask):
+    from bearingrl.evaluation.chunks import ChunkCache
+
+    prepared = _prepared(task)
+    return ChunkCache(task.folder, prepared.slug, prepared.label, prepared.fingerprint, prepared.env_config)
+
+
+def run_chunk_task(task: ChunkTask) -> int:
+    """Run one chunk and store it in its folder (a chunk already there is kept); the env steps
+    it ran. ``PolicyError`` when the policy misbehaves, as in a serial run."""
+    cache = _cache(task)
     if cache.load(task.index, task.env_seed, task.size, task.frames) is None:
-        records, frames = run_chunk(prepared, task.env_seed, task.size, task.frames)
-        cache.save(task.index, task.env_seed, task.size, records, frames)
-    return task.size * prepared.env_config.horizon
+        cache.save(task.index, task.env_seed, task.size, *chunk_records(task))
+    return task.size * _prepared(task).env_config.horizon
+
+
+def chunk_records(task: ChunkTask, threads: int | None = None):
+    """Run one chunk and return ``(records, frames)`` without storing them (a Ray task's body;
+    ``threads`` sets the torch threads of the process it runs in)."""
+    from bearingrl.evaluation.evaluator import run_chunk
+
+    if threads is not None:
+        import warnings
+
+        import torch
+
+        torch.set_num_threads(max(1, int(threads)))
+        warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
+    return run_chunk(_prepared(task), task.env_seed, task.size, task.frames)
+
+
+def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, bar) -> list[str]:
+    """``fill_chunk_caches`` on a Ray cluster: one task per chunk, stored here as each returns."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError(f"--address needs Ray (pip install 'ray[tune]'): {err}") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, log_to_driver=False)
+    failures = []
+    try:
+        remote = ray.remote(num_cpus=threads, max_retries=2)(chunk_records)
+        ordered = sorted(tasks, key=lambda t: -t.size)
+        refs = {remote.remote(t, threads): t for t in ordered}
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            task = refs[done[0]]
+            try:
+                records, frames = ray.get(done[0])
+            except Exception as err:  # noqa: BLE001 - the policy's own error, reported as a worker's is
+                cause = getattr(err, "cause", None) or err
+                failures.append(f"{task.spec}: chunk {task.index}: {type(cause).__name__}: {cause}")
+                log(f"error: {failures[-1]}")
+            else:
+                _cache(task).save(task.index, task.env_seed, task.size, records, frames)
+            if bar is not None:
+                bar.update(1)
+    except BaseException:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+    return failures
 
 
 def fill_chunk_caches(
@@ -109,10 +174,12 @@ def fill_chunk_caches(
     threads: int = 1,
     log: Callable[[str], None] = print,
     progress: bool = True,
+    address: str | None = None,
 ) -> list[str]:
-    """Run ``tasks`` on ``workers`` processes (``threads`` torch threads each), largest chunks
-    first; the failures, one line each (``"<spec>: chunk <i>: <error>"``; the comparison after
-    runs that chunk again and reports its policy's error as a serial run does)."""
+    """Run ``tasks`` on ``workers`` processes (``threads`` torch threads each), or with
+    ``address`` as tasks of that Ray cluster, largest chunks first; the failures, one line each
+    (``"<spec>: chunk <i>: <error>"``; the comparison after runs that chunk again and reports
+    its policy's error as a serial run does)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -122,12 +189,19 @@ def fill_chunk_caches(
         return []
     n = min(workers, len(tasks))
     specs = sorted({t.spec for t in tasks})
-    log(f"running {len(tasks)} chunks of {len(specs)} policies on {n} worker processes")
+    where = f"the Ray cluster at {address}" if address is not None else f"{n} worker processes"
+    log(f"running {len(tasks)} chunks of {len(specs)} policies on {where}")
     bar = None
     if progress:  # a chunk takes seconds to minutes: a line for each one, in a log file too
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(tasks), desc="chunks", unit="chunk", mininterval=0.5)
+    if address is not None:
+        try:
+            return _fill_on_ray(tasks, address, threads, log, bar)
+        finally:
+            if bar is not None:
+                bar.close()
     failures = []
     context = multiprocessing.get_context("spawn")  # torch and fork do not mix
     pool = ProcessPoolExecutor(max_workers=n, mp_context=context, initializer=_start_worker, initargs=(threads,))
@@ -162,11 +236,12 @@ def run_missing_chunks(
     threads: int = 1,
     log: Callable[[str], None] = print,
     progress: bool = True,
+    address: str | None = None,
 ) -> list[str]:
     """``missing_chunks`` of every ``(eval_set, chunk folder)`` pair, run by ``fill_chunk_caches``
-    on one pool; its failures."""
+    on one pool (or the Ray cluster at ``address``); its failures."""
     tasks = [t for eval_set, folder in sets_and_folders for t in missing_chunks(specs, eval_set, folder)]
-    return fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress)
+    return fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress, address=address)
 
 
-__all__ = ["ChunkTask", "fill_chunk_caches", "missing_chunks", "run_chunk_task", "run_missing_chunks"]
+__all__ = ["ChunkTask", "chunk_records", "fill_chunk_caches", "missing_chunks", "run_chunk_task", "run_missing_chunks"]

@@ -253,7 +253,8 @@ def run_suite(
     ``eval_sets`` (each policy prepared for that set's world), then write ``summary.md`` and
     ``summary.csv`` into ``out``. ``compare_options`` go to ``run_comparison``
     (``latency_batches``, ``figures``, ``progress``; ``workers`` > 1 runs every set's missing
-    chunks on that many processes first, ``threads`` torch threads each). A scenario that fails
+    chunks on that many processes first, ``threads`` torch threads each; ``address``: on that Ray
+    cluster). A scenario that fails
     outside any one policy (its world cannot be built, ...) is reported in every row of that
     scenario; the next scenario still runs. The summary is rewritten after every scenario."""
     names = [s.name for s in eval_sets]
@@ -268,13 +269,14 @@ def run_suite(
     progress = compare_options.get("progress", True)
     try:
         workers = compare_options.pop("workers", 1)
-        if workers > 1:  # every set's missing chunks on one pool of workers, then the tables
+        address = compare_options.pop("address", None)
+        if workers > 1 or address is not None:  # every set's missing chunks on one pool, then the tables
             from bearingrl.evaluation.compare import CHUNKS_FOLDER
             from bearingrl.evaluation.parallel import run_missing_chunks
 
             folders = [(s, out / s.name / CHUNKS_FOLDER) for s in eval_sets]
             threads = compare_options.get("threads", 1)
-            run_missing_chunks(specs, folders, workers, threads=threads, log=log, progress=progress)
+            run_missing_chunks(specs, folders, workers, threads=threads, log=log, progress=progress, address=address)
         bar = progress_bar_over(eval_sets, len(labels)) if progress else None
         _run_sets(specs, eval_sets, out, suite, labels, bar, log, command, compare_options)
     finally:
