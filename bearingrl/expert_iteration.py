@@ -29,7 +29,9 @@ back as the tree's prior and leaf value, round after round. One round:
    alone (``pvnet:file=...``) and the tree with it (``mcts:...:net=...``), all with the shield when
    it is on, paired on the same episodes; the round's row in ``rounds.csv`` is the curve.
 
-Every round's randomness comes from ``(seed, round)``; the state after each round (weights,
+The searches run in chunks of ``chunk_envs`` episodes (0: one batch of ``num_envs``), each seeded
+from the round's seed and its place, here or as tasks of a Ray cluster (``address``), with the same
+numbers. Every round's randomness comes from ``(seed, round)``; the state after each round (weights,
 targets, log) is saved atomically with the round's network (``net_r{k}.pt``, and ``net.pt`` for the
 newest), so a killed run resumes at its last finished round with the same numbers.
 """
@@ -109,6 +111,7 @@ class ExItConfig:
     particle_width: int = 0
     train_particles: int = 64
     val_episodes: int = 128
+    chunk_envs: int = 0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -140,6 +143,7 @@ class ExItConfig:
         check_int(f"{c}.particle_width", self.particle_width, 0, 4096)
         check_int(f"{c}.train_particles", self.train_particles, 1, 100_000)
         check_int(f"{c}.val_episodes", self.val_episodes, 0, 1_000_000)
+        check_int(f"{c}.chunk_envs", self.chunk_envs, 0, 100_000)
         check_int(f"{c}.seed", self.seed, 0, 10**6)
 
     def tree_spec(self, net: str | Path | None) -> str:
@@ -180,21 +184,110 @@ def discounted_returns(rewards: torch.Tensor, tail: torch.Tensor, discount: floa
     return out
 
 
+CHUNK_SEED_STRIDE = 1_000_003  # chunk c of a round: its seed + c * stride (chunk 0: the round's seed)
+
+
+@torch.no_grad()
+def search_episodes(
+    s: ExItConfig, cfg, burn_in: int, seed: int, envs: int, payload: dict[str, Any] | None
+) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+    """Search ``envs`` episodes of world ``cfg`` seeded ``seed`` with the tree of ``s`` (guided
+    by the network of ``payload``, a ``save_network`` file's contents, when given): the targets
+    and the tracking errors and near-collision flags of every env-step after burn-in."""
+    from torchrl.envs.utils import step_mdp
+
+    from bearingrl.envs import RadiolocationEnv
+    from bearingrl.envs.shield import SafetyShield
+    from bearingrl.policies.greedy import read_belief_state
+    from bearingrl.policies.mcts import MCTSPolicy, systematic_subsample
+    from bearingrl.policies.policy_value import belief_summary, network_from_payload, particle_points, to_relative
+
+    env = RadiolocationEnv(cfg, batch_size=[envs], seed=seed, emit_state=True)
+    tree = MCTSPolicy(
+        cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount, seed=seed,
+        net_prior=s.net_prior, net_leaf=s.net_leaf, root=s.root, considered=s.considered,
+    )  # fmt: skip
+    if payload is not None:
+        tree.use_network(network_from_payload(payload), f"round {payload['info'].get('round')}")
+    shield = SafetyShield(cfg) if s.shield else None
+    summaries, points, policies, values, rewards, errors, near = [], [], [], [], [], [], []
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    for step in range(cfg.horizon):
+        particles, weights, seeker = read_belief_state(td, "exit")
+        q, visits, chosen, improved = tree.search_roots(particles, weights, seeker)
+        summaries.append(belief_summary(particles, weights, seeker, cfg))
+        if s.particle_width:  # the belief as the encoder's points: equally weighted, by systematic resampling
+            u = torch.rand(weights.shape[0], generator=gen)
+            kept = systematic_subsample(particles, weights, s.train_particles, u).permute(1, 2, 0)
+            points.append(particle_points(kept, seeker, cfg))
+        target = improved if improved is not None else search_targets(q, visits, s.tau, s.zq, s.zn)
+        policies.append(to_relative(target, seeker))
+        values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
+        td.set("action", chosen)
+        td.set("action_value", torch.where(visits > 0, q, -math.inf))
+        if shield is not None:
+            shield.apply(td)
+        td = env.step(td)
+        nxt = td.get("next")
+        p2, w2, s2 = read_belief_state(nxt, "exit")
+        rewards.append(tree.reward(p2.permute(2, 0, 1), w2[:, None], s2[:, None])[:, 0])
+        if step >= burn_in:
+            errors.append(nxt.get(("info", "tracking_error")).reshape(-1))
+            near.append(nxt.get(("info", "near_collision")).reshape(-1).float())
+        td = step_mdp(td)
+    env.close()
+    returns = discounted_returns(torch.stack(rewards), values[-1], s.discount)
+    data = {
+        **({"points": torch.cat(points)} if points else {}),
+        "summary": torch.cat(summaries),
+        "policy": torch.cat(policies),
+        "value": returns.reshape(-1),
+    }
+    return data, (torch.cat(errors), torch.cat(near))
+
+
+def _on_cluster(args: list[tuple], address: str) -> list:
+    """``search_episodes(*a)`` for every ``a`` in ``args`` as tasks of the Ray cluster at
+    ``address``, in order."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError(f"--address needs Ray (pip install 'ray[tune]'): {err}") from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=2)(_search_task)
+        return ray.get([remote.remote(*a) for a in args])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _search_task(*args):
+    """A Ray task's body: one torch thread, then ``search_episodes``."""
+    torch.set_num_threads(1)
+    return search_episodes(*args)
+
+
 def _cell(value: Any) -> str:
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
 class ExpertIteration:
     """One expert-iteration run in ``run_dir`` (``exit_state.pt``, ``net.pt``, ``net_r{k}.pt``,
-    ``rounds.csv``). Everything is checked here, before any work."""
+    ``rounds.csv``); with ``address``, the searches' chunks run on that Ray cluster. Everything is
+    checked here, before any work."""
 
-    def __init__(self, settings: ExItConfig, run_dir: str | Path, resume: bool = False):
+    def __init__(self, settings: ExItConfig, run_dir: str | Path, resume: bool = False, address: str | None = None):
         from bearingrl.envs.radiolocation import discrete_directions
         from bearingrl.evaluation.eval_set import load_eval_set
         from bearingrl.policies.policy_value import PolicyValueNet
 
         self.settings = s = settings
         self.run_dir = Path(run_dir)
+        self.address = address
         self.eval_set = load_eval_set(s.eval_set)
         self.env_config = self.eval_set.env
         if self.env_config.action_space != "discrete":
@@ -253,67 +346,28 @@ class ExpertIteration:
 
     # ------------------------------------------------------------------ one round
 
-    @torch.no_grad()
     def search(self, round_index: int, net: Path | None) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
-        """Step 1-2 of the module docstring: ``{"summary" [T*B, 14], "policy" [T*B, A], "value"
-        [T*B]}`` and the round's statistics."""
-        from torchrl.envs.utils import step_mdp
-
-        from bearingrl.envs import RadiolocationEnv
-        from bearingrl.envs.shield import SafetyShield
-        from bearingrl.policies.greedy import read_belief_state
-        from bearingrl.policies.mcts import MCTSPolicy, systematic_subsample
-        from bearingrl.policies.policy_value import belief_summary, particle_points, to_relative
-
-        s, cfg = self.settings, self.env_config
+        """Steps 1-2 of the module docstring, in chunks of ``chunk_envs`` episodes (here, or as
+        tasks of the Ray cluster at ``address``; the same numbers either way): ``{"summary"
+        [T*B, 14], "policy" [T*B, A], "value" [T*B]}`` (and ``"points"``) and the round's
+        statistics."""
+        s = self.settings
         seed = self.round_seed(round_index)
-        env = RadiolocationEnv(cfg, batch_size=[s.num_envs], seed=seed, emit_state=True)
-        tree = MCTSPolicy(
-            cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount,
-            seed=seed, net=None if net is None else str(net), net_prior=s.net_prior, net_leaf=s.net_leaf,
-            root=s.root, considered=s.considered,
-        )  # fmt: skip
-        shield = SafetyShield(cfg) if s.shield else None
-        summaries, points, policies, values, rewards, errors, near = [], [], [], [], [], [], []
-        gen = torch.Generator().manual_seed(seed)
-        burn_in = min(self.eval_set.burn_in_steps, cfg.horizon - 1)
-        td = env.reset()
-        for step in range(cfg.horizon):
-            particles, weights, seeker = read_belief_state(td, "exit")
-            q, visits, chosen, improved = tree.search_roots(particles, weights, seeker)
-            summaries.append(belief_summary(particles, weights, seeker, cfg))
-            if s.particle_width:  # the belief as the encoder's points: equally weighted, by systematic resampling
-                u = torch.rand(weights.shape[0], generator=gen)
-                kept = systematic_subsample(particles, weights, s.train_particles, u).permute(1, 2, 0)
-                points.append(particle_points(kept, seeker, cfg))
-            target = improved if improved is not None else search_targets(q, visits, s.tau, s.zq, s.zn)
-            policies.append(to_relative(target, seeker))
-            values.append((q * visits).sum(-1) / visits.sum(-1).clamp_min(1.0))
-            td.set("action", chosen)
-            td.set("action_value", torch.where(visits > 0, q, -math.inf))
-            if shield is not None:
-                shield.apply(td)
-            td = env.step(td)
-            nxt = td.get("next")
-            p2, w2, s2 = read_belief_state(nxt, "exit")
-            rewards.append(tree.reward(p2.permute(2, 0, 1), w2[:, None], s2[:, None])[:, 0])
-            if step >= burn_in:
-                errors.append(nxt.get(("info", "tracking_error")).reshape(-1))
-                near.append(nxt.get(("info", "near_collision")).reshape(-1).float())
-            td = step_mdp(td)
-        env.close()
-        returns = discounted_returns(torch.stack(rewards), values[-1], s.discount)
-        data = {
-            **({"points": torch.cat(points)} if points else {}),
-            "summary": torch.cat(summaries),
-            "policy": torch.cat(policies),
-            "value": returns.reshape(-1),
-        }
+        size = s.chunk_envs or s.num_envs
+        count = -(-s.num_envs // size)
+        chunks = [(seed + CHUNK_SEED_STRIDE * c, min(size, s.num_envs - c * size)) for c in range(count)]
+        payload = None if net is None else torch.load(net, map_location="cpu", weights_only=True)
+        burn_in = min(self.eval_set.burn_in_steps, self.env_config.horizon - 1)
+        args = [(s, self.env_config, burn_in, chunk_seed, envs, payload) for chunk_seed, envs in chunks]
+        parts = _on_cluster(args, self.address) if self.address is not None else [search_episodes(*a) for a in args]
+        data = {k: torch.cat([part[0][k] for part in parts]) for k in parts[0][0]}
+        errors = torch.cat([part[1][0] for part in parts])
+        near = torch.cat([part[1][1] for part in parts])
         stats = {
             "guided": net is not None,
             "targets": int(data["value"].numel()),
-            "search_error_m": float(torch.cat(errors).mean()),
-            "search_near_collision_pct": 100.0 * float(torch.cat(near).mean()),
+            "search_error_m": float(errors.mean()),
+            "search_near_collision_pct": 100.0 * float(near.mean()),
         }
         return data, stats
 
@@ -465,6 +519,7 @@ __all__ = [
     "ExpertIteration",
     "LOG_FIELDS",
     "discounted_returns",
+    "search_episodes",
     "read_log",
     "round_line",
     "search_targets",

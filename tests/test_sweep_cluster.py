@@ -229,3 +229,34 @@ def test_compare_spreads_its_chunks_over_the_cluster_and_writes_the_tables_of_on
     for name in ("table.csv", "episodes.csv", "paired.csv"):
         assert (tmp_path / "cluster" / name).read_text() == (tmp_path / "one" / name).read_text(), name
     assert len(list((tmp_path / "cluster" / "chunks" / "random").glob("chunk*.npz"))) == 3
+
+
+def test_expert_iteration_searches_on_the_cluster_with_the_numbers_of_one_process(three_nodes, tmp_path, monkeypatch):
+    """``bearingrl expert-iteration --address``: each round's search chunks run as cluster tasks
+    (none in this process) and the run's rounds and network equal a one-process run's."""
+    import torch
+    import yaml
+
+    from bearingrl import expert_iteration
+    from bearingrl.evaluation.eval_set import eval_set_path
+
+    data = yaml.safe_load(eval_set_path("v2val_front_back").read_text())
+    data.update(name="tiny_front_back", episodes=4, chunk_size=2, burn_in_steps=3)
+    data["env"].update({"n_particles": 200, "horizon": 10, "backend": "eager"})
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(data))
+    argv = ["expert-iteration", "--eval-set", str(tmp_path / "tiny.yaml"), "--rounds", "2", "--num-envs", "4",
+            "--chunk-envs", "2", "--iterations", "3", "--depth", "3", "--particles", "30", "--epochs", "2",
+            "--val-episodes", "2", "--run-dir", str(tmp_path)]  # fmt: skip
+    assert bearingrl_main([*argv, "--name", "here"]) == 0
+
+    def broken(*args, **kwargs):
+        raise AssertionError("a search ran in the calling process")
+
+    monkeypatch.setattr(expert_iteration, "search_episodes", broken)
+    assert bearingrl_main([*argv, "--name", "cluster", "--address", "auto"]) == 0
+    here, there = (list(csv.DictReader((tmp_path / n / "rounds.csv").open())) for n in ("here", "cluster"))
+    assert [{k: v for k, v in r.items() if k != "seconds"} for r in there] == [
+        {k: v for k, v in r.items() if k != "seconds"} for r in here
+    ]
+    a, b = (torch.load(tmp_path / n / "net.pt", weights_only=True)["weights"] for n in ("here", "cluster"))
+    assert all(torch.equal(a[k], b[k]) for k in a)

@@ -2,11 +2,13 @@
 
 Each round searches ``--num-envs`` fresh episodes of the world of ``--eval-set`` (default
 ``v2val_front_back``) with the batched tree (from the second round guided by the last network:
-its logits rank the nodes' actions, its value ends a simulation at the tree's edge), fits the
-network on the search's visit counts and Q values and on the returns that followed, and scores
-greedy, the network alone and the tree with it on the first ``--val-episodes`` episodes of the
-set. The run folder (``RUN_DIR/NAME``) gets ``net_r{k}.pt`` per round and ``net.pt`` (policy
-specs ``pvnet:file=.../net.pt`` and ``mcts:...:net=.../net.pt``), ``rounds.csv`` (the curve) and
+its logits rank the nodes' actions, or greedy's do with ``--greedy-ranks``; its value ends a
+simulation at the tree's edge, or after the rollout with ``--net-leaf tail``; ``--root gumbel``
+for Gumbel search at the root), fits the network on the search's targets and on the returns that
+followed, and scores greedy, the network alone and the tree with it on the first
+``--val-episodes`` episodes of the set. With ``--address`` the searches run on a Ray cluster.
+The run folder (``RUN_DIR/NAME``) gets ``net_r{k}.pt`` per round and ``net.pt`` (policy specs
+``pvnet:file=.../net.pt`` and ``mcts:...:net=.../net.pt``), ``rounds.csv`` (the curve) and
 ``exit_state.pt``, all rewritten atomically after every round; a killed run continues with
 ``--resume`` from its last finished round, with the same numbers.
 Example: ``bearingrl expert-iteration --name fb_exit --rounds 5``.
@@ -40,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ("epochs", positive_int, "passes per fit"),
         ("lr", float, "Adam's learning rate"),
         ("val_episodes", int, "validation episodes per round, 0 for none"),
+        ("chunk_envs", int, "episodes per search task, 0 for one batch of --num-envs"),
         ("particle_width", int, "width of the network's pooled particle encoder, 0 for the belief summary alone"),
     ):
         default = getattr(d, flag)
@@ -64,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", required=True, help="the run folder's name (RUN_DIR/NAME)")
     parser.add_argument("--run-dir", default="runs", help="where run folders go (default: runs)")
     parser.add_argument("--resume", action="store_true", help="continue the run NAME from its last finished round")
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="run the searches' chunks (--chunk-envs) as tasks of the Ray cluster at this address; the same "
+        "numbers as here (default: no cluster)",
+    )
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")  # fmt: skip
 
 
@@ -81,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
             net_prior=not args.greedy_ranks, net_leaf=args.net_leaf, root=args.root, considered=args.considered,
             tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
             val_episodes=args.val_episodes, seed=args.seed, particle_width=args.particle_width,
+            chunk_envs=args.chunk_envs,
         )  # fmt: skip
     except ValueError as err:
         flag = "--" + str(err).split(".", 1)[1].split(" ", 1)[0].replace("_", "-")
@@ -90,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     writable_folder(Path(args.run_dir), "--run-dir")
     set_threads(args.threads)
     try:
-        loop = ExpertIteration(settings, Path(args.run_dir) / args.name, resume=args.resume)
+        loop = ExpertIteration(settings, Path(args.run_dir) / args.name, resume=args.resume, address=args.address)
     except (ValueError, FileNotFoundError) as err:
         print(f"bearingrl expert-iteration: {err}", file=sys.stderr)
         return 2

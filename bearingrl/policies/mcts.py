@@ -260,6 +260,12 @@ class MCTSPolicy(TensorDictModuleBase):
             self.net = load_network(net, self.n_actions)[0].to(self.device)
             self.net_digest = sha256_file(net)[:12]
 
+    def use_network(self, net, label: str) -> None:
+        """Guide the tree with a loaded ``PolicyValueNet`` as ``net=FILE`` does (``label`` names it)."""
+        if net.n_actions != self.n_actions:
+            raise ValueError(f"MCTSPolicy: the network scores {net.n_actions} actions, the env has {self.n_actions}")
+        self.net, self.net_file, self.net_digest = net.to(self.device).eval(), label, "in memory"
+
     @property
     def rolls_out(self) -> bool:
         """Whether a simulation continues past the tree's edge with the rollout policy."""

@@ -262,12 +262,16 @@ def load_network(path: str | Path, n_actions: int | None = None) -> tuple[Policy
         raise ValueError(
             f"net={str(path)!r} scores {payload['n_actions']} actions, the env has {n_actions} (n_headings + 1)"
         )
+    return network_from_payload(payload), payload
+
+
+def network_from_payload(payload: dict[str, Any]) -> PolicyValueNet:
+    """The network a ``save_network`` payload (a file's contents, as ``torch.load`` reads it) holds."""
     net = PolicyValueNet(
         payload["n_actions"], tuple(payload["hidden"]), payload["value_scale"], payload["particle_width"]
     )
     net.load_state_dict(payload["weights"])
-    net.eval()
-    return net, payload
+    return net.eval()
 
 
 class NetworkPolicy(TensorDictModuleBase):
@@ -320,6 +324,7 @@ __all__ = [
     "belief_summary",
     "heading_index",
     "load_network",
+    "network_from_payload",
     "particle_points",
     "save_network",
     "to_absolute",
