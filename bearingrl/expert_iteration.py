@@ -10,8 +10,11 @@ back as the tree's prior and leaf value, round after round. One round:
    (``MCTSPolicy``: ``iterations``, ``depth``, ``particles``, ``discount``; from the second round
    with the last network as ``net``: with ``net_prior`` its logits rank the nodes' actions, and its
    value ends a simulation at the tree's edge, ``net_leaf="edge"``, or after the greedy rollout,
-   ``"tail"``). The tree's choice (most visits) is executed, through the safety
-   shield when ``shield`` is on, as the evaluated policy will be.
+   ``"tail"``). With ``search_repeats = R > 1`` every step runs ``R`` independent searches and
+   pools them (``pooled_search``): one search of 20 simulations agrees with another on the same
+   belief about a third of the time, so its visit counts alone are a noisy target. The choice
+   (most visits) is executed, through the safety shield when ``shield`` is on, as the evaluated
+   policy will be.
 2. **Targets**, at every step: the belief's summary; the policy target
    ``normalize(softmax(Q / tau)^zq * N^zn)`` over the root's visited actions (BetaZero's, with
    ``Q`` scaled to ``[0, 1]`` by its spread among them, so ``tau`` is free of the reward's scale),
@@ -112,6 +115,7 @@ class ExItConfig:
     train_particles: int = 64
     val_episodes: int = 128
     chunk_envs: int = 0
+    search_repeats: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -144,6 +148,9 @@ class ExItConfig:
         check_int(f"{c}.train_particles", self.train_particles, 1, 100_000)
         check_int(f"{c}.val_episodes", self.val_episodes, 0, 1_000_000)
         check_int(f"{c}.chunk_envs", self.chunk_envs, 0, 100_000)
+        check_int(f"{c}.search_repeats", self.search_repeats, 1, 64)
+        check(self.search_repeats == 1 or self.root == "uct", f"{c}.search_repeats", "1 with the Gumbel root",
+              self.search_repeats)  # fmt: skip
         check_int(f"{c}.seed", self.seed, 0, 10**6)
 
     def tree_spec(self, net: str | Path | None) -> str:
@@ -203,19 +210,33 @@ def search_episodes(
     from bearingrl.policies.policy_value import belief_summary, network_from_payload, particle_points, to_relative
 
     env = RadiolocationEnv(cfg, batch_size=[envs], seed=seed, emit_state=True)
-    tree = MCTSPolicy(
-        cfg, iterations=s.iterations, depth=s.depth, particles=s.particles, discount=s.discount, seed=seed,
-        net_prior=s.net_prior, net_leaf=s.net_leaf, root=s.root, considered=s.considered,
-    )  # fmt: skip
+    trees = [
+        MCTSPolicy(
+            cfg,
+            iterations=s.iterations,
+            depth=s.depth,
+            particles=s.particles,
+            discount=s.discount,
+            seed=seed + REPEAT_SEED_STRIDE * k,
+            net_prior=s.net_prior,
+            net_leaf=s.net_leaf,
+            root=s.root,
+            considered=s.considered,
+        )  # fmt: skip
+        for k in range(s.search_repeats)
+    ]
     if payload is not None:
-        tree.use_network(network_from_payload(payload), f"round {payload['info'].get('round')}")
+        net = network_from_payload(payload)
+        for tree in trees:
+            tree.use_network(net, f"round {payload['info'].get('round')}")
+    tree = trees[0]
     shield = SafetyShield(cfg) if s.shield else None
     summaries, points, policies, values, rewards, errors, near = [], [], [], [], [], [], []
     gen = torch.Generator().manual_seed(seed)
     td = env.reset()
     for step in range(cfg.horizon):
         particles, weights, seeker = read_belief_state(td, "exit")
-        q, visits, chosen, improved = tree.search_roots(particles, weights, seeker)
+        q, visits, chosen, improved = pooled_search(trees, particles, weights, seeker)
         summaries.append(belief_summary(particles, weights, seeker, cfg))
         if s.particle_width:  # the belief as the encoder's points: equally weighted, by systematic resampling
             u = torch.rand(weights.shape[0], generator=gen)
@@ -245,6 +266,23 @@ def search_episodes(
         "value": returns.reshape(-1),
     }
     return data, (torch.cat(errors), torch.cat(near))
+
+
+REPEAT_SEED_STRIDE = 7919  # the k-th repeated search of a step: the chunk's seed + k * stride
+
+
+def pooled_search(trees, particles, weights, seeker):
+    """``RootResult`` of one search per tree on the same beliefs, pooled: visits summed, ``Q``
+    their visit-weighted mean, the choice the most pooled visits (ties: the larger ``Q``); one
+    tree's result as it is."""
+    from bearingrl.policies.mcts import RootResult
+
+    if len(trees) == 1:
+        return trees[0].search_roots(particles, weights, seeker)
+    found = [tree.search_roots(particles, weights, seeker) for tree in trees]
+    visits = torch.stack([f.visits for f in found]).sum(0)
+    q = torch.stack([f.q * f.visits for f in found]).sum(0) / visits.clamp_min(1.0)
+    return RootResult(q, visits, (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1), None)
 
 
 def _on_cluster(args: list[tuple], address: str) -> list:
@@ -521,6 +559,7 @@ __all__ = [
     "discounted_returns",
     "search_episodes",
     "read_log",
+    "pooled_search",
     "round_line",
     "search_targets",
 ]

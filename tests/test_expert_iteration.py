@@ -317,3 +317,23 @@ def test_a_loop_with_the_gumbel_root_trains_on_its_improved_policy(tiny_set, tmp
     target = loop.state["data"][0]["policy"]
     assert torch.allclose(target.sum(-1), torch.ones(len(target))) and (target > 0).all()  # softmax: every action
     assert "root=gumbel:considered=4" in settings.tree_spec("x.pt")
+
+
+def test_pooled_searches_sum_the_visits_and_weigh_the_values_by_them():
+    from bearingrl.expert_iteration import pooled_search
+
+    cfg = config()
+    particles, weights, seeker = read_belief_state(belief_state(cfg), "test")
+    trees = [MCTSPolicy(cfg, iterations=4, depth=2, particles=30, seed=k) for k in range(3)]
+    pooled = pooled_search(trees, particles, weights, seeker)
+    alone = [MCTSPolicy(cfg, iterations=4, depth=2, particles=30, seed=k).search_roots(particles, weights, seeker)
+             for k in range(3)]  # fmt: skip
+    visits = sum(a.visits for a in alone)
+    assert torch.equal(pooled.visits, visits) and pooled.visits.sum(-1).tolist() == [12.0] * 3
+    q = sum(a.q * a.visits for a in alone) / visits.clamp_min(1.0)
+    assert (
+        torch.allclose(pooled.q, q)
+        and (visits.gather(1, pooled.action[:, None]) == visits.amax(-1, keepdim=True)).all()
+    )
+    with pytest.raises(ValueError, match="search_repeats"):
+        ExItConfig(search_repeats=2, root="gumbel")

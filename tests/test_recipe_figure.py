@@ -46,3 +46,20 @@ def test_tables_figures_names_a_missing_folder_and_draws_nothing(tmp_path, capsy
     assert code == 2
     assert "--figures" in capsys.readouterr().err
     assert not (tmp_path / "docs").exists()
+
+
+def test_expert_iterations_curves_come_from_the_shipped_rounds(tmp_path):
+    from bearingrl.evaluation.recipe_figure import ROUNDS_FOLDER, write_rounds_figure
+    from bearingrl.evaluation.tables import RoundsFiles
+
+    files = RoundsFiles.read(RESULTS / ROUNDS_FOLDER)
+    assert files.runs and all(len(rows) >= 5 for rows in files.runs.values())  # five rounds or more per run
+    for rows in files.runs.values():
+        assert [int(r["round"]) for r in rows] == list(range(1, len(rows) + 1))
+    (tmp_path / "bearingrl" / "data" / "results").mkdir(parents=True)
+    with pytest.raises(ValueError, match="no expert-iteration rounds"):
+        write_rounds_figure(tmp_path, "bearingrl/data/results")
+    (tmp_path / "docs" / "figures").mkdir(parents=True)
+    link = tmp_path / "bearingrl" / "data" / "results" / ROUNDS_FOLDER
+    link.symlink_to(RESULTS / ROUNDS_FOLDER)
+    assert write_rounds_figure(tmp_path, "bearingrl/data/results").stat().st_size > 10_000

@@ -169,3 +169,30 @@ def test_a_shipped_folder_is_a_source_by_its_name_without_a_list_to_edit(suite_f
     doc.write_text("<!-- tables:my-run:greedy:begin -->\n<!-- tables:my-run:greedy:end -->\n")
     assert main(["tables", "--root", str(tmp_path / "repo"), "--documents", "doc.md"]) == 0
     assert "| `greedy` | 3.50 [3.00, 4.00]; median 2.50 |" in doc.read_text()
+
+
+def test_an_expert_iteration_folder_renders_each_runs_curve_from_its_rounds(tmp_path):
+    from bearingrl.evaluation.tables import RoundsFiles, rounds_table
+
+    folder = tmp_path / "exit"
+    folder.mkdir()
+    header = ("round,guided,search_error_m,val_greedy_m,val_net_delta_m,val_net_delta_low,val_net_delta_high,"
+              "val_tree_delta_m,val_tree_delta_low,val_tree_delta_high,val_greedy_near_pct,val_net_near_pct,"
+              "val_tree_near_pct")  # fmt: skip
+    (folder / "rounds_a.csv").write_text(
+        f"{header}\n1,False,14.3,15.39,2.93,-0.33,6.19,1.04,-1.63,3.72,1.57,1.5,0.593\n"
+        "2,True,17.8,15.39,-1.25,-3.82,1.32,0.89,-2.03,3.82,1.57,0.937,0.71\n"
+    )
+    assert RoundsFiles.holds(folder) and not RoundsFiles.holds(tmp_path)
+    lines = rounds_table(RoundsFiles.read(folder)).splitlines()
+    assert (
+        lines[2]
+        == "| `a` | 1 | plain tree | 14.30 | 15.39 | +2.93 [-0.33, +6.19] | +1.04 [-1.63, +3.72] | 1.57 / 1.50 / 0.59 |"
+    )
+    assert lines[3].startswith("| `a` | 2 | tree + network | 17.80 | 15.39 | -1.25 [-3.82, +1.32]")
+    doc = tmp_path / "page.md"
+    doc.write_text("x\n<!-- tables:exit:begin -->\nold\n<!-- tables:exit:end -->\n")
+    assert update([doc], {"exit": folder}) == [doc] and lines[2] in doc.read_text()
+    (folder / "rounds_b.csv").write_text("round,guided\n1,False\n")  # a record without its columns is named
+    with pytest.raises(ValueError, match="rounds_b.csv.*val_greedy_m"):
+        RoundsFiles.read(folder)

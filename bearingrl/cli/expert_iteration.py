@@ -43,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ("lr", float, "Adam's learning rate"),
         ("val_episodes", int, "validation episodes per round, 0 for none"),
         ("chunk_envs", int, "episodes per search task, 0 for one batch of --num-envs"),
+        ("search_repeats", positive_int, "independent searches pooled at every step"),
         ("particle_width", int, "width of the network's pooled particle encoder, 0 for the belief summary alone"),
     ):
         default = getattr(d, flag)
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             net_prior=not args.greedy_ranks, net_leaf=args.net_leaf, root=args.root, considered=args.considered,
             tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
             val_episodes=args.val_episodes, seed=args.seed, particle_width=args.particle_width,
-            chunk_envs=args.chunk_envs,
+            chunk_envs=args.chunk_envs, search_repeats=args.search_repeats,
         )  # fmt: skip
     except ValueError as err:
         flag = "--" + str(err).split(".", 1)[1].split(" ", 1)[0].replace("_", "-")
