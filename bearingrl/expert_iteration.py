@@ -288,19 +288,11 @@ def pooled_search(trees, particles, weights, seeker):
 def _on_cluster(args: list[tuple], address: str) -> list:
     """``search_episodes(*a)`` for every ``a`` in ``args`` as tasks of the Ray cluster at
     ``address``, in order."""
-    try:
-        import ray
-    except ImportError as err:
-        raise ValueError(f"--address needs Ray (pip install 'ray[tune]'): {err}") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, log_to_driver=False)
-    try:
+    from bearingrl.evaluation.parallel import ray_cluster
+
+    with ray_cluster(address) as ray:
         remote = ray.remote(num_cpus=1, max_retries=2)(_search_task)
         return ray.get([remote.remote(*a) for a in args])
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def _search_task(*args):

@@ -19,6 +19,7 @@ fingerprint and runs in the calling process as before.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -129,8 +130,11 @@ def chunk_records(task: ChunkTask, threads: int | None = None):
     return run_chunk(_prepared(task), task.env_seed, task.size, task.frames)
 
 
-def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, bar) -> list[str]:
-    """``fill_chunk_caches`` on a Ray cluster: one task per chunk, stored here as each returns."""
+@contextlib.contextmanager
+def ray_cluster(address: str):
+    """The ``ray`` module connected to the cluster at ``address`` (or to the one this process is
+    already connected to), disconnected afterwards if it was connected here; ``ValueError`` when
+    Ray is not installed."""
     try:
         import ray
     except ImportError as err:
@@ -138,7 +142,22 @@ def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, ba
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, log_to_driver=False)
-    failures = []
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, bar) -> list[str]:
+    """``fill_chunk_caches`` on a Ray cluster: one task per chunk, stored here as each returns."""
+    with ray_cluster(address) as ray:
+        return _ray_chunks(ray, tasks, threads, log, bar)
+
+
+def _ray_chunks(ray, tasks: Sequence[ChunkTask], threads: int, log, bar) -> list[str]:
+    """One Ray task per chunk on the connected cluster; each chunk stored here as it returns."""
+    failures, refs = [], {}
     try:
         remote = ray.remote(num_cpus=threads, max_retries=2)(chunk_records)
         ordered = sorted(tasks, key=lambda t: -t.size)
@@ -161,9 +180,6 @@ def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, ba
         for ref in refs:
             ray.cancel(ref, force=True)
         raise
-    finally:
-        if started:
-            ray.shutdown()
     return failures
 
 
@@ -244,4 +260,12 @@ def run_missing_chunks(
     return fill_chunk_caches(tasks, workers, threads=threads, log=log, progress=progress, address=address)
 
 
-__all__ = ["ChunkTask", "chunk_records", "fill_chunk_caches", "missing_chunks", "run_chunk_task", "run_missing_chunks"]
+__all__ = [
+    "ChunkTask",
+    "chunk_records",
+    "fill_chunk_caches",
+    "missing_chunks",
+    "ray_cluster",
+    "run_chunk_task",
+    "run_missing_chunks",
+]
