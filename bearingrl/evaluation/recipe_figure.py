@@ -164,8 +164,13 @@ def plot_rounds(files: RoundsFiles, path: str | Path, reference: str = "greedy")
     from the reference on the validation episodes with its 95 % interval (lower is better)."""
     plt = pyplot()
     runs = list(files.runs)
-    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs) + 2.0, 3.4), squeeze=False, sharey=True)
-    for ax, run in zip(axes[0], runs, strict=True):
+    cols = min(3, len(runs))
+    grid_rows = -(-len(runs) // cols)
+    fig, axes = plt.subplots(grid_rows, cols, figsize=(3.8 * cols + 2.0, 3.0 * grid_rows + 0.6), squeeze=False,
+                             sharey=True)  # fmt: skip
+    for ax in axes.flat[len(runs) :]:
+        ax.set_visible(False)
+    for ax, run in zip(axes.flat, runs, strict=False):
         rows = files.runs[run]
         rounds = np.array([int(r["round"]) for r in rows])
         ax.axhline(0.0, color="grey", lw=1.0, label=f"{reference} (0)")
@@ -181,7 +186,8 @@ def plot_rounds(files: RoundsFiles, path: str | Path, reference: str = "greedy")
         ax.set_xlabel("round")
         ax.set_title(run, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel(f"Δ mean tracking error vs {reference} (m)")
+    for row in axes:
+        row[0].set_ylabel(f"Δ mean error vs {reference} (m)")
     axes[0][-1].legend(fontsize=8, **OUTSIDE)
     fig.suptitle("Expert iteration, round against the validation score (lower is better)", fontsize=10)
     fig.tight_layout()

@@ -359,7 +359,7 @@ def rounds_table(files: RoundsFiles) -> str:
                 f"| `{run}` | {row['round']} | {search} | {_num(row['search_error_m']):.2f} "
                 f"| {_num(row['val_greedy_m']):.2f} | {delta(row, 'net')} | {delta(row, 'tree')} | {near} |"
             )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
 def replace_block(text: str, name: str, body: str) -> str:
