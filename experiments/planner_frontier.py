@@ -1,7 +1,7 @@
 """The planners' quality/latency frontier from ``bearingrl compare`` and ``bearingrl bench planners`` output.
 
     python experiments/planner_frontier.py --runs results/frontier/baselines results/frontier/mcts \
-        --latency results/frontier/latency.md --reference greedy:K=4 --out docs/figures/planner_frontier.png
+        --latency results/frontier/latency.md --reference greedy:K=4 --out docs/experiments/figures/planner_frontier.png
 
 Reads every run folder's ``table.csv`` and ``episodes.csv``, the latency table written by
 ``bearingrl bench planners --out``, and prints a Markdown table (tracking error after burn-in and

@@ -1,7 +1,7 @@
 """The reward study: does a learner raise its return without tracking the target better?
 
     python experiments/reward_study.py --run "eq. 10 (shipped)=runs/s4/base_direct" \
-        --run "belief only=runs/reward/belief_only" --out docs/figures/reward_study.png
+        --run "belief only=runs/reward/belief_only" --out docs/experiments/figures/reward_study.png
 
 Reads each training run's in-training evaluations (``csv/scalars/eval/*.csv``, the same 16
 seeded episodes at every evaluation) and draws, against frames: the return of the reward the

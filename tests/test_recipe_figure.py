@@ -63,3 +63,13 @@ def test_expert_iterations_curves_come_from_the_shipped_rounds(tmp_path):
     link = tmp_path / "bearingrl" / "data" / "results" / ROUNDS_FOLDER
     link.symlink_to(RESULTS / ROUNDS_FOLDER)
     assert write_rounds_figure(tmp_path, "bearingrl/data/results").stat().st_size > 10_000
+
+
+def test_the_readmes_episode_is_drawn_from_its_seeded_episode(tmp_path):
+    from bearingrl.evaluation.recipe_figure import EPISODE, EPISODE_FIGURE, write_episode_figure
+
+    (tmp_path / "docs" / "figures").mkdir(parents=True)
+    path = write_episode_figure(tmp_path)
+    assert path == tmp_path / EPISODE_FIGURE and path.stat().st_size > 10_000
+    readme = (RESULTS.parents[2] / "README.md").read_text(encoding="utf-8")
+    assert EPISODE_FIGURE in readme and EPISODE["policy"].startswith("greedy")

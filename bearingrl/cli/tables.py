@@ -71,8 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--figures",
         action="store_true",
-        help="also draw the figures made from the shipped folders (docs/figures/recipes_every_seed.png: every seed "
-        "of each recipe against greedy; docs/figures/expert_iteration_rounds.png: expert iteration's curves)",
+        help="also draw the figures of docs/figures made from the shipped folders (recipes_every_seed.png: every "
+        "seed of each recipe against greedy; expert_iteration_rounds.png: expert iteration's curves) and the "
+        "README's episode.png (one seeded greedy episode)",
     )
     parser.add_argument(
         "--ship",
@@ -148,11 +149,12 @@ def run(args: argparse.Namespace) -> int:
         return 1 if changed or problems else 0
     print("updated: " + (", ".join(map(str, changed)) if changed else "nothing (already up to date)"))
     if args.figures:
-        from bearingrl.evaluation.recipe_figure import write_recipe_figure, write_rounds_figure
+        from bearingrl.evaluation.recipe_figure import write_episode_figure, write_recipe_figure, write_rounds_figure
 
         try:
             print(f"drew {write_recipe_figure(root, RESULTS_FOLDER)}")
             print(f"drew {write_rounds_figure(root, RESULTS_FOLDER)}")
+            print(f"drew {write_episode_figure(root)}")
         except ValueError as err:
             raise UsageError("--figures", str(err)) from None
     if args.lock:

@@ -3,8 +3,8 @@ recipe against the reference, per world (``seed_groups_summary.csv``), and exper
 curves, round against the validation score (``rounds_<run>.csv``).
 
 ``bearingrl tables --figures`` writes ``RECIPE_FIGURE`` from ``RECIPE_FOLDERS`` and
-``ROUNDS_FIGURE`` from ``ROUNDS_FOLDER``; each is made from the same files as the tables beside it,
-so it cannot drift from them.
+``ROUNDS_FIGURE`` from ``ROUNDS_FOLDER``, each made from the same files as the tables beside it, so
+it cannot drift from them, and the README's ``EPISODE_FIGURE``, one seeded episode of greedy.
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ RECIPE_FOLDERS = {
     "TD3, project": "td3-proj-group-test",
 }
 ROUNDS_FIGURE = "docs/figures/expert_iteration_rounds.png"
+EPISODE_FIGURE = "docs/figures/episode.png"  # the README's picture: one greedy episode of the default world
+EPISODE = {"policy": "greedy:K=4", "eval_set": "v2val_default", "seed": 0, "times": [0, 10, 30, 100]}
 ROUNDS_FOLDER = "exit-fb-val"  # expert iteration's runs on front/back validation episodes
 PANELS = (  # metric stem, axis label, scale to the axis's unit
     ("d_mean_error", "Δ mean tracking error (m)", 1.0),
@@ -200,3 +202,16 @@ def write_rounds_figure(root: str | Path, results_folder: str) -> Path:
     if not RoundsFiles.holds(folder):
         raise ValueError(f"no expert-iteration rounds (rounds_*.csv) in {folder}")
     return plot_rounds(RoundsFiles.read(folder), Path(root) / ROUNDS_FIGURE)
+
+
+def write_episode_figure(root: str | Path) -> Path:
+    """``EPISODE_FIGURE`` under ``root``: ``EPISODE``'s policy in its set's world (env seed
+    ``EPISODE["seed"]``), at its ``times``."""
+    from bearingrl.evaluation.episode_plot import plot_episode_snapshots
+    from bearingrl.evaluation.eval_set import load_eval_set
+    from bearingrl.evaluation.evaluator import record_episode
+
+    world = load_eval_set(EPISODE["eval_set"])
+    episode = record_episode(EPISODE["policy"], world.env, seed=EPISODE["seed"])
+    episode.update(label="greedy (K = 4)", episode_label=f"{world_name(world.name)} world")
+    return plot_episode_snapshots(episode, Path(root) / EPISODE_FIGURE, EPISODE["times"])
