@@ -27,11 +27,10 @@ def collect(cfg, teacher: str, rollouts: int, envs: int):
 
     from bearingrl.evaluation.policy_spec import prepare_policy
     from bearingrl.training.factory import make_algorithm
-    from bearingrl.training.shielding import mask_key
     from bearingrl.training.tasks import task_of
 
     task = task_of(cfg)
-    key = mask_key(cfg.task.shield)
+    key = cfg.task.shield.mask_key
     inputs, masks, actions = [], [], []
     for r in range(rollouts):
         env = task.make_env(cfg, seed=770_000 + r, num_envs=envs)

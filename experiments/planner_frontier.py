@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bearingrl.evaluation.metrics import mean_ci
+from bearingrl.stats.metrics import mean_ci
 
 
 def read_rows(folder: Path) -> tuple[dict[str, dict], dict[str, np.ndarray]]:
