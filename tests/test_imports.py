@@ -235,3 +235,26 @@ def test_importing_the_simulator_policies_and_env_or_running_the_default_backend
         "assert 'numba' not in sys.modules, 'numba imported by the default backend'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+def test_every_package_module_and_name_the_scripts_import_exists():
+    """experiments/, examples/ and tools/ are not imported by the suite: a module the package moved
+    must not leave them naming it (``from bearingrl.x import y`` needs both ``x`` and ``y``)."""
+    import ast
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    missing = []
+    for script in sorted(p for d in ("experiments", "examples", "tools") for p in (root / d).glob("*.py")):
+        for node in ast.walk(ast.parse(script.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("bearingrl"):
+                try:
+                    module = importlib.import_module(node.module)
+                except ImportError:
+                    missing.append(f"{script.name}: {node.module}")
+                    continue
+                missing += [f"{script.name}: {node.module}.{a.name}" for a in node.names if not hasattr(module, a.name)
+                            and importlib.util.find_spec(f"{node.module}.{a.name}") is None]  # fmt: skip
+    assert missing == []
