@@ -171,11 +171,10 @@ def search_targets(q: torch.Tensor, visits: torch.Tensor, tau: float, zq: float,
     """The policy target ``[B, A]`` from the root's ``Q`` and visit counts ``[B, A]``:
     ``normalize(softmax(Qs / tau)^zq * N^zn)`` over the visited actions, ``Qs`` being ``Q``
     scaled to ``[0, 1]`` by its range among them (zero for the unvisited)."""
+    from bearingrl.policies.gumbel import range_scaled
+
     tried = visits > 0
-    q_lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
-    q_hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
-    scaled = torch.where(tried, (q - q_lo) / (q_hi - q_lo).clamp_min(1e-9), 0.0)
-    log_p = zq * torch.log_softmax(torch.where(tried, scaled / tau, -math.inf), -1)
+    log_p = zq * torch.log_softmax(torch.where(tried, range_scaled(q, visits) / tau, -math.inf), -1)
     log_p = log_p + zn * visits.clamp_min(1e-30).log()
     return torch.softmax(torch.where(tried, log_p, -math.inf), -1)
 
@@ -275,14 +274,14 @@ def pooled_search(trees, particles, weights, seeker):
     """``RootResult`` of one search per tree on the same beliefs, pooled: visits summed, ``Q``
     their visit-weighted mean, the choice the most pooled visits (ties: the larger ``Q``); one
     tree's result as it is."""
-    from bearingrl.policies.mcts import RootResult
+    from bearingrl.policies.mcts import RootResult, most_visited
 
     if len(trees) == 1:
         return trees[0].search_roots(particles, weights, seeker)
     found = [tree.search_roots(particles, weights, seeker) for tree in trees]
     visits = torch.stack([f.visits for f in found]).sum(0)
     q = torch.stack([f.q * f.visits for f in found]).sum(0) / visits.clamp_min(1.0)
-    return RootResult(q, visits, (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1), None)
+    return RootResult(q, visits, most_visited(q, visits), None)
 
 
 def _on_cluster(args: list[tuple], address: str) -> list:

@@ -9,6 +9,9 @@ core and up to a gigabyte for hours. Two pieces do that:
   blocks that stop the children run (the same as for Ctrl-C's ``KeyboardInterrupt``);
 - ``die_with_parent()``: called in a child, asks Linux to send it SIGTERM when its parent dies,
   however the parent died (``kill -9`` included). Elsewhere it does nothing.
+
+Work that runs on other machines goes through a Ray cluster; ``join_ray(ray, address)`` joins
+one the same way for every command (a sweep, ``compare --address``, expert iteration).
 """
 
 from __future__ import annotations
@@ -63,4 +66,22 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-__all__ = ["Terminated", "die_with_parent", "terminate_raises"]
+__all__ = ["Terminated", "die_with_parent", "join_ray", "terminate_raises"]
+
+
+def join_ray(ray, address: str, **init) -> bool:
+    """Join the Ray cluster at ``address`` (``ray.init`` with ``init``'s options) unless this
+    process already is in one; whether it joined here (so the caller leaves it again).
+    ``ValueError`` naming ``--address`` when no cluster can be joined there, before anything runs."""
+    if ray.is_initialized():
+        return False
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        ray.init(address=address, **init)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(
+            f"--address {address!r}: no Ray cluster could be joined ({reason}); start one with "
+            "`ray start --head` or leave out --address to run on this machine"
+        ) from err
+    return True

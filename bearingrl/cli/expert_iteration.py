@@ -21,6 +21,24 @@ import sys
 
 from bearingrl.cli.common import UsageError, describe, positive_int
 
+# ExItConfig fields set by a flag of the same name: (field, type, help)
+SETTING_FLAGS = (
+    ("rounds", positive_int, "rounds"),
+    ("num_envs", positive_int, "episodes per round"),
+    ("iterations", positive_int, "tree simulations per decision"),
+    ("depth", positive_int, "tree depth"),
+    ("particles", positive_int, "particles per tree node"),
+    ("discount", float, "the tree's and the value's discount"),
+    ("tau", float, "temperature of the policy target's softmax of scaled Q"),
+    ("replay_rounds", positive_int, "rounds of targets each fit reads"),
+    ("epochs", positive_int, "passes per fit"),
+    ("lr", float, "Adam's learning rate"),
+    ("val_episodes", int, "validation episodes per round, 0 for none"),
+    ("chunk_envs", int, "episodes per search task, 0 for one batch of --num-envs"),
+    ("search_repeats", positive_int, "independent searches pooled at every step"),
+    ("particle_width", int, "width of the network's pooled particle encoder, 0 for the belief summary alone"),
+)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bearingrl.expert_iteration import ExItConfig
@@ -30,22 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--eval-set", default=d.eval_set, help=f"the validation set and its world (default: {d.eval_set})"
     )
-    for flag, kind, what in (
-        ("rounds", positive_int, "rounds"),
-        ("num_envs", positive_int, "episodes per round"),
-        ("iterations", positive_int, "tree simulations per decision"),
-        ("depth", positive_int, "tree depth"),
-        ("particles", positive_int, "particles per tree node"),
-        ("discount", float, "the tree's and the value's discount"),
-        ("tau", float, "temperature of the policy target's softmax of scaled Q"),
-        ("replay_rounds", positive_int, "rounds of targets each fit reads"),
-        ("epochs", positive_int, "passes per fit"),
-        ("lr", float, "Adam's learning rate"),
-        ("val_episodes", int, "validation episodes per round, 0 for none"),
-        ("chunk_envs", int, "episodes per search task, 0 for one batch of --num-envs"),
-        ("search_repeats", positive_int, "independent searches pooled at every step"),
-        ("particle_width", int, "width of the network's pooled particle encoder, 0 for the belief summary alone"),
-    ):
+    for flag, kind, what in SETTING_FLAGS:
         default = getattr(d, flag)
         parser.add_argument(
             "--" + flag.replace("_", "-"), type=kind, default=default, help=f"{what} (default: {default})"
@@ -86,12 +89,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         settings = ExItConfig(
-            eval_set=args.eval_set, rounds=args.rounds, num_envs=args.num_envs, iterations=args.iterations,
-            depth=args.depth, particles=args.particles, discount=args.discount, shield=not args.no_shield,
-            net_prior=not args.greedy_ranks, net_leaf=args.net_leaf, root=args.root, considered=args.considered,
-            tau=args.tau, replay_rounds=args.replay_rounds, epochs=args.epochs, lr=args.lr,
-            val_episodes=args.val_episodes, seed=args.seed, particle_width=args.particle_width,
-            chunk_envs=args.chunk_envs, search_repeats=args.search_repeats,
+            eval_set=args.eval_set, shield=not args.no_shield, net_prior=not args.greedy_ranks, net_leaf=args.net_leaf,
+            root=args.root, considered=args.considered, seed=args.seed,
+            **{field: getattr(args, field) for field, _, _ in SETTING_FLAGS},
         )  # fmt: skip
     except ValueError as err:
         flag = "--" + str(err).split(".", 1)[1].split(" ", 1)[0].replace("_", "-")

@@ -99,11 +99,12 @@ def default_backend(config: EnvConfig, device: Any = "cpu") -> str:
     kernels run ``config`` on ``device`` without a fallback, ``"eager"`` elsewhere."""
     if config.randomize is not None:
         return "eager"
-    from bearingrl.sim import fused_unavailable, make_simulator
+    from bearingrl.sim import fused_unavailable
+    from bearingrl.sim.factory import sim_params_from_config
     from bearingrl.sim.sensors import sensor_from_config
 
-    sim = make_simulator(dataclasses.replace(config, backend="eager"))
-    return "eager" if fused_unavailable(sim.params, sensor_from_config(config), device) else "fused"
+    reason = fused_unavailable(sim_params_from_config(config), sensor_from_config(config), device)
+    return "eager" if reason else "fused"
 
 
 def split_options(options: Mapping[str, Any], device: Any = "cpu") -> tuple[EnvConfig, GymOptions]:

@@ -76,17 +76,22 @@ def missing_chunks(specs: Sequence, eval_set, folder: str | Path, record_episode
 _PREPARED: dict[tuple[str, str], Any] = {}
 
 
-def _start_worker(threads: int) -> None:
+def _worker_setup(threads: int) -> None:
+    """A chunk worker's torch threads, and no warning for a policy run outside its training world
+    (the comparison that stores the chunks says so once)."""
     import warnings
 
     import torch
 
+    torch.set_num_threads(max(1, int(threads)))
+    warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
+
+
+def _start_worker(threads: int) -> None:
     from bearingrl.processes import die_with_parent
 
     die_with_parent()  # a killed compare leaves no worker behind
-
-    torch.set_num_threads(max(1, int(threads)))
-    warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
+    _worker_setup(threads)
 
 
 def _prepared(task: ChunkTask):
@@ -121,12 +126,7 @@ def chunk_records(task: ChunkTask, threads: int | None = None):
     from bearingrl.evaluation.evaluator import run_chunk
 
     if threads is not None:
-        import warnings
-
-        import torch
-
-        torch.set_num_threads(max(1, int(threads)))
-        warnings.filterwarnings("ignore", message=".*runs outside the world it was trained on.*")
+        _worker_setup(threads)
     return run_chunk(_prepared(task), task.env_seed, task.size, task.frames)
 
 
@@ -135,24 +135,18 @@ def ray_cluster(address: str):
     """The ``ray`` module connected to the cluster at ``address`` (or to the one this process is
     already connected to), disconnected afterwards if it was connected here; ``ValueError`` when
     Ray is not installed."""
+    from bearingrl.processes import join_ray
+
     try:
         import ray
     except ImportError as err:
         raise ValueError(f"--address needs Ray (pip install 'ray[tune]'): {err}") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, log_to_driver=False)
+    started = join_ray(ray, address, log_to_driver=False)
     try:
         yield ray
     finally:
         if started:
             ray.shutdown()
-
-
-def _fill_on_ray(tasks: Sequence[ChunkTask], address: str, threads: int, log, bar) -> list[str]:
-    """``fill_chunk_caches`` on a Ray cluster: one task per chunk, stored here as each returns."""
-    with ray_cluster(address) as ray:
-        return _ray_chunks(ray, tasks, threads, log, bar)
 
 
 def _ray_chunks(ray, tasks: Sequence[ChunkTask], threads: int, log, bar) -> list[str]:
@@ -214,7 +208,8 @@ def fill_chunk_caches(
         bar = tqdm(total=len(tasks), desc="chunks", unit="chunk", mininterval=0.5)
     if address is not None:
         try:
-            return _fill_on_ray(tasks, address, threads, log, bar)
+            with ray_cluster(address) as ray:
+                return _ray_chunks(ray, tasks, threads, log, bar)
         finally:
             if bar is not None:
                 bar.close()

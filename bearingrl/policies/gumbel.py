@@ -45,16 +45,20 @@ def halving_schedule(considered: int, simulations: int) -> list[tuple[int, int]]
     return out[:simulations]
 
 
-def sigma(q: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:
-    """``sigma`` of the module docstring for the root's ``q [B, A]`` (already completed where
-    unvisited) and ``visits [B, A]``: ``q`` scaled to ``[0, 1]`` by its range among the visited
-    actions, times ``(C_VISIT + max N) * C_SCALE``."""
+def range_scaled(q: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:
+    """``q [B, A]`` scaled to ``[0, 1]`` by its range among the visited actions (``visits > 0``),
+    values outside that range clipped to it: the root's values free of the reward's scale."""
     tried = visits > 0
     lo = torch.where(tried, q, math.inf).amin(-1, keepdim=True)
     hi = torch.where(tried, q, -math.inf).amax(-1, keepdim=True)
     span = (hi - lo).clamp_min(1e-9)
-    scaled = ((q - torch.where(torch.isfinite(lo), lo, 0.0)) / span).clamp(0.0, 1.0)
-    return (C_VISIT + visits.amax(-1, keepdim=True)) * C_SCALE * scaled
+    return ((q - torch.where(torch.isfinite(lo), lo, 0.0)) / span).clamp(0.0, 1.0)
+
+
+def sigma(q: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:
+    """``sigma`` of the module docstring for the root's ``q [B, A]`` (already completed where
+    unvisited) and ``visits [B, A]``: ``range_scaled(q)`` times ``(C_VISIT + max N) * C_SCALE``."""
+    return (C_VISIT + visits.amax(-1, keepdim=True)) * C_SCALE * range_scaled(q, visits)
 
 
 def completed_q(q: torch.Tensor, visits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
@@ -93,5 +97,6 @@ __all__ = [
     "halving_schedule",
     "improved_policy",
     "prior_logits",
+    "range_scaled",
     "sigma",
 ]

@@ -55,7 +55,7 @@ How one decision is made, from the current particles and weights (``("state", ..
    shield (``bearingrl.envs.SafetyShield``) can pick the best safe action.
 
 **With a policy-value network** (``net=FILE``, ``policies.policy_value``, trained by
-``bearingrl exit``) its logits rank the actions of the root and of every node in place of greedy's
+``bearingrl expert-iteration``) its logits rank the actions of the root and of every node in place of greedy's
 estimate, and a simulation ends where it leaves the tree: its last edge's reward plus ``gamma``
 times the network's value of the new belief, in place of the rollout (AlphaZero's and BetaZero's
 leaf evaluation); ``depth`` then caps only the path within the tree.
@@ -109,6 +109,12 @@ class RootResult(NamedTuple):
     visits: torch.Tensor
     action: torch.Tensor
     improved: torch.Tensor | None
+
+
+def most_visited(q: torch.Tensor, visits: torch.Tensor) -> torch.Tensor:
+    """The root action ``int64 [B]`` with the most ``visits [B, A]``; ties go to the larger ``q``
+    (``Q < 3 sum|l| + 1`` per step, so the weight is safe)."""
+    return (visits + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1)
 
 
 def _check_int(name: str, value, low: int, high: int) -> int:
@@ -251,14 +257,12 @@ class MCTSPolicy(TensorDictModuleBase):
         self.root = root
         self.considered = _check_int("considered", considered, 1, 1000)
         if net is not None:
-            from bearingrl.files import sha256_file
-            from bearingrl.policies.policy_value import load_network
+            from bearingrl.policies.policy_value import network_file
 
             if not isinstance(net, str) or not net:
                 raise ValueError(f"MCTSPolicy.net must be a network file's path, got {net!r}")
-            self.net_file = net
-            self.net = load_network(net, self.n_actions)[0].to(self.device)
-            self.net_digest = sha256_file(net)[:12]
+            loaded, self.net_digest = network_file(net, self.n_actions)
+            self.net_file, self.net = net, loaded.to(self.device)
 
     def use_network(self, net, label: str) -> None:
         """Guide the tree with a loaded ``PolicyValueNet`` as ``net=FILE`` does (``label`` names it)."""
@@ -502,8 +506,8 @@ class MCTSPolicy(TensorDictModuleBase):
                 visits[e, node, act] = count
                 value[e, node, act] += (ret[e] - value[e, node, act]) / count
         q, n_root = value[:, 0], visits[:, 0]
-        if gumbel is None:  # most visits; ties go to the larger Q (Q < 3 sum|l| + 1 per step, so the weight is safe)
-            return RootResult(q, n_root, (n_root + q.clamp(-1e3, 1e3) * 1e-4).argmax(-1), None)
+        if gumbel is None:
+            return RootResult(q, n_root, most_visited(q, n_root), None)
         final = self._halve(order, schedule[-1][1], gumbel, q, n_root)[:, 0]
         return RootResult(q, n_root, final, gumbel_fns.improved_policy(q, n_root, gumbel[1]))
 

@@ -35,6 +35,7 @@ from bearingrl.config import EnvConfig
 from bearingrl.envs.features import feature_scales, seeker_frame
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.policies.greedy import STATE_KEYS, read_belief_state
+from bearingrl.sim.belief import collision_fraction
 
 NETWORK_FORMAT = "bearingrl-policy-value-2"
 SUMMARY_NAMES = (
@@ -91,7 +92,7 @@ def belief_summary(
     std_f, std_r = vf.sqrt(), vr.sqrt()
     centre_f, centre_r = seeker_frame(size / 2 - seeker[:, 0], size / 2 - seeker[:, 1], sin_h, cos_h)
     wall = torch.stack((seeker[:, 0], size - seeker[:, 0], seeker[:, 1], size - seeker[:, 1]), -1).amin(-1)
-    near = ((offset.square().sum(-1) <= config.safe_distance_m**2).float() * w).sum(-1)
+    near = collision_fraction(particles.permute(2, 0, 1), seeker, config.safe_distance_m, w)
     return torch.stack(
         (
             pf / size,
@@ -251,7 +252,9 @@ def load_network(path: str | Path, n_actions: int | None = None) -> tuple[Policy
     it is missing, not such a file, or made for another number of actions than ``n_actions``."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"net={str(path)!r}: no such file (a policy-value network written by bearingrl exit)")
+        raise ValueError(
+            f"net={str(path)!r}: no such file (a policy-value network written by bearingrl expert-iteration)"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # truncated, or not a torch file
@@ -263,6 +266,14 @@ def load_network(path: str | Path, n_actions: int | None = None) -> tuple[Policy
             f"net={str(path)!r} scores {payload['n_actions']} actions, the env has {n_actions} (n_headings + 1)"
         )
     return network_from_payload(payload), payload
+
+
+def network_file(path: str | Path, n_actions: int) -> tuple[PolicyValueNet, str]:
+    """``(network, the first 12 hex digits of the file's SHA-256)`` of a ``save_network`` file, as
+    the planners that read one name it (``load_network``'s checks)."""
+    from bearingrl.files import sha256_file
+
+    return load_network(path, n_actions)[0], sha256_file(path)[:12]
 
 
 def network_from_payload(payload: dict[str, Any]) -> PolicyValueNet:
@@ -294,10 +305,7 @@ class NetworkPolicy(TensorDictModuleBase):
             raise ValueError(f"pvnet acts on discrete actions, got action_space={cfg.action_space!r}")
         self.n_actions = discrete_directions(cfg.n_headings).shape[0]
         self.file = str(file)
-        self.net, payload = load_network(self.file, self.n_actions)
-        from bearingrl.files import sha256_file
-
-        self.digest = sha256_file(self.file)[:12]
+        self.net, self.digest = network_file(self.file, self.n_actions)
         self.in_keys = list(STATE_KEYS)
         self.out_keys = ["action", "action_value"]
 
@@ -324,6 +332,7 @@ __all__ = [
     "belief_summary",
     "heading_index",
     "load_network",
+    "network_file",
     "network_from_payload",
     "particle_points",
     "save_network",

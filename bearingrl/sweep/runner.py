@@ -32,6 +32,7 @@ from typing import Any
 import yaml
 
 from bearingrl.files import FolderBusyError, FolderLock
+from bearingrl.processes import join_ray
 from bearingrl.sweep import adapter
 from bearingrl.sweep.spec import SEED_KEY, Evaluation, SweepError, SweepSpec, Trial, override, split_keys
 from bearingrl.yamlio import load_yaml
@@ -392,13 +393,9 @@ def _ray_init(ray, address: str | None) -> None:
         ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False)
         return
     try:
-        ray.init(address=address)
-    except (ConnectionError, RuntimeError, ValueError) as err:
-        reason = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        raise SweepError(
-            f"--address {address!r}: no Ray cluster could be joined ({reason}); start one with "
-            "`ray start --head` or leave out --address to run on this machine"
-        ) from err
+        join_ray(ray, address)
+    except ValueError as err:
+        raise SweepError(str(err)) from err.__cause__
 
 
 def run_sweep(
