@@ -105,9 +105,11 @@ def sensor_parameters(sensor: str, params: dict[str, Any] | None) -> dict[str, A
     return {key: (params or {}).get(key, p.default) for key, p in spec.items()}
 
 
-# Fields ``to_dict`` leaves out while they hold their default (None), so configs, checkpoints and
-# sweep identities written before the field existed stay what they were.
+# Fields ``to_dict`` leaves out while they hold their default (None, or the ``omit_when`` value),
+# so configs, checkpoints and sweep identities written before the field existed stay what they were.
 OMIT_WHEN_NONE = {"omit_when_none": True}
+OMIT_WHEN_ONE = {"omit_when": 1}
+MAX_EMITTERS = 4
 
 
 @dataclass
@@ -127,6 +129,8 @@ class EnvConfig:
     target_speed_mps: float = 1.7
     seeker_start: list[float] | None = None  # [n, e, h_deg]; None = centre, heading uniform
     target_start: list[float] | None = None  # [n, e, vn, ve]; None = uniform in [0.1L, 0.9L]^2
+    # K emitters, each on its own channel (one belief each; docs/model.md, section 9)
+    n_emitters: int = field(default=1, metadata=OMIT_WHEN_ONE)
     # Sensor
     sensor: str = "bearing"  # "bearing" | "front_back" | "dir_omni" | "rss" (SENSOR_PARAMETERS)
     sigma_deg: float = 5.0  # true bearing noise
@@ -190,6 +194,7 @@ class EnvConfig:
         if self.max_turn_deg is not None:
             between("max_turn_deg", 1e-3, 180.0)
         non_negative("target_speed_mps", 1e4)
+        integer("n_emitters", 1, MAX_EMITTERS)
         check_choice(f"{c}.sensor", self.sensor, tuple(SENSOR_PARAMETERS))
         self._validate_sensor_params()
         between("sigma_deg", 1e-3, 90.0)
@@ -228,6 +233,9 @@ class EnvConfig:
         check_choice(f"{c}.backend", self.backend, BACKENDS)
         self._validate_starts()
         self._validate_randomize()
+        if self.n_emitters > 1:
+            check(self.target_start is None, f"{c}.target_start", "None with n_emitters > 1", self.target_start)
+            check(self.randomize is None, f"{c}.randomize", "None with n_emitters > 1", self.randomize)
 
     def _validate_sensor_params(self) -> None:
         params, where = self.sensor_params, "EnvConfig.sensor_params"
@@ -388,7 +396,7 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict of a dataclass config (YAML-safe); a field marked ``OMIT_WHEN_NONE``
-    is left out while it is None."""
+    is left out while it is None, one marked ``OMIT_WHEN_ONE`` while it is 1."""
     out = dataclasses.asdict(cfg)
     _omit_none(cfg, out)
     return out
@@ -398,6 +406,8 @@ def _omit_none(cfg: Any, out: dict[str, Any]) -> None:
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if f.metadata.get("omit_when_none") and value is None:
+            out.pop(f.name, None)
+        elif "omit_when" in f.metadata and value == f.metadata["omit_when"] and type(value) is int:
             out.pop(f.name, None)
         elif dataclasses.is_dataclass(value) and isinstance(out.get(f.name), dict):
             _omit_none(value, out[f.name])

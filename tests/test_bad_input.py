@@ -24,6 +24,7 @@ INVALID_FIELDS = [
     ("target_speed_mps", [-1.0, NAN]),
     ("seeker_start", [[1.0, 2.0], [100.0, 100.0, NAN], [-1.0, 100.0, 0.0], [100.0, 201.0, 0.0], "centre", 3.0]),
     ("target_start", [[1.0, 2.0, 3.0], [250.0, 100.0, 0.0, 0.0], [100.0, 100.0, INF, 0.0]]),
+    ("n_emitters", [0, 5, -1, 1.5, True, "2", None]),
     ("sensor", ["sonar", "", 1, None]),
     ("sensor_params", [{"noise_db": 3.0}, [1.0], "x"]),  # the bearing sensor takes none
     ("sigma_deg", [0.0, -5.0, 91.0, NAN]),

@@ -143,7 +143,7 @@ def test_bench_backends_table_shows_spreads(tmp_path, capsys):
         == 0
     )
     text = out.read_text()
-    (row,) = _rows(text, "| 2 | 30 | eager |")
+    (row,) = _rows(text, "| 2 | 30 | 1 | eager |")
     assert re.search(rf"\| {CELL} \| {CELL} \| .* \| {CELL} \| [-+0-9]+% \|$", row)
     assert spread_note() in text
 
@@ -180,3 +180,17 @@ def test_a_policy_of_the_continuous_action_is_timed_in_its_own_world():
     world = EnvConfig(action_space="continuous", n_particles=100)
     timing = time_planner("random", 2, reps=2, warmup=1, env_config=world)  # the warm-up steps take velocities
     assert len(timing.wall_s) == 2 and all(t > 0 for t in timing.wall_s)
+
+
+def test_bench_backends_times_several_emitters_per_particle_update_against_one(tmp_path, capsys):
+    args = ["bench", "backends", "--batch", "2", "--particles", "30", "--backends", "eager,fused"]
+    assert cli_main([*args, "--emitters", "1,2", "--reps", "2", "--out", str(tmp_path / "b.md")]) == 0
+    text = (tmp_path / "b.md").read_text()
+    assert len(_rows(text, "| 2 | 30 | 1 | fused |")) == len(_rows(text, "| 2 | 30 | 2 | fused |")) == 1
+    assert re.search(r"B=2 N=30 K=2: [0-9.]+ M p-u/s, [0-9.]+x slower per particle update than K=1", text)
+
+
+def test_bench_backends_refuses_an_emitter_count_outside_one_to_four(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli_main(["bench", "backends", "--emitters", "1,5"])
+    assert exit_info.value.code == 2 and "--emitters: must be comma-separated integers in [1, 4]" in capsys.readouterr().err

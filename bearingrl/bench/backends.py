@@ -17,6 +17,7 @@ import torch
 
 from bearingrl.bench.timing import measure, spread_note, write_table
 from bearingrl.cli.common import positive_int
+from bearingrl.config import MAX_EMITTERS
 from bearingrl.sim import BACKENDS
 
 
@@ -27,15 +28,18 @@ def _load() -> str:
         return "loadavg unknown"
 
 
-def _contenders(b: int, n: int, backend: str, device: str):
-    """(first call s, bare step fn, env step fn) for one backend and shape."""
+def _contenders(b: int, n: int, backend: str, device: str, emitters: int = 1):
+    """(first call s, bare step fn, env step fn) for one backend and shape (``emitters``: K, the
+    bare step then advances ``b * K`` rows)."""
     from bearingrl import EnvConfig, RadiolocationEnv
+    from bearingrl.sim.emitters import to_rows
 
-    env = RadiolocationEnv(EnvConfig(n_particles=n, backend=backend), batch_size=[b], device=device, seed=0)
+    cfg = EnvConfig(n_particles=n, backend=backend, n_emitters=emitters)
+    env = RadiolocationEnv(cfg, batch_size=[b], device=device, seed=0)
     td = env.reset()
     td["action"] = torch.zeros(b, dtype=torch.int64, device=device)
     sim, gen = env.simulator, torch.Generator(device=device).manual_seed(0)
-    velocity = env.action_to_velocity(td["action"])
+    velocity = to_rows(env.action_to_velocity(td["action"]), emitters)
     box = [env.sim_state]
     t0 = time.perf_counter()
     box[0] = sim.step_and_summarise(box[0], velocity, gen)[0]
@@ -53,14 +57,18 @@ def _contenders(b: int, n: int, backend: str, device: str):
     return first_call_s, bare, wrapped
 
 
-def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS) -> list[dict]:
-    """Rows of ``{B, N, backend, first_call_s, step_ms, step_cpu_ms, env_step_ms, env_steps_s, mpu_s,
-    wrapper_overhead}`` (medians) and the ``Timing`` of each measurement, ``step_timing`` and ``env_timing``."""
+def bench_backends(
+    batches, particles, reps: int = 5, device: str = "cpu", backends=BACKENDS, emitters=(1,)
+) -> list[dict]:
+    """Rows of ``{B, N, K, backend, first_call_s, step_ms, step_cpu_ms, env_step_ms, env_steps_s,
+    mpu_s, wrapper_overhead}`` (medians; ``mpu_s`` counts ``B * N * K`` particle updates a step)
+    and the ``Timing`` of each measurement, ``step_timing`` and ``env_timing``. Every ``K`` of
+    one ``(B, N)`` is timed in the same round-robin, so their ratio compares like with like."""
     rows = []
     for n in particles:
         for b in batches:
-            inner = max(3, min(300, int(2e6 // (b * n))))
-            contenders = {name: _contenders(b, n, name, device) for name in backends}
+            inner = max(3, min(300, int(2e6 // (b * n * max(emitters)))))
+            contenders = {(name, k): _contenders(b, n, name, device, k) for k in emitters for name in backends}
             fns = {}
             for name, (_, bare, wrapped) in contenders.items():
                 fns[(name, "bare")], fns[(name, "env")] = bare, wrapped
@@ -68,17 +76,19 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
             for name, (first_call_s, _, _) in contenders.items():
                 bare_timing, env_timing = measured[(name, "bare")], measured[(name, "env")]
                 step, step_cpu, env_step = bare_timing.median, bare_timing.cpu_median, env_timing.median
+                backend, k = name
                 rows.append(
                     dict(
                         B=b,
                         N=n,
-                        backend=name,
+                        K=k,
+                        backend=backend,
                         first_call_s=first_call_s,
                         step_ms=step * 1e3,
                         step_cpu_ms=step_cpu * 1e3,
                         env_step_ms=env_step * 1e3,
                         env_steps_s=b / step,
-                        mpu_s=b * n / step / 1e6,
+                        mpu_s=b * n * k / step / 1e6,
                         wrapper_overhead=env_step / step - 1.0,
                         step_timing=bare_timing,
                         env_timing=env_timing,
@@ -89,20 +99,20 @@ def bench_backends(batches, particles, reps: int = 5, device: str = "cpu", backe
 
 def format_table(rows: list[dict]) -> str:
     lines = [
-        "| B | N | backend | first call (s) | bare step (ms) | bare step, CPU (ms) | env-steps/s "
+        "| B | N | K | backend | first call (s) | bare step (ms) | bare step, CPU (ms) | env-steps/s "
         "| M particle-updates/s | vs eager | TorchRL env step (ms) | wrapper overhead |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
+    eager = {(r["B"], r["N"], r.get("K", 1)): r for r in rows if r["backend"] == "eager"}
     for r in rows:
-        base = eager.get((r["B"], r["N"]))
+        base = eager.get((r["B"], r["N"], r.get("K", 1)))
         ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
         bare, env = r.get("step_timing"), r.get("env_timing")
         step = bare.cell() if bare is not None else f"{r['step_ms']:.3f}"
         step_cpu = bare.cell(cpu=True) if bare is not None else f"{r['step_cpu_ms']:.3f}"
         env_step = env.cell() if env is not None else f"{r['env_step_ms']:.3f}"
         lines.append(
-            f"| {r['B']} | {r['N']} | {r['backend']} | {r['first_call_s']:.2f} | {step} | {step_cpu} | "
+            f"| {r['B']} | {r['N']} | {r.get('K', 1)} | {r['backend']} | {r['first_call_s']:.2f} | {step} | {step_cpu} | "
             f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {env_step} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )
@@ -112,12 +122,22 @@ def format_table(rows: list[dict]) -> str:
 def check_targets(rows: list[dict]) -> list[str]:
     """The fused backend's speed targets (docs/experiments/2026-12-13-performance-fast-backends.md),
     each as a line with the measured number."""
-    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager"}
+    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager" and r.get("K", 1) == 1}
+    one = {(r["B"], r["N"]): r for r in rows if r["backend"] == "fused" and r.get("K", 1) == 1}
     out = []
     for r in rows:
         if r["backend"] != "fused":
             continue
         key = (r["B"], r["N"])
+        if r.get("K", 1) > 1:  # several emitters: the rate per particle update within 2.5x of one emitter's
+            if key in one:
+                ratio = one[key]["mpu_s"] / r["mpu_s"]
+                verdict = "met" if ratio <= 2.5 else "NOT met"
+                out.append(
+                    f"B={r['B']} N={r['N']} K={r['K']}: {r['mpu_s']:.1f} M p-u/s, {ratio:.2f}x slower per "
+                    f"particle update than K=1 (target <= 2.5x): {verdict}"
+                )
+            continue
         if r["B"] >= 16 and r["N"] in (2000, 5000):
             ok = r["mpu_s"] >= 30.0
             verdict = "met" if ok else "NOT met"
@@ -139,6 +159,17 @@ def check_targets(rows: list[dict]) -> list[str]:
     return out
 
 
+def emitter_counts(text: str) -> tuple[int, ...]:
+    """``"1,2"`` -> ``(1, 2)``; an ``argparse`` error naming the allowed range otherwise."""
+    try:
+        counts = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        counts = ()
+    if not counts or not all(1 <= k <= MAX_EMITTERS for k in counts):
+        raise argparse.ArgumentTypeError(f"must be comma-separated integers in [1, {MAX_EMITTERS}], got {text!r}")
+    return counts
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", default="1,16,64", help="comma-separated batch sizes (default: %(default)s)")
     parser.add_argument(
@@ -150,6 +181,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--reps", type=positive_int, default=7, help="repetitions per cell, median (default: %(default)s)"
     )
+    parser.add_argument(
+        "--emitters",
+        type=emitter_counts,
+        default=(1,),
+        help=f"comma-separated emitter counts K, 1 to {MAX_EMITTERS} (default: 1)",
+    )
     parser.add_argument("--device", default="cpu", help="torch device (default: %(default)s)")
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: %(default)s)")
     parser.add_argument("--out", default=None, help="also write the table to this file (default: print only)")
@@ -160,8 +197,10 @@ def run(args: argparse.Namespace) -> int:
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
     backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
+    emitters = getattr(args, "emitters", (1,))
+    emitters = emitter_counts(emitters) if isinstance(emitters, str) else tuple(emitters)
     before = _load()
-    rows = bench_backends(batches, particles, args.reps, args.device, backends)
+    rows = bench_backends(batches, particles, args.reps, args.device, backends, emitters)
     from bearingrl.bench.env_throughput import machine_line
 
     machine = machine_line(torch.get_num_threads(), load=False)

@@ -42,7 +42,7 @@ from bearingrl.cli.common import (
 )
 
 # bearingrl.evaluation.suite.SUITES' names, without importing torch for --help
-SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val", "suite-v2b", "suite-v2c")
+SUITE_NAMES = ("suite", "suite-v2", "suite-v2-val", "suite-v2b", "suite-v2c", "suite-v2-hw", "suite-v2-hw-val")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -33,6 +33,7 @@ from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTran
 
 from bearingrl._compat import Unbounded
 from bearingrl.config import EnvConfig
+from bearingrl.sim.emitters import to_rows
 from bearingrl.sim.filter import systematic_indices
 from bearingrl.sim.randomize import FILTER_PARAMETER_NAMES
 
@@ -177,24 +178,26 @@ class _VectorFeature(Transform):
 
 
 class BeliefMeanCovariance(_VectorFeature):
-    """Adds ``"belief_features"`` ``[*B, 11]`` (``FEATURE_NAMES``) computed from the particles.
+    """Adds ``"belief_features"`` ``[*B, 11]`` (``FEATURE_NAMES``) computed from the particles;
+    with ``K = env_config.n_emitters`` emitters ``[*B, 11 K]``, emitter 0's eleven first.
 
     The particles come from ``("state", "particles")`` when the env emits them, otherwise from
     the base ``RadiolocationEnv``'s current ``sim_state``; the belief is not privileged (the
     true target is never read).
     """
 
-    width = len(FEATURE_NAMES)
-
     def __init__(self, env_config: EnvConfig, out_key: str = "belief_features"):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
         self.domain_size_m, self.speed_ref = feature_scales(env_config)
+        self.k = env_config.n_emitters
+        self.width = len(FEATURE_NAMES) * self.k
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         seeker = next_tensordict.get("seeker")
-        particles, weights = belief_particles(self, next_tensordict)
-        feats = mean_cov_features(particles, weights, seeker.reshape(-1, 4), self.domain_size_m, self.speed_ref)
-        next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], len(FEATURE_NAMES)))
+        particles, weights = belief_particles(self, next_tensordict)  # one row per emitter
+        rows = to_rows(seeker.reshape(-1, 4), self.k)
+        feats = mean_cov_features(particles, weights, rows, self.domain_size_m, self.speed_ref)
+        next_tensordict.set(self.out_keys[0], feats.reshape(*seeker.shape[:-1], self.width))
         return next_tensordict
 
 
@@ -382,7 +385,17 @@ def frame_stack_transforms(grid_key: str | None, vector_keys: list[str], k: int)
 
 
 def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> list:
-    """The observation-feature transforms, in order (empty when no feature is on)."""
+    """The observation-feature transforms, in order (empty when no feature is on). With several
+    emitters (``env_config.n_emitters > 1``) the belief grids stack as channels and the belief
+    features per emitter; ``egocentric``, ``particle_set`` and ``frame_stack`` read one belief
+    and raise ``ValueError``."""
+    if env_config.n_emitters > 1:
+        for name, off in (("egocentric", False), ("particle_set", 0), ("frame_stack", 1)):
+            if getattr(features, name) != off:
+                raise ValueError(
+                    f"FeaturesConfig.{name} must be {off!r} with n_emitters={env_config.n_emitters} "
+                    f"(it reads one belief), got {getattr(features, name)!r}"
+                )
     parts = []
     if features.mean_cov:
         parts.append(BeliefMeanCovariance(env_config))

@@ -8,6 +8,12 @@ Every step also writes the reward terms ``("reward_terms", "entropy" | "tracking
 With ``emit_state=True`` the privileged ``("state", "particles")`` ``[*B, N, 4]``,
 ``("state", "weights")`` ``[*B, N]``, ``("state", "target")`` ``[*B, 4]`` and
 ``("state", "seeker")`` ``[*B, 3]`` (n, e, h rad) are added.
+
+With ``K = EnvConfig.n_emitters > 1`` emitters (``bearingrl.sim.emitters``) the beliefs stack:
+``"belief"`` is ``[*B, K, m_obs, m_obs]``, the state keys ``[*B, K, N, 4]``, ``[*B, K, N]`` and
+``[*B, K, 4]`` (the seeker stays ``[*B, 3]``); the reward, its terms, ``tracking_error`` and
+``entropy_norm`` are means over the emitters, ``near_collision`` says whether any emitter is
+within d, and ``("info", "tracking_error_emitters")`` ``[*B, K]`` holds each emitter's error.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounde
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
+from bearingrl.sim.emitters import join_near_collision, join_table, per_env, to_rows
 from bearingrl.sim.randomize import (
     FILTER_PARAMETER_NAMES,
     EpisodeParams,
@@ -99,6 +106,7 @@ class RadiolocationEnv(EnvBase):
         self.emit_state = emit_state
         self.validate_actions = validate_actions
         self._n_envs = batch_size.numel() if len(batch_size) else 1
+        self._k = config.n_emitters  # the simulator runs n_envs * K rows (sim.emitters)
         self._rng = torch.Generator(device=self.device)
         self._directions = discrete_directions(config.n_headings).to(self.device)
         self._velocities = self._directions * config.seeker_speed_mps  # [n_actions, 2] m/s
@@ -117,8 +125,9 @@ class RadiolocationEnv(EnvBase):
         bs, cfg, dev = self.batch_size, self.config, self.device
         unit = dict(dtype=torch.float32, device=dev)
         flag = dict(dtype=torch.bool, device=dev)
+        k = (cfg.n_emitters,) if cfg.n_emitters > 1 else ()  # the emitters' axis, where there are several
         obs = Composite(
-            belief=Bounded(0.0, 1.0, shape=(*bs, cfg.obs_bins, cfg.obs_bins), **unit),
+            belief=Bounded(0.0, 1.0, shape=(*bs, *k, cfg.obs_bins, cfg.obs_bins), **unit),
             seeker=Bounded(-1.0, 1.0, shape=(*bs, 4), **unit),
             reward_terms=Composite(
                 entropy=Bounded(0.0, 1.0, shape=(*bs, 1), **unit),
@@ -137,12 +146,14 @@ class RadiolocationEnv(EnvBase):
             shape=bs,
             device=dev,
         )
+        if k:
+            obs["info", "tracking_error_emitters"] = Unbounded(shape=(*bs, *k), **unit)
         if self.emit_state:
             n = cfg.n_particles
             obs["state"] = Composite(
-                particles=Unbounded(shape=(*bs, n, 4), **unit),
-                weights=Bounded(0.0, 1.0, shape=(*bs, n), **unit),
-                target=Unbounded(shape=(*bs, 4), **unit),
+                particles=Unbounded(shape=(*bs, *k, n, 4), **unit),
+                weights=Bounded(0.0, 1.0, shape=(*bs, *k, n), **unit),
+                target=Unbounded(shape=(*bs, *k, 4), **unit),
                 seeker=Unbounded(shape=(*bs, 3), **unit),
                 shape=bs,
                 device=dev,
@@ -203,7 +214,7 @@ class RadiolocationEnv(EnvBase):
 
     def restore_resume_snapshot(self, snapshot: dict) -> None:
         """Restore what ``get_resume_snapshot`` returned (shapes must match this env)."""
-        n, particles = self._n_envs, snapshot["particles"]
+        n, particles = self._n_envs * self._k, snapshot["particles"]
         if tuple(particles.shape) != (4, n, self.config.n_particles):
             raise ValueError(
                 f"resume snapshot has particles of shape {list(particles.shape)}, "
@@ -309,7 +320,7 @@ class RadiolocationEnv(EnvBase):
             self._sim_state = fresh
             self._steps.zero_()
         else:
-            self._sim_state = self._sim_state.where(mask, fresh)
+            self._sim_state = self._sim_state.where(to_rows(mask, self._k), fresh)
             self._steps = torch.where(mask, torch.zeros_like(self._steps), self._steps)
         summary = self.simulator.summarise(self._sim_state)
         out = self._observation(summary)
@@ -320,7 +331,7 @@ class RadiolocationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._sim_state is None:
             raise RuntimeError("RadiolocationEnv: call reset() before step()")
-        velocity = self._step_velocity(tensordict.get("action"))
+        velocity = to_rows(self._step_velocity(tensordict.get("action")), self._k)
         self._sim_state, _, summary = self.simulator.step_and_summarise(self._sim_state, velocity, self._rng)
         self._steps = self._steps + 1
         out = self._observation(summary, with_reward=True)
@@ -338,34 +349,39 @@ class RadiolocationEnv(EnvBase):
         bs = self.batch_size
         st = self._sim_state
         table = summary.table if summary.table is not None else step_table(st, summary, self.simulator.params)
+        k = self._k
+        table = join_table(table, k)  # the means over each env's emitters (K = 1: the table itself)
         # Every small key is a view of one [*B, 10] table (TABLE_COLUMNS): one split, no op per key.
         entropy, tracking, collision, error, entropy_norm, reward, seeker = table.view(*bs, _TABLE_WIDTH).split(
             _TABLE_SPLIT, -1
         )
         out = {
             # float32 sums of masses can exceed 1 by an ulp; the spec is Bounded(0, 1)
-            "belief": summary.belief.clamp(max=1.0).view(*bs, *summary.belief.shape[1:]),
+            "belief": summary.belief.clamp(max=1.0).view(*bs, *per_env(summary.belief, k).shape[1:]),
             "seeker": seeker,
             "reward_terms": {"entropy": entropy, "tracking": tracking, "collision": collision},
             "info": {
                 "tracking_error": error,
-                "near_collision": self._column(summary.near_collision),
+                "near_collision": self._column(join_near_collision(summary.near_collision, k)),
                 "entropy_norm": entropy_norm,
             },
         }
+        if k > 1:
+            out["info"]["tracking_error_emitters"] = summary.tracking_error_m.view(*bs, k)
         if with_reward:
             out["reward"] = reward
         if self.emit_state:
             n = self.config.n_particles
+            emitters = (k,) if k > 1 else ()
             weights = (
-                torch.full((self._n_envs, n), 1.0 / n, device=self.device)
+                torch.full((self._n_envs * k, n), 1.0 / n, device=self.device)
                 if st.logw is None
                 else torch.softmax(st.logw, -1)
             )
             out["state"] = {
-                "particles": st.particles.permute(1, 2, 0).reshape(*bs, n, 4),
-                "weights": weights.reshape(*bs, n),
-                "target": st.target.reshape(*bs, 4),
-                "seeker": st.seeker.reshape(*bs, 3),
+                "particles": st.particles.permute(1, 2, 0).reshape(*bs, *emitters, n, 4),
+                "weights": weights.reshape(*bs, *emitters, n),
+                "target": st.target.reshape(*bs, *emitters, 4),
+                "seeker": st.seeker[::k].reshape(*bs, 3),
             }
         return out

@@ -265,6 +265,8 @@ class SafetyShield(Transform):
         """The null action or the move away from the belief mean, whichever is predicted safer:
         ``(heading index [B] with n_headings = null, unit velocity [B, 2])``."""
         mean = (particles[..., 0:2] * weights[..., None]).sum(1)  # [B, 2]
+        if self.config.n_emitters > 1:  # the emitters' set: its weights sum to K
+            mean = mean / self.config.n_emitters
         away = seeker[:, 0:2] - mean
         away = away / away.norm(dim=-1, keepdim=True).clamp_min(1e-9)
         away_mass = predicted_collision_mass(
@@ -337,8 +339,12 @@ class SafetyShield(Transform):
                 f"so the TensorDict holds {list(STATE_KEYS)}"
             )
         particles, weights, seeker = values
-        n = weights.shape[-1]
-        return particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), weights.shape[:-1]
+        k = self.config.n_emitters
+        batch_shape = weights.shape[: weights.dim() - (1 if k == 1 else 2)]
+        # K emitters: their particles as one set of K * N whose weights sum to K, so a candidate's
+        # mass is the expected number of emitters within d (a bound on the chance of any).
+        n = weights.shape[-1] * k
+        return particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), batch_shape
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self.apply(tensordict)

@@ -29,6 +29,7 @@ from bearingrl.stats.metrics import metric_columns
 SUITE_NAME = "suite"  # the --eval-set value that runs every set of SUITE_SETS
 SUITE_SETS = ("v1", "noisy", "fast", "front_back")
 V2_WORLDS = ("default", "noisy", "fast", "front_back")
+V2_HW_WORLDS = ("antenna", "two_targets")
 # Every suite by its --eval-set name: v1's (100 episodes a world), and suite v2's test sets
 # (2,000 episodes a world, scored once per frozen policy), validation sets (1,000 a world, for
 # every choice made while developing) and second test sets (front_back's, 2,000 episodes).
@@ -39,6 +40,9 @@ SUITES = {
     # a second test set where the first had been looked at by several choices in turn
     "suite-v2b": ("v2b_front_back",),
     "suite-v2c": ("v2c_front_back",),  # a third, after the second had been looked at twice
+    # the hardware worlds: the pseudo-bearing antenna sensor and two emitters (2,000 / 1,000 episodes)
+    "suite-v2-hw": tuple(f"v2_{w}" for w in V2_HW_WORLDS),
+    "suite-v2-hw-val": tuple(f"v2val_{w}" for w in V2_HW_WORLDS),
 }
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv", "seed_groups_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format), the
@@ -345,6 +349,7 @@ __all__ = [
     "SUITE_NAME",
     "SUITES",
     "SUITE_SETS",
+    "V2_HW_WORLDS",
     "V2_WORLDS",
     "SUMMARY_COLUMNS",
     "SUMMARY_FILES",

@@ -55,6 +55,7 @@ from bearingrl.config import LAMBDA_MAX, EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim import BACKENDS, FUSED_FALLBACK, fused_unavailable, make_simulator, warn_fused_fallback
 from bearingrl.sim import belief as belief_fns
+from bearingrl.sim.emitters import flatten_beliefs
 from bearingrl.sim.filter import predict
 from bearingrl.sim.sensors import sensor_from_config
 from bearingrl.sim.world import seeker_step
@@ -314,11 +315,30 @@ class GreedyPolicy(TensorDictModuleBase):
 
     # ------------------------------------------------------------------ module interface
 
+    def joint_rewards(self, particles: torch.Tensor, weights: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
+        """With ``K = config.n_emitters`` emitters, the expected reward of every action averaged
+        over the emitters (the env's reward, ``sim.emitters``): ``particles [B, K, N, 4]``,
+        ``weights [B, K, N]``, ``seeker [B, 3]`` -> ``[B, A]``. The emitters' filters are
+        independent given the seeker's move, so the expectation of the mean is the mean of each
+        emitter's one-step expectation."""
+        k = self.config.n_emitters
+        rows = flatten_beliefs(particles, weights, seeker, k)
+        with torch.no_grad():
+            if self._fused is not None:
+                per_row = self._fused.expected_rewards(*rows, self.generator, self.samples)
+            else:
+                per_row = self.expected_rewards(*rows)
+        return per_row.view(-1, k, per_row.shape[-1]).mean(1)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         particles, weights, seeker = read_belief_state(tensordict, "GreedyPolicy")
-        batch_shape = weights.shape[:-1]
+        k = self.config.n_emitters
+        batch_shape = weights.shape[: -1 if k == 1 else -2]
         n = weights.shape[-1]
-        if self._fused is not None and weights.dim() == 2:  # no reshapes, argmax in the kernel's glue
+        if k > 1:
+            flat = particles.reshape(-1, k, n, 4), weights.reshape(-1, k, n), seeker.reshape(-1, 3)
+            index = self.joint_rewards(*flat).argmax(-1).reshape(batch_shape)
+        elif self._fused is not None and weights.dim() == 2:  # no reshapes, argmax in the kernel's glue
             index = self._fused.decide(particles, weights, seeker, self.generator, self.samples)
         else:
             flat = particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3)

@@ -87,6 +87,7 @@ from bearingrl.policies.greedy import (
 )
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
+from bearingrl.sim.emitters import mean_over_emitters, to_rows
 from bearingrl.sim.filter import (
     FilterParams,
     gather_particles,
@@ -256,6 +257,9 @@ class MCTSPolicy(TensorDictModuleBase):
             raise ValueError(f"MCTSPolicy.root must be one of {list(ROOTS)}, got {root!r}")
         self.root = root
         self.considered = _check_int("considered", considered, 1, 1000)
+        self.k = cfg.n_emitters  # a node holds the K emitters' particles side by side
+        if net is not None and self.k > 1:
+            raise ValueError(f"MCTSPolicy.net reads one belief; the env has n_emitters={self.k}")
         if net is not None:
             from bearingrl.policies.policy_value import network_file
 
@@ -297,41 +301,59 @@ class MCTSPolicy(TensorDictModuleBase):
         l1, l2, l3 = self.lambdas
         return l1 * entropy + l2 * tracking + l3 * (1.0 - near)
 
+    def _emitter_rows(self, particles: torch.Tensor) -> torch.Tensor:
+        """A node's particles ``[4, R, K * n]`` as one row per emitter ``[4, R * K, n]``."""
+        _, rows, width = particles.shape
+        return particles.reshape(4, rows * self.k, width // self.k)
+
     def simulate(
         self, particles: torch.Tensor, seeker: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One belief step (module docstring, step 2): ``particles [4, R, n]``, ``seeker [R, 3]``,
-        ``action int64 [R]`` -> ``(child particles [4, R, n], moved seeker [R, 3], reward [R])``."""
+        """One belief step (module docstring, step 2): ``particles [4, R, K * n]`` (the ``K``
+        emitters' ``n`` particles side by side), ``seeker [R, 3]``, ``action int64 [R]`` ->
+        ``(child particles [4, R, K * n], moved seeker [R, 3], reward [R])``; with several
+        emitters each is measured on its own channel and the reward is the mean over them."""
         gen, device = self.generator, particles.device
-        p = self.params
-        _, rows, n = particles.shape
-        predicted = predict(particles, torch.randn((4, rows, n), generator=gen, device=device), self.filter_params)
+        p, k = self.params, self.k
+        _, rows, width = particles.shape
+        particles = self._emitter_rows(particles)
+        emitter_rows, n = particles.shape[1:]
+        predicted = predict(
+            particles, torch.randn((4, emitter_rows, n), generator=gen, device=device), self.filter_params
+        )
         moved = seeker_step(seeker, self.velocities[action], p.dt_s, p.domain_size_m, p.max_turn_rad)
-        pick = torch.randint(n, (rows, 1), generator=gen, device=device)
-        target = torch.gather(predicted, 2, pick[None].expand(4, rows, 1))[..., 0].T  # [R, 4]
-        z = self.sensor.measure(moved, target, self.sensor.draw_noise((rows,), gen, device))
-        weights = belief_fns.normalised_weights(self.sensor.log_likelihood(z, moved, predicted))
-        reward = self.reward(predicted, weights[:, None], moved[:, None])[:, 0]
-        index = stratified_resample_indices(weights, torch.rand((rows, n), generator=gen, device=device))
-        return gather_particles(predicted, index), moved, reward
+        moved_rows = to_rows(moved, k)
+        pick = torch.randint(n, (emitter_rows, 1), generator=gen, device=device)
+        target = torch.gather(predicted, 2, pick[None].expand(4, emitter_rows, 1))[..., 0].T  # [R * K, 4]
+        z = self.sensor.measure(moved_rows, target, self.sensor.draw_noise((emitter_rows,), gen, device))
+        weights = belief_fns.normalised_weights(self.sensor.log_likelihood(z, moved_rows, predicted))
+        reward = mean_over_emitters(self.reward(predicted, weights[:, None], moved_rows[:, None])[:, 0], k)
+        index = stratified_resample_indices(weights, torch.rand((emitter_rows, n), generator=gen, device=device))
+        return gather_particles(predicted, index).view(4, rows, width), moved, reward
 
     def one_step_rewards(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
         """Greedy's one-sample estimate of every action's next reward at beliefs ``particles
-        [4, R, n]``, ``seeker [R, 3]`` -> ``[R, A]``: one predicted particle set and one
-        hypothetical target and noise draw shared by all actions (common random numbers)."""
+        [4, R, K * n]``, ``seeker [R, 3]`` -> ``[R, A]`` (the mean over the emitters): one
+        predicted particle set and one hypothetical target and noise draw per emitter, shared by
+        all actions (common random numbers)."""
         gen, device = self.generator, particles.device
-        p = self.params
-        _, rows, n = particles.shape
+        p, k = self.params, self.k
+        rows = particles.shape[1]
+        particles = self._emitter_rows(particles)
+        emitter_rows, n = particles.shape[1:]
         a = self.n_actions
-        predicted = predict(particles, torch.randn((4, rows, n), generator=gen, device=device), self.filter_params)
+        predicted = predict(
+            particles, torch.randn((4, emitter_rows, n), generator=gen, device=device), self.filter_params
+        )
         moved = seeker_step(
             seeker.repeat_interleave(a, dim=0), self.velocities.repeat(rows, 1), p.dt_s, p.domain_size_m, p.max_turn_rad
         ).view(rows, a, 3)
-        pick = torch.randint(n, (rows, 1), generator=gen, device=device)
-        target = torch.gather(predicted, 2, pick[None].expand(4, rows, 1))[..., 0].T  # [R, 4]
-        z = self.sensor.measure(moved, target[:, None], self.sensor.draw_noise((rows, 1), gen, device))
-        loglik = self.sensor.log_likelihood(z, moved, predicted[:, :, None, :])  # [R, A, n]
-        return self.reward(predicted, belief_fns.normalised_weights(loglik), moved)
+        moved = to_rows(moved, k)
+        pick = torch.randint(n, (emitter_rows, 1), generator=gen, device=device)
+        target = torch.gather(predicted, 2, pick[None].expand(4, emitter_rows, 1))[..., 0].T  # [R * K, 4]
+        z = self.sensor.measure(moved, target[:, None], self.sensor.draw_noise((emitter_rows, 1), gen, device))
+        loglik = self.sensor.log_likelihood(z, moved, predicted[:, :, None, :])  # [R * K, A, n]
+        return mean_over_emitters(self.reward(predicted, belief_fns.normalised_weights(loglik), moved), k)
 
     def rollout_action(self, particles: torch.Tensor, seeker: torch.Tensor) -> torch.Tensor:
         """The rollout policy's action ``int64 [R]`` at beliefs ``particles [4, R, n]`` (greedy
@@ -340,8 +362,13 @@ class MCTSPolicy(TensorDictModuleBase):
             return torch.randint(
                 self.n_actions, (particles.shape[1],), generator=self.generator, device=particles.device
             )
-        stride = max(1, particles.shape[-1] // self.rollout_particles)
-        return self.one_step_rewards(particles[..., ::stride], seeker).argmax(-1)
+        stride = max(1, self.n_particles // self.rollout_particles)
+        if self.k > 1:  # every emitter's particles strided alike
+            rows = particles.shape[1]
+            particles = particles.view(4, rows, self.k, -1)[..., ::stride].reshape(4, rows, -1)
+        else:
+            particles = particles[..., ::stride]
+        return self.one_step_rewards(particles, seeker).argmax(-1)
 
     def evaluate_beliefs(self, particles: torch.Tensor, seeker: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's ``(logits [R, A], value [R])`` at equally weighted beliefs ``particles
@@ -388,7 +415,7 @@ class MCTSPolicy(TensorDictModuleBase):
         root_prior: torch.Tensor | None = None,
     ) -> RootResult:
         """Run the search for ``B`` envs: ``particles [B, N, 4]``, ``weights [B, N]``, ``seeker
-        [B, 3]`` -> ``RootResult``. ``root_prior [B, A]`` (larger = better; e.g. a learned
+        [B, 3]`` (with ``K`` emitters ``[B, K, N, 4]`` and ``[B, K, N]``) -> ``RootResult``. ``root_prior [B, A]`` (larger = better; e.g. a learned
         policy's logits) ranks the root's actions for progressive widening in place of greedy's
         one-step estimate (the Gumbel root reads it as logits)."""
         gen, device = self.generator, weights.device
@@ -397,11 +424,16 @@ class MCTSPolicy(TensorDictModuleBase):
         nodes = self.iterations + 1
         rows = torch.arange(batch, device=device)
 
-        node_particles = torch.empty((4, batch, nodes, n), device=device)
+        k = self.k
+        node_particles = torch.empty((4, batch, nodes, k * n), device=device)
         node_seeker = torch.empty((batch, nodes, 3), device=device)
+        big_n = weights.shape[-1]
         node_particles[:, :, 0] = systematic_subsample(
-            particles, weights, n, torch.rand(batch, generator=gen, device=device)
-        )
+            particles.reshape(batch * k, big_n, 4),
+            weights.reshape(batch * k, big_n),
+            n,
+            torch.rand(batch * k, generator=gen, device=device),
+        ).view(4, batch, k * n)
         node_seeker[:, 0] = seeker
         # Action ranks by greedy's one-step estimate (0 = best), for progressive widening.
         node_rank = torch.zeros((batch, nodes, a_count), dtype=torch.int64, device=device)
@@ -529,13 +561,17 @@ class MCTSPolicy(TensorDictModuleBase):
         """``forward``, with an optional ``root_prior [*B, A]`` for the root's action ranks
         (``search``)."""
         particles, weights, seeker = read_belief_state(tensordict, "MCTSPolicy")
-        batch_shape = weights.shape[:-1]
+        emitters = (self.k,) if self.k > 1 else ()
+        batch_shape = weights.shape[: -1 - len(emitters)]
         n = weights.shape[-1]
         if root_prior is not None:
             root_prior = root_prior.reshape(-1, root_prior.shape[-1])
         with torch.no_grad():
             q, visits, chosen, _ = self.search_roots(
-                particles.reshape(-1, n, 4), weights.reshape(-1, n), seeker.reshape(-1, 3), root_prior
+                particles.reshape(-1, *emitters, n, 4),
+                weights.reshape(-1, *emitters, n),
+                seeker.reshape(-1, 3),
+                root_prior,
             )
         index = chosen.reshape(batch_shape)
         action = index if self.config.action_space == "discrete" else self.unit_directions[index]

@@ -69,6 +69,8 @@ class OrbitReference(TensorDictModuleBase):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
         cfg = self.config
+        if cfg.n_emitters > 1:
+            raise ValueError(f"orbit circles one target; the world has n_emitters={cfg.n_emitters}")
         radius = 1.5 * cfg.safe_distance_m if radius_m is None else radius_m
         ok = isinstance(radius, (int, float)) and not isinstance(radius, bool)
         if not ok or not cfg.safe_distance_m < radius < cfg.domain_size_m:

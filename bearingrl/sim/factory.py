@@ -40,6 +40,7 @@ def sim_params_from_config(cfg: EnvConfig) -> SimParams:
         seeker_start=seeker_start,
         target_start=target_start,
         reward_weights=(float(cfg.lambda_entropy), float(cfg.lambda_tracking), float(cfg.lambda_collision)),
+        n_emitters=cfg.n_emitters,
     )
 
 

@@ -15,6 +15,7 @@ import torch
 
 from bearingrl.config import BACKENDS  # the one list, next to the config field that picks one
 from bearingrl.sim import belief as B
+from bearingrl.sim.emitters import to_rows
 from bearingrl.sim.filter import draw_filter_noise, filter_update, predict, sample_prior
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import BeliefSummary, SimParams, SimState, StepNoise
@@ -155,18 +156,21 @@ class Simulator:
         return StepNoise(obs, draw_filter_noise(batch, self.params.filter, generator, device))
 
     def initial_state(self, batch: int, generator: torch.Generator | None, device) -> SimState:
-        """A fresh batch: seeker and target starts (fixed or random) and prior particles."""
+        """A fresh batch of ``batch`` envs: seeker and target starts (fixed or random) and prior
+        particles; with ``K = params.n_emitters`` emitters, ``batch * K`` rows (``sim.emitters``:
+        one seeker drawn per env, a target and a prior per emitter)."""
         p = self.params
         if p.seeker_start is None:
             seeker = sample_seeker_start(batch, p.domain_size_m, generator, device)
         else:
             seeker = torch.tensor(p.seeker_start, dtype=torch.float32, device=device).expand(batch, 3).clone()
+        seeker, rows = to_rows(seeker, p.n_emitters), batch * p.n_emitters
         if p.target_start is None:
-            target = sample_target_start(batch, p.domain_size_m, p.target_speed_mps, generator, device)
+            target = sample_target_start(rows, p.domain_size_m, p.target_speed_mps, generator, device)
         else:
-            target = torch.tensor(p.target_start, dtype=torch.float32, device=device).expand(batch, 4).clone()
-        particles = sample_prior(batch, p.filter, generator, device)
-        logw = None if p.filter.ess_fraction is None else torch.zeros(batch, p.filter.n_particles, device=device)
+            target = torch.tensor(p.target_start, dtype=torch.float32, device=device).expand(rows, 4).clone()
+        particles = sample_prior(rows, p.filter, generator, device)
+        logw = None if p.filter.ess_fraction is None else torch.zeros(rows, p.filter.n_particles, device=device)
         return SimState(seeker, target, particles, logw)
 
     def step(

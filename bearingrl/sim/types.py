@@ -31,6 +31,7 @@ class SimParams:
     seeker_start: tuple[float, float, float] | None = None  # (n, e, h_rad)
     target_start: tuple[float, float, float, float] | None = None
     reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # eq. 10's (l1, l2, l3)
+    n_emitters: int = 1  # K: a state has B * K rows, row b * K + k is env b's emitter k (sim.emitters)
 
     @property
     def domain_size_m(self) -> float:
@@ -46,7 +47,8 @@ class SimState:
     """The batched world and belief.
 
     ``seeker [B, 3]`` (n, e, h rad), ``target [B, 4]`` (n, e, vn, ve),
-    ``particles [4, B, N]``, ``logw [B, N]`` or None (uniform).
+    ``particles [4, B, N]``, ``logw [B, N]`` or None (uniform). With ``K`` emitters ``B`` counts
+    rows, ``K`` per env (``sim.emitters``).
     """
 
     seeker: torch.Tensor
