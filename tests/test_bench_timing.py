@@ -193,4 +193,5 @@ def test_bench_backends_times_several_emitters_per_particle_update_against_one(t
 def test_bench_backends_refuses_an_emitter_count_outside_one_to_four(capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli_main(["bench", "backends", "--emitters", "1,5"])
-    assert exit_info.value.code == 2 and "--emitters: must be comma-separated integers in [1, 4]" in capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert "--emitters: must be comma-separated integers in [1, 4]" in capsys.readouterr().err

@@ -215,7 +215,8 @@ def test_belief_features_stack_each_emitters_eleven_and_unsupported_features_are
         view = td.select("seeker").clone()
         view["state", "particles"] = td["state", "particles"][:, k]
         view["state", "weights"] = td["state", "weights"][:, k]
-        torch.testing.assert_close(single._call(view)["belief_features"], td["belief_features"][:, 11 * k : 11 * k + 11])
+        alone = single._call(view)["belief_features"]
+        torch.testing.assert_close(alone, td["belief_features"][:, 11 * k : 11 * k + 11])
     for name, value in (("egocentric", True), ("particle_set", 16), ("frame_stack", 2)):
         with pytest.raises(ValueError, match=f"FeaturesConfig.{name} must be"):
             make_observation_transform(FeaturesConfig(**{name: value}), cfg)

@@ -112,7 +112,8 @@ def format_table(rows: list[dict]) -> str:
         step_cpu = bare.cell(cpu=True) if bare is not None else f"{r['step_cpu_ms']:.3f}"
         env_step = env.cell() if env is not None else f"{r['env_step_ms']:.3f}"
         lines.append(
-            f"| {r['B']} | {r['N']} | {r.get('K', 1)} | {r['backend']} | {r['first_call_s']:.2f} | {step} | {step_cpu} | "
+            f"| {r['B']} | {r['N']} | {r.get('K', 1)} | {r['backend']} | {r['first_call_s']:.2f} | {step} | "
+            f"{step_cpu} | "
             f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {env_step} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
         )

@@ -415,9 +415,10 @@ class MCTSPolicy(TensorDictModuleBase):
         root_prior: torch.Tensor | None = None,
     ) -> RootResult:
         """Run the search for ``B`` envs: ``particles [B, N, 4]``, ``weights [B, N]``, ``seeker
-        [B, 3]`` (with ``K`` emitters ``[B, K, N, 4]`` and ``[B, K, N]``) -> ``RootResult``. ``root_prior [B, A]`` (larger = better; e.g. a learned
-        policy's logits) ranks the root's actions for progressive widening in place of greedy's
-        one-step estimate (the Gumbel root reads it as logits)."""
+        [B, 3]`` (with ``K`` emitters ``[B, K, N, 4]`` and ``[B, K, N]``) -> ``RootResult``.
+        ``root_prior [B, A]`` (larger = better; e.g. a learned policy's logits) ranks the root's
+        actions for progressive widening in place of greedy's one-step estimate (the Gumbel root
+        reads it as logits)."""
         gen, device = self.generator, weights.device
         batch = weights.shape[0]
         a_count, w_count, n = self.n_actions, self.branches, self.n_particles
