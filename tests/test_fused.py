@@ -31,7 +31,14 @@ CASES = {
     "inject_lambdas": dict(inject_fraction=0.05, lambda_entropy=0.5, lambda_tracking=2.0, lambda_collision=3.0),
     "ess_inject_turn_front_back": dict(ess_fraction=0.7, inject_fraction=0.05, max_turn_deg=30.0, sensor="front_back"),
     "separate_obs_bins": dict(bins=40, obs_bins=15, domain_size_m=150.0, safe_distance_m=10.0),
+    "dir_omni": dict(sensor="dir_omni"),
+    "dir_omni_mismatch_ess": dict(sensor="dir_omni", sensor_params={"filter_noise_db": 3.0}, ess_fraction=0.5),
+    "rss": dict(sensor="rss"),
+    "rss_mismatch": dict(sensor="rss", sensor_params={"filter_path_loss_exponent": 2.5, "filter_shadowing_db": 6.0}),
 }
+# the measurement's tolerance: radians (bearing), or dB (the antenna sensors: a float32 gain table
+# against the reference's float64 pattern)
+Z_ATOL = {"dir_omni": 1e-4, "rss": 1e-4}
 VELOCITY = torch.tensor([[5.0, 0.0], [0.0, -5.0], [0.0, 0.0], [3.0, 4.0], [-4.0, 3.0], [0.0, 5.0]])
 
 
@@ -59,7 +66,7 @@ def test_fused_step_matches_eager_on_the_same_noise(case):
         got_state, got_z, got = step.step_with_key(state, VELOCITY, key)
         torch.testing.assert_close(got_state.seeker, ref_state.seeker, atol=1e-5, rtol=0)
         torch.testing.assert_close(got_state.target, ref_state.target, atol=1e-5, rtol=0)
-        assert _angle_diff(got_z, ref_z).abs().max() < 1e-5
+        assert _angle_diff(got_z, ref_z).abs().max() < Z_ATOL.get(cfg.sensor, 1e-5)
         moved = ~torch.isclose(got_state.particles, ref_state.particles, atol=1e-3, rtol=0).all(0)  # [B, N]
         assert moved.float().mean() < 0.01
         # The summaries agree to rounding with the eager summaries of the fused particles ...
@@ -229,13 +236,18 @@ def _hide_numba(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "numba", None)
 
 
-def test_fused_falls_back_to_compiled_with_a_warning_where_it_cannot_run(monkeypatch):
+def test_fused_falls_back_to_compiled_with_a_warning_where_it_cannot_run(monkeypatch, tmp_path):
     class OtherSensor(BearingSensor):  # a sensor the kernel does not know
         pass
 
     params = make_simulator(EnvConfig(n_particles=64)).params
     with pytest.warns(RuntimeWarning, match=r"^Simulator\(backend='fused'\) falls back to 'compiled': .*front_back"):
         assert Simulator(params, OtherSensor(0.1), backend="fused")._fused_step(torch.device("cpu")) is None
+    off_grid = tmp_path / "p.csv"  # an antenna pattern with a row between the kernels' table entries
+    off_grid.write_text("angle_deg,gain_dbi\n0,3\n90.05,0\n180,-20\n270,0\n", encoding="utf-8")
+    cfg = EnvConfig(n_particles=64, sensor="dir_omni", sensor_params={"pattern": str(off_grid)}, backend="fused")
+    with pytest.warns(RuntimeWarning, match=r"0\.1 degree grid; .*p\.csv has a row at 90\.05 degrees"):
+        assert make_simulator(cfg)._fused_step(torch.device("cpu")) is None
     with pytest.warns(RuntimeWarning, match="CPU-only"):
         assert make_simulator(EnvConfig(n_particles=64, backend="fused"))._fused_step(torch.device("cuda")) is None
     _hide_numba(monkeypatch)

@@ -54,6 +54,8 @@ VARIANTS = {
     "max-turn": {"max_turn_deg": 30.0},
     "model-mismatch": {"filter_sigma_deg": 8.0},
     "bins-50": {"bins": 50, "obs_bins": 25},
+    "dir_omni": {"sensor": "dir_omni"},
+    "rss": {"sensor": "rss", "sensor_params": {"filter_shadowing_db": 6.0}},
 }
 
 

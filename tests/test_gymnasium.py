@@ -375,7 +375,7 @@ def test_gym_policy_is_scored_on_the_same_episodes_as_a_torchrl_policy():
     assert not np.array_equal(moving.per_episode[error], reference.per_episode[error])
 
 
-def test_the_doors_run_the_fused_kernels_where_they_can_and_the_reference_elsewhere():
+def test_the_doors_run_the_fused_kernels_where_they_can_and_the_reference_elsewhere(tmp_path):
     def backend(**options):
         env = gymnasium.make("bearingrl/Radiolocation-v0", **options)
         try:
@@ -384,7 +384,10 @@ def test_the_doors_run_the_fused_kernels_where_they_can_and_the_reference_elsewh
             env.close()
 
     assert backend() == "fused" and backend(sensor="front_back") == "fused"
-    assert backend(sensor="dir_omni") == "eager"  # no kernel for the antenna sensors: no fallback warning
+    assert backend(sensor="dir_omni") == "fused"  # the shipped pattern is on the kernels' 0.1 degree grid
+    off_grid = {"pattern": str(tmp_path / "p.csv")}
+    (tmp_path / "p.csv").write_text("angle_deg,gain_dbi\n0,3\n90.05,0\n180,-20\n270,0\n", encoding="utf-8")
+    assert backend(sensor="dir_omni", sensor_params=off_grid) == "eager"  # no kernel: no fallback warning
     assert backend(randomize={"sigma_deg": [2.0, 8.0]}) == "eager"  # domain randomization runs eagerly
     assert backend(backend="compiled") == "compiled" and backend(backend="eager") == "eager"  # asked for
     vec = gymnasium.make_vec("bearingrl/Radiolocation-v0", num_envs=2, vectorization_mode="vector_entry_point")

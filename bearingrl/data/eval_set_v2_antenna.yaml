@@ -6,10 +6,9 @@
 # section 9), each with a test set of 2,000 episodes and a validation set of 1,000 with its own
 # seed, used as suite v2's other worlds are (docs/evaluation.md).
 #
-# Episodes run in batched envs of `chunk_size` with the compiled backend. The simulator draws the
-# same tensors of noise from the env's generator at every step whatever the actions are: every
-# policy sees the same starts and noise stream (common random numbers), so differences are paired.
-# (The fused kernels know the bearing and front/back sensors only.)
+# Episodes run in batched envs of `chunk_size` with the fused backend. Its simulator draws one
+# key per step from the env's generator whatever the actions are: every policy sees the same
+# starts and noise stream (common random numbers), so differences are paired.
 # Each chunk's policy is seeded with the chunk's seed (`chunk_policy_seeds`), so chunks are
 # independent: a killed evaluation resumes from its finished chunks and gives the same table.
 #
@@ -27,5 +26,5 @@ confidence_threshold: 0.5
 lost_track_m: 40.0
 chunk_policy_seeds: true
 env:
-  backend: compiled
+  backend: fused
   sensor: dir_omni

@@ -71,7 +71,7 @@ def pass_predict_weight(b, particles, logw_in, carry, k0, k1, fp, sensor, sn, se
         q[1, i] = fe
         q[2, i] = vn
         q[3, i] = ve
-        w = particle_loglik(sensor, fn - sn, fe - se, cz, sz, ch, shh, front_z, c_a, c_b)
+        w = particle_loglik(sensor, fn - sn, fe - se, cz, sz, ch, shh, front_z, c_a, c_b, z, fp)
         if carry:
             w = logw_in[b, i] + w
         w = max(w, LOG_WEIGHT_FLOOR)

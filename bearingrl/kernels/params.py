@@ -16,11 +16,20 @@ import numpy as np
 import torch
 
 from bearingrl.kernels.rng import MAX_PARTICLES
+from bearingrl.sim.antenna import DirOmniSensor, GainPattern, RssSensor
 from bearingrl.sim.sensors import BearingSensor, FrontBackSensor, Sensor
 from bearingrl.sim.types import SimParams
 
 SENSOR_BEARING = 0
 SENSOR_FRONT_BACK = 1
+SENSOR_DIR_OMNI = 2  # the antenna sensors (``sim.antenna``): a gain table appended to ``fp``
+SENSOR_RSS = 3
+# An antenna sensor's gain patterns as tables at every 0.1 degrees of the relative angle (3,601
+# values, the last = the first), the true one at ``TRUE_TABLE`` and the filter's at
+# ``FILTER_TABLE`` of ``fp``: linear between entries, so a pattern whose rows are all on that grid
+# is the same piecewise-linear function as ``GainPattern.gain_dbi``.
+TABLE_STEPS_PER_DEG = 10
+TABLE_STEPS = 360 * TABLE_STEPS_PER_DEG
 
 
 class FP(IntEnum):
@@ -48,6 +57,14 @@ class FP(IntEnum):
     LAMBDA_TRACKING = 19
     LAMBDA_COLLISION = 20
     INV_DOMAIN_SIZE = 21  # 1 / L (the seeker columns of ``step_table``)
+    ANT_OFFSET = 22  # antenna sensors: -G_omni (dir_omni) or P_tx - PL(d0) (rss), dB
+    ANT_EXP_TRUE = 23  # rss: 10 n, the path loss per decade of distance (the world's); 0 for dir_omni
+    ANT_EXP_FILTER = 24  # ... the filter's
+    ANT_D0 = 25  # rss: the reference distance d0 (m); 1 for dir_omni
+
+
+TRUE_TABLE = len(FP)  # where the antenna sensors' tables start in ``fp``
+FILTER_TABLE = TRUE_TABLE + TABLE_STEPS + 1
 
 
 class IP(IntEnum):
@@ -56,7 +73,7 @@ class IP(IntEnum):
     BINS = 0
     OBS_BINS = 1
     SEPARATE_OBS = 2  # bins % obs_bins != 0: the observation is binned on its own, not pooled
-    SENSOR = 3  # SENSOR_BEARING or SENSOR_FRONT_BACK
+    SENSOR = 3  # SENSOR_BEARING, SENSOR_FRONT_BACK, SENSOR_DIR_OMNI or SENSOR_RSS
     ESS = 4  # the ESS gate is on (ess_fraction set): log-weights are carried
     INJECT = 5  # inject_fraction > 0
 
@@ -67,30 +84,73 @@ def sensor_code(sensor: Sensor) -> int | None:
         return SENSOR_BEARING
     if type(sensor) is FrontBackSensor:
         return SENSOR_FRONT_BACK
+    if type(sensor) is DirOmniSensor:
+        return SENSOR_DIR_OMNI
+    if type(sensor) is RssSensor:
+        return SENSOR_RSS
     return None
+
+
+def _off_grid(pattern: GainPattern) -> float | None:
+    """The first row angle of ``pattern`` that is not a multiple of the tables' step, or None."""
+    for angle in pattern.angles_deg:
+        if abs(angle * TABLE_STEPS_PER_DEG - round(angle * TABLE_STEPS_PER_DEG)) > 1e-6:
+            return angle
+    return None
+
+
+def gain_table(pattern: GainPattern) -> np.ndarray:
+    """``pattern``'s gain (dBi) at every ``1 / TABLE_STEPS_PER_DEG`` degrees from 0 to 360, float32."""
+    angles = torch.arange(TABLE_STEPS + 1, dtype=torch.float64) * (math.pi / (180.0 * TABLE_STEPS_PER_DEG))
+    return pattern.gain_dbi(angles).numpy().astype(np.float32)
 
 
 def unsupported_reason(params: SimParams, sensor: Sensor) -> str | None:
     """Why the fused kernels cannot run this configuration (``None`` if they can). They run on
     the CPU only: ``sim.simulator.fused_unavailable`` checks the device too."""
-    if sensor_code(sensor) is None:
-        return f"the fused kernel knows the bearing and front_back sensors, got {type(sensor).__name__}"
+    code = sensor_code(sensor)
+    if code is None:
+        return f"the fused kernel knows the bearing, front_back, dir_omni and rss sensors, got {type(sensor).__name__}"
+    if code in (SENSOR_DIR_OMNI, SENSOR_RSS):
+        for pattern in (sensor.pattern, sensor.filter_pattern):
+            angle = _off_grid(pattern)
+            if angle is not None:
+                return (
+                    f"the fused kernel reads gain patterns on a {1 / TABLE_STEPS_PER_DEG:g} degree grid; "
+                    f"{pattern.name} has a row at {angle} degrees"
+                )
     if params.filter.n_particles >= MAX_PARTICLES:
         return f"the fused kernel supports fewer than {MAX_PARTICLES} particles"
     return None
 
 
 def pack_params(params: SimParams, sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
-    """``(fp [len(FP)] float32, ip [len(IP)] int64)`` for ``params`` and a supported ``sensor``."""
+    """``(fp float32, ip [len(IP)] int64)`` for ``params`` and a supported ``sensor``: ``fp`` is
+    ``[len(FP)]``, with an antenna sensor's two gain tables after it (``TRUE_TABLE``, ``FILTER_TABLE``)."""
     reason = unsupported_reason(params, sensor)
     if reason is not None:
         raise ValueError(reason)
     filt, code = params.filter, sensor_code(sensor)
+    antenna = {FP.ANT_OFFSET: 0.0, FP.ANT_EXP_TRUE: 0.0, FP.ANT_EXP_FILTER: 0.0, FP.ANT_D0: 1.0}
     if code == SENSOR_BEARING:
         c_a, c_b, c_m, bound = sensor.half_inv_var, 0.0, sensor.sigma_rad, 0.0
-    else:
+    elif code == SENSOR_FRONT_BACK:
         c_a, c_b, c_m = sensor.log_right, sensor.log_wrong, sensor.p_correct
         bound = c_a
+    elif code == SENSOR_DIR_OMNI:  # loglik -c_a (z - expected)^2, at most 0
+        c_a, c_b, c_m, bound = 0.5 / sensor.filter_noise_db**2, 0.0, sensor.noise_db, 0.0
+        antenna[FP.ANT_OFFSET] = -sensor.omni_gain_dbi
+    else:
+        p = sensor.params
+        c_a, c_b, c_m, bound = 0.5 / sensor.filter_shadowing_db**2, 0.0, p["shadowing_db"], 0.0
+        antenna.update(
+            {
+                FP.ANT_OFFSET: p["tx_power_dbm"] - p["ref_loss_db"],
+                FP.ANT_EXP_TRUE: 10.0 * p["path_loss_exponent"],
+                FP.ANT_EXP_FILTER: 10.0 * sensor.filter_exponent,
+                FP.ANT_D0: p["ref_distance_m"],
+            }
+        )
     n, bins, obins = filt.n_particles, params.bins, params.obs_bins
     l1, l2, l3 = params.reward_weights
     values = {
@@ -116,6 +176,7 @@ def pack_params(params: SimParams, sensor: Sensor) -> tuple[np.ndarray, np.ndarr
         FP.LAMBDA_TRACKING: l2,
         FP.LAMBDA_COLLISION: l3,
         FP.INV_DOMAIN_SIZE: 1.0 / filt.domain_size_m,
+        **antenna,
     }
     flags = {
         IP.BINS: bins,
@@ -125,9 +186,13 @@ def pack_params(params: SimParams, sensor: Sensor) -> tuple[np.ndarray, np.ndarr
         IP.ESS: filt.ess_fraction is not None,
         IP.INJECT: filt.inject_fraction > 0.0,
     }
-    fp = np.zeros(len(FP), dtype=np.float32)
+    tables = code in (SENSOR_DIR_OMNI, SENSOR_RSS)
+    fp = np.zeros(FILTER_TABLE + TABLE_STEPS + 1 if tables else len(FP), dtype=np.float32)
     for index, value in values.items():
         fp[index] = value
+    if tables:
+        fp[TRUE_TABLE:FILTER_TABLE] = gain_table(sensor.pattern)
+        fp[FILTER_TABLE:] = gain_table(sensor.filter_pattern)
     ip = np.zeros(len(IP), dtype=np.int64)
     for index, value in flags.items():
         ip[index] = value

@@ -71,7 +71,7 @@ from bearingrl.kernels.fastmath import (
     fmax,
 )
 from bearingrl.kernels.filter import EXP_CUT, LOG_WEIGHT_FLOOR
-from bearingrl.kernels.params import FP, IP, SENSOR_BEARING, as_numpy, pack_params, sensor_code
+from bearingrl.kernels.params import FP, IP, SENSOR_FRONT_BACK, as_numpy, pack_params, sensor_code
 from bearingrl.kernels.rng import env_key, normal, normals, uniform
 from bearingrl.kernels.world import fold, measure, particle_loglik, world_step
 from bearingrl.sim.sensors import Sensor
@@ -196,7 +196,7 @@ def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen
 
 
 @njit(**FAST)
-def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw):
+def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp):
     """Pass (i)a: the branch's log-weights ``lw`` (the sensor's log-likelihood plus the log
     prior weight); returns their maximum."""
     n = q.shape[1]
@@ -206,7 +206,7 @@ def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw):
     front_z = z > f32(0.5)
     best = LOG_WEIGHT_FLOOR
     for i in range(n):
-        v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b)
+        v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b, z, fp)
         if has_w:
             v = v + lp[i]
         v = max(v, LOG_WEIGHT_FLOOR)
@@ -308,7 +308,7 @@ def _counter_draws_env(b, k0, k1, weights, has_w, sensor, cdf, anc, obs):
             anc[b, k] = lo
         else:
             anc[b, k] = min(np.int64(u * f32(n)), n - 1)
-        if sensor == SENSOR_BEARING:
+        if sensor != SENSOR_FRONT_BACK:  # a normal, as every sensor but front_back draws
             obs[b, k] = normal(k, 5, k0, k1)
         else:
             obs[b, k] = uniform(k, 7, k0, k1)
@@ -410,7 +410,7 @@ def _greedy_kernel(
             total = 0.0
             for k in range(k_n):
                 z = measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
-                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1])
+                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp)
                 s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
                 _run_sums(w[0], start, used, hist)
@@ -578,8 +578,8 @@ class FusedPlanner:
             anc = np.ascontiguousarray(
                 torch.multinomial(weights, samples, replacement=True, generator=generator).numpy(), dtype=np.int64
             )
-        if self.code == SENSOR_BEARING:
-            self._obs.normal_(generator=generator)  # = BearingSensor.draw_noise
+        if self.code != SENSOR_FRONT_BACK:
+            self._obs.normal_(generator=generator)  # = BearingSensor.draw_noise (and the antenna sensors')
         else:
             self._obs.uniform_(generator=generator)  # = FrontBackSensor.draw_noise
         return not uniform, anc

@@ -23,8 +23,8 @@ numbers: a fused run and an eager run with the same seed differ.
 
 ``Simulator`` imports this module when ``backend="fused"`` is first stepped, and the kernels
 compile on their first call (about 15 s, then cached on disk by numba next to these files:
-under a second in later processes). Nothing compiles at import. Supported: the bearing and
-front_back sensors, ``ess_fraction``, ``inject_fraction``, ``max_turn_deg``, any
+under a second in later processes). Nothing compiles at import. Supported: the bearing,
+front_back, dir_omni and rss sensors (gain patterns on a 0.1 degree grid), ``ess_fraction``, ``inject_fraction``, ``max_turn_deg``, any
 ``bins``/``obs_bins``, float32 on CPU. Elsewhere ``Simulator`` warns and falls back
 (``sim.simulator.FUSED_FALLBACK``).
 """
@@ -48,7 +48,7 @@ from bearingrl.kernels.filter import (
     pass_inject,
     pass_predict_weight,
 )
-from bearingrl.kernels.params import FP, IP, SENSOR_BEARING, as_numpy, pack_params, sensor_code
+from bearingrl.kernels.params import FP, IP, SENSOR_FRONT_BACK, as_numpy, pack_params, sensor_code
 from bearingrl.kernels.rng import OBS_INDEX, env_key, normals, obs_normal, uniform
 from bearingrl.kernels.summary import (
     belief_from_counts,
@@ -127,7 +127,7 @@ def _step_kernel(
         world_step(b, seeker, target, vel, fp, seeker_out, target_out)
         sn, se, h = seeker_out[b, 0], seeker_out[b, 1], seeker_out[b, 2]
         tn, te = target_out[b, 0], target_out[b, 1]
-        noise = obs_normal(k0, k1) if sensor == SENSOR_BEARING else uniform(OBS_INDEX, 4, k0, k1)
+        noise = uniform(OBS_INDEX, 4, k0, k1) if sensor == SENSOR_FRONT_BACK else obs_normal(k0, k1)
         z = measure(sensor, sn, se, h, tn, te, noise, fp)
         z_out[b] = z
         dtn, dte = tn - sn, te - se
@@ -173,7 +173,7 @@ def _noise_kernel(key, n, sensor, process, resample, inject, obs):
     with_inject = inject.shape[1] == process.shape[1]
     for b in range(process.shape[1]):
         k0, k1 = env_key(key, b)
-        obs[b] = obs_normal(k0, k1) if sensor == SENSOR_BEARING else uniform(OBS_INDEX, 4, k0, k1)
+        obs[b] = uniform(OBS_INDEX, 4, k0, k1) if sensor == SENSOR_FRONT_BACK else obs_normal(k0, k1)
         for i in range(n):
             e0, e1, e2, e3 = normals(i, k0, k1)
             process[0, b, i] = e0

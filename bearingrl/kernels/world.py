@@ -13,8 +13,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bearingrl.kernels.fastmath import INLINE, ONE, PI, STRICT, TWO_PI, ZERO, fast_abs_atan2
-from bearingrl.kernels.params import FP, SENSOR_BEARING
+import math
+
+from bearingrl.kernels.fastmath import INLINE, ONE, PI, STRICT, TWO_PI, ZERO, f32, fast_abs_atan2, fast_log
+from bearingrl.kernels.params import (
+    FILTER_TABLE,
+    FP,
+    SENSOR_BEARING,
+    SENSOR_FRONT_BACK,
+    SENSOR_RSS,
+    TABLE_STEPS,
+    TRUE_TABLE,
+)
+
+_TABLE_PER_RAD = f32(TABLE_STEPS / (2.0 * math.pi))
+_STEPS = f32(TABLE_STEPS)
+_INV_LN10 = f32(1.0 / math.log(10.0))
 
 
 @njit(**STRICT)
@@ -58,16 +72,44 @@ def world_step(b, seeker, target, vel, fp, seeker_out, target_out):
         target_out[b, 2 + c] = -v if outside else v
 
 
+@njit(**INLINE)
+def antenna_gain(fp, base, a):
+    """An antenna sensor's gain (dBi) at the relative angle ``a`` (radians, any real), from the
+    table at ``fp[base:]`` (``kernels.params.gain_table``), linear between its entries."""
+    x = a * _TABLE_PER_RAD
+    x = x - np.floor(x / _STEPS) * _STEPS
+    j = min(max(np.int64(x), 0), TABLE_STEPS - 1)
+    g0 = fp[base + j]
+    return g0 + (x - f32(j)) * (fp[base + j + 1] - g0)
+
+
+@njit(**INLINE)
+def antenna_expected(sensor, fp, base, exponent, dn, de, a):
+    """What an antenna sensor expects (dB) of a target at offset ``(dn, de)`` and relative
+    angle ``a``: ``sim.antenna``'s ``G(a) - G_omni`` (dir_omni) or ``P_tx - PL(d0) - 10 n
+    log10(max(d, d0) / d0) + G(a)`` (rss; ``exponent`` is ``10 n``)."""
+    g = fp[FP.ANT_OFFSET] + antenna_gain(fp, base, a)
+    if sensor == SENSOR_RSS:
+        d0 = fp[FP.ANT_D0]
+        d = max(np.sqrt(dn * dn + de * de), d0)
+        g = g - exponent * (fast_log(d / d0) * _INV_LN10)
+    return g
+
+
 @njit(**STRICT)
 def measure(sensor, sn, se, h, tn, te, noise, fp):
-    """``sensor.measure`` for one env (``noise`` is standard normal or uniform)."""
+    """``sensor.measure`` for one env (``noise`` is standard normal, or uniform for front_back)."""
     if sensor == SENSOR_BEARING:
         beta = np.arctan2(te - se, tn - sn)
         z = _remainder(beta - h + fp[FP.MEASURE_NOISE] * noise, TWO_PI)
         return z - TWO_PI if z >= TWO_PI else z
-    front = (tn - sn) * np.cos(h) + (te - se) * np.sin(h) > ZERO
-    flip = noise >= fp[FP.MEASURE_NOISE]
-    return ONE if front != flip else ZERO
+    if sensor == SENSOR_FRONT_BACK:
+        front = (tn - sn) * np.cos(h) + (te - se) * np.sin(h) > ZERO
+        flip = noise >= fp[FP.MEASURE_NOISE]
+        return ONE if front != flip else ZERO
+    a = np.arctan2(te - se, tn - sn) - h
+    expected = antenna_expected(sensor, fp, TRUE_TABLE, fp[FP.ANT_EXP_TRUE], tn - sn, te - se, a)
+    return expected + fp[FP.MEASURE_NOISE] * noise
 
 
 @njit(**INLINE)
@@ -77,14 +119,21 @@ def fold(x, size):
 
 
 @njit(**INLINE)
-def particle_loglik(sensor, dn, de, cz, sz, ch, shh, front_z, c_a, c_b):
+def particle_loglik(sensor, dn, de, cz, sz, ch, shh, front_z, c_a, c_b, z, fp):
     """The sensor's log-likelihood of one particle at offset ``(dn, de)`` from the seeker (the
     one copy used by the simulator and the planner kernels). Bearing: ``-c_a delta^2`` with
     ``delta`` the angle between the particle's direction and the measured absolute bearing
     ``(cz, sz)``; front_back: ``c_a`` (log p) if the particle's side ``(ch, shh)`` agrees with
-    ``front_z``, else ``c_b`` (log (1 - p))."""
+    ``front_z``, else ``c_b`` (log (1 - p)); the antenna sensors: ``-c_a (z - expected)^2`` with
+    the filter's pattern (the particle's relative angle from the heading ``(ch, shh)``)."""
     if sensor == SENSOR_BEARING:
         delta = fast_abs_atan2(de * cz - dn * sz, dn * cz + de * sz)
         return delta * delta * (-c_a)
-    agree = (dn * ch + de * shh > ZERO) == front_z
-    return c_a if agree else c_b
+    if sensor == SENSOR_FRONT_BACK:
+        agree = (dn * ch + de * shh > ZERO) == front_z
+        return c_a if agree else c_b
+    right = de * ch - dn * shh
+    a = fast_abs_atan2(right, dn * ch + de * shh)
+    a = -a if right < ZERO else a
+    r = z - antenna_expected(sensor, fp, FILTER_TABLE, fp[FP.ANT_EXP_FILTER], dn, de, a)
+    return r * r * (-c_a)

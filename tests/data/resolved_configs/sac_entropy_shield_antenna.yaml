@@ -32,7 +32,7 @@ env:
   lambda_collision: 1.0
   action_space: discrete
   n_headings: 24
-  backend: compiled
+  backend: fused
   randomize: null
 task:
   name: radiolocation
