@@ -10,10 +10,10 @@ per particle), so their comparisons match the eager ``sim.world`` and ``sim.sens
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
-
-import math
 
 from bearingrl.kernels.fastmath import INLINE, ONE, PI, STRICT, TWO_PI, ZERO, f32, fast_abs_atan2, fast_log
 from bearingrl.kernels.params import (
