@@ -25,8 +25,8 @@ numbers: a fused run and an eager run with the same seed differ.
 compile on their first call (about 15 s, then cached on disk by numba next to these files:
 under a second in later processes). Nothing compiles at import. Supported: the bearing,
 front_back, dir_omni and rss sensors (gain patterns on a 0.1 degree grid), ``ess_fraction``,
-``inject_fraction``, ``max_turn_deg``, any ``bins``/``obs_bins``, float32 on CPU. Elsewhere ``Simulator`` warns and falls back
-(``sim.simulator.FUSED_FALLBACK``).
+``inject_fraction``, ``max_turn_deg``, any ``bins``/``obs_bins``, float32 on CPU. Elsewhere
+``Simulator`` warns and falls back (``sim.simulator.FUSED_FALLBACK``).
 """
 
 from __future__ import annotations
