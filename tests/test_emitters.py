@@ -239,3 +239,18 @@ def test_bad_emitter_settings_are_refused_naming_the_field(changes, field):
 def test_the_tree_refuses_a_one_belief_network_with_several_emitters(tmp_path):
     with pytest.raises(ValueError, match="MCTSPolicy.net reads one belief"):
         MCTSPolicy(_k2(), net=str(tmp_path / "net.pt"))
+
+
+def test_the_gymnasium_door_stacks_the_beliefs_and_sizes_the_features_by_k():
+    import gymnasium
+
+    import bearingrl  # noqa: F401  (registers the env)
+
+    env = gymnasium.make("bearingrl/Radiolocation-v0", n_emitters=3, mean_cov=True, n_particles=200)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space["belief"].shape == (3, 25, 25) and obs["belief"].shape == (3, 25, 25)
+        assert obs["belief_features"].shape == (33,)
+        assert env.observation_space.contains(env.step(env.action_space.sample())[0])
+    finally:
+        env.close()

@@ -135,8 +135,8 @@ def check_targets(rows: list[dict]) -> list[str]:
                 ratio = one[key]["mpu_s"] / r["mpu_s"]
                 verdict = "met" if ratio <= 2.5 else "NOT met"
                 out.append(
-                    f"B={r['B']} N={r['N']} K={r['K']}: {r['mpu_s']:.1f} M p-u/s, {ratio:.2f}x slower per "
-                    f"particle update than K=1 (target <= 2.5x): {verdict}"
+                    f"B={r['B']} N={r['N']} K={r['K']}: {r['mpu_s']:.1f} M p-u/s, {ratio:.2f}x K=1's time per "
+                    f"particle update (target <= 2.5x): {verdict}"
                 )
             continue
         if r["B"] >= 16 and r["N"] in (2000, 5000):
