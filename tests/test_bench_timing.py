@@ -187,7 +187,9 @@ def test_bench_backends_times_several_emitters_per_particle_update_against_one(t
     assert cli_main([*args, "--emitters", "1,2", "--reps", "2", "--out", str(tmp_path / "b.md")]) == 0
     text = (tmp_path / "b.md").read_text()
     assert len(_rows(text, "| 2 | 30 | 1 | fused |")) == len(_rows(text, "| 2 | 30 | 2 | fused |")) == 1
-    assert re.search(r"B=2 N=30 K=2: [0-9.]+ M p-u/s, [0-9.]+x K=1's time per particle update \(target <= 2\.5x\)", text)
+    assert re.search(
+        r"B=2 N=30 K=2: [0-9.]+ M p-u/s, [0-9.]+x K=1's time per particle update \(target <= 2\.5x\)", text
+    )
 
 
 def test_bench_backends_refuses_an_emitter_count_outside_one_to_four(capsys):

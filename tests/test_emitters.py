@@ -254,3 +254,22 @@ def test_the_gymnasium_door_stacks_the_beliefs_and_sizes_the_features_by_k():
         assert env.observation_space.contains(env.step(env.action_space.sample())[0])
     finally:
         env.close()
+
+
+def test_the_privileged_orbit_circles_the_emitter_tracked_worst():
+    from bearingrl.policies.orbit import OrbitReference
+
+    cfg = _k2()
+    env = RadiolocationEnv(cfg, batch_size=[4], seed=0, emit_state=True)
+    td = _random_steps(env, 3)
+    errors = td["info", "tracking_error_emitters"]
+    worst = errors.argmax(-1)
+    chosen = OrbitReference(cfg, radius_m=22.0)(td.clone())["action"]
+    single = td.clone()
+    single["state", "target"] = td["state", "target"][torch.arange(4), worst]
+    one = OrbitReference(EnvConfig(**SMALL), radius_m=22.0)(single.exclude(("info", "tracking_error_emitters")))
+    assert torch.equal(chosen, one["action"])
+    errors_swapped = td.clone()
+    errors_swapped["info", "tracking_error_emitters"] = errors.flip(-1)
+    other = OrbitReference(cfg, radius_m=22.0)(errors_swapped)["action"]
+    assert not torch.equal(other, chosen)  # the other emitter's circle: another heading somewhere

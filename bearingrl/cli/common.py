@@ -174,7 +174,8 @@ def add_eval_set_arguments(parser: argparse.ArgumentParser) -> None:
         "v2val_front_back are suite v2's validation sets, to choose on; v2_<world> its test sets, to score a "
         "frozen policy once; v1, noisy, fast, front_back the older small sets), a YAML path, or, for compare, "
         "suite-v2-val (every validation set), suite-v2 (every test set), suite-v2b or suite-v2c (a second and "
-        "a third front_back test set), suite (the v1-era sets) (default: v2val_default, 1,000 episodes of the "
+        "a third front_back test set), suite-v2-hw-val or suite-v2-hw (the antenna and two-emitter worlds' "
+        "validation and test sets), suite (the v1-era sets) (default: v2val_default, 1,000 episodes of the "
         "default world; a test set is only ever run by its name)",
     )
     g.add_argument(

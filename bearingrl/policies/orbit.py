@@ -40,6 +40,7 @@ from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim.world import seeker_step, target_step
 
 STATE_KEYS = (("state", "target"), ("state", "seeker"))
+EMITTER_ERRORS = ("info", "tracking_error_emitters")
 
 
 class OrbitReference(TensorDictModuleBase):
@@ -53,7 +54,8 @@ class OrbitReference(TensorDictModuleBase):
         seed: unused (the policy is deterministic); accepted like every planner's.
 
     Reads ``("state", "target") [*B, 4]`` and ``("state", "seeker") [*B, 3]``; writes
-    ``"action"``.
+    ``"action"``. With several emitters (``config.n_emitters > 1``) it circles, at each step, the
+    emitter with the largest current tracking error (``("info", "tracking_error_emitters")``).
     """
 
     privileged = True  # reads the true target: reported as a reference, never as a baseline
@@ -69,8 +71,6 @@ class OrbitReference(TensorDictModuleBase):
         super().__init__()
         self.config = config if config is not None else EnvConfig()
         cfg = self.config
-        if cfg.n_emitters > 1:
-            raise ValueError(f"orbit circles one target; the world has n_emitters={cfg.n_emitters}")
         radius = 1.5 * cfg.safe_distance_m if radius_m is None else radius_m
         ok = isinstance(radius, (int, float)) and not isinstance(radius, bool)
         if not ok or not cfg.safe_distance_m < radius < cfg.domain_size_m:
@@ -83,7 +83,7 @@ class OrbitReference(TensorDictModuleBase):
         if not ok or not 0.0 <= offset_deg < 90.0:
             raise ValueError(f"orbit.offset_deg must be in [0, 90), got {offset_deg!r}")
         self.offset_rad = math.radians(offset_deg)
-        self.in_keys = list(STATE_KEYS)
+        self.in_keys = list(STATE_KEYS) + ([EMITTER_ERRORS] if cfg.n_emitters > 1 else [])
         self.out_keys = ["action"]
         self.device = torch.device(device)
         self.unit_directions = discrete_directions(cfg.n_headings).to(self.device)  # [A, 2], null last
@@ -120,6 +120,8 @@ class OrbitReference(TensorDictModuleBase):
                 f"so the TensorDict holds {list(STATE_KEYS)}"
             )
         batch_shape = seeker.shape[:-1]
+        if self.config.n_emitters > 1:  # circle the emitter the belief tracks worst now
+            target = self.worst_tracked(target.reshape(-1, self.config.n_emitters, 4), tensordict)
         target, seeker = target.reshape(-1, 4), seeker.reshape(-1, 3)
         cfg = self.config
         goal = self.waypoint(target, seeker) if self.offset_rad == 0.0 else self.zigzag_point(target, seeker)
@@ -134,6 +136,16 @@ class OrbitReference(TensorDictModuleBase):
             action = (step / step.norm(dim=-1, keepdim=True).clamp_min(1.0)).reshape(*batch_shape, 2)
         tensordict.set("action", action)
         return tensordict
+
+    def worst_tracked(self, targets: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
+        """With several emitters: the true target ``[B, 4]`` of each env's emitter whose current
+        tracking error (``("info", "tracking_error_emitters")``, privileged) is the largest, of
+        ``targets [B, K, 4]``."""
+        errors = tensordict.get(EMITTER_ERRORS, None)
+        if errors is None:
+            raise KeyError(f"OrbitReference with several emitters reads {EMITTER_ERRORS} (the env writes it)")
+        worst = errors.reshape(-1, targets.shape[1]).argmax(-1)
+        return targets[torch.arange(targets.shape[0], device=targets.device), worst]
 
     def __repr__(self) -> str:
         offset = f", offset_deg={math.degrees(self.offset_rad):g}" if self.offset_rad else ""
