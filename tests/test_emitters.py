@@ -6,6 +6,7 @@ Statistical checks use fixed seeds and margins of several standard errors (noted
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -273,3 +274,29 @@ def test_the_privileged_orbit_circles_the_emitter_tracked_worst():
     errors_swapped["info", "tracking_error_emitters"] = errors.flip(-1)
     other = OrbitReference(cfg, radius_m=22.0)(errors_swapped)["action"]
     assert not torch.equal(other, chosen)  # the other emitter's circle: another heading somewhere
+
+
+def test_an_evaluation_of_a_two_emitter_set_scores_the_mean_over_emitters_and_records_the_episode():
+    from bearingrl.evaluation import evaluate, load_eval_set
+
+    eval_set = load_eval_set("v2val_two_targets", {"n_particles": 300}).with_overrides(episodes=4, chunk_size=2)
+    result = evaluate("greedy", eval_set, record_episode=True)
+    errors = result.records.tracking_error_m  # [episodes, steps], the env's mean over emitters
+    assert errors.shape == (4, eval_set.env.horizon) and np.isfinite(errors).all()
+    assert np.isnan(result.records.pcrb_position_mse).all()  # the bearing PCRB is one emitter's
+    assert result.episode["frames"][0]["particles"].shape == (300, 4)  # the first emitter's belief
+
+
+def test_a_policy_trained_with_two_emitters_is_refused_in_a_one_emitter_world_naming_both(tmp_path):
+    from bearingrl.cli import main as cli_main
+    from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec, prepare_policy
+
+    run = tmp_path / "runs"
+    overrides = ["collector.total_frames=256", "collector.init_random_frames=128", "collector.frames_per_batch=128"]
+    overrides += ["eval.interval_frames=256", "checkpoint.interval_frames=256", "task.num_envs=2", "env.n_particles=100"]
+    assert cli_main(["train", "sac", "--config", "sac_entropy_shield_two_targets", *overrides,
+                     f"run_dir={run}", "name=k2", "logger.progress_bar=false", "--wandb", "disabled"]) == 0  # fmt: skip
+    spec = parse_policy_spec(str(run / "k2"))
+    assert prepare_policy(spec, EnvConfig(n_particles=100, n_emitters=2)).env_config.n_emitters == 2
+    with pytest.raises(PolicyError, match="trained with n_emitters=2, the world has n_emitters=1"):
+        prepare_policy(spec, EnvConfig(n_particles=100))

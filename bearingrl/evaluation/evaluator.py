@@ -110,7 +110,9 @@ def make_eval_env(prepared: PreparedPolicy, batch: int, seed: int):
 
 
 def _frame(base, row: int) -> dict[str, np.ndarray]:
+    """Env ``row``'s particles, seeker and target (with several emitters, its first emitter's)."""
     state = base.sim_state
+    row = row * base.config.n_emitters
     return {
         "particles": state.particles[:, row, :].T.numpy().copy(),  # [N, 4]
         "seeker": state.seeker[row].numpy().copy(),
@@ -190,9 +192,9 @@ def _run_chunk(prepared, module, batch, seed, record_episode, progress, steps=No
 
 def _position_bound(config: EnvConfig, batch: int):
     """The PCRB recursion of ``stats.pcrb`` for a world where it applies (the bearing sensor, the
-    target's start drawn from the world's distribution, one world for every episode), else
-    ``None`` (the bound is then NaN)."""
-    if config.sensor != "bearing" or config.target_start is not None or config.randomize:
+    target's start drawn from the world's distribution, one world for every episode, one
+    emitter: the bound is of one emitter's error), else ``None`` (the bound is then NaN)."""
+    if config.sensor != "bearing" or config.target_start is not None or config.randomize or config.n_emitters > 1:
         return None
     from bearingrl.stats.pcrb import BearingPCRB, start_covariance
 

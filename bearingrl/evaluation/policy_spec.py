@@ -275,6 +275,11 @@ def prepare_policy(policy: str | PolicySpec | Any, env_config: EnvConfig) -> Pre
     own = getattr(loaded, "env_config", None)
     config = env_config
     if own is not None:
+        if own.n_emitters != env_config.n_emitters:  # the network's inputs are sized by K
+            raise PolicyError(
+                policy.label,
+                f"it was trained with n_emitters={own.n_emitters}, the world has n_emitters={env_config.n_emitters}",
+            )
         config = replace(env_config, **{k: getattr(own, k) for k in INTERFACE_FIELDS})
         config.validate()
     name = getattr(loaded, "name", None) or Path(policy.name).stem
