@@ -23,7 +23,7 @@ burn_in_steps: 20
 confidence_threshold: 0.5
 # a lost track: the error above lost_track_m at every one of the last 10 steps; suite v2's rule
 # is 4 x greedy's median error on the world's validation set (docs/evaluation.md).
-lost_track_m: 40.0
+lost_track_m: 77.0
 chunk_policy_seeds: true
 env:
   backend: fused
