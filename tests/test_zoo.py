@@ -31,6 +31,7 @@ def test_a_card_says_a_mixed_training_world_in_words():
     mixed = _trained_on({"randomize": {"front_back_prob": [0.3, 0.3], "sigma_deg": [4.0, 11.0]}})
     assert mixed == "bearing sensor, the front/back sensor in a share 0.3 of episodes, bearing noise 4-11 deg"
     assert _trained_on({"sensor": "front_back", "target_speed_mps": 2.5}) == "front_back sensor, target 2.5 m/s"
+    assert _trained_on({"n_emitters": 2}) == "bearing sensor, 2 emitters"
 
 
 def test_zoo_lists_every_policy_and_shows_one_card(capsys):

@@ -52,6 +52,8 @@ def _trained_on(env: dict[str, Any]) -> str:
         parts.append(words.format(low=low, high=high).replace(f"{low:g}-{low:g}", f"{low:g}"))
     if env.get("target_speed_mps", 1.7) != 1.7:
         parts.append(f"target {env['target_speed_mps']:g} m/s")
+    if env.get("n_emitters", 1) > 1:
+        parts.append(f"{env['n_emitters']} emitters")
     return ", ".join(parts)
 
 
@@ -118,7 +120,7 @@ def _policy_facts(path: Path) -> dict[str, Any]:
     return {
         "algorithm": cfg["algorithm"],
         "frames": int(data.get("frames", 0)),
-        "env": {k: env[k] for k in ("sensor", "randomize", "target_speed_mps") if k in env},
+        "env": {k: env[k] for k in ("sensor", "randomize", "target_speed_mps", "n_emitters") if k in env},
         "shield": bool(cfg.get("task", {}).get("shield", {}).get("enabled", False)),
     }
 
