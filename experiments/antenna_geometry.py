@@ -1,6 +1,6 @@
 """Why greedy falls behind random with the pseudo-bearing antenna: where it keeps the target.
 
-    OMP_NUM_THREADS=1 python experiments/antenna_geometry.py
+    OMP_NUM_THREADS=1 python experiments/antenna_geometry.py --out bearingrl/data/results/antenna-geometry/table.md
 
 For greedy and for uniform random actions, in the antenna world (``sensor: dir_omni`` with the
 shipped ``endfire2`` pattern) and in the bearing world, ``--envs`` episodes (env seed 7, fused
@@ -46,14 +46,25 @@ def probe(sensor: str, policy: str, envs: int, burn_in: int = 20) -> tuple[float
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", type=int, default=64, help="episodes per row (default: 64)")
+    parser.add_argument("--out", default=None, help="also write the table to this Markdown file")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print("| world | policy | error after burn-in (m) | range to the target (m) | target behind (% of steps) |")
-    print("|---|---|---:|---:|---:|")
+    lines = [
+        f"Written by `python experiments/antenna_geometry.py --envs {args.envs}` (env seed 7, fused backend).",
+        "",
+        "| world | policy | error after burn-in (m) | range to the target (m) | target behind (% of steps) |",
+        "|---|---|---:|---:|---:|",
+    ]
     for sensor, world in (("dir_omni", "antenna (endfire2)"), ("bearing", "bearing")):
         for policy in ("greedy", "random"):
             error, distance, behind = probe(sensor, policy, args.envs)
-            print(f"| {world} | {policy} | {error:.2f} | {distance:.1f} | {100 * behind:.1f} |")
+            lines.append(f"| {world} | {policy} | {error:.2f} | {distance:.1f} | {100 * behind:.1f} |")
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.out:
+        from bearingrl.files import atomic_write_text
+
+        atomic_write_text(args.out, text)
 
 
 if __name__ == "__main__":

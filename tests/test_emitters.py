@@ -237,9 +237,13 @@ def test_bad_emitter_settings_are_refused_naming_the_field(changes, field):
         EnvConfig(**changes)
 
 
-def test_the_tree_refuses_a_one_belief_network_with_several_emitters(tmp_path):
+def test_the_tree_and_pvnet_refuse_a_one_belief_network_with_several_emitters(tmp_path):
+    from bearingrl.policies.policy_value import NetworkPolicy
+
     with pytest.raises(ValueError, match="MCTSPolicy.net reads one belief"):
         MCTSPolicy(_k2(), net=str(tmp_path / "net.pt"))
+    with pytest.raises(ValueError, match="pvnet reads one belief; the env has n_emitters=2"):
+        NetworkPolicy(_k2(), file=str(tmp_path / "net.pt"))
 
 
 def test_the_gymnasium_door_stacks_the_beliefs_and_sizes_the_features_by_k():
@@ -293,7 +297,12 @@ def test_a_policy_trained_with_two_emitters_is_refused_in_a_one_emitter_world_na
 
     run = tmp_path / "runs"
     overrides = ["collector.total_frames=256", "collector.init_random_frames=128", "collector.frames_per_batch=128"]
-    overrides += ["eval.interval_frames=256", "checkpoint.interval_frames=256", "task.num_envs=2", "env.n_particles=100"]
+    overrides += [
+        "eval.interval_frames=256",
+        "checkpoint.interval_frames=256",
+        "task.num_envs=2",
+        "env.n_particles=100",
+    ]
     assert cli_main(["train", "sac", "--config", "sac_entropy_shield_two_targets", *overrides,
                      f"run_dir={run}", "name=k2", "logger.progress_bar=false", "--wandb", "disabled"]) == 0  # fmt: skip
     spec = parse_policy_spec(str(run / "k2"))

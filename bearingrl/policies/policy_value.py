@@ -303,6 +303,8 @@ class NetworkPolicy(TensorDictModuleBase):
         self.config = cfg = config if config is not None else EnvConfig()
         if cfg.action_space != "discrete":
             raise ValueError(f"pvnet acts on discrete actions, got action_space={cfg.action_space!r}")
+        if cfg.n_emitters > 1:
+            raise ValueError(f"pvnet reads one belief; the env has n_emitters={cfg.n_emitters}")
         self.n_actions = discrete_directions(cfg.n_headings).shape[0]
         self.file = str(file)
         self.net, self.digest = network_file(self.file, self.n_actions)
