@@ -1,6 +1,6 @@
 """Why greedy falls behind random with the pseudo-bearing antenna: where it keeps the target.
 
-    OMP_NUM_THREADS=1 python experiments/antenna_geometry.py --out bearingrl/data/results/antenna-geometry/table.md
+    OMP_NUM_THREADS=1 python experiments/antenna_geometry.py --out bearingrl/data/bench/antenna-geometry.md
 
 For greedy and for uniform random actions, in the antenna world (``sensor: dir_omni`` with the
 shipped ``endfire2`` pattern) and in the bearing world, ``--envs`` episodes (env seed 7, fused
