@@ -146,7 +146,7 @@ class GreedyPolicy(TensorDictModuleBase):
             ``torch.compile`` (random numbers are drawn outside it), the same numbers to float
             rounding, 2-4x faster on CPU, but the first decision for every new chunk shape
             compiles (10-30 s); or ``"fused"``: one numba kernel per decision
-            (``bearingrl.kernels.planner``; CPU, bearing and front_back sensors), fed the same
+            (``bearingrl.kernels.planner``; CPU, every shipped sensor), fed the same
             random numbers as the eager path, so the same expected rewards to float rounding.
             Where it cannot run (numba missing, a device other than the CPU, another sensor) it
             warns once and runs ``bearingrl.sim.FUSED_FALLBACK`` (``"compiled"``), as the
