@@ -16,3 +16,8 @@ sac_entropy_shield_avg5:
   trains_it: "bearingrl recipe sac_entropy_shield (5 seeds, chosen on validation, every seed tested; 48 min on a 2-core AMD EPYC): its seed 1, chosen again, has exactly this file's weights"
   seed_group: {source: sac-group-test, group: sac_entropy_shield}
   use_for: "the bearing sensor: ahead of greedy's mean error on the default, noisy and fast test sets (0.4-1.3 m), as every seed of its recipe is; fewer near collisions in the default and noisy worlds, in the fast one not shown no worse (its recipe's seeds: more); ties greedy on front/back; 0.7 ms per decision"
+sac_entropy_shield_antenna_avg5:
+  config: sac_entropy_shield_antenna
+  trains_it: "bearingrl recipe sac_entropy_shield_antenna (3 seeds, chosen on validation, every seed tested on v2_antenna; 18-22 min a seed on a 2-core AMD EPYC beside other jobs): this file is its chosen seed 1's averaged network"
+  seed_group: {source: sac-antenna-group-test, group: recipe}
+  use_for: "the pseudo-bearing antenna sensor (dir_omni, endfire2): 11.78 m against greedy's 23.03 on the antenna test set (every seed of its recipe 9-11 m ahead), but more near-collision steps than greedy (1.21 against 0.07 %: greedy keeps its distance by flying away from the target)"
