@@ -244,15 +244,19 @@ def test_suite_v2_declares_each_worlds_lost_track_threshold_by_its_rule_from_gre
     from bearingrl.stats.metrics import lost_track_rule
 
     data = resources.files("bearingrl") / "data"
-    with open(data / "results" / "orbit-val" / "summary.csv", newline="", encoding="utf-8") as fh:
-        medians = {
-            world_name(row["scenario"]): float(row["tracking_error_burn_in_median_m"])
-            for row in csv.DictReader(fh)
-            if row["policy"] == "greedy"
-        }
-    assert sorted(medians) == ["default", "fast", "front_back", "noisy"]
+    medians = {}
+    for source in ("orbit-val", "hw-val"):  # suite v2's four worlds, then its hardware worlds
+        with open(data / "results" / source / "summary.csv", newline="", encoding="utf-8") as fh:
+            medians.update(
+                {
+                    world_name(row["scenario"]): float(row["tracking_error_burn_in_median_m"])
+                    for row in csv.DictReader(fh)
+                    if row["policy"] == "greedy"
+                }
+            )
+    assert sorted(medians) == ["antenna", "default", "fast", "front_back", "noisy", "two_targets"]
     names = [p.name[len("eval_set_") : -len(".yaml")] for p in data.iterdir() if p.name.startswith("eval_set_v2")]
-    assert len(names) == 10
+    assert len(names) == 14
     for name in names:
         declared = load_eval_set(name).lost_track_m
         assert declared == lost_track_rule(medians[world_name(name)]), name
