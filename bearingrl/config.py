@@ -398,11 +398,11 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict of a dataclass config (YAML-safe); a field marked ``OMIT_WHEN_NONE``
     is left out while it is None, one marked ``OMIT_WHEN_ONE`` while it is 1."""
     out = dataclasses.asdict(cfg)
-    _omit_none(cfg, out)
+    _omit_defaults(cfg, out)
     return out
 
 
-def _omit_none(cfg: Any, out: dict[str, Any]) -> None:
+def _omit_defaults(cfg: Any, out: dict[str, Any]) -> None:
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if f.metadata.get("omit_when_none") and value is None:
@@ -410,7 +410,7 @@ def _omit_none(cfg: Any, out: dict[str, Any]) -> None:
         elif "omit_when" in f.metadata and value == f.metadata["omit_when"] and type(value) is int:
             out.pop(f.name, None)
         elif dataclasses.is_dataclass(value) and isinstance(out.get(f.name), dict):
-            _omit_none(value, out[f.name])
+            _omit_defaults(value, out[f.name])
 
 
 def parse_overrides(overrides: list[str] | None) -> dict[str, Any]:

@@ -103,16 +103,16 @@ def format_table(rows: list[dict]) -> str:
         "| M particle-updates/s | vs eager | TorchRL env step (ms) | wrapper overhead |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    eager = {(r["B"], r["N"], r.get("K", 1)): r for r in rows if r["backend"] == "eager"}
+    eager = {(r["B"], r["N"], r["K"]): r for r in rows if r["backend"] == "eager"}
     for r in rows:
-        base = eager.get((r["B"], r["N"], r.get("K", 1)))
+        base = eager.get((r["B"], r["N"], r["K"]))
         ratio = f"{base['step_ms'] / r['step_ms']:.2f}x" if base else "-"
         bare, env = r.get("step_timing"), r.get("env_timing")
         step = bare.cell() if bare is not None else f"{r['step_ms']:.3f}"
         step_cpu = bare.cell(cpu=True) if bare is not None else f"{r['step_cpu_ms']:.3f}"
         env_step = env.cell() if env is not None else f"{r['env_step_ms']:.3f}"
         lines.append(
-            f"| {r['B']} | {r['N']} | {r.get('K', 1)} | {r['backend']} | {r['first_call_s']:.2f} | {step} | "
+            f"| {r['B']} | {r['N']} | {r['K']} | {r['backend']} | {r['first_call_s']:.2f} | {step} | "
             f"{step_cpu} | "
             f"{r['env_steps_s']:,.0f} | {r['mpu_s']:.1f} | {ratio} | {env_step} | "
             f"{100 * r['wrapper_overhead']:+.0f}% |"
@@ -123,14 +123,14 @@ def format_table(rows: list[dict]) -> str:
 def check_targets(rows: list[dict]) -> list[str]:
     """The fused backend's speed targets (docs/experiments/2026-12-13-performance-fast-backends.md),
     each as a line with the measured number."""
-    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager" and r.get("K", 1) == 1}
-    one = {(r["B"], r["N"]): r for r in rows if r["backend"] == "fused" and r.get("K", 1) == 1}
+    eager = {(r["B"], r["N"]): r for r in rows if r["backend"] == "eager" and r["K"] == 1}
+    one = {(r["B"], r["N"]): r for r in rows if r["backend"] == "fused" and r["K"] == 1}
     out = []
     for r in rows:
         if r["backend"] != "fused":
             continue
         key = (r["B"], r["N"])
-        if r.get("K", 1) > 1:  # several emitters: the rate per particle update within 2.5x of one emitter's
+        if r["K"] > 1:  # several emitters: the rate per particle update within 2.5x of one emitter's
             if key in one:
                 ratio = one[key]["mpu_s"] / r["mpu_s"]
                 verdict = "met" if ratio <= 2.5 else "NOT met"
@@ -198,8 +198,7 @@ def run(args: argparse.Namespace) -> int:
     batches = [int(x) for x in args.batch.split(",")]
     particles = [int(x) for x in args.particles.split(",")]
     backends = tuple(x.strip() for x in getattr(args, "backends", ",".join(BACKENDS)).split(","))
-    emitters = getattr(args, "emitters", (1,))
-    emitters = emitter_counts(emitters) if isinstance(emitters, str) else tuple(emitters)
+    emitters = tuple(getattr(args, "emitters", (1,)))
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends, emitters)
     from bearingrl.bench.env_throughput import machine_line

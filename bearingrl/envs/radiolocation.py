@@ -28,7 +28,7 @@ from bearingrl._compat import Bounded, Categorical, Composite, EnvBase, Unbounde
 from bearingrl.config import EnvConfig
 from bearingrl.envs.actions import check_continuous, check_discrete_range, check_discrete_shape
 from bearingrl.sim import TABLE_COLUMNS, BeliefSummary, SimState, make_simulator, step_table
-from bearingrl.sim.emitters import join_near_collision, join_table, per_env, to_rows
+from bearingrl.sim.emitters import emitter_axis, join_near_collision, join_table, to_rows
 from bearingrl.sim.randomize import (
     FILTER_PARAMETER_NAMES,
     EpisodeParams,
@@ -125,7 +125,7 @@ class RadiolocationEnv(EnvBase):
         bs, cfg, dev = self.batch_size, self.config, self.device
         unit = dict(dtype=torch.float32, device=dev)
         flag = dict(dtype=torch.bool, device=dev)
-        k = (cfg.n_emitters,) if cfg.n_emitters > 1 else ()  # the emitters' axis, where there are several
+        k = emitter_axis(cfg.n_emitters)
         obs = Composite(
             belief=Bounded(0.0, 1.0, shape=(*bs, *k, cfg.obs_bins, cfg.obs_bins), **unit),
             seeker=Bounded(-1.0, 1.0, shape=(*bs, 4), **unit),
@@ -357,7 +357,7 @@ class RadiolocationEnv(EnvBase):
         )
         out = {
             # float32 sums of masses can exceed 1 by an ulp; the spec is Bounded(0, 1)
-            "belief": summary.belief.clamp(max=1.0).view(*bs, *per_env(summary.belief, k).shape[1:]),
+            "belief": summary.belief.clamp(max=1.0).view(*bs, *emitter_axis(k), *summary.belief.shape[1:]),
             "seeker": seeker,
             "reward_terms": {"entropy": entropy, "tracking": tracking, "collision": collision},
             "info": {
@@ -371,8 +371,7 @@ class RadiolocationEnv(EnvBase):
         if with_reward:
             out["reward"] = reward
         if self.emit_state:
-            n = self.config.n_particles
-            emitters = (k,) if k > 1 else ()
+            n, emitters = self.config.n_particles, emitter_axis(k)
             weights = (
                 torch.full((self._n_envs * k, n), 1.0 / n, device=self.device)
                 if st.logw is None

@@ -75,6 +75,7 @@ from bearingrl._compat import Binary, Composite
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim.belief import inside_distance
+from bearingrl.sim.emitters import state_batch_shape
 from bearingrl.sim.world import reflect_in_domain, seeker_step
 from bearingrl.validation import check, check_bool, check_choice, is_number
 
@@ -340,7 +341,7 @@ class SafetyShield(Transform):
             )
         particles, weights, seeker = values
         k = self.config.n_emitters
-        batch_shape = weights.shape[: weights.dim() - (1 if k == 1 else 2)]
+        batch_shape = state_batch_shape(weights, k)
         # K emitters: their particles as one set of K * N whose weights sum to K, so a candidate's
         # mass is the expected number of emitters within d (a bound on the chance of any).
         n = weights.shape[-1] * k

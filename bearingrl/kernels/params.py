@@ -24,6 +24,7 @@ SENSOR_BEARING = 0
 SENSOR_FRONT_BACK = 1
 SENSOR_DIR_OMNI = 2  # the antenna sensors (``sim.antenna``): a gain table appended to ``fp``
 SENSOR_RSS = 3
+ANTENNA_SENSORS = (SENSOR_DIR_OMNI, SENSOR_RSS)
 # An antenna sensor's gain patterns as tables at every 0.1 degrees of the relative angle (3,601
 # values, the last = the first), the true one at ``TRUE_TABLE`` and the filter's at
 # ``FILTER_TABLE`` of ``fp``: linear between entries, so a pattern whose rows are all on that grid
@@ -111,7 +112,7 @@ def unsupported_reason(params: SimParams, sensor: Sensor) -> str | None:
     code = sensor_code(sensor)
     if code is None:
         return f"the fused kernel knows the bearing, front_back, dir_omni and rss sensors, got {type(sensor).__name__}"
-    if code in (SENSOR_DIR_OMNI, SENSOR_RSS):
+    if code in ANTENNA_SENSORS:
         for pattern in (sensor.pattern, sensor.filter_pattern):
             angle = _off_grid(pattern)
             if angle is not None:
@@ -186,7 +187,7 @@ def pack_params(params: SimParams, sensor: Sensor) -> tuple[np.ndarray, np.ndarr
         IP.ESS: filt.ess_fraction is not None,
         IP.INJECT: filt.inject_fraction > 0.0,
     }
-    tables = code in (SENSOR_DIR_OMNI, SENSOR_RSS)
+    tables = code in ANTENNA_SENSORS
     fp = np.zeros(FILTER_TABLE + TABLE_STEPS + 1 if tables else len(FP), dtype=np.float32)
     for index, value in values.items():
         fp[index] = value

@@ -55,7 +55,7 @@ from bearingrl.config import LAMBDA_MAX, EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.sim import BACKENDS, FUSED_FALLBACK, fused_unavailable, make_simulator, warn_fused_fallback
 from bearingrl.sim import belief as belief_fns
-from bearingrl.sim.emitters import flatten_beliefs
+from bearingrl.sim.emitters import flatten_beliefs, state_batch_shape
 from bearingrl.sim.filter import predict
 from bearingrl.sim.sensors import sensor_from_config
 from bearingrl.sim.world import seeker_step
@@ -322,18 +322,14 @@ class GreedyPolicy(TensorDictModuleBase):
         independent given the seeker's move, so the expectation of the mean is the mean of each
         emitter's one-step expectation."""
         k = self.config.n_emitters
-        rows = flatten_beliefs(particles, weights, seeker, k)
-        with torch.no_grad():
-            if self._fused is not None:
-                per_row = self._fused.expected_rewards(*rows, self.generator, self.samples)
-            else:
-                per_row = self.expected_rewards(*rows)
+        with torch.no_grad():  # expected_rewards runs the fused kernel where there is one
+            per_row = self.expected_rewards(*flatten_beliefs(particles, weights, seeker, k))
         return per_row.view(-1, k, per_row.shape[-1]).mean(1)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         particles, weights, seeker = read_belief_state(tensordict, "GreedyPolicy")
         k = self.config.n_emitters
-        batch_shape = weights.shape[: -1 if k == 1 else -2]
+        batch_shape = state_batch_shape(weights, k)
         n = weights.shape[-1]
         if k > 1:
             flat = particles.reshape(-1, k, n, 4), weights.reshape(-1, k, n), seeker.reshape(-1, 3)

@@ -87,7 +87,7 @@ from bearingrl.policies.greedy import (
 )
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
-from bearingrl.sim.emitters import mean_over_emitters, to_rows
+from bearingrl.sim.emitters import emitter_axis, mean_over_emitters, state_batch_shape, to_rows
 from bearingrl.sim.filter import (
     FilterParams,
     gather_particles,
@@ -363,12 +363,9 @@ class MCTSPolicy(TensorDictModuleBase):
                 self.n_actions, (particles.shape[1],), generator=self.generator, device=particles.device
             )
         stride = max(1, self.n_particles // self.rollout_particles)
-        if self.k > 1:  # every emitter's particles strided alike
-            rows = particles.shape[1]
-            particles = particles.view(4, rows, self.k, -1)[..., ::stride].reshape(4, rows, -1)
-        else:
-            particles = particles[..., ::stride]
-        return self.one_step_rewards(particles, seeker).argmax(-1)
+        rows = particles.shape[1]  # every emitter's particles strided alike
+        strided = particles.reshape(4, rows, self.k, -1)[..., ::stride].reshape(4, rows, -1)
+        return self.one_step_rewards(strided, seeker).argmax(-1)
 
     def evaluate_beliefs(self, particles: torch.Tensor, seeker: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network's ``(logits [R, A], value [R])`` at equally weighted beliefs ``particles
@@ -562,8 +559,8 @@ class MCTSPolicy(TensorDictModuleBase):
         """``forward``, with an optional ``root_prior [*B, A]`` for the root's action ranks
         (``search``)."""
         particles, weights, seeker = read_belief_state(tensordict, "MCTSPolicy")
-        emitters = (self.k,) if self.k > 1 else ()
-        batch_shape = weights.shape[: -1 - len(emitters)]
+        emitters = emitter_axis(self.k)
+        batch_shape = state_batch_shape(weights, self.k)
         n = weights.shape[-1]
         if root_prior is not None:
             root_prior = root_prior.reshape(-1, root_prior.shape[-1])

@@ -33,9 +33,16 @@ def mean_over_emitters(per_row: torch.Tensor, k: int) -> torch.Tensor:
     return per_row if k == 1 else per_row.view(-1, k, *per_row.shape[1:]).mean(1)
 
 
-def per_env(per_row: torch.Tensor, k: int) -> torch.Tensor:
-    """``[B * K, ...]`` -> ``[B, K, ...]`` (``[B, ...]`` unchanged for ``K = 1``)."""
-    return per_row if k == 1 else per_row.view(-1, k, *per_row.shape[1:])
+def emitter_axis(k: int) -> tuple[int, ...]:
+    """The emitters' axis of a per-env key: ``(K,)`` with several emitters, ``()`` with one (the
+    env's keys then keep their single-emitter shapes)."""
+    return (k,) if k > 1 else ()
+
+
+def state_batch_shape(weights: torch.Tensor, k: int) -> torch.Size:
+    """The batch shape of the env's ``("state", "weights")`` ``[*B, N]`` (``[*B, K, N]`` with
+    ``K > 1`` emitters): ``*B``."""
+    return weights.shape[: weights.dim() - 1 - len(emitter_axis(k))]
 
 
 def join_table(table: torch.Tensor, k: int) -> torch.Tensor:
