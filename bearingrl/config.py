@@ -109,6 +109,7 @@ def sensor_parameters(sensor: str, params: dict[str, Any] | None) -> dict[str, A
 # so configs, checkpoints and sweep identities written before the field existed stay what they were.
 OMIT_WHEN_NONE = {"omit_when_none": True}
 OMIT_WHEN_ONE = {"omit_when": 1}
+OMIT_WHEN_FALSE = {"omit_when": False}
 MAX_EMITTERS = 4
 
 
@@ -396,7 +397,8 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "") -> T:
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict of a dataclass config (YAML-safe); a field marked ``OMIT_WHEN_NONE``
-    is left out while it is None, one marked ``OMIT_WHEN_ONE`` while it is 1."""
+    is left out while it is None, one marked ``OMIT_WHEN_ONE`` while it is 1, ``OMIT_WHEN_FALSE``
+    while it is false."""
     out = dataclasses.asdict(cfg)
     _omit_defaults(cfg, out)
     return out
@@ -407,7 +409,7 @@ def _omit_defaults(cfg: Any, out: dict[str, Any]) -> None:
         value = getattr(cfg, f.name)
         if f.metadata.get("omit_when_none") and value is None:
             out.pop(f.name, None)
-        elif "omit_when" in f.metadata and value == f.metadata["omit_when"] and type(value) is int:
+        elif "omit_when" in f.metadata and (type(value), value) == (type(omit := f.metadata["omit_when"]), omit):
             out.pop(f.name, None)
         elif dataclasses.is_dataclass(value) and isinstance(out.get(f.name), dict):
             _omit_defaults(value, out[f.name])

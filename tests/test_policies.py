@@ -13,8 +13,8 @@ from torchrl.collectors import Collector
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv, discrete_directions
 from bearingrl.policies import GreedyPolicy, RandomPolicy, make_planner
-from bearingrl.policies import greedy as greedy_module
 from bearingrl.sim import belief as belief_fns
+from bearingrl.sim import lookahead as lookahead_module
 from bearingrl.sim.belief import entropy_norm
 
 SMALL = EnvConfig(n_particles=200, bins=20, obs_bins=10, horizon=8)
@@ -154,7 +154,7 @@ def test_entropy_norm_equals_one_minus_the_histograms_entropy_over_log_m():
     assert torch.allclose(entropy_norm(hist.clone()).double(), expected, atol=1e-5)
     assert math.isclose(float(entropy_norm(hist.clone())[0]), 1.0)
     assert abs(float(entropy_norm(hist.clone())[1])) < 1e-5
-    greedy_source = inspect.getsource(greedy_module)
+    greedy_source = inspect.getsource(lookahead_module)  # the greedy planner's scoring
     assert "belief_fns.entropy_norm(" in greedy_source and "def entropy_norm" not in greedy_source  # one definition
 
 

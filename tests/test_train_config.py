@@ -102,7 +102,8 @@ def test_bearingrl_train_check_in_an_empty_folder_prints_the_shipped_settings(tm
         ("env.n_particle=10", r"in dqn config.env; valid keys: .*'n_particles'"),
         (
             "task.features.stack=2",
-            r"valid keys: \['mean_cov', 'egocentric', 'frame_stack', 'filter_params', 'particle_set', 'sensor_type'\]",
+            r"valid keys: \['mean_cov', 'egocentric', 'frame_stack', 'filter_params', 'particle_set', 'sensor_type', "
+            r"'greedy_scores'\]",
         ),
     ],
 )

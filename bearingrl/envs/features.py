@@ -14,6 +14,10 @@
 - ``SensorType`` writes ``"sensor_type"`` ``[*B, 1]``: 1.0 where the episode's sensor is the
   boolean front/back one (``filter_params``'s last column alone), for policies trained on a
   sensor mix that should not read the noise and speed columns.
+- ``GreedyScores`` writes ``"greedy_scores"`` ``[*B, A]``: the greedy planner's expected eq. 10
+  reward of each of the ``A = n_headings + 1`` discrete actions (the mean over emitters), centred
+  on their mean over actions and divided by ``GREEDY_SCORE_UNIT``: the one-step look-ahead as an
+  input, so a learner starts from what greedy knows and learns what it does not.
 - Frame stacking (``frame_stack = K > 1``) uses torchrl's ``CatFrames``: the grid becomes
   ``[*B, K, m_obs, m_obs]`` (oldest first) and vector keys ``[*B, K * D]``.
 
@@ -24,7 +28,7 @@ section 1: headings east of north, positions (n, e).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -32,12 +36,15 @@ from tensordict import TensorDictBase
 from torchrl.envs.transforms import CatFrames, Compose, Transform, UnsqueezeTransform
 
 from bearingrl._compat import Unbounded
-from bearingrl.config import EnvConfig
+from bearingrl.config import OMIT_WHEN_FALSE, EnvConfig
 from bearingrl.sim.emitters import to_rows
 from bearingrl.sim.filter import systematic_indices
+from bearingrl.sim.lookahead import OneStepLookahead
 from bearingrl.sim.randomize import FILTER_PARAMETER_NAMES
 
 MAX_PARTICLE_SET = 1024
+GREEDY_SCORE_UNIT = 0.01  # eq. 10 reward per step; the actions' scores spread by 0.002-0.05 (std)
+GREEDY_SCORE_CLIP = 10.0  # |centred score / unit| at most this
 FEATURE_NAMES = (
     "mean_n/L",
     "mean_e/L",
@@ -62,7 +69,8 @@ class FeaturesConfig:
     filter's assumed noise, speed range and sensor); ``sensor_type`` adds ``"sensor_type"``
     (the sensor alone); ``particle_set = M > 0`` makes the network read
     ``"particle_set"`` (M particles of the belief, ``ParticleSubsample``) in place of a grid;
-    ``frame_stack`` stacks the last K observations.
+    ``frame_stack`` stacks the last K observations; ``greedy_scores`` adds ``"greedy_scores"``
+    (the greedy planner's expected reward of each discrete action, ``GreedyScores``).
     """
 
     mean_cov: bool = False
@@ -71,9 +79,10 @@ class FeaturesConfig:
     filter_params: bool = False
     particle_set: int = 0  # M particles for a set encoder; 0 = off
     sensor_type: bool = False
+    greedy_scores: bool = field(default=False, metadata=OMIT_WHEN_FALSE)  # left out of configs while off
 
     def __post_init__(self) -> None:
-        for name in ("mean_cov", "egocentric", "filter_params", "sensor_type"):
+        for name in ("mean_cov", "egocentric", "filter_params", "sensor_type", "greedy_scores"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"FeaturesConfig.{name} must be true or false, got {getattr(self, name)!r}")
         k = self.frame_stack
@@ -100,6 +109,7 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
     vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
     vectors += ["filter_params"] if features.filter_params else []
     vectors += ["sensor_type"] if features.sensor_type else []
+    vectors += ["greedy_scores"] if features.greedy_scores else []
     return grid, vectors
 
 
@@ -262,6 +272,56 @@ class SensorType(FilterParameters):
         super().__init__(out_key, columns=slice(-1, None))
 
 
+class GreedyScores(_VectorFeature):
+    """Adds ``"greedy_scores"`` ``[*B, A]``: the greedy planner's expected eq. 10 reward of each
+    of its ``A`` discrete actions (``sim.lookahead.OneStepLookahead``, the mean over emitters), minus their mean
+    over actions, divided by ``GREEDY_SCORE_UNIT`` and clipped to ``GREEDY_SCORE_CLIP``.
+
+    Not privileged: greedy reads the belief and the seeker only. Its Monte Carlo draws come from
+    its own generator, seeded with ``seed`` before every call, so the feature is a function of
+    the belief and the batch (the env's noise stream is never touched, an episode's features do
+    not depend on what came before, and a resumed run sees the same numbers). The particles come
+    from ``("state", ...)`` when the env emits them, otherwise from the base env's ``sim_state``.
+    """
+
+    def __init__(self, env_config: EnvConfig, samples: int = 4, seed: int = 0, out_key: str = "greedy_scores"):
+        super().__init__(in_keys=["seeker"], out_keys=[out_key])
+        self.k = env_config.n_emitters
+        self.seed = int(seed)
+        self.lookahead = OneStepLookahead(env_config, samples=samples, seed=self.seed)
+        self.width = self.lookahead.n_actions
+
+    def _rows(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The belief as planner rows: ``particles [R, N, 4]``, ``weights [R, N]``, ``seeker [R, 3]``
+        with ``R = B K`` (row ``b K + k`` is emitter ``k`` of env ``b``)."""
+        if ("state", "particles") in td.keys(True):
+            particles, weights = td.get(("state", "particles")), td.get(("state", "weights"))
+            n = weights.shape[-1]
+            return (
+                particles.reshape(-1, n, 4),
+                weights.reshape(-1, n),
+                to_rows(td.get(("state", "seeker")).reshape(-1, 3), self.k),
+            )
+        state = base_radiolocation_env(self, f"{type(self).__name__} (without ('state', 'particles') keys)").sim_state
+        n = state.particles.shape[-1]
+        weights = torch.full_like(state.particles[0], 1.0 / n) if state.logw is None else torch.softmax(state.logw, -1)
+        return state.particles.permute(1, 2, 0), weights, state.seeker
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        seeker = next_tensordict.get("seeker")
+        self.lookahead.set_seed(self.seed)
+        with torch.no_grad():
+            rows = self.lookahead.expected_rewards(*self._rows(next_tensordict))
+        scores = rows.view(-1, self.k, self.width).mean(1)
+        scores = (
+            (scores - scores.mean(-1, keepdim=True))
+            .div_(GREEDY_SCORE_UNIT)
+            .clamp_(-GREEDY_SCORE_CLIP, GREEDY_SCORE_CLIP)
+        )
+        next_tensordict.set(self.out_keys[0], scores.reshape(*seeker.shape[:-1], self.width).to(seeker.dtype))
+        return next_tensordict
+
+
 def systematic_subsample(weights: torch.Tensor | None, n_particles: int, m: int, batch: int) -> torch.Tensor:
     """Indices ``[S, m]`` of ``m`` particles drawn by systematic resampling with the fixed
     offset 0.5 (deterministic: no random numbers; ``sim.filter.systematic_indices`` in float64).
@@ -407,6 +467,8 @@ def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> l
         parts.append(SensorType())
     if features.particle_set:
         parts.append(ParticleSubsample(features.particle_set, env_config))
+    if features.greedy_scores:
+        parts.append(GreedyScores(env_config))
     grid, vectors = observation_keys(features)
     parts += frame_stack_transforms(grid, vectors, features.frame_stack)
     return parts
@@ -423,6 +485,9 @@ __all__ = [
     "EgocentricBelief",
     "FeaturesConfig",
     "FilterParameters",
+    "GREEDY_SCORE_CLIP",
+    "GREEDY_SCORE_UNIT",
+    "GreedyScores",
     "MAX_PARTICLE_SET",
     "ParticleSubsample",
     "SensorType",

@@ -18,7 +18,6 @@ within d, and ``("info", "tracking_error_emitters")`` ``[*B, K]`` holds each emi
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
@@ -38,17 +37,10 @@ from bearingrl.sim.randomize import (
     fixed_episode_params,
 )
 from bearingrl.sim.sensors import FrontBackSensor
+from bearingrl.sim.world import discrete_directions
 
 _TABLE_WIDTH = len(TABLE_COLUMNS)
 _TABLE_SPLIT = (1, 1, 1, 1, 1, 1, 4)  # 6 scalar columns, then the 4 of the "seeker" observation
-
-
-def discrete_directions(n_headings: int) -> torch.Tensor:
-    """Unit velocity table ``[n_headings + 1, 2]`` in (n, e): heading ``k * 360 / n`` degrees
-    east of north for action ``k < n``, and the null action (zeros) last."""
-    angles = torch.arange(n_headings, dtype=torch.float64) * (2.0 * math.pi / n_headings)
-    table = torch.stack((torch.cos(angles), torch.sin(angles)), dim=-1)
-    return torch.cat((table, torch.zeros(1, 2, dtype=torch.float64))).to(torch.float32)
 
 
 def reads_state(module) -> bool:

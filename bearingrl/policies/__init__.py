@@ -15,12 +15,13 @@ from __future__ import annotations
 import inspect
 
 from bearingrl.config import EnvConfig
-from bearingrl.policies.greedy import GreedyPolicy, planner_lambdas
+from bearingrl.policies.greedy import GreedyPolicy
 from bearingrl.policies.guided import PriorGuidedTree
 from bearingrl.policies.mcts import MCTSPolicy
 from bearingrl.policies.orbit import OrbitReference
 from bearingrl.policies.policy_value import NetworkPolicy
 from bearingrl.policies.random_policy import RandomPolicy
+from bearingrl.sim.lookahead import planner_lambdas
 
 PLANNERS = {
     "random": RandomPolicy,

@@ -77,14 +77,7 @@ from tensordict.nn import TensorDictModuleBase
 from bearingrl.config import EnvConfig
 from bearingrl.envs.radiolocation import discrete_directions
 from bearingrl.policies import gumbel as gumbel_fns
-from bearingrl.policies.greedy import (
-    STATE_KEYS,
-    expected_error,
-    near_mass,
-    planner_lambdas,
-    planner_sensor,
-    read_belief_state,
-)
+from bearingrl.policies.greedy import STATE_KEYS, read_belief_state
 from bearingrl.sim import belief as belief_fns
 from bearingrl.sim import make_simulator
 from bearingrl.sim.emitters import emitter_axis, mean_over_emitters, state_batch_shape, to_rows
@@ -95,6 +88,7 @@ from bearingrl.sim.filter import (
     stratified_resample_indices,
     systematic_indices,
 )
+from bearingrl.sim.lookahead import expected_error, near_mass, planner_lambdas, planner_sensor
 from bearingrl.sim.world import seeker_step
 
 ROLLOUTS = ("greedy", "random")

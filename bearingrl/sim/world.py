@@ -14,6 +14,14 @@ import torch
 from bearingrl.sim.geometry import TWO_PI, direction_to_ne, wrap_to_pi
 
 
+def discrete_directions(n_headings: int) -> torch.Tensor:
+    """Unit velocity table ``[n_headings + 1, 2]`` in (n, e): heading ``k * 360 / n`` degrees
+    east of north for action ``k < n``, and the null action (zeros) last."""
+    angles = torch.arange(n_headings, dtype=torch.float64) * (2.0 * math.pi / n_headings)
+    table = torch.stack((torch.cos(angles), torch.sin(angles)), dim=-1)
+    return torch.cat((table, torch.zeros(1, 2, dtype=torch.float64))).to(torch.float32)
+
+
 def reflect_in_domain(pos: torch.Tensor, vel: torch.Tensor, domain_size_m: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Fold positions that left ``[0, L]`` back inside and flip their velocity component.
 
