@@ -197,6 +197,20 @@ def test_the_training_bar_reports_tracking_errors_and_one_throughput(capsys):
     assert "return=-120.0" in text and "eval return=-150.0" in text
 
 
+def test_trains_closing_compare_names_the_validation_set_of_the_runs_world():
+    from bearingrl.cli.train import next_steps
+    from bearingrl.config import EnvConfig
+    from bearingrl.evaluation.suite import validation_set_of
+    from bearingrl.training.config import load_train_config
+
+    assert validation_set_of(load_train_config("sac", "sac_entropy_shield_two_targets").env) == "v2val_two_targets"
+    assert validation_set_of(load_train_config("csac", "csac_entropy_shield_project").env) == "v2val_default"
+    assert validation_set_of(load_train_config("sac", "sac_entropy_shield_front_back").env) == "v2val_front_back"
+    assert validation_set_of(EnvConfig(backend="fused", sigma_deg=7.0)) is None
+    assert "--eval-set v2val_two_targets " in next_steps("runs/x", "sac", eval_set="v2val_two_targets")
+    assert "--eval-set SET " in next_steps("runs/x", "sac", eval_set=None)
+
+
 def test_trains_closing_export_asks_only_for_the_checkpoints_the_run_has():
     from bearingrl.cli.train import next_steps
 

@@ -221,22 +221,36 @@ def run(args: argparse.Namespace) -> int:
     from bearingrl.training.checkpoint import list_checkpoints
 
     saved = len(list_checkpoints(Path(summary["run_dir"])))
-    print(next_steps(summary["run_dir"], args.algorithm, cfg.task.name == RADIOLOCATION, saved), file=sys.stderr)
+    from bearingrl.evaluation.suite import validation_set_of
+
+    radio = cfg.task.name == RADIOLOCATION
+    eval_set = validation_set_of(cfg.env) if radio else None
+    print(next_steps(summary["run_dir"], args.algorithm, radio, saved, eval_set), file=sys.stderr)
     return 0
 
 
-def next_steps(run_dir: str, algorithm: str, radiolocation: bool = True, checkpoints: int = 5) -> str:
+def next_steps(
+    run_dir: str,
+    algorithm: str,
+    radiolocation: bool = True,
+    checkpoints: int = 5,
+    eval_set: str | None = "v2val_default",
+) -> str:
     """The lines ``train`` ends with (on stderr, after the JSON summary on stdout): where the
     run is and the commands that use it. Evaluation, comparison and export need a
-    radiolocation run; resuming works for every run."""
+    radiolocation run; resuming works for every run. ``eval_set``: the validation set of the
+    run's world (``evaluation.suite.validation_set_of``), ``None`` when no set has it."""
     lines = [f"run saved in {run_dir} (config.yaml, checkpoints/, csv/). Next:"]
     k = max(1, min(5, checkpoints))  # the average the run's checkpoints allow
     policy = f"policy_avg{k}.pt"
     if radiolocation:
         lines += [
             f"  bearingrl export {run_dir} {run_dir}/{policy} --average {k}  # the last {k} checkpoints' mean",
-            f"  bearingrl compare --policies greedy,{run_dir}/{policy} --out {run_dir}/compare"
-            "  # on validation episodes (v2val_default)",
+            f"  bearingrl compare --eval-set {eval_set} --policies greedy,{run_dir}/{policy} --out {run_dir}/compare"
+            "  # on validation episodes of its world"
+            if eval_set is not None
+            else f"  bearingrl compare --eval-set SET --policies greedy,{run_dir}/{policy} --out {run_dir}/compare"
+            "  # no validation set has its world: name one",
             f"  bearingrl evaluate --policy {run_dir} --out {run_dir}/eval  # the latest checkpoint alone",
         ]
     lines.append(f"  bearingrl train {algorithm} --resume {run_dir} collector.total_frames=N  # on to N frames")

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bearingrl.config import EnvConfig, to_dict
 from bearingrl.evaluation.compare import Comparison, progress_bar_over, run_comparison
 from bearingrl.evaluation.eval_set import EvalSet, load_eval_set
 from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_list, prepare_policy
@@ -44,6 +45,21 @@ SUITES = {
     "suite-v2-hw": tuple(f"v2_{w}" for w in V2_HW_WORLDS),
     "suite-v2-hw-val": tuple(f"v2val_{w}" for w in V2_HW_WORLDS),
 }
+# fields an evaluation set's world may differ in from a policy's training world (how it runs, not the world)
+WORLD_IRRELEVANT = ("backend", "action_space")
+
+
+def validation_set_of(env: EnvConfig) -> str | None:
+    """The suite v2 validation set (``v2val_<world>``) whose world is ``env``'s, up to the
+    backend and the action space, or ``None`` when no set has that world."""
+    mine = {k: v for k, v in to_dict(env).items() if k not in WORLD_IRRELEVANT}
+    for world in (*V2_WORLDS, *V2_HW_WORLDS):
+        theirs = to_dict(load_eval_set(f"v2val_{world}").env)
+        if mine == {k: v for k, v in theirs.items() if k not in WORLD_IRRELEVANT}:
+            return f"v2val_{world}"
+    return None
+
+
 SUMMARY_FILES = ("summary.md", "summary.csv", "paired_summary.csv", "seed_groups_summary.csv")
 # (summary key, CSV column stem, Markdown header, scale for Markdown, Markdown format), the
 # names, scales and formats from ``metrics.METRICS``
@@ -350,7 +366,9 @@ __all__ = [
     "SUITES",
     "SUITE_SETS",
     "V2_HW_WORLDS",
+    "WORLD_IRRELEVANT",
     "V2_WORLDS",
+    "validation_set_of",
     "SUMMARY_COLUMNS",
     "SUMMARY_FILES",
     "SuiteResult",
