@@ -19,7 +19,9 @@ Per env (a serial loop over ``B``; all scratch is ``O(N)`` and stays in L1/L2):
    a non-finite velocity as the null action) and measure the K hypothetical targets from it
    (``kernels.world.measure``);
 3. per branch ``(a, k)``, five passes over the (sorted) particles: (i)a vectorised, the
-   log-weights (``kernels.world.particle_loglik``, the simulator's own) and their maximum;
+   log-weights (``kernels.world.particle_loglik``, the simulator's own) and their maximum (an
+   antenna sensor's expected value of each particle, which its gain table keeps from
+   vectorising, is computed once per action, ``kernels.world.particle_expected``);
    (i)b vectorised, ``exp`` of the log-weights less the maximum (``kernels.fastmath.fast_exp``:
    the softmax) and the sums of the weights, of the weighted centred positions and of the
    weights inside ``d`` of the moved seeker (two passes, not one: one iteration of the fused
@@ -71,9 +73,18 @@ from bearingrl.kernels.fastmath import (
     fmax,
 )
 from bearingrl.kernels.filter import EXP_CUT, LOG_WEIGHT_FLOOR
-from bearingrl.kernels.params import FP, IP, SENSOR_FRONT_BACK, as_numpy, pack_params, sensor_code
+from bearingrl.kernels.params import (
+    FP,
+    IP,
+    SENSOR_DIR_OMNI,
+    SENSOR_FRONT_BACK,
+    SENSOR_RSS,
+    as_numpy,
+    pack_params,
+    sensor_code,
+)
 from bearingrl.kernels.rng import env_key, normal, normals, uniform
-from bearingrl.kernels.world import fold, measure, particle_loglik, world_step
+from bearingrl.kernels.world import fold, measure, particle_expected, particle_loglik, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
 
@@ -207,6 +218,31 @@ def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp):
     best = LOG_WEIGHT_FLOOR
     for i in range(n):
         v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b, z, fp)
+        if has_w:
+            v = v + lp[i]
+        v = max(v, LOG_WEIGHT_FLOOR)
+        lw[i] = v
+        best = fmax(best, v)
+    return best
+
+
+@njit(**FAST)
+def _pass_expected(q, sensor, sn, se, h, mu, fp):
+    """An antenna sensor's branches from one moved seeker: what the filter expects of every
+    particle (``kernels.world.particle_expected``), into ``mu``, once for the K measurements."""
+    ch, shh = np.cos(h), np.sin(h)
+    for i in range(q.shape[1]):
+        mu[i] = particle_expected(sensor, q[0, i] - sn, q[1, i] - se, ch, shh, fp)
+
+
+@njit(**FAST)
+def _pass_loglik_expected(mu, lp, has_w, z, c_a, lw):
+    """Pass (i)a for an antenna sensor, from ``_pass_expected``'s ``mu``: ``-c_a (z - mu)^2``
+    (``particle_loglik``'s value) plus the log prior weight; returns the maximum."""
+    best = LOG_WEIGHT_FLOOR
+    for i in range(mu.shape[0]):
+        r = z - mu[i]
+        v = r * r * (-c_a)
         if has_w:
             v = v + lp[i]
         v = max(v, LOG_WEIGHT_FLOOR)
@@ -372,7 +408,7 @@ def _greedy_kernel(
     ``counter_draws`` materialises them); ``fp``/``ip`` from ``kernels.params.pack_params``; ``lam``
     the lambdas.
     Scratch: ``q [4, N]``, ``cen [2, N]``,
-    ``lp [N]``, ``w [2, N]``, ``srt [5, N]`` (the sorted particles), ``islot [3, N + 1]`` int32,
+    ``lp [N]``, ``w [3, N]``, ``srt [5, N]`` (the sorted particles), ``islot [3, N + 1]`` int32,
     ``hist [N]``, ``cellslot [bins^2]`` int32 (-1), ``targets [K, 2]``, ``seek_in``/``seek_out
     [A, 3]``, ``tgt_in``/``tgt_out [A, 4]``.
     """
@@ -380,6 +416,7 @@ def _greedy_kernel(
     a_n = velocities.shape[0]
     k_n = ancestors.shape[1]
     bins, sensor = ip[IP.BINS], ip[IP.SENSOR]
+    antenna = sensor == SENSOR_DIR_OMNI or sensor == SENSOR_RSS
     size, c_a, c_b = fp[FP.DOMAIN_SIZE_M], fp[FP.LOGLIK_A], fp[FP.LOGLIK_B]
     bscale, d2, inv_log_m = fp[FP.BIN_SCALE], fp[FP.SAFE_DISTANCE_SQ], fp[FP.INV_LOG_CELLS]
     inv_diag = 1.0 / (size * math.sqrt(2.0))
@@ -408,9 +445,14 @@ def _greedy_kernel(
         for a in range(a_n):
             sn, se, h = seek_out[a, 0], seek_out[a, 1], seek_out[a, 2]
             total = 0.0
+            if antenna:
+                _pass_expected(pos_s, sensor, sn, se, h, w[2], fp)
             for k in range(k_n):
                 z = measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
-                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp)
+                if antenna:
+                    best = _pass_loglik_expected(w[2], lp_s, has_w, z, c_a, w[1])
+                else:
+                    best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp)
                 s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
                 _run_sums(w[0], start, used, hist)
@@ -480,7 +522,7 @@ class FusedPlanner:
             self._q = np.empty((4, n), dtype=np.float32)
             self._cen = np.empty((2, n), dtype=np.float32)
             self._lp = np.empty(n, dtype=np.float32)
-            self._w = np.empty((2, n), dtype=np.float32)
+            self._w = np.empty((3, n), dtype=np.float32)  # weights, log-weights, an antenna's expected values
             self._srt = np.empty((5, n), dtype=np.float32)
             self._islot = np.empty((3, n + 1), dtype=np.int32)
             self._hist = np.empty(n, dtype=np.float32)

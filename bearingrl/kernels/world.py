@@ -132,8 +132,17 @@ def particle_loglik(sensor, dn, de, cz, sz, ch, shh, front_z, c_a, c_b, z, fp):
     if sensor == SENSOR_FRONT_BACK:
         agree = (dn * ch + de * shh > ZERO) == front_z
         return c_a if agree else c_b
+    r = z - particle_expected(sensor, dn, de, ch, shh, fp)
+    return r * r * (-c_a)
+
+
+@njit(**INLINE)
+def particle_expected(sensor, dn, de, ch, shh, fp):
+    """What an antenna sensor's filter expects (dB) of a particle at offset ``(dn, de)`` from a
+    seeker with heading ``(ch, shh)`` (its relative angle through the filter's pattern): the
+    part of ``particle_loglik`` that does not depend on the measurement, so a planner that scores
+    several measurements from one pose computes it once per particle."""
     right = de * ch - dn * shh
     a = fast_abs_atan2(right, dn * ch + de * shh)
     a = -a if right < ZERO else a
-    r = z - antenna_expected(sensor, fp, FILTER_TABLE, fp[FP.ANT_EXP_FILTER], dn, de, a)
-    return r * r * (-c_a)
+    return antenna_expected(sensor, fp, FILTER_TABLE, fp[FP.ANT_EXP_FILTER], dn, de, a)
