@@ -207,26 +207,6 @@ def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen
 
 
 @njit(**FAST)
-def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp):
-    """Pass (i)a: the branch's log-weights ``lw`` (the sensor's log-likelihood plus the log
-    prior weight); returns their maximum."""
-    n = q.shape[1]
-    absolute = z + h
-    cz, sz = np.cos(absolute), np.sin(absolute)
-    ch, shh = np.cos(h), np.sin(h)
-    front_z = z > f32(0.5)
-    best = LOG_WEIGHT_FLOOR
-    for i in range(n):
-        v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b, z, fp)
-        if has_w:
-            v = v + lp[i]
-        v = max(v, LOG_WEIGHT_FLOOR)
-        lw[i] = v
-        best = fmax(best, v)
-    return best
-
-
-@njit(**FAST)
 def _pass_expected(q, sensor, sn, se, h, mu, fp):
     """An antenna sensor's branches from one moved seeker: what the filter expects of every
     particle (``kernels.world.particle_expected``), into ``mu``, once for the K measurements."""
@@ -236,13 +216,22 @@ def _pass_expected(q, sensor, sn, se, h, mu, fp):
 
 
 @njit(**FAST)
-def _pass_loglik_expected(mu, lp, has_w, z, c_a, lw):
-    """Pass (i)a for an antenna sensor, from ``_pass_expected``'s ``mu``: ``-c_a (z - mu)^2``
-    (``particle_loglik``'s value) plus the log prior weight; returns the maximum."""
+def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, mu):
+    """Pass (i)a: the branch's log-weights ``lw`` (the sensor's log-likelihood plus the log
+    prior weight); returns their maximum. With an ``antenna`` sensor the likelihood is
+    ``particle_loglik``'s ``-c_a (z - mu)^2`` from ``_pass_expected``'s ``mu``."""
+    n = q.shape[1]
+    absolute = z + h
+    cz, sz = np.cos(absolute), np.sin(absolute)
+    ch, shh = np.cos(h), np.sin(h)
+    front_z = z > f32(0.5)
     best = LOG_WEIGHT_FLOOR
-    for i in range(mu.shape[0]):
-        r = z - mu[i]
-        v = r * r * (-c_a)
+    for i in range(n):
+        if antenna:
+            r = z - mu[i]
+            v = r * r * (-c_a)
+        else:
+            v = particle_loglik(sensor, q[0, i] - sn, q[1, i] - se, cz, sz, ch, shh, front_z, c_a, c_b, z, fp)
         if has_w:
             v = v + lp[i]
         v = max(v, LOG_WEIGHT_FLOOR)
@@ -449,10 +438,7 @@ def _greedy_kernel(
                 _pass_expected(pos_s, sensor, sn, se, h, w[2], fp)
             for k in range(k_n):
                 z = measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
-                if antenna:
-                    best = _pass_loglik_expected(w[2], lp_s, has_w, z, c_a, w[1])
-                else:
-                    best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp)
+                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp, antenna, w[2])
                 s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
                 _run_sums(w[0], start, used, hist)

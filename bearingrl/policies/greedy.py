@@ -9,7 +9,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from bearingrl.config import EnvConfig
 from bearingrl.sim import FUSED_FALLBACK
 from bearingrl.sim.emitters import state_batch_shape
 from bearingrl.sim.lookahead import OneStepLookahead
@@ -33,7 +32,7 @@ def read_belief_state(tensordict: TensorDictBase, planner: str) -> tuple[torch.T
     return particles, weights, seeker
 
 
-class GreedyPolicy(TensorDictModuleBase, OneStepLookahead):
+class GreedyPolicy(OneStepLookahead, TensorDictModuleBase):
     """One-step lookahead over the discrete actions, maximising the expected eq. 10 reward
     (``sim.lookahead.OneStepLookahead.expected_rewards``).
 
@@ -46,21 +45,8 @@ class GreedyPolicy(TensorDictModuleBase, OneStepLookahead):
     unit vector ``[*B, 2]`` in (n, e) (zeros for the null action).
     """
 
-    def __init__(
-        self,
-        config: EnvConfig | None = None,
-        samples: int = 4,
-        seed: int = 0,
-        lambdas: tuple[float, float, float] | None = None,
-        max_branch_elements: int = 1 << 20,
-        device: torch.device | str = "cpu",
-        backend: str | None = None,
-        fused_rng: str | None = None,
-    ):
-        TensorDictModuleBase.__init__(self)
-        OneStepLookahead.__init__(self, config, samples, seed, lambdas, max_branch_elements, device, backend, fused_rng)
-        self.in_keys = list(STATE_KEYS)
-        self.out_keys = ["action"]
+    in_keys = list(STATE_KEYS)
+    out_keys = ["action"]
 
     # ------------------------------------------------------------------ module interface
 

@@ -154,6 +154,7 @@ class OneStepLookahead:
         backend: str | None = None,
         fused_rng: str | None = None,
     ):
+        super().__init__()  # a planner module's TensorDictModuleBase (``policies.greedy``), else object
         self.config = config if config is not None else EnvConfig()
         if not isinstance(samples, int) or isinstance(samples, bool) or not 1 <= samples <= MAX_SAMPLES:
             raise ValueError(
