@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ActionMask, Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
+from train_utils import train_shipped_tiny
 
 from bearingrl import EnvConfig, RadiolocationEnv
 from bearingrl.config import to_dict
@@ -292,20 +293,10 @@ def test_an_evaluation_of_a_two_emitter_set_scores_the_mean_over_emitters_and_re
 
 
 def test_a_policy_trained_with_two_emitters_is_refused_in_a_one_emitter_world_naming_both(tmp_path):
-    from bearingrl.cli import main as cli_main
     from bearingrl.evaluation.policy_spec import PolicyError, parse_policy_spec, prepare_policy
 
-    run = tmp_path / "runs"
-    overrides = ["collector.total_frames=256", "collector.init_random_frames=128", "collector.frames_per_batch=128"]
-    overrides += [
-        "eval.interval_frames=256",
-        "checkpoint.interval_frames=256",
-        "task.num_envs=2",
-        "env.n_particles=100",
-    ]
-    assert cli_main(["train", "sac", "--config", "sac_entropy_shield_two_targets", *overrides,
-                     f"run_dir={run}", "name=k2", "logger.progress_bar=false", "--wandb", "disabled"]) == 0  # fmt: skip
-    spec = parse_policy_spec(str(run / "k2"))
+    run = train_shipped_tiny("sac_entropy_shield_two_targets", tmp_path / "runs", "k2")
+    spec = parse_policy_spec(str(run))
     assert prepare_policy(spec, EnvConfig(n_particles=100, n_emitters=2)).env_config.n_emitters == 2
     with pytest.raises(PolicyError, match="trained with n_emitters=2, the world has n_emitters=1"):
         prepare_policy(spec, EnvConfig(n_particles=100))

@@ -7,6 +7,7 @@ import pytest
 import torch
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
+from train_utils import train_shipped_tiny
 
 from bearingrl import EnvConfig
 from bearingrl.envs import RadiolocationEnv
@@ -99,18 +100,9 @@ def test_a_policy_trained_on_the_scores_exports_and_is_evaluated_with_them(tmp_p
     from bearingrl.evaluation import evaluate, load_eval_set
     from bearingrl.evaluation.policy_spec import parse_policy_spec, prepare_policy
 
-    run = tmp_path / "runs"
-    overrides = ["collector.total_frames=256", "collector.init_random_frames=128", "collector.frames_per_batch=128"]
-    overrides += [
-        "eval.interval_frames=256",
-        "checkpoint.interval_frames=128",
-        "task.num_envs=2",
-        "env.n_particles=100",
-    ]
-    assert cli_main(["train", "sac", "--config", "sac_greedy_scores_two_targets", *overrides,
-                     f"run_dir={run}", "name=gs", "logger.progress_bar=false", "--wandb", "disabled"]) == 0  # fmt: skip
-    exported = run / "gs" / "policy_avg2.pt"
-    assert cli_main(["export", str(run / "gs"), str(exported), "--average", "2"]) == 0
+    run = train_shipped_tiny("sac_greedy_scores_two_targets", tmp_path / "runs", "gs")
+    exported = run / "policy_avg2.pt"
+    assert cli_main(["export", str(run), str(exported), "--average", "2"]) == 0
     policy = torch.load(exported, weights_only=False)
     assert policy["config"]["task"]["features"]["greedy_scores"] is True
     eval_set = load_eval_set("v2val_two_targets", {"n_particles": 100}).with_overrides(episodes=2, chunk_size=2)

@@ -69,3 +69,15 @@ def run_iterations(trainer, n: int) -> list[dict[str, float]]:
         trainer.run(max_iterations=1)
         out.append(dict(trainer.last_metrics))
     return out
+
+
+def train_shipped_tiny(config: str, run_dir: Path, name: str, *extra: str, algo: str = "sac") -> Path:
+    """``bearingrl train ALGO --config CONFIG`` (a shipped config) for 256 frames of 2 envs with
+    100 particles, a checkpoint every 128 frames; returns the run's folder."""
+    from bearingrl.cli import main as cli_main
+
+    overrides = ["collector.total_frames=256", "collector.init_random_frames=128", "collector.frames_per_batch=128"]
+    overrides += ["eval.interval_frames=256", "checkpoint.interval_frames=128", "task.num_envs=2"]
+    overrides += ["env.n_particles=100", f"run_dir={run_dir}", f"name={name}", "logger.progress_bar=false"]
+    assert cli_main(["train", algo, "--config", config, *overrides, *extra, "--wandb", "disabled"]) == 0
+    return run_dir / name
