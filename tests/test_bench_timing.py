@@ -153,6 +153,11 @@ def test_bench_greedy_and_planners_tables_show_spreads(tmp_path):
     assert cli_main(["bench", "greedy", "--quick", "--particles", "40", "--min-time", "0", "--out", str(greedy)]) == 0
     (row,) = _rows(greedy.read_text(), "| 1 | 40 | 1 |")
     assert re.search(rf"\| {CELL} \| {CELL} \| {CELL} \| [0-9.]+ \|$", row)
+    assert "bearing sensor" in greedy.read_text()
+    antenna = tmp_path / "antenna.md"
+    argv = ["bench", "greedy", "--quick", "--particles", "40", "--min-time", "0", "--fused", "--sensor", "dir_omni"]
+    assert cli_main([*argv, "--out", str(antenna)]) == 0
+    assert "dir_omni sensor" in antenna.read_text() and _rows(antenna.read_text(), "| 1 | 40 | 1 |")
     assert (
         cli_main(
             ["bench", "planners", "--policies", "greedy:K=1", "--batch", "1,2", "--reps", "2", "--out", str(planners)]

@@ -25,6 +25,7 @@ import torch
 
 from bearingrl.bench.timing import Timing, measure, spread_note, write_table
 from bearingrl.cli.common import nonnegative_int, positive_int, positive_ints, seconds
+from bearingrl.sim.sensors import SENSORS
 
 FULL = dict(samples="1,4,16", particles="1000,2000,5000,10000", batch="1", reps=5, warmup=3, min_time=0.2)
 QUICK = dict(samples="1", particles="1000", batch="1", reps=2, warmup=1, min_time=0.02)
@@ -38,7 +39,13 @@ def _ints(text: str) -> list[int]:
 
 
 def make_cell(
-    samples: int, particles: int, batch: int, seed: int = 0, compile: bool = False, fused: bool = False
+    samples: int,
+    particles: int,
+    batch: int,
+    seed: int = 0,
+    compile: bool = False,
+    fused: bool = False,
+    sensor: str = "bearing",
 ) -> tuple[Callable[[], None], ...]:
     """``(decide, env_step)`` closures for one cell, then ``decide_compiled`` with ``compile``
     and ``decide_fused``, ``decide_fused_counter`` with ``fused`` (in that order)."""
@@ -46,7 +53,7 @@ def make_cell(
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
 
-    cfg = EnvConfig(n_particles=particles, horizon=1_000_000)
+    cfg = EnvConfig(n_particles=particles, horizon=1_000_000, sensor=sensor)
     env = RadiolocationEnv(cfg, batch_size=[batch], seed=seed, emit_state=True)
     gen = torch.Generator().manual_seed(seed)
     td = env.reset()
@@ -85,7 +92,7 @@ def make_cell(
 
 
 def rollout_latency(
-    samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0
+    samples: int, particles: int, batch: int, steps: int = 200, reps: int = 5, seed: int = 0, sensor: str = "bearing"
 ) -> dict[str, Timing]:
     """Seconds per decision inside a rollout (``--rollout``): ``env.step`` then ``policy(td)``
     on the fresh TensorDict of every step, as in a collector, timing only the policy call (one
@@ -97,7 +104,7 @@ def rollout_latency(
     from bearingrl.envs import RadiolocationEnv
     from bearingrl.policies import GreedyPolicy
 
-    cfg = EnvConfig(n_particles=particles, horizon=1_000_000)
+    cfg = EnvConfig(n_particles=particles, horizon=1_000_000, sensor=sensor)
     planners = {
         "eager": GreedyPolicy(cfg, samples=samples, seed=seed),
         "fused": GreedyPolicy(cfg, samples=samples, seed=seed, backend="fused"),
@@ -122,10 +129,22 @@ def rollout_latency(
 
 
 def run_benchmark(
-    samples, particles, batch, reps=5, warmup=3, min_time=0.2, compile=False, progress=None, fused=False
+    samples,
+    particles,
+    batch,
+    reps=5,
+    warmup=3,
+    min_time=0.2,
+    compile=False,
+    progress=None,
+    fused=False,
+    sensor="bearing",
 ) -> list[dict]:
     cells = {
-        (k, n, b): make_cell(k, n, b, compile=compile, fused=fused) for b in batch for n in particles for k in samples
+        (k, n, b): make_cell(k, n, b, compile=compile, fused=fused, sensor=sensor)
+        for b in batch
+        for n in particles
+        for k in samples
     }
     timed = measure(
         {(key, i): fn for key, fns in cells.items() for i, fn in enumerate(fns)},
@@ -166,7 +185,7 @@ def markdown(rows: list[dict], info: dict[str, str]) -> str:
     header += ["ms / decision, fused", "CPU ms / decision, fused", "fused vs eager"] if fused else []
     header += ["ms / decision, fused counter RNG", "CPU ms, fused counter RNG", "counter vs eager"] if fused else []
     lines = [
-        f"Greedy planner latency, {info['when']}; {info['cpu']}; {info['software']}; "
+        f"Greedy planner latency, {info['sensor']} sensor, {info['when']}; {info['cpu']}; {info['software']}; "
         f"{info['threads']} torch thread(s); load average {info['load_start']} (start) / {info['load_end']} (end).",
         "",
         "| " + " | ".join(header) + " |",
@@ -208,6 +227,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--min-time", type=seconds, help=f"seconds per repetition at least (default: {FULL['min_time']})"
     )
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
+    parser.add_argument(
+        "--sensor", choices=sorted(SENSORS), default="bearing", help="the world's sensor (default: bearing)"
+    )
     parser.add_argument("--compile", action="store_true", help="also time GreedyPolicy(backend='compiled')")
     parser.add_argument(
         "--fused",
@@ -238,12 +260,14 @@ def run(args: argparse.Namespace) -> int:
         min_time=args.min_time or base["min_time"],
         compile=args.compile,
         fused=args.fused,
+        sensor=args.sensor,
         progress=lambda msg: print(msg, file=sys.stderr, flush=True),
     )
     info = machine_info()
     info.update(
         when=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         threads=str(torch.get_num_threads()),
+        sensor=args.sensor,
         load_start=load_start,
         load_end=info["load"],
     )
@@ -252,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
         lines = ["", "Inside a rollout (ms per decision, `env.step` between decisions; see `rollout_latency`):", ""]
         lines += ["| K | N | B | eager | fused | fused counter RNG |", "|---|---|---|---|---|---|"]
         for r in rows:
-            t = rollout_latency(r["K"], r["N"], r["B"])
+            t = rollout_latency(r["K"], r["N"], r["B"], sensor=args.sensor)
             lines.append(f"| {r['K']} | {r['N']} | {r['B']} | " + " | ".join(v.cell() for v in t.values()) + " |")
         text += "\n".join(lines) + "\n"
     print(text)
