@@ -62,8 +62,9 @@ def test_round_trip_restores_parameters_optimisers_and_counters_exactly(tmp_path
         ("ddpg", ("algo.noise=ou", "task.features.frame_stack=2")),
         ("td3", ("buffer.prioritized=true",)),
         ("sac", ("task.shield.enabled=true", "task.shield.mode=mask")),
+        ("sac", ("task.features.greedy_scores=true", "env.n_emitters=2")),
     ],
-    ids=["dqn", "ddpg-ou-framestack", "td3-prioritized", "sac-shield-mask"],
+    ids=["dqn", "ddpg-ou-framestack", "td3-prioritized", "sac-shield-mask", "sac-greedy-scores-two-emitters"],
 )
 def test_a_resumed_run_produces_the_same_next_losses_as_an_uninterrupted_one(algo, extra, tmp_path):
     straight = OffPolicyTrainer(radio_config(algo, tmp_path, *extra, name="straight"))
