@@ -1,4 +1,4 @@
-"""Pure-torch simulator: geometry, world, sensors, particle filter, belief summaries.
+"""Pure-torch simulator: geometry, world, sensors, particle filter, belief summaries, the one-step look-ahead.
 
 Nothing here imports torchrl. Shapes: seeker ``[B, 3]``, target ``[B, 4]``, particles
 ``[4, B, N]`` (structure of arrays). The angle convention lives in ``geometry``. The data
