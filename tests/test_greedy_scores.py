@@ -48,6 +48,7 @@ def _reference(cfg: EnvConfig, td) -> torch.Tensor:
 def test_the_feature_is_greedys_expected_rewards_centred_and_scaled_and_its_argmax_is_greedys_action(k):
     env = _env(k, emit_state=True)
     cfg = env.base_env.config
+    torch.manual_seed(1)  # the rollout's random actions
     td = env.rollout(3, break_when_any_done=False)[..., -1]["next"]
     scores = td["greedy_scores"]
     assert scores.shape == (4, cfg.n_actions)
@@ -55,7 +56,8 @@ def test_the_feature_is_greedys_expected_rewards_centred_and_scaled_and_its_argm
     inside = (scores.abs() < GREEDY_SCORE_CLIP).all(-1)  # rows with no clipped score are centred
     assert inside.any() and torch.allclose(scores[inside].mean(-1), torch.zeros(int(inside.sum())), atol=1e-4)
     greedy = GreedyPolicy(cfg, samples=4, seed=0)
-    assert torch.equal(scores.argmax(-1), greedy(td.clone())["action"])  # greedy acts on what the feature says
+    top = scores.max(-1).values < GREEDY_SCORE_CLIP  # where the best score is not clipped, its argmax is greedy's
+    assert top.any() and torch.equal(scores.argmax(-1)[top], greedy(td.clone())["action"][top])
 
 
 def test_the_feature_reads_the_base_envs_state_when_the_env_does_not_emit_it():
@@ -110,3 +112,24 @@ def test_a_policy_trained_on_the_scores_exports_and_is_evaluated_with_them(tmp_p
     assert any(isinstance(t, GreedyScores) for t in prepared.make_transform())  # the evaluation env computes them
     result = evaluate(prepared, eval_set)
     assert np.isfinite(result.records.tracking_error_m).all()
+
+
+def test_per_emitter_scores_are_each_emitters_own_centred_and_their_mean_is_the_joint_feature():
+    cfg = EnvConfig(n_emitters=2, n_particles=300)
+    base = RadiolocationEnv(cfg, batch_size=[3], seed=4, emit_state=True)
+    features = FeaturesConfig(greedy_scores=True, greedy_scores_per_emitter=True)
+    torch.manual_seed(2)  # the rollout's random actions
+    td = TransformedEnv(base, make_observation_transform(features, cfg)).rollout(2, break_when_any_done=False)
+    per = td[..., -1]["next", "greedy_scores"].view(3, 2, cfg.n_actions)
+    state = td[..., -1]["next", "state"]
+    greedy = GreedyPolicy(cfg, samples=4, seed=0)
+    rows = greedy.expected_rewards(*flatten_beliefs(state["particles"], state["weights"], state["seeker"], 2))
+    rows = rows.view(3, 2, cfg.n_actions)
+    want = ((rows - rows.mean(-1, keepdim=True)) / GREEDY_SCORE_UNIT).clamp(-GREEDY_SCORE_CLIP, GREEDY_SCORE_CLIP)
+    torch.testing.assert_close(per, want, rtol=1e-5, atol=1e-4)
+    inside = (per.abs() < GREEDY_SCORE_CLIP).all(-1).all(-1)
+    joint = _reference(cfg, td[..., -1]["next"])
+    assert inside.any()
+    torch.testing.assert_close(per.mean(1)[inside], joint[inside], rtol=1e-5, atol=1e-4)  # the mean's centring commutes
+    with pytest.raises(ValueError, match="greedy_scores_per_emitter needs greedy_scores: true"):
+        FeaturesConfig(greedy_scores_per_emitter=True)

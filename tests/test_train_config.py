@@ -103,7 +103,7 @@ def test_bearingrl_train_check_in_an_empty_folder_prints_the_shipped_settings(tm
         (
             "task.features.stack=2",
             r"valid keys: \['mean_cov', 'egocentric', 'frame_stack', 'filter_params', 'particle_set', 'sensor_type', "
-            r"'greedy_scores'\]",
+            r"'greedy_scores', 'greedy_scores_per_emitter'\]",
         ),
     ],
 )

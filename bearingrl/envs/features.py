@@ -70,7 +70,8 @@ class FeaturesConfig:
     (the sensor alone); ``particle_set = M > 0`` makes the network read
     ``"particle_set"`` (M particles of the belief, ``ParticleSubsample``) in place of a grid;
     ``frame_stack`` stacks the last K observations; ``greedy_scores`` adds ``"greedy_scores"``
-    (the greedy planner's expected reward of each discrete action, ``GreedyScores``).
+    (the greedy planner's expected reward of each discrete action, ``GreedyScores``), with
+    ``greedy_scores_per_emitter`` each emitter's instead of their mean.
     """
 
     mean_cov: bool = False
@@ -80,9 +81,17 @@ class FeaturesConfig:
     particle_set: int = 0  # M particles for a set encoder; 0 = off
     sensor_type: bool = False
     greedy_scores: bool = field(default=False, metadata=OMIT_WHEN_FALSE)  # left out of configs while off
+    greedy_scores_per_emitter: bool = field(default=False, metadata=OMIT_WHEN_FALSE)
 
     def __post_init__(self) -> None:
-        for name in ("mean_cov", "egocentric", "filter_params", "sensor_type", "greedy_scores"):
+        for name in (
+            "mean_cov",
+            "egocentric",
+            "filter_params",
+            "sensor_type",
+            "greedy_scores",
+            "greedy_scores_per_emitter",
+        ):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"FeaturesConfig.{name} must be true or false, got {getattr(self, name)!r}")
         k = self.frame_stack
@@ -100,6 +109,10 @@ class FeaturesConfig:
             )
         if m and k > 1:
             raise ValueError(f"FeaturesConfig.particle_set > 0 needs frame_stack = 1, got frame_stack={k}")
+        if self.greedy_scores_per_emitter and not self.greedy_scores:
+            raise ValueError(
+                "FeaturesConfig.greedy_scores_per_emitter needs greedy_scores: true, got greedy_scores: false"
+            )
 
 
 def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
@@ -275,7 +288,9 @@ class SensorType(FilterParameters):
 class GreedyScores(_VectorFeature):
     """Adds ``"greedy_scores"`` ``[*B, A]``: the greedy planner's expected eq. 10 reward of each
     of its ``A`` discrete actions (``sim.lookahead.OneStepLookahead``, the mean over emitters), minus their mean
-    over actions, divided by ``GREEDY_SCORE_UNIT`` and clipped to ``GREEDY_SCORE_CLIP``.
+    over actions, divided by ``GREEDY_SCORE_UNIT`` and clipped to ``GREEDY_SCORE_CLIP``. With
+    ``per_emitter`` and ``K`` emitters: ``[*B, K A]``, each emitter's expected reward (emitter 0's
+    ``A`` first), each centred over the actions, so a policy can weigh the emitters itself.
 
     Not privileged: greedy reads the belief and the seeker only. Its Monte Carlo draws come from
     its own generator, seeded with ``seed`` before every call, so the feature is a function of
@@ -284,12 +299,20 @@ class GreedyScores(_VectorFeature):
     from ``("state", ...)`` when the env emits them, otherwise from the base env's ``sim_state``.
     """
 
-    def __init__(self, env_config: EnvConfig, samples: int = 4, seed: int = 0, out_key: str = "greedy_scores"):
+    def __init__(
+        self,
+        env_config: EnvConfig,
+        samples: int = 4,
+        seed: int = 0,
+        per_emitter: bool = False,
+        out_key: str = "greedy_scores",
+    ):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
         self.k = env_config.n_emitters
         self.seed = int(seed)
         self.lookahead = OneStepLookahead(env_config, samples=samples, seed=self.seed)
-        self.width = self.lookahead.n_actions
+        self.per_emitter = bool(per_emitter)
+        self.width = self.lookahead.n_actions * (self.k if self.per_emitter else 1)
 
     def _rows(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The belief as planner rows: ``particles [R, N, 4]``, ``weights [R, N]``, ``seeker [R, 3]``
@@ -312,7 +335,9 @@ class GreedyScores(_VectorFeature):
         self.lookahead.set_seed(self.seed)
         with torch.no_grad():
             rows = self.lookahead.expected_rewards(*self._rows(next_tensordict))
-        scores = rows.view(-1, self.k, self.width).mean(1)
+        scores = rows.view(-1, self.k, self.lookahead.n_actions)  # [B, K, A]
+        if not self.per_emitter:
+            scores = scores.mean(1, keepdim=True)
         scores = (
             (scores - scores.mean(-1, keepdim=True))
             .div_(GREEDY_SCORE_UNIT)
@@ -468,7 +493,7 @@ def observation_transforms(features: FeaturesConfig, env_config: EnvConfig) -> l
     if features.particle_set:
         parts.append(ParticleSubsample(features.particle_set, env_config))
     if features.greedy_scores:
-        parts.append(GreedyScores(env_config))
+        parts.append(GreedyScores(env_config, per_emitter=features.greedy_scores_per_emitter))
     grid, vectors = observation_keys(features)
     parts += frame_stack_transforms(grid, vectors, features.frame_stack)
     return parts
