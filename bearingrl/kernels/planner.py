@@ -1,6 +1,6 @@
-"""The fused greedy planner: ``GreedyPolicy(backend="fused")``, one numba kernel per decision.
+"""The fused greedy planner: ``GreedyPolicy(backend="fused")`` (``sim.lookahead``), one numba kernel per decision.
 
-It computes what the eager ``GreedyPolicy._expected_rewards`` computes -- the same predicted
+It computes what the eager ``OneStepLookahead._expected_rewards`` (``sim.lookahead``) computes -- the same predicted
 belief, the same K hypothetical targets and bearings, the same posterior weights without
 resampling and the same branch statistics -- from the same random numbers, which the policy
 draws with its ``torch.Generator`` outside the kernel exactly as the eager path draws them.

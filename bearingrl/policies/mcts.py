@@ -1,6 +1,6 @@
 """Belief-space Monte Carlo tree search over the discrete headings, batched over envs.
 
-The greedy planner (``policies/greedy.py``) looks one step ahead. This planner searches a tree
+The greedy planner (``policies/greedy.py``, over ``sim.lookahead``) looks one step ahead. This planner searches a tree
 of beliefs ``depth`` steps deep with UCT, for all ``B`` envs of a batch at once: every tensor is
 ``[envs x tree nodes x particles]`` and the Python loop runs over iterations and depth, never
 over envs, actions or particles. It maximises the same objective as greedy, eq. 10 of
