@@ -25,7 +25,7 @@ deterministic action to its projection (0: none).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
@@ -33,7 +33,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import AlgorithmConfig
-from bearingrl.algorithms.networks import ObservationNet, make_critic
+from bearingrl.algorithms.networks import GREEDY_SCORES_KEY, ObservationNet, greedy_scores_index, make_critic
 from bearingrl.algorithms.sac import SoftActorCritic
 from bearingrl.validation import check, check_bool, check_int, is_number
 
@@ -53,10 +53,16 @@ class CSACConfig(AlgorithmConfig):
     # shield mode "project": the actor's penalty per squared unit of distance from its action to
     # the action's projection onto the safe set (0: none)
     safety_weight: float = 0.0
+    # > 0: the actor's mean starts at greedy's best heading (task.features.greedy_scores) at this
+    # fraction of full speed, and the network writes a correction to it (pre-tanh, so the policy's
+    # support stays the action box); 0: none
+    greedy_prior_speed: float = field(default=0.0, metadata={"omit_when": 0.0})
 
     def validate(self) -> None:
         super().validate()
         c = type(self).__name__
+        v = self.greedy_prior_speed
+        check(is_number(v) and 0 <= v <= 0.99, f"{c}.greedy_prior_speed", "in [0, 0.99]", v)
         for name in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init", "scale_lb"):
             v = getattr(self, name)
             check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
@@ -68,28 +74,65 @@ class CSACConfig(AlgorithmConfig):
         check_int(f"{c}.num_qvalue_nets", self.num_qvalue_nets, 1)
 
 
-class _LocScale(nn.Module):
-    """``ObservationNet`` writing ``2 x dim`` numbers, split into a mean and a positive scale."""
+class GreedyPriorMean(nn.Module):
+    """Greedy's action as a tanh-Gaussian's mean: the input, greedy's scores ``[*, A]`` over the
+    discrete actions (``A - 1`` headings, the null action last), picks its best action, whose
+    unit velocity times ``speed`` is mapped through the inverse of the actor's squashing onto
+    ``[low, high]``: ``atanh(2 (a - low) / (high - low) - 1)``, ``[*, 2]``."""
 
-    def __init__(self, net: ObservationNet, scale_lb: float):
+    def __init__(self, n_actions: int, speed: float, low: torch.Tensor, high: torch.Tensor):
+        super().__init__()
+        from bearingrl.sim.world import discrete_directions
+
+        action = speed * discrete_directions(n_actions - 1)  # [A, 2] in (n, e), as the env's action
+        low, high = low.to(torch.float32).cpu(), high.to(torch.float32).cpu()
+        if not ((action > low) & (action < high)).all():
+            raise ValueError(
+                f"greedy's actions at speed {speed} must lie inside the action bounds [{low.tolist()}, {high.tolist()}]"
+            )
+        self.register_buffer("loc", torch.atanh(2 * (action - low) / (high - low) - 1), persistent=False)
+
+    def forward(self, scores: torch.Tensor) -> torch.Tensor:
+        return self.loc[scores.argmax(-1)]
+
+
+class _LocScale(nn.Module):
+    """``ObservationNet`` writing ``2 x dim`` numbers, split into a mean and a positive scale;
+    with ``prior`` (a ``GreedyPriorMean``) the prior's mean, from the input at ``prior_index``,
+    is added to the network's: a residual policy around greedy's action."""
+
+    def __init__(self, net: ObservationNet, scale_lb: float, prior: nn.Module | None = None, prior_index: int = 0):
         super().__init__()
         from tensordict.nn import NormalParamExtractor
 
         self.net = net
         self.split = NormalParamExtractor(scale_lb=scale_lb)
+        self.prior = prior
+        self.prior_index = prior_index
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.split(self.net(*inputs))
+        loc, scale = self.split(self.net(*inputs))
+        if self.prior is not None:
+            loc = loc + self.prior(inputs[self.prior_index])
+        return loc, scale
 
 
-def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float):
+def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float, greedy_prior_speed: float = 0.0):
     """A ``ProbabilisticActor`` over ``TanhNormal(loc, scale)`` onto the action bounds,
-    deterministic (the squashed mean) by default; it also writes the draw's log-probability."""
+    deterministic (the squashed mean) by default; it also writes the draw's log-probability.
+    ``greedy_prior_speed > 0``: the mean is greedy's action plus the network's correction
+    (``GreedyPriorMean``)."""
     from tensordict.nn import InteractionType, TensorDictModule
     from torchrl.modules import ProbabilisticActor, TanhNormal
 
     dim = int(action_spec.shape[-1])
-    net = _LocScale(ObservationNet(layout, 2 * dim, model_cfg), scale_lb)
+    prior = {}
+    if greedy_prior_speed > 0:
+        index = greedy_scores_index(layout, "CSACConfig.greedy_prior_speed")
+        n_actions = layout.vector_dims[layout.vector_keys.index(GREEDY_SCORES_KEY)]  # n_headings + 1
+        low, high = action_spec.space.low, action_spec.space.high
+        prior = {"prior": GreedyPriorMean(n_actions, greedy_prior_speed, low, high), "prior_index": index}
+    net = _LocScale(ObservationNet(layout, 2 * dim, model_cfg), scale_lb, **prior)
     return ProbabilisticActor(
         TensorDictModule(net, in_keys=layout.in_keys, out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"],
@@ -144,7 +187,8 @@ class CSAC(SoftActorCritic):
         return self.cfg.safety_weight * gap, {"safety_gap": float(gap.detach()), "unsafe_share": float(unsafe)}
 
     def make_policy(self):
-        return make_tanh_normal_actor(self.layout, self.action_spec, self.model_cfg, self.cfg.scale_lb)
+        c = self.cfg
+        return make_tanh_normal_actor(self.layout, self.action_spec, self.model_cfg, c.scale_lb, c.greedy_prior_speed)
 
     def make_exploration(self):
         return PolicyEntropy()
@@ -169,4 +213,4 @@ class CSAC(SoftActorCritic):
         )
 
 
-__all__ = ["CSAC", "CSACConfig", "PolicyEntropy", "make_tanh_normal_actor"]
+__all__ = ["CSAC", "CSACConfig", "GreedyPriorMean", "PolicyEntropy", "make_tanh_normal_actor"]

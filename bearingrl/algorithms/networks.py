@@ -17,6 +17,7 @@ from torch import nn
 
 from bearingrl.validation import check, check_choice, check_positive_ints, is_int
 
+GREEDY_SCORES_KEY = "greedy_scores"  # envs.features.GreedyScores: greedy's score of each discrete action
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 GRID_ENCODERS = ("mlp", "cnn", "set", "none")  # "set": a particle set; "none": the vector keys only
 
@@ -231,14 +232,32 @@ def projected_straight_through(action: torch.Tensor, safe: torch.Tensor) -> torc
     return action + (target - action).detach()
 
 
+def greedy_scores_index(layout: ObservationLayout, field: str, n_actions: int | None = None) -> int:
+    """Where ``"greedy_scores"`` (one score per discrete action, the mean over emitters) is among
+    a network's inputs (``layout.in_keys``), for a prior read from it; ``ValueError`` naming
+    ``field`` when the network does not read it or (``n_actions`` given) reads another width."""
+    keys = layout.in_keys
+    if GREEDY_SCORES_KEY not in keys:
+        raise ValueError(f"{field} > 0 reads greedy's scores: set task.features.greedy_scores: true (inputs: {keys})")
+    width = layout.vector_dims[layout.vector_keys.index(GREEDY_SCORES_KEY)]
+    if n_actions is not None and width != n_actions:
+        raise ValueError(
+            f"{field} > 0 reads one score per action ({n_actions}), got {width}: "
+            "set task.features.greedy_scores_per_emitter: false"
+        )
+    return keys.index(GREEDY_SCORES_KEY)
+
+
 __all__ = [
     "ACTIVATIONS",
+    "GREEDY_SCORES_KEY",
     "GridEncoder",
     "ModelConfig",
     "ObservationLayout",
     "ObservationNet",
     "ProjectedAction",
     "SetEncoder",
+    "greedy_scores_index",
     "make_actor",
     "make_critic",
     "make_qvalue_actor",

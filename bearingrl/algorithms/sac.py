@@ -16,7 +16,7 @@ a finite value, so that their probabilities are exactly zero in float32 and the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
@@ -24,7 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
-from bearingrl.algorithms.networks import ObservationNet
+from bearingrl.algorithms.networks import ObservationNet, greedy_scores_index
 from bearingrl.validation import check, check_bool, check_int, is_number
 
 MASKED_LOGIT = -1.0e4  # exp(-1e4 - logsumexp) is 0 in float32
@@ -43,10 +43,15 @@ class SACConfig(AlgorithmConfig):
     # which keeps the policy close to uniform over 25 headings
     target_entropy_weight: float = 0.5
     num_qvalue_nets: int = 2
+    # > 0: the actor's logits are greedy's scores (task.features.greedy_scores) times this, plus
+    # what the network writes: the policy starts at greedy's ranking and learns a correction to it
+    greedy_prior_scale: float = field(default=0.0, metadata={"omit_when": 0.0})
 
     def validate(self) -> None:
         super().validate()
         c = type(self).__name__
+        v = self.greedy_prior_scale
+        check(is_number(v) and 0 <= v <= 100, f"{c}.greedy_prior_scale", "in [0, 100]", v)
         for name in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init"):
             v = getattr(self, name)
             check(is_number(v) and v > 0, f"{c}.{name}", "a number > 0", v)
@@ -58,19 +63,23 @@ class SACConfig(AlgorithmConfig):
 
 class MaskedLogits(nn.Module):
     """``ObservationNet`` logits, with ``MASKED_LOGIT`` where the last input (a safe-action mask
-    ``bool [*, A]``) is false, when ``masked``."""
+    ``bool [*, A]``) is false, when ``masked``. With ``prior_index`` the input there (greedy's
+    scores ``[*, A]``) times ``prior_scale`` is added before the mask: a residual policy, the
+    network's logits a learned correction to greedy's ranking."""
 
-    def __init__(self, net: ObservationNet, masked: bool):
+    def __init__(self, net: ObservationNet, masked: bool, prior_index: int | None = None, prior_scale: float = 0.0):
         super().__init__()
         self.net = net
         self.masked = masked
+        self.prior_index = prior_index
+        self.prior_scale = float(prior_scale)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        if not self.masked:
-            return self.net(*inputs)
-        *observation, mask = inputs
+        observation, mask = (inputs[:-1], inputs[-1]) if self.masked else (inputs, None)
         logits = self.net(*observation)
-        return logits.masked_fill(~mask.to(torch.bool), MASKED_LOGIT)
+        if self.prior_index is not None:
+            logits = logits + self.prior_scale * observation[self.prior_index].to(logits.dtype)
+        return logits if mask is None else logits.masked_fill(~mask.to(torch.bool), MASKED_LOGIT)
 
 
 class SampleFromLogits(TensorDictModuleBase):
@@ -95,14 +104,21 @@ class SampleFromLogits(TensorDictModuleBase):
         """Nothing anneals: the exploration is the policy's entropy."""
 
 
-def make_categorical_actor(layout, action_spec, model_cfg, action_mask_key: str | None):
+def make_categorical_actor(
+    layout, action_spec, model_cfg, action_mask_key: str | None, greedy_prior_scale: float = 0.0
+):
     """A ``ProbabilisticActor`` over ``Categorical(logits)``: ``"logits"`` and, deterministic by
-    default, the argmax ``"action"``."""
+    default, the argmax ``"action"``; ``greedy_prior_scale > 0`` adds greedy's scores times it
+    to the logits (``MaskedLogits``)."""
     from tensordict.nn import InteractionType, TensorDictModule
     from torchrl.modules import ProbabilisticActor
 
     n_actions = int(action_spec.space.n)
-    net = MaskedLogits(ObservationNet(layout, n_actions, model_cfg), masked=action_mask_key is not None)
+    prior = {}
+    if greedy_prior_scale > 0:
+        index = greedy_scores_index(layout, "SACConfig.greedy_prior_scale", n_actions)
+        prior = {"prior_index": index, "prior_scale": greedy_prior_scale}
+    net = MaskedLogits(ObservationNet(layout, n_actions, model_cfg), masked=action_mask_key is not None, **prior)
     in_keys = [*layout.in_keys, *([action_mask_key] if action_mask_key else [])]
     return ProbabilisticActor(
         TensorDictModule(net, in_keys=in_keys, out_keys=["logits"]),
@@ -173,7 +189,9 @@ class SAC(SoftActorCritic):
     cfg: SACConfig
 
     def make_policy(self):
-        return make_categorical_actor(self.layout, self.action_spec, self.model_cfg, self.action_mask_key)
+        return make_categorical_actor(
+            self.layout, self.action_spec, self.model_cfg, self.action_mask_key, self.cfg.greedy_prior_scale
+        )
 
     def make_exploration(self):
         return SampleFromLogits()

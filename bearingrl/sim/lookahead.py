@@ -1,5 +1,6 @@
 """One-step look-ahead over the discrete headings: the expected eq. 10 reward of every action
-(docs/results.md, "How the greedy planner scores an action"). The greedy planner
+(docs/experiments/2026-12-13-results-planners-on-the-default-world.md,
+"How the greedy planner scores an action (and what it does not know)"). The greedy planner
 (``policies.greedy.GreedyPolicy``) takes its argmax, the tree planner reads its helpers and the
 ``greedy_scores`` observation feature (``envs.features.GreedyScores``) its values.
 

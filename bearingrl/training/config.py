@@ -340,12 +340,32 @@ def load_train_config(
     return load_train_config_sources(algorithm, config, overrides)[0]
 
 
+GREEDY_PRIORS = ("greedy_prior_scale", "greedy_prior_speed")  # algo fields whose prior reads greedy's scores
+
+
 def check_compatible(cfg: TrainConfig) -> None:
     """Cross-section checks that need no env: which sections the task takes, and how they fit."""
+    check_greedy_prior(cfg)
     if cfg.task.name == RADIOLOCATION:
         check_radiolocation_config(cfg)
     else:
         check_gymnasium_config(cfg)
+
+
+def check_greedy_prior(cfg: TrainConfig) -> None:
+    """A greedy prior (``algo.greedy_prior_scale`` of the discrete SAC, ``algo.greedy_prior_speed``
+    of the continuous one) reads greedy's score of each action: the radiolocation task with
+    ``task.features.greedy_scores`` on and their mean over emitters."""
+    features = cfg.task.features
+    for name in GREEDY_PRIORS:
+        value = getattr(cfg.algo, name, 0.0)
+        reads = cfg.task.name == RADIOLOCATION and features.greedy_scores and not features.greedy_scores_per_emitter
+        if value > 0 and not reads:
+            raise ValueError(
+                f"algo.{name}={value} reads greedy's score of each action: it needs the radiolocation task with "
+                "task.features.greedy_scores: true and task.features.greedy_scores_per_emitter: false (or algo."
+                f"{name}: 0)"
+            )
 
 
 def check_radiolocation_config(cfg: TrainConfig) -> None:
