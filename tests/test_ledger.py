@@ -209,6 +209,8 @@ def test_a_shipped_folder_gives_its_tables_back_from_its_episodes(tmp_path):
     again = regenerate(tmp_path / "shipped")
     for name, text in again.items():
         assert _close(text, (tmp_path / "shipped" / name).read_text()), name
+        assert text == (tmp_path / "shipped" / name).read_text(), name  # shipped as its episodes give it
+        assert _close(text, (tmp_path / "run" / name).read_text()), name  # the run's, to the episodes' digits
     # the same run ships the same bytes (gzip without a time stamp)
     ship_result(tmp_path / "run", tmp_path / "shipped2")
     a = (tmp_path / "shipped" / "v2_noisy" / EPISODES_FILE).read_bytes()

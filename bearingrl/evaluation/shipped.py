@@ -20,6 +20,7 @@ import csv
 import gzip
 import io
 import shutil
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -89,8 +90,11 @@ def read_episodes(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
 
 def ship_result(run_folder: str | Path, dest: str | Path) -> list[Path]:
     """Copy a suite run's summary files from ``run_folder`` into ``dest`` and each scenario's
-    ``episodes.csv`` as ``<scenario>/episodes.csv.gz``; returns the files written. ``ValueError``
-    before anything is written when a file is missing or the episodes exceed the budget."""
+    ``episodes.csv`` as ``<scenario>/episodes.csv.gz``; returns the files written. The summary
+    CSVs are written as ``regenerate`` computes them from the shipped episodes (their 6 digits can
+    move a rank test's p-value in the fourth), so a shipped folder always gives its files back.
+    ``ValueError`` before anything is written when a file is missing or the episodes exceed the
+    budget."""
     run_folder, dest = Path(run_folder), Path(dest)
     if not (run_folder / "summary.csv").is_file():
         raise ValueError(f"{run_folder}: no summary.csv (the --out folder of `bearingrl compare --eval-set SUITE`)")
@@ -105,14 +109,22 @@ def ship_result(run_folder: str | Path, dest: str | Path) -> list[Path]:
     size = sum(len(b) for b in packed.values())
     if size > FOLDER_BUDGET_BYTES:
         raise ValueError(f"the episodes take {size} bytes compressed, over the budget of {FOLDER_BUDGET_BYTES}")
-    written = []
-    dest.mkdir(parents=True, exist_ok=True)
-    for name in SUMMARY_FILES:
-        if (run_folder / name).is_file():
-            shutil.copyfile(run_folder / name, dest / name)
-            written.append(dest / name)
-    for scenario, data in packed.items():
-        written.append(atomic_write_bytes(dest / scenario / EPISODES_FILE, data))
+    with tempfile.TemporaryDirectory() as tmp:  # the CSVs as the shipped episodes give them back
+        staged = Path(tmp)
+        for name in SUMMARY_FILES:
+            if (run_folder / name).is_file():
+                shutil.copyfile(run_folder / name, staged / name)
+        for scenario, data in packed.items():
+            atomic_write_bytes(staged / scenario / EPISODES_FILE, data)
+        for name, text in regenerate(staged).items():
+            (staged / name).write_text(text, encoding="utf-8")
+        written = []
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in SUMMARY_FILES:
+            if (staged / name).is_file():
+                written.append(atomic_write_bytes(dest / name, (staged / name).read_bytes()))
+        for scenario, data in packed.items():
+            written.append(atomic_write_bytes(dest / scenario / EPISODES_FILE, data))
     return written
 
 
