@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import pytest
 import torch
@@ -258,6 +259,28 @@ def test_export_average_writes_the_mean_of_the_last_checkpoints_weights(tmp_path
         other.close()
     with pytest.raises(ValueError, match="not a checkpoint of the same run"):
         policy_io.average_policy_data([foreign, saved[-1]])
+
+
+def test_a_run_resumed_by_its_absolute_folder_averages_across_the_resume(tmp_path, monkeypatch):
+    """A recipe names its seeds' folders relatively and resumes a stopped seed with ``--resume
+    ABSOLUTE``: the checkpoints before and after the resume are one run's, and average."""
+    monkeypatch.chdir(tmp_path)
+    trainer = OffPolicyTrainer(radio_config("dqn", Path("runs"), "task.features.mean_cov=true"))
+    try:
+        run_iterations(trainer, 1)
+        first = trainer.save_checkpoint()
+    finally:
+        trainer.close()
+    resumed = OffPolicyTrainer(resume=str(tmp_path / "runs" / "run"))
+    try:
+        run_iterations(resumed, 1)
+        second = resumed.save_checkpoint()
+    finally:
+        resumed.close()
+    configs = [torch.load(p, weights_only=True)["config"]["run_dir"] for p in (first, second)]
+    assert configs[0] != configs[1]  # "runs", then the absolute folder
+    averaged = policy_io.average_policy_data([first, second])
+    assert averaged["name"].endswith("_avg2") and averaged["frames"] > 0
 
 
 class _Payload:

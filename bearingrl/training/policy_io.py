@@ -156,6 +156,12 @@ def last_checkpoints(checkpoint: str | Path, count: int) -> list[Path]:
     return upto[-count:]
 
 
+def _what_it_trains(config: dict[str, Any]) -> dict[str, Any]:
+    """A saved config less where its run lives (``run_dir``): a run resumed by another spelling of
+    its folder (``--resume`` names it absolutely) or moved is the same run."""
+    return {k: v for k, v in config.items() if k != "run_dir"}
+
+
 def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
     """The policy whose every floating-point weight is the mean of the policies in ``paths``
     (checkpoints of one run: the same config and network shapes; ``ValueError`` otherwise),
@@ -165,7 +171,8 @@ def average_policy_data(paths: list[str | Path]) -> dict[str, Any]:
     datas = [_read_policy_data(p) for p in paths]
     last = datas[-1]
     for path, data in zip(paths, datas, strict=True):
-        same = data["config"] == last["config"] and data["policy"].keys() == last["policy"].keys()
+        same = _what_it_trains(data["config"]) == _what_it_trains(last["config"])
+        same = same and data["policy"].keys() == last["policy"].keys()
         same = same and all(data["policy"][k].shape == v.shape for k, v in last["policy"].items())
         if not same:
             raise ValueError(f"{path} is not a checkpoint of the same run as {paths[-1]} (config or shapes differ)")
