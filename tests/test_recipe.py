@@ -128,6 +128,25 @@ def test_the_command_refuses_a_bad_stage_before_any_work(tmp_path, capsys):
     assert "sac_entropy_shield:" in capsys.readouterr().out
 
 
+def test_a_stage_whose_folder_another_process_writes_is_one_line_and_no_work(tmp_path, capsys):
+    from bearingrl.files import FolderLock
+
+    out = tmp_path / "o"
+    for seed in load_recipe("sac_entropy_shield").seeds:
+        (out / "seeds" / f"s{seed}").mkdir(parents=True)
+        shutil.copyfile(POLICIES / "sac_entropy_shield_avg5.pt", out / "seeds" / f"s{seed}" / "policy_avg5.pt")
+    (out / "validation").mkdir()
+    lock = FolderLock(out / "validation", "output folder").acquire()  # another compare writing there
+    try:
+        argv = ["recipe", "sac_entropy_shield", "--stages", "validate", "--out", str(out)]
+        assert cli.main(argv) == 1
+    finally:
+        lock.release()
+    printed = capsys.readouterr()
+    assert "in use by another process" in printed.out and "Traceback" not in printed.out + printed.err
+    assert sorted(p.name for p in (out / "validation").iterdir()) == [".lock"]
+
+
 def test_the_plan_names_every_step_as_a_command_and_marks_the_seeds_already_trained(tmp_path):
     from bearingrl.cli import build_parser
 

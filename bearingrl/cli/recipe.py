@@ -107,12 +107,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"recipe {recipe.name}: {recipe.description}")
         print("\n".join(plan(recipe_run, stages)))
         return 0
+    from bearingrl.files import FolderBusyError
     from bearingrl.processes import Terminated, terminate_raises
 
     try:
         with terminate_raises():  # SIGTERM stops the seeds in training (each saves a checkpoint) first
             choice = run_recipe(recipe_run, [s for s in STAGES if s in stages], command_line(args))
-    except (ValueError, RuntimeError) as err:
+    except (ValueError, RuntimeError, FolderBusyError) as err:  # busy: another compare writes a stage's folder
         print(f"bearingrl recipe: {err}")
         return 1
     except Terminated:
