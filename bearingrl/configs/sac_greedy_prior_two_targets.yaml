@@ -3,7 +3,7 @@
 # reward) times algo.greedy_prior_scale plus what the network writes (bearingrl/algorithms/sac.py,
 # MaskedLogits), so the policy starts at greedy's ranking and learns a correction to it. The same
 # learner, reward, shield, budget and update ratio.
-#   bearingrl recipe sac_greedy_prior_two_targets
+#   bearingrl train sac --config sac_greedy_prior_two_targets
 base: sac_greedy_scores_two_targets
 
 algo:
