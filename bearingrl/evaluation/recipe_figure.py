@@ -27,6 +27,7 @@ RECIPE_FIGURE = "docs/figures/recipes_every_seed.png"
 RECIPE_FOLDERS = {
     "discrete SAC": "sac-group-test",
     "continuous SAC, project": "csac-proj-group-test",
+    "continuous SAC, greedy prior": "csac-gp-group-test",
     "DDPG": "ddpg-group-test",
     "DDPG, project": "ddpg-proj-group-test",
     "TD3": "td3-group-test",
