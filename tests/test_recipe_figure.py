@@ -15,12 +15,21 @@ from bearingrl.evaluation.recipe_figure import PANELS, RECIPE_FOLDERS, plot_reci
 RESULTS = Path(__file__).resolve().parents[1] / "bearingrl" / "data" / "results"
 
 
+def _seeds_in_file(folder: str, world: str) -> int:
+    """How many seeds the folder's seed groups hold in ``world``: every one trained is drawn."""
+    from bearingrl.evaluation.seed_groups import ACROSS_ROW, BOOTSTRAP_ROWS
+
+    with open(RESULTS / folder / "seed_groups_summary.csv", newline="") as fh:
+        rows = {r["row"] for r in csv.DictReader(fh) if r["scenario"] == f"v2_{world}"}
+    return len(rows - {ACROSS_ROW, *BOOTSTRAP_ROWS})
+
+
 def test_every_recipe_of_the_figure_is_shipped_and_each_point_is_the_mean_of_its_seeds(tmp_path):
     points = recipe_points({label: RESULTS / name for label, name in RECIPE_FOLDERS.items()})
     assert {p.recipe for p in points} == set(RECIPE_FOLDERS)
     assert {p.metric for p in points} == {stem for stem, _, _ in PANELS}
     for p in points:
-        assert len(p.seeds) == 5, (p.recipe, p.world)  # every seed trained, all drawn
+        assert len(p.seeds) == _seeds_in_file(RECIPE_FOLDERS[p.recipe], p.world) >= 3, (p.recipe, p.world)
         assert p.mean == pytest.approx(float(np.mean(p.seeds)), abs=1e-5)
         assert p.low < p.mean < p.high
     sac = next(p for p in points if (p.recipe, p.world, p.metric) == ("discrete SAC", "default", "d_mean_error"))

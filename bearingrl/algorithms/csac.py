@@ -33,7 +33,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import AlgorithmConfig
-from bearingrl.algorithms.networks import GREEDY_SCORES_KEY, ObservationNet, greedy_scores_index, make_critic
+from bearingrl.algorithms.networks import ObservationNet, greedy_scores_input, make_critic
 from bearingrl.algorithms.sac import SoftActorCritic
 from bearingrl.validation import check, check_bool, check_int, is_number
 
@@ -128,8 +128,7 @@ def make_tanh_normal_actor(layout, action_spec, model_cfg, scale_lb: float, gree
     dim = int(action_spec.shape[-1])
     prior = {}
     if greedy_prior_speed > 0:
-        index = greedy_scores_index(layout, "CSACConfig.greedy_prior_speed")
-        n_actions = layout.vector_dims[layout.vector_keys.index(GREEDY_SCORES_KEY)]  # n_headings + 1
+        index, n_actions = greedy_scores_input(layout, "CSACConfig.greedy_prior_speed")  # n_headings + 1 scores
         low, high = action_spec.space.low, action_spec.space.high
         prior = {"prior": GreedyPriorMean(n_actions, greedy_prior_speed, low, high), "prior_index": index}
     net = _LocScale(ObservationNet(layout, 2 * dim, model_cfg), scale_lb, **prior)

@@ -17,7 +17,6 @@ from torch import nn
 
 from bearingrl.validation import check, check_choice, check_positive_ints, is_int
 
-GREEDY_SCORES_KEY = "greedy_scores"  # envs.features.GreedyScores: greedy's score of each discrete action
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 GRID_ENCODERS = ("mlp", "cnn", "set", "none")  # "set": a particle set; "none": the vector keys only
 
@@ -232,10 +231,12 @@ def projected_straight_through(action: torch.Tensor, safe: torch.Tensor) -> torc
     return action + (target - action).detach()
 
 
-def greedy_scores_index(layout: ObservationLayout, field: str, n_actions: int | None = None) -> int:
+def greedy_scores_input(layout: ObservationLayout, field: str, n_actions: int | None = None) -> tuple[int, int]:
     """Where ``"greedy_scores"`` (one score per discrete action, the mean over emitters) is among
-    a network's inputs (``layout.in_keys``), for a prior read from it; ``ValueError`` naming
-    ``field`` when the network does not read it or (``n_actions`` given) reads another width."""
+    a network's inputs (``layout.in_keys``) and its width, for a prior read from it; ``ValueError``
+    naming ``field`` when the network does not read it or (``n_actions`` given) reads another width."""
+    from bearingrl.envs.features import GREEDY_SCORES_KEY
+
     keys = layout.in_keys
     if GREEDY_SCORES_KEY not in keys:
         raise ValueError(f"{field} > 0 reads greedy's scores: set task.features.greedy_scores: true (inputs: {keys})")
@@ -245,19 +246,18 @@ def greedy_scores_index(layout: ObservationLayout, field: str, n_actions: int | 
             f"{field} > 0 reads one score per action ({n_actions}), got {width}: "
             "set task.features.greedy_scores_per_emitter: false"
         )
-    return keys.index(GREEDY_SCORES_KEY)
+    return keys.index(GREEDY_SCORES_KEY), width
 
 
 __all__ = [
     "ACTIVATIONS",
-    "GREEDY_SCORES_KEY",
     "GridEncoder",
     "ModelConfig",
     "ObservationLayout",
     "ObservationNet",
     "ProjectedAction",
     "SetEncoder",
-    "greedy_scores_index",
+    "greedy_scores_input",
     "make_actor",
     "make_critic",
     "make_qvalue_actor",

@@ -24,7 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from bearingrl.algorithms.base import Algorithm, AlgorithmConfig
-from bearingrl.algorithms.networks import ObservationNet, greedy_scores_index
+from bearingrl.algorithms.networks import ObservationNet, greedy_scores_input
 from bearingrl.validation import check, check_bool, check_int, is_number
 
 MASKED_LOGIT = -1.0e4  # exp(-1e4 - logsumexp) is 0 in float32
@@ -116,7 +116,7 @@ def make_categorical_actor(
     n_actions = int(action_spec.space.n)
     prior = {}
     if greedy_prior_scale > 0:
-        index = greedy_scores_index(layout, "SACConfig.greedy_prior_scale", n_actions)
+        index, _ = greedy_scores_input(layout, "SACConfig.greedy_prior_scale", n_actions)
         prior = {"prior_index": index, "prior_scale": greedy_prior_scale}
     net = MaskedLogits(ObservationNet(layout, n_actions, model_cfg), masked=action_mask_key is not None, **prior)
     in_keys = [*layout.in_keys, *([action_mask_key] if action_mask_key else [])]

@@ -43,6 +43,7 @@ from bearingrl.sim.lookahead import OneStepLookahead
 from bearingrl.sim.randomize import FILTER_PARAMETER_NAMES
 
 MAX_PARTICLE_SET = 1024
+GREEDY_SCORES_KEY = "greedy_scores"  # the observation key GreedyScores writes (a prior reads it too)
 GREEDY_SCORE_UNIT = 0.01  # eq. 10 reward per step; the actions' scores spread by 0.002-0.05 (std)
 GREEDY_SCORE_CLIP = 10.0  # |centred score / unit| at most this
 FEATURE_NAMES = (
@@ -122,7 +123,7 @@ def observation_keys(features: FeaturesConfig) -> tuple[str, list[str]]:
     vectors = ["seeker"] + (["belief_features"] if features.mean_cov else [])
     vectors += ["filter_params"] if features.filter_params else []
     vectors += ["sensor_type"] if features.sensor_type else []
-    vectors += ["greedy_scores"] if features.greedy_scores else []
+    vectors += [GREEDY_SCORES_KEY] if features.greedy_scores else []
     return grid, vectors
 
 
@@ -305,7 +306,7 @@ class GreedyScores(_VectorFeature):
         samples: int = 4,
         seed: int = 0,
         per_emitter: bool = False,
-        out_key: str = "greedy_scores",
+        out_key: str = GREEDY_SCORES_KEY,
     ):
         super().__init__(in_keys=["seeker"], out_keys=[out_key])
         self.k = env_config.n_emitters
@@ -510,6 +511,7 @@ __all__ = [
     "EgocentricBelief",
     "FeaturesConfig",
     "FilterParameters",
+    "GREEDY_SCORES_KEY",
     "GREEDY_SCORE_CLIP",
     "GREEDY_SCORE_UNIT",
     "GreedyScores",
