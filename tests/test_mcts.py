@@ -50,7 +50,8 @@ def _line_north_of(seeker_ne, n=200):
     return torch.stack((north, torch.full((n,), seeker_ne[1]), torch.zeros(n), torch.zeros(n)), dim=-1)
 
 
-def test_it_moves_across_a_belief_line_and_stays_put_when_the_target_hides_behind_the_null_action():
+@pytest.mark.parametrize("backend", ["eager", "fused"])
+def test_it_moves_across_a_belief_line_and_stays_put_when_the_target_hides_behind_the_null_action(backend):
     """Row 0: the belief is a line straight ahead (north); bearings along the line tell nothing,
     so the planner must move across it (a heading at least 30 degrees off the line's axis).
     Row 1: the belief is a ring 18 m around the seeker (d = 15 m, 5 m per step): every move
@@ -61,32 +62,34 @@ def test_it_moves_across_a_belief_line_and_stays_put_when_the_target_hides_behin
     td = _state_td(
         [(_line_north_of((20.0, 100.0)), (20.0, 100.0, 0.0)), (_ring((100.0, 100.0), 18.0), (100.0, 100.0, 0.0))]
     )
-    policy = MCTSPolicy(cfg, iterations=150, depth=2, particles=200, rollout="greedy", lambdas=(1.0, 1.0, 10.0), seed=1)
+    policy = MCTSPolicy(
+        cfg, iterations=150, depth=2, particles=200, rollout="greedy", lambdas=(1.0, 1.0, 10.0), seed=1, backend=backend
+    )
     action = policy(td)["action"]
     heading = action[0].item() * 2 * math.pi / cfg.n_headings
     assert action[0].item() != NULL and abs(math.sin(heading)) > 0.5, action
     assert action[1].item() == NULL, action
 
 
-def test_it_never_reads_the_true_target_and_the_same_seed_gives_the_same_decisions():
+@pytest.mark.parametrize("backend", ["eager", "fused"])
+def test_it_never_reads_the_true_target_and_the_same_seed_gives_the_same_decisions(backend):
     env = RadiolocationEnv(SMALL, batch_size=[3], seed=0, emit_state=True)
     td = env.reset()
     for _ in range(3):
         td = env.step(td.set("action", torch.zeros(3, dtype=torch.int64)))["next"]
-    policy = make_planner("mcts", SMALL, seed=5, iterations=12, depth=3, particles=60)
+    kw = dict(iterations=12, depth=3, particles=60, backend=backend)
+    policy = make_planner("mcts", SMALL, seed=5, **kw)
     assert ("state", "target") not in policy.in_keys
     first = policy(td.clone())
     poisoned = td.clone()
     poisoned["state", "target"] = torch.full_like(td["state", "target"], float("nan"))
-    again = make_planner("mcts", SMALL, seed=5, iterations=12, depth=3, particles=60)(poisoned)
+    again = make_planner("mcts", SMALL, seed=5, **kw)(poisoned)
     assert torch.equal(first["action"], again["action"])
     assert torch.equal(first["action_value"], again["action_value"])
     without = td.clone()
     del without["state", "target"]
-    assert torch.equal(
-        make_planner("mcts", SMALL, seed=5, iterations=12, depth=3, particles=60)(without)["action"], first["action"]
-    )
-    other = make_planner("mcts", SMALL, seed=6, iterations=12, depth=3, particles=60)(td.clone())
+    assert torch.equal(make_planner("mcts", SMALL, seed=5, **kw)(without)["action"], first["action"])
+    other = make_planner("mcts", SMALL, seed=6, **kw)(td.clone())
     assert not torch.equal(other["action_value"], first["action_value"])
 
 

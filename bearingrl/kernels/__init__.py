@@ -1,7 +1,7 @@
-"""The numba kernels of the ``fused`` backends: the simulator step and the greedy planner.
+"""The numba kernels of the ``fused`` backends: the simulator step, the greedy planner and the tree.
 
 CPU only, float32. Nothing here is imported unless a fused backend is used
-(``Simulator(backend="fused")``, ``GreedyPolicy(backend="fused")``), so importing
+(``Simulator(backend="fused")``, ``GreedyPolicy(backend="fused")``, ``MCTSPolicy(backend="fused")``), so importing
 ``bearingrl.sim`` or ``bearingrl.policies`` does not import numba; this ``__init__`` imports
 nothing. The modules, each importing only those above it:
 
@@ -17,7 +17,9 @@ nothing. The modules, each importing only those above it:
 - ``filter``: the particle passes of a filter step (predict and weight, resampling, injection);
 - ``summary``: the belief summaries of the new particles (counts, entropy, belief, table row);
 - ``step``: the simulator kernel and its torch glue (``FusedStep``, ``materialise_noise``);
-- ``planner``: the greedy planner kernel and its torch glue (``FusedPlanner``).
+- ``planner``: the greedy planner kernel and its torch glue (``FusedPlanner``);
+- ``tree``: the tree planner's search as one kernel (``FusedTree``, ``MCTSPolicy(backend="fused")``),
+  over ``planner``'s passes.
 
 The kernels compile on their first call and numba caches them on disk, in ``__pycache__``
 next to these files (``BEARINGRL_NUMBA_CACHE=0`` turns that off). numba checks only the

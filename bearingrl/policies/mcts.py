@@ -60,6 +60,11 @@ estimate, and a simulation ends where it leaves the tree: its last edge's reward
 times the network's value of the new belief, in place of the rollout (AlphaZero's and BetaZero's
 leaf evaluation); ``depth`` then caps only the path within the tree.
 
+``backend="fused"`` runs the same search as one numba kernel per decision (``kernels.tree``),
+env after env: some 50 times faster at B = 1 (docs/performance.md), with the counter-based
+random numbers of the fused kernels, so its decisions are not the eager tree's; one emitter,
+the UCT root and no network (a learned root prior is fine).
+
 With ``depth=1`` this is a Monte Carlo estimate of greedy's one-step objective. All random
 numbers come from the planner's own generator (``seed``): same seed, same decisions; the env's
 noise stream is not touched. The lambdas default to the env config's.
@@ -94,6 +99,7 @@ from bearingrl.sim.world import seeker_step
 ROLLOUTS = ("greedy", "random")
 NET_LEAVES = ("edge", "tail")
 ROOTS = ("uct", "gumbel")
+TREE_BACKENDS = ("eager", "fused")
 
 
 class RootResult(NamedTuple):
@@ -178,6 +184,11 @@ class MCTSPolicy(TensorDictModuleBase):
         root: ``"uct"`` (progressive widening and UCT, the most visited action) or ``"gumbel"``
             (``policies.gumbel``: ``considered`` actions by Gumbel-top-k, sequential halving).
         considered: the Gumbel root's candidates.
+        backend: ``"eager"`` (torch, batched over envs; the default, whatever the world's
+            backend) or ``"fused"`` (``kernels.tree``: the same search as one numba kernel per
+            decision, env after env, with the counter-based random numbers: same seed, same
+            decisions, but not the eager tree's decisions; one emitter, the UCT root, no
+            ``net``).
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
@@ -206,6 +217,7 @@ class MCTSPolicy(TensorDictModuleBase):
         net_leaf: str = "edge",
         root: str = "uct",
         considered: int = 8,
+        backend: str = "eager",
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -261,11 +273,48 @@ class MCTSPolicy(TensorDictModuleBase):
                 raise ValueError(f"MCTSPolicy.net must be a network file's path, got {net!r}")
             loaded, self.net_digest = network_file(net, self.n_actions)
             self.net_file, self.net = net, loaded.to(self.device)
+        if backend not in TREE_BACKENDS:
+            raise ValueError(f"MCTSPolicy.backend must be one of {list(TREE_BACKENDS)}, got {backend!r}")
+        self.backend = backend
+        self._fused = self._make_fused() if backend == "fused" else None
+
+    def _make_fused(self):
+        """The fused tree (``kernels.tree.FusedTree``), or ``ValueError`` naming what it cannot run."""
+        unsupported = [
+            (self.k > 1, f"n_emitters={self.k} (one emitter only)"),
+            (self.net is not None, "net (no policy-value network; a learned root prior is fine)"),
+            (self.root != "uct", f"root={self.root!r} (the UCT root only)"),
+            (self.device.type != "cpu", f"device={self.device.type!r} (CPU only)"),
+        ]
+        for refused, what in unsupported:
+            if refused:
+                raise ValueError(f"MCTSPolicy.backend='fused' does not run {what}; use backend='eager'")
+        from bearingrl.kernels.tree import FusedTree
+
+        return FusedTree(
+            self.params,
+            self.sensor,
+            self.velocities,
+            self.lambdas,
+            iterations=self.iterations,
+            depth=self.depth,
+            particles=self.n_particles,
+            discount=self.discount,
+            exploration=self.exploration,
+            branches=self.branches,
+            rollout=self.rollout,
+            widening=self.widening,
+            widening_power=self.widening_power,
+            prior_samples=self.prior_samples,
+            rollout_particles=self.rollout_particles,
+        )
 
     def use_network(self, net, label: str) -> None:
         """Guide the tree with a loaded ``PolicyValueNet`` as ``net=FILE`` does (``label`` names it)."""
         if net.n_actions != self.n_actions:
             raise ValueError(f"MCTSPolicy: the network scores {net.n_actions} actions, the env has {self.n_actions}")
+        if self.backend == "fused":
+            raise ValueError("MCTSPolicy.backend='fused' does not run a policy-value network; use backend='eager'")
         self.net, self.net_file, self.net_digest = net.to(self.device).eval(), label, "in memory"
 
     @property
@@ -413,6 +462,14 @@ class MCTSPolicy(TensorDictModuleBase):
         gen, device = self.generator, weights.device
         batch = weights.shape[0]
         a_count, w_count, n = self.n_actions, self.branches, self.n_particles
+        if root_prior is not None and root_prior.shape != (batch, a_count):
+            raise ValueError(
+                f"MCTSPolicy.search: root_prior must be [{batch}, {a_count}], got {list(root_prior.shape)}"
+            )
+        if self._fused is not None:
+            key = int(torch.randint(2**62, (1,), generator=gen))  # one key per decision
+            q, n_root, chosen = self._fused.search(particles, weights, seeker, root_prior, key)
+            return RootResult(q, n_root, chosen, None)
         nodes = self.iterations + 1
         rows = torch.arange(batch, device=device)
 
@@ -434,10 +491,6 @@ class MCTSPolicy(TensorDictModuleBase):
             root_prior = self.net.evaluate(particles, weights, seeker, self.config)[0]
         elif root_prior is None:
             root_prior = sum(self.one_step_rewards(node_particles[:, :, 0], seeker) for _ in range(self.prior_samples))
-        elif root_prior.shape != (batch, a_count):
-            raise ValueError(
-                f"MCTSPolicy.search: root_prior must be [{batch}, {a_count}], got {list(root_prior.shape)}"
-            )
         gumbel = None
         if self.root == "gumbel":
             logits = root_prior.to(device) if learned else gumbel_fns.prior_logits(root_prior.to(device))
@@ -578,6 +631,7 @@ class MCTSPolicy(TensorDictModuleBase):
             f"rollout={self.rollout!r}, widening={self.widening}, widening_power={self.widening_power}, "
             f"lambdas={self.lambdas}"
             + (f", root='gumbel', considered={self.considered}" if self.root == "gumbel" else "")
+            + (", backend='fused'" if self.backend == "fused" else "")
             + (
                 f", net={self.net_file!r} sha256={self.net_digest}, net_prior={self.net_prior}, "
                 f"net_leaf={self.net_leaf!r}"
