@@ -49,7 +49,8 @@ def test_one_belief_step_has_the_eager_steps_mean_reward(sensor):
     belief = systematic_subsample(td["state", "particles"], td["state", "weights"], 200, torch.tensor([0.3]))
     seeker = td["state", "seeker"]
     fused = policy._fused
-    fused.tree[0][:, 0] = belief[:, 0].numpy()
+    tree, _, _, _, scratch, shared = fused.scratch
+    tree[0][:, 0] = belief[:, 0].numpy()
     moved = np.empty(3, np.float32)
     draws = 4000
     for action in (0, 7):
@@ -61,14 +62,14 @@ def test_one_belief_step_has_the_eager_steps_mean_reward(sensor):
         got = np.array(
             [
                 kernel._simulate(
-                    fused.tree[0],
+                    tree[0],
                     0,
                     seeker[0].numpy(),
                     action,
                     kernel.call_key(7, 0, c),
                     (fused.velocities, fused.fp, fused.ip, fused.lam),
-                    fused.ss,
-                    fused.shared,
+                    scratch,
+                    shared,
                     -1,
                     moved,
                 )  # fmt: skip
@@ -149,3 +150,19 @@ def test_several_emitters_and_a_network_are_refused_before_any_search():
     with pytest.raises(ValueError, match="policy-value network"):
         tree.use_network(Net(), "a network")
     assert "backend='fused'" in repr(tree)
+
+
+def test_the_decisions_do_not_depend_on_the_number_of_threads():
+    """The envs of a batch are searched on ``torch.get_num_threads()`` of numba's threads, each
+    search with arrays of its own: one thread or two, the same numbers."""
+    cfg, td = _situation("front_back", batch=4, steps=2)
+    found = []
+    threads = torch.get_num_threads()
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            out = MCTSPolicy(cfg, iterations=12, depth=4, backend="fused", seed=3)(td.clone())
+            found.append((out["action"], out["action_value"]))
+    finally:
+        torch.set_num_threads(threads)
+    assert torch.equal(found[0][0], found[1][0]) and torch.equal(found[0][1], found[1][1])

@@ -4,8 +4,8 @@ The search of ``policies.mcts`` (its module docstring says what a decision does:
 subsample of the root belief, the belief MDP's step, sparse observation children, ranks by
 greedy's one-step estimate on a node's second visit, progressive widening, UCT with the
 spread of a node's ``Q``, the greedy rollout on every ``particles // rollout_particles``-th
-particle, discounted backup, the most visited root action) for one env at a time, a serial
-loop over ``B``, with every array of a tree preallocated and reused. Supported: one emitter,
+particle, discounted backup, the most visited root action) for one env at a time, the envs
+of a batch spread over numba's threads (``FusedTree``). Supported: one emitter,
 ``root="uct"``, no policy-value network (a learned policy's scores reach the root as
 ``root_prior``, which is how ``PriorGuidedTree`` guides it); ``MCTSPolicy`` refuses the rest
 before any work.
@@ -29,9 +29,10 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import torch
-from numba import njit
+from numba import njit, prange
 
 from bearingrl.kernels.fastmath import STRICT, ZERO, f32
 from bearingrl.kernels.params import (
@@ -357,19 +358,7 @@ def _search_env(
 
 
 @njit(**STRICT)
-def _tree_kernel(
-    prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
-    world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
-):  # fmt: skip
-    """``_search_env`` for every env of ``prior [4, B, N]``, ``weights [B, N]``, ``seeker [B, 3]``."""
-    for b in range(prior.shape[1]):
-        _search_env(
-            b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
-            world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
-        )  # fmt: skip
-
-
-def _greedy_scratch(m: int, a_n: int) -> tuple:
+def _greedy_scratch(m, a_n):
     """The greedy kernel's scratch for a belief of ``m`` particles, one env, ``K = 1``."""
     return (
         np.empty((4, 1, m), dtype=np.float32),  # the strided belief
@@ -390,9 +379,73 @@ def _greedy_scratch(m: int, a_n: int) -> tuple:
     )
 
 
+@njit(**STRICT)
+def make_scratch(settings, n, a_n, bins):
+    """One search's arrays ``(tree, path, gs_full, gs_roll, ss, shared)`` for ``settings`` (as
+    ``FusedTree.settings``), ``n`` particles a node, ``a_n`` actions and ``bins`` cells a side."""
+    iterations, depth, branches, stride = settings[0], settings[1], settings[2], settings[4]
+    nodes = iterations + 1
+    tree = (
+        np.empty((4, nodes + 2, n), dtype=np.float32),  # node beliefs, then the rollout's two
+        np.empty((nodes, 3), dtype=np.float32),
+        np.zeros((nodes, a_n), dtype=np.int64),
+        np.zeros(nodes, dtype=np.bool_),
+        np.full((nodes, a_n, branches), -1, dtype=np.int64),
+        np.zeros((nodes, a_n), dtype=np.float64),
+        np.zeros((nodes, a_n), dtype=np.float64),
+        np.zeros((2, a_n), dtype=np.float32),  # one-step scores, and their sum over samples
+        np.empty(3, dtype=np.float32),
+        np.empty(3, dtype=np.float32),
+    )
+    path = (
+        np.zeros(depth, dtype=np.int64),
+        np.zeros(depth, dtype=np.int64),
+        np.zeros(depth, dtype=np.bool_),
+        np.zeros(depth, dtype=np.float64),
+    )
+    ss = (
+        np.empty((4, n), dtype=np.float32),
+        np.empty((2, n), dtype=np.float32),
+        np.zeros(n, dtype=np.float32),
+        np.empty(n, dtype=np.float32),
+        np.empty(n, dtype=np.float32),
+        np.empty(n, dtype=np.float32),
+        np.empty(n, dtype=np.int32),
+        np.empty(n, dtype=np.float32),
+        np.empty(n, dtype=np.float64),
+    )
+    shared = (
+        np.full(bins * bins, -1, dtype=np.int32),
+        np.empty((a_n, 3), dtype=np.float32),
+        np.empty((a_n, 3), dtype=np.float32),
+        np.zeros((a_n, 4), dtype=np.float32),
+        np.zeros((a_n, 4), dtype=np.float32),
+        np.zeros((4, 1, 1), dtype=np.float32),
+    )
+    m_roll = (n + stride - 1) // stride
+    return tree, path, _greedy_scratch(n, a_n), _greedy_scratch(m_roll, a_n), ss, shared
+
+
+@njit(parallel=True, **STRICT)
+def _tree_kernel(
+    prior, weights, seeker, root_prior, has_prior, key, settings, fsettings, world, n, q_out, visits_out, action_out
+):
+    """``_search_env`` for every env of ``prior [4, B, N]``, ``weights [B, N]``, ``seeker [B, 3]``,
+    the envs spread over numba's threads, each search with arrays of its own."""
+    a_n, bins = world[0].shape[0], world[2][IP.BINS]
+    for b in prange(prior.shape[1]):
+        tree, path, gs_full, gs_roll, ss, shared = make_scratch(settings, n, a_n, bins)
+        _search_env(
+            b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
+            world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
+        )  # fmt: skip
+
+
 class FusedTree:
     """The kernel's torch glue for one ``MCTSPolicy`` (its params, sensor, velocities, lambdas
-    and search settings); owns the tree's arrays, so one thread at a time.
+    and search settings). The envs of a batch are searched in parallel on
+    ``torch.get_num_threads()`` of numba's threads (one search a thread, each with its own
+    arrays; an env's numbers do not depend on the thread), so ``--threads`` sets both.
 
     ``search(particles [B, N, 4], weights [B, N], seeker [B, 3], root_prior [B, A] or None,
     key) -> (q [B, A], visits [B, A], action int64 [B])`` (tensors). ``key``: the decision's
@@ -427,46 +480,8 @@ class FusedTree:
             [iterations, depth, branches, rollout == "greedy", stride, prior_samples], dtype=np.int64
         )
         self.fsettings = np.array([discount, exploration, widening, widening_power], dtype=np.float64)
-        nodes = iterations + 1
-        self.tree = (
-            np.empty((4, nodes + 2, n), dtype=np.float32),  # node beliefs, then the rollout's two
-            np.empty((nodes, 3), dtype=np.float32),
-            np.zeros((nodes, a_n), dtype=np.int64),
-            np.zeros(nodes, dtype=np.bool_),
-            np.full((nodes, a_n, branches), -1, dtype=np.int64),
-            np.zeros((nodes, a_n), dtype=np.float64),
-            np.zeros((nodes, a_n), dtype=np.float64),
-            np.zeros((2, a_n), dtype=np.float32),  # one-step scores, and their sum over samples
-            np.empty(3, dtype=np.float32),
-            np.empty(3, dtype=np.float32),
-        )
-        self.path = (
-            np.zeros(depth, dtype=np.int64),
-            np.zeros(depth, dtype=np.int64),
-            np.zeros(depth, dtype=np.bool_),
-            np.zeros(depth, dtype=np.float64),
-        )
-        self.gs_full = _greedy_scratch(n, a_n)
-        self.gs_roll = _greedy_scratch(len(range(0, n, stride)), a_n)
-        self.ss = (
-            np.empty((4, n), dtype=np.float32),
-            np.empty((2, n), dtype=np.float32),
-            np.zeros(n, dtype=np.float32),
-            np.empty(n, dtype=np.float32),
-            np.empty(n, dtype=np.float32),
-            np.empty(n, dtype=np.float32),
-            np.empty(n, dtype=np.int32),
-            np.empty(n, dtype=np.float32),
-            np.empty(n, dtype=np.float64),
-        )
-        self.shared = (
-            np.full(params.bins * params.bins, -1, dtype=np.int32),
-            np.empty((a_n, 3), dtype=np.float32),
-            np.empty((a_n, 3), dtype=np.float32),
-            np.zeros((a_n, 4), dtype=np.float32),
-            np.zeros((a_n, 4), dtype=np.float32),
-            np.zeros((4, 1, 1), dtype=np.float32),
-        )
+        self.n_particles = n
+        self.scratch = make_scratch(self.settings, n, a_n, params.bins)  # for tests: one search's arrays
         self._no_prior = np.zeros((1, a_n), dtype=np.float32)
 
     def search(self, particles, weights, seeker, root_prior, key: int):
@@ -476,6 +491,7 @@ class FusedTree:
         visits = np.empty((batch, a_n), dtype=np.float64)
         action = np.empty(batch, dtype=np.int64)
         has_prior = root_prior is not None
+        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
         _tree_kernel(
             as_numpy(particles.permute(2, 0, 1)),
             as_numpy(weights),
@@ -486,12 +502,7 @@ class FusedTree:
             self.settings,
             self.fsettings,
             (self.velocities, self.fp, self.ip, self.lam),
-            self.tree,
-            self.path,
-            self.gs_full,
-            self.gs_roll,
-            self.ss,
-            self.shared,
+            self.n_particles,
             q,
             visits,
             action,
