@@ -154,7 +154,8 @@ def test_several_emitters_and_a_network_are_refused_before_any_search():
 
 def test_the_decisions_do_not_depend_on_the_number_of_threads():
     """The envs of a batch are searched on ``torch.get_num_threads()`` of numba's threads, each
-    search with arrays of its own: one thread or two, the same numbers."""
+    search with arrays of its own: one thread or two, the same numbers; torch's own thread count
+    stays what it was."""
     cfg, td = _situation("front_back", batch=4, steps=2)
     found = []
     threads = torch.get_num_threads()
@@ -163,6 +164,7 @@ def test_the_decisions_do_not_depend_on_the_number_of_threads():
             torch.set_num_threads(n)
             out = MCTSPolicy(cfg, iterations=12, depth=4, backend="fused", seed=3)(td.clone())
             found.append((out["action"], out["action_value"]))
+            assert torch.get_num_threads() == n  # numba's threads are not torch's (no shared OpenMP)
     finally:
         torch.set_num_threads(threads)
     assert torch.equal(found[0][0], found[1][0]) and torch.equal(found[0][1], found[1][1])

@@ -59,6 +59,9 @@ from bearingrl.kernels.world import measure, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
 
+# numba's OpenMP threading layer would share torch's OpenMP runtime and change torch's thread
+# count (torch.get_num_threads() reads 2 after one parallel call); its own work queue does not.
+numba.config.THREADING_LAYER = "workqueue"
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _ENV_MUL = np.uint64(0xD1B54A32D192ED03)
 
@@ -444,8 +447,9 @@ def _tree_kernel(
 class FusedTree:
     """The kernel's torch glue for one ``MCTSPolicy`` (its params, sensor, velocities, lambdas
     and search settings). The envs of a batch are searched in parallel on
-    ``torch.get_num_threads()`` of numba's threads (one search a thread, each with its own
-    arrays; an env's numbers do not depend on the thread), so ``--threads`` sets both.
+    ``torch.get_num_threads()`` of numba's threads (at most one an env; each search with its own
+    arrays, so an env's numbers do not depend on the thread), so ``--threads`` sets both; numba's
+    own work queue runs them, not OpenMP, which torch's thread count shares.
 
     ``search(particles [B, N, 4], weights [B, N], seeker [B, 3], root_prior [B, A] or None,
     key) -> (q [B, A], visits [B, A], action int64 [B])`` (tensors). ``key``: the decision's
@@ -491,7 +495,7 @@ class FusedTree:
         visits = np.empty((batch, a_n), dtype=np.float64)
         action = np.empty(batch, dtype=np.int64)
         has_prior = root_prior is not None
-        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(max(1, min(torch.get_num_threads(), batch, numba.config.NUMBA_NUM_THREADS)))
         _tree_kernel(
             as_numpy(particles.permute(2, 0, 1)),
             as_numpy(weights),
