@@ -41,7 +41,8 @@ def as_stated(ms: float) -> str:
 
 BEARING, FRONT_BACK = "latency-bearing.md", "latency-front-back.md"
 FB_SAC = "pretrained:sac_entropy_shield_front_back_avg5"
-GUIDED = f"mcts:iterations=20:depth=9+prior:{FB_SAC}"
+GUIDED = f"mcts:iterations=20:depth=9:backend=fused+prior:{FB_SAC}"
+EAGER_GUIDED = f"mcts:iterations=20:depth=9+prior:{FB_SAC}"
 
 
 @pytest.mark.parametrize(
@@ -51,6 +52,7 @@ GUIDED = f"mcts:iterations=20:depth=9+prior:{FB_SAC}"
         ("README SAC", lambda: readme_row("pretrained:sac_entropy_shield_avg5"), BEARING,
          "pretrained:sac_entropy_shield_avg5"),
         ("README tree", lambda: readme_row(GUIDED), FRONT_BACK, GUIDED),
+        ("README eager tree", lambda: readme_row(GUIDED), FRONT_BACK, EAGER_GUIDED),
         ("README front/back SAC", lambda: readme_row(GUIDED), FRONT_BACK, FB_SAC),
         ("zoo SAC", lambda: ZOO["sac_entropy_shield_avg5"]["use_for"], BEARING, "pretrained:sac_entropy_shield_avg5"),
         ("zoo front/back SAC", lambda: ZOO["sac_entropy_shield_front_back_avg5"]["use_for"], FRONT_BACK, FB_SAC),

@@ -131,7 +131,7 @@ def test_the_readme_stays_within_700_words_besides_its_generated_tables():
 @pytest.mark.parametrize(
     "document, old, new",
     [
-        ("README.md", "21.6 % [17.8, 25.3]", "31.6 % [17.8, 25.3]"),
+        ("README.md", "24.3 % [20.7, 27.8]", "34.3 % [20.7, 27.8]"),
         ("bearingrl/data/policies/zoo.yaml", "0.7 ms", "0.2 ms"),
         (
             "docs/experiments/2026-12-22-results-discrete-sac-in-the-bearing-worlds-chosen-on.md",

@@ -10,7 +10,7 @@ sac_entropy_shield_front_back_avg5:
   config: sac_entropy_shield_front_back
   trains_it: "bearingrl recipe sac_entropy_shield_front_back (5 seeds, chosen on validation, every seed tested on the third front_back test set; 37 min on a 2-core AMD EPYC beside other jobs): its seed 0, chosen again, has exactly this file's weights"
   seed_group: {source: fb-group-test, group: sac_entropy_shield_front_back}
-  use_for: "the front/back sensor at 1.3 ms per decision: discrete SAC trained there, 17 % ahead of greedy (every seed of its recipe 13-18 %) with fewer near collisions and lost tracks on the third front_back test set (the depth-9 tree with it at its root is further ahead at 0.34 s; its front_back score is from the second test set, v2b)"
+  use_for: "the front/back sensor at 1.2 ms per decision: discrete SAC trained there, 17 % ahead of greedy (every seed of its recipe 13-18 %) with fewer near collisions and lost tracks on the third front_back test set (the depth-9 tree with it at its root, mcts:iterations=20:depth=9:backend=fused+prior:pretrained:sac_entropy_shield_front_back_avg5, is 24 % ahead on that set at 3.7 ms)"
 sac_entropy_shield_avg5:
   config: sac_entropy_shield
   trains_it: "bearingrl recipe sac_entropy_shield (5 seeds, chosen on validation, every seed tested; 48 min on a 2-core AMD EPYC): its seed 1, chosen again, has exactly this file's weights"
