@@ -126,7 +126,7 @@ def _predict(b, prior, noise, fp, q):
 
 
 @njit(**FAST)
-def _predict_counter(b, prior, k0, k1, fp, q):
+def predict_counter(b, prior, k0, k1, fp, q):
     """``_predict`` with the process noise of ``kernels.rng.normals(i, k0, k1)`` (the counter-based
     RNG, as ``kernels.step.materialise_noise`` materialises it) instead of a noise array."""
     n = q.shape[1]
@@ -141,7 +141,7 @@ def _predict_counter(b, prior, k0, k1, fp, q):
 
 
 @njit(**FAST)
-def _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
+def centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp):
     """Centred positions ``cen [2, N]``; the log prior weights ``lp`` (weighted rows only)."""
     n = q.shape[1]
     for i in range(n):
@@ -207,7 +207,7 @@ def _sort_by_cell(q, cen, lp, has_w, cell, cellslot, occupied, start, pos_s, cen
 
 
 @njit(**FAST)
-def _pass_expected(q, sensor, sn, se, h, mu, fp):
+def pass_expected(q, sensor, sn, se, h, mu, fp):
     """An antenna sensor's branches from one moved seeker: what the filter expects of every
     particle (``kernels.world.particle_expected``), into ``mu``, once for the K measurements."""
     ch, shh = np.cos(h), np.sin(h)
@@ -216,10 +216,10 @@ def _pass_expected(q, sensor, sn, se, h, mu, fp):
 
 
 @njit(**FAST)
-def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, mu):
+def pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, mu):
     """Pass (i)a: the branch's log-weights ``lw`` (the sensor's log-likelihood plus the log
     prior weight); returns their maximum. With an ``antenna`` sensor the likelihood is
-    ``particle_loglik``'s ``-c_a (z - mu)^2`` from ``_pass_expected``'s ``mu``."""
+    ``particle_loglik``'s ``-c_a (z - mu)^2`` from ``pass_expected``'s ``mu``."""
     n = q.shape[1]
     absolute = z + h
     cz, sz = np.cos(absolute), np.sin(absolute)
@@ -241,7 +241,7 @@ def _pass_loglik(q, lp, has_w, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, 
 
 
 @njit(**FAST)
-def _pass_weights(lw, best, cen, q, sn, se, d2, w):
+def pass_weights(lw, best, cen, q, sn, se, d2, w):
     """Pass (i)b: ``w = exp(lw - max lw)`` (0 below ``e^-40``: under float32 resolution of
     the sums they join), with ``(sum w, sum w cen_n, sum w cen_e, sum w [inside d])``."""
     n = w.shape[0]
@@ -273,7 +273,7 @@ def _run_sums(w, start, used, hist):
 
 
 @njit(**FAST)
-def _plogp(hist, used, inv_s):
+def sum_plogp(hist, used, inv_s):
     """Pass (ii)b: ``sum p log max(p, tiny)`` of the normalised histogram (vectorised)."""
     acc = ZERO
     for c in range(used):
@@ -294,7 +294,7 @@ def all_uniform(weights):
 
 
 @njit(**FAST)
-def _pass_error(cen, w, m0, m1):
+def pass_error(cen, w, m0, m1):
     """Pass (iii): ``sum w |cen - m|`` (unnormalised weights)."""
     acc = ZERO
     for i in range(w.shape[0]):
@@ -356,7 +356,7 @@ def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
 
 
 @njit(**STRICT)
-def _greedy_kernel(
+def greedy_kernel(
     prior,
     weights,
     has_w,
@@ -418,11 +418,11 @@ def _greedy_kernel(
     for b in range(n_env):
         if counter:
             k0, k1 = env_key(key, b)
-            m0, m1 = _predict_counter(b, prior, k0, k1, fp, q)
+            m0, m1 = predict_counter(b, prior, k0, k1, fp, q)
             _counter_draws_env(b, k0, k1, weights, has_w, sensor, hist, ancestors, obs_noise)
         else:
             m0, m1 = _predict(b, prior, noise, fp, q)
-        _centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp)
+        centre_and_prior(b, q, m0, m1, weights, has_w, cen, lp)
         for k in range(k_n):  # the hypothetical targets, before the particles are reordered
             j = ancestors[b, k]
             targets[k, 0], targets[k, 1] = q[0, j], q[1, j]
@@ -435,16 +435,16 @@ def _greedy_kernel(
             sn, se, h = seek_out[a, 0], seek_out[a, 1], seek_out[a, 2]
             total = 0.0
             if antenna:
-                _pass_expected(pos_s, sensor, sn, se, h, w[2], fp)
+                pass_expected(pos_s, sensor, sn, se, h, w[2], fp)
             for k in range(k_n):
                 z = measure(sensor, sn, se, h, targets[k, 0], targets[k, 1], obs_noise[b, k], fp)
-                best = _pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp, antenna, w[2])
-                s, sm0, sm1, sin_ = _pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
+                best = pass_loglik(pos_s, lp_s, has_w, sensor, sn, se, h, z, c_a, c_b, w[1], fp, antenna, w[2])
+                s, sm0, sm1, sin_ = pass_weights(w[1], best, cen_s, pos_s, sn, se, d2, w[0])
                 inv_s = f32(1.0) / s
                 _run_sums(w[0], start, used, hist)
-                plogp = _plogp(hist, used, inv_s)
+                plogp = sum_plogp(hist, used, inv_s)
                 entropy = min(max(1.0 + plogp * inv_log_m, 0.0), 1.0)
-                err = _pass_error(cen_s, w[0], sm0 * inv_s, sm1 * inv_s) * inv_s
+                err = pass_error(cen_s, w[0], sm0 * inv_s, sm1 * inv_s) * inv_s
                 tracking = min(max(1.0 - err * inv_diag, 0.0), 1.0)
                 near = sin_ * inv_s
                 total += l1 * entropy + l2 * tracking + l3 * (1.0 - near)
@@ -621,7 +621,7 @@ class FusedPlanner:
         weights_np = self._np_obj(weights, False)
         has_w, anc = self._draw(weights_np, weights, generator, samples)
         counter = self.rng == "counter"
-        _greedy_kernel(
+        greedy_kernel(
             self._np_obj(particles, True),
             weights_np if has_w or counter else self._dummy_w,
             has_w,
@@ -674,7 +674,7 @@ class FusedPlanner:
         anc = ancestors.numpy()
         if anc.dtype != np.int64 or not anc.flags.c_contiguous:
             anc = np.ascontiguousarray(anc, dtype=np.int64)
-        _greedy_kernel(
+        greedy_kernel(
             as_numpy(prior),
             self._dummy_w if weights is None else as_numpy(weights),
             weights is not None,

@@ -5,7 +5,7 @@ subsample of the root belief, the belief MDP's step, sparse observation children
 greedy's one-step estimate on a node's second visit, progressive widening, UCT with the
 spread of a node's ``Q``, the greedy rollout on every ``particles // rollout_particles``-th
 particle, discounted backup, the most visited root action) for one env at a time, the envs
-of a batch spread over numba's threads (``FusedTree``). Supported: one emitter,
+of a batch in slices on threads (``FusedTree``). Supported: one emitter,
 ``root="uct"``, no policy-value network (a learned policy's scores reach the root as
 ``root_prior``, which is how ``PriorGuidedTree`` guides it); ``MCTSPolicy`` refuses the rest
 before any work.
@@ -22,17 +22,17 @@ Per simulation step one call key ``c`` (``call_key``) draws, under
 resampling uniform (4), the bearing noise (5-6; 7 for front_back), the hypothetical target
 (8, index 0), the UCT tie-break jitter of action ``a`` (9, index ``a``). A node's ranks and the
 rollout's greedy action each take a call key of their own and run the greedy kernel
-(``kernels.planner._greedy_kernel``, ``K = 1``, counter RNG) on the node's particles.
+(``kernels.planner.greedy_kernel``, ``K = 1``, counter RNG) on the node's particles.
 """
 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 import torch
-from numba import njit, prange
+from numba import njit
 
 from bearingrl.kernels.fastmath import STRICT, ZERO, f32
 from bearingrl.kernels.params import (
@@ -45,23 +45,20 @@ from bearingrl.kernels.params import (
     pack_params,
 )
 from bearingrl.kernels.planner import (
-    _centre_and_prior,
-    _greedy_kernel,
-    _pass_error,
-    _pass_expected,
-    _pass_loglik,
-    _pass_weights,
-    _plogp,
-    _predict_counter,
+    centre_and_prior,
+    greedy_kernel,
+    pass_error,
+    pass_expected,
+    pass_loglik,
+    pass_weights,
+    predict_counter,
+    sum_plogp,
 )
 from bearingrl.kernels.rng import env_key, normal, uniform
 from bearingrl.kernels.world import measure, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
 
-# numba's OpenMP threading layer would share torch's OpenMP runtime and change torch's thread
-# count (torch.get_num_threads() reads 2 after one parallel call); its own work queue does not.
-numba.config.THREADING_LAYER = "workqueue"
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _ENV_MUL = np.uint64(0xD1B54A32D192ED03)
 
@@ -126,8 +123,10 @@ def _one_step(nodes_p, slot, stride, pose, key, world, gs, shared, out):
             prior[d, 0, i] = nodes_p[d, slot, i * stride]
     seek[0, 0], seek[0, 1], seek[0, 2] = pose[0], pose[1], pose[2]
     keys[0] = key
-    _greedy_kernel(
-        prior, wts, False, seek, noise, keys, True, anc, obs, velocities, fp, ip, lam,
+    # Typed, not literal, flags and indices throughout: a literal argument compiles the callee once more.
+    weighted, counter = m < 0, m > 0  # no prior weights; the counter RNG
+    greedy_kernel(
+        prior, wts, weighted, seek, noise, keys, counter, anc, obs, velocities, fp, ip, lam,
         q, cen, lp, w, srt, islot, hist, cellslot, targets, seek_in, seek_out, tgt_in, tgt_out, out, best,
     )  # fmt: skip
     return best[0]
@@ -147,8 +146,9 @@ def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
     c_a, c_b, d2, inv_log_m = fp[FP.LOGLIK_A], fp[FP.LOGLIK_B], fp[FP.SAFE_DISTANCE_SQ], fp[FP.INV_LOG_CELLS]
     bscale, inv_diag = fp[FP.BIN_SCALE], fp[FP.INV_DIAGONAL]
     k0, k1 = env_key(np.uint64(key), 0)
-    m0, m1 = _predict_counter(src, nodes_p, k0, k1, fp, q)
-    _centre_and_prior(0, q, m0, m1, q, False, cen, lp)  # no prior weights: q is not read
+    m0, m1 = predict_counter(src, nodes_p, k0, k1, fp, q)
+    zero, weighted = n - n, n < 0  # typed, not literal (each literal compiles the callee once more)
+    centre_and_prior(zero, q, m0, m1, q, weighted, cen, lp)  # no prior weights: q is not read
     seek_in[action, 0], seek_in[action, 1], seek_in[action, 2] = pose[0], pose[1], pose[2]
     world_step(action, seek_in, tgt_in, velocities, fp, seek_out, tgt_out)
     sn, se, h = seek_out[action, 0], seek_out[action, 1], seek_out[action, 2]
@@ -157,9 +157,9 @@ def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
     noise = uniform(0, 7, k0, k1) if sensor == SENSOR_FRONT_BACK else normal(0, 5, k0, k1)
     z = measure(sensor, sn, se, h, q[0, j], q[1, j], noise, fp)
     if antenna:
-        _pass_expected(q, sensor, sn, se, h, mu, fp)
-    best = _pass_loglik(q, lp, False, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, mu)
-    s, sm0, sm1, sin_ = _pass_weights(lw, best, cen, q, sn, se, d2, w)
+        pass_expected(q, sensor, sn, se, h, mu, fp)
+    best = pass_loglik(q, lp, weighted, sensor, sn, se, h, z, c_a, c_b, lw, fp, antenna, mu)
+    s, sm0, sm1, sin_ = pass_weights(lw, best, cen, q, sn, se, d2, w)
     inv_s = f32(1.0) / s
     # The posterior histogram over the occupied cells (slots in order of first occurrence).
     last = np.int32(bins - 1)
@@ -178,8 +178,8 @@ def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
         hist[slot] += w[i]
     for u in range(used):
         cellslot[cell[u]] = -1
-    entropy = min(max(1.0 + _plogp(hist, used, inv_s) * inv_log_m, 0.0), 1.0)
-    err = _pass_error(cen, w, sm0 * inv_s, sm1 * inv_s) * inv_s
+    entropy = min(max(1.0 + sum_plogp(hist, used, inv_s) * inv_log_m, 0.0), 1.0)
+    err = pass_error(cen, w, sm0 * inv_s, sm1 * inv_s) * inv_s
     tracking = min(max(1.0 - err * inv_diag, 0.0), 1.0)
     reward = lam[0] * entropy + lam[1] * tracking + lam[2] * (1.0 - sin_ * inv_s)
     if dst >= 0:  # stratified resampling (sim.filter.stratified_resample_indices' rule)
@@ -214,6 +214,8 @@ def _search_env(
     a_n = velocities.shape[0]
     nodes = iterations + 1
     roll_a, roll_b = nodes, nodes + 1  # the rollout's two belief slots, beyond the tree's
+    root = iterations - iterations  # the root's slot, typed (a literal 0 compiles the callee once more)
+    one = root + 1  # the full stride
     calls = 0
     k0, k1 = env_key(np.uint64(call_key(key, b, calls)), 0)
     calls += 1
@@ -235,7 +237,7 @@ def _search_env(
         for a in range(a_n):
             scores[1, a] = 0.0
         for _s in range(prior_samples):
-            _one_step(nodes_p, 0, 1, node_seek[0], call_key(key, b, calls), world, gs_full, shared, scores)
+            _one_step(nodes_p, root, one, node_seek[0], call_key(key, b, calls), world, gs_full, shared, scores)
             calls += 1
             for a in range(a_n):
                 scores[1, a] += scores[0, a]
@@ -245,7 +247,7 @@ def _search_env(
     for _it in range(iterations):
         cur = 0
         in_tree = True
-        src = 0  # the belief's slot in nodes_p
+        src = root  # the belief's slot in nodes_p
         for d in range(3):
             pose[d] = node_seek[0, d]
         steps = 0
@@ -254,7 +256,7 @@ def _search_env(
             calls += 1
             if in_tree:
                 if not ranked[cur]:  # a node's ranks are computed on its second visit
-                    _one_step(nodes_p, src, 1, pose, call_key(key, b, calls), world, gs_full, shared, scores)
+                    _one_step(nodes_p, src, one, pose, call_key(key, b, calls), world, gs_full, shared, scores)
                     calls += 1
                     _ranks(scores[0], node_rank[cur])
                     ranked[cur] = True
@@ -429,15 +431,16 @@ def make_scratch(settings, n, a_n, bins):
     return tree, path, _greedy_scratch(n, a_n), _greedy_scratch(m_roll, a_n), ss, shared
 
 
-@njit(parallel=True, **STRICT)
+@njit(nogil=True, **STRICT)
 def _tree_kernel(
-    prior, weights, seeker, root_prior, has_prior, key, settings, fsettings, world, n, q_out, visits_out, action_out
-):
-    """``_search_env`` for every env of ``prior [4, B, N]``, ``weights [B, N]``, ``seeker [B, 3]``,
-    the envs spread over numba's threads, each search with arrays of its own."""
-    a_n, bins = world[0].shape[0], world[2][IP.BINS]
-    for b in prange(prior.shape[1]):
-        tree, path, gs_full, gs_roll, ss, shared = make_scratch(settings, n, a_n, bins)
+    start, stop, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings, world, n,
+    q_out, visits_out, action_out,
+):  # fmt: skip
+    """``_search_env`` for the envs ``start`` to ``stop - 1`` of ``prior [4, B, N]``, ``weights
+    [B, N]``, ``seeker [B, 3]``, with arrays of its own (the GIL released: ``FusedTree`` runs
+    slices of a batch on threads of its own)."""
+    tree, path, gs_full, gs_roll, ss, shared = make_scratch(settings, n, world[0].shape[0], world[2][IP.BINS])
+    for b in range(start, stop):
         _search_env(
             b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
             world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
@@ -446,10 +449,11 @@ def _tree_kernel(
 
 class FusedTree:
     """The kernel's torch glue for one ``MCTSPolicy`` (its params, sensor, velocities, lambdas
-    and search settings). The envs of a batch are searched in parallel on
-    ``torch.get_num_threads()`` of numba's threads (at most one an env; each search with its own
-    arrays, so an env's numbers do not depend on the thread), so ``--threads`` sets both; numba's
-    own work queue runs them, not OpenMP, which torch's thread count shares.
+    and search settings). A batch is searched in ``torch.get_num_threads()`` contiguous slices on
+    as many threads (at most one an env; the kernel releases the GIL, and each slice has arrays of
+    its own, so an env's numbers do not depend on the slice), so ``--threads`` sets both. Not
+    numba's parallel loops: their OpenMP layer shares torch's runtime (one call set torch's thread
+    count to 2), and they took some 6 s more to compile.
 
     ``search(particles [B, N, 4], weights [B, N], seeker [B, 3], root_prior [B, A] or None,
     key) -> (q [B, A], visits [B, A], action int64 [B])`` (tensors). ``key``: the decision's
@@ -487,6 +491,7 @@ class FusedTree:
         self.n_particles = n
         self.scratch = make_scratch(self.settings, n, a_n, params.bins)  # for tests: one search's arrays
         self._no_prior = np.zeros((1, a_n), dtype=np.float32)
+        self._pool: ThreadPoolExecutor | None = None
 
     def search(self, particles, weights, seeker, root_prior, key: int):
         batch = weights.shape[0]
@@ -495,8 +500,7 @@ class FusedTree:
         visits = np.empty((batch, a_n), dtype=np.float64)
         action = np.empty(batch, dtype=np.int64)
         has_prior = root_prior is not None
-        numba.set_num_threads(max(1, min(torch.get_num_threads(), batch, numba.config.NUMBA_NUM_THREADS)))
-        _tree_kernel(
+        args = (
             as_numpy(particles.permute(2, 0, 1)),
             as_numpy(weights),
             as_numpy(seeker),
@@ -511,4 +515,14 @@ class FusedTree:
             visits,
             action,
         )
+        threads = max(1, min(torch.get_num_threads(), batch))
+        if threads == 1:
+            _tree_kernel(0, batch, *args)
+        else:  # contiguous slices of the batch, one a thread (the kernel releases the GIL)
+            if self._pool is None or self._pool._max_workers != threads:
+                self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="bearingrl-tree")
+            bounds = [batch * i // threads for i in range(threads + 1)]
+            jobs = [self._pool.submit(_tree_kernel, lo, hi, *args) for lo, hi in zip(bounds, bounds[1:])]
+            for job in jobs:
+                job.result()
         return torch.from_numpy(q).float(), torch.from_numpy(visits).float(), torch.from_numpy(action)
