@@ -12,9 +12,12 @@ before any work.
 
 The same search, other random numbers: each env's numbers come from the counter-based RNG of
 ``kernels.rng`` under a key drawn from the planner's ``torch.Generator`` once per decision,
-so a seed repeats a run's decisions exactly, but a fused tree and an eager tree with the same
-seed decide differently, as two eager trees with different seeds do (the statistical tests are
-in ``tests/test_tree_fused.py``). Where the eager tree computes a child it then discards (an
+so a seed repeats a run's decisions (but see below), and a fused tree and an eager tree with
+the same seed decide differently, as two eager trees with different seeds do (the statistical
+tests are in ``tests/test_tree_fused.py``). Known limit: a process that compiled this kernel and
+one that loaded it from numba's disk cache can round a ``Q`` differently in its last bits (seen
+once in 1,536 values, by 1.9e-6, after 8 steps), after which their episodes part; within either
+kind of process a seed repeats its numbers. Where the eager tree computes a child it then discards (an
 edge that follows a stored child, or the last step of a path), this one does not resample it.
 
 Per simulation step one call key ``c`` (``call_key``) draws, under
