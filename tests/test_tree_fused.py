@@ -168,3 +168,15 @@ def test_the_decisions_do_not_depend_on_the_number_of_threads():
     finally:
         torch.set_num_threads(threads)
     assert torch.equal(found[0][0], found[1][0]) and torch.equal(found[0][1], found[1][1])
+
+
+def test_the_tree_kernel_is_compiled_in_every_process_not_loaded_from_the_disk_cache():
+    """A copy loaded from numba's disk cache rounded a ``Q`` differently in its last bits from a
+    compiled one (after which the episodes parted), so none of the tree's functions is cached."""
+    from numba.core.dispatcher import Dispatcher
+
+    from bearingrl.kernels import tree as kernel
+
+    dispatchers = [f for f in vars(kernel).values() if isinstance(f, Dispatcher) and f.__module__ == kernel.__name__]
+    assert len(dispatchers) >= 8
+    assert all(type(f._cache).__name__ == "NullCache" for f in dispatchers), [f.__name__ for f in dispatchers]

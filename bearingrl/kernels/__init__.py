@@ -21,7 +21,8 @@ nothing. The modules, each importing only those above it:
 - ``tree``: the tree planner's search as one kernel (``FusedTree``, ``MCTSPolicy(backend="fused")``),
   over ``planner``'s passes.
 
-The kernels compile on their first call and numba caches them on disk, in ``__pycache__``
+The kernels compile on their first call and numba caches them on disk (the tree's excepted:
+``tree``), in ``__pycache__``
 next to these files (``BEARINGRL_NUMBA_CACHE=0`` turns that off). numba checks only the
 timestamp of the file that defines a cached function, not of the files its callees live in,
 so ``fastmath.drop_stale_cache`` (run on import) keeps a stamp of all these modules' sources

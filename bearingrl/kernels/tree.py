@@ -12,13 +12,14 @@ before any work.
 
 The same search, other random numbers: each env's numbers come from the counter-based RNG of
 ``kernels.rng`` under a key drawn from the planner's ``torch.Generator`` once per decision,
-so a seed repeats a run's decisions (but see below), and a fused tree and an eager tree with
+so a seed repeats a run's decisions, and a fused tree and an eager tree with
 the same seed decide differently, as two eager trees with different seeds do (the statistical
-tests are in ``tests/test_tree_fused.py``). Known limit: a process that compiled this kernel and
-one that loaded it from numba's disk cache can round a ``Q`` differently in its last bits (seen
-once in 1,536 values, by 1.9e-6, after 8 steps), after which their episodes part; within either
-kind of process a seed repeats its numbers. Where the eager tree computes a child it then discards (an
-edge that follows a stored child, or the last step of a path), this one does not resample it.
+tests are in ``tests/test_tree_fused.py``). The kernel is not cached on disk: a process that
+loaded it from numba's cache rounded a ``Q`` differently in its last bits from one that compiled
+it (one value of 1,536, by 1.9e-6, after 8 steps; the episodes then parted), while compiled
+ones agree, so every process compiles it once, some 8 s on its first decision. Where the eager
+tree computes a child it then discards (an edge that follows a stored child, or the last step of
+a path), this one does not resample it.
 
 Per simulation step one call key ``c`` (``call_key``) draws, under
 ``env_key(call_key(key, b, c), 0)``: the process normals of particle ``i`` (streams 0-3), its
@@ -62,11 +63,15 @@ from bearingrl.kernels.world import measure, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
 
+# Not cached on disk: a process that loaded the tree's kernel from numba's cache rounded a Q
+# differently in its last bits from one that compiled it (one value of 1,536 after 8 steps, and
+# the episodes parted), while fresh compiles agree; a process compiles it once (some 8 s).
+_UNCACHED = {**STRICT, "cache": False}
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _ENV_MUL = np.uint64(0xD1B54A32D192ED03)
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def call_key(key, b, c):
     """The 64-bit key of call ``c`` of env ``b`` under the decision's ``key`` (SplitMix64's
     finaliser of ``key + (b + 1) * m + (c + 1) * gamma``), as an ``int64``."""
@@ -77,7 +82,7 @@ def call_key(key, b, c):
     return np.int64(z)
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _subsample(prior, weights, b, u, nodes_p, slot):
     """Systematic resampling of env ``b``'s filter particles (``prior [4, B, N]``, ``weights
     [B, N]``) into ``nodes_p[:, slot]`` (``n`` particles) at the points ``(k + u) / n`` of the CDF
@@ -98,7 +103,7 @@ def _subsample(prior, weights, b, u, nodes_p, slot):
             nodes_p[d, slot, k] = prior[d, b, j]
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _ranks(scores, out):
     """Rank of every action by ``scores [A]`` into ``out [A]`` (0 = the largest; ties: the lower
     index first, as a stable descending argsort)."""
@@ -111,7 +116,7 @@ def _ranks(scores, out):
         out[a] = r
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _one_step(nodes_p, slot, stride, pose, key, world, gs, shared, out):
     """Greedy's one-sample estimate of every action's reward at the belief ``nodes_p[:, slot]``
     (every ``stride``-th particle) from ``pose [3]`` into ``out [1, A]``; returns its argmax.
@@ -135,7 +140,7 @@ def _one_step(nodes_p, slot, stride, pose, key, world, gs, shared, out):
     return best[0]
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
     """One belief step (``MCTSPolicy.simulate``) from ``nodes_p[:, src]`` and ``pose`` with
     ``action``: the moved seeker into ``moved [3]``; the posterior resampled (stratified) into
@@ -200,7 +205,7 @@ def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
     return reward
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _search_env(
     b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
     world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
@@ -365,7 +370,7 @@ def _search_env(
     action_out[b] = best
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def _greedy_scratch(m, a_n):
     """The greedy kernel's scratch for a belief of ``m`` particles, one env, ``K = 1``."""
     return (
@@ -387,7 +392,7 @@ def _greedy_scratch(m, a_n):
     )
 
 
-@njit(**STRICT)
+@njit(**_UNCACHED)
 def make_scratch(settings, n, a_n, bins):
     """One search's arrays ``(tree, path, gs_full, gs_roll, ss, shared)`` for ``settings`` (as
     ``FusedTree.settings``), ``n`` particles a node, ``a_n`` actions and ``bins`` cells a side."""
@@ -434,7 +439,7 @@ def make_scratch(settings, n, a_n, bins):
     return tree, path, _greedy_scratch(n, a_n), _greedy_scratch(m_roll, a_n), ss, shared
 
 
-@njit(nogil=True, **STRICT)
+@njit(nogil=True, **_UNCACHED)
 def _tree_kernel(
     start, stop, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings, world, n,
     q_out, visits_out, action_out,

@@ -187,9 +187,8 @@ class MCTSPolicy(TensorDictModuleBase):
         backend: ``"eager"`` (torch, batched over envs; the default, whatever the world's
             backend) or ``"fused"`` (``kernels.tree``: the same search as one numba kernel per
             decision, env after env, with the counter-based random numbers: same seed, same
-            decisions (up to the last bits between a freshly compiled kernel and a cached one:
-            ``kernels.tree``), but not the eager tree's decisions; one emitter, the UCT root,
-            no ``net``).
+            decisions, but not the eager tree's decisions; one emitter, the UCT root, no
+            ``net``; compiled once a process, some 8 s).
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
