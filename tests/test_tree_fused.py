@@ -49,7 +49,7 @@ def test_one_belief_step_has_the_eager_steps_mean_reward(sensor):
     belief = systematic_subsample(td["state", "particles"], td["state", "weights"], 200, torch.tensor([0.3]))
     seeker = td["state", "seeker"]
     fused = policy._fused
-    tree, _, _, _, scratch, shared = fused.scratch
+    tree, _, _, _, scratch, shared = kernel.make_scratch(fused.settings, 200, cfg.n_actions, cfg.bins)
     tree[0][:, 0] = belief[:, 0].numpy()
     moved = np.empty(3, np.float32)
     draws = 4000

@@ -356,6 +356,22 @@ def counter_draws(key, weights, sensor, noise, anc, obs, cdf):
 
 
 @njit(**STRICT)
+def particle_scratch(n):
+    """``greedy_kernel``'s scratch for ``n`` particles: ``(q [4, N], cen [2, N], lp [N], w [3, N]
+    (weights, log-weights, an antenna's expected values), srt [5, N], islot [3, N + 1] int32,
+    hist [N])`` (its docstring says what each holds); callable from Python and from a kernel."""
+    return (
+        np.empty((4, n), dtype=np.float32),
+        np.empty((2, n), dtype=np.float32),
+        np.empty(n, dtype=np.float32),
+        np.empty((3, n), dtype=np.float32),
+        np.empty((5, n), dtype=np.float32),
+        np.empty((3, n + 1), dtype=np.int32),
+        np.empty(n, dtype=np.float32),
+    )
+
+
+@njit(**STRICT)
 def greedy_kernel(
     prior,
     weights,
@@ -505,13 +521,7 @@ class FusedPlanner:
 
     def _scratch(self, n: int) -> None:
         if n != self._n:
-            self._q = np.empty((4, n), dtype=np.float32)
-            self._cen = np.empty((2, n), dtype=np.float32)
-            self._lp = np.empty(n, dtype=np.float32)
-            self._w = np.empty((3, n), dtype=np.float32)  # weights, log-weights, an antenna's expected values
-            self._srt = np.empty((5, n), dtype=np.float32)
-            self._islot = np.empty((3, n + 1), dtype=np.int32)
-            self._hist = np.empty(n, dtype=np.float32)
+            self._q, self._cen, self._lp, self._w, self._srt, self._islot, self._hist = particle_scratch(n)
             self._n = n
 
     def _targets(self, k: int) -> np.ndarray:

@@ -51,6 +51,7 @@ from bearingrl.kernels.params import (
 from bearingrl.kernels.planner import (
     centre_and_prior,
     greedy_kernel,
+    particle_scratch,
     pass_error,
     pass_expected,
     pass_loglik,
@@ -123,7 +124,8 @@ def _one_step(nodes_p, slot, stride, pose, key, world, gs, shared, out):
     ``world``: ``(velocities, fp, ip, lam)``; ``gs``: the greedy kernel's scratch for that many
     particles; ``shared``: the rest."""
     velocities, fp, ip, lam = world
-    prior, wts, seek, keys, anc, obs, q, cen, lp, w, srt, islot, hist, targets, best = gs
+    prior, wts, seek, keys, anc, obs, particles, targets, best = gs
+    q, cen, lp, w, srt, islot, hist = particles
     cellslot, seek_in, seek_out, tgt_in, tgt_out, noise = shared
     m = prior.shape[2]
     for i in range(m):
@@ -380,13 +382,7 @@ def _greedy_scratch(m, a_n):
         np.zeros(1, dtype=np.int64),  # the key
         np.zeros((1, 1), dtype=np.int64),  # the ancestor
         np.zeros((1, 1), dtype=np.float32),  # the bearing noise
-        np.empty((4, m), dtype=np.float32),
-        np.empty((2, m), dtype=np.float32),
-        np.empty(m, dtype=np.float32),
-        np.empty((3, m), dtype=np.float32),
-        np.empty((5, m), dtype=np.float32),
-        np.empty((3, m + 1), dtype=np.int32),
-        np.empty(m, dtype=np.float32),
+        particle_scratch(m),
         np.empty((1, 2), dtype=np.float32),
         np.zeros(1, dtype=np.int64),
     )
@@ -497,9 +493,9 @@ class FusedTree:
         )
         self.fsettings = np.array([discount, exploration, widening, widening_power], dtype=np.float64)
         self.n_particles = n
-        self.scratch = make_scratch(self.settings, n, a_n, params.bins)  # for tests: one search's arrays
         self._no_prior = np.zeros((1, a_n), dtype=np.float32)
         self._pool: ThreadPoolExecutor | None = None
+        self._pool_size = 0
 
     def search(self, particles, weights, seeker, root_prior, key: int):
         batch = weights.shape[0]
@@ -527,8 +523,11 @@ class FusedTree:
         if threads == 1:
             _tree_kernel(0, batch, *args)
         else:  # contiguous slices of the batch, one a thread (the kernel releases the GIL)
-            if self._pool is None or self._pool._max_workers != threads:
+            if self._pool_size != threads:
+                if self._pool is not None:
+                    self._pool.shutdown()
                 self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="bearingrl-tree")
+                self._pool_size = threads
             bounds = [batch * i // threads for i in range(threads + 1)]
             jobs = [self._pool.submit(_tree_kernel, lo, hi, *args) for lo, hi in zip(bounds, bounds[1:])]
             for job in jobs:
