@@ -82,16 +82,28 @@ def test_one_belief_step_has_the_eager_steps_mean_reward(sensor):
         torch.testing.assert_close(torch.from_numpy(moved), step)  # the same seeker move
 
 
-@pytest.mark.parametrize("sensor, depth", [("bearing", 1), ("front_back", 1), ("front_back", 3)])
-def test_the_root_values_estimate_what_the_eager_trees_estimate(sensor, depth):
+@pytest.mark.parametrize(
+    "sensor, depth, common",
+    [("bearing", 1, False), ("front_back", 1, False), ("front_back", 3, False), ("bearing", 1, True)],
+)
+def test_the_root_values_estimate_what_the_eager_trees_estimate(sensor, depth, common):
+    """``common``: the fused tree with common random numbers estimates the same means."""
     cfg, td = _situation(sensor)
     a_n = cfg.n_actions
     means, errors = [], []
     for backend in ("eager", "fused"):
+        extra = {"common_numbers": True} if common and backend == "fused" else {}
         q = torch.stack(
             [
                 MCTSPolicy(
-                    cfg, iterations=8 * a_n, depth=depth, widening=0.0, exploration=1e6, backend=backend, seed=seed
+                    cfg,
+                    iterations=8 * a_n,
+                    depth=depth,
+                    widening=0.0,
+                    exploration=1e6,
+                    backend=backend,
+                    seed=seed,
+                    **extra,
                 )(td.clone())["action_value"][0]
                 for seed in range(8)
             ]
@@ -115,6 +127,35 @@ def test_a_root_prior_decides_which_actions_the_search_widens_to():
         visited = torch.isfinite(out["action_value"])
         assert torch.equal(visited.nonzero()[:, 1].view(2, 2), top2), backend
         assert bool(((out["action"][:, None] == top2).any(-1)).all())
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_with_common_numbers_two_actions_that_move_alike_get_the_same_value(sensor):
+    """Common random numbers key the ``j``-th visit of every action of a node alike: give action 1
+    action 0's velocity and, at depth 1 with round-robin visits, the two root values are equal to
+    the last bit (each is a mean over the same draws); with independent draws they differ."""
+    cfg, td = _situation(sensor, batch=2)
+    a_n = cfg.n_actions
+    q = {}
+    for common in (False, True):
+        tree = MCTSPolicy(
+            cfg, iterations=4 * a_n, depth=1, widening=0.0, exploration=1e6, backend="fused", seed=5,
+            common_numbers=common,
+        )  # fmt: skip
+        tree._fused.velocities = tree._fused.velocities.copy()
+        tree._fused.velocities[1] = tree._fused.velocities[0]
+        q[common] = tree(td.clone())["action_value"]
+        assert bool(torch.isfinite(q[common]).all())
+    assert torch.equal(q[True][:, 0], q[True][:, 1]), q[True][:, :2]
+    assert not torch.equal(q[False][:, 0], q[False][:, 1]), q[False][:, :2]
+    assert not torch.equal(q[True][:, 0], q[True][:, 2])  # other actions still differ
+
+
+def test_common_numbers_run_only_on_the_fused_backend():
+    with pytest.raises(ValueError, match="MCTSPolicy.common_numbers"):
+        MCTSPolicy(EnvConfig(), common_numbers=True)
+    tree = make_planner("mcts", EnvConfig(), backend="fused", common_numbers=True)
+    assert "common_numbers=True" in repr(tree)
 
 
 def test_the_visits_of_the_root_add_up_to_the_iterations_and_the_decision_is_the_most_visited():

@@ -36,7 +36,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
-from numba import njit
+from numba import literally, njit
 
 from bearingrl.kernels.fastmath import STRICT, ZERO, f32
 from bearingrl.kernels.params import (
@@ -69,6 +69,7 @@ from bearingrl.sim.types import SimParams
 # the episodes parted), while fresh compiles agree; a process compiles it once (some 8 s).
 _UNCACHED = {**STRICT, "cache": False}
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_COMMON_SALT = np.int64(0x5DEECE66D2F1A3B7)  # the common-numbers keys' own stream
 _ENV_MUL = np.uint64(0xD1B54A32D192ED03)
 
 
@@ -210,7 +211,7 @@ def _simulate(nodes_p, src, pose, action, key, world, ss, shared, dst, moved):
 @njit(**_UNCACHED)
 def _search_env(
     b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
-    world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
+    world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out, common,
 ):  # fmt: skip
     """The search for env ``b`` (module docstring): writes the root's ``Q`` and visits ``[A]``
     into ``q_out[b]``, ``visits_out[b]`` and the most visited action into ``action_out[b]``."""
@@ -331,7 +332,11 @@ def _search_env(
                 dst = -1
             else:
                 dst = roll_b if src == roll_a else roll_a
-            reward = _simulate(nodes_p, src, pose, action, ck, world, ss, shared, dst, moved)
+            sk = ck
+            if common:  # a literal: the branch is compiled only where it is on
+                if in_tree:  # the j-th visit of every action of a node draws the same numbers
+                    sk = call_key(key ^ _COMMON_SALT, b, cur * (iterations + 1) + np.int64(visits[cur, action]))
+            reward = _simulate(nodes_p, src, pose, action, sk, world, ss, shared, dst, moved)
             p_node[step] = cur
             p_action[step] = action
             p_tree[step] = in_tree
@@ -438,16 +443,17 @@ def make_scratch(settings, n, a_n, bins):
 @njit(nogil=True, **_UNCACHED)
 def _tree_kernel(
     start, stop, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings, world, n,
-    q_out, visits_out, action_out,
+    q_out, visits_out, action_out, common,
 ):  # fmt: skip
     """``_search_env`` for the envs ``start`` to ``stop - 1`` of ``prior [4, B, N]``, ``weights
     [B, N]``, ``seeker [B, 3]``, with arrays of its own (the GIL released: ``FusedTree`` runs
     slices of a batch on threads of its own)."""
+    literally(common)  # compiled once per value
     tree, path, gs_full, gs_roll, ss, shared = make_scratch(settings, n, world[0].shape[0], world[2][IP.BINS])
     for b in range(start, stop):
         _search_env(
             b, prior, weights, seeker, root_prior, has_prior, key, settings, fsettings,
-            world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out,
+            world, tree, path, gs_full, gs_roll, ss, shared, q_out, visits_out, action_out, common,
         )  # fmt: skip
 
 
@@ -482,7 +488,9 @@ class FusedTree:
         widening_power: float,
         prior_samples: int,
         rollout_particles: int,
+        common_numbers: bool = False,
     ):
+        self.common_numbers = bool(common_numbers)
         self.fp, self.ip = pack_params(params, sensor)  # ValueError where the kernel cannot run
         self.velocities = as_numpy(velocities)
         self.lam = np.asarray(lambdas, dtype=np.float32)
@@ -518,6 +526,7 @@ class FusedTree:
             q,
             visits,
             action,
+            self.common_numbers,
         )
         threads = max(1, min(torch.get_num_threads(), batch))
         if threads == 1:

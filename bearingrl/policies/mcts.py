@@ -189,6 +189,10 @@ class MCTSPolicy(TensorDictModuleBase):
             decision, env after env, with the counter-based random numbers: same seed, same
             decisions, but not the eager tree's decisions; one emitter, the UCT root, no
             ``net``; compiled once a process, some 8 s).
+        common_numbers: with ``backend="fused"``, the ``j``-th visit of every action of a node
+            draws the same random numbers (process noise, hypothetical target, bearing noise), so
+            that the actions' ``Q`` differ by the actions more than by the draws (common random
+            numbers, as greedy's one-step estimate has); rollouts draw afresh.
 
     Reads ``("state", "particles") [*B, N, 4]``, ``("state", "weights") [*B, N]`` and
     ``("state", "seeker") [*B, 3]`` and writes ``"action"`` (``int64 [*B]`` for a discrete env,
@@ -218,6 +222,7 @@ class MCTSPolicy(TensorDictModuleBase):
         root: str = "uct",
         considered: int = 8,
         backend: str = "eager",
+        common_numbers: bool = False,
         device: torch.device | str = "cpu",
     ):
         super().__init__()
@@ -276,6 +281,12 @@ class MCTSPolicy(TensorDictModuleBase):
         if backend not in TREE_BACKENDS:
             raise ValueError(f"MCTSPolicy.backend must be one of {list(TREE_BACKENDS)}, got {backend!r}")
         self.backend = backend
+        if not isinstance(common_numbers, bool) or (common_numbers and backend != "fused"):
+            raise ValueError(
+                "MCTSPolicy.common_numbers must be true or false, and true only with backend='fused'; "
+                f"got {common_numbers!r}"
+            )
+        self.common_numbers = common_numbers
         self._fused = self._make_fused() if backend == "fused" else None
 
     def _make_fused(self):
@@ -307,6 +318,7 @@ class MCTSPolicy(TensorDictModuleBase):
             widening_power=self.widening_power,
             prior_samples=self.prior_samples,
             rollout_particles=self.rollout_particles,
+            common_numbers=self.common_numbers,
         )
 
     def use_network(self, net, label: str) -> None:
@@ -632,6 +644,7 @@ class MCTSPolicy(TensorDictModuleBase):
             f"lambdas={self.lambdas}"
             + (f", root='gumbel', considered={self.considered}" if self.root == "gumbel" else "")
             + (", backend='fused'" if self.backend == "fused" else "")
+            + (", common_numbers=True" if self.common_numbers else "")
             + (
                 f", net={self.net_file!r} sha256={self.net_digest}, net_prior={self.net_prior}, "
                 f"net_leaf={self.net_leaf!r}"
