@@ -143,6 +143,7 @@ def test_bench_backends_table_shows_spreads(tmp_path, capsys):
         == 0
     )
     text = out.read_text()
+    assert text.startswith("bearingrl bench backends --batch 2 --particles 30 --backends eager --reps 2 --out ")
     (row,) = _rows(text, "| 2 | 30 | 1 | eager |")
     assert re.search(rf"\| {CELL} \| {CELL} \| .* \| {CELL} \| [-+0-9]+% \|$", row)
     assert spread_note() in text

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
@@ -202,9 +203,13 @@ def run(args: argparse.Namespace) -> int:
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends, emitters)
     from bearingrl.bench.env_throughput import machine_line
+    from bearingrl.cli.common import command_line
 
     machine = machine_line(torch.get_num_threads(), load=False)
-    text = f"Machine: {machine}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
+    text = (
+        f"{command_line(args)}\nbackends, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC\n"
+        f"Machine: {machine}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
+    )
     targets = check_targets(rows)
     if targets:
         text += "\n\nTargets (fused):\n" + "\n".join(f"- {line}" for line in targets)
