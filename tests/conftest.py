@@ -44,6 +44,13 @@ def _private_ledger(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("BEARINGRL_LEDGER", str(tmp_path_factory.mktemp("ledger")))
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_logs_in_the_test_folder(tmp_path_factory):
+    """Stable-Baselines3 makes a folder for its logger at every ``learn`` (in the system's
+    temporary folder unless ``SB3_LOGDIR`` names one): the tests' go under pytest's own."""
+    os.environ.setdefault("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
+
+
 # The test files that take longest (seconds of a full run on a 2-core machine, measured with
 # --durations), started first so that the two test processes finish together: pytest-xdist's
 # --dist loadfile hands out whole files in collection order (make test passes
