@@ -66,7 +66,9 @@ from bearingrl.sim.types import SimParams
 
 # Not cached on disk: a process that loaded the tree's kernel from numba's cache rounded a Q
 # differently in its last bits from one that compiled it (one value of 1,536 after 8 steps, and
-# the episodes parted), while fresh compiles agree; a process compiles it once (some 8 s).
+# the episodes parted), while fresh compiles agree; a process compiles it once (some 8 s). Not a
+# stale cache: the same code, cached by one process and loaded by the next, hashed 30 steps x 16
+# envs differently from its compiled self. The greedy kernel and the env step show no such split.
 _UNCACHED = {**STRICT, "cache": False}
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _COMMON_SALT = np.int64(0x5DEECE66D2F1A3B7)  # the common-numbers keys' own stream
