@@ -92,7 +92,6 @@ def test_the_root_values_estimate_what_the_eager_trees_estimate(sensor, depth, c
     a_n = cfg.n_actions
     means, errors = [], []
     for backend in ("eager", "fused"):
-        extra = {"common_numbers": True} if common and backend == "fused" else {}
         q = torch.stack(
             [
                 MCTSPolicy(
@@ -103,7 +102,7 @@ def test_the_root_values_estimate_what_the_eager_trees_estimate(sensor, depth, c
                     exploration=1e6,
                     backend=backend,
                     seed=seed,
-                    **extra,
+                    common_numbers=common and backend == "fused",
                 )(td.clone())["action_value"][0]
                 for seed in range(8)
             ]

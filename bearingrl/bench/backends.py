@@ -11,12 +11,11 @@ from __future__ import annotations
 
 import argparse
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
 
-from bearingrl.bench.timing import measure, spread_note, write_table
+from bearingrl.bench.timing import measure, spread_note, stamp, write_table
 from bearingrl.cli.common import positive_int
 from bearingrl.config import MAX_EMITTERS
 from bearingrl.sim import BACKENDS
@@ -203,12 +202,10 @@ def run(args: argparse.Namespace) -> int:
     before = _load()
     rows = bench_backends(batches, particles, args.reps, args.device, backends, emitters)
     from bearingrl.bench.env_throughput import machine_line
-    from bearingrl.cli.common import command_line
 
     machine = machine_line(torch.get_num_threads(), load=False)
-    text = (
-        f"{command_line(args)}\nbackends, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC\n"
-        f"Machine: {machine}\nLoad: {before} before, {_load()} after\n\n" + format_table(rows)
+    text = f"{stamp(args, 'backends')}\nMachine: {machine}\nLoad: {before} before, {_load()} after\n\n" + format_table(
+        rows
     )
     targets = check_targets(rows)
     if targets:

@@ -16,11 +16,10 @@ times move with the load, so compare rows of one run only.
 from __future__ import annotations
 
 import argparse
-from datetime import UTC, datetime
 
 import torch
 
-from bearingrl.bench.timing import Timing, measure, spread_note, write_table
+from bearingrl.bench.timing import Timing, measure, spread_note, stamp, write_table
 from bearingrl.cli.common import nonnegative_int, positive_int
 
 DEFAULT_SPECS = (
@@ -99,11 +98,9 @@ def run(args: argparse.Namespace) -> int:
     prepared = policies_from_args(args.policies, "--policies", world)  # every spec, before any timing
     head = "| planner | " + " | ".join(f"B = {b}: ms/decision | B = {b}: ms per env" for b in args.batch) + " |"
     from bearingrl.bench.env_throughput import machine_line
-    from bearingrl.cli.common import command_line
 
     lines = [
-        command_line(args),
-        f"planner latency, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC, {args.threads} thread(s), world of eval set "
+        stamp(args, "planner latency") + f", {args.threads} thread(s), world of eval set "
         f"{args.eval_set!r} ({world.backend} backend), median (min-max) of {args.reps} after {args.warmup} warm-up",
         f"machine: {machine_line(args.threads)}",
         "",

@@ -92,6 +92,16 @@ def write_table(text: str, out: str | None) -> None:
     print(f"table: {path}")
 
 
+def stamp(args: Any, what: str) -> str:
+    """A benchmark table's first lines: the command as typed, then ``what`` and the UTC time
+    (``"<what>, YYYY-MM-DD HH:MM UTC"``), which the caller may go on after."""
+    from datetime import UTC, datetime
+
+    from bearingrl.cli.common import command_line
+
+    return f"{command_line(args)}\n{what}, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC"
+
+
 def spread_note(threshold: float = NOISY_SPREAD) -> str:
     """The line under a table that explains its timing cells."""
     return (

@@ -12,21 +12,26 @@ before any work.
 
 The same search, other random numbers: each env's numbers come from the counter-based RNG of
 ``kernels.rng`` under a key drawn from the planner's ``torch.Generator`` once per decision,
-so a seed repeats a run's decisions, and a fused tree and an eager tree with
-the same seed decide differently, as two eager trees with different seeds do (the statistical
-tests are in ``tests/test_tree_fused.py``). The kernel is not cached on disk: a process that
-loaded it from numba's cache rounded a ``Q`` differently in its last bits from one that compiled
-it (one value of 1,536, by 1.9e-6, after 8 steps; the episodes then parted), while compiled
-ones agree, so every process compiles it once, some 8 s on its first decision. Where the eager
-tree computes a child it then discards (an edge that follows a stored child, or the last step of
-a path), this one does not resample it.
+so a seed repeats a run's decisions, and a fused tree and an eager tree with the same seed
+decide differently, as two eager trees with different seeds do (the statistical tests are in
+``tests/test_tree_fused.py``). The kernel is not cached on disk: a process that loaded it from
+numba's cache rounded a ``Q`` differently in its last bits from one that compiled it (one value
+of 1,536, by 1.9e-6, after 8 steps; the episodes then parted), while compiled ones agree, so
+every process compiles it once, some 8 s on its first decision. Not a stale cache: the same
+code, cached by one process and loaded by the next, hashed 30 steps x 16 envs differently from
+its compiled self; the greedy kernel and the env step show no such split. Where the eager tree
+computes a child it then discards (an edge that follows a stored child, or the last step of a
+path), this one does not resample it.
 
 Per simulation step one call key ``c`` (``call_key``) draws, under
 ``env_key(call_key(key, b, c), 0)``: the process normals of particle ``i`` (streams 0-3), its
 resampling uniform (4), the bearing noise (5-6; 7 for front_back), the hypothetical target
-(8, index 0), the UCT tie-break jitter of action ``a`` (9, index ``a``). A node's ranks and the
-rollout's greedy action each take a call key of their own and run the greedy kernel
-(``kernels.planner.greedy_kernel``, ``K = 1``, counter RNG) on the node's particles.
+(8, index 0), the UCT tie-break jitter of action ``a`` (9, index ``a``). With
+``common_numbers`` the in-tree step of the ``j``-th visit of any action at node ``v`` takes
+streams 0-8 from ``call_key(key ^ _COMMON_SALT, b, v * (iterations + 1) + j)`` instead, the
+same for every action. A node's ranks and the rollout's greedy action each take a call key of
+their own and run the greedy kernel (``kernels.planner.greedy_kernel``, ``K = 1``, counter RNG)
+on the node's particles.
 """
 
 from __future__ import annotations
@@ -64,11 +69,7 @@ from bearingrl.kernels.world import measure, world_step
 from bearingrl.sim.sensors import Sensor
 from bearingrl.sim.types import SimParams
 
-# Not cached on disk: a process that loaded the tree's kernel from numba's cache rounded a Q
-# differently in its last bits from one that compiled it (one value of 1,536 after 8 steps, and
-# the episodes parted), while fresh compiles agree; a process compiles it once (some 8 s). Not a
-# stale cache: the same code, cached by one process and loaded by the next, hashed 30 steps x 16
-# envs differently from its compiled self. The greedy kernel and the env step show no such split.
+# not cached on disk (the module docstring says why)
 _UNCACHED = {**STRICT, "cache": False}
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _COMMON_SALT = np.int64(0x5DEECE66D2F1A3B7)  # the common-numbers keys' own stream
@@ -337,7 +338,7 @@ def _search_env(
             sk = ck
             if common:  # a literal: the branch is compiled only where it is on
                 if in_tree:  # the j-th visit of every action of a node draws the same numbers
-                    sk = call_key(key ^ _COMMON_SALT, b, cur * (iterations + 1) + np.int64(visits[cur, action]))
+                    sk = call_key(key ^ _COMMON_SALT, b, cur * nodes + np.int64(visits[cur, action]))
             reward = _simulate(nodes_p, src, pose, action, sk, world, ss, shared, dst, moved)
             p_node[step] = cur
             p_action[step] = action
